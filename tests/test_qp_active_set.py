@@ -405,12 +405,40 @@ def test_kernel_rejects_inconsistent_shapes():
     ]
     for Hd, fv, Av, bv, x0, use in cases:
         info[:] = -1.0
-        active_set_kernel(Hd, np.ascontiguousarray(fv), np.ascontiguousarray(Av), bv, np.ascontiguousarray(x0),
+        active_set_kernel(np.ascontiguousarray(Hd), np.ascontiguousarray(fv), np.ascontiguousarray(Av), bv,
+                          np.ascontiguousarray(x0),
                           use, W0, params, 100, x, lam, active, info, fw, fm, iw)
         assert info[0] == 2 and info[8] == 8
     info[:] = -1.0
     active_set_kernel(Hdata, f, A, b, x, False, W0, params, 100, x, lam, active, info, *small)
     assert info[0] == 2 and info[8] == 8
+
+
+def test_kernel_signature_refuses_other_types_and_wrapper_converts():
+    # the kernel has one signature (C-contiguous writeable float64/int64): anything else is a TypeError
+    # in the dispatcher (never a silent recompilation); ActiveSetSolver.solve converts such input and
+    # gives the same answer as for the canonical arrays
+    rng = np.random.default_rng(23)
+    H, f, A, b, _ = random_feasible_qp(rng, n=6, m=12)
+    n, m = 6, 12
+    solver = make_solver("active_set", H)
+    ref = solver.solve(f, A, b)
+    Hdata = stack_hessian(H)
+    params = np.array([1e-12, 1e-12, 1e-10])
+    out = (np.zeros(n), np.zeros(m), np.zeros(n, dtype=np.int64), np.zeros(INFO_SIZE), *make_workspace(n, m))
+    AF = np.asfortranarray(A)
+    ro = A.copy()
+    ro.setflags(write=False)
+    f32 = f.astype(np.float32)
+    for bad_A, bad_f in ((AF, f), (ro, f), (A, f32), (np.repeat(A, 2, axis=1)[:, ::2], f)):
+        with pytest.raises(TypeError):
+            active_set_kernel(Hdata, bad_f, bad_A, b, f, False, np.zeros(0, np.int64), params, 100, *out)
+        sol = solver.solve(bad_f, bad_A, b, WarmStart(x=list(ref.x), active=list(ref.active)))
+        assert sol.status == "optimal"
+        np.testing.assert_allclose(sol.x, ref.x, rtol=0, atol=1e-6 if bad_f is f32 else 1e-14)
+    assert ro.flags.writeable is False  # input left as it was
+    sol = solver.solve(list(f), A.tolist(), tuple(b))
+    np.testing.assert_allclose(sol.x, ref.x, rtol=0, atol=1e-14)
 
 
 def test_nonfinite_A_is_rejected():

@@ -188,7 +188,21 @@ def stack_hessian(H):
 # --------------------------------------------------------------------------
 
 
-@njit(cache=True, fastmath=_FASTMATH, inline="always")
+@njit(cache=True)
+def _all_finite(v, k):
+    """``True`` iff ``v[:k]`` is finite.
+
+    Compiled without fast-math flags on purpose: inside a fast-math function LLVM folds an
+    ``isfinite`` test of a value it computed itself (measured: a row of ``A`` holding ``inf``
+    passed), so the kernel's finiteness checks go through memory and this function.
+    """
+    for i in range(k):
+        if not math.isfinite(v[i]):
+            return False
+    return True
+
+
+@njit(cache=True, fastmath=_FASTMATH)
 def _row_combination(M, a, out, n):
     """``out = M^T a = sum_k a_k M[k, :]`` over full contiguous rows of ``M``.
 
@@ -206,7 +220,7 @@ def _row_combination(M, a, out, n):
                 out[i] += ak * M[k, i]
 
 
-@njit(cache=True, fastmath=_FASTMATH, inline="always")
+@njit(cache=True, fastmath=_FASTMATH)
 def _matvec_T(AT, x, out, m, n):
     """``out = A x`` from ``AT = A'`` (``n x m``): length-``m`` axpys, 4 columns at a time."""
     for i in range(m):
@@ -227,7 +241,7 @@ def _matvec_T(AT, x, out, m, n):
         k += 1
 
 
-@njit(cache=True, fastmath=_FASTMATH, inline="always")
+@njit(cache=True, fastmath=_FASTMATH)
 def _matvec(A, AT, have_AT, x, out, m, n):
     """``out = A x``: row form from ``A``, or column form from ``AT`` once it exists."""
     if have_AT:
@@ -240,7 +254,7 @@ def _matvec(A, AT, have_AT, x, out, m, n):
             out[i] = acc
 
 
-@njit(cache=True, fastmath=_FASTMATH, inline="always")
+@njit(cache=True, fastmath=_FASTMATH)
 def _slack(A, AT, have_AT, b, x, s, tolv, m, n):
     """``s = b - A x``; returns ``max_i (a_i'x - b_i - tolv_i)`` (``<= 0``: feasible; ``-inf`` if ``m == 0``)."""
     _matvec(A, AT, have_AT, x, s, m, n)
@@ -271,7 +285,7 @@ def _slack(A, AT, have_AT, b, x, s, tolv, m, n):
     return max(max(w0, w1), max(w2, w3))
 
 
-@njit(cache=True, fastmath=_FASTMATH, inline="always")
+@njit(cache=True, fastmath=_FASTMATH)
 def _scales_slack(A, b, x, tol_feas, s, tolv, ainv, m, n):
     """One pass over ``A``: per-row tolerance ``tolv_i = tol_feas min(1, ||a_i||) max(1, |b_i|)``,
     ``ainv_i = 1/||a_i||`` and the slack ``s = b - A x``.
@@ -279,8 +293,6 @@ def _scales_slack(A, b, x, tol_feas, s, tolv, ainv, m, n):
     Returns ``(finite, worst)``: ``finite`` is ``False`` if ``A`` has a non-finite entry;
     ``worst = max_i (a_i'x - b_i - tolv_i)`` as :func:`_slack` (``-inf`` if ``m == 0``).
     """
-    finite = True
-    worst = -np.inf
     for i in range(m):
         nn = 0.0
         acc = 0.0
@@ -288,19 +300,20 @@ def _scales_slack(A, b, x, tol_feas, s, tolv, ainv, m, n):
             a = A[i, k]
             nn += a * a
             acc += a * x[k]
-        if not math.isfinite(nn):
-            finite = False
-        nrm = math.sqrt(nn)
+        ainv[i] = nn  # squared norm: checked below, then replaced by 1/||a_i||
+        s[i] = b[i] - acc
+    finite = _all_finite(ainv, m)
+    worst = -np.inf
+    for i in range(m):
+        nrm = math.sqrt(ainv[i])
         t = tol_feas * min(nrm, 1.0) * max(abs(b[i]), 1.0)
         tolv[i] = t
         ainv[i] = 1.0 / max(nrm, 1e-300)
-        si = b[i] - acc
-        s[i] = si
-        worst = max(worst, -si - t)
+        worst = max(worst, -s[i] - t)
     return finite, worst
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _reject(x, lam, info, flags, m, n):
     """Invalid input: zero outputs, ``info = [2, 0, ..., 0, flags]`` (nothing solved)."""
     if flags & 8 == 0:
@@ -314,7 +327,7 @@ def _reject(x, lam, info, flags, m, n):
     info[INFO_SIZE - 1] = flags
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _transpose(A, AT, m, n):
     """``AT = A'`` (built lazily, once iterations need several ``A p``)."""
     for i in range(m):
@@ -322,7 +335,7 @@ def _transpose(A, AT, m, n):
             AT[k, i] = A[i, k]
 
 
-@njit(cache=True, fastmath=_FASTMATH, inline="always")
+@njit(cache=True, fastmath=_FASTMATH)
 def _project(QT, nW, v, d, w, y, n):
     """Gram–Schmidt: ``d = Q'v``, ``w = v - Q d`` (re-orthogonalised if needed); returns ``||w||``."""
     vv = 0.0
@@ -360,7 +373,7 @@ def _project(QT, nW, v, d, w, y, n):
     return math.sqrt(ww)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _append(QT, RT, dinv, W, inW, cW, lamW, nW, j, d, w, rho, cj, lamj, n):
     """Append row ``j`` (projection ``d``, residual ``w``, ``rho = ||w||``) to the factorisation.
 
@@ -381,7 +394,7 @@ def _append(QT, RT, dinv, W, inW, cW, lamW, nW, j, d, w, rho, cj, lamj, n):
     return nW + 1
 
 
-@njit(cache=True, fastmath=_FASTMATH, inline="always")
+@njit(cache=True, fastmath=_FASTMATH)
 def _remove(QT, RT, dinv, W, inW, cW, lamW, nW, pos, n):
     """Remove working-set slot ``pos``: delete column ``pos`` of ``R`` and restore
     triangularity with Givens rotations, applied to the rows of ``Q'`` as well."""
@@ -419,7 +432,7 @@ def _remove(QT, RT, dinv, W, inW, cW, lamW, nW, pos, n):
     return nW - 1
 
 
-@njit(cache=True, fastmath=_FASTMATH, inline="always")
+@njit(cache=True, fastmath=_FASTMATH)
 def _solve_R(RT, dinv, nW, rhs, out, t):
     """``out = R^{-1} rhs`` by column-oriented back substitution (``t``: scratch)."""
     for k in range(nW):
@@ -431,7 +444,7 @@ def _solve_R(RT, dinv, nW, rhs, out, t):
             t[l] -= RT[k, l] * ok
 
 
-@njit(cache=True, fastmath=_FASTMATH, inline="always")
+@njit(cache=True, fastmath=_FASTMATH)
 def _eqp(QT, RT, dinv, cW, nW, u, Linv, e, lamW, y, xW, t, n):
     """Minimiser on the working set: ``e = R^-T c_W``, ``lam_W = R^-1 e``, ``x_W = u - L^-T Q e``."""
     for k in range(nW):
@@ -451,7 +464,7 @@ def _eqp(QT, RT, dinv, cW, nW, u, Linv, e, lamW, y, xW, t, n):
         xW[k] = u[k] - xW[k]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _argmin_lam(lamW, W, nW, ainv):
     """Slot of the most negative scaled multiplier ``lam_k ||a_k||``; exact ties go to the lowest row index.
 
@@ -468,7 +481,7 @@ def _argmin_lam(lamW, W, nW, ainv):
     return best, bval
 
 
-@njit(cache=True, fastmath=_FASTMATH, inline="always")
+@njit(cache=True, fastmath=_FASTMATH)
 def _dot(a, b, n):
     acc = 0.0
     for k in range(n):
@@ -481,7 +494,7 @@ def _dot(a, b, n):
 # --------------------------------------------------------------------------
 
 
-@njit(cache=True, fastmath=_FASTMATH, inline="always")
+@njit(cache=True, fastmath=_FASTMATH)
 def _factor_rows(A, b, u, LinvT, QT, RT, dinv, W, inW, cW, lamW, nW, W0, v, d, w, y, tol_rank, m, n):
     """Add the rows of ``W0`` (valid, not yet in ``W``, independent; in the given order)."""
     for idx in range(W0.shape[0]):
@@ -499,7 +512,18 @@ def _factor_rows(A, b, u, LinvT, QT, RT, dinv, W, inW, cW, lamW, nW, W0, v, d, w
     return nW
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+#: The kernel's one compiled signature. Fixing it (instead of compiling lazily per argument type)
+#: makes a call with anything else (a list, float32, a strided or read-only view) raise ``TypeError``
+#: in the dispatcher, which :meth:`ActiveSetSolver.solve` catches to convert and retry; the hot path
+#: then needs no Python-side checks at all.
+KERNEL_SIGNATURE = (
+    "void(float64[:, :, ::1], float64[::1], float64[:, ::1], float64[::1], float64[::1], boolean, int64[::1],"
+    " float64[::1], int64, float64[::1], float64[::1], int64[::1], float64[::1], float64[::1], float64[:, ::1],"
+    " int64[::1])"
+)
+
+
+@njit(KERNEL_SIGNATURE, cache=True, fastmath=_FASTMATH)
 def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw):
     """Solve ``min 1/2 x'Hx + f'x  s.t.  A x <= b`` (module docstring; spec §5).
 
@@ -587,16 +611,10 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
 
     # input checks (reported in info[8]; the Python wrapper raises ValueError)
     flags = 0
-    for k in range(n):
-        if not math.isfinite(f[k]):
-            flags |= 1
-    for i in range(m):
-        if not math.isfinite(b[i]):
-            flags |= 1
-    if use_x0:
-        for k in range(n):
-            if not math.isfinite(x0[k]):
-                flags |= 2
+    if not (_all_finite(f, n) and _all_finite(b, m)):
+        flags |= 1
+    if use_x0 and not _all_finite(x0, n):
+        flags |= 2
     for idx in range(W0.shape[0]):
         if W0[idx] < 0 or W0[idx] >= m:
             flags |= 4
@@ -995,7 +1013,6 @@ class ActiveSetSolver:
         self._m_cap = -1
         self._info = np.zeros(INFO_SIZE)
         self._x0 = np.zeros(self.n)
-        self._shape_n = (self.n,)
         self._ensure(0)
 
     def _ensure(self, m):
@@ -1005,10 +1022,10 @@ class ActiveSetSolver:
             self._m_cap = cap
         # everything solve() reads from self, in one tuple (one attribute lookup per call)
         self._state = (
-            self._Hdata, self._params, self._info, self._fw, self._fm, self._iw, self._m_cap, self._shape_n, self._x0,
+            self._Hdata, self._params, self._info, self._fw, self._fm, self._iw, self._m_cap, self.n, self._x0,
         )
 
-    def solve(self, f, A, b, warm=None) -> QPSolution:
+    def solve(self, f, A, b, warm=None, *, _retry=True) -> QPSolution:
         """Solve ``min 1/2 x'Hx + f'x  s.t.  A x <= b``.
 
         Parameters
@@ -1026,62 +1043,54 @@ class ActiveSetSolver:
 
         Notes
         -----
-        Writeable C-contiguous float64 ``f, A, b, warm.x`` (int64 ``warm.active``) of
-        the right shapes go to the kernel as they are (the fast path: no conversion,
-        no copy); anything else is converted first. The returned arrays are new.
+        Writeable C-contiguous float64 ``f, A, b, warm.x`` (int64 ``warm.active``) go to
+        the kernel as they are: no conversion, no copy and no Python-side check (the
+        kernel checks shapes and finiteness, the numba dispatcher the types against
+        :data:`KERNEL_SIGNATURE`). Anything else is validated and converted first. The
+        returned arrays are new.
         """
-        n = self.n
-        Hdata, params, info, fw, fm, iw, m_cap, shape_n, x0_none = self._state
-        if not (
-            type(A) is _ND and type(f) is _ND and type(b) is _ND
-            and A.dtype == _F8 and f.dtype == _F8 and b.dtype == _F8
-            and A.flags.carray and f.flags.carray and b.flags.carray
-            and A.ndim == 2 and A.shape[1] == n and f.shape == shape_n and b.shape == A.shape[:1]
-        ):
-            f, A, b = check_qp_data(n, f, A, b)
-            f, A, b = (arr if arr.flags.writeable else arr.copy() for arr in (f, A, b))
-        m = A.shape[0]
+        Hdata, params, info, fw, fm, iw, m_cap, n, x0_none = self._state
+        try:
+            m = b.shape[0]
+        except (AttributeError, IndexError, TypeError):
+            if not _retry:
+                raise
+            return self._solve_converted(f, A, b, warm)
+        if m > m_cap:
+            self._ensure(m)
+            Hdata, params, info, fw, fm, iw, m_cap, n, x0_none = self._state
         if warm is None:
             x0 = x0_none
             use_x0 = False
             W0 = _EMPTY_INT
-        else:
-            if type(warm) is not WarmStart:
-                raise TypeError(f"warm must be a WarmStart or None, got {type(warm).__name__}")
+        elif type(warm) is WarmStart:
             x0 = warm.x
-            if x0 is None:
+            use_x0 = x0 is not None
+            if not use_x0:
                 x0 = x0_none
-                use_x0 = False
-            else:
-                use_x0 = True
-                if not (type(x0) is _ND and x0.dtype == _F8 and x0.flags.carray and x0.shape == shape_n):
-                    x0 = _c_float("warm.x", x0, n)
             W0 = warm.active
             if W0 is None:
                 W0 = _EMPTY_INT
-            elif not (type(W0) is _ND and W0.dtype == _I8 and W0.ndim == 1 and W0.flags.carray):
-                W0 = _c_index(W0)
-        if m > m_cap:
-            self._ensure(m)
-            Hdata, params, info, fw, fm, iw, m_cap, shape_n, x0_none = self._state
+        else:
+            raise TypeError(f"warm must be a WarmStart or None, got {type(warm).__name__}")
         x = _empty(n)
         lam = _empty(m)
         active = _empty(n, _I8)
         max_iter = self.max_iter
-        active_set_kernel(
-            Hdata, f, A, b, x0, use_x0, W0, params, 10 * (n + m) if max_iter is None else max_iter,
-            x, lam, active, info, fw, fm, iw,
-        )
+        try:
+            active_set_kernel(
+                Hdata, f, A, b, x0, use_x0, W0, params, 10 * (n + m) if max_iter is None else max_iter,
+                x, lam, active, info, fw, fm, iw,
+            )
+        except TypeError:  # not the kernel's types (KERNEL_SIGNATURE): validate, convert, solve
+            if not _retry:
+                raise
+            return self._solve_converted(f, A, b, warm)
         st, its, q, primal, dual, comp, gap, _, flags = info.tolist()
         if flags != 0.0:
-            fl = int(flags)
-            if fl & 1:
-                raise ValueError("f, A and b must be finite")
-            if fl & 8:
-                raise ValueError("inconsistent array shapes passed to the kernel")
-            if fl & 2:
-                raise ValueError("warm.x contains non-finite entries")
-            raise ValueError(f"warm.active holds row indices outside [0, {m})")
+            if flags == 8.0 and _retry:  # shapes: the converting path names the offending argument
+                return self._solve_converted(f, A, b, warm)
+            _raise_input_flags(int(flags), m)
         sol = _new(QPSolution)
         d = sol.__dict__
         d["x"] = x
@@ -1095,6 +1104,30 @@ class ActiveSetSolver:
         d["complementarity"] = comp
         d["backend"] = "active_set"
         return sol
+
+    def _solve_converted(self, f, A, b, warm):
+        """``solve`` for inputs that are not the kernel's types already: validate, convert, solve."""
+        n = self.n
+        f, A, b = check_qp_data(n, f, A, b)
+        f, A, b = (np.array(arr, dtype=np.float64, order="C") for arr in (f, A, b))  # own writeable copies
+        if warm is not None:
+            if type(warm) is not WarmStart:
+                raise TypeError(f"warm must be a WarmStart or None, got {type(warm).__name__}")
+            x0 = None if warm.x is None else _c_float("warm.x", warm.x, n)
+            W0 = None if warm.active is None else _c_index(warm.active)
+            warm = WarmStart(x=x0, active=W0)
+        return self.solve(f, A, b, warm, _retry=False)
+
+
+def _raise_input_flags(fl, m):
+    """The ``ValueError`` for the kernel's ``input_flags`` ``fl`` (``info[8]``)."""
+    if fl & 1:
+        raise ValueError("f, A and b must be finite")
+    if fl & 8:
+        raise ValueError("inconsistent array shapes passed to the kernel")
+    if fl & 2:
+        raise ValueError("warm.x contains non-finite entries")
+    raise ValueError(f"warm.active holds row indices outside [0, {m})")
 
 
 _new = object.__new__
