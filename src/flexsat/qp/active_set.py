@@ -622,8 +622,13 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
         _reject(x, lam, info, flags, m, n)
         return
 
-    # unconstrained minimiser u = -H^-1 f = -L^-T L^-1 f
-    _row_combination(LinvT, f, yu, n)
+    # unconstrained minimiser u = -H^-1 f = -L^-T L^-1 f, both products from L^-1 alone (row dot
+    # products, then a row combination): one n x n matrix read instead of two
+    for i in range(n):
+        acc = 0.0
+        for k in range(n):
+            acc += Linv[i, k] * f[k]
+        yu[i] = acc
     _row_combination(Linv, yu, u, n)
     for k in range(n):
         u[k] = -u[k]
