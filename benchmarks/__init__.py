@@ -13,6 +13,10 @@ Modules, one benchmark each:
 * :mod:`benchmarks.campaign`: Monte Carlo throughput with 1 and 2 worker processes (1e);
 * :mod:`benchmarks.common`: robust statistics, the machine description, scenario helpers.
 
+Separate scripts (not in ``benchmarks.run``): :mod:`benchmarks.suite_compile` (what numba compilation
+adds to the test suite: one run on an empty cache, one on the filled cache), :mod:`benchmarks.scenario_table`
+(settling and peaks of S0 to S2 with and without the ESO) and :mod:`benchmarks.propagate_time`.
+
 Every timing is reported with robust statistics (medians, 95th percentiles of repeated,
 interleaved measurements); nothing here asserts on a timing.
 """
