@@ -46,7 +46,12 @@ print(json.dumps({"import_s": t1 - t0, "first_simulate_s": t3 - t2, "second_simu
 
 
 def first_call(*, cold: bool, timeout: float = 900.0) -> dict:
-    """Run :data:`_FIRST_CALL_SCRIPT` in a fresh interpreter (``cold``: with an empty numba cache)."""
+    """Run :data:`_FIRST_CALL_SCRIPT` in a fresh interpreter (``cold``: with an empty numba cache).
+
+    Import time, first and second ``simulate`` (seconds), the process wall time and the compile/load
+    share; or ``{"error": ...}`` when the process fails, runs past ``timeout`` seconds or does not end
+    its output with the JSON line (the suite goes on either way).
+    """
     env = dict(os.environ)
     root = Path(__file__).resolve().parents[1]
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(root / "src"), env.get("PYTHONPATH", "")) if p)
@@ -54,14 +59,23 @@ def first_call(*, cold: bool, timeout: float = 900.0) -> dict:
         if cold:
             env["NUMBA_CACHE_DIR"] = tmp
         t0 = clock()
-        proc = subprocess.run([sys.executable, "-c", _FIRST_CALL_SCRIPT], env=env, capture_output=True, text=True,
-                              timeout=timeout, check=False)
+        try:
+            proc = subprocess.run([sys.executable, "-c", _FIRST_CALL_SCRIPT], env=env, capture_output=True,
+                                  text=True, timeout=timeout, check=False)
+        except subprocess.TimeoutExpired:
+            return {"error": f"timed out after {timeout:g} s", "process_wall_s": clock() - t0}
         wall = clock() - t0
     if proc.returncode != 0:
         return {"error": proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else f"rc {proc.returncode}"}
-    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    lines = proc.stdout.strip().splitlines()
+    last = lines[-1] if lines else ""
+    try:
+        out = json.loads(last)
+        out["compile_or_load_s"] = out["first_simulate_s"] - out["second_simulate_s"]
+    except (ValueError, TypeError, KeyError) as exc:
+        return {"error": f"unexpected output ({type(exc).__name__}): last stdout line {last[:200]!r}",
+                "process_wall_s": wall}
     out["process_wall_s"] = wall
-    out["compile_or_load_s"] = out["first_simulate_s"] - out["second_simulate_s"]
     return out
 
 

@@ -24,6 +24,7 @@ __all__ = [
     "load_average",
     "s2_variant",
     "with_modes",
+    "MAX_MODES",
     "MeasurementRecorder",
 ]
 
@@ -150,41 +151,48 @@ def s2_variant(*, actuator: str = "ideal", t_final: float | None = None, N: int 
     return scn
 
 
+#: Largest number of flexible modes :func:`with_modes` builds (the largest the scaling benchmark asks for).
+#: The extra modes are generated for this whole set, so changing it changes every extra mode.
+MAX_MODES = 20
+
+
 def with_modes(scn: Scenario, n_modes: int, *, seed: int = 7) -> Scenario:
     """``scn`` with ``n_modes`` flexible modes (benchmark data extended), nominal and truth alike.
 
     Modes 1 to 4 are the benchmark's (``flexsat.params``: ``OMEGA_F_BENCHMARK``, ``ZETA_BENCHMARK``,
-    ``DELTA_BENCHMARK``; the piezo rows of modes 1-3 are the paper's). Further modes get frequencies
-    log-spaced up to 10 rad/s (the whole set spans 0.7 to 10 rad/s), damping ratios rising from 0.025
-    to 0.05, coupling rows of random direction with norm drawn from U(0.5, 2.5) kg^1/2 m (the
-    benchmark rows have norms 2.3 to 7.0), scaled down if needed so that
-    ``M = J_b - delta^T delta`` keeps at least half of the smallest eigenvalue of ``J_b``, and
-    piezo rows of random direction with norm U(20, 40) (paper rows: 30 to 70). Initial modal states
-    are zero. The result passes :func:`flexsat.config.validate_scenario`.
+    ``DELTA_BENCHMARK``; the piezo rows of modes 1-3 are the paper's). The further modes 5 to
+    :data:`MAX_MODES` are generated once, for the whole set, from ``seed``; a call takes the first
+    ``n_modes`` of them, so the sets are nested (the 10-mode system's modes are the first 10 of the
+    15-mode one's, mode for mode). Over the full set, the extra modes get frequencies log-spaced from
+    3.2 to 10 rad/s (the whole :data:`MAX_MODES` set spans 0.7 to 10 rad/s; a smaller set stops at
+    the frequency of its last mode), damping ratios rising from 0.025 to 0.05, coupling rows of
+    random direction with norm drawn from U(0.5, 2.5) kg^1/2 m (the benchmark rows have norms 2.3 to
+    7.0) and piezo rows of random direction with norm U(20, 40) (paper rows: 30 to 70). The extra
+    coupling rows share one scale factor, chosen (from ``scn``'s ``J_b``, not from ``n_modes``) so
+    that the full set keeps ``M = J_b - delta^T delta`` at least half of the smallest eigenvalue of
+    ``J_b``; a subset then does too (dropping rows removes positive semidefinite terms from
+    ``delta^T delta``). Initial modal states are zero. The result passes
+    :func:`flexsat.config.validate_scenario`. ``n_modes`` outside 1 to :data:`MAX_MODES`: ``ValueError``.
     """
-    if n_modes < 1:
-        raise ValueError("n_modes must be >= 1")
+    if not 1 <= n_modes <= MAX_MODES:
+        raise ValueError(f"n_modes must be between 1 and MAX_MODES = {MAX_MODES}, got {n_modes}")
     rng = np.random.default_rng(seed)
     m0 = scn.spacecraft.modes
-    om = list(OMEGA_F_BENCHMARK)
-    ze = list(ZETA_BENCHMARK)
-    de = [list(r) for r in DELTA_BENCHMARK]
+    n_cap = MAX_MODES - 4  # extra modes of the full set
+    om = list(OMEGA_F_BENCHMARK) + list(np.geomspace(3.2, 10.0, n_cap))
+    ze = list(ZETA_BENCHMARK) + list(np.linspace(0.025, 0.05, n_cap))
     dp = [list(r) for r in np.asarray(m0.delta_p, float)]
     dp.append(list(_random_rows(rng, 1, 20.0, 40.0)[0]))  # piezo row of the benchmark's 4th mode
-    n_extra = max(0, n_modes - 4)
-    if n_extra:
-        om += list(np.geomspace(3.2, 10.0, n_extra))
-        ze += list(np.linspace(0.025, 0.05, n_extra))
-        de_extra = _random_rows(rng, n_extra, 0.5, 2.5)
-        dp += [list(r) for r in _random_rows(rng, n_extra, 20.0, 40.0)]
-        G = np.asarray(scn.wheels.axes, float)
-        J_b = np.asarray(scn.spacecraft.J_s, float) - G @ np.diag(np.asarray(scn.wheels.I_w, float)) @ G.T
-        base = np.asarray(de[:4])
-        floor = 0.5 * np.linalg.eigvalsh(J_b).min()
-        scale = 1.0
-        while np.linalg.eigvalsh(J_b - base.T @ base - scale**2 * de_extra.T @ de_extra).min() < floor:
-            scale *= 0.9
-        de += [list(r) for r in scale * de_extra]
+    de_extra = _random_rows(rng, n_cap, 0.5, 2.5)
+    dp += [list(r) for r in _random_rows(rng, n_cap, 20.0, 40.0)]
+    G = np.asarray(scn.wheels.axes, float)
+    J_b = np.asarray(scn.spacecraft.J_s, float) - G @ np.diag(np.asarray(scn.wheels.I_w, float)) @ G.T
+    base = np.asarray(DELTA_BENCHMARK, float)
+    floor = 0.5 * np.linalg.eigvalsh(J_b).min()
+    scale = 1.0
+    while np.linalg.eigvalsh(J_b - base.T @ base - scale**2 * de_extra.T @ de_extra).min() < floor:
+        scale *= 0.9
+    de = [list(r) for r in DELTA_BENCHMARK] + [list(r) for r in scale * de_extra]
     modes = FlexModes(omega_f=np.array(om[:n_modes]), zeta=np.array(ze[:n_modes]), delta=np.array(de[:n_modes]),
                       delta_p=np.array(dp[:n_modes]))
     out = replace(scn, spacecraft=replace(scn.spacecraft, modes=modes),

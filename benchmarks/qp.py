@@ -3,17 +3,25 @@
 The QPs are those the hybrid controller attempted in a closed-loop run of S2 (ideal actuator, RK4 at
 10 ms; ``simulate(scn, record_qps=True).qps``, :class:`flexsat.control.lmpc.QPRecord`) with
 ``N_p = N_u = N``. Each record carries the warm start the controller passed (the shifted previous
-solution and active set, sequence order); every solver gets that same warm start:
+solution ``x`` and working set, sequence order). Each solver gets what of it its API takes:
 
-* ``active_set``: flexsat's own solver, ``make_solver("active_set", H).solve(f, A, b, warm)``;
-* ``active_set:kernel``: the time spent inside its compiled kernel during such a call (the wrapper's
-  overhead is the difference; measured by a timing proxy around ``flexsat.qp.active_set.active_set_kernel``);
-* ``daqp``, ``quadprog``, ``osqp``: the flexsat backends through ``make_solver(name, H).solve``;
+* ``active_set``: flexsat's own solver, ``make_solver("active_set", H).solve(f, A, b, warm)`` with the
+  controller's full warm start (``x`` and working set), as in the closed loop;
+* ``active_set:W``: the same solver given the working set only (``WarmStart(active=...)``): the same
+  warm-start information as DAQP's ``sense``; the own/DAQP ratio is reported for both;
+* ``active_set:kernel``: the duration of the kernel call inside an ``active_set`` solve (the numba
+  dispatcher's argument unboxing included; the Python wrapper's overhead is the difference), measured
+  by a timing proxy around ``flexsat.qp.active_set.active_set_kernel`` in a pass of its own;
+* ``daqp``, ``quadprog``, ``osqp``: the flexsat backends through ``make_solver(name, H).solve``
+  (their extra time over the native calls is the KKT residuals computed in numpy);
 * ``daqp:native``: ``daqp.Model.update(f, A, bupper, blower, sense)`` + ``solve()`` on a model set up
-  once per row count (``H`` factored there), warm active set passed as ``sense = 1``; also DAQP's own
-  C timers ``setup_time + solve_time`` (``daqp:C``, what the binding adds is the rest);
-* ``daqp:solve``: the one-shot ``daqp.solve(H, f, A, bupper, blower, sense)`` with default settings (no
-  model reuse, no warm start); the own/DAQP ratio is taken against the faster of the two DAQP paths;
+  once per row count (``H`` factored there), warm working set passed as ``sense = 1``;
+  ``daqp:C`` is DAQP's own C timer ``solve_time`` of those solves (``setup_time`` is 0 after
+  ``update``; the time of ``update`` itself, the LDP refresh, is in neither);
+* ``daqp:solve``: the one-shot ``daqp.solve(H, f, A, bupper, blower, sense, **settings)`` (no model
+  reuse, the warm working set as ``sense``), with the same tolerances as ``daqp:native`` and the
+  backend (``primal_tol = dual_tol = 1e-12``, ``iter_limit = 10 (n + m)``); the own/DAQP ratio is
+  taken against the faster of the two DAQP paths (named in the table);
 * ``quadprog:native``: ``quadprog.solve_qp(L^-T, -f, -A^T, -b, 0, factorized=True)`` (no warm start);
 * ``osqp:native``: an ``osqp.OSQP`` set up once per row count on the union sparsity pattern of the
   recorded ``A``, then ``update(q, u, Ax)``, ``update_settings(rho=0.1)`` (the default; an adapted rho
@@ -23,10 +31,12 @@ solution and active set, sequence order); every solver gets that same warm start
 Data conversion into each native format (transposes, negations, int32 senses, CSC values) is done
 outside the timed region; a QP sequence has two row counts (branch 0 and branch 1 of the fallback,
 spec §4.6), so every solver object is held per row count. Per repetition, the QPs are visited in
-sequence order and, for each QP, every solver is timed once, in an order rotated from QP to QP (the
-solvers share the machine's noise). A QP's time is the median over repetitions; the tables give the
-median and 95th percentile over QPs. Solutions are compared with ``daqp:native`` (max-abs difference
-of ``x`` over QPs that both call optimal).
+sequence order and, for each QP, every solver is timed once, in an order drawn at random per
+(repetition, QP) from a fixed seed (the solvers share the machine's noise, and none always follows
+the same neighbour, whose cache footprint it would inherit). A QP's time is the median over
+repetitions; the tables give the median and 95th percentile over QPs. Solutions are compared with
+``daqp:native``: the max-abs difference of ``x`` over QPs that both call optimal, and the number of
+QPs whose status differs.
 """
 
 from __future__ import annotations
@@ -44,8 +54,11 @@ from .common import clock, s2_variant, stats_us
 
 __all__ = ["record", "run", "SOLVERS"]
 
-SOLVERS = ("active_set", "active_set:kernel", "daqp", "daqp:native", "daqp:solve", "quadprog", "quadprog:native", "osqp",
-           "osqp:native")
+SOLVERS = ("active_set", "active_set:W", "active_set:kernel", "daqp", "daqp:native", "daqp:solve", "quadprog",
+           "quadprog:native", "osqp", "osqp:native")
+
+#: Seed of the per-(repetition, QP) solver order.
+ORDER_SEED = 20261212
 
 _INF = 1e30
 
@@ -72,6 +85,7 @@ class _Prepared:
         self.q = q
         self.m = q.A.shape[0]
         self.warm = _warm(q)
+        self.warm_W = None if q.warm_active is None else WarmStart(active=q.warm_active)
         self.f = np.ascontiguousarray(q.f, dtype=float)
         self.A = np.ascontiguousarray(q.A, dtype=float)
         self.b = np.ascontiguousarray(q.b, dtype=float)
@@ -125,6 +139,13 @@ def _make_callables(H, qps, patterns):
 
     for name in wrappers:
         calls[name] = wrapper_call(name)
+    own_W = {m: make_solver("active_set", H) for m in row_counts}
+
+    def own_w_only(p):
+        s = own_W[p.m].solve(p.f, p.A, p.b, p.warm_W)
+        return s.x, s.status == "optimal", int(s.iterations), s.status
+
+    calls["active_set:W"] = own_w_only
 
     # --- own kernel: the time inside the compiled kernel of a wrapper call
     kern = _own_kernel(H, row_counts)
@@ -140,25 +161,31 @@ def _make_callables(H, qps, patterns):
     for m, q in first.items():
         md = daqp.Model()
         md.settings = dict(settings, iter_limit=10 * (n + m))
-        md.setup(H, np.ascontiguousarray(q.f), np.ascontiguousarray(q.A), np.ascontiguousarray(q.b),
-                 np.full(m, -_INF), np.zeros(m, dtype=np.int32))
+        flag = md.setup(H, np.ascontiguousarray(q.f), np.ascontiguousarray(q.A), np.ascontiguousarray(q.b),
+                        np.full(m, -_INF), np.zeros(m, dtype=np.int32))
+        flag = flag[0] if isinstance(flag, tuple) else flag
+        if flag is not None and flag < 0:
+            raise RuntimeError(f"DAQP setup refused the first QP with {m} rows (flag {flag})")
         models[m] = md
-    daqp_c = []
 
     def daqp_native(p):
         md = models[p.m]
-        md.update(f=p.f, A=p.A, bupper=p.b, blower=p.blower, sense=p.sense)
+        flag = md.update(f=p.f, A=p.A, bupper=p.b, blower=p.blower, sense=p.sense)
+        flag = flag[0] if isinstance(flag, tuple) else flag
+        if flag is not None and flag < 0:  # refused in update: not solved (reported, never compared)
+            return None, False, 0, f"update flag {flag}", None
         x, _fval, flag, info = md.solve()
-        daqp_c.append(info["setup_time"] + info["solve_time"])
         ok = flag in (1, 2)
-        return x, ok, int(info["iterations"]), "optimal" if ok else ("infeasible" if flag == -1 else str(flag))
+        return x, ok, int(info["iterations"]), "optimal" if ok else ("infeasible" if flag == -1 else str(flag)), info
 
     calls["daqp:native"] = daqp_native
+    solve_settings = dict(settings)
 
     def daqp_solve(p):
-        # the one-shot function API, daqp.solve(H, f, A, bupper, blower, sense), default settings: no model
-        # reuse, but also no update() bookkeeping; often the faster native path for these small QPs
-        x, _fval, flag, info = daqp.solve(H, p.f, p.A, p.b, p.blower, p.sense)
+        # the one-shot function API with the same tolerances: no model reuse, but also no update()
+        # bookkeeping; often the faster native path for these small QPs
+        x, _fval, flag, info = daqp.solve(H, p.f, p.A, p.b, p.blower, p.sense, **solve_settings,
+                                          iter_limit=10 * (n + p.m))
         ok = flag in (1, 2)
         return x, ok, int(info["iterations"]), "optimal" if ok else ("infeasible" if flag == -1 else str(flag))
 
@@ -204,14 +231,16 @@ def _make_callables(H, qps, patterns):
         return (np.array(r.x) if ok else None), ok, int(r.info.iter), str(r.info.status)
 
     calls["osqp:native"] = osqp_native
-    return calls, daqp_c, (LinvT, LinvT_ref)
+    return calls, (LinvT, LinvT_ref)
 
 
 def _own_kernel(H, row_counts):
-    """``active_set`` with the time spent inside its compiled kernel as the result's time.
+    """``active_set`` with the duration of its kernel call as the result's time.
 
     The module global ``flexsat.qp.active_set.active_set_kernel`` is replaced, for the duration of one
-    call, by a proxy that times the real kernel; so this works whatever the kernel's signature.
+    call, by a proxy that times the real kernel (numba's argument unboxing included); so this works
+    whatever the kernel's signature. Run in a pass of its own (:func:`run`), not interleaved with the
+    other solvers.
     """
     import flexsat.qp.active_set as AS
 
@@ -238,19 +267,31 @@ def _own_kernel(H, row_counts):
     return call
 
 
-def _one_rep(r, prepared, names, calls, T, first, osqp_reps):
-    """Repetition ``r``: every QP in sequence order, every solver once per QP, order rotated per QP."""
+def _one_rep(r, prepared, names, calls, T, first, osqp_reps, extra=None):
+    """Repetition ``r``: every QP in sequence order, every solver once per QP, in an order drawn per QP.
+
+    A result's 5th element, when there is one, is either the time to record (the kernel proxy) or
+    DAQP's ``info`` dict (its C timer goes to ``extra[r, i]``).
+    """
     ns = len(names)
+    rng = np.random.default_rng([ORDER_SEED, r, ns])
     for i, p in enumerate(prepared):
-        for k in range(ns):
-            si = (k + i + r) % ns
+        for si in rng.permutation(ns):
             name = names[si]
             if name.startswith("osqp") and r >= osqp_reps:
                 continue
             fn = calls[name]
             t0 = clock()
             res = fn(p)
-            T[r, si, i] = clock() - t0 if len(res) < 5 else res[4]
+            t = clock() - t0
+            if len(res) >= 5:
+                if isinstance(res[4], dict):
+                    if extra is not None:
+                        extra[r, i] = res[4]["solve_time"]
+                elif res[4] is not None:
+                    t = res[4]
+                res = res[:4]
+            T[r, si, i] = t
             if r == 0:
                 first[name][i] = res
 
@@ -285,23 +326,35 @@ def run(*, horizons=(5, 10, 20), t_final: float = 100.0, reps: int = 5, osqp_rep
     if unknown:
         raise ValueError(f"unknown solvers {sorted(unknown)}; known: {', '.join(SOLVERS)}")
     wanted = set(solvers) | {"active_set", "daqp:native"}
+    if osqp_reps < 1:
+        wanted = {s_ for s_ in wanted if not s_.startswith("osqp")}
     out = {"t_final": t_final, "reps": reps, "osqp_reps": osqp_reps, "by_N": {}}
     for N in horizons:
         H, qps = record(N, t_final)
         patterns = _osqp_patterns(qps)
         prepared = [_Prepared(q, patterns) for q in qps]
-        calls, daqp_c, (LinvT, LinvT_ref) = _make_callables(H, qps, patterns)
-        names = [s for s in SOLVERS if s in calls and s in wanted]
+        calls, (LinvT, LinvT_ref) = _make_callables(H, qps, patterns)
+        kernel_pass = "active_set:kernel" in calls and "active_set:kernel" in wanted
+        names = [s for s in SOLVERS if s in calls and s in wanted and s != "active_set:kernel"]
         nq, ns = len(prepared), len(names)
         T = np.full((reps, ns, nq), np.nan)
+        C = np.full((reps, nq), np.nan)  # DAQP's C solve_time of the daqp:native calls
         first = {s: [None] * nq for s in names}
         for r in range(reps):
             with _quiet_c_stdout(r < osqp_reps and any(s.startswith("osqp") for s in names)):
-                _one_rep(r, prepared, names, calls, T, first, osqp_reps)
+                _one_rep(r, prepared, names, calls, T, first, osqp_reps, extra=C)
+        if kernel_pass:  # the kernel-call durations, in a pass of their own (diagnostic, not a competitor)
+            TK = np.full((reps, 1, nq), np.nan)
+            firstk = {"active_set:kernel": [None] * nq}
+            for r in range(reps):
+                _one_rep(r, prepared, ["active_set:kernel"], calls, TK, firstk, 0)
+            names = names + ["active_set:kernel"]
+            T = np.concatenate([T, TK], axis=1)
+            first.update(firstk)
         per_qp = np.nanmedian(T, axis=0)  # (ns, nq)
         # head-to-head pass: only the own solver and DAQP's two native paths, interleaved per QP, so that
         # the other solvers' cache footprint (OSQP, quadprog) does not weigh on the comparison
-        h2h_names = [s_ for s_ in ("active_set", "daqp:native", "daqp:solve") if s_ in calls]
+        h2h_names = [s_ for s_ in ("active_set", "active_set:W", "daqp:native", "daqp:solve") if s_ in calls]
         T2 = np.full((reps, len(h2h_names), nq), np.nan)
         first2 = {s_: [None] * nq for s_ in h2h_names}
         for r in range(reps):
@@ -321,8 +374,9 @@ def run(*, horizons=(5, 10, 20), t_final: float = 100.0, reps: int = 5, osqp_rep
                                  iterations_mean=float(np.mean(its)), n_optimal=n_opt,
                                  status_mismatch_vs_daqp=int(mismatch),
                                  max_dx_vs_daqp=(max(dx) if dx else float("nan")))
-        c = np.asarray(daqp_c[:nq], float)  # first repetition's DAQP-internal times, same QP order
-        solvers["daqp:C"] = dict(stats_us(c), note="DAQP's own C timers (setup_time + solve_time) of daqp:native")
+        solvers["daqp:C"] = dict(stats_us(np.nanmedian(C, axis=0)),
+                                 note="DAQP's own C timer solve_time of the daqp:native solves (median over "
+                                      "repetitions per QP; the update() before each solve is not in it)")
         own = solvers["active_set"]["median_us"]
         # compare against the FASTER of DAQP's two native Python paths (Model.update + solve, or daqp.solve)
         best = min((n for n in ("daqp:native", "daqp:solve") if n in solvers), key=lambda n: solvers[n]["median_us"])
@@ -335,7 +389,13 @@ def run(*, horizons=(5, 10, 20), t_final: float = 100.0, reps: int = 5, osqp_rep
             "ratio_own_over_daqp_native": own / dq,
             "daqp_native_reference": best,
             "head_to_head_median_us": h2h_med,
-            "head_to_head_ratio": h2h_med["active_set"] / min(v for k_, v in h2h_med.items() if k_ != "active_set"),
+            "head_to_head_ratio": h2h_med["active_set"] / min(v for k_, v in h2h_med.items()
+                                                              if k_.startswith("daqp")),
+            "head_to_head_ratio_W": (h2h_med["active_set:W"] / min(v for k_, v in h2h_med.items()
+                                                                  if k_.startswith("daqp"))
+                                     if "active_set:W" in h2h_med else None),
+            "ratio_own_W_over_daqp_native": (solvers["active_set:W"]["median_us"] / dq
+                                             if "active_set:W" in solvers else None),
             "ratio_own_over_daqp_native_per_qp_median": float(np.median(ratio_per_qp)),
             "ratio_own_kernel_over_daqp_native": (solvers["active_set:kernel"]["median_us"] / dq
                                                   if "active_set:kernel" in solvers else None),

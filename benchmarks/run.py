@@ -3,7 +3,8 @@
 Writes ``DIR/results.json`` (every number, the machine description with numpy's BLAS build
 configuration, the settings), ``DIR/table.txt`` (the table printed to stdout) and
 ``DIR/scaling.png`` (benchmark 1d). ``--quick`` runs every benchmark with tiny counts (a smoke run:
-the numbers are not meaningful, the code paths are the same).
+the numbers are not meaningful, the code paths are the same); its targets get no verdict
+("n/a (quick mode)" in the table, ``"met": null`` in the JSON).
 """
 
 from __future__ import annotations
@@ -116,15 +117,21 @@ def format_table(results: dict) -> str:
                 L.append(f"    {N:>3} {name:<18} {_f(s['median_us']):>9} {_f(s['p95_us']):>9} {it:>8} {opt:>8} "
                          f"{_e(s.get('max_dx_vs_daqp')) if 'max_dx_vs_daqp' in s else '':>16}")
             kr = d.get("ratio_own_kernel_over_daqp_native")
+            rw = d.get("ratio_own_W_over_daqp_native")
+            ref = d.get("daqp_native_reference", "daqp:native")
             L.append(f"    {N:>3} n = {d['n_vars']}, m = {d['row_counts']}, {d['n_qps']} QPs "
-                     f"({d['n_branch1']} branch 1); own/DAQP native = {d['ratio_own_over_daqp_native']:.3f} "
-                     f"(per-QP median {d['ratio_own_over_daqp_native_per_qp_median']:.3f}; "
-                     f"own kernel/DAQP native {_f(kr, '{:.3f}')})")
+                     f"({d['n_branch1']} branch 1); reference: the faster DAQP path, {ref}")
+            L.append(f"    {N:>3} own / {ref} = {d['ratio_own_over_daqp_native']:.3f} "
+                     f"(per-QP median {d['ratio_own_over_daqp_native_per_qp_median']:.3f}); "
+                     f"working-set warm start only (as DAQP) {_f(rw, '{:.3f}')}; "
+                     f"kernel call / {ref} {_f(kr, '{:.3f}')}")
             if "head_to_head_median_us" in d:
                 hh = d["head_to_head_median_us"]
+                hw = d.get("head_to_head_ratio_W")
                 L.append(f"    {N:>3} head-to-head (own and DAQP only, interleaved): "
                          + ", ".join(f"{k} {v:.1f}" for k, v in hh.items())
-                         + f" us; own / faster DAQP = {d['head_to_head_ratio']:.3f}")
+                         + f" us; own / faster DAQP = {d['head_to_head_ratio']:.3f}"
+                         + (f" (working set only: {hw:.3f})" if hw is not None else ""))
 
     if "controller" in b:
         r = b["controller"]
@@ -147,17 +154,23 @@ def format_table(results: dict) -> str:
                      f"p95 {c['p95_s']:.3f} s  real-time x{c['real_time_factor']:.0f}  "
                      f"(controller {sp['controller_s']:.3f} s + simulator {sp['simulator_s']:.3f} s)")
         for k, c in r["first_call"].items():
-            if "import_s" in c:
-                L.append(f"    first call, {k.replace('_', ' ')}: import {c['import_s']:.2f} s, first simulate "
+            lab = f"    first call, {k.replace('_', ' ')}:"
+            if "error" in c:
+                L.append(f"{lab} error: {c['error']}")
+            elif "skipped" in c:
+                L.append(f"{lab} skipped ({c['skipped']})")
+            elif "import_s" in c:
+                L.append(f"{lab} import {c['import_s']:.2f} s, first simulate "
                          f"{c['first_simulate_s']:.2f} s (compile/load {c['compile_or_load_s']:.2f} s), "
                          f"second {c['second_simulate_s']:.3f} s")
             else:
-                L.append(f"    first call, {k.replace('_', ' ')}: {c}")
+                L.append(f"{lab} {c}")
 
     if "scaling" in b:
         r = b["scaling"]
         L.append("")
-        L.append(f"1d  scaling ({r['t_final']:g} s S2 runs); us, medians; wall per simulated second")
+        L.append(f"1d  scaling ({r['t_final']:g} s S2 runs); us, medians; wall per simulated second; "
+                 f"n, m: recorded QP size (m: most rows)")
         L.append(f"    {'N':>3} {'n':>4} {'m':>4} {'QP own':>9} {'QP DAQP':>9} {'iter':>5} {'MPC step':>9} "
                  f"{'inner':>7} {'wall/s':>9}")
         for h in r["horizon"]:
@@ -200,42 +213,58 @@ def format_table(results: dict) -> str:
     if t:
         L.append("")
         L.append("targets")
+        quick = results.get("mode") == "quick"
         for name, d in t.items():
-            mark = "n/a" if d["met"] is None else ("MET" if d["met"] else "NOT MET")
+            if quick:
+                mark = "n/a (quick mode)"
+            else:
+                mark = "n/a" if d["met"] is None else ("MET" if d["met"] else "NOT MET")
             L.append(f"    {name:<40} {d['value']:<14} target {d['target']:<12} {mark}")
     return "\n".join(L)
 
 
-def evaluate_targets(b: dict) -> dict:
-    """Each target of the issue with the measured value and whether it is met (``None``: not measured)."""
+def evaluate_targets(b: dict, *, full: bool = True) -> dict:
+    """Each target of the issue with the measured value and whether it is met.
+
+    ``met`` is ``None`` where the value was not measured and, for every target, when ``full`` is false
+    (``--quick``: tiny runs, no verdict). The 100 s wall times and the campaign extrapolations are
+    taken only from 100 s runs (their value is ``"n/a"`` otherwise).
+    """
     out = {}
 
     def put(name, value, target, ok, fmt="{:.3g}"):
         out[name] = {"value": "n/a" if value is None else fmt.format(value), "target": target,
-                     "met": None if value is None else bool(ok)}
+                     "met": None if value is None or not full else bool(ok)}
 
     q = b.get("qp", {}).get("by_N", {}).get("10")
     put("QP own / DAQP native median, N = 10", q and q["ratio_own_over_daqp_native"], "<= 1.0",
         q and q["ratio_own_over_daqp_native"] <= TARGETS["qp_ratio_N10"])
+    rw = q and q.get("ratio_own_W_over_daqp_native")
+    put("  same, working-set warm start only", rw, "<= 1.0", rw is not None and rw <= TARGETS["qp_ratio_N10"])
     hh = q and q.get("head_to_head_ratio")
     put("  same, head-to-head pass", hh, "<= 1.0", hh is not None and hh <= TARGETS["qp_ratio_N10"])
-    dx = q and q["solvers"]["active_set"]["max_dx_vs_daqp"]
-    put("QP max |x_own - x_daqp|, N = 10", dx, "< 1e-9", dx is not None and dx < TARGETS["qp_dx_N10"], "{:.1e}")
+    own = q and q["solvers"]["active_set"]
+    dx = own and own["max_dx_vs_daqp"]
+    # identical solutions: the same verdict on every QP (status mismatches would drop out of max|dx|)
+    same = own and own["status_mismatch_vs_daqp"] == 0 and own["n_optimal"] == q["solvers"]["daqp:native"]["n_optimal"]
+    put("QP max |x_own - x_daqp|, N = 10", dx, "< 1e-9", dx is not None and dx < TARGETS["qp_dx_N10"] and same,
+        "{:.1e}")
+    put("  QPs with a different status, N = 10", own and own["status_mismatch_vs_daqp"], "0", same, "{:d}")
     c = b.get("controller")
     v = c and c["mpc_step"]["median_us"]
     put("hybrid update() with MPC, median us", v, "<= 200", v is not None and v <= TARGETS["mpc_step_median_us"],
         "{:.1f}")
     cl = b.get("closed_loop")
-    full = cl is not None and cl["t_final"] == 100.0
-    v = cl and full and cl["cases"]["dc_motor"]["median_s"]
+    cl_100 = cl is not None and cl["t_final"] == 100.0
+    v = cl and cl_100 and cl["cases"]["dc_motor"]["median_s"]
     put("100 s S2 dc_motor (1 ms) wall, s", v or None, "<= 1.0", v and v <= TARGETS["wall_dc_motor_s"])
-    v = cl and full and cl["cases"]["ideal"]["median_s"]
+    v = cl and cl_100 and cl["cases"]["ideal"]["median_s"]
     put("100 s S2 ideal (10 ms) wall, s", v or None, "<= 0.3", v and v <= TARGETS["wall_ideal_s"])
     cp = b.get("campaign")
-    full = cp is not None and cp["t_final"] == 100.0
-    v = cp and full and cp["extrapolated_1000_runs_jobs2_min"]
+    cp_100 = cp is not None and cp["t_final"] == 100.0
+    v = cp and cp_100 and cp["extrapolated_1000_runs_jobs2_min"]
     put("1000 campaign runs, --jobs 2, min", v or None, "<= 10", v and v <= TARGETS["campaign_1000_min"], "{:.1f}")
-    v = cp and full and cp["scaling_efficiency"]
+    v = cp and cp_100 and cp["scaling_efficiency"]
     put("campaign scaling efficiency 1 -> 2", v or None, ">= 0.8", v and v >= TARGETS["campaign_efficiency"],
         "{:.2f}")
     return out
@@ -270,7 +299,7 @@ def main(argv=None) -> int:
         png = out / "scaling.png"
         plot(results["benchmarks"]["scaling"], png)
         results["plot"] = str(png)
-    results["targets"] = evaluate_targets(results["benchmarks"])
+    results["targets"] = evaluate_targets(results["benchmarks"], full=mode == "full")
     table = format_table(results)
     (out / "results.json").write_text(json.dumps(_finite(results), indent=2, default=_json_default, allow_nan=False))
     (out / "table.txt").write_text(table + "\n")
@@ -290,14 +319,16 @@ def _finite(o):
 
 
 def _json_default(o):
+    """What ``json.dumps`` cannot encode itself: numpy scalars and arrays, sets (non-finite floats to
+    ``None``, as :func:`_finite`); anything else as its ``str``."""
     import numpy as np
 
     if isinstance(o, np.generic):
         return _finite(o.item())
     if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (set, tuple)):
-        return list(o)
+        return _finite(o.tolist())
+    if isinstance(o, (set, frozenset, tuple)):
+        return _finite(list(o))
     return str(o)
 
 

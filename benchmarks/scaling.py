@@ -1,14 +1,17 @@
 """1d: how the cost grows with the horizon ``N`` and with the number of flexible modes.
 
-Horizon (``N_p = N_u = N``; ``3 N`` variables, ``12 N + 1`` rows), on S2 with the ideal actuator:
-QP solve time of the own solver and of DAQP native on the recorded QPs (the :mod:`benchmarks.qp`
-harness with those two solvers), the controller's MPC-step and inner-only ``update()``
-(:mod:`benchmarks.controller`) and the closed-loop wall time per simulated second.
+Horizon (``N_p = N_u = N``), on S2 with the ideal actuator: QP solve time of the own solver and of
+DAQP native on the recorded QPs (the :mod:`benchmarks.qp` harness with those two solvers), the
+controller's MPC-step and inner-only ``update()`` (:mod:`benchmarks.controller`) and the closed-loop
+wall time per simulated second. The QP sizes are the recorded ones: ``n_vars`` from the recorded
+``H``, ``row_counts`` the distinct row counts of the recorded ``A`` (branch-1 QPs of the fallback have
+fewer rows) and ``n_rows`` the largest of them.
 
 Modes (benchmark data extended, :func:`benchmarks.common.with_modes`), on S2: closed-loop wall time
 per simulated second with the ideal actuator (RK4 at 10 ms) and with the dc_motor actuator (RK4 at
 1 ms), the controller's inner-only and MPC-step ``update()``, and one RK4 step of the plant
-(``Plant.advance``, dc_motor).
+(``Plant.advance``, dc_motor: the median over 3 timed calls of ``rk4_steps`` steps each, per step).
+The mode sets are nested (each system's modes are the first ones of the next larger system).
 
 Each series gets its log-log slope (least squares on ``log cost`` against ``log N``). The plot is a
 PNG written by :func:`plot` (matplotlib, Agg backend).
@@ -49,17 +52,18 @@ def _wall(scn, reps):
     return float(np.median(walls)), completed
 
 
-def _rk4_step_us(scn, steps: int) -> float:
+def _rk4_step_us(scn, steps: int, reps: int = 3) -> float:
+    """One RK4 step of ``scn``'s plant, us: the median over ``reps`` timed calls of ``steps`` steps each."""
     plant = build_plant(scn)
     x = plant.initial_state(scn.initial)
     tau = np.zeros(plant.n_wheels)
     plant.advance(0.0, x, scn.sim.dt, 10, tau)  # warm-up
-    best = float("inf")
-    for _ in range(3):
+    walls = []
+    for _ in range(reps):
         t0 = clock()
         plant.advance(0.0, x, scn.sim.dt, steps, tau)
-        best = min(best, clock() - t0)
-    return best / steps * 1e6
+        walls.append(clock() - t0)
+    return float(np.median(walls)) / steps * 1e6
 
 
 def run(*, horizons=(5, 10, 20, 30, 40), modes=(3, 5, 10, 15, 20), t_final: float = 100.0, reps: int = 3,
@@ -71,8 +75,10 @@ def run(*, horizons=(5, 10, 20, 30, 40), modes=(3, 5, 10, 15, 20), t_final: floa
         scn = s2_variant(actuator="ideal", t_final=t_final, N=N)
         c = ctl_bench.run(scn=scn, reps=reps)
         wall, completed = _wall(scn, reps)
-        qs = q["by_N"][str(N)]["solvers"]
-        hz.append({"N": N, "n_vars": 3 * N, "n_rows": 12 * N + 1,
+        qd = q["by_N"][str(N)]  # sizes as recorded: H.shape[0] and the row counts of the recorded A
+        qs = qd["solvers"]
+        hz.append({"N": N, "n_vars": int(qd["n_vars"]), "n_rows": int(max(qd["row_counts"])),
+                   "row_counts": [int(m) for m in qd["row_counts"]],
                    "qp_own_us": qs["active_set"]["median_us"], "qp_daqp_native_us": qs["daqp:native"]["median_us"],
                    "qp_own_iterations": qs["active_set"]["iterations_median"],
                    "mpc_step_us": c["mpc_step"]["median_us"], "inner_only_us": c["inner_only"]["median_us"],

@@ -44,8 +44,10 @@ def main(argv: list[str] | None = None) -> int:
         i = argv.index("--")
         argv, extra = argv[:i], argv[i + 1:]
     p = argparse.ArgumentParser(prog="python -m benchmarks.suite_compile", description=__doc__.splitlines()[0])
-    p.add_argument("--out", type=Path, help="also write the numbers to this JSON file")
+    p.add_argument("--out", type=Path, help="also write the numbers to this JSON file (parent folders are created)")
     ns = p.parse_args(argv)
+    if ns.out is not None:
+        ns.out.parent.mkdir(parents=True, exist_ok=True)  # before the two suite runs: a bad path fails at once
     r = run(extra)
     print(f"test suite, empty numba cache: {r['cold_s']:.1f} s; same cache, second run: {r['warm_s']:.1f} s; "
           f"compilation adds {r['compilation_s']:.1f} s (target <= 60 s); pytest exit codes {r['pytest_exit_codes']}")

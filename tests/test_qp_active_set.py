@@ -363,7 +363,6 @@ def test_fast_and_converting_paths_agree_and_compile_nothing_new():
         (f_strided, A_ro, b, None),
         (f, A, b, WarmStart(x=ref.x.tolist(), active=ref.active.tolist())),
         (f, A, b, WarmStart(x=np.repeat(ref.x, 2)[::2], active=ref.active.astype(np.int32))),
-        (f, A, b, WarmStart(x=ref.x, active=ref.active.reshape(1, -1))),
     ]
     for fv, Av, bv, wv in variants:
         sol = solver.solve(fv, Av, bv, wv)
@@ -379,6 +378,25 @@ def test_fast_and_converting_paths_agree_and_compile_nothing_new():
     assert not np.shares_memory(s1.active, s2.active)
     with pytest.raises(ValueError):
         solver.solve(f, A, b, WarmStart(x=np.zeros(3)))
+    # row indices: 1-D integers only (no silent truncation of floats, no boolean masks, no 2-D)
+    for bad in (ref.active.reshape(1, -1), ref.active.astype(float) + 0.5, np.ones(3, dtype=bool)):
+        with pytest.raises(ValueError, match="warm.active"):
+            solver.solve(f, A, b, WarmStart(active=bad))
+    with pytest.raises(ValueError, match="warm.x"):
+        solver.solve(f, A, b, WarmStart(x="abc"))
+
+
+def test_bad_call_leaves_the_workspace_as_it_was():
+    # a malformed call with more rows than ever before must not grow (or corrupt) the workspace
+    rng = np.random.default_rng(24)
+    H, f, A, b, _ = random_feasible_qp(rng, n=6, m=12)
+    solver = make_solver("active_set", H)
+    ref = solver.solve(f, A, b)
+    cap = solver._m_cap
+    with pytest.raises(ValueError, match="b must have shape"):
+        solver.solve(f, np.vstack([A] * 4), np.zeros(10 * cap))
+    assert solver._m_cap == cap
+    assert np.array_equal(solver.solve(f, A, b).x, ref.x)
 
 
 def test_kernel_rejects_inconsistent_shapes():

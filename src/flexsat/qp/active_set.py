@@ -955,16 +955,26 @@ _I8 = np.dtype(np.int64)
 
 def _c_float(name, value, n):
     """``value`` as a writeable C-contiguous float64 ``(n,)`` array (slow path of ``solve``)."""
-    arr = np.ascontiguousarray(value, dtype=np.float64)
+    try:
+        arr = np.array(value, dtype=np.float64, order="C")
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be an array of {n} numbers ({exc})") from None
     if arr.shape != (n,):
         raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
-    return arr if arr.flags.writeable else arr.copy()
+    return arr
 
 
-def _c_index(value):
-    """``value`` as a writeable C-contiguous 1-D int64 array (slow path of ``solve``)."""
-    arr = np.ascontiguousarray(value, dtype=np.int64).reshape(-1)
-    return arr if arr.flags.writeable else arr.copy()
+def _c_index(name, value):
+    """``value`` as a writeable C-contiguous 1-D int64 array of row indices (slow path of ``solve``).
+
+    Integer entries only (no silent truncation of floats, no boolean masks), at most one dimension.
+    """
+    arr = np.asarray(value)
+    if arr.ndim > 1:
+        raise ValueError(f"{name} must be a 1-D sequence of row indices, got shape {arr.shape}")
+    if arr.size and not (np.issubdtype(arr.dtype, np.integer) and arr.dtype != np.bool_):
+        raise ValueError(f"{name} must hold integer row indices, got dtype {arr.dtype}")
+    return np.array(arr.reshape(-1), dtype=np.int64, order="C")
 
 
 class ActiveSetSolver:
@@ -1016,6 +1026,7 @@ class ActiveSetSolver:
         self.max_iter = None if max_iter is None else int(max_iter)
         self._params = np.array([self.tol_feas, self.tol_opt, self.tol_rank])
         self._m_cap = -1
+        self._converting = False
         self._info = np.zeros(INFO_SIZE)
         self._x0 = np.zeros(self.n)
         self._ensure(0)
@@ -1030,7 +1041,7 @@ class ActiveSetSolver:
             self._Hdata, self._params, self._info, self._fw, self._fm, self._iw, self._m_cap, self.n, self._x0,
         )
 
-    def solve(self, f, A, b, warm=None, *, _retry=True) -> QPSolution:
+    def solve(self, f, A, b, warm=None) -> QPSolution:
         """Solve ``min 1/2 x'Hx + f'x  s.t.  A x <= b``.
 
         Parameters
@@ -1049,21 +1060,16 @@ class ActiveSetSolver:
         Notes
         -----
         Writeable C-contiguous float64 ``f, A, b, warm.x`` (int64 ``warm.active``) go to
-        the kernel as they are: no conversion, no copy and no Python-side check (the
-        kernel checks shapes and finiteness, the numba dispatcher the types against
-        :data:`KERNEL_SIGNATURE`). Anything else is validated and converted first. The
-        returned arrays are new.
+        the kernel as they are: no conversion and no copy. Python checks that they are
+        arrays and that ``A`` is writeable and C-contiguous (about 0.1 us); the kernel
+        checks shapes and finiteness, the numba dispatcher the remaining types against
+        :data:`KERNEL_SIGNATURE`. Anything else is validated and converted first, as is
+        the first call with more rows than any before: a few microseconds more for lists
+        or a transposed or read-only ``A``, about 0.3 ms for what only the dispatcher
+        catches (float32 data, a read-only ``f`` or ``b``: numba explains the mismatch
+        before the conversion). The returned arrays are new.
         """
         Hdata, params, info, fw, fm, iw, m_cap, n, x0_none = self._state
-        try:
-            m = b.shape[0]
-        except (AttributeError, IndexError, TypeError):
-            if not _retry:
-                raise
-            return self._solve_converted(f, A, b, warm)
-        if m > m_cap:
-            self._ensure(m)
-            Hdata, params, info, fw, fm, iw, m_cap, n, x0_none = self._state
         if warm is None:
             x0 = x0_none
             use_x0 = False
@@ -1078,6 +1084,14 @@ class ActiveSetSolver:
                 W0 = _EMPTY_INT
         else:
             raise TypeError(f"warm must be a WarmStart or None, got {type(warm).__name__}")
+        if not (
+            type(A) is _ND and type(f) is _ND and type(b) is _ND and type(x0) is _ND and type(W0) is _ND
+            and A.flags.carray and b.size <= m_cap
+        ):
+            # lists, a transposed or read-only A (the common misses, caught for ~0.1 us), or more rows
+            # than the workspace holds: validate and convert first
+            return self._solve_converted(f, A, b, warm)
+        m = b.shape[0] if b.ndim else 0
         x = _empty(n)
         lam = _empty(m)
         active = _empty(n, _I8)
@@ -1087,14 +1101,18 @@ class ActiveSetSolver:
                 Hdata, f, A, b, x0, use_x0, W0, params, 10 * (n + m) if max_iter is None else max_iter,
                 x, lam, active, info, fw, fm, iw,
             )
-        except TypeError:  # not the kernel's types (KERNEL_SIGNATURE): validate, convert, solve
-            if not _retry:
+        except TypeError:
+            # the dispatcher found another type than KERNEL_SIGNATURE's (float32, a read-only f, ...;
+            # slow: numba explains the mismatch first); converted inputs cannot fail this way again
+            if self._converting:
                 raise
             return self._solve_converted(f, A, b, warm)
         st, its, q, primal, dual, comp, gap, _, flags = info.tolist()
         if flags != 0.0:
-            if flags == 8.0 and _retry:  # shapes: the converting path names the offending argument
-                return self._solve_converted(f, A, b, warm)
+            if flags == 8.0:  # inconsistent shapes: the converting path names the offending argument
+                check_qp_data(n, f, A, b)
+                if use_x0:
+                    _c_float("warm.x", x0, n)
             _raise_input_flags(int(flags), m)
         sol = _new(QPSolution)
         d = sol.__dict__
@@ -1111,17 +1129,26 @@ class ActiveSetSolver:
         return sol
 
     def _solve_converted(self, f, A, b, warm):
-        """``solve`` for inputs that are not the kernel's types already: validate, convert, solve."""
+        """``solve`` for inputs that are not the kernel's types already: validate, convert, solve.
+
+        Validation comes before the workspace grows: a malformed call leaves the solver as it was.
+        """
+        if self._converting:  # pragma: no cover (converted inputs always take the fast path)
+            raise RuntimeError("internal error: converted QP data did not match the kernel's signature")
         n = self.n
         f, A, b = check_qp_data(n, f, A, b)
         f, A, b = (np.array(arr, dtype=np.float64, order="C") for arr in (f, A, b))  # own writeable copies
         if warm is not None:
-            if type(warm) is not WarmStart:
-                raise TypeError(f"warm must be a WarmStart or None, got {type(warm).__name__}")
             x0 = None if warm.x is None else _c_float("warm.x", warm.x, n)
-            W0 = None if warm.active is None else _c_index(warm.active)
+            W0 = None if warm.active is None else _c_index("warm.active", warm.active)
             warm = WarmStart(x=x0, active=W0)
-        return self.solve(f, A, b, warm, _retry=False)
+        if A.shape[0] > self._m_cap:
+            self._ensure(A.shape[0])
+        self._converting = True
+        try:
+            return self.solve(f, A, b, warm)
+        finally:
+            self._converting = False
 
 
 def _raise_input_flags(fl, m):

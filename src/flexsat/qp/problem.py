@@ -305,14 +305,22 @@ def _solution_from_residuals(problem_arrays, x, lam, active, status, iterations,
     )
 
 
+def _float_array(name, value):
+    """``value`` as a C-contiguous float64 array of its own shape (0-d stays 0-d); ``ValueError`` naming it."""
+    if value is None:
+        raise ValueError(f"{name} is missing (got None)")
+    try:
+        return np.asarray(value, dtype=np.float64, order="C")
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be an array of numbers ({exc})") from None
+
+
 def check_qp_data(n, f, A, b):
     """Validate and convert ``(f, A, b)`` of an ``n``-variable QP to contiguous float64 arrays.
 
     ``A`` may be empty (``m = 0``); raises :class:`ValueError` naming the wrong shape.
     """
-    f = np.ascontiguousarray(f, dtype=np.float64)
-    A = np.ascontiguousarray(A, dtype=np.float64)
-    b = np.ascontiguousarray(b, dtype=np.float64)
+    f, A, b = (_float_array(name, v) for name, v in (("f", f), ("A", A), ("b", b)))
     if f.shape != (n,):
         raise ValueError(f"f must have shape ({n},), got {f.shape}")
     if A.ndim != 2 or A.shape[1] != n:
