@@ -11,7 +11,8 @@ solution ``x`` and working set, sequence order). Each solver gets what of it its
   warm-start information as DAQP's ``sense``; the own/DAQP ratio is reported for both;
 * ``active_set:kernel``: the duration of the kernel call inside an ``active_set`` solve (the numba
   dispatcher's argument unboxing included; the Python wrapper's overhead is the difference), measured
-  by a timing proxy around ``flexsat.qp.active_set.active_set_kernel`` in a pass of its own;
+  by a timing proxy around ``flexsat.qp.active_set.active_set_kernel`` (a solver object of its own,
+  interleaved with the others like any solver);
 * ``daqp``, ``quadprog``, ``osqp``: the flexsat backends through ``make_solver(name, H).solve``
   (their extra time over the native calls is the KKT residuals computed in numpy);
 * ``daqp:native``: ``daqp.Model.update(f, A, bupper, blower, sense)`` + ``solve()`` on a model set up
@@ -239,8 +240,8 @@ def _own_kernel(H, row_counts):
 
     The module global ``flexsat.qp.active_set.active_set_kernel`` is replaced, for the duration of one
     call, by a proxy that times the real kernel (numba's argument unboxing included); so this works
-    whatever the kernel's signature. Run in a pass of its own (:func:`run`), not interleaved with the
-    other solvers.
+    whatever the kernel's signature (replacing a module global for one call costs nothing measurable:
+    0.05 us on a 9 us solve).
     """
     import flexsat.qp.active_set as AS
 
@@ -334,8 +335,7 @@ def run(*, horizons=(5, 10, 20), t_final: float = 100.0, reps: int = 5, osqp_rep
         patterns = _osqp_patterns(qps)
         prepared = [_Prepared(q, patterns) for q in qps]
         calls, (LinvT, LinvT_ref) = _make_callables(H, qps, patterns)
-        kernel_pass = "active_set:kernel" in calls and "active_set:kernel" in wanted
-        names = [s for s in SOLVERS if s in calls and s in wanted and s != "active_set:kernel"]
+        names = [s for s in SOLVERS if s in calls and s in wanted]
         nq, ns = len(prepared), len(names)
         T = np.full((reps, ns, nq), np.nan)
         C = np.full((reps, nq), np.nan)  # DAQP's C solve_time of the daqp:native calls
@@ -343,14 +343,6 @@ def run(*, horizons=(5, 10, 20), t_final: float = 100.0, reps: int = 5, osqp_rep
         for r in range(reps):
             with _quiet_c_stdout(r < osqp_reps and any(s.startswith("osqp") for s in names)):
                 _one_rep(r, prepared, names, calls, T, first, osqp_reps, extra=C)
-        if kernel_pass:  # the kernel-call durations, in a pass of their own (diagnostic, not a competitor)
-            TK = np.full((reps, 1, nq), np.nan)
-            firstk = {"active_set:kernel": [None] * nq}
-            for r in range(reps):
-                _one_rep(r, prepared, ["active_set:kernel"], calls, TK, firstk, 0)
-            names = names + ["active_set:kernel"]
-            T = np.concatenate([T, TK], axis=1)
-            first.update(firstk)
         per_qp = np.nanmedian(T, axis=0)  # (ns, nq)
         # head-to-head pass: only the own solver and DAQP's two native paths, interleaved per QP, so that
         # the other solvers' cache footprint (OSQP, quadprog) does not weigh on the comparison
