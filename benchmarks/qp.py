@@ -5,10 +5,13 @@ The QPs are those the hybrid controller attempted in a closed-loop run of S2 (id
 ``N_p = N_u = N``. Each record carries the warm start the controller passed (the shifted previous
 solution ``x`` and working set, sequence order). Each solver gets what of it its API takes:
 
-* ``active_set``: flexsat's own solver, ``make_solver("active_set", H).solve(f, A, b, warm)`` with the
-  controller's full warm start (``x`` and working set), as in the closed loop;
-* ``active_set:W``: the same solver given the working set only (``WarmStart(active=...)``): the same
+* ``active_set``: flexsat's own solver as the controller calls it,
+  ``make_solver("active_set", H).solve(f, A, b, warm, row_support)``: the full warm start (``x`` and
+  working set) and the constraint layout's row supports (``QPRecord.row_support``; the solver reads
+  only the ~30 % of ``A`` inside them; the others get the same ``A``, which is zero outside);
+* ``active_set:W``: the same with the working set only (``WarmStart(active=...)``): the same
   warm-start information as DAQP's ``sense``; the own/DAQP ratio is reported for both;
+* ``active_set:dense``: the full warm start but no row supports (every row read in full);
 * ``active_set:kernel``: the duration of the kernel call inside an ``active_set`` solve (the numba
   dispatcher's argument unboxing included; the Python wrapper's overhead is the difference), measured
   by a timing proxy around ``flexsat.qp.active_set.active_set_kernel`` (a solver object of its own,
@@ -55,7 +58,7 @@ from .common import clock, s2_variant, stats_us
 
 __all__ = ["record", "run", "SOLVERS"]
 
-SOLVERS = ("active_set", "active_set:W", "active_set:kernel", "daqp", "daqp:native", "daqp:solve", "quadprog",
+SOLVERS = ("active_set", "active_set:W", "active_set:dense", "active_set:kernel", "daqp", "daqp:native", "daqp:solve", "quadprog",
            "quadprog:native", "osqp", "osqp:native")
 
 #: Seed of the per-(repetition, QP) solver order.
@@ -87,6 +90,7 @@ class _Prepared:
         self.m = q.A.shape[0]
         self.warm = _warm(q)
         self.warm_W = None if q.warm_active is None else WarmStart(active=q.warm_active)
+        self.rs = getattr(q, "row_support", None)  # the MPC layout's row supports (None: dense)
         self.f = np.ascontiguousarray(q.f, dtype=float)
         self.A = np.ascontiguousarray(q.A, dtype=float)
         self.b = np.ascontiguousarray(q.b, dtype=float)
@@ -132,21 +136,31 @@ def _make_callables(H, qps, patterns):
 
     def wrapper_call(name):
         solvers = wrappers[name]
-
-        def call(p):
-            s = solvers[p.m].solve(p.f, p.A, p.b, p.warm)
-            return s.x, s.status == "optimal", int(s.iterations), s.status
+        if name == "active_set":  # as the controller calls it: warm start and the layout's row supports
+            def call(p):
+                s = solvers[p.m].solve(p.f, p.A, p.b, p.warm, p.rs)
+                return s.x, s.status == "optimal", int(s.iterations), s.status
+        else:
+            def call(p):
+                s = solvers[p.m].solve(p.f, p.A, p.b, p.warm)
+                return s.x, s.status == "optimal", int(s.iterations), s.status
         return call
 
     for name in wrappers:
         calls[name] = wrapper_call(name)
     own_W = {m: make_solver("active_set", H) for m in row_counts}
+    own_D = {m: make_solver("active_set", H) for m in row_counts}
 
     def own_w_only(p):
-        s = own_W[p.m].solve(p.f, p.A, p.b, p.warm_W)
+        s = own_W[p.m].solve(p.f, p.A, p.b, p.warm_W, p.rs)
+        return s.x, s.status == "optimal", int(s.iterations), s.status
+
+    def own_dense(p):
+        s = own_D[p.m].solve(p.f, p.A, p.b, p.warm)
         return s.x, s.status == "optimal", int(s.iterations), s.status
 
     calls["active_set:W"] = own_w_only
+    calls["active_set:dense"] = own_dense
 
     # --- own kernel: the time inside the compiled kernel of a wrapper call
     kern = _own_kernel(H, row_counts)
@@ -260,7 +274,7 @@ def _own_kernel(H, row_counts):
     def call(p):
         AS.active_set_kernel = timed
         try:
-            s = solvers[p.m].solve(p.f, p.A, p.b, p.warm)
+            s = solvers[p.m].solve(p.f, p.A, p.b, p.warm, p.rs)
         finally:
             AS.active_set_kernel = real
         return s.x, s.status == "optimal", int(s.iterations), s.status, box[0]

@@ -364,3 +364,29 @@ def test_warm_start_chain_in_closed_loop(s2_qp_sequence):
         if q.status == "optimal":
             act = q.active if q.branch == 0 else keep1[q.active]
             prev = (q.x, act)
+
+
+def test_row_support_covers_the_assembled_rows_and_changes_nothing(s2_qp_sequence):
+    """The layout's row supports (block-triangular box rows, one-move rate rows, the Lyapunov row on move 0)
+    hold every nonzero of every assembled A (branch 0 and 1), and the solver gives the same answer with
+    and without them (with them it reads about 30 % of A)."""
+    scn, res = s2_qp_sequence
+    qps = res.qps
+    solver = make_solver("active_set", qps[0].H)
+    n = qps[0].H.shape[0]
+    cols = np.arange(n)
+    covered = []
+    for q in qps:
+        rs = q.row_support
+        assert rs is not None and rs.shape == (q.A.shape[0], 2)
+        inside = (cols >= rs[:, :1]) & (cols < rs[:, 1:])
+        assert not np.any(q.A[~inside])  # nothing outside the support
+        covered.append(inside.mean())
+        warm = None if q.warm_active is None else WarmStart(x=q.warm_x, active=q.warm_active)
+        dense = solver.solve(q.f, q.A, q.b, warm)
+        sparse = solver.solve(q.f, q.A, q.b, warm, q.row_support)
+        assert dense.status == sparse.status == q.status
+        assert dense.iterations == sparse.iterations == q.iterations
+        np.testing.assert_array_equal(dense.active, sparse.active)
+        np.testing.assert_allclose(sparse.x, dense.x, rtol=0, atol=1e-12)
+    assert 0.25 < np.mean(covered) < 0.4

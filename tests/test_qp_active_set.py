@@ -14,6 +14,8 @@ from flexsat.qp.active_set import INFO_SIZE, ActiveSetSolver, active_set_kernel,
 X_TOL = 1e-7  # spec §5 Q1
 KKT_TOL = 1e-8  # spec §5 Q1
 
+FULL = np.zeros((0, 2), dtype=np.int64)  # kernel row supports: every row full
+
 
 def _check_kkt(H, f, A, b, sol, tol=KKT_TOL):
     prob = QPProblem(H, f, A, b)
@@ -282,14 +284,14 @@ def test_compiled_kernel_callable_from_numba():
     n, m = H.shape[0], A.shape[0]
 
     @njit
-    def outer(Hdata, f, A, b, x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw, cold, warm):
+    def outer(Hdata, f, A, b, rs, x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw, cold, warm):
         # e.g. an MPC kernel solving its QP twice in a row, the second time warm. The flags are runtime
         # booleans, not literals: a literal True/False would make numba compile a separate
         # specialisation of the kernel (about 30 s each on a cold cache).
-        active_set_kernel(Hdata, f, A, b, x0, cold, W0, params, max_iter, x, lam, active, info, fw, fm, iw)
+        active_set_kernel(Hdata, f, A, b, rs, x0, cold, W0, params, max_iter, x, lam, active, info, fw, fm, iw)
         q = int(info[2])
         W1 = active[:q].copy()
-        active_set_kernel(Hdata, f, A, b, x0, warm, W1, params, max_iter, x, lam, active, info, fw, fm, iw)
+        active_set_kernel(Hdata, f, A, b, rs, x0, warm, W1, params, max_iter, x, lam, active, info, fw, fm, iw)
         return info[1]
 
     fw, fm, iw = make_workspace(n, m)
@@ -299,7 +301,7 @@ def test_compiled_kernel_callable_from_numba():
     active = np.empty(n, dtype=np.int64)
     info = np.empty(INFO_SIZE)
     its = outer(
-        stack_hessian(H), f, A, b, expected.x, np.zeros(0, np.int64), params, 10 * (n + m),
+        stack_hessian(H), f, A, b, FULL.copy(), expected.x, np.zeros(0, np.int64), params, 10 * (n + m),
         x, lam, active, info, fw, fm, iw, False, True,
     )
     assert its == 1
@@ -412,7 +414,7 @@ def test_kernel_rejects_inconsistent_shapes():
     info = np.zeros(INFO_SIZE)
     fw, fm, iw = make_workspace(n, m)
     W0 = np.zeros(0, np.int64)
-    active_set_kernel(Hdata, f, A, b, x, False, W0, params, 100, x, lam, active, info, fw, fm, iw)
+    active_set_kernel(Hdata, f, A, b, FULL, x, False, W0, params, 100, x, lam, active, info, fw, fm, iw)
     assert info[0] == 0 and info[8] == 0
     small = make_workspace(n, m - 1)
     cases = [
@@ -423,12 +425,12 @@ def test_kernel_rejects_inconsistent_shapes():
     ]
     for Hd, fv, Av, bv, x0, use in cases:
         info[:] = -1.0
-        active_set_kernel(np.ascontiguousarray(Hd), np.ascontiguousarray(fv), np.ascontiguousarray(Av), bv,
+        active_set_kernel(np.ascontiguousarray(Hd), np.ascontiguousarray(fv), np.ascontiguousarray(Av), bv, FULL,
                           np.ascontiguousarray(x0),
                           use, W0, params, 100, x, lam, active, info, fw, fm, iw)
         assert info[0] == 2 and info[8] == 8
     info[:] = -1.0
-    active_set_kernel(Hdata, f, A, b, x, False, W0, params, 100, x, lam, active, info, *small)
+    active_set_kernel(Hdata, f, A, b, FULL, x, False, W0, params, 100, x, lam, active, info, *small)
     assert info[0] == 2 and info[8] == 8
 
 
@@ -450,7 +452,7 @@ def test_kernel_signature_refuses_other_types_and_wrapper_converts():
     f32 = f.astype(np.float32)
     for bad_A, bad_f in ((AF, f), (ro, f), (A, f32), (np.repeat(A, 2, axis=1)[:, ::2], f)):
         with pytest.raises(TypeError):
-            active_set_kernel(Hdata, bad_f, bad_A, b, f, False, np.zeros(0, np.int64), params, 100, *out)
+            active_set_kernel(Hdata, bad_f, bad_A, b, FULL, f, False, np.zeros(0, np.int64), params, 100, *out)
         sol = solver.solve(bad_f, bad_A, b, WarmStart(x=list(ref.x), active=list(ref.active)))
         assert sol.status == "optimal"
         np.testing.assert_allclose(sol.x, ref.x, rtol=0, atol=1e-6 if bad_f is f32 else 1e-14)
@@ -468,3 +470,58 @@ def test_nonfinite_A_is_rejected():
     A[1, 2] = np.inf
     with pytest.raises(ValueError, match="finite"):
         solver.solve(np.ones(3), A, np.ones(3), WarmStart(active=np.array([0, 1])))
+
+
+def _banded_qp(rng, n=24, m=70):
+    """A feasible QP whose rows are zero outside random column ranges, with those ranges."""
+    H, f, A, b, x_f = random_feasible_qp(rng, n=n, m=m)
+    lo = rng.integers(0, n, m)
+    hi = np.minimum(n, lo + rng.integers(0, n // 2, m))
+    rs = np.stack([lo, hi], axis=1).astype(np.int64)
+    cols = np.arange(n)
+    inside = (cols >= rs[:, :1]) & (cols < rs[:, 1:])
+    A = np.where(inside, A, 0.0)
+    b = A @ x_f + np.abs(b - A @ x_f)  # keep x_f feasible for the banded rows
+    return H, f, A, b, rs, inside
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_row_support_is_exact_and_entries_outside_are_never_read(seed):
+    rng = np.random.default_rng(100 + seed)
+    H, f, A, b, rs, inside = _banded_qp(rng)
+    solver = make_solver("active_set", H)
+    dense = solver.solve(f, A, b)
+    sparse = solver.solve(f, A, b, row_support=rs)
+    assert dense.status == sparse.status == "optimal"
+    assert dense.iterations == sparse.iterations
+    np.testing.assert_array_equal(dense.active, sparse.active)
+    np.testing.assert_allclose(sparse.x, dense.x, rtol=0, atol=1e-12)
+    assert sparse.is_optimal(1e-9)
+    # garbage (even inf) outside the supports: the own solver never reads it, and every reference
+    # backend solves the same QP (it zeroes the entries outside the supports)
+    junk = np.where(inside, A, np.inf)
+    again = solver.solve(f, junk, b, row_support=rs)
+    np.testing.assert_array_equal(again.x, sparse.x)
+    for backend in ("daqp", "quadprog"):
+        ref = make_solver(backend, H).solve(f, np.where(inside, A, 1e3), b, row_support=rs)
+        np.testing.assert_allclose(ref.x, sparse.x, rtol=0, atol=1e-8)
+
+
+def test_row_support_validation():
+    rng = np.random.default_rng(7)
+    H, f, A, b, rs, _ = _banded_qp(rng, n=8, m=12)
+    solver = make_solver("active_set", H)
+    bad = rs.copy()
+    bad[3] = (5, 9)  # beyond n
+    with pytest.raises(ValueError, match=r"row_support\[3\]"):
+        solver.solve(f, A, b, row_support=bad)
+    bad[3] = (4, 2)  # hi < lo
+    with pytest.raises(ValueError, match=r"row_support\[3\]"):
+        solver.solve(f, A, b, row_support=bad)
+    with pytest.raises(ValueError, match="shape"):
+        solver.solve(f, A, b, row_support=rs[:-1])
+    with pytest.raises(ValueError, match="integer"):
+        solver.solve(f, A, b, row_support=rs.astype(float))
+    # lists and int32 are converted
+    ok = solver.solve(f, A, b, row_support=rs.astype(np.int32).tolist())
+    np.testing.assert_allclose(ok.x, solver.solve(f, A, b).x, rtol=0, atol=1e-12)

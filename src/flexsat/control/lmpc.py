@@ -172,6 +172,9 @@ class ConstraintLayout:
     n_rows : total rows.   lyap_row : index of the Lyapunov row (-1 if absent).
     keep_branch1 : full-row indices kept on fallback branch 1 (i = 0 rate rows dropped).
     shift : full index -> index after a one-move shift (-1: the row leaves the horizon).
+    row_support : ``(n_rows, 2)`` column ranges ``[lo, hi)`` outside which a row is zero (the
+        solver skips the rest: box rows of move ``i`` span moves ``0..i``, rate rows move ``i``,
+        the Lyapunov row move 0; about 30 % of ``A`` for ``N_u = 10``).
     """
 
     N_u: int
@@ -206,6 +209,20 @@ class ConstraintLayout:
             return rows
         drop = [self.row(k, 0, j) for k in (2, 3) for j in range(self.n_wheels)]
         return np.setdiff1d(rows, drop)
+
+    @property
+    def row_support(self) -> np.ndarray:
+        out = np.zeros((self.n_rows, 2), dtype=np.int64)
+        for i in range(self.N_u):
+            for j in range(self.n_wheels):
+                for k in (0, 1):
+                    out[self.row(k, i, j)] = (0, 3 * (i + 1))
+                if self.rate_rows:
+                    for k in (2, 3):
+                        out[self.row(k, i, j)] = (3 * i, 3 * (i + 1))
+        if self.lyapunov:
+            out[self.lyap_row] = (0, 3)
+        return out
 
     @property
     def shift(self) -> np.ndarray:
@@ -384,6 +401,7 @@ class QPRecord:
     iterations: int
     warm_x: np.ndarray | None
     warm_active: np.ndarray | None
+    row_support: np.ndarray | None = None
 
 
 class LMPC:
@@ -420,6 +438,8 @@ class LMPC:
         self.P_L = np.ascontiguousarray(lyapunov_matrix(config.K_e, config.K_edot))
         self.layout = ConstraintLayout(N_u, allocation.n_wheels, bool(config.rate_rows), bool(config.lyapunov))
         self._keep1 = self.layout.keep_branch1
+        self._rs0 = self.layout.row_support
+        self._rs1 = np.ascontiguousarray(self._rs0[self._keep1])
         full_to_1 = np.full(self.layout.n_rows, -1, dtype=np.int64)
         full_to_1[self._keep1] = np.arange(self._keep1.size)
         self._full_to_1 = full_to_1
@@ -472,9 +492,9 @@ class LMPC:
         """``(A, b, f)`` buffers that :func:`assemble_qp` fills (for callers that assemble in their own kernel)."""
         return self._A, self._b, self._f
 
-    def _solve(self, t, branch, f, A, b, warm):
+    def _solve(self, t, branch, f, A, b, warm, row_support):
         t0 = time.perf_counter()
-        sol = self.solver.solve(f, A, b, warm=warm)
+        sol = self.solver.solve(f, A, b, warm, row_support)
         dt = time.perf_counter() - t0
         if self.record_qps:
             self.records.append(QPRecord(
@@ -484,6 +504,7 @@ class LMPC:
                 active=np.array(sol.active, dtype=np.int64), status=str(sol.status), iterations=int(sol.iterations),
                 warm_x=None if warm is None or warm.x is None else np.array(warm.x, dtype=float),
                 warm_active=None if warm is None or warm.active is None else np.array(warm.active, dtype=np.int64),
+                row_support=row_support,
             ))
         return sol, dt
 
@@ -515,7 +536,7 @@ class LMPC:
         """
         f, A, b = self._f, self._A, self._b
         warm = self._warm
-        sol, solve_time = self._solve(t, 0, f, A, b, warm)
+        sol, solve_time = self._solve(t, 0, f, A, b, warm, self._rs0)
         iters = int(sol.iterations)
         branch = 0
         active_full = None
@@ -530,7 +551,7 @@ class LMPC:
                     m = self._full_to_1[np.asarray(warm.active, dtype=np.int64)]
                     act = m[m >= 0]
                 w1 = WarmStart(x=warm.x, active=act)
-            sol, dt = self._solve(t, 1, f, A[keep], b[keep], w1)
+            sol, dt = self._solve(t, 1, f, A[keep], b[keep], w1, self._rs1)
             iters += int(sol.iterations)
             solve_time += dt
             branch = 1

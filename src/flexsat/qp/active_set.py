@@ -80,6 +80,18 @@ counts as negative when ``lam_i ||a_i|| < -tol_opt``. The defaults are
 ``tol_feas = tol_opt = 1e-12``, tighter than the spec pseudo-code's 1e-9: with
 1e-9 the MPC QPs agree with DAQP only to ~1e-7 in ``x``.
 
+*Known sparsity.* A caller that knows which columns each row can touch passes
+them as row supports (``solve(..., row_support=...)``: column ranges
+``[lo_i, hi_i)``). Every pass over a row (norms, slacks, ``A p``, ``L^{-1} a_j``,
+``a_j'u``, the residuals) then runs over its range only, and the column-form
+``A'`` mat-vec is used only when the ranges cover more than 5/8 of ``A``. The
+condensed MPC rows are block-triangular (the box rows of move ``i`` touch moves
+``0..i``, a rate row one move, the Lyapunov row the first), so about 30 % of
+``A`` is read at ``N_u = 10``; measured on the S2 closed-loop QPs
+(``python -m benchmarks.run --only qp``): median solve 17 % faster at
+``N = 10`` and 32 % at ``N = 20`` than with dense rows, same iterations and
+solutions to 1e-12.
+
 *Iterations* are counted as passes: one per working-set change (an addition or
 a removal, in either phase) plus the final verifying pass. ``max_iter``
 defaults to ``10 (n + m)`` (spec §5); on reaching it the status is
@@ -133,7 +145,7 @@ INFO_SIZE = 9
 
 def workspace_sizes(n, m):
     """Shapes of the kernel's work arrays ``(fw, fm, iw)`` for ``n`` variables, ``m`` rows."""
-    return (15 * n + 4 * m,), (3 * n, max(n, m)), (n + m,)
+    return (15 * n + 4 * m,), (3 * n, max(n, m)), (n + 3 * m,)
 
 
 def make_workspace(n, m):
@@ -221,6 +233,27 @@ def _row_combination(M, a, out, n):
 
 
 @njit(cache=True, fastmath=_FASTMATH)
+def _row_combination_row(M, A, j, lo, hi, out, n):
+    """``out = M^T a_j`` for row ``j`` of ``A``, over its support ``lo[j] <= k < hi[j]`` only."""
+    for i in range(n):
+        out[i] = 0.0
+    for k in range(lo[j], hi[j]):
+        ak = A[j, k]
+        if ak != 0.0:
+            for i in range(n):
+                out[i] += ak * M[k, i]
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def _dot_row(A, j, lo, hi, x):
+    """``a_j' x`` over the support of row ``j``."""
+    acc = 0.0
+    for k in range(lo[j], hi[j]):
+        acc += A[j, k] * x[k]
+    return acc
+
+
+@njit(cache=True, fastmath=_FASTMATH)
 def _matvec_T(AT, x, out, m, n):
     """``out = A x`` from ``AT = A'`` (``n x m``): length-``m`` axpys, 4 columns at a time."""
     for i in range(m):
@@ -242,22 +275,22 @@ def _matvec_T(AT, x, out, m, n):
 
 
 @njit(cache=True, fastmath=_FASTMATH)
-def _matvec(A, AT, have_AT, x, out, m, n):
-    """``out = A x``: row form from ``A``, or column form from ``AT`` once it exists."""
+def _matvec(A, AT, have_AT, lo, hi, x, out, m, n):
+    """``out = A x``: row form from ``A`` over the row supports, or column form from ``AT`` once it exists."""
     if have_AT:
         _matvec_T(AT, x, out, m, n)
     else:
         for i in range(m):
             acc = 0.0
-            for k in range(n):
+            for k in range(lo[i], hi[i]):
                 acc += A[i, k] * x[k]
             out[i] = acc
 
 
 @njit(cache=True, fastmath=_FASTMATH)
-def _slack(A, AT, have_AT, b, x, s, tolv, m, n):
+def _slack(A, AT, have_AT, lo, hi, b, x, s, tolv, m, n):
     """``s = b - A x``; returns ``max_i (a_i'x - b_i - tolv_i)`` (``<= 0``: feasible; ``-inf`` if ``m == 0``)."""
-    _matvec(A, AT, have_AT, x, s, m, n)
+    _matvec(A, AT, have_AT, lo, hi, x, s, m, n)
     w0 = -np.inf
     w1 = -np.inf
     w2 = -np.inf
@@ -286,8 +319,8 @@ def _slack(A, AT, have_AT, b, x, s, tolv, m, n):
 
 
 @njit(cache=True, fastmath=_FASTMATH)
-def _scales_slack(A, b, x, tol_feas, s, tolv, ainv, m, n):
-    """One pass over ``A``: per-row tolerance ``tolv_i = tol_feas min(1, ||a_i||) max(1, |b_i|)``,
+def _scales_slack(A, lo, hi, b, x, tol_feas, s, tolv, ainv, m, n):
+    """One pass over ``A`` (row supports): per-row tolerance ``tolv_i = tol_feas min(1, ||a_i||) max(1, |b_i|)``,
     ``ainv_i = 1/||a_i||`` and the slack ``s = b - A x``.
 
     Returns ``(finite, worst)``: ``finite`` is ``False`` if ``A`` has a non-finite entry;
@@ -296,7 +329,7 @@ def _scales_slack(A, b, x, tol_feas, s, tolv, ainv, m, n):
     for i in range(m):
         nn = 0.0
         acc = 0.0
-        for k in range(n):
+        for k in range(lo[i], hi[i]):
             a = A[i, k]
             nn += a * a
             acc += a * x[k]
@@ -328,11 +361,15 @@ def _reject(x, lam, info, flags, m, n):
 
 
 @njit(cache=True)
-def _transpose(A, AT, m, n):
-    """``AT = A'`` (built lazily, once iterations need several ``A p``)."""
+def _transpose(A, AT, lo, hi, m, n):
+    """``AT = A'`` with zeros outside the row supports (built lazily, once iterations need several ``A p``)."""
     for i in range(m):
-        for k in range(n):
+        for k in range(lo[i]):
+            AT[k, i] = 0.0
+        for k in range(lo[i], hi[i]):
             AT[k, i] = A[i, k]
+        for k in range(hi[i], n):
+            AT[k, i] = 0.0
 
 
 @njit(cache=True, fastmath=_FASTMATH)
@@ -495,7 +532,7 @@ def _dot(a, b, n):
 
 
 @njit(cache=True, fastmath=_FASTMATH)
-def _factor_rows(A, b, u, LinvT, QT, RT, dinv, W, inW, cW, lamW, nW, W0, v, d, w, y, tol_rank, m, n):
+def _factor_rows(A, lo, hi, b, u, LinvT, QT, RT, dinv, W, inW, cW, lamW, nW, W0, v, d, w, y, tol_rank, m, n):
     """Add the rows of ``W0`` (valid, not yet in ``W``, independent; in the given order)."""
     for idx in range(W0.shape[0]):
         j = W0[idx]
@@ -503,12 +540,12 @@ def _factor_rows(A, b, u, LinvT, QT, RT, dinv, W, inW, cW, lamW, nW, W0, v, d, w
             continue
         if nW >= n:
             break
-        _row_combination(LinvT, A[j], v, n)
+        _row_combination_row(LinvT, A, j, lo, hi, v, n)
         vn = math.sqrt(_dot(v, v, n))
         rho = _project(QT, nW, v, d, w, y, n)
         if rho <= tol_rank * vn or rho == 0.0:
             continue
-        nW = _append(QT, RT, dinv, W, inW, cW, lamW, nW, j, d, w, rho, _dot(A[j], u, n) - b[j], 0.0, n)
+        nW = _append(QT, RT, dinv, W, inW, cW, lamW, nW, j, d, w, rho, _dot_row(A, j, lo, hi, u) - b[j], 0.0, n)
     return nW
 
 
@@ -517,14 +554,14 @@ def _factor_rows(A, b, u, LinvT, QT, RT, dinv, W, inW, cW, lamW, nW, W0, v, d, w
 #: in the dispatcher, which :meth:`ActiveSetSolver.solve` catches to convert and retry; the hot path
 #: then needs no Python-side checks at all.
 KERNEL_SIGNATURE = (
-    "void(float64[:, :, ::1], float64[::1], float64[:, ::1], float64[::1], float64[::1], boolean, int64[::1],"
-    " float64[::1], int64, float64[::1], float64[::1], int64[::1], float64[::1], float64[::1], float64[:, ::1],"
-    " int64[::1])"
+    "void(float64[:, :, ::1], float64[::1], float64[:, ::1], float64[::1], int64[:, ::1], float64[::1], boolean,"
+    " int64[::1], float64[::1], int64, float64[::1], float64[::1], int64[::1], float64[::1], float64[::1],"
+    " float64[:, ::1], int64[::1])"
 )
 
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=_FASTMATH)
-def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw):
+def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw):
     """Solve ``min 1/2 x'Hx + f'x  s.t.  A x <= b`` (module docstring; spec §5).
 
     Compiled entry point: callable from other numba kernels; it allocates nothing.
@@ -536,6 +573,11 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
     f : (n,) float64
     A : (m, n) float64, C-contiguous
     b : (m,) float64
+    rs : (m, 2) or (0, 2) int64, C-contiguous
+        Row supports: row ``i`` of ``A`` is read only in columns ``rs[i, 0] <= k < rs[i, 1]``,
+        the entries outside are taken as zero (structure the caller knows, e.g. the
+        block-triangular MPC rows; flexsat.control.lmpc.ConstraintLayout.row_support).
+        ``(0, 2)``: every row is full, ``[0, n)``.
     x0 : (n,) float64
         Warm-start point; read only if ``use_x0``.
     use_x0 : bool
@@ -557,10 +599,11 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
         ``[status, iterations, q, primal, dual, complementarity, gap, phase,
         input_flags]``; status codes :data:`STATUS_CODES`; phase 0 = primal
         start, 1 = dual phase used; ``input_flags`` (nothing solved if non-zero):
-        1 non-finite ``f``, ``A`` or ``b``, 2 non-finite ``x0``, 4 ``W0`` index
-        out of range, 8 inconsistent shapes (``A`` not ``(m, n)``, ``x0`` not
-        ``(n,)`` with ``use_x0``, ``Hdata`` not ``(3, n, n)``, outputs or work
-        arrays too small; then only ``info`` is written).
+        1 non-finite ``f``, ``A`` (in the supports) or ``b``, 2 non-finite ``x0``,
+        4 ``W0`` index out of range, 8 inconsistent shapes (``A`` not ``(m, n)``,
+        ``x0`` not ``(n,)`` with ``use_x0``, ``Hdata`` not ``(3, n, n)``, ``rs`` not
+        ``(m, 2)`` or ``(0, 2)`` or a support outside ``0 <= lo <= hi <= n``, outputs
+        or work arrays too small; then only ``info`` is written).
     fw, fm, iw : work arrays from :func:`make_workspace` (for ``>= m`` rows)
     """
     n = f.shape[0]
@@ -569,7 +612,8 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
         Hdata.shape[0] != 3 or Hdata.shape[1] != n or Hdata.shape[2] != n or A.shape[0] != m or A.shape[1] != n
         or (use_x0 and x0.shape[0] != n) or x.shape[0] < n or lam.shape[0] < m or active.shape[0] < n
         or info.shape[0] < INFO_SIZE or params.shape[0] < 3 or fw.shape[0] < 15 * n + 4 * m
-        or fm.shape[0] < 3 * n or fm.shape[1] < max(n, m) or iw.shape[0] < n + m
+        or fm.shape[0] < 3 * n or fm.shape[1] < max(n, m) or iw.shape[0] < n + 3 * m
+        or rs.shape[1] != 2 or (rs.shape[0] != m and rs.shape[0] != 0)
     ):
         if info.shape[0] >= INFO_SIZE:
             _reject(x, lam, info, 8, m, n)
@@ -606,8 +650,29 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
     AT = fm[2 * n : 3 * n]
     W = iw[0:n]
     inW = iw[n : n + m]
+    lo = iw[n + m : n + 2 * m]
+    hi = iw[n + 2 * m : n + 3 * m]
     for i in range(m):
         inW[i] = 0
+    nnz = 0
+    if rs.shape[0] == 0:
+        for i in range(m):
+            lo[i] = 0
+            hi[i] = n
+        nnz = m * n
+    else:
+        for i in range(m):
+            a0 = rs[i, 0]
+            a1 = rs[i, 1]
+            if a0 < 0 or a1 < a0 or a1 > n:
+                _reject(x, lam, info, 8, m, n)
+                return
+            lo[i] = a0
+            hi[i] = a1
+            nnz += a1 - a0
+    # A' (column-form mat-vecs, ~1.6x faster per entry at n ~ 30) pays only for dense enough rows;
+    # below that the row form over the supports does less work
+    allow_AT = 8 * nnz > 5 * m * n
 
     # input checks (reported in info[8]; the Python wrapper raises ValueError)
     flags = 0
@@ -636,12 +701,12 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
     it = 0
     status = -1
     # ---------------- start (module docstring, "Start") ----------------
-    nW = _factor_rows(A, b, u, LinvT, QT, RT, dinv, W, inW, cW, lamW, 0, W0, v, d, w, y, tol_rank, m, n)
+    nW = _factor_rows(A, lo, hi, b, u, LinvT, QT, RT, dinv, W, inW, cW, lamW, 0, W0, v, d, w, y, tol_rank, m, n)
     _eqp(QT, RT, dinv, cW, nW, u, Linv, e, lamW, y, xW, tq, n)
     have_AT = False
     n_mv = 0  # iteration mat-vecs done in row form; A' is built after _MV_ROWS of them
     # row scales, A's finiteness check and the slack at x_W0 in one pass over A
-    finite, worst = _scales_slack(A, b, xW, tol_feas, s, tolv, ainv, m, n)
+    finite, worst = _scales_slack(A, lo, hi, b, xW, tol_feas, s, tolv, ainv, m, n)
     if not finite:
         _reject(x, lam, info, 1, m, n)
         return
@@ -658,7 +723,7 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
         eqp_valid = True
         for k in range(n):
             x[k] = xW[k]
-    if negative and _slack(A, AT, have_AT, b, u, Ap, tolv, m, n) <= 0.0:
+    if negative and _slack(A, AT, have_AT, lo, hi, b, u, Ap, tolv, m, n) <= 0.0:
         # safeguard: W0 has rows to remove, but the unconstrained minimiser is
         # feasible, hence optimal (one mat-vec, no iteration)
         for k in range(nW):
@@ -670,7 +735,7 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
             x[k] = u[k]
         for i in range(m):
             s[i] = Ap[i]
-    if not primal_start and use_x0 and _slack(A, AT, have_AT, b, x0, Ap, tolv, m, n) <= 0.0:
+    if not primal_start and use_x0 and _slack(A, AT, have_AT, lo, hi, b, x0, Ap, tolv, m, n) <= 0.0:
         # (b) feasible x0 on which every row of W0 is active: primal start at (x0, W0)
         consistent = True
         for k in range(nW):
@@ -703,7 +768,7 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
                 lamW[k] = 0.0
         for k in range(n):
             x[k] = xW[k]
-        _slack(A, AT, have_AT, b, x, s, tolv, m, n)
+        _slack(A, AT, have_AT, lo, hi, b, x, s, tolv, m, n)
         while status < 0:
             # most violated row outside W (lowest index on ties)
             j = -1
@@ -714,7 +779,7 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
                     j = i
             if j < 0:
                 break
-            _row_combination(LinvT, A[j], v, n)
+            _row_combination_row(LinvT, A, j, lo, hi, v, n)
             vn = math.sqrt(_dot(v, v, n))
             sj = s[j]
             tcand = 0.0
@@ -756,13 +821,13 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
                     for k in range(nW):
                         lamW[k] += tfull * rdir[k]
                     tcand += tfull
-                    cj = _dot(A[j], u, n) - b[j]
+                    cj = _dot_row(A, j, lo, hi, u) - b[j]
                     nW = _append(QT, RT, dinv, W, inW, cW, lamW, nW, j, d, w, rho, cj, tcand, n)
                     n_mv += 1
-                    if n_mv >= _MV_ROWS and not have_AT:
-                        _transpose(A, AT, m, n)
+                    if allow_AT and n_mv >= _MV_ROWS and not have_AT:
+                        _transpose(A, AT, lo, hi, m, n)
                         have_AT = True
-                    _slack(A, AT, have_AT, b, x, s, tolv, m, n)
+                    _slack(A, AT, have_AT, lo, hi, b, x, s, tolv, m, n)
                     break
                 for k in range(n):
                     x[k] -= tdual * p[k]
@@ -792,10 +857,10 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
         blk = -1
         if pmax > 0.0:
             n_mv += 1
-            if n_mv >= _MV_ROWS and not have_AT:
-                _transpose(A, AT, m, n)
+            if allow_AT and n_mv >= _MV_ROWS and not have_AT:
+                _transpose(A, AT, lo, hi, m, n)
                 have_AT = True
-            _matvec(A, AT, have_AT, p, Ap, m, n)
+            _matvec(A, AT, have_AT, lo, hi, p, Ap, m, n)
             for i in range(m):
                 if inW[i] != 0:
                     continue
@@ -833,7 +898,7 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
             for i in range(m):
                 s[i] -= alpha * Ap[i]
             s[blk] = 0.0
-            _row_combination(LinvT, A[blk], v, n)
+            _row_combination_row(LinvT, A, blk, lo, hi, v, n)
             vn = math.sqrt(_dot(v, v, n))
             rho = _project(QT, nW, v, d, w, y, n)
             if rho <= tol_rank * vn or rho == 0.0 or nW >= n:
@@ -842,7 +907,7 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
                 inW[blk] = 2
                 n_excl += 1
                 continue
-            nW = _append(QT, RT, dinv, W, inW, cW, lamW, nW, blk, d, w, rho, _dot(A[blk], u, n) - b[blk], 0.0, n)
+            nW = _append(QT, RT, dinv, W, inW, cW, lamW, nW, blk, d, w, rho, _dot_row(A, blk, lo, hi, u) - b[blk], 0.0, n)
 
     # ---------------- one step of iterative refinement on the working set ----------------
     # x_W = u - L^-T Q e cancels when ||u|| >> ||x||; correct (x, lam_W) once with
@@ -852,7 +917,7 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
     if status == 0 and nW > 0:
         for k in range(nW):
             j = W[k]
-            tq[k] = b[j] - _dot(A[j], x, n)
+            tq[k] = b[j] - _dot_row(A, j, lo, hi, x)
         for i in range(n):
             hx[i] = f[i]
         for k in range(n):
@@ -862,7 +927,7 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
         for l in range(nW):
             lj = lamW[l]
             j = W[l]
-            for k in range(n):
+            for k in range(lo[j], hi[j]):
                 hx[k] += lj * A[j, k]
         _row_combination(LinvT, hx, v, n)
         for k in range(nW):  # e = R^-T r_p
@@ -881,7 +946,7 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
         _row_combination(Linv, v, p, n)
         for k in range(n):
             x[k] -= p[k]
-        _slack(A, AT, have_AT, b, x, s, tolv, m, n)
+        _slack(A, AT, have_AT, lo, hi, b, x, s, tolv, m, n)
 
     # ---------------- outputs and residuals (fresh, from x and lam) ----------------
     for i in range(m):
@@ -901,7 +966,7 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
     if status != 0:
         # (after an optimal exit s = b - A x is up to date: maintained by the primal
         # loop, recomputed after the refinement)
-        _slack(A, AT, have_AT, b, x, s, tolv, m, n)
+        _slack(A, AT, have_AT, lo, hi, b, x, s, tolv, m, n)
     primal = 0.0
     for i in range(m):
         if -s[i] > primal:
@@ -922,7 +987,7 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
         j = W[l]
         lj = lam[j]
         if lj != 0.0:
-            for k in range(n):
+            for k in range(lo[j], hi[j]):
                 y[k] += lj * A[j, k]
             blam += lj * b[j]
             c = abs(lj * s[j])
@@ -948,6 +1013,7 @@ def active_set_kernel(Hdata, f, A, b, x0, use_x0, W0, params, max_iter, x, lam, 
 # --------------------------------------------------------------------------
 
 _EMPTY_INT = np.zeros(0, dtype=np.int64)
+_FULL_ROWS = np.zeros((0, 2), dtype=np.int64)  # kernel's "every row is full"
 _ND = np.ndarray
 _F8 = np.dtype(np.float64)
 _I8 = np.dtype(np.int64)
@@ -1041,7 +1107,7 @@ class ActiveSetSolver:
             self._Hdata, self._params, self._info, self._fw, self._fm, self._iw, self._m_cap, self.n, self._x0,
         )
 
-    def solve(self, f, A, b, warm=None) -> QPSolution:
+    def solve(self, f, A, b, warm=None, row_support=None) -> QPSolution:
         """Solve ``min 1/2 x'Hx + f'x  s.t.  A x <= b``.
 
         Parameters
@@ -1052,6 +1118,12 @@ class ActiveSetSolver:
         b : (m,) array_like
         warm : WarmStart or None
             Previous point and/or working set (module docstring, "Start").
+        row_support : (m, 2) array_like of int or None
+            Known sparsity: row ``i`` of ``A`` is zero outside columns
+            ``row_support[i, 0] <= k < row_support[i, 1]``, and the solver reads it only
+            there (entries outside are taken as zero). ``None``: dense rows. The MPC
+            passes its block-triangular layout
+            (:attr:`flexsat.control.lmpc.ConstraintLayout.row_support`).
 
         Returns
         -------
@@ -1070,6 +1142,7 @@ class ActiveSetSolver:
         before the conversion). The returned arrays are new.
         """
         Hdata, params, info, fw, fm, iw, m_cap, n, x0_none = self._state
+        rs = _FULL_ROWS if row_support is None else row_support
         if warm is None:
             x0 = x0_none
             use_x0 = False
@@ -1086,11 +1159,11 @@ class ActiveSetSolver:
             raise TypeError(f"warm must be a WarmStart or None, got {type(warm).__name__}")
         if not (
             type(A) is _ND and type(f) is _ND and type(b) is _ND and type(x0) is _ND and type(W0) is _ND
-            and A.flags.carray and b.size <= m_cap
+            and type(rs) is _ND and A.flags.carray and b.size <= m_cap
         ):
             # lists, a transposed or read-only A (the common misses, caught for ~0.1 us), or more rows
             # than the workspace holds: validate and convert first
-            return self._solve_converted(f, A, b, warm)
+            return self._solve_converted(f, A, b, warm, row_support)
         m = b.shape[0] if b.ndim else 0
         x = _empty(n)
         lam = _empty(m)
@@ -1098,7 +1171,7 @@ class ActiveSetSolver:
         max_iter = self.max_iter
         try:
             active_set_kernel(
-                Hdata, f, A, b, x0, use_x0, W0, params, 10 * (n + m) if max_iter is None else max_iter,
+                Hdata, f, A, b, rs, x0, use_x0, W0, params, 10 * (n + m) if max_iter is None else max_iter,
                 x, lam, active, info, fw, fm, iw,
             )
         except TypeError:
@@ -1106,13 +1179,15 @@ class ActiveSetSolver:
             # slow: numba explains the mismatch first); converted inputs cannot fail this way again
             if self._converting:
                 raise
-            return self._solve_converted(f, A, b, warm)
+            return self._solve_converted(f, A, b, warm, row_support)
         st, its, q, primal, dual, comp, gap, _, flags = info.tolist()
         if flags != 0.0:
             if flags == 8.0:  # inconsistent shapes: the converting path names the offending argument
                 check_qp_data(n, f, A, b)
                 if use_x0:
                     _c_float("warm.x", x0, n)
+                if row_support is not None:
+                    _check_row_support(row_support, m, n)
             _raise_input_flags(int(flags), m)
         sol = _new(QPSolution)
         d = sol.__dict__
@@ -1128,7 +1203,7 @@ class ActiveSetSolver:
         d["backend"] = "active_set"
         return sol
 
-    def _solve_converted(self, f, A, b, warm):
+    def _solve_converted(self, f, A, b, warm, row_support=None):
         """``solve`` for inputs that are not the kernel's types already: validate, convert, solve.
 
         Validation comes before the workspace grows: a malformed call leaves the solver as it was.
@@ -1142,13 +1217,30 @@ class ActiveSetSolver:
             x0 = None if warm.x is None else _c_float("warm.x", warm.x, n)
             W0 = None if warm.active is None else _c_index("warm.active", warm.active)
             warm = WarmStart(x=x0, active=W0)
+        if row_support is not None:
+            row_support = _check_row_support(row_support, A.shape[0], n)
         if A.shape[0] > self._m_cap:
             self._ensure(A.shape[0])
         self._converting = True
         try:
-            return self.solve(f, A, b, warm)
+            return self.solve(f, A, b, warm, row_support)
         finally:
             self._converting = False
+
+
+def _check_row_support(row_support, m, n):
+    """``row_support`` as a C-contiguous int64 ``(m, 2)`` array of ranges ``0 <= lo <= hi <= n``; else ``ValueError``."""
+    rs = np.asarray(row_support)
+    if rs.shape != (m, 2):
+        raise ValueError(f"row_support must have shape ({m}, 2), got {rs.shape}")
+    if rs.size and not (np.issubdtype(rs.dtype, np.integer) and rs.dtype != np.bool_):
+        raise ValueError(f"row_support must hold integer column indices, got dtype {rs.dtype}")
+    rs = np.array(rs, dtype=np.int64, order="C")
+    bad = (rs[:, 0] < 0) | (rs[:, 1] < rs[:, 0]) | (rs[:, 1] > n)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"row_support[{i}] = {rs[i].tolist()} is not a column range 0 <= lo <= hi <= {n}")
+    return rs
 
 
 def _raise_input_flags(fl, m):

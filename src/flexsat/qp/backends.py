@@ -1,7 +1,9 @@
 """QP backends selectable by name, all on the conventions of :mod:`flexsat.qp.problem`.
 
-``make_solver(backend, H)`` returns an object with ``solve(f, A, b, warm=None)
--> QPSolution`` for the fixed Hessian ``H`` (spec §4.3: ``H`` is constant for a
+``make_solver(backend, H)`` returns an object with ``solve(f, A, b, warm=None,
+row_support=None) -> QPSolution`` for the fixed Hessian ``H`` (``row_support``: known
+column ranges of the rows of ``A``, entries outside them taken as zero by every backend;
+only the own solver uses it to skip work) (spec §4.3: ``H`` is constant for a
 given horizon, so every backend factors or sets it up once):
 
 ``"active_set"``
@@ -42,7 +44,7 @@ import logging
 
 import numpy as np
 
-from flexsat.qp.active_set import ActiveSetSolver, factor_hessian
+from flexsat.qp.active_set import ActiveSetSolver, _check_row_support, factor_hessian
 from flexsat.qp.problem import QPSolution, WarmStart, _solution_from_residuals, check_qp_data
 
 __all__ = ["BACKENDS", "make_solver", "DaqpSolver", "QuadprogSolver", "OsqpSolver", "ActiveSetSolver"]
@@ -71,6 +73,17 @@ def _check_warm(warm, n, m):
         if W0.size and (W0[0] < 0 or W0[-1] >= m):
             raise ValueError(f"warm.active holds row indices outside [0, {m})")
     return x0, W0
+
+
+def _restrict_to_support(A, row_support, n):
+    """``A`` with the entries outside ``row_support`` set to zero (a copy), so that every backend solves
+    the QP the own solver solves (it never reads them); ``A`` itself when ``row_support`` is None."""
+    if row_support is None:
+        return A
+    rs = _check_row_support(row_support, A.shape[0], n)
+    cols = np.arange(n)
+    mask = (cols >= rs[:, :1]) & (cols < rs[:, 1:])
+    return np.where(mask, A, 0.0)
 
 
 def _unconstrained(solver, f, A, b, name):
@@ -116,10 +129,11 @@ class DaqpSolver:
         self._model = None
         self._m = -1
 
-    def solve(self, f, A, b, warm=None) -> QPSolution:
+    def solve(self, f, A, b, warm=None, row_support=None) -> QPSolution:
         """Solve with DAQP; see :meth:`flexsat.qp.active_set.ActiveSetSolver.solve`."""
         n = self.n
         f, A, b = check_qp_data(n, f, A, b)
+        A = _restrict_to_support(A, row_support, n)
         m = A.shape[0]
         _, W0 = _check_warm(warm, n, m)
         sense = np.zeros(m, dtype=np.int32)
@@ -187,10 +201,11 @@ class QuadprogSolver:
         self.H, self._Linv, self._LinvT = factor_hessian(H)
         self.n = self.H.shape[0]
 
-    def solve(self, f, A, b, warm=None) -> QPSolution:
+    def solve(self, f, A, b, warm=None, row_support=None) -> QPSolution:
         """Solve with quadprog; ``warm`` is validated and ignored."""
         n = self.n
         f, A, b = check_qp_data(n, f, A, b)
+        A = _restrict_to_support(A, row_support, n)
         m = A.shape[0]
         _check_warm(warm, n, m)
         if m == 0:
@@ -252,10 +267,11 @@ class OsqpSolver:
         self.eps_rel = float(eps_rel)
         self.max_iter = int(max_iter)
 
-    def solve(self, f, A, b, warm=None) -> QPSolution:
+    def solve(self, f, A, b, warm=None, row_support=None) -> QPSolution:
         """Solve with OSQP; ``warm.x`` seeds the ADMM iterate."""
         n = self.n
         f, A, b = check_qp_data(n, f, A, b)
+        A = _restrict_to_support(A, row_support, n)
         m = A.shape[0]
         x0, _ = _check_warm(warm, n, m)
         if m == 0:
