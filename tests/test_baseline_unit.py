@@ -307,3 +307,30 @@ def test_boundary_layer_removes_chattering_at_rest():
     assert _chatter(pure, 5.0) > 0.1
     assert _chatter(layer, 5.0) < 1e-5
     assert compute_metrics(layer).final_error_deg < 1e-3
+
+
+def test_row_supports_cover_the_kinematic_qp_rows():
+    """The baseline's row supports hold every nonzero of its assembled A, and the own solver gives the
+    same answer with and without them (the reference backends as well: they zero A outside)."""
+    from flexsat.qp import WarmStart, make_solver
+
+    scn = load_builtin("S4")
+    scn = replace(scn, controller=replace(scn.controller, kind="baseline"), sim=replace(scn.sim, t_final=20.0))
+    ctl = BaselineController.from_scenario(scn)
+    ctl.record_qps = True
+    simulate(scn, controller=ctl)
+    qps = ctl.recorded_qps
+    assert len(qps) > 10
+    solver = make_solver("active_set", qps[0].H)
+    n = qps[0].H.shape[0]
+    cols = np.arange(n)
+    for q in qps[::5]:
+        rs = q.row_support
+        inside = (cols >= rs[:, :1]) & (cols < rs[:, 1:])
+        assert not np.any(q.A[~inside])
+        warm = None if q.warm_active is None else WarmStart(x=q.warm_x, active=q.warm_active)
+        dense = solver.solve(q.f, q.A, q.b, warm)
+        sparse = solver.solve(q.f, q.A, q.b, warm, rs)
+        assert dense.status == sparse.status == q.status == "optimal"
+        assert dense.iterations == sparse.iterations == q.iterations
+        np.testing.assert_allclose(sparse.x, dense.x, rtol=0, atol=1e-12)

@@ -320,6 +320,13 @@ class KinematicMPC:
             for i in range(1, self.N_u):
                 for j in range(3):
                     self._shift[blk * n + 3 * i + j] = blk * n + 3 * (i - 1) + j
+        # row supports (flexsat.qp.active_set): rate-box rows of move i touch moves 0..i, the
+        # acceleration rows move i only; the solver reads nothing else of A
+        self._row_support = np.zeros((nblk * n, 2), dtype=np.int64)
+        for blk in range(nblk):
+            for i in range(self.N_u):
+                lo = 0 if blk < 2 else 3 * i
+                self._row_support[blk * n + 3 * i : blk * n + 3 * i + 3] = (lo, 3 * (i + 1))
         self._warm: WarmStart | None = None
         self.record_qps = bool(record_qps)
         self.records: list = []
@@ -342,7 +349,7 @@ class KinematicMPC:
         Ginv, w_prev = assemble_kinematic_qp(self._A, self._b, self._f, self.K_z, self.K_v, sigma, wd_prev,
                                              self.N_u, self.omega_max, self._dw_max)
         t0 = time.perf_counter()
-        sol = self.solver.solve(self._f, self._A, self._b, warm=self._warm)
+        sol = self.solver.solve(self._f, self._A, self._b, self._warm, self._row_support)
         solve_time = time.perf_counter() - t0
         if self.record_qps:
             from flexsat.control.lmpc import QPRecord
@@ -352,7 +359,8 @@ class KinematicMPC:
                 x=np.array(sol.x, dtype=float), lam=np.array(sol.lam, dtype=float),
                 active=np.array(sol.active, dtype=np.int64), status=str(sol.status), iterations=int(sol.iterations),
                 warm_x=None if self._warm is None else np.array(self._warm.x, dtype=float),
-                warm_active=None if self._warm is None else np.array(self._warm.active, dtype=np.int64)))
+                warm_active=None if self._warm is None else np.array(self._warm.active, dtype=np.int64),
+                row_support=self._row_support))
         if sol.status == "optimal":
             x = np.asarray(sol.x, dtype=float)
             w0 = w_prev + x[0:3]
