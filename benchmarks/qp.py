@@ -26,6 +26,8 @@ solution ``x`` and working set, sequence order). Each solver gets what of it its
   reuse, the warm working set as ``sense``), with the same tolerances as ``daqp:native`` and the
   backend (``primal_tol = dual_tol = 1e-12``, ``iter_limit = 10 (n + m)``); the own/DAQP ratio is
   taken against the faster of the two DAQP paths (named in the table);
+* ``daqp:solve:default``: the same call with DAQP's default settings (``primal_tol = 1e-6``), for
+  reference only (its solutions differ from the others' by up to ~1e-8);
 * ``quadprog:native``: ``quadprog.solve_qp(L^-T, -f, -A^T, -b, 0, factorized=True)`` (no warm start);
 * ``osqp:native``: an ``osqp.OSQP`` set up once per row count on the union sparsity pattern of the
   recorded ``A``, then ``update(q, u, Ax)``, ``update_settings(rho=0.1)`` (the default; an adapted rho
@@ -58,8 +60,8 @@ from .common import clock, s2_variant, stats_us
 
 __all__ = ["record", "run", "SOLVERS"]
 
-SOLVERS = ("active_set", "active_set:W", "active_set:dense", "active_set:kernel", "daqp", "daqp:native", "daqp:solve", "quadprog",
-           "quadprog:native", "osqp", "osqp:native")
+SOLVERS = ("active_set", "active_set:W", "active_set:dense", "active_set:kernel", "daqp", "daqp:native", "daqp:solve",
+           "daqp:solve:default", "quadprog", "quadprog:native", "osqp", "osqp:native")
 
 #: Seed of the per-(repetition, QP) solver order.
 ORDER_SEED = 20261212
@@ -205,6 +207,15 @@ def _make_callables(H, qps, patterns):
         return x, ok, int(info["iterations"]), "optimal" if ok else ("infeasible" if flag == -1 else str(flag))
 
     calls["daqp:solve"] = daqp_solve
+
+    def daqp_solve_default(p):
+        # the same call with DAQP's default settings (primal_tol 1e-6): how DAQP is usually called;
+        # shown for reference, never the ratio's reference (its x differs from the tight solution by ~1e-8)
+        x, _fval, flag, info = daqp.solve(H, p.f, p.A, p.b, p.blower, p.sense)
+        ok = flag in (1, 2)
+        return x, ok, int(info["iterations"]), "optimal" if ok else ("infeasible" if flag == -1 else str(flag))
+
+    calls["daqp:solve:default"] = daqp_solve_default
 
     # --- quadprog native (factor once)
     LinvT = np.ascontiguousarray(factor_hessian(H)[2])  # L^-T with H = L L'
