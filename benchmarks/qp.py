@@ -92,7 +92,8 @@ class _Prepared:
         self.m = q.A.shape[0]
         self.warm = _warm(q)
         self.warm_W = None if q.warm_active is None else WarmStart(active=q.warm_active)
-        self.rs = getattr(q, "row_support", None)  # the MPC layout's row supports (None: dense)
+        rs = getattr(q, "row_support", None)  # the MPC layout's row supports (None: dense)
+        self.rs = None if rs is None else np.array(rs, dtype=np.int64, order="C")  # writeable, as the LMPC's
         self.f = np.ascontiguousarray(q.f, dtype=float)
         self.A = np.ascontiguousarray(q.A, dtype=float)
         self.b = np.ascontiguousarray(q.b, dtype=float)

@@ -522,6 +522,13 @@ def test_row_support_validation():
         solver.solve(f, A, b, row_support=rs[:-1])
     with pytest.raises(ValueError, match="integer"):
         solver.solve(f, A, b, row_support=rs.astype(float))
-    # lists and int32 are converted
+    # (0, 2) is not "all rows full" for a caller: rejected whatever the path (fast, converting, grown workspace)
+    for A_ in (A, A.tolist()):
+        with pytest.raises(ValueError, match="row_support must have shape"):
+            solver.solve(f, A_, b, row_support=np.zeros((0, 2), dtype=np.int64))
+    # lists, int32 and read-only arrays are converted
+    ro = rs.copy()
+    ro.flags.writeable = False
+    np.testing.assert_allclose(solver.solve(f, A, b, row_support=ro).x, solver.solve(f, A, b).x, rtol=0, atol=1e-12)
     ok = solver.solve(f, A, b, row_support=rs.astype(np.int32).tolist())
     np.testing.assert_allclose(ok.x, solver.solve(f, A, b).x, rtol=0, atol=1e-12)

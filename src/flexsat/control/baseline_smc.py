@@ -327,6 +327,8 @@ class KinematicMPC:
             for i in range(self.N_u):
                 lo = 0 if blk < 2 else 3 * i
                 self._row_support[blk * n + 3 * i : blk * n + 3 * i + 3] = (lo, 3 * (i + 1))
+        self._row_support_view = self._row_support.view()  # read-only, for the QP records
+        self._row_support_view.flags.writeable = False
         self._warm: WarmStart | None = None
         self.record_qps = bool(record_qps)
         self.records: list = []
@@ -360,7 +362,7 @@ class KinematicMPC:
                 active=np.array(sol.active, dtype=np.int64), status=str(sol.status), iterations=int(sol.iterations),
                 warm_x=None if self._warm is None else np.array(self._warm.x, dtype=float),
                 warm_active=None if self._warm is None else np.array(self._warm.active, dtype=np.int64),
-                row_support=self._row_support))
+                row_support=self._row_support_view))
         if sol.status == "optimal":
             x = np.asarray(sol.x, dtype=float)
             w0 = w_prev + x[0:3]

@@ -440,6 +440,11 @@ class LMPC:
         self._keep1 = self.layout.keep_branch1
         self._rs0 = self.layout.row_support
         self._rs1 = np.ascontiguousarray(self._rs0[self._keep1])
+        self._rs_views = {}  # read-only views for the records (the solver keeps the writeable arrays)
+        for rs in (self._rs0, self._rs1):
+            v = rs.view()
+            v.flags.writeable = False
+            self._rs_views[id(rs)] = v
         full_to_1 = np.full(self.layout.n_rows, -1, dtype=np.int64)
         full_to_1[self._keep1] = np.arange(self._keep1.size)
         self._full_to_1 = full_to_1
@@ -504,7 +509,7 @@ class LMPC:
                 active=np.array(sol.active, dtype=np.int64), status=str(sol.status), iterations=int(sol.iterations),
                 warm_x=None if warm is None or warm.x is None else np.array(warm.x, dtype=float),
                 warm_active=None if warm is None or warm.active is None else np.array(warm.active, dtype=np.int64),
-                row_support=row_support,
+                row_support=None if row_support is None else self._rs_views[id(row_support)],
             ))
         return sol, dt
 

@@ -89,8 +89,11 @@ condensed MPC rows are block-triangular (the box rows of move ``i`` touch moves
 ``0..i``, a rate row one move, the Lyapunov row the first), so about 30 % of
 ``A`` is read at ``N_u = 10``; measured on the S2 closed-loop QPs
 (``python -m benchmarks.run --only qp``): median solve 17 % faster at
-``N = 10`` and 32 % at ``N = 20`` than with dense rows, same iterations and
-solutions to 1e-12.
+``N = 10`` and 32 % at ``N = 20`` than with dense rows, with the same
+iterations and solutions to 1e-12. (Skipping the zeros changes rounding: on
+degenerate sets, such as the redundant rows of a 4-wheel pyramid, a tie can
+then break the other way and cost an iteration more or less; ``x`` agrees to
+1e-15.)
 
 *Iterations* are counted as passes: one per working-set change (an addition or
 a removal, in either phase) plus the final verifying pass. ``max_iter``
@@ -1165,6 +1168,10 @@ class ActiveSetSolver:
             # than the workspace holds: validate and convert first
             return self._solve_converted(f, A, b, warm, row_support)
         m = b.shape[0] if b.ndim else 0
+        if row_support is not None and not (rs.dtype is _I8 and rs.flags.carray and rs.ndim == 2 and rs.shape[0] == m):
+            # (0, 2) is the kernel's "all rows full", not a valid user value; int32, read-only or lists:
+            # convert here (the dispatcher's mismatch path costs ~0.25 ms)
+            return self._solve_converted(f, A, b, warm, row_support)
         x = _empty(n)
         lam = _empty(m)
         active = _empty(n, _I8)
