@@ -80,7 +80,7 @@ from flexsat.control.allocation import allocate_saturate
 from flexsat.control.base import ControlOutput, Measurement, make_control_output, make_mpc_record
 from flexsat.control.fbl import NominalModel, fbl_terms, matvec, unpack_model
 from flexsat.control.hybrid import mpc_ratio
-from flexsat.control.lmpc import cost_matrices, prediction_matrices, shift_warm_start
+from flexsat.control.lmpc import ConstraintLayout, cost_matrices, fill_move_rows, prediction_matrices, shift_warm_start
 from flexsat.dynamics.model import nonlinear_term
 from flexsat.params import BaselineConfig, ControllerConfig, ParameterError, Piezo, Spacecraft, Wheels
 from flexsat.qp import WarmStart, make_solver
@@ -246,22 +246,16 @@ def assemble_kinematic_qp(A, b, f, Kz, Kv, sigma, omega_d_prev, N_u, omega_max, 
         f[r] = s
     blk = 3 * N_u
     accel = A.shape[0] == 4 * blk
+    fill_move_rows(A, Ginv, N_u, accel)
     for i in range(N_u):
         for j in range(3):
             rp = 3 * i + j
             rm = blk + rp
-            for l in range(i + 1):
-                for k in range(3):
-                    A[rp, 3 * l + k] = Ginv[j, k]
-                    A[rm, 3 * l + k] = -Ginv[j, k]
             b[rp] = omega_max - omega_d_prev[j]
             b[rm] = omega_max + omega_d_prev[j]
             if accel:
                 ap = 2 * blk + rp
                 am = 3 * blk + rp
-                for k in range(3):
-                    A[ap, 3 * i + k] = Ginv[j, k]
-                    A[am, 3 * i + k] = -Ginv[j, k]
                 b[ap] = dw_max[j]
                 b[am] = dw_max[j]
     return Ginv, w_prev
@@ -315,18 +309,11 @@ class KinematicMPC:
         self._A = np.zeros((nblk * n, n))
         self._b = np.zeros(nblk * n)
         self._f = np.zeros(n)
-        self._shift = np.full(nblk * n, -1, dtype=np.int64)
-        for blk in range(nblk):
-            for i in range(1, self.N_u):
-                for j in range(3):
-                    self._shift[blk * n + 3 * i + j] = blk * n + 3 * (i - 1) + j
-        # row supports (flexsat.qp.active_set): rate-box rows of move i touch moves 0..i, the
-        # acceleration rows move i only; the solver reads nothing else of A
-        self._row_support = np.zeros((nblk * n, 2), dtype=np.int64)
-        for blk in range(nblk):
-            for i in range(self.N_u):
-                lo = 0 if blk < 2 else 3 * i
-                self._row_support[blk * n + 3 * i : blk * n + 3 * i + 3] = (lo, 3 * (i + 1))
+        # the LMPC's row layout with three "wheels" (the body axes): rate box rows of move i touch
+        # moves 0..i, acceleration rows (the LMPC's rate rows) move i only; no Lyapunov row
+        layout = ConstraintLayout(self.N_u, 3, self.accel_max is not None, False)
+        self._shift = layout.shift
+        self._row_support = layout.row_support  # the solver reads nothing else of A
         self._row_support_view = self._row_support.view()  # read-only, for the QP records
         self._row_support_view.flags.writeable = False
         self._warm: WarmStart | None = None

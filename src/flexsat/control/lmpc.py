@@ -75,6 +75,7 @@ __all__ = [
     "lyapunov_matrix",
     "cost_matrices",
     "assemble_qp",
+    "fill_move_rows",
     "shift_warm_start",
     "ConstraintLayout",
     "QPRecord",
@@ -247,6 +248,35 @@ AUX_VAUX, AUX_A, AUX_RHS, AUX_V, AUX_SIZE = 0, 3, 6, 7, 8
 
 
 @njit(cache=True)
+def fill_move_rows(A, M, N_u, rate_on):
+    """Write the structurally nonzero entries of the move-constraint rows into ``A`` (in place).
+
+    ``M`` (``n_r x 3``) maps a move ``dv_i`` to the ``n_r`` limited quantities of that move
+    (``W D^-1`` for the LMPC's wheel torques, ``G(sigma)^-1`` for the baseline's body rates).
+    Rows as :class:`ConstraintLayout` with ``n_wheels = n_r``, move-major within each block:
+    ``[+M L_i; -M L_i]`` (``L_i`` sums the moves ``0..i``: the cumulative box) and, with
+    ``rate_on``, ``[+M E_i; -M E_i]`` (``E_i`` picks move ``i``: the per-move rate limit). The
+    zeros (outside :attr:`ConstraintLayout.row_support`) are not written.
+    """
+    nr = M.shape[0]
+    blk = N_u * nr
+    for i in range(N_u):
+        for j in range(nr):
+            rp = i * nr + j
+            rm = blk + rp
+            for l in range(i + 1):
+                for k in range(3):
+                    A[rp, 3 * l + k] = M[j, k]
+                    A[rm, 3 * l + k] = -M[j, k]
+            if rate_on:
+                qp_ = 2 * blk + rp
+                qm = 3 * blk + rp
+                for k in range(3):
+                    A[qp_, 3 * i + k] = M[j, k]
+                    A[qm, 3 * i + k] = -M[j, k]
+
+
+@njit(cache=True)
 def assemble_qp(A, b, f, Kz, Kv, z, v_prev, u_prev, E_eff, D, G, G_pinv, P_L, iprm, fprm):
     """Fill the preallocated ``A (m, 3 N_u)``, ``b (m,)``, ``f (3 N_u,)`` in place (module docstring).
 
@@ -294,22 +324,16 @@ def assemble_qp(A, b, f, Kz, Kv, z, v_prev, u_prev, E_eff, D, G, G_pinv, P_L, ip
             s += Kv[r, k] * v_prev[k]
         f[r] = s
     blk = N_u * nw
+    fill_move_rows(A, WDinv, N_u, rate_on)
     for i in range(N_u):
         for j in range(nw):
             rp = i * nw + j
             rm = blk + rp
-            for l in range(i + 1):
-                for k in range(3):
-                    A[rp, 3 * l + k] = WDinv[j, k]
-                    A[rm, 3 * l + k] = -WDinv[j, k]
             b[rp] = tau_max - c[j]
             b[rm] = tau_max + c[j]
             if rate_on:
                 qp_ = 2 * blk + rp
                 qm = 3 * blk + rp
-                for k in range(3):
-                    A[qp_, 3 * i + k] = WDinv[j, k]
-                    A[qm, 3 * i + k] = -WDinv[j, k]
                 if i == 0:
                     b[qp_] = du_max - (c[j] - w_prev[j])
                     b[qm] = du_max + (c[j] - w_prev[j])
