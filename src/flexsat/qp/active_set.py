@@ -1253,7 +1253,7 @@ def _check_row_support(row_support, m, n):
 def _raise_input_flags(fl, m):
     """The ``ValueError`` for the kernel's ``input_flags`` ``fl`` (``info[8]``)."""
     if fl & 1:
-        raise ValueError("f, A and b must be finite")
+        raise ValueError("f, A and b must be finite, and every row of A of norm below about 1e154 (its square finite)")
     if fl & 8:
         raise ValueError("inconsistent array shapes passed to the kernel")
     if fl & 2:
