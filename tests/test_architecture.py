@@ -13,6 +13,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "flexsat"
 
 # floor -> modules (dotted, relative to flexsat) it must never import
 FORBIDDEN = {
+    "blas": ["attitude", "params", "config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "report", "cli"],
     "attitude": ["params", "config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "report", "cli"],
     "params": ["config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "report", "cli"],
     "dynamics": ["control", "qp", "sim", "metrics", "campaign", "report", "cli", "config"],
