@@ -28,46 +28,61 @@ from __future__ import annotations
 import json
 import logging
 import time
+from collections import namedtuple
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from numba import njit
 
-from flexsat import __version__
+from flexsat import __version__, signals
 from flexsat.attitude import mrp_principal_angle, mrp_to_euler321
+from flexsat.blas import single_threaded_blas
 from flexsat.dynamics.model import (
+    N_DIAG_EXTRA,
     RK4_BUFFER_ROWS,
-    SC_ACT,
-    SC_UPMAX,
     derivative_into,
+    diagnostics_into,
     disturbance_torque,
+    electrical_power,
     motor_voltage,
     piezo_input,
     rk4_advance,
-    total_momentum_B,
     wheel_speed,
 )
 from flexsat.dynamics.plant import Plant
-from flexsat.blas import single_threaded_blas
-from flexsat.params import Piezo, Scenario
+from flexsat.params import Scenario
 
-__all__ = ["SimResult", "simulate", "build_plant", "build_controller", "single_threaded_blas"]
+__all__ = ["SimResult", "simulate", "build_plant", "build_controller", "single_threaded_blas", "STATUSES",
+           "DIVERGED_TURN_PER_STEP"]
 
 log = logging.getLogger(__name__)
 
-STATUS_CODES = {"optimal": 0, "infeasible": 1, "max_iterations": 2, "fallback": 3}
+#: ``SimResult.status`` values and what they mean (``success`` is ``status == "ok"``).
+STATUSES = {
+    "ok": "the run reached t_final with a finite state",
+    "nonfinite": "the plant state became non-finite; the run stopped and the log ends before it",
+    "diverged": "the body rate exceeded DIVERGED_TURN_PER_STEP rad per RK4 step; the run stopped there",
+}
+
+#: A run has diverged when the hub turns more than this per RK4 step (``|omega| dt``, rad): the fixed
+#: step no longer resolves the motion, so nothing after that point means anything.
+DIVERGED_TURN_PER_STEP = 0.5
+
+# status codes of loop_step (high 32 bits of its return value; the low bits count shadow switches)
+_LOOP_OK, _LOOP_NONFINITE, _LOOP_DIVERGED = 0, 1, 2
+_LOOP_STATUS = {_LOOP_NONFINITE: "nonfinite", _LOOP_DIVERGED: "diverged"}
+_SWITCH_MASK = (1 << 32) - 1
 
 
 def build_plant(scenario: Scenario) -> Plant:
-    """The truth plant of a scenario (truth inertia, faults, disturbance; spec §2.5 to §2.7).
+    """The truth plant of a scenario: :meth:`flexsat.dynamics.plant.Plant.from_scenario` (the one builder).
 
-    The piezo strain-rate loop runs as an analog loop inside the plant when the
-    controller enables it (``controller.piezo``) and the controller is not ``none``.
+    Truth inertia, faults, disturbance (spec §2.5 to §2.7); the piezo loop runs when
+    ``controller.piezo`` is true (:func:`flexsat.dynamics.plant.truth_piezo`), the same plant
+    ``propagate`` integrates.
     """
-    piezo_on = scenario.controller.piezo and scenario.controller.kind != "none"
-    piezo = scenario.piezo if piezo_on else Piezo(mode="off")
-    return Plant(scenario.truth_spacecraft(), scenario.wheels, piezo, scenario.faults, scenario.disturbance)
+    return Plant.from_scenario(scenario)
 
 
 def build_controller(scenario: Scenario):
@@ -84,14 +99,22 @@ def build_controller(scenario: Scenario):
     return None
 
 
-@dataclass
+@dataclass(repr=False)
 class SimResult:
-    """Time histories of one closed-loop run (logged every ``sim.dt_log``).
+    """Time histories of one closed-loop run (logged every ``sim.dt_log``) and how the run ended.
 
-    Arrays are indexed by log sample along axis 0. Torques are body torques in
-    N m unless named ``tau_`` (wheel axial, Basilisk sign). ``u_delivered`` is
-    the torque the wheels actually exert on the body, ``-G tau_w``; ``u_c`` the
-    saturated command of the controller.
+    Arrays are indexed by log sample along axis 0; their names, units and columns are the table
+    :data:`flexsat.signals.SIM_SIGNALS` (the plant block first, the same as ``propagate`` writes).
+    Torques are body torques in N m unless named ``tau_`` (wheel axial, Basilisk sign).
+    ``u_delivered`` is the torque the wheels actually exert on the body, ``-G tau_w``; ``u_c``
+    the saturated command of the controller.
+
+    Result contract: ``status`` is one of :data:`STATUSES` (``"ok"``, ``"nonfinite"``,
+    ``"diverged"``), ``success`` is ``status == "ok"`` and ``message`` says what happened and when
+    (empty when ``ok``). A run that did not succeed keeps the samples logged before it stopped.
+    ``mpc`` holds one entry per MPC step (``t``, ``status`` as strings, ``iterations``,
+    ``active_set_size``, ``branch`` 0/1/2, ``solve_time``, ``V``, ``lyapunov_active``); ``qps`` the
+    QPs the MPC solved when ``simulate(..., record_qps=True)`` (``None`` otherwise; not saved).
     """
 
     scenario: Scenario
@@ -101,9 +124,16 @@ class SimResult:
     eta: np.ndarray
     eta_dot: np.ndarray
     h_w: np.ndarray
-    Omega: np.ndarray
     i_a: np.ndarray
+    ledger_N: np.ndarray
+    Omega: np.ndarray
+    H_N: np.ndarray
+    H_norm: np.ndarray
+    E_kin: np.ndarray
+    E_pot: np.ndarray
+    E_mag: np.ndarray
     voltage: np.ndarray
+    P_elec: np.ndarray
     tau_cmd: np.ndarray
     tau_w: np.ndarray
     u_c: np.ndarray
@@ -114,37 +144,46 @@ class SimResult:
     v_eff: np.ndarray
     xi_hat: np.ndarray
     d: np.ndarray
-    H_N: np.ndarray
-    ledger_N: np.ndarray
     euler_deg: np.ndarray
     att_error_deg: np.ndarray
     mpc: dict = field(default_factory=dict)
+    success: bool = True
+    status: str = "ok"
+    message: str = ""
+    qps: list | None = None
     n_switches: int = 0
     wall_time: float = 0.0
     provenance: dict = field(default_factory=dict)
 
+    def __post_init__(self):
+        if self.status not in STATUSES:
+            raise ValueError(f"unknown status {self.status!r} (one of {', '.join(STATUSES)})")
+        self.success = self.status == "ok"
+
+    def __repr__(self) -> str:
+        n = int(np.shape(self.t)[0])
+        t_end = f"{float(self.t[-1]):.6g} s" if n else "-"
+        err = f"{float(self.att_error_deg[-1]):.3g} deg" if n else "-"
+        name = getattr(self.scenario, "name", "?")
+        return f"SimResult({name!r}, status={self.status!r}, t_final={t_end}, samples={n}, final_error={err})"
+
     # --------------------------------------------------------------- export
     def columns(self) -> dict[str, np.ndarray]:
-        """Flat named columns (``sigma1``, ``omega2``, ``Omega1``, ``hw1``, ``eta1`` ...)."""
-        cols: dict[str, np.ndarray] = {"t": self.t}
-        spec = [
-            ("sigma", self.sigma_BN), ("omega", self.omega_BN_B), ("eta", self.eta), ("etadot", self.eta_dot),
-            ("hw", self.h_w), ("Omega", self.Omega), ("ia", self.i_a), ("volt", self.voltage),
-            ("taucmd", self.tau_cmd), ("tauw", self.tau_w), ("uc", self.u_c), ("ucraw", self.u_c_raw),
-            ("u", self.u_delivered), ("up", self.u_p), ("v", self.v), ("veff", self.v_eff), ("xihat", self.xi_hat),
-            ("d", self.d), ("HN", self.H_N), ("ledger", self.ledger_N), ("euler", self.euler_deg),
-        ]
-        for name, arr in spec:
-            for j in range(arr.shape[1]):
-                cols[f"{name}{j + 1}"] = arr[:, j]
-        cols["att_error_deg"] = self.att_error_deg
-        return cols
+        """Flat named columns of :data:`flexsat.signals.SIM_SIGNALS` (``t``, ``sigma1``, ..., ``att_error_deg``)."""
+        return signals.columns(self, signals.SIM_SIGNALS)
+
+    def units(self) -> dict[str, str]:
+        """``column -> unit`` of :meth:`columns`."""
+        return signals.units(signals.SIM_SIGNALS, self.columns())
 
     def to_pandas(self):
-        """Time histories as a :class:`pandas.DataFrame` (one row per log sample)."""
-        import pandas as pd
+        """Time histories as a :class:`pandas.DataFrame` (one row per log sample; units in ``attrs["units"]``)."""
+        cols = self.columns()
+        return signals.to_pandas(cols, signals.units(signals.SIM_SIGNALS, cols))
 
-        return pd.DataFrame(self.columns())
+    def to_csv(self, float_format: str = "%.17g") -> str:
+        """CSV text of :meth:`columns` (header line, one row per sample)."""
+        return signals.to_csv(self.columns(), float_format)
 
     def mpc_to_pandas(self):
         """Per-MPC-step records as a :class:`pandas.DataFrame`."""
@@ -153,7 +192,10 @@ class SimResult:
         return pd.DataFrame(self.mpc)
 
     def save(self, directory) -> Path:
-        """Write ``trajectory.parquet``, ``mpc.parquet`` and ``result.json`` (provenance) into ``directory``."""
+        """Write ``trajectory.parquet`` (units in the field metadata), ``mpc.parquet`` and ``result.json``.
+
+        ``result.json`` holds the provenance, the status, success and message, and the scenario.
+        """
         import pyarrow as pa
         import pyarrow.parquet as pq
 
@@ -161,16 +203,18 @@ class SimResult:
 
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
-        pq.write_table(pa.table(self.columns()), d / "trajectory.parquet")
+        cols = self.columns()
+        signals.write_parquet(d / "trajectory.parquet", cols, signals.units(signals.SIM_SIGNALS, cols))
         pq.write_table(pa.table({k: np.asarray(v) for k, v in self.mpc.items()}), d / "mpc.parquet")
         meta = dict(self.provenance)
-        meta.update(n_switches=self.n_switches, wall_time=self.wall_time, scenario_toml=dumps_scenario(self.scenario))
+        meta.update(status=self.status, success=self.success, message=self.message, n_switches=self.n_switches,
+                    wall_time=self.wall_time, scenario_toml=dumps_scenario(self.scenario))
         (d / "result.json").write_text(json.dumps(meta, indent=2, default=float))
         return d
 
     @classmethod
     def load(cls, directory) -> "SimResult":
-        """Read a result written by :meth:`save` (scenario from the JSON sidecar)."""
+        """Read a result written by :meth:`save` (scenario from the JSON sidecar; ``qps`` is not saved)."""
         import pyarrow.parquet as pq
 
         from flexsat.config import loads_scenario
@@ -180,24 +224,14 @@ class SimResult:
         scn = loads_scenario(meta.pop("scenario_toml"), source=str(d / "result.json"))
         cols = pq.read_table(d / "trajectory.parquet").to_pydict()
         mpc = {k: np.asarray(v) for k, v in pq.read_table(d / "mpc.parquet").to_pydict().items()}
-
-        def stack(prefix):
-            keys = sorted(
-                (k for k in cols if k.startswith(prefix) and k[len(prefix):].isdigit()),
-                key=lambda k: int(k[len(prefix):]),
-            )
-            if not keys:
-                return np.zeros((len(cols["t"]), 0))
-            return np.column_stack([np.asarray(cols[k], float) for k in keys])
-
+        if "status" in mpc:
+            mpc["status"] = np.asarray(mpc["status"], dtype=str)
+        arrays = signals.stack_columns(cols, signals.SIM_SIGNALS, len(cols["t"]))
+        meta.pop("success", None)
         return cls(
-            scenario=scn, t=np.asarray(cols["t"], float), sigma_BN=stack("sigma"), omega_BN_B=stack("omega"),
-            eta=stack("eta"), eta_dot=stack("etadot"), h_w=stack("hw"), Omega=stack("Omega"), i_a=stack("ia"),
-            voltage=stack("volt"), tau_cmd=stack("taucmd"), tau_w=stack("tauw"), u_c=stack("uc"),
-            u_c_raw=stack("ucraw"), u_delivered=stack("u"), u_p=stack("up"), v=stack("v"), v_eff=stack("veff"),
-            xi_hat=stack("xihat"), d=stack("d"), H_N=stack("HN"), ledger_N=stack("ledger"),
-            euler_deg=stack("euler"), att_error_deg=np.asarray(cols["att_error_deg"], float), mpc=mpc,
+            scenario=scn, mpc=mpc, status=str(meta.pop("status", "ok")), message=str(meta.pop("message", "")),
             n_switches=int(meta.pop("n_switches", 0)), wall_time=float(meta.pop("wall_time", 0.0)), provenance=meta,
+            **arrays,
         )
 
 
@@ -214,102 +248,90 @@ def _ratio(a: float, b: float, what: str) -> int:
 # compiled per-sample work of the loop (one call per inner period)
 # ------------------------------------------------------------------------------------------------
 
-#: Logged signals, in the column order of the log matrix (one row per log sample); widths from
-#: :func:`_log_widths`, column offsets (``off``) from :func:`_log_offsets`.
-_LOG_FIELDS = ("t", "sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "Omega", "i_a", "voltage", "tau_cmd",
-               "tau_w", "u_c", "u_c_raw", "u_delivered", "u_p", "v", "v_eff", "xi_hat", "d", "H_N", "ledger_N")
-(_F_T, _F_SIGMA, _F_OMEGA, _F_ETA, _F_PSI, _F_HW, _F_OM, _F_IA, _F_VOLT, _F_TAUC, _F_TAUW, _F_UC, _F_UCRAW,
- _F_UDEL, _F_UP, _F_V, _F_VEFF, _F_XI, _F_D, _F_HN, _F_LEDGER) = range(len(_LOG_FIELDS))
-
 _JIT = dict(cache=True, error_model="numpy")
 
+#: The signals the compiled loop logs (all of :data:`flexsat.signals.SIM_SIGNALS` but the Euler
+#: angles and the attitude error, computed from ``sigma_BN`` afterwards), in the column order of
+#: the log matrix.
+LOGGED_SIGNALS = tuple(sg for sg in signals.SIM_SIGNALS if sg.name not in ("euler_deg", "att_error_deg"))
+_LOGGED_NAMES = tuple(sg.name for sg in LOGGED_SIGNALS)
 
-def _log_widths(n_modes: int, n_wheels: int, dc_motor: bool) -> tuple[int, ...]:
-    """Width of each :data:`_LOG_FIELDS` entry (``i_a`` and ``voltage`` are empty for the ideal actuator)."""
-    nm, nw, ne = n_modes, n_wheels, (n_wheels if dc_motor else 0)
-    return (1, 3, 3, nm, nm, nw, nw, ne, ne, nw, nw, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3)
+#: Column offset of each logged signal in a row of the log matrix (a numba-compatible NamedTuple;
+#: built by :func:`log_layout`), plus ``width``, the row width.
+LogLayout = namedtuple("LogLayout", _LOGGED_NAMES + ("width",))
+
+# the kernel copies the state into the row in one block and lets diagnostics_into write its block
+_STATE_BLOCK = ("sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "i_a", "ledger_N")  # the order of x
+_DIAG_BLOCK = ("Omega", "H_N", "H_norm", "E_kin", "E_pot", "E_mag")  # the order of diagnostics_into
+for _blk in (_STATE_BLOCK, _DIAG_BLOCK):
+    _i = _LOGGED_NAMES.index(_blk[0])
+    assert _LOGGED_NAMES[_i:_i + len(_blk)] == _blk, "signals table and the compiled log disagree"
 
 
-def _log_offsets(widths) -> np.ndarray:
-    """Column offsets of the log fields (``len(widths) + 1`` entries, the last one the row width)."""
-    return np.concatenate([[0], np.cumsum(widths)]).astype(np.int64)
+def log_layout(n_modes: int, n_wheels: int, dc_motor: bool) -> LogLayout:
+    """Offsets of :data:`LOGGED_SIGNALS` in a log row (widths from :func:`flexsat.signals.width`)."""
+    off, o = [], 0
+    for sg in LOGGED_SIGNALS:
+        off.append(o)
+        o += signals.width(sg, n_modes, n_wheels, dc_motor)
+    return LogLayout(*off, o)
 
 
 @njit(**_JIT)
-def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, mats, sc, off, row, xd):
-    """Write the logged signals of one sample into ``row`` (layout :data:`_LOG_FIELDS`, offsets ``off``).
+def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, row, xd):
+    """Write the logged signals of one sample into ``row`` (offsets ``lay``, a :class:`LogLayout`).
 
-    At time ``t``, state ``x`` and held wheel command ``tau``: the state blocks, the wheel speeds
-    ``Omega = h_w / I_w - G^T omega``, the current-loop voltage (dc_motor, spec §2.3), the net wheel
-    torque ``tau_w = h_w_dot`` (:func:`~flexsat.dynamics.model.derivative_into`, written into the
-    scratch ``xd``), the body torque ``u_delivered = -G tau_w``, the piezo input ``u_p`` (spec §2.4),
-    ``d(t)`` (spec §2.6), the inertial momentum (spec §2.2, §2.8)
-    ``H_N = C_BN^T H_B = H_B + [8 s x (s x H_B) + 4 (1 - s.s) s x H_B] / (1 + s.s)^2`` and the
-    ledger, and the controller signals passed in.
+    At time ``t``, state ``x`` and held wheel command ``tau``: the state, the plant diagnostics
+    (:func:`~flexsat.dynamics.model.diagnostics_into`: wheel speeds, ``H_N``, ``|H_N|``, energies),
+    the current-loop voltage and electrical power (dc_motor, spec §2.3), the net wheel torque
+    ``tau_w = h_w_dot`` (:func:`~flexsat.dynamics.model.derivative_into`, written into the scratch
+    ``xd``), the body torque ``u_delivered = -G tau_w``, the piezo input ``u_p`` (spec §2.4),
+    ``d(t)`` (spec §2.6), and the controller signals passed in.
     """
-    J_b, M_inv, delta, delta_p, c_diag, k_diag, G, Iw, Kp, eff, bias, d_const = mats
-    nm = delta.shape[0]
-    nw = G.shape[1]
+    nm = m.delta.shape[0]
+    nw = m.G.shape[1]
     n = x.shape[0]
     o_h = 6 + 2 * nm
     zero3 = np.zeros(3)
-    row[off[_F_T]] = t
-    o = off[_F_SIGMA]  # sigma | omega | eta | eta_dot | h_w: the same order in x and in the row
-    for i in range(o_h + nw):
+    row[lay.t] = t
+    o = lay.sigma_BN  # sigma | omega | eta | eta_dot | h_w | i_a | ledger: the order of x
+    for i in range(n):
         row[o + i] = x[i]
-    omega = x[3:6]
-    psi = x[6 + nm:o_h]
-    h_w = x[o_h:o_h + nw]
-    Om = wheel_speed(omega, h_w, G, Iw)
-    o = off[_F_OM]
-    for j in range(nw):
-        row[o + j] = Om[j]
-    if sc[SC_ACT] == 1.0:
-        i_a = x[o_h + nw:o_h + 2 * nw]
-        e = motor_voltage(Om, i_a, tau, sc)
-        oi = off[_F_IA]
-        oe = off[_F_VOLT]
+    diagnostics_into(x, m, row[lay.Omega:lay.Omega + nw + N_DIAG_EXTRA])
+    if m.dc_motor:
+        Om = wheel_speed(x[3:6], x[o_h:o_h + nw], m.G, m.I_w)
+        e = motor_voltage(Om, x[o_h + nw:o_h + 2 * nw], tau, m)
+        oe = lay.voltage
         for j in range(nw):
-            row[oi + j] = i_a[j]
             row[oe + j] = e[j]
-    derivative_into(t, x, tau, zero3, zero3, mats, sc, xd)
-    oc = off[_F_TAUC]
-    ow = off[_F_TAUW]
+        row[lay.P_elec] = electrical_power(x, tau, m)
+    else:
+        row[lay.P_elec] = 0.0
+    derivative_into(t, x, tau, zero3, zero3, m, xd)
+    oc = lay.tau_cmd
+    ow = lay.tau_w
     for j in range(nw):
         row[oc + j] = tau[j]
         row[ow + j] = xd[o_h + j]
-    up = piezo_input(psi, zero3, Kp, sc[SC_UPMAX])
-    d = disturbance_torque(t, sc, d_const)
-    H = total_momentum_B(omega, psi, h_w, J_b, delta, G)
-    s0, s1, s2 = x[0], x[1], x[2]
-    ss = s0 * s0 + s1 * s1 + s2 * s2
-    sh = s0 * H[0] + s1 * H[1] + s2 * H[2]
-    c1 = 4.0 * (1.0 - ss)
-    q = 1.0 / ((1.0 + ss) * (1.0 + ss))
-    HN0 = H[0] + q * (8.0 * (s0 * sh - ss * H[0]) + c1 * (s1 * H[2] - s2 * H[1]))
-    HN1 = H[1] + q * (8.0 * (s1 * sh - ss * H[1]) + c1 * (s2 * H[0] - s0 * H[2]))
-    HN2 = H[2] + q * (8.0 * (s2 * sh - ss * H[2]) + c1 * (s0 * H[1] - s1 * H[0]))
-    o = off[_F_HN]
-    row[o] = HN0
-    row[o + 1] = HN1
-    row[o + 2] = HN2
+    up = piezo_input(x[6 + nm:o_h], zero3, m.K_p, m.up_max)
+    d = disturbance_torque(t, m)
+    G = m.G
     for i in range(3):
         acc = 0.0
         for j in range(nw):
             acc += -G[i, j] * xd[o_h + j]
-        row[off[_F_UDEL] + i] = acc
-        row[off[_F_UP] + i] = up[i]
-        row[off[_F_D] + i] = d[i]
-        row[off[_F_LEDGER] + i] = x[n - 3 + i]
-        row[off[_F_UC] + i] = u_c[i]
-        row[off[_F_UCRAW] + i] = u_c_raw[i]
-        row[off[_F_V] + i] = v[i]
-        row[off[_F_VEFF] + i] = v_eff[i]
-        row[off[_F_XI] + i] = xi_hat[i]
+        row[lay.u_delivered + i] = acc
+        row[lay.u_p + i] = up[i]
+        row[lay.d + i] = d[i]
+        row[lay.u_c + i] = u_c[i]
+        row[lay.u_c_raw + i] = u_c_raw[i]
+        row[lay.v + i] = v[i]
+        row[lay.v_eff + i] = v_eff[i]
+        row[lay.xi_hat + i] = xi_hat[i]
 
 
 @njit(**_JIT)
-def loop_step(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, dt, mats, sc, off, R, buf, y):
+def loop_step(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, dt, m, lay, R, buf, y):
     """One inner period of the closed loop after the controller update, in one compiled call.
 
     1. if ``log_row >= 0``: log the sample ``(t, x, tau)`` and the controller signals
@@ -318,33 +340,36 @@ def loop_step(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, dt, mat
        (:func:`~flexsat.dynamics.model.rk4_advance`; zero external piezo input and user torque);
     3. write the measurement of the (new) state into ``y``, ``[sigma | omega | eta | eta_dot | h_w | Omega]``.
 
-    Returns the number of shadow-set switches ``n_sw`` of the RK4 steps, or ``-1 - n_sw`` if the
-    state became non-finite (an integer: returning an array would cost a boxing per call).
-    ``buf`` is the RK4 scratch (``RK4_BUFFER_ROWS`` rows); its first row doubles as the scratch of
-    :func:`log_sample` (used before the RK4 steps overwrite it).
+    Returns ``n_sw + (status << 32)``: ``n_sw`` shadow-set switches of the RK4 steps and the status
+    of the new state, 0 finite, 1 non-finite, 2 diverged (``|omega| dt > DIVERGED_TURN_PER_STEP``)
+    (an integer: returning a tuple would cost a boxing per call). ``buf`` is the RK4 scratch
+    (``RK4_BUFFER_ROWS`` rows); its first row doubles as the scratch of :func:`log_sample`.
     """
-    G = mats[6]
-    Iw = mats[7]
-    nm = mats[2].shape[0]
+    G = m.G
+    nm = m.delta.shape[0]
     nw = G.shape[1]
     n = x.shape[0]
     if log_row >= 0:
-        log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, mats, sc, off, R[log_row], buf[0])
+        log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, R[log_row], buf[0])
     nsw = 0
     if n_sub > 0:
         zero3 = np.zeros(3)
-        nsw = rk4_advance(t, x, dt, n_sub, tau, zero3, zero3, mats, sc, buf)
-    ok = True
+        nsw = rk4_advance(t, x, dt, n_sub, tau, zero3, zero3, m, buf)
+    status = 0
     for i in range(n):
         if not np.isfinite(x[i]):
-            ok = False
+            status = 1
+    if status == 0:
+        ww = x[3] * x[3] + x[4] * x[4] + x[5] * x[5]
+        if ww * dt * dt > DIVERGED_TURN_PER_STEP * DIVERGED_TURN_PER_STEP:
+            status = 2
     o_h = 6 + 2 * nm
     for i in range(o_h + nw):
         y[i] = x[i]
-    Om = wheel_speed(x[3:6], x[o_h:o_h + nw], G, Iw)
+    Om = wheel_speed(x[3:6], x[o_h:o_h + nw], G, m.I_w)
     for j in range(nw):
         y[o_h + nw + j] = Om[j]
-    return nsw if ok else -1 - nsw
+    return nsw + (status << 32)
 
 
 @njit(**_JIT)
@@ -391,8 +416,8 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -
     Per inner period ``k`` (``t = k dt_c``): the controller gets the measurement of ``x_k``
     (``switched`` if the previous period switched the MRP set) and returns ``tau_cmd``; the sample
     ``k`` is logged if ``k`` is a multiple of ``dt_log / dt_c``; then the plant advances ``dt_c / dt``
-    RK4 steps with ``tau_cmd`` held (spec §8). A non-finite state stops the run (the log keeps the
-    samples before it). The logging, the RK4 steps and the next measurement are one compiled call
+    RK4 steps with ``tau_cmd`` held (spec §8). A non-finite or diverged state stops the run: the
+    log keeps the samples before it and ``status`` / ``message`` say why (:data:`STATUSES`). The logging, the RK4 steps and the next measurement are one compiled call
     (:func:`loop_step`) writing into one preallocated log matrix; the Python side only builds the
     :class:`~flexsat.control.base.Measurement` and calls the controller.
     """
@@ -413,10 +438,9 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -
     log_every = _ratio(simc.dt_log, dt_c, "sim.dt_log") if simc.dt_log > dt_c else 1
     n_log = n_inner // log_every + 1
     nw, nm = L.n_wheels, L.n_modes
-    widths = _log_widths(nm, nw, L.dc_motor)
-    off = _log_offsets(widths)
-    R = np.zeros((n_log, int(off[-1])))
-    mats, sc, buf = plant.mats, plant.sc, np.empty((RK4_BUFFER_ROWS, L.size))
+    lay = log_layout(nm, nw, L.dc_motor)
+    R = np.zeros((n_log, lay.width))
+    m, buf = plant.model, np.empty((RK4_BUFFER_ROWS, L.size))
     dt = float(simc.dt)
     mpc_rows: list = []
 
@@ -430,7 +454,7 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -
     ctl = (zero3, zero3, zero3, zero3, zero3)  # u_c, u_c_raw, v, v_eff, xi_hat
     n_y = L.h_w.stop + nw
     y = np.empty(n_y)
-    loop_step(0.0, x, tau, *ctl, -1, 0, dt, mats, sc, off, R, buf, y)
+    loop_step(0.0, x, tau, *ctl, -1, 0, dt, m, lay, R, buf, y)
     if controller is not None:
         controller.reset(0.0, Measurement(sigma_BN=y[s_sig], omega_BN_B=y[s_om], eta=y[s_eta], eta_dot=y[s_psi],
                                           h_w=y[s_hw], Omega=y[s_Om], switched=False))
@@ -442,6 +466,7 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -
     j = 0
     n_switches = 0
     switched = False
+    status, message = "ok", ""
     for k in range(n_inner + 1):
         t = k * dt_c
         if controller is not None:
@@ -467,20 +492,26 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -
             j += 1
         last = k == n_inner
         y = empty(n_y)  # fresh: the controller may keep the arrays of its measurements
-        nsw = loop_step(t, x, tau, *ctl, row, 0 if last else n_sub, dt, mats, sc, off, R, buf, y)
+        nsw = loop_step(t, x, tau, *ctl, row, 0 if last else n_sub, dt, m, lay, R, buf, y)
         if last:
             break
-        finite = nsw >= 0
-        if not finite:
-            nsw = -1 - nsw
+        if nsw > _SWITCH_MASK:
+            code, nsw = nsw >> 32, nsw & _SWITCH_MASK
+            n_switches += nsw
+            status = _LOOP_STATUS[code]
+            what = "became non-finite" if code == _LOOP_NONFINITE else (
+                f"diverged (|omega| dt > {DIVERGED_TURN_PER_STEP} rad per RK4 step)")
+            t_log = (j - 1) * log_every * dt_c
+            message = f"the plant state {what} at t = {t + dt_c:.6g} s; the log stops at t = {t_log:.6g} s"
+            log.warning("%s: %s", scenario.name, message)
+            break
         switched = nsw > 0
         n_switches += nsw
-        if not finite:
-            log.warning("state became non-finite at t = %.3f s; stopping the run", t + dt_c)
-            break
     R = R[:j]
-    rec = {name: np.ascontiguousarray(R[:, off[i]:off[i + 1]]) for i, name in enumerate(_LOG_FIELDS)}
-    rec["t"] = rec["t"][:, 0].copy()
+    rec = {}
+    for sg, o in zip(LOGGED_SIGNALS, lay):
+        w = signals.width(sg, nm, nw, L.dc_motor)
+        rec[sg.name] = R[:, o].copy() if sg.width == "1" else np.ascontiguousarray(R[:, o:o + w])
 
     sig = rec["sigma_BN"]
     if len(sig):
@@ -489,24 +520,30 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -
     else:
         euler, err = np.zeros((0, 3)), np.zeros(0)
     mpc = _mpc_columns(mpc_rows)
+    qps = getattr(controller, "recorded_qps", None) if controller is not None else None
     res = SimResult(
-        scenario=scenario, euler_deg=euler, att_error_deg=err, mpc=mpc, n_switches=n_switches,
+        scenario=scenario, euler_deg=euler, att_error_deg=err, mpc=mpc, status=status, message=message,
+        qps=list(qps) if qps is not None else None, n_switches=n_switches,
         wall_time=time.perf_counter() - t_wall0,
         provenance=dict(flexsat_version=__version__, scenario_name=scenario.name, created_unix=time.time()),
         **rec,
     )
-    if controller is not None and getattr(controller, "recorded_qps", None) is not None:
-        res.qps = controller.recorded_qps
-    log.info("simulated %s: %.1f s in %.2f s wall", scenario.name, simc.t_final, res.wall_time)
+    log.info("simulated %s: %.1f s in %.2f s wall (%s)", scenario.name, simc.t_final, res.wall_time, status)
     return res
+
+
+#: Columns of :attr:`SimResult.mpc` (one entry per MPC step; ``status`` holds the solver's status strings).
+MPC_COLUMNS = ("t", "status", "iterations", "active_set_size", "branch", "solve_time", "V", "lyapunov_active")
 
 
 def _mpc_columns(rows) -> dict:
     if not rows:
-        return {k: np.zeros(0) for k in ("t", "status", "iterations", "active_set_size", "branch", "solve_time", "V", "lyapunov_active")}
+        out = {k: np.zeros(0) for k in MPC_COLUMNS}
+        out["status"] = np.zeros(0, dtype=str)
+        return out
     return dict(
         t=np.array([r.t for r in rows], float),
-        status=np.array([STATUS_CODES.get(r.status, 9) for r in rows], np.int64),
+        status=np.array([str(r.status) for r in rows], dtype=str),
         iterations=np.array([r.iterations for r in rows], np.int64),
         active_set_size=np.array([r.active_set_size for r in rows], np.int64),
         branch=np.array([r.branch for r in rows], np.int64),

@@ -23,7 +23,6 @@ returns text that the command line writes.
 
 from __future__ import annotations
 
-import io
 import logging
 import math
 import time
@@ -31,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flexsat import signals
 from flexsat.dynamics import model as K
 from flexsat.dynamics.inputs import InputSchedule
 from flexsat.dynamics.plant import Plant, StateLayout
@@ -113,88 +113,52 @@ class Trajectory:
         return int(self.t.shape[0])
 
     def columns(self) -> dict[str, np.ndarray]:
-        """Named 1-D columns, in the order of the CSV file.
+        """Named 1-D columns of :data:`flexsat.signals.PLANT_SIGNALS`, in its order.
 
-        ``t, sigma1..3, omega1..3, Omega1..n, hw1..n, eta1..N, etadot1..N, [i1..n,]
-        HN1..3, Hnorm, Erot, Epot, [Emag,] ledgerN1..3`` (``i`` and ``Emag`` only
-        with the dc_motor actuator; ``Erot`` is the kinetic energy).
+        ``t, sigma1..3, omega1..3, eta1..N, etadot1..N, hw1..n, [ia1..n,] ledgerN1..3, Omega1..n,
+        HN1..3, Hnorm, Ekin, Epot, Emag`` (``ia`` only with the dc_motor actuator): the same
+        names, order and units as the plant block of :meth:`flexsat.sim.SimResult.columns`.
         """
-        L = self.layout
-        out: dict[str, np.ndarray] = {"t": self.t}
+        return signals.columns(self, signals.PLANT_SIGNALS)
 
-        def put(prefix, a):
-            for j in range(a.shape[1]):
-                out[f"{prefix}{j + 1}"] = a[:, j]
-
-        put("sigma", self.sigma_BN)
-        put("omega", self.omega_BN_B)
-        put("Omega", self.Omega)
-        put("hw", self.h_w)
-        put("eta", self.eta)
-        put("etadot", self.eta_dot)
-        if L.dc_motor:
-            put("i", self.i_a)
-        put("HN", self.H_N)
-        out["Hnorm"] = self.H_norm
-        out["Erot"] = self.E_kin
-        out["Epot"] = self.E_pot
-        if L.dc_motor:
-            out["Emag"] = self.E_mag
-        put("ledgerN", self.ledger_N)
-        return out
+    def units(self) -> dict[str, str]:
+        """``column -> unit`` of :meth:`columns` (from :data:`flexsat.signals.PLANT_SIGNALS`)."""
+        return signals.units(signals.PLANT_SIGNALS, self.columns())
 
     def to_pandas(self):
-        """A :class:`pandas.DataFrame` of :meth:`columns` (pandas imported lazily)."""
-        import pandas as pd
-
-        return pd.DataFrame(self.columns())
+        """A :class:`pandas.DataFrame` of :meth:`columns`, units in ``attrs["units"]`` (pandas imported lazily)."""
+        cols = self.columns()
+        return signals.to_pandas(cols, signals.units(signals.PLANT_SIGNALS, cols))
 
     def to_csv(self) -> str:
         """CSV text of :meth:`columns` (see :func:`trajectory_to_csv`)."""
         return trajectory_to_csv(self)
 
+    def to_parquet(self, path) -> None:
+        """Write :meth:`columns` to a Parquet file, each field's unit in its metadata (key ``unit``)."""
+        cols = self.columns()
+        signals.write_parquet(path, cols, signals.units(signals.PLANT_SIGNALS, cols),
+                              {"method": self.method, "success": self.success, "message": self.message})
+
 
 def trajectory_to_csv(traj: Trajectory, float_format: str = "%.17g") -> str:
     """CSV text (header line, one row per sample) of ``traj.columns()``; round-trip exact by default."""
-    cols = traj.columns()
-    data = np.column_stack(list(cols.values())) if cols else np.zeros((0, 0))
-    buf = io.StringIO()
-    np.savetxt(buf, data, fmt=float_format, delimiter=",", header=",".join(cols), comments="")
-    return buf.getvalue()
+    return signals.to_csv(traj.columns(), float_format)
 
 
 # ------------------------------------------------------------------ diagnostics
 
 
-def _mrp_rotate_BtoN(sigma: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rows of ``C_BN(sigma)^T v``: ``v + [8 s x (s x v) + 4 (1 - s.s) s x v] / (1 + s.s)^2``."""
-    ss = np.sum(sigma * sigma, axis=1, keepdims=True)
-    sv = np.sum(sigma * v, axis=1, keepdims=True)
-    sxv = np.cross(sigma, v)
-    return v + (8.0 * (sigma * sv - ss * v) + 4.0 * (1.0 - ss) * sxv) / (1.0 + ss) ** 2
-
-
 def _trajectory(plant: Plant, t, X, **info) -> Trajectory:
     L = plant.layout
-    J_b, delta, k_diag = plant.J_b, plant.mats[2], plant.mats[5]
-    G, Iw = plant.G, plant.I_w
-    sig, w = X[:, L.sigma], X[:, L.omega]
-    eta, psi, h = X[:, L.eta], X[:, L.eta_dot], X[:, L.h_w]
+    nw = L.n_wheels
+    X = np.ascontiguousarray(X, dtype=float)
+    D = K.diagnostics(X, plant.model)  # [Omega | H_N | |H_N| | E_kin | E_pot | E_mag], one implementation
     i_a = X[:, L.i_a] if L.dc_motor else np.zeros((X.shape[0], 0))
-    H_B = w @ J_b.T + psi @ delta + h @ G.T
-    H_N = _mrp_rotate_BtoN(sig, H_B)
-    E_kin = (
-        0.5 * np.einsum("ki,ij,kj->k", w, J_b, w)
-        + np.sum(w * (psi @ delta), axis=1)
-        + 0.5 * np.sum(psi * psi, axis=1)
-        + 0.5 * np.sum(h * h / Iw, axis=1)
-    )
-    E_pot = 0.5 * np.sum(k_diag * eta * eta, axis=1)
-    E_mag = 0.5 * plant.wheels.L_a * np.sum(i_a * i_a, axis=1) if L.dc_motor else np.zeros(X.shape[0])
     return Trajectory(
-        t=t, sigma_BN=sig, omega_BN_B=w, Omega=h / Iw - w @ G, h_w=h, eta=eta, eta_dot=psi, i_a=i_a,
-        H_N=H_N, H_norm=np.linalg.norm(H_N, axis=1), E_kin=E_kin, E_pot=E_pot, E_mag=E_mag,
-        ledger_N=X[:, L.ledger], x=X, layout=L, **info,
+        t=t, sigma_BN=X[:, L.sigma], omega_BN_B=X[:, L.omega], Omega=D[:, :nw], h_w=X[:, L.h_w], eta=X[:, L.eta],
+        eta_dot=X[:, L.eta_dot], i_a=i_a, H_N=D[:, nw:nw + 3], H_norm=D[:, nw + 3], E_kin=D[:, nw + 4],
+        E_pot=D[:, nw + 5], E_mag=D[:, nw + 6], ledger_N=X[:, L.ledger], x=X, layout=L, **info,
     )
 
 
@@ -256,7 +220,7 @@ def _run_rk4(plant, x0, inputs, t_out, dt, changes):
     LE = np.ascontiguousarray(inputs.L, dtype=float)
     if not US.flags.writeable:
         US, UP, LE = US.copy(), UP.copy(), LE.copy()
-    rows, nsw, nst, ok = K.rk4_schedule(cuts, seg_row, is_out, float(dt), x, US, UP, LE, plant.mats, plant.sc, X, buf)
+    rows, nsw, nst, ok = K.rk4_schedule(cuts, seg_row, is_out, float(dt), x, US, UP, LE, plant.model, X, buf)
     msg = "" if ok else f"state became non-finite before t = {t_out[min(rows, len(t_out) - 1)]:.6g} s"
     return X[:rows], nsw, 4 * nst, bool(ok), msg
 
@@ -264,7 +228,7 @@ def _run_rk4(plant, x0, inputs, t_out, dt, changes):
 def _run_ivp(plant, x0, inputs, t_out, changes, ivp_method, rtol, atol, t_final):
     from scipy.integrate import solve_ivp
 
-    mats, sc = plant.mats, plant.sc
+    m = plant.model
     edges = np.concatenate([[0.0], changes, [t_final]])
     X = np.empty((len(t_out), x0.shape[0]))
     X[0] = x0
@@ -284,7 +248,7 @@ def _run_ivp(plant, x0, inputs, t_out, changes, ivp_method, rtol, atol, t_final)
         us, Le, up = inputs.at(0.5 * (a + b))
 
         def fun(t, y, us=us, Le=Le, up=up):
-            return K.derivative(t, np.ascontiguousarray(y), us, up, Le, mats, sc)
+            return K.derivative(t, np.ascontiguousarray(y), us, up, Le, m)
 
         while True:
             pending = t_out[row:]

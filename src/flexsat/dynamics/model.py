@@ -45,29 +45,65 @@ are allocating conveniences with the historical signatures.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
-# scalar-pack indices (``sc`` array)
-SC_N = 0  # number of modes
-SC_NW = 1  # number of wheels
-SC_ACT = 2  # 0 ideal, 1 dc_motor
-SC_R = 3
-SC_L = 4
-SC_KM = 5
-SC_KB = 6
-SC_B = 7
-SC_EMAX = 8
-SC_TAUC = 9
-SC_BHAT = 10
-SC_UPMAX = 11
-SC_TF = 12  # fault onset
-SC_DKIND = 13  # 0 none, 1 constant, 2 eq78
-SC_AD = 14
-SC_W0 = 15
-SC_PH = 16
-SC_TAUMAX = 17  # motor torque command limit (inf: none)
-SC_SIZE = 18
+
+class PlantModel(NamedTuple):
+    """Everything the compiled kernels know about the truth plant (built by :func:`flexsat.dynamics.plant.plant_model`).
+
+    A :class:`typing.NamedTuple`, so that numba passes it as one typed argument (one specialisation
+    per kernel: every array is a C-contiguous float64 copy, every scalar a float, ``dc_motor`` a
+    bool and ``d_kind`` an int).
+
+    Arrays: ``J_b`` (3, 3) hub inertia without the wheels' axial inertia, kg m^2; ``M_inv`` (3, 3)
+    ``(J_b - delta^T delta)^-1``; ``delta``, ``delta_p`` (N, 3) coupling and piezo influence;
+    ``c_diag = 2 zeta omega_f`` (N,), 1/s; ``k_diag = omega_f^2`` (N,), 1/s^2; ``G`` (3, n) spin
+    axes; ``I_w`` (n,) axial wheel inertias, kg m^2; ``K_p`` (3, N) piezo strain-rate gain;
+    ``eff``, ``bias`` (n,) fault effectiveness and bias torque, N m; ``d_const`` (3,) constant
+    disturbance, N m.
+
+    Scalars: ``dc_motor`` (actuator model); motor ``R_a`` (ohm), ``L_a`` (H), ``K_m`` (N m/A),
+    ``K_b`` (V s/rad), ``b`` (N m s/rad), ``e_max`` (V), ``tau_c`` (current-loop time constant,
+    s), ``b_hat`` (friction feed-forward, N m s/rad); ``up_max`` piezo input limit; ``t_fault``
+    fault onset, s; ``d_kind`` (0 none, 1 constant, 2 eq78), ``d_amplitude`` (N m), ``d_omega0``
+    (rad/s), ``d_phase`` (rad); ``tau_max`` motor torque command limit, N m (``inf``: none).
+    """
+
+    J_b: np.ndarray
+    M_inv: np.ndarray
+    delta: np.ndarray
+    delta_p: np.ndarray
+    c_diag: np.ndarray
+    k_diag: np.ndarray
+    G: np.ndarray
+    I_w: np.ndarray
+    K_p: np.ndarray
+    eff: np.ndarray
+    bias: np.ndarray
+    d_const: np.ndarray
+    dc_motor: bool
+    R_a: float
+    L_a: float
+    K_m: float
+    K_b: float
+    b: float
+    e_max: float
+    tau_c: float
+    b_hat: float
+    up_max: float
+    t_fault: float
+    d_kind: int
+    d_amplitude: float
+    d_omega0: float
+    d_phase: float
+    tau_max: float
+
+
+#: ``PlantModel.d_kind`` of each ``Disturbance.kind``.
+DISTURBANCE_KINDS = {"none": 0, "constant": 1, "eq78": 2}
 
 #: Number of state-sized rows of the RK4 work buffer of :func:`rk4_advance`.
 RK4_BUFFER_ROWS = 5
@@ -140,20 +176,20 @@ def nonlinear_term(omega, eta, psi, h_w, u_p, J_b, delta, delta_p, c_diag, k_dia
 
 
 @njit(**_JIT)
-def disturbance_torque(t, sc, d_const):
-    """External torque ``d(t)`` in B (spec §2.6, paper Eq. 78); allocates the result.
+def disturbance_torque(t, m):
+    """External torque ``d(t)`` in B of the model ``m`` (spec §2.6, paper Eq. 78); allocates the result.
 
     ``eq78``: ``d = A_d [cos a + 1; cos a + sin a; sin a + 1]``, ``a = omega_0 t + phase``.
     """
-    kind = int(sc[SC_DKIND])
+    kind = m.d_kind
     d = np.zeros(3)
     if kind == 1:
-        d[0] = d_const[0]
-        d[1] = d_const[1]
-        d[2] = d_const[2]
+        d[0] = m.d_const[0]
+        d[1] = m.d_const[1]
+        d[2] = m.d_const[2]
     elif kind == 2:
-        a = sc[SC_W0] * t + sc[SC_PH]
-        A = sc[SC_AD]
+        a = m.d_omega0 * t + m.d_phase
+        A = m.d_amplitude
         ca = np.cos(a)
         sa = np.sin(a)
         d[0] = A * (ca + 1.0)
@@ -182,16 +218,16 @@ def _clip(v, lim):
 
 
 @njit(**_JIT)
-def _voltage(Om, i_a, tau_c, sc):
+def _voltage(Om, i_a, tau_c, m):
     """Current-loop voltage of one wheel (spec §2.3); ``tau_c`` already clipped."""
-    R, L, Km, Kb = sc[SC_R], sc[SC_L], sc[SC_KM], sc[SC_KB]
-    ic = (tau_c + sc[SC_BHAT] * Om) / Km
-    v = R * ic + Kb * Om + (L / sc[SC_TAUC]) * (ic - i_a)
-    return _clip(v, sc[SC_EMAX])
+    R, L, Km, Kb = m.R_a, m.L_a, m.K_m, m.K_b
+    ic = (tau_c + m.b_hat * Om) / Km
+    v = R * ic + Kb * Om + (L / m.tau_c) * (ic - i_a)
+    return _clip(v, m.e_max)
 
 
 @njit(**_JIT)
-def motor_voltage(Omega, i_a, tau_cmd, sc):
+def motor_voltage(Omega, i_a, tau_cmd, m):
     """Current-loop voltage (spec §2.3): ``e = sat(R i_c + K_b Omega + (L/tau_c)(i_c - i))``.
 
     ``i_c = (sat_{tau_max}(tau_cmd) + b_hat Omega) / K_m``; allocates the result.
@@ -199,12 +235,137 @@ def motor_voltage(Omega, i_a, tau_cmd, sc):
     nw = Omega.shape[0]
     e = np.empty(nw)
     for j in range(nw):
-        e[j] = _voltage(Omega[j], i_a[j], _clip(tau_cmd[j], sc[SC_TAUMAX]), sc)
+        e[j] = _voltage(Omega[j], i_a[j], _clip(tau_cmd[j], m.tau_max), m)
     return e
 
 
+#: Columns of :func:`diagnostics_into` after the ``n`` wheel speeds: ``H_N`` (3), ``|H_N|``, ``E_kin``,
+#: ``E_pot``, ``E_mag``.
+N_DIAG_EXTRA = 7
+
+
 @njit(**_JIT)
-def derivative_into(t, x, tau_cmd, up_ext, L_ext, mats, sc, xd):
+def state_momentum_B(x, m):
+    """Total angular momentum in B of the state ``x`` (:func:`total_momentum_B`), N m s."""
+    nm = m.delta.shape[0]
+    nw = m.G.shape[1]
+    o_h = 6 + 2 * nm
+    return total_momentum_B(x[3:6], x[6 + nm:o_h], x[o_h:o_h + nw], m.J_b, m.delta, m.G)
+
+
+@njit(**_JIT)
+def momentum_N(x, m):
+    """Total inertial angular momentum ``H_N = C_BN^T H_B`` (spec §2.2, §2.8), N m s; allocates the result.
+
+    ``C_BN^T H = H + [8 s x (s x H) + 4 (1 - s.s) s x H] / (1 + s.s)^2`` with ``s = sigma_BN``.
+    """
+    H = state_momentum_B(x, m)
+    s0, s1, s2 = x[0], x[1], x[2]
+    ss = s0 * s0 + s1 * s1 + s2 * s2
+    sh = s0 * H[0] + s1 * H[1] + s2 * H[2]
+    c1 = 4.0 * (1.0 - ss)
+    q = 1.0 / ((1.0 + ss) * (1.0 + ss))
+    out = np.empty(3)
+    out[0] = H[0] + q * (8.0 * (s0 * sh - ss * H[0]) + c1 * (s1 * H[2] - s2 * H[1]))
+    out[1] = H[1] + q * (8.0 * (s1 * sh - ss * H[1]) + c1 * (s2 * H[0] - s0 * H[2]))
+    out[2] = H[2] + q * (8.0 * (s2 * sh - ss * H[2]) + c1 * (s0 * H[1] - s1 * H[0]))
+    return out
+
+
+@njit(**_JIT)
+def kinetic_energy(x, m):
+    """``T = 1/2 w^T J_b w + w^T delta^T eta_dot + 1/2 |eta_dot|^2 + 1/2 sum_i h_i^2 / I_w,i``, J (spec §2.2)."""
+    nm = m.delta.shape[0]
+    nw = m.G.shape[1]
+    o_h = 6 + 2 * nm
+    J = m.J_b
+    w0, w1, w2 = x[3], x[4], x[5]
+    T = 0.5 * (w0 * (J[0, 0] * w0 + J[0, 1] * w1 + J[0, 2] * w2)
+               + w1 * (J[1, 0] * w0 + J[1, 1] * w1 + J[1, 2] * w2)
+               + w2 * (J[2, 0] * w0 + J[2, 1] * w1 + J[2, 2] * w2))
+    for k in range(nm):
+        p = x[6 + nm + k]
+        T += p * (m.delta[k, 0] * w0 + m.delta[k, 1] * w1 + m.delta[k, 2] * w2) + 0.5 * p * p
+    for j in range(nw):
+        h = x[o_h + j]
+        T += 0.5 * h * h / m.I_w[j]
+    return T
+
+
+@njit(**_JIT)
+def potential_energy(x, m):
+    """Modal strain energy ``1/2 eta^T K eta = 1/2 sum_k omega_f,k^2 eta_k^2``, J."""
+    V = 0.0
+    for k in range(m.delta.shape[0]):
+        V += 0.5 * m.k_diag[k] * x[6 + k] * x[6 + k]
+    return V
+
+
+@njit(**_JIT)
+def magnetic_energy(x, m):
+    """Energy in the armature inductances ``1/2 L_a sum_i i_i^2``, J (0 for ``ideal``)."""
+    if not m.dc_motor:
+        return 0.0
+    nw = m.G.shape[1]
+    o_i = 6 + 2 * m.delta.shape[0] + nw
+    E = 0.0
+    for j in range(nw):
+        E += x[o_i + j] * x[o_i + j]
+    return 0.5 * m.L_a * E
+
+
+@njit(**_JIT)
+def electrical_power(x, tau_cmd, m):
+    """Electrical power into the motors ``sum_i e_i i_i`` (voltages of :func:`motor_voltage`), W (0 for ``ideal``)."""
+    if not m.dc_motor:
+        return 0.0
+    nm = m.delta.shape[0]
+    nw = m.G.shape[1]
+    o_h = 6 + 2 * nm
+    i_a = x[o_h + nw:o_h + 2 * nw]
+    e = motor_voltage(wheel_speed(x[3:6], x[o_h:o_h + nw], m.G, m.I_w), i_a, tau_cmd, m)
+    P = 0.0
+    for j in range(nw):
+        P += e[j] * i_a[j]
+    return P
+
+
+@njit(**_JIT)
+def diagnostics_into(x, m, out):
+    """Plant diagnostics of the state ``x`` into ``out``: ``[Omega (n) | H_N (3) | |H_N| | E_kin | E_pot | E_mag]``.
+
+    The one implementation of the diagnostics (:func:`wheel_speed`, :func:`momentum_N`,
+    :func:`kinetic_energy`, :func:`potential_energy`, :func:`magnetic_energy`), shared by
+    ``Plant``, the open-loop trajectory and the closed-loop log.
+    """
+    nm = m.delta.shape[0]
+    nw = m.G.shape[1]
+    o_h = 6 + 2 * nm
+    Om = wheel_speed(x[3:6], x[o_h:o_h + nw], m.G, m.I_w)
+    for j in range(nw):
+        out[j] = Om[j]
+    H = momentum_N(x, m)
+    out[nw] = H[0]
+    out[nw + 1] = H[1]
+    out[nw + 2] = H[2]
+    out[nw + 3] = np.sqrt(H[0] * H[0] + H[1] * H[1] + H[2] * H[2])
+    out[nw + 4] = kinetic_energy(x, m)
+    out[nw + 5] = potential_energy(x, m)
+    out[nw + 6] = magnetic_energy(x, m)
+
+
+@njit(**_JIT)
+def diagnostics(X, m):
+    """:func:`diagnostics_into` of each row of the states ``X`` (``(K, size)``); returns ``(K, n + N_DIAG_EXTRA)``."""
+    nw = m.G.shape[1]
+    D = np.empty((X.shape[0], nw + N_DIAG_EXTRA))
+    for k in range(X.shape[0]):
+        diagnostics_into(X[k], m, D[k])
+    return D
+
+
+@njit(**_JIT)
+def derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd):
     """Write the state derivative ``x_dot`` into ``xd`` (module docstring); allocates nothing.
 
     Parameters
@@ -214,17 +375,17 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, mats, sc, xd):
     tau_cmd : (n,) commanded wheel motor torques (Basilisk sign: + spins the wheel up), N m.
     up_ext : (3,) external piezo inputs (added to the strain-rate feedback).
     L_ext : (3,) external body torque, N m, added to ``d(t)``.
-    mats : ``(J_b, M_inv, delta, delta_p, c_diag, k_diag, G, I_w, K_p, eff, bias, d_const)``.
-    sc : scalar pack (``SC_*`` indices).
+    m : the plant (:class:`PlantModel`).
     xd : output, same length as ``x`` (must not alias ``x``).
     """
-    J_b, M_inv, delta, delta_p, c_diag, k_diag, G, Iw, Kp, eff, bias, d_const = mats
+    J_b, M_inv, delta, delta_p, c_diag, k_diag = m.J_b, m.M_inv, m.delta, m.delta_p, m.c_diag, m.k_diag
+    G, Iw, Kp, eff, bias, d_const = m.G, m.I_w, m.K_p, m.eff, m.bias, m.d_const
     Nm = delta.shape[0]
     nw = G.shape[1]
     n = x.shape[0]
-    dc = sc[SC_ACT] == 1.0
-    faulted = t >= sc[SC_TF]
-    tmax = sc[SC_TAUMAX]
+    dc = m.dc_motor
+    faulted = t >= m.t_fault
+    tmax = m.tau_max
     o_eta = 6
     o_psi = 6 + Nm
     o_h = 6 + 2 * Nm
@@ -249,12 +410,12 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, mats, sc, xd):
         if dc:
             Om = h / Iw[j] - (g0 * w0 + g1 * w1 + g2 * w2)
             ia = x[o_i + j]
-            e = _voltage(Om, ia, tc, sc)
-            xd[o_i + j] = (e - sc[SC_R] * ia - sc[SC_KB] * Om) / sc[SC_L]
-            tm = sc[SC_KM] * ia
+            e = _voltage(Om, ia, tc, m)
+            xd[o_i + j] = (e - m.R_a * ia - m.K_b * Om) / m.L_a
+            tm = m.K_m * ia
             if faulted:
                 tm = eff[j] * tm - bias[j]
-            tw = tm - sc[SC_B] * Om
+            tw = tm - m.b * Om
         elif faulted:
             tw = eff[j] * tc - bias[j]
         else:
@@ -268,7 +429,7 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, mats, sc, xd):
         Gh2 += g2 * h
 
     # --- piezo inputs (3), saturated
-    upm = sc[SC_UPMAX]
+    upm = m.up_max
     u0 = up_ext[0]
     u1 = up_ext[1]
     u2 = up_ext[2]
@@ -290,15 +451,15 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, mats, sc, xd):
     dp2 = 0.0
     for k in range(Nm):
         p = x[o_psi + k]
-        m = c_diag[k] * p + k_diag[k] * x[o_eta + k] + delta_p[k, 0] * u0 + delta_p[k, 1] * u1 + delta_p[k, 2] * u2
+        mk = c_diag[k] * p + k_diag[k] * x[o_eta + k] + delta_p[k, 0] * u0 + delta_p[k, 1] * u1 + delta_p[k, 2] * u2
         xd[o_eta + k] = p
-        xd[o_psi + k] = -m  # completed below with -delta omega_dot
+        xd[o_psi + k] = -mk  # completed below with -delta omega_dot
         dk0 = delta[k, 0]
         dk1 = delta[k, 1]
         dk2 = delta[k, 2]
-        dm0 += dk0 * m
-        dm1 += dk1 * m
-        dm2 += dk2 * m
+        dm0 += dk0 * mk
+        dm1 += dk1 * mk
+        dm2 += dk2 * mk
         dp0 += dk0 * p
         dp1 += dk1 * p
         dp2 += dk2 * p
@@ -307,14 +468,14 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, mats, sc, xd):
     d0 = L_ext[0]
     d1 = L_ext[1]
     d2 = L_ext[2]
-    kind = sc[SC_DKIND]
-    if kind == 1.0:
+    kind = m.d_kind
+    if kind == 1:
         d0 += d_const[0]
         d1 += d_const[1]
         d2 += d_const[2]
-    elif kind == 2.0:
-        a = sc[SC_W0] * t + sc[SC_PH]
-        A = sc[SC_AD]
+    elif kind == 2:
+        a = m.d_omega0 * t + m.d_phase
+        A = m.d_amplitude
         ca = np.cos(a)
         sa = np.sin(a)
         d0 += A * (ca + 1.0)
@@ -357,7 +518,7 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, mats, sc, xd):
 
 
 @njit(**_JIT)
-def derivative(t, x, tau_cmd, up_ext, L_ext, mats, sc):
+def derivative(t, x, tau_cmd, up_ext, L_ext, m):
     """State derivative ``x_dot`` of the plant (allocating wrapper of :func:`derivative_into`).
 
     Parameters
@@ -367,11 +528,10 @@ def derivative(t, x, tau_cmd, up_ext, L_ext, mats, sc):
     tau_cmd : (n,) commanded wheel motor torques (Basilisk sign: + spins the wheel up), N m.
     up_ext : (3,) external piezo inputs (added to the strain-rate feedback).
     L_ext : (3,) external body torque, N m, added to ``d(t)``.
-    mats : ``(J_b, M_inv, delta, delta_p, c_diag, k_diag, G, I_w, K_p, eff, bias, d_const)``.
-    sc : scalar pack (``SC_*`` indices).
+    m : the plant (:class:`PlantModel`).
     """
     xd = np.empty(x.shape[0])
-    derivative_into(t, x, tau_cmd, up_ext, L_ext, mats, sc, xd)
+    derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd)
     return xd
 
 
@@ -388,7 +548,7 @@ def shadow_switch_state(x):
 
 
 @njit(**_JIT)
-def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mats, sc, buf):
+def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, m, buf):
     """``n_steps`` classical RK4 steps **in place** on ``x``; allocates nothing.
 
     Inputs ``tau_cmd``, ``up_ext`` and ``L_ext`` are held (zero-order hold)
@@ -415,16 +575,16 @@ def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mats, sc, buf):
     nsw = 0
     for s in range(n_steps):
         t = t0 + s * dt
-        derivative_into(t, x, tau_cmd, up_ext, L_ext, mats, sc, k1)
+        derivative_into(t, x, tau_cmd, up_ext, L_ext, m, k1)
         for i in range(n):
             xt[i] = x[i] + h2 * k1[i]
-        derivative_into(t + h2, xt, tau_cmd, up_ext, L_ext, mats, sc, k2)
+        derivative_into(t + h2, xt, tau_cmd, up_ext, L_ext, m, k2)
         for i in range(n):
             xt[i] = x[i] + h2 * k2[i]
-        derivative_into(t + h2, xt, tau_cmd, up_ext, L_ext, mats, sc, k3)
+        derivative_into(t + h2, xt, tau_cmd, up_ext, L_ext, m, k3)
         for i in range(n):
             xt[i] = x[i] + dt * k3[i]
-        derivative_into(t + dt, xt, tau_cmd, up_ext, L_ext, mats, sc, k4)
+        derivative_into(t + dt, xt, tau_cmd, up_ext, L_ext, m, k4)
         for i in range(n):
             x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
         if shadow_switch_state(x):
@@ -433,7 +593,7 @@ def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mats, sc, buf):
 
 
 @njit(**_JIT)
-def rk4_steps(t0, x0, dt, n_steps, tau_cmd, up_ext, L_ext, mats, sc):
+def rk4_steps(t0, x0, dt, n_steps, tau_cmd, up_ext, L_ext, m):
     """``n_steps`` classical RK4 steps with zero-order-hold inputs and shadow switching.
 
     Inputs ``tau_cmd``, ``up_ext`` and ``L_ext`` are held constant over the
@@ -444,12 +604,12 @@ def rk4_steps(t0, x0, dt, n_steps, tau_cmd, up_ext, L_ext, mats, sc):
     """
     x = x0.copy()
     buf = np.empty((RK4_BUFFER_ROWS, x.shape[0]))
-    nsw = rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mats, sc, buf)
+    nsw = rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, m, buf)
     return x, nsw
 
 
 @njit(**_JIT)
-def rk4_schedule(cuts, seg_row, is_out, dt, x, US, UP, LE, mats, sc, X, buf):
+def rk4_schedule(cuts, seg_row, is_out, dt, x, US, UP, LE, m, X, buf):
     """RK4 across a piecewise-constant input table, in place on ``x``; allocates nothing.
 
     Interval ``[cuts[i], cuts[i+1]]`` is covered by ``ceil(len / dt)`` equal steps
@@ -471,12 +631,12 @@ def rk4_schedule(cuts, seg_row, is_out, dt, x, US, UP, LE, mats, sc, X, buf):
     for c in range(cuts.shape[0] - 1):
         a = cuts[c]
         b = cuts[c + 1]
-        m = int(np.ceil((b - a) / dt - 1e-9))
-        if m < 1:
-            m = 1
+        ns = int(np.ceil((b - a) / dt - 1e-9))
+        if ns < 1:
+            ns = 1
         r = seg_row[c]
-        nsw += rk4_advance(a, x, (b - a) / m, m, US[r], UP[r], LE[r], mats, sc, buf)
-        nst += m
+        nsw += rk4_advance(a, x, (b - a) / ns, ns, US[r], UP[r], LE[r], m, buf)
+        nst += ns
         if is_out[c + 1]:
             for i in range(n):
                 X[row, i] = x[i]

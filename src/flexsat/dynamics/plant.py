@@ -1,8 +1,9 @@
 """The truth plant: parameter packing, state layout and diagnostics (spec §1, §2).
 
-:class:`Plant` turns the frozen parameter dataclasses into the contiguous
-arrays that the compiled kernels of :mod:`flexsat.dynamics.model` consume, and
-offers the state layout (:class:`StateLayout`), the initial state and the
+:func:`plant_model` turns the frozen parameter dataclasses into the named
+:class:`~flexsat.dynamics.model.PlantModel` that every compiled kernel of
+:mod:`flexsat.dynamics.model` takes; :func:`truth_piezo` owns the rule for a
+scenario's piezo loop. :class:`Plant` wraps the model and offers the state layout (:class:`StateLayout`), the initial state and the
 physical diagnostics (total inertial momentum, energies, wheel speeds,
 electrical power).
 """
@@ -13,11 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexsat.attitude import mrp_to_dcm
 from flexsat.dynamics import model as K
+from flexsat import params, signals
 from flexsat.params import Disturbance, Faults, InitialState, ParameterError, Piezo, Spacecraft, Wheels
 
-__all__ = ["StateLayout", "Plant", "piezo_gain_matrix"]
+__all__ = ["StateLayout", "Plant", "plant_model", "truth_piezo", "piezo_gain_matrix", "AXIS_NORM_TOL"]
 
 
 @dataclass(frozen=True)
@@ -65,13 +66,13 @@ class StateLayout:
         return slice(self.size - 3, self.size)
 
     def names(self) -> list[str]:
-        """Names of the state components, in order (``sigma1``, ..., ``ledgerN3``)."""
-        out = [f"sigma{i + 1}" for i in range(3)] + [f"omega{i + 1}" for i in range(3)]
-        out += [f"eta{k + 1}" for k in range(self.n_modes)] + [f"etadot{k + 1}" for k in range(self.n_modes)]
-        out += [f"hw{j + 1}" for j in range(self.n_wheels)]
-        if self.dc_motor:
-            out += [f"i{j + 1}" for j in range(self.n_wheels)]
-        return out + [f"ledgerN{i + 1}" for i in range(3)]
+        """Names of the state components, in order: the column names of :data:`STATE_SIGNALS`."""
+        return signals.column_names(STATE_SIGNALS, self.n_modes, self.n_wheels, self.dc_motor)
+
+
+#: The signals of :data:`flexsat.signals.PLANT_SIGNALS` that make up the state vector, in its order.
+STATE_SIGNALS = tuple(s for s in signals.PLANT_SIGNALS if s.name in
+                      ("sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "i_a", "ledger_N"))
 
 
 def piezo_gain_matrix(modes, piezo: Piezo) -> np.ndarray:
@@ -90,7 +91,8 @@ def piezo_gain_matrix(modes, piezo: Piezo) -> np.ndarray:
     raise ParameterError("piezo.mode", f"unknown mode {piezo.mode!r} (strain_rate, paper_literal, off)")
 
 
-_DKIND = {"none": 0, "constant": 1, "eq78": 2}
+#: Tolerance on the unit norm of the wheel spin axes (shared with the scenario validator).
+AXIS_NORM_TOL = getattr(params, "AXIS_NORM_TOL", 1e-9)
 
 
 def _c(a, shape=None) -> np.ndarray:
@@ -116,6 +118,105 @@ def _check_len(field: str, a, n: int, what: str) -> np.ndarray:
     return a
 
 
+def plant_model(
+    spacecraft: Spacecraft,
+    wheels: Wheels,
+    piezo: Piezo | None = None,
+    faults: Faults | None = None,
+    disturbance: Disturbance | None = None,
+) -> K.PlantModel:
+    """The compiled kernels' view of a plant (:class:`flexsat.dynamics.model.PlantModel`), validated.
+
+    ``J_b = J_s - G diag(I_w) G^T``, ``M = J_b - delta^T delta`` (must be positive definite),
+    ``c = 2 zeta omega_f``, ``k = omega_f^2``, ``K_p`` from :func:`piezo_gain_matrix` (spec §2.2 to §2.6).
+    ``None`` means ``Piezo(mode="off")``, no fault, no disturbance.
+
+    Raises
+    ------
+    ParameterError
+        Inconsistent sizes (faults vs wheels, modal arrays), spin axes not unit vectors (to
+        ``AXIS_NORM_TOL``) or not spanning 3-D, ``M`` not positive definite, non-positive wheel
+        inertia, motor constants or ``tau_max``.
+    """
+    piezo = piezo if piezo is not None else Piezo(mode="off")
+    G = _c(wheels.axes)
+    if G.ndim != 2 or G.shape[0] != 3 or G.shape[1] < 3:
+        raise ParameterError("wheels.axes", f"must be 3 x n with n >= 3 (got shape {G.shape})")
+    nw = G.shape[1]
+    if np.linalg.matrix_rank(G) < 3:
+        raise ParameterError("wheels.axes", "the spin axes must span 3-D")
+    if not np.allclose(np.linalg.norm(G, axis=0), 1.0, rtol=0, atol=AXIS_NORM_TOL):
+        raise ParameterError("wheels.axes", f"columns must be unit vectors (to {AXIS_NORM_TOL:g})")
+    Iw = _c(_check_len("wheels.I_w", wheels.I_w, nw, "one per wheel"))
+    if np.any(Iw <= 0):
+        raise ParameterError("wheels.I_w", "must be > 0")
+    faults = faults if faults is not None else Faults(np.ones(nw), np.zeros(nw), 0.0)
+    eff = _c(_check_len("faults.effectiveness", faults.effectiveness, nw, "one per wheel"))
+    bias = _c(_check_len("faults.bias", faults.bias, nw, "one per wheel"))
+    disturbance = disturbance if disturbance is not None else Disturbance(kind="none")
+    if disturbance.kind not in K.DISTURBANCE_KINDS:
+        raise ParameterError("disturbance.kind", f"unknown kind {disturbance.kind!r} (none, constant, eq78)")
+    if wheels.actuator not in ("ideal", "dc_motor"):
+        raise ParameterError("wheels.actuator", f"unknown actuator {wheels.actuator!r} (ideal, dc_motor)")
+    dc = wheels.actuator == "dc_motor"
+    if dc:
+        for name in ("R_a", "L_a", "K_m", "tau_c", "e_max"):
+            if not getattr(wheels, name) > 0:
+                raise ParameterError(f"wheels.{name}", "must be > 0 for the dc_motor actuator")
+    if not wheels.tau_max > 0:
+        raise ParameterError("wheels.tau_max", "must be > 0 (inf for no limit)")
+    modes = spacecraft.modes
+    Nm = modes.n_modes
+    J_s = _c(spacecraft.J_s)
+    if J_s.shape != (3, 3) or not np.allclose(J_s, J_s.T, rtol=0, atol=1e-12 * np.abs(J_s).max()):
+        raise ParameterError("spacecraft.J_s", "must be a symmetric 3 x 3 matrix")
+    J_b = _c(J_s - G @ np.diag(Iw) @ G.T)
+    delta = _c(modes.delta, (Nm, 3))
+    M = J_b - delta.T @ delta
+    if np.linalg.eigvalsh(0.5 * (M + M.T)).min() <= 0:
+        raise ParameterError("spacecraft", "M = J_s - G I_w G^T - delta^T delta is not positive definite")
+    return K.PlantModel(
+        J_b=J_b,
+        M_inv=_c(np.linalg.inv(M)),
+        delta=delta,
+        delta_p=_c(modes.delta_p, (Nm, 3)),
+        c_diag=_c(2.0 * np.asarray(modes.zeta, float) * np.asarray(modes.omega_f, float), (Nm,)),
+        k_diag=_c(np.asarray(modes.omega_f, float) ** 2, (Nm,)),
+        G=G,
+        I_w=Iw,
+        K_p=_c(piezo_gain_matrix(modes, piezo), (3, Nm)),
+        eff=eff,
+        bias=bias,
+        d_const=_c(disturbance.constant, (3,)),
+        dc_motor=bool(dc),
+        R_a=float(wheels.R_a),
+        L_a=float(wheels.L_a),
+        K_m=float(wheels.K_m),
+        K_b=float(wheels.K_b),
+        b=float(wheels.b),
+        e_max=float(wheels.e_max),
+        tau_c=float(wheels.tau_c),
+        b_hat=float(wheels.b_hat),
+        up_max=float(piezo.u_max),
+        t_fault=float(faults.onset),
+        d_kind=int(K.DISTURBANCE_KINDS[disturbance.kind]),
+        d_amplitude=float(disturbance.amplitude),
+        d_omega0=float(disturbance.omega0),
+        d_phase=float(disturbance.phase),
+        tau_max=float(wheels.tau_max),
+    )
+
+
+def truth_piezo(scenario) -> Piezo:
+    """The piezo loop of a scenario's truth plant: ``scenario.piezo`` if ``controller.piezo``, else off.
+
+    The strain-rate loop is an analog loop of its own (spec §1: independent of the flight
+    controller), so it runs whatever ``controller.kind`` is, ``"none"`` included. The one rule,
+    used by ``simulate`` and ``propagate`` alike (:meth:`Plant.from_scenario`).
+    """
+    return scenario.piezo if scenario.controller.piezo else Piezo(mode="off")
+
+
 class Plant:
     """Flexible spacecraft with reaction wheels (truth model, spec §2).
 
@@ -130,11 +231,16 @@ class Plant:
     faults, disturbance : spec §2.5, §2.6 (``None``: no fault, no disturbance). They are kept as
         the attributes ``faults`` and ``disturbance_params`` (``disturbance(t)`` is the torque).
 
+    Attributes
+    ----------
+    model : the :class:`~flexsat.dynamics.model.PlantModel` every kernel takes (:func:`plant_model`).
+    layout : the :class:`StateLayout`.
+    G, I_w, J_b, M, M_inv, K_p : views of the model's arrays (``M = J_b - delta^T delta``).
+
     Raises
     ------
     ParameterError
-        Inconsistent sizes (faults vs wheels, modal arrays), ``M = J_b - delta^T delta``
-        not positive definite, non-positive wheel inertia or motor constants.
+        See :func:`plant_model`.
     """
 
     def __init__(
@@ -146,98 +252,28 @@ class Plant:
         disturbance: Disturbance | None = None,
     ):
         piezo = piezo if piezo is not None else Piezo(mode="off")
-        G = _c(wheels.axes)
-        if G.ndim != 2 or G.shape[0] != 3 or G.shape[1] < 3:
-            raise ParameterError("wheels.axes", f"must be 3 x n with n >= 3 (got shape {G.shape})")
-        nw = G.shape[1]
-        if np.linalg.matrix_rank(G) < 3:
-            raise ParameterError("wheels.axes", "the spin axes must span 3-D")
-        if not np.allclose(np.linalg.norm(G, axis=0), 1.0, rtol=0, atol=1e-12):
-            raise ParameterError("wheels.axes", "columns must be unit vectors")
-        Iw = _c(_check_len("wheels.I_w", wheels.I_w, nw, "one per wheel"))
-        if np.any(Iw <= 0):
-            raise ParameterError("wheels.I_w", "must be > 0")
-        faults = faults if faults is not None else Faults(np.ones(nw), np.zeros(nw), 0.0)
-        eff = _c(_check_len("faults.effectiveness", faults.effectiveness, nw, "one per wheel"))
-        bias = _c(_check_len("faults.bias", faults.bias, nw, "one per wheel"))
-        disturbance = disturbance if disturbance is not None else Disturbance(kind="none")
-        if disturbance.kind not in _DKIND:
-            raise ParameterError("disturbance.kind", f"unknown kind {disturbance.kind!r} (none, constant, eq78)")
-        if wheels.actuator not in ("ideal", "dc_motor"):
-            raise ParameterError("wheels.actuator", f"unknown actuator {wheels.actuator!r} (ideal, dc_motor)")
-        dc = wheels.actuator == "dc_motor"
-        if dc:
-            for name in ("R_a", "L_a", "K_m", "tau_c", "e_max"):
-                if not getattr(wheels, name) > 0:
-                    raise ParameterError(f"wheels.{name}", "must be > 0 for the dc_motor actuator")
-        if not wheels.tau_max > 0:
-            raise ParameterError("wheels.tau_max", "must be > 0 (inf for no limit)")
-
+        m = plant_model(spacecraft, wheels, piezo, faults, disturbance)
+        nw = m.G.shape[1]
         self.spacecraft, self.wheels, self.piezo = spacecraft, wheels, piezo
         # ``disturbance`` is a method (d(t)); the parameters live in ``disturbance_params``
-        self.faults, self.disturbance_params = faults, disturbance
-        modes = spacecraft.modes
-        Nm = modes.n_modes
-        self.layout = StateLayout(Nm, nw, dc)
-        self.G, self.I_w = G, Iw
-        J_s = _c(spacecraft.J_s)
-        if J_s.shape != (3, 3) or not np.allclose(J_s, J_s.T, rtol=0, atol=1e-12 * np.abs(J_s).max()):
-            raise ParameterError("spacecraft.J_s", "must be a symmetric 3 x 3 matrix")
-        self.J_b = _c(J_s - G @ np.diag(Iw) @ G.T)
-        delta = _c(modes.delta, (Nm, 3))
-        delta_p = _c(modes.delta_p, (Nm, 3))
-        self.M = self.J_b - delta.T @ delta
-        if np.linalg.eigvalsh(0.5 * (self.M + self.M.T)).min() <= 0:
-            raise ParameterError("spacecraft", "M = J_s - G I_w G^T - delta^T delta is not positive definite")
-        self.M_inv = _c(np.linalg.inv(self.M))
-        self.K_p = _c(piezo_gain_matrix(modes, piezo), (3, Nm))
-        self.mats = (
-            self.J_b,
-            self.M_inv,
-            delta,
-            delta_p,
-            _c(2.0 * np.asarray(modes.zeta, float) * np.asarray(modes.omega_f, float), (Nm,)),
-            _c(np.asarray(modes.omega_f, float) ** 2, (Nm,)),
-            G,
-            Iw,
-            self.K_p,
-            eff,
-            bias,
-            _c(disturbance.constant, (3,)),
-        )
-        sc = np.zeros(K.SC_SIZE)
-        sc[K.SC_N] = Nm
-        sc[K.SC_NW] = nw
-        sc[K.SC_ACT] = 1.0 if dc else 0.0
-        sc[K.SC_R] = wheels.R_a
-        sc[K.SC_L] = wheels.L_a
-        sc[K.SC_KM] = wheels.K_m
-        sc[K.SC_KB] = wheels.K_b
-        sc[K.SC_B] = wheels.b
-        sc[K.SC_EMAX] = wheels.e_max
-        sc[K.SC_TAUC] = wheels.tau_c
-        sc[K.SC_BHAT] = wheels.b_hat
-        sc[K.SC_UPMAX] = piezo.u_max
-        sc[K.SC_TF] = faults.onset
-        sc[K.SC_DKIND] = _DKIND[disturbance.kind]
-        sc[K.SC_AD] = disturbance.amplitude
-        sc[K.SC_W0] = disturbance.omega0
-        sc[K.SC_PH] = disturbance.phase
-        sc[K.SC_TAUMAX] = wheels.tau_max
-        self.sc = sc
+        self.faults = faults if faults is not None else Faults(np.ones(nw), np.zeros(nw), 0.0)
+        self.disturbance_params = disturbance if disturbance is not None else Disturbance(kind="none")
+        self.model = m
+        self.layout = StateLayout(spacecraft.modes.n_modes, nw, m.dc_motor)
+        self.G, self.I_w, self.J_b, self.M_inv, self.K_p = m.G, m.I_w, m.J_b, m.M_inv, m.K_p
+        self.M = m.J_b - m.delta.T @ m.delta
         self._buf = np.empty((K.RK4_BUFFER_ROWS, self.layout.size))
         self._zero3 = np.zeros(3)
 
     @classmethod
     def from_scenario(cls, scenario, *, piezo: Piezo | None = None) -> "Plant":
-        """The truth plant of a scenario (spec §2.5 to §2.7).
+        """The truth plant of a scenario (spec §2.5 to §2.7): the one builder ``simulate`` and ``propagate`` use.
 
         Truth inertia ``Scenario.truth_spacecraft()``, the scenario's wheels,
-        faults and disturbance. The piezo loop is ``scenario.piezo`` when
-        ``scenario.controller.piezo`` is true, else off; ``piezo`` overrides both.
+        faults and disturbance; the piezo loop of :func:`truth_piezo` (``piezo`` overrides it).
         """
         if piezo is None:
-            piezo = scenario.piezo if scenario.controller.piezo else Piezo(mode="off")
+            piezo = truth_piezo(scenario)
         return cls(scenario.truth_spacecraft(), scenario.wheels, piezo, scenario.faults, scenario.disturbance)
 
     # ------------------------------------------------------------------ state
@@ -279,65 +315,57 @@ class Plant:
     def derivative(self, t, x, tau_cmd, up_ext=None, L_ext=None) -> np.ndarray:
         """``x_dot`` (see :func:`flexsat.dynamics.model.derivative`)."""
         tau, up, Le = self._u(tau_cmd, up_ext, L_ext)
-        return K.derivative(float(t), _vec(x), tau, up, Le, self.mats, self.sc)
+        return K.derivative(float(t), _vec(x), tau, up, Le, self.model)
 
     def step(self, t, x, dt, n_steps, tau_cmd, up_ext=None, L_ext=None):
         """``n_steps`` RK4 steps with held inputs; returns ``(x_new, n_switches)`` (``x`` untouched)."""
         tau, up, Le = self._u(tau_cmd, up_ext, L_ext)
         xn = np.array(x, dtype=float, copy=True)
-        nsw = K.rk4_advance(float(t), xn, float(dt), int(n_steps), tau, up, Le, self.mats, self.sc, self._buf)
+        nsw = K.rk4_advance(float(t), xn, float(dt), int(n_steps), tau, up, Le, self.model, self._buf)
         return xn, nsw
 
     def advance(self, t, x, dt, n_steps, tau_cmd, up_ext=None, L_ext=None) -> int:
         """Like :meth:`step` but in place on ``x`` (float64, contiguous); returns ``n_switches``."""
         tau, up, Le = self._u(tau_cmd, up_ext, L_ext)
-        return K.rk4_advance(float(t), x, float(dt), int(n_steps), tau, up, Le, self.mats, self.sc, self._buf)
+        return K.rk4_advance(float(t), x, float(dt), int(n_steps), tau, up, Le, self.model, self._buf)
 
     # ----------------------------------------------------------- diagnostics
+    # (one implementation: the compiled functions of flexsat.dynamics.model, shared with the logs)
     def wheel_speed(self, x) -> np.ndarray:
         """Relative wheel speeds ``Omega = h_w / I_w - G^T omega`` (rad/s)."""
         L = self.layout
-        return x[L.h_w] / self.I_w - self.G.T @ x[L.omega]
+        x = _vec(x)
+        return K.wheel_speed(x[L.omega], x[L.h_w], self.G, self.I_w)
 
     def momentum_B(self, x) -> np.ndarray:
         """Total angular momentum in B, ``H_B = J_b omega + delta^T eta_dot + G h_w`` (spec §2.2)."""
-        L = self.layout
-        x = _vec(x)
-        return K.total_momentum_B(x[L.omega], x[L.eta_dot], x[L.h_w], self.J_b, self.mats[2], self.G)
+        return K.state_momentum_B(_vec(x), self.model)
 
     def momentum_N(self, x) -> np.ndarray:
         """Total inertial angular momentum ``H_N = C_BN^T H_B``."""
-        x = _vec(x)
-        return mrp_to_dcm(x[0:3].copy()).T @ self.momentum_B(x)
+        return K.momentum_N(_vec(x), self.model)
 
     def kinetic_energy(self, x) -> float:
         """``T = 1/2 w^T J_b w + w^T delta^T eta_dot + 1/2 |eta_dot|^2 + 1/2 sum h_i^2 / I_w,i``."""
-        L = self.layout
-        w, psi, h = x[L.omega], x[L.eta_dot], x[L.h_w]
-        d = self.mats[2]
-        return float(0.5 * w @ self.J_b @ w + w @ (d.T @ psi) + 0.5 * psi @ psi + 0.5 * np.sum(h**2 / self.I_w))
+        return float(K.kinetic_energy(_vec(x), self.model))
 
     def potential_energy(self, x) -> float:
         """Modal strain energy ``1/2 eta^T K eta``."""
-        eta = x[self.layout.eta]
-        return float(0.5 * np.sum(self.mats[5] * eta**2))
+        return float(K.potential_energy(_vec(x), self.model))
 
     def magnetic_energy(self, x) -> float:
         """Energy stored in the armature inductances, ``1/2 L_a sum i^2`` (0 for ``ideal``)."""
-        if not self.layout.dc_motor:
-            return 0.0
-        i = x[self.layout.i_a]
-        return float(0.5 * self.wheels.L_a * np.sum(i**2))
+        return float(K.magnetic_energy(_vec(x), self.model))
 
     def piezo_input(self, x, up_ext=None) -> np.ndarray:
         """Delivered piezo inputs ``u_p = sat(u_p,ext + K_p eta_dot)`` (spec §2.4)."""
         up = self._zero3 if up_ext is None else _vec(up_ext)
         psi = _vec(np.array(x[self.layout.eta_dot], dtype=float))
-        return K.piezo_input(psi, up, self.K_p, self.sc[K.SC_UPMAX])
+        return K.piezo_input(psi, up, self.K_p, self.model.up_max)
 
     def disturbance(self, t) -> np.ndarray:
         """External disturbance ``d(t)`` in B (spec §2.6), without any user torque."""
-        return K.disturbance_torque(float(t), self.sc, self.mats[11])
+        return K.disturbance_torque(float(t), self.model)
 
     def wheel_torque(self, t, x, tau_cmd) -> np.ndarray:
         """Net axial torque on each wheel (``h_w_dot``); the body receives ``-G tau_w``."""
@@ -350,10 +378,8 @@ class Plant:
         L = self.layout
         x = _vec(x)
         Om = _vec(self.wheel_speed(x))
-        return K.motor_voltage(Om, _vec(x[L.i_a]), _vec(tau_cmd), self.sc)
+        return K.motor_voltage(Om, _vec(x[L.i_a]), _vec(tau_cmd), self.model)
 
     def electrical_power(self, x, tau_cmd) -> float:
         """Electrical power into the motors, ``sum_i e_i i_i``, W (0 for ``ideal``)."""
-        if not self.layout.dc_motor:
-            return 0.0
-        return float(self.motor_voltage(x, tau_cmd) @ x[self.layout.i_a])
+        return float(K.electrical_power(_vec(x), _vec(tau_cmd), self.model))
