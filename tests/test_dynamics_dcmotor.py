@@ -32,7 +32,7 @@ def _power_balance_residual(dt):
     L = plant.layout
     x0 = plant.initial_state(InitialState(omega_BN_B=np.array([0.02, -0.01, 0.03]), eta=np.array([0.1, 0.0, -0.1]),
                                           Omega=np.array([100.0, -60.0, 10.0])))
-    c_diag, delta_p = plant.mats[4], plant.mats[3]
+    c_diag, delta_p = plant.model.c_diag, plant.model.delta_p
     segments = [  # (t0, t1, tau_cmd, up_ext, L_ext)
         (0.0, 1.0, np.array([-5.0, 5.0, 2.0]), np.array([0.01, 0.0, 0.0]), np.array([0.1, 0.0, -0.1])),
         (1.0, 2.0, np.array([3.0, -1.0, -4.0]), np.zeros(3), np.zeros(3)),

@@ -93,11 +93,10 @@ def test_trajectory_columns_and_csv():
     traj = propagate(scn, parse_inputs_csv(GOOD, 3), dt_out=0.5, t_final=2.0)
     cols = traj.columns()
     required = (["t"] + [f"sigma{i}" for i in (1, 2, 3)] + [f"omega{i}" for i in (1, 2, 3)]
-                + [f"Omega{i}" for i in (1, 2, 3)] + [f"hw{i}" for i in (1, 2, 3)] + [f"eta{i}" for i in (1, 2, 3)]
-                + [f"etadot{i}" for i in (1, 2, 3)] + [f"i{i}" for i in (1, 2, 3)] + [f"HN{i}" for i in (1, 2, 3)]
-                + ["Hnorm", "Erot"])
-    assert all(c in cols for c in required)
-    assert list(cols)[: len(required) - 5] == required[: len(required) - 5]
+                + [f"eta{i}" for i in (1, 2, 3)] + [f"etadot{i}" for i in (1, 2, 3)] + [f"hw{i}" for i in (1, 2, 3)]
+                + [f"ia{i}" for i in (1, 2, 3)] + [f"ledgerN{i}" for i in (1, 2, 3)] + [f"Omega{i}" for i in (1, 2, 3)]
+                + [f"HN{i}" for i in (1, 2, 3)] + ["Hnorm", "Ekin", "Epot", "Emag"])
+    assert list(cols) == required  # the plant block of flexsat.signals, in order
     text = trajectory_to_csv(traj)
     header, *rows = text.strip().splitlines()
     assert header.split(",") == list(cols)
@@ -108,7 +107,7 @@ def test_trajectory_columns_and_csv():
     assert list(df.columns) == list(cols) and len(df) == 5
     ideal = propagate(replace(scn, wheels=replace(scn.wheels, actuator="ideal")), InputSchedule.zeros(3),
                       dt=0.01, dt_out=0.5, t_final=1.0)
-    assert "i1" not in ideal.columns() and "Emag" not in ideal.columns()
+    assert "ia1" not in ideal.columns() and np.all(ideal.columns()["Emag"] == 0.0)
 
 
 DATA = Path(__file__).parent / "data"

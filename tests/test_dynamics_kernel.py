@@ -144,9 +144,9 @@ def test_derivative_into_and_rk4_do_not_touch_inputs():
     x_copy = x.copy()
     tau = np.array([0.1, 0.2, -0.3])
     xd = np.full_like(x, np.nan)
-    K.derivative_into(0.3, x, tau, np.zeros(3), np.zeros(3), plant.mats, plant.sc, xd)
-    assert np.array_equal(xd, K.derivative(0.3, x, tau, np.zeros(3), np.zeros(3), plant.mats, plant.sc))
-    x1, nsw = K.rk4_steps(0.0, x, 1e-3, 10, tau, np.zeros(3), np.zeros(3), plant.mats, plant.sc)
+    K.derivative_into(0.3, x, tau, np.zeros(3), np.zeros(3), plant.model, xd)
+    assert np.array_equal(xd, K.derivative(0.3, x, tau, np.zeros(3), np.zeros(3), plant.model))
+    x1, nsw = K.rk4_steps(0.0, x, 1e-3, 10, tau, np.zeros(3), np.zeros(3), plant.model)
     assert np.array_equal(x, x_copy)
     x2, _ = plant.step(0.0, x, 1e-3, 10, tau)
     assert np.array_equal(x1, x2) and np.array_equal(x, x_copy)
@@ -192,8 +192,8 @@ def test_helpers_agree_with_kernel():
     assert np.allclose(Om, x[L.h_w] / plant.I_w - plant.G.T @ x[L.omega], rtol=0, atol=1e-15)
     # nonlinear_term is the hub's N(x): M omega_dot = N - G tau_w + d
     up = plant.piezo_input(x)
-    Nx = K.nonlinear_term(x[L.omega], x[L.eta], x[L.eta_dot], x[L.h_w], up, plant.J_b, plant.mats[2], plant.mats[3],
-                          plant.mats[4], plant.mats[5], plant.G)
+    Nx = K.nonlinear_term(x[L.omega], x[L.eta], x[L.eta_dot], x[L.h_w], up, plant.J_b, plant.model.delta,
+                          plant.model.delta_p, plant.model.c_diag, plant.model.k_diag, plant.G)
     d = plant.disturbance(0.0)
     assert np.allclose(plant.M @ xd[L.omega], Nx - plant.G @ xd[L.h_w] + d, rtol=0, atol=1e-12)
     e = plant.motor_voltage(x, tau)

@@ -46,7 +46,7 @@ def reference_simulate(scenario, controller=None):
     nw = L.n_wheels
     rows = {k: [] for k in ("t", "sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "Omega", "i_a", "voltage",
                             "tau_cmd", "tau_w", "u_c", "u_c_raw", "u_delivered", "u_p", "v", "v_eff", "xi_hat", "d",
-                            "H_N", "ledger_N")}
+                            "H_N", "ledger_N", "H_norm", "E_kin", "E_pot", "E_mag", "P_elec")}
 
     def measure(x, switched):
         return Measurement(x[L.sigma].copy(), x[L.omega].copy(), x[L.eta].copy(), x[L.eta_dot].copy(),
@@ -74,6 +74,9 @@ def reference_simulate(scenario, controller=None):
                         voltage=plant.motor_voltage(x, tau) if L.dc_motor else np.zeros(0),
                         tau_cmd=tau, tau_w=tw, u_delivered=-plant.G @ tw, u_p=plant.piezo_input(x),
                         d=plant.disturbance(t), H_N=plant.momentum_N(x), ledger_N=x[L.ledger],
+                        H_norm=np.linalg.norm(plant.momentum_N(x)), E_kin=plant.kinetic_energy(x),
+                        E_pot=plant.potential_energy(x), E_mag=plant.magnetic_energy(x),
+                        P_elec=plant.electrical_power(x, tau),
                         u_c=out.u_c if out is not None else zero, u_c_raw=out.u_c_raw if out is not None else zero,
                         v=out.v if out is not None else zero, v_eff=out.v_eff if out is not None else zero,
                         xi_hat=out.xi_hat if out is not None else zero)

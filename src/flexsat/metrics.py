@@ -17,7 +17,7 @@ physical sanity check of every run.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -112,18 +112,24 @@ class Metrics:
     peak_eta_modes: tuple
     eta_settle_modes: tuple
     final_hw: tuple
-    mpc_branch_fraction: tuple
+    mpc_branch_fraction: tuple = field(metadata={"first_index": 0})  # index = the MPC branch number
     qp_iterations_median: float
 
     def as_dict(self) -> dict[str, float]:
-        """Flat ``name -> float`` mapping; tuple fields become ``name_1``, ``name_2``, ..."""
+        """Flat ``name -> float`` mapping; tuple fields become ``name_1``, ``name_2``, ... (per mode, per wheel).
+
+        ``mpc_branch_fraction`` is numbered by the branch it counts, as logged in ``SimResult.mpc["branch"]``:
+        ``mpc_branch_fraction_0`` (full QP), ``_1`` (i = 0 rate rows dropped), ``_2`` (bounded fallback).
+        """
         out: dict[str, float] = {}
-        for k, v in asdict(self).items():
+        for f in fields(self):
+            v = getattr(self, f.name)
             if isinstance(v, tuple):
+                first = f.metadata.get("first_index", 1)
                 for i, x in enumerate(v):
-                    out[f"{k}_{i + 1}"] = float(x)
+                    out[f"{f.name}_{i + first}"] = float(x)
             else:
-                out[k] = float(v)
+                out[f.name] = float(v)
         return out
 
 
@@ -133,6 +139,7 @@ def compute_metrics(result, scenario: Scenario | None = None) -> Metrics:
     t = result.t
     eul = result.euler_deg
     has_nan = not all(np.all(np.isfinite(a)) for a in (result.sigma_BN, result.omega_BN_B, result.eta, result.h_w))
+    has_nan = has_nan or not getattr(result, "success", True)  # a non-finite or diverged run (SimResult.status)
     # the last sample the closed loop logs (every dt_log, at inner steps of dt_c; see flexsat.sim)
     dt_c = scn.controller.dt_c
     log_every = max(1, int(round(scn.sim.dt_log / dt_c))) if scn.sim.dt_log > dt_c else 1

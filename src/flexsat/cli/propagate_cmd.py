@@ -1,12 +1,14 @@
-"""``flexsat propagate SCENARIO --inputs INPUTS.csv --out TRAJ.csv``: open-loop run of the truth plant.
+"""``flexsat propagate SCENARIO --inputs INPUTS.csv --out TRAJ.{csv,parquet}``: open-loop run of the truth plant.
 
 The scenario is a TOML file or a built-in name. The inputs table
 (:mod:`flexsat.dynamics.inputs`) holds wheel motor torques ``us1..us<n>``
 (Basilisk sign), optional external body torques ``L1..L3`` and piezo inputs
 ``up1..up3``, each row held from its ``t`` to the next row's ``t``; the last row
 is held until the end of the run, which is ``--t-final`` or else the scenario's
-``sim.t_final``. Without ``--inputs`` all inputs are zero. The trajectory CSV
-has the columns of :meth:`flexsat.dynamics.integrate.Trajectory.columns`.
+``sim.t_final``. Without ``--inputs`` all inputs are zero. The trajectory file
+(CSV for ``.csv``, Parquet with the units in the field metadata for ``.parquet``)
+has the columns of :meth:`flexsat.dynamics.integrate.Trajectory.columns`, the same
+names, order and units as the plant block of ``flexsat simulate``'s trajectory.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ def register(sub) -> None:
     )
     p.add_argument("scenario", help="scenario TOML file or built-in name")
     p.add_argument("--inputs", default=None, help="inputs CSV (t, us1..us<n>[, L1..L3][, up1..up3]); default: zero inputs")
-    p.add_argument("--out", required=True, help="trajectory CSV to write")
+    p.add_argument("--out", required=True, help="trajectory file to write: .csv (CSV) or .parquet (Parquet)")
     p.add_argument("--dt-out", type=float, default=None, help="output period, s (default: scenario sim.dt_log)")
     p.add_argument("--dt", type=float, default=None, help="RK4 step, s (default: scenario sim.dt)")
     p.add_argument("--t-final", type=float, default=None, help="end of the run, s (default: scenario sim.t_final)")
@@ -40,6 +42,9 @@ def register(sub) -> None:
     p.add_argument("--rtol", type=float, default=1e-10, help="solve_ivp relative tolerance")
     p.add_argument("--atol", type=float, default=1e-12, help="solve_ivp absolute tolerance")
     p.set_defaults(func=run)
+
+
+_FORMATS = {".csv": "csv", ".parquet": "parquet"}
 
 
 def _load_scenario(spec: str):
@@ -58,6 +63,12 @@ def run(args) -> int:
     from flexsat.dynamics.inputs import InputSchedule, read_inputs_csv
     from flexsat.dynamics.integrate import propagate
 
+    out = Path(args.out)
+    fmt = _FORMATS.get(out.suffix.lower())
+    if fmt is None:
+        print(f"flexsat: error: --out {out}: unknown file type {out.suffix or '(none)'!r} "
+              f"(use {' or '.join(_FORMATS)})", file=sys.stderr)
+        return 2
     scn = _load_scenario(args.scenario)
     n = scn.wheels.n_wheels
     inputs = read_inputs_csv(args.inputs, n) if args.inputs else InputSchedule.zeros(n)
@@ -65,8 +76,10 @@ def run(args) -> int:
         scn, inputs, dt=args.dt, dt_out=args.dt_out, t_final=args.t_final, method=args.method,
         ivp_method=args.ivp_method, rtol=args.rtol, atol=args.atol,
     )
-    out = Path(args.out)
-    out.write_text(traj.to_csv(), encoding="utf-8")
+    if fmt == "parquet":
+        traj.to_parquet(out)
+    else:
+        out.write_text(traj.to_csv(), encoding="utf-8")
     H = traj.H_N
     drift = float(np.max(np.linalg.norm(H - H[0], axis=1))) if len(H) else 0.0
     print(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 
 
@@ -29,8 +30,8 @@ def format_metrics_table(metrics: dict[str, float]) -> str:
     keys = [
         "settle_2pct_phi", "settle_2pct_theta", "settle_2pct_psi", "settle_abs_phi", "settle_abs_theta",
         "settle_abs_psi", "t_min_phi", "t_min_theta", "t_min_psi", "peak_torque", "peak_eta", "eta_settle",
-        "final_error_deg", "final_hw_norm", "ledger_residual", "mpc_branch_fraction_1", "mpc_branch_fraction_2",
-        "mpc_branch_fraction_3",
+        "final_error_deg", "final_hw_norm", "ledger_residual", "mpc_branch_fraction_0", "mpc_branch_fraction_1",
+        "mpc_branch_fraction_2",
     ]
     lines = []
     for k in keys:
@@ -57,7 +58,10 @@ def run(args) -> int:
     res.save(out)
     m = compute_metrics(res).as_dict()
     (out / "metrics.json").write_text(json.dumps(m, indent=2, default=float, allow_nan=True))
-    print(f"scenario {scn.name}: {scn.sim.t_final:g} s simulated in {res.wall_time:.2f} s wall")
+    print(f"scenario {scn.name}: {scn.sim.t_final:g} s simulated in {res.wall_time:.2f} s wall ({res.status})")
     print(format_metrics_table(m))
     print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json, metrics.json")
+    if not res.success:
+        print(f"flexsat: warning: {res.message}", file=sys.stderr)
+        return 1
     return 0

@@ -50,7 +50,7 @@ def _ro(a) -> np.ndarray:
     return a
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class Trajectory:
     """Sampled open-loop trajectory of the truth plant (rows = output times).
 
@@ -107,6 +107,12 @@ class Trajectory:
             "H_N", "H_norm", "E_kin", "E_pot", "E_mag", "ledger_N", "x",
         ):
             object.__setattr__(self, name, _ro(getattr(self, name)))
+
+    def __repr__(self) -> str:
+        n = self.n_samples
+        t_end = f"{float(self.t[-1]):.6g} s" if n else "-"
+        status = "ok" if self.success else "failed"
+        return f"Trajectory({self.method}, {status}, t_final={t_end}, samples={n}, states={self.layout.size})"
 
     @property
     def n_samples(self) -> int:
