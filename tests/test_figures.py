@@ -37,7 +37,7 @@ def fake_result(name: str = "S2", *, T_end: float = 20.0, dt: float = 0.05, scal
     z3 = np.zeros((n, 3))
     m = max(n // 2, 1)
     mpc = dict(
-        t=t[::2][:m], status=np.zeros(m, np.int64), iterations=np.arange(m) % 5, active_set_size=np.arange(m) % 3,
+        t=t[::2][:m], status=np.full(m, "optimal"), iterations=np.arange(m) % 5, active_set_size=np.arange(m) % 3,
         branch=np.arange(m) % 3, solve_time=np.full(m, 1e-4), V=np.linspace(1.0, 1e-3, m),
         lyapunov_active=(np.arange(m) % 4 == 0),
     )
@@ -46,6 +46,7 @@ def fake_result(name: str = "S2", *, T_end: float = 20.0, dt: float = 0.05, scal
         h_w=-np.cumsum(u, axis=0) * dt, Omega=-np.cumsum(u, axis=0) * dt / 10.0, i_a=np.zeros((n, 0)),
         voltage=np.zeros((n, 0)), tau_cmd=-u, tau_w=-(u * eff), u_c=u, u_c_raw=u, u_delivered=u * eff,
         u_p=1e-3 * eta, v=z3, v_eff=z3, xi_hat=z3, d=0.1 * np.ones((n, 3)), H_N=z3, ledger_N=z3,
+        H_norm=np.zeros(n), E_kin=np.zeros(n), E_pot=np.zeros(n), E_mag=np.zeros(n), P_elec=np.zeros(n),
         euler_deg=eul, att_error_deg=err, mpc=mpc,
     )
 

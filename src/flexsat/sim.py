@@ -185,6 +185,12 @@ class SimResult:
         """CSV text of :meth:`columns` (header line, one row per sample)."""
         return signals.to_csv(self.columns(), float_format)
 
+    def to_parquet(self, path) -> None:
+        """Write :meth:`columns` to a Parquet file, each field's unit in its metadata (key ``unit``)."""
+        cols = self.columns()
+        signals.write_parquet(path, cols, signals.units(signals.SIM_SIGNALS, cols),
+                              {"status": self.status, "message": self.message})
+
     def mpc_to_pandas(self):
         """Per-MPC-step records as a :class:`pandas.DataFrame`."""
         import pandas as pd
@@ -203,8 +209,7 @@ class SimResult:
 
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
-        cols = self.columns()
-        signals.write_parquet(d / "trajectory.parquet", cols, signals.units(signals.SIM_SIGNALS, cols))
+        self.to_parquet(d / "trajectory.parquet")
         pq.write_table(pa.table({k: np.asarray(v) for k, v in self.mpc.items()}), d / "mpc.parquet")
         meta = dict(self.provenance)
         meta.update(status=self.status, success=self.success, message=self.message, n_switches=self.n_switches,
@@ -390,6 +395,19 @@ def attitude_columns(sigma):
 _object_new = object.__new__
 
 
+def _entry_point(dispatcher, args):
+    """The compiled entry of ``dispatcher`` for the types of ``args`` (the dispatcher itself if none).
+
+    Calling the entry directly skips the dispatcher's per-call type resolution, which for the named
+    tuples :class:`~flexsat.dynamics.model.PlantModel` and :class:`LogLayout` has no fast path
+    (about 17 us of 25 per inner period). The caller guarantees the argument types do not change
+    between calls (``simulate`` passes its own buffers and checked float64 vectors).
+    """
+    sig = tuple(dispatcher.typeof_pyval(a) for a in args)
+    cres = dispatcher.overloads.get(sig)
+    return cres.entry_point if cres is not None else dispatcher
+
+
 def _is_vec(a, n: int) -> bool:
     return isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == (n,) and a.flags.c_contiguous
 
@@ -455,6 +473,7 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -
     n_y = L.h_w.stop + nw
     y = np.empty(n_y)
     loop_step(0.0, x, tau, *ctl, -1, 0, dt, m, lay, R, buf, y)
+    step = _entry_point(loop_step, (0.0, x, tau, *ctl, -1, 0, dt, m, lay, R, buf, y))
     if controller is not None:
         controller.reset(0.0, Measurement(sigma_BN=y[s_sig], omega_BN_B=y[s_om], eta=y[s_eta], eta_dot=y[s_psi],
                                           h_w=y[s_hw], Omega=y[s_Om], switched=False))
@@ -492,7 +511,7 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -
             j += 1
         last = k == n_inner
         y = empty(n_y)  # fresh: the controller may keep the arrays of its measurements
-        nsw = loop_step(t, x, tau, *ctl, row, 0 if last else n_sub, dt, m, lay, R, buf, y)
+        nsw = step(t, x, tau, *ctl, row, 0 if last else n_sub, dt, m, lay, R, buf, y)
         if last:
             break
         if nsw > _SWITCH_MASK:

@@ -315,6 +315,6 @@ def _rerun(args: argparse.Namespace) -> int:
     for k, v in compute_metrics(res, scn).as_dict().items():
         print(f"{k} = {_fmtv(v)}")
     if args.out:
-        res.to_pandas().to_parquet(args.out, index=False)
+        res.to_parquet(args.out)
         print(f"wrote {args.out}", file=sys.stderr)
     return 0

@@ -218,12 +218,14 @@ def _clip(v, lim):
 
 
 @njit(**_JIT)
-def _voltage(Om, i_a, tau_c, m):
-    """Current-loop voltage of one wheel (spec §2.3); ``tau_c`` already clipped."""
-    R, L, Km, Kb = m.R_a, m.L_a, m.K_m, m.K_b
-    ic = (tau_c + m.b_hat * Om) / Km
-    v = R * ic + Kb * Om + (L / m.tau_c) * (ic - i_a)
-    return _clip(v, m.e_max)
+def _voltage(Om, i_a, tau_cmd, R, L, Km, Kb, b_hat, tau_c, e_max):
+    """Current-loop voltage of one wheel (spec §2.3); ``tau_cmd`` already clipped.
+
+    Scalars, not the model: a call passes no arrays, so it costs no reference counting.
+    """
+    ic = (tau_cmd + b_hat * Om) / Km
+    v = R * ic + Kb * Om + (L / tau_c) * (ic - i_a)
+    return _clip(v, e_max)
 
 
 @njit(**_JIT)
@@ -235,7 +237,8 @@ def motor_voltage(Omega, i_a, tau_cmd, m):
     nw = Omega.shape[0]
     e = np.empty(nw)
     for j in range(nw):
-        e[j] = _voltage(Omega[j], i_a[j], _clip(tau_cmd[j], m.tau_max), m)
+        e[j] = _voltage(Omega[j], i_a[j], _clip(tau_cmd[j], m.tau_max), m.R_a, m.L_a, m.K_m, m.K_b, m.b_hat, m.tau_c,
+                        m.e_max)
     return e
 
 
@@ -378,14 +381,30 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd):
     m : the plant (:class:`PlantModel`).
     xd : output, same length as ``x`` (must not alias ``x``).
     """
-    J_b, M_inv, delta, delta_p, c_diag, k_diag = m.J_b, m.M_inv, m.delta, m.delta_p, m.c_diag, m.k_diag
-    G, Iw, Kp, eff, bias, d_const = m.G, m.I_w, m.K_p, m.eff, m.bias, m.d_const
+    # Every field is read here, once, and ``m`` is not used below: numba then drops the reference
+    # counts of ``m`` at entry and exit (a field used later keeps them alive, 24 atomic operations per call).
+    J_b = m.J_b
+    M_inv = m.M_inv
+    delta = m.delta
+    delta_p = m.delta_p
+    c_diag = m.c_diag
+    k_diag = m.k_diag
+    G = m.G
+    Iw = m.I_w
+    Kp = m.K_p
+    eff = m.eff
+    bias = m.bias
+    d_const = m.d_const
+    R, La, Km, Kb, bw, bh, tcl, emax = m.R_a, m.L_a, m.K_m, m.K_b, m.b, m.b_hat, m.tau_c, m.e_max
     Nm = delta.shape[0]
     nw = G.shape[1]
     n = x.shape[0]
     dc = m.dc_motor
     faulted = t >= m.t_fault
     tmax = m.tau_max
+    upm = m.up_max
+    kind = m.d_kind
+    w_d, ph_d, A_d = m.d_omega0, m.d_phase, m.d_amplitude
     o_eta = 6
     o_psi = 6 + Nm
     o_h = 6 + 2 * Nm
@@ -410,12 +429,12 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd):
         if dc:
             Om = h / Iw[j] - (g0 * w0 + g1 * w1 + g2 * w2)
             ia = x[o_i + j]
-            e = _voltage(Om, ia, tc, m)
-            xd[o_i + j] = (e - m.R_a * ia - m.K_b * Om) / m.L_a
-            tm = m.K_m * ia
+            e = _voltage(Om, ia, tc, R, La, Km, Kb, bh, tcl, emax)
+            xd[o_i + j] = (e - R * ia - Kb * Om) / La
+            tm = Km * ia
             if faulted:
                 tm = eff[j] * tm - bias[j]
-            tw = tm - m.b * Om
+            tw = tm - bw * Om
         elif faulted:
             tw = eff[j] * tc - bias[j]
         else:
@@ -429,7 +448,6 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd):
         Gh2 += g2 * h
 
     # --- piezo inputs (3), saturated
-    upm = m.up_max
     u0 = up_ext[0]
     u1 = up_ext[1]
     u2 = up_ext[2]
@@ -468,14 +486,13 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd):
     d0 = L_ext[0]
     d1 = L_ext[1]
     d2 = L_ext[2]
-    kind = m.d_kind
     if kind == 1:
         d0 += d_const[0]
         d1 += d_const[1]
         d2 += d_const[2]
     elif kind == 2:
-        a = m.d_omega0 * t + m.d_phase
-        A = m.d_amplitude
+        a = w_d * t + ph_d
+        A = A_d
         ca = np.cos(a)
         sa = np.sin(a)
         d0 += A * (ca + 1.0)
