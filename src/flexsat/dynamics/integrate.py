@@ -360,9 +360,10 @@ def propagate(
     The plant is :meth:`Plant.from_scenario`: truth inertia
     (``Scenario.truth_spacecraft()``, spec §2.7), the scenario's wheels and
     actuator model (``wheels.actuator``: ``ideal`` or ``dc_motor``), faults
-    (spec §2.5) and disturbance (spec §2.6, added to the inputs' ``L``). The
-    piezo strain-rate loop runs inside the plant only if
-    ``scenario.controller.piezo`` is true; for pure torque comparisons set
+    (spec §2.5) and disturbance (spec §2.6, added to the inputs' ``L``), the same
+    plant ``simulate`` runs. The piezo strain-rate loop runs inside the plant
+    only if ``scenario.controller.piezo`` is true, whatever ``controller.kind``
+    (:func:`~flexsat.dynamics.plant.truth_piezo`); for pure torque comparisons set
     ``controller.piezo = false`` (or ``piezo.mode = "off"``). The initial state
     is ``scenario.initial``.
 

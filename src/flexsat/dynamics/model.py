@@ -25,7 +25,8 @@ Equations (spec §2.2, generalised to n wheels with spin axes ``G = [g_1..g_n]``
 so the body torque of the wheels is ``u = -G tau_w`` (Basilisk convention, spec §16).
 Actuators (spec §2.3, §2.5), with the motor torque command ``tau_c`` clipped to
 ``+-tau_max`` (the driver's command limit, :attr:`flexsat.params.Wheels.tau_max`;
-``inf`` disables it):
+``inf`` disables it in these kernels and so in ``propagate``; the closed loop refuses
+it, since the LMPC needs a finite torque box, and so does scenario validation):
 
 * ``ideal``: ``tau_w = tau_c`` before the fault onset, ``tau_w = e_f tau_c - u_bar`` after it;
 * ``dc_motor``: ``tau_m = K_m i_a`` (``e_f K_m i_a - u_bar`` after the onset), ``tau_w = tau_m - b Omega``,
@@ -36,11 +37,18 @@ The piezo inputs are ``u_p = sat(u_p,ext + K_p eta_dot)`` with ``K_p`` the
 strain-rate feedback matrix (spec §2.4; zero when the loop is off). The
 external torque is ``d(t) + L_ext`` (spec §2.6 plus a user torque).
 
+Every kernel takes the plant as one named argument, a :class:`PlantModel` built by
+:func:`flexsat.dynamics.plant.plant_model`. The diagnostics (:func:`wheel_speed`,
+:func:`motor_voltage`, :func:`momentum_N`, the energies, :func:`electrical_power`,
+gathered by :func:`diagnostics_into`) are written once here and used by ``Plant``,
+the open-loop trajectory and the closed-loop log.
+
 Performance notes: every kernel is written with explicit loops on small
 arrays (no ``@`` on 3-vectors, no temporaries). :func:`derivative_into` and
 :func:`rk4_advance` write into caller-owned buffers and allocate nothing; they
-are the hot path of the simulators. :func:`derivative` and :func:`rk4_steps`
-are allocating conveniences with the historical signatures.
+are the hot path of the simulators (:func:`derivative_into` reads every field of
+the model once at the top, so numba drops the model's reference counts).
+:func:`derivative` and :func:`rk4_steps` are allocating conveniences.
 """
 
 from __future__ import annotations
