@@ -15,12 +15,14 @@ commands.
 
 Performance: per inner period the Python side builds the measurement and calls
 the controller; everything else (logging every signal of :class:`SimResult`
-into one preallocated matrix, the RK4 steps in place, the finiteness check and
-the next measurement) is one compiled call, :func:`loop_step`. The plant
-equations are those of :mod:`flexsat.dynamics.model` (the same kernels
-``Plant.step`` runs), so the trajectory is bit-identical to the plain loop over
-``Plant`` methods; diagnostics computed with other arithmetic (wheel speeds,
-voltages, ``u_delivered``, ``H_N``) agree to rounding (``tests/test_sim_reference.py``).
+into one preallocated matrix whose columns are the table :data:`LOGGED_SIGNALS`
+with offsets :class:`LogLayout`, the RK4 steps in place, the finiteness and
+divergence checks and the next measurement) is one compiled call, :func:`loop_step`.
+The plant equations and diagnostics are those of :mod:`flexsat.dynamics.model`
+(the same kernels ``Plant.step`` and the ``Plant`` diagnostics run), so the
+trajectory is bit-identical to the plain loop over ``Plant`` methods; what is
+computed with other arithmetic there (``u_delivered`` as a BLAS product) agrees to
+rounding (``tests/test_sim_reference.py``).
 """
 
 from __future__ import annotations
