@@ -2,16 +2,18 @@
 
 The reference below is the straightforward loop (Plant methods per sample, a fresh
 :class:`~flexsat.control.base.Measurement` of copied state slices, ``Plant.step``) that
-``simulate`` replaced. The state, the commands and the controller signals must agree bit for bit
-(the same compiled kernels integrate the same numbers); the derived diagnostics (wheel speeds,
-voltages, delivered torque, inertial momentum) are evaluated with other arithmetic (explicit loops
-instead of BLAS products) and must agree to 1e-12 of their scale.
+``simulate`` replaced. The two are different code paths (one compiled call per period against
+Plant methods and BLAS products; the derived diagnostics such as wheel speeds, voltages, delivered
+torque and inertial momentum are evaluated with other arithmetic), so every logged signal must
+agree to ``CLOSED_LOOP_PATH_RTOL`` of its scale (conftest.py), MPC iteration counts within
+``ITERATION_SLACK``, and the discrete outcomes (status, branch, switches) exactly.
 """
 
 from dataclasses import fields, replace
 
 import numpy as np
 import pytest
+from conftest import CLOSED_LOOP_PATH_RTOL, assert_close_to_signal, assert_iterations_close, signal_scale
 
 from flexsat.attitude import mrp_principal_angle, mrp_to_euler321
 from flexsat.config import load_builtin, validate_scenario
@@ -26,10 +28,6 @@ from flexsat.sim import (
     simulate,
     single_threaded_blas,
 )
-
-EXACT = ("t", "sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "i_a", "tau_cmd", "tau_w", "u_c", "u_c_raw", "u_p",
-         "v", "v_eff", "xi_hat", "d", "ledger_N", "euler_deg", "att_error_deg")
-
 
 def reference_simulate(scenario, controller=None):
     """The closed loop written plainly (spec §8): dict of logged arrays, MPC columns and switch count."""
@@ -113,23 +111,26 @@ def _shadow_initial():
 def _compare(res: SimResult, ref, mpc, n_sw):
     arrays = [f.name for f in fields(SimResult) if isinstance(getattr(res, f.name), np.ndarray)]
     assert set(arrays) == set(ref), "the reference logs every array of SimResult"
+    momentum = signal_scale(ref["h_w"])  # H_N, ledger_N: near zero in a rest-to-rest slew; wheel momentum's scale
     for name in arrays:
         a, b = getattr(res, name), ref[name]
         if b.ndim == 1 and a.ndim == 2:
             b = b.reshape(a.shape)
-        assert a.shape == b.shape, name
-        if name in EXACT:
-            np.testing.assert_array_equal(a, b, err_msg=name)
-        else:
-            np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=name)
-            ok = ~np.isnan(b)
-            scale = max(1.0, float(np.max(np.abs(b[ok])))) if ok.any() else 1.0
-            assert np.max(np.abs(a[ok] - b[ok]), initial=0.0) <= 1e-12 * scale, name
+        floor = momentum if name in ("H_N", "ledger_N") else 0.0
+        assert_close_to_signal(a, b, CLOSED_LOOP_PATH_RTOL, name, floor=floor)
     assert res.n_switches == n_sw
     assert set(res.mpc) == set(mpc)
     for k in mpc:
-        if k != "solve_time":
-            np.testing.assert_array_equal(res.mpc[k], mpc[k], err_msg=k)
+        a, b = np.asarray(res.mpc[k]), np.asarray(mpc[k])
+        assert a.shape == b.shape, k
+        if k == "solve_time":
+            continue
+        if k in ("iterations", "active_set_size"):
+            assert_iterations_close(a, b, k)
+        elif np.issubdtype(b.dtype, np.floating):
+            assert_close_to_signal(a, b, CLOSED_LOOP_PATH_RTOL, k)
+        else:  # status, branch, whether the Lyapunov row is active: discrete outcomes
+            np.testing.assert_array_equal(a, b, err_msg=k)
 
 
 @pytest.mark.parametrize("case", [
