@@ -7,6 +7,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from conftest import IDENTITY_RTOL, PATH_RTOL, assert_close_to_signal, assert_iterations_close, signal_scale
 
 import flexsat.control.baseline_smc as bsmc
 from flexsat.attitude import mrp_G, mrp_principal_angle
@@ -198,13 +199,14 @@ def _check_smc_law(scn, n_steps):
             j0, start = k, (cmd_prev if foh else cmd)
             cmd_prev = cmd
         if foh:  # ramp from the previous command; omega_d_dot is the exact slope
-            np.testing.assert_allclose(out.v, start + (k - j0) * 0.01 * slope, rtol=0, atol=1e-15)
+            assert_close_to_signal(out.v, start + (k - j0) * 0.01 * slope, IDENTITY_RTOL, "ramp", scale=bl.omega_max)
             wdd = slope
         else:  # held command; omega_d_dot filtered (exact first-order lag of the held raw derivative)
             np.testing.assert_array_equal(out.v, start)
             wdd = ctl._st[6:9]
             alpha = 1 - np.exp(-0.01 / bl.tau_filter)
-            np.testing.assert_allclose(wdd, wdd_before + alpha * (ctl._st[3:6] - wdd_before), atol=1e-15)
+            assert_close_to_signal(wdd, wdd_before + alpha * (ctl._st[3:6] - wdd_before), IDENTITY_RTOL, "lag",
+                                   floor=signal_scale(ctl._st[3:6]))
         x = np.zeros(L.size)
         x[L.sigma], x[L.omega], x[L.eta], x[L.eta_dot], x[L.h_w] = m.sigma_BN, m.omega_BN_B, m.eta, m.eta_dot, m.h_w
         N = M @ plant.derivative(0.0, x, np.zeros(3))[L.omega]  # omega_dot = M^-1 N(x) at zero torque
@@ -332,5 +334,7 @@ def test_row_supports_cover_the_kinematic_qp_rows():
         dense = solver.solve(q.f, q.A, q.b, warm)
         sparse = solver.solve(q.f, q.A, q.b, warm, rs)
         assert dense.status == sparse.status == q.status == "optimal"
-        assert dense.iterations == sparse.iterations == q.iterations
-        np.testing.assert_allclose(sparse.x, dense.x, rtol=0, atol=1e-12)
+        # dense vs supports vs the closed loop's own solve: different code paths (conftest.py tiers)
+        assert_iterations_close(sparse.iterations, dense.iterations, "supports vs dense")
+        assert_iterations_close(sparse.iterations, q.iterations, "re-solve vs recorded")
+        assert_close_to_signal(sparse.x, dense.x, PATH_RTOL, "supports vs dense", floor=1.0)
