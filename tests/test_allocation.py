@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from conftest import IDENTITY_RTOL, assert_close_to_signal
 
 from flexsat.control.allocation import (
     WheelAllocation,
@@ -42,7 +43,7 @@ def test_pyramid_geometry():
 def test_pyramid_minimum_norm_allocation():
     al = _pyramid(tau_max=1e9)
     G, Gp = al.G, al.G_pinv
-    np.testing.assert_allclose(G @ Gp, np.eye(3), atol=1e-15)
+    assert_close_to_signal(G @ Gp, np.eye(3), IDENTITY_RTOL, "G G^+")  # LAPACK inverse, BLAS products
     np.testing.assert_allclose(Gp, np.linalg.pinv(G), atol=1e-14)
     null = np.linalg.svd(G)[2][-1]  # null-space direction of G
     for _ in range(100):

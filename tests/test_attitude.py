@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from conftest import IDENTITY_RTOL, assert_close_to_signal
 
 from flexsat import attitude as att
 
@@ -189,7 +190,7 @@ def test_euler_elementary_rotations():
     def R3(x):
         return np.array([[math.cos(x), math.sin(x), 0], [-math.sin(x), math.cos(x), 0], [0, 0, 1]])
 
-    np.testing.assert_allclose(att.euler321_to_dcm(a, b, c), R1(a) @ R2(b) @ R3(c), atol=1e-15)
+    assert_close_to_signal(att.euler321_to_dcm(a, b, c), R1(a) @ R2(b) @ R3(c), IDENTITY_RTOL, "C_321")
 
 
 # ---------------------------------------------------------------------------- shadow set

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import IDENTITY_RTOL, assert_close_to_signal
 
 from flexsat.attitude import mrp_G, mrp_to_dcm
 from flexsat.dynamics import model as K
@@ -187,9 +188,10 @@ def test_helpers_agree_with_kernel():
     # dc_motor after the fault onset (spec §2.3, §2.5): tau_w = e_f K_m i_a - u_bar - b Omega, independent of the kernel
     w, fl = plant.wheels, plant.faults
     expected = fl.effectiveness * w.K_m * x[L.i_a] - fl.bias - w.b * (x[L.h_w] / plant.I_w - plant.G.T @ x[L.omega])
-    assert np.allclose(plant.wheel_torque(0.0, x, tau), expected, rtol=0, atol=1e-15)
-    assert np.allclose(xd[L.h_w], expected, rtol=0, atol=1e-15)
-    assert np.allclose(Om, x[L.h_w] / plant.I_w - plant.G.T @ x[L.omega], rtol=0, atol=1e-15)
+    # the kernel's loops vs NumPy/BLAS products: identity tier, relative to the signal (at least 1 N m, 1 rad/s)
+    assert_close_to_signal(plant.wheel_torque(0.0, x, tau), expected, IDENTITY_RTOL, "tau_w", floor=1.0)
+    assert_close_to_signal(xd[L.h_w], expected, IDENTITY_RTOL, "h_w dot", floor=1.0)
+    assert_close_to_signal(Om, x[L.h_w] / plant.I_w - plant.G.T @ x[L.omega], IDENTITY_RTOL, "Omega", floor=1.0)
     # nonlinear_term is the hub's N(x): M omega_dot = N - G tau_w + d
     up = plant.piezo_input(x)
     Nx = K.nonlinear_term(x[L.omega], x[L.eta], x[L.eta_dot], x[L.h_w], up, plant.J_b, plant.mats[2], plant.mats[3],

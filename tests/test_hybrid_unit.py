@@ -5,6 +5,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from conftest import IDENTITY_RTOL, PATH_RTOL, assert_close_to_signal
 
 from flexsat.attitude import mrp_G, mrp_principal_angle
 from flexsat.control.allocation import pyramid_axes
@@ -70,8 +71,8 @@ def test_never_touches_truth_parameters(monkeypatch):
     a = HybridController.from_scenario(wild)
     b = HybridController.from_scenario(clean)
     np.testing.assert_array_equal(a.model.prm, b.model.prm)
-    np.testing.assert_array_equal(a.model.M, clean.spacecraft.J_s - 10 * np.eye(3) - clean.spacecraft.modes.delta.T
-                                  @ clean.spacecraft.modes.delta)
+    M_formula = clean.spacecraft.J_s - 10 * np.eye(3) - clean.spacecraft.modes.delta.T @ clean.spacecraft.modes.delta
+    assert_close_to_signal(a.model.M, M_formula, IDENTITY_RTOL, "M")  # the model's arithmetic vs this formula
     # only the four nominal sections are read: a bare namespace with them suffices
     c = HybridController.from_scenario(SimpleNamespace(spacecraft=clean.spacecraft, wheels=clean.wheels,
                                                        piezo=clean.piezo, controller=clean.controller))
@@ -122,13 +123,13 @@ def test_output_consistency(nw):
         out = ctl.update(0.01 * k, m)
         assert isinstance(out, ControlOutput)
         T = ctl.model.terms(m.sigma_BN, m.omega_BN_B, m.eta, m.eta_dot, m.h_w)
-        np.testing.assert_allclose(out.xi_hat, xi_prior, atol=0)
+        np.testing.assert_array_equal(out.xi_hat, xi_prior)  # the prior estimate, handed on
         np.testing.assert_allclose(out.u_c_raw, T.D_inv @ (out.v - out.xi_hat - T.E), rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(out.tau_cmd, np.clip(-al.G_pinv @ out.u_c_raw, -5, 5), rtol=0, atol=1e-12)
         np.testing.assert_allclose(out.u_c, -al.G @ out.tau_cmd, rtol=0, atol=1e-13)
         np.testing.assert_allclose(out.v_eff, T.E + T.D @ out.u_c, rtol=0, atol=1e-14)
         np.testing.assert_allclose(out.u_p, 5e-4 * Scenario().spacecraft.modes.delta_p.T @ m.eta_dot, atol=1e-16)
-        np.testing.assert_allclose(out.v, ctl.v_hold, atol=0)
+        np.testing.assert_array_equal(out.v, ctl.v_hold)
         sat += np.any(np.abs(out.u_c_raw) > 5)
         assert out.tau_cmd.shape == (nw,)
     assert sat > 0  # random states do saturate: the clip path is exercised
@@ -143,7 +144,8 @@ def test_eso_inside_equals_standalone():
     eso.reset(mrp_G(ms[0].sigma_BN) @ ms[0].omega_BN_B)
     for k, m in enumerate(ms):
         out = ctl.update(0.01 * k, m)
-        np.testing.assert_allclose(out.xi_hat, eso.xi_hat, rtol=0, atol=1e-15)
+        # the controller's ESO vs the standalone class: two code paths, same equations
+        assert_close_to_signal(out.xi_hat, eso.xi_hat, PATH_RTOL, "xi_hat", floor=1e-3)
         eso.update(mrp_G(m.sigma_BN) @ m.omega_BN_B, out.v_eff)
     assert np.max(np.abs(eso.xi_hat)) > 1e-3  # inconsistent random data: a visible estimate
 

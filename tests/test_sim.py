@@ -5,6 +5,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import IDENTITY_RTOL, assert_close_to_signal
 
 from flexsat.cli import main
 from flexsat.config import dumps_scenario, load_builtin, scenario_diff
@@ -73,7 +74,8 @@ def test_controller_sees_nominal_model_only(short_run):
     a = build_controller(scn)
     b = build_controller(replace(scn, uncertainty=replace(scn.uncertainty, inertia_scale=0.7)))
     np.testing.assert_array_equal(a.model.M, b.model.M)
-    np.testing.assert_array_equal(a.model.J_b, scn.spacecraft.J_s - np.asarray(scn.wheels.axes) @ np.diag(scn.wheels.I_w) @ np.asarray(scn.wheels.axes).T)
+    G = np.asarray(scn.wheels.axes)
+    assert_close_to_signal(a.model.J_b, scn.spacecraft.J_s - G @ np.diag(scn.wheels.I_w) @ G.T, IDENTITY_RTOL, "J_b")
     pa, pb = build_plant(scn), build_plant(replace(scn, uncertainty=replace(scn.uncertainty, inertia_scale=0.7)))
     assert not np.allclose(pa.J_b, pb.J_b)
 
