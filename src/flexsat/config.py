@@ -9,7 +9,7 @@ section::
     base = "S2"                      # built-in name, or a path to another .toml (relative to this file)
 
     [faults]
-    bias = [0.05, -0.05, 0.05]       # N m, body-torque sign (spec §2.5) [C]
+    bias = [0.05, -0.05, 0.05]       # N m, body-torque sign [C]
 
     [initial]
     attitude_kind = "euler321_deg"   # "mrp" (3) | "quaternion" (4, scalar first) | "euler321_deg" (3)
@@ -18,6 +18,12 @@ section::
     [spacecraft.modes]
     omega_f = [0.7681, 1.1038, 1.8733]
 
+Every parameter's shape, unit, range, description and provenance is declared
+once, in :mod:`flexsat.params` (:func:`flexsat.params.param`); the schema, the
+per-field checks of :func:`validate_scenario`, the comments of
+``dumps_scenario(scn, comments=True)`` (``flexsat config dump``) and
+docs/parameters.md (:func:`parameters_markdown`) derive from it.
+
 Rules
 -----
 * Every field is optional; a missing field takes its value from ``base`` (a
@@ -25,25 +31,28 @@ Rules
   (:class:`flexsat.params.Scenario`). ``name`` and ``description`` are inherited
   the same way.
 * Arrays are written as nested lists in numpy's row-major order: a matrix is a
-  list of rows. ``wheels.axes`` is the ``(3, n)`` matrix whose *columns* are the
+  list of rows. ``wheels.axes`` is the ``(3, n_wheels)`` matrix whose *columns* are the
   spin axes, so its three rows are the body x, y and z components.
 * Integers are accepted where a float is expected; floats are never accepted
   where an integer is (``controller.N_p``), and numbers never where a boolean is.
-* **Resizing.** When a file changes the number of modes ``N`` (length of
-  ``spacecraft.modes.omega_f``) or of wheels ``n`` (columns of ``wheels.axes``),
+  ``inf`` is accepted only where the range says so (``wheels.tau_max``).
+* **Resizing.** When a file changes the number of modes ``n_modes`` (length of
+  ``spacecraft.modes.omega_f``) or of wheels ``n_wheels`` (columns of ``wheels.axes``),
   inherited arrays whose size no longer fits are resized automatically *only*
-  if they are neutral fills: ``initial.eta``, ``initial.eta_dot``,
-  ``initial.Omega``, ``initial.i_a`` and ``faults.bias`` when all zero, and
-  ``faults.effectiveness`` when all one. Physical data (``zeta``, ``delta``,
-  ``delta_p``, ``I_w``) and non-neutral inherited values (the faults of ``S2``)
-  are never guessed: they are rejected with a message naming the field, and the
-  file must give them. :func:`validate_scenario` itself never resizes.
-* Unknown keys, wrong TOML types and syntax errors raise
-  :class:`flexsat.errors.ConfigError` naming the file and the dotted key (with
-  the closest valid key as a suggestion). Value errors (shapes, NaN/inf, ranges,
-  positive definiteness, timing, enums) raise
-  :class:`flexsat.params.ParameterError` naming the dotted field; the loaders
-  append ``(in FILE)`` to its reason.
+  if they are neutral fills (the fields with a ``fill`` in their declaration,
+  :data:`AUTO_SIZED`: initial states and biases all zero, effectiveness and
+  truth-mode factors all one). Physical data (``zeta``, ``delta``, ``delta_p``,
+  ``I_w``) and non-neutral inherited values (the faults of ``S2``) are never
+  guessed: they are rejected with a message naming the field, and the file must
+  give them. :func:`validate_scenario` itself never resizes.
+* **Every error at once.** Unknown keys, wrong TOML types and syntax errors raise
+  :class:`ConfigErrors` (a :class:`flexsat.errors.ConfigError`), one line
+  ``FILE: dotted.key: reason`` per problem (with the closest valid key as a
+  suggestion), followed by the value errors of the rest of the file. A file whose
+  structure is sound but whose values are not raises
+  :class:`flexsat.params.ScenarioErrors` (a :class:`flexsat.params.ParameterError`),
+  one ``dotted.field: reason (in FILE)`` line per problem. A syntax error stops
+  at the first.
 
 :func:`dumps_scenario` writes every field, losslessly (floats use ``repr``, so
 ``loads_scenario(dumps_scenario(s))`` reproduces every array bit for bit; see
@@ -59,29 +68,29 @@ import json
 import math
 import numbers
 import re
+import textwrap
 import tomllib
 import typing
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from flexsat.errors import ConfigError
 from flexsat.params import (
-    BaselineConfig,
-    ControllerConfig,
-    Disturbance,
-    Faults,
-    FlexModes,
-    InitialState,
+    AXIS_NORM_TOL,
+    DIMENSIONS,
+    MULTIPLE_RTOL,
+    QUATERNION_NORM_TOL,
+    SPAN_SV_MIN,
+    SYMMETRY_RTOL,
     ParameterError,
-    Piezo,
+    ParamSpec,
     Scenario,
-    SimConfig,
-    Spacecraft,
-    Uncertainty,
-    Wheels,
+    ScenarioErrors,
+    axes_norm_error,
+    is_symmetric,
 )
 
 __all__ = [
@@ -91,30 +100,54 @@ __all__ = [
     "scenario_to_dict",
     "dumps_scenario",
     "validate_scenario",
+    "scenario_errors",
     "scenario_diff",
     "list_builtin",
     "load_builtin",
     "builtin_names",
     "resolve_scenario",
+    "parameters_markdown",
+    "ConfigErrors",
     "ARRAY_SHAPES",
     "AUTO_SIZED",
 ]
+
+
+class ConfigErrors(ConfigError):
+    """Every problem of one scenario file that is malformed (unknown keys, wrong TOML types).
+
+    ``errors`` holds one line ``FILE: dotted.key: reason`` per problem (structure first, then the
+    value errors of the well-formed rest); ``str(err)`` joins them with newlines.
+    """
+
+    def __init__(self, lines):
+        self.errors = list(lines)
+        super().__init__("\n".join(self.errors))
+
+    def __reduce__(self):
+        return (type(self), (self.errors,), self.__dict__)
+
 
 # ----------------------------------------------------------------------------- schema
 
 
 @dataclasses.dataclass(frozen=True)
 class _Leaf:
-    """One scalar or array field of the scenario tree."""
+    """One scalar or array field of the scenario tree, with its declaration."""
 
     path: str
     kind: str  # "float" | "int" | "bool" | "str" | "array"
-    ndim: int = 0
+    spec: ParamSpec
+    default: Any
     choices: tuple[str, ...] | None = None
 
+    @property
+    def ndim(self) -> int:
+        return len(self.spec.shape)
 
-def _build_schema(cls, prefix: str = "") -> dict[str, Any]:
-    """Schema tree of a dataclass: ``{name: _Leaf | subtree}``, derived from the defaults and hints."""
+
+def _build_schema(cls, prefix: str = "", sections: dict | None = None) -> dict[str, Any]:
+    """Schema tree of a dataclass: ``{name: _Leaf | subtree}``, from the field declarations and hints."""
     hints = typing.get_type_hints(cls)
     proto = cls()
     out: dict[str, Any] = {}
@@ -122,29 +155,34 @@ def _build_schema(cls, prefix: str = "") -> dict[str, Any]:
         path = f"{prefix}{f.name}"
         val = getattr(proto, f.name)
         if dataclasses.is_dataclass(val):
-            out[f.name] = _build_schema(type(val), path + ".")
+            if sections is not None:
+                sections[path] = type(val)
+            out[f.name] = _build_schema(type(val), path + ".", sections)
             continue
-        choices = None
+        spec = f.metadata.get("flexsat")
+        if spec is None:  # pragma: no cover - a new field in params.py without param(...)
+            raise TypeError(f"config: field {path} is not declared with flexsat.params.param(...)")
         hint = hints[f.name]
-        if typing.get_origin(hint) is typing.Literal:
-            choices = tuple(typing.get_args(hint))
-        if isinstance(val, np.ndarray):
-            leaf = _Leaf(path, "array", val.ndim)
+        choices = tuple(typing.get_args(hint)) if typing.get_origin(hint) is typing.Literal else None
+        if spec.shape:
+            kind = "array"
         elif isinstance(val, bool):
-            leaf = _Leaf(path, "bool")
+            kind = "bool"
         elif isinstance(val, int):
-            leaf = _Leaf(path, "int")
+            kind = "int"
         elif isinstance(val, float):
-            leaf = _Leaf(path, "float")
+            kind = "float"
         elif isinstance(val, str):
-            leaf = _Leaf(path, "str", choices=choices)
+            kind = "str"
         else:  # pragma: no cover - a new field type in params.py
             raise TypeError(f"config: no TOML mapping for field {path} of type {type(val).__name__}")
-        out[f.name] = leaf
+        out[f.name] = _Leaf(path, kind, spec, val, choices)
     return out
 
 
-_SCHEMA: dict[str, Any] = _build_schema(Scenario)
+#: Section path -> dataclass, in declaration order (``"spacecraft"``, ``"spacecraft.modes"``, ...).
+_SECTION_CLASSES: dict[str, type] = {}
+_SCHEMA: dict[str, Any] = _build_schema(Scenario, "", _SECTION_CLASSES)
 _TOP_EXTRA = ("base",)
 
 
@@ -158,55 +196,19 @@ def _leaves(tree=None):
 
 
 _LEAVES: dict[str, _Leaf] = {leaf.path: leaf for leaf in _leaves()}
+_ORDER: dict[str, int] = {p: i for i, p in enumerate(_LEAVES)}
 
-#: Expected array shapes; ``"N"`` = number of modes (``spacecraft.modes.omega_f``),
-#: ``"n"`` = number of wheels (columns of ``wheels.axes``). ``initial.attitude``
-#: depends on ``initial.attitude_kind`` (3, 4 or 3 entries).
-ARRAY_SHAPES: dict[str, tuple] = {
-    "spacecraft.J_s": (3, 3),
-    "spacecraft.modes.omega_f": ("N",),
-    "spacecraft.modes.zeta": ("N",),
-    "spacecraft.modes.delta": ("N", 3),
-    "spacecraft.modes.delta_p": ("N", 3),
-    "wheels.axes": (3, "n"),
-    "wheels.I_w": ("n",),
-    "faults.effectiveness": ("n",),
-    "faults.bias": ("n",),
-    "disturbance.constant": (3,),
-    "uncertainty.delta_J": (3, 3),
-    "uncertainty.omega_f_scale": ("N",),
-    "uncertainty.zeta_scale": ("N",),
-    "initial.attitude": ("attitude",),
-    "initial.omega_BN_B": (3,),
-    "initial.eta": ("N",),
-    "initial.eta_dot": ("N",),
-    "initial.Omega": ("n",),
-    "initial.i_a": ("n",),
-    "controller.Q": (6,),
-    "controller.R": (3,),
-    "controller.beta": (4,),
-    "controller.alpha_fal": (2,),
-    "controller.delta_fal": (2,),
-    "baseline.Q_o": (3,),
-    "baseline.R_o": (3,),
-}
+#: Expected array shapes (from the declarations): integers and the symbols of
+#: :data:`flexsat.params.DIMENSIONS` (``"n_modes"``: length of ``spacecraft.modes.omega_f``,
+#: ``"n_wheels"``: columns of ``wheels.axes``, ``"n_attitude"``: 3 or 4 by ``initial.attitude_kind``).
+ARRAY_SHAPES: dict[str, tuple] = {p: leaf.spec.shape for p, leaf in _LEAVES.items() if leaf.kind == "array"}
 
-#: Arrays the loaders resize when ``N`` or ``n`` changes, with their neutral fill value.
-AUTO_SIZED: dict[str, float] = {
-    "initial.eta": 0.0,
-    "initial.eta_dot": 0.0,
-    "initial.Omega": 0.0,
-    "initial.i_a": 0.0,
-    "faults.effectiveness": 1.0,
-    "faults.bias": 0.0,
-    "uncertainty.omega_f_scale": 1.0,
-    "uncertainty.zeta_scale": 1.0,
-}
+#: Arrays the loaders resize when ``n_modes`` or ``n_wheels`` changes, with their neutral fill value.
+AUTO_SIZED: dict[str, float] = {p: leaf.spec.fill for p, leaf in _LEAVES.items() if leaf.spec.fill is not None}
 
 _ATTITUDE_LEN = {"mrp": 3, "quaternion": 4, "euler321_deg": 3}
 
 # ----------------------------------------------------------------------------- helpers
-
 
 def _suggest(word: str, candidates) -> str:
     candidates = list(candidates)
@@ -298,8 +300,14 @@ def _other_sections_with(key: str) -> list[str]:
     return sorted(p.rsplit(".", 1)[0] for p in _LEAVES if p.rsplit(".", 1)[-1] == key and "." in p)
 
 
-def _merge(target: dict, data: Mapping, schema: dict, prefix: str, source: str, explicit: set) -> None:
-    """Overlay ``data`` (one table of the file) onto ``target`` (plain dict of the same section)."""
+
+def _merge(target: dict, data: Mapping, schema: dict, prefix: str, source: str, explicit: set,
+           problems: list[str], bad: set) -> None:
+    """Overlay ``data`` (one table of the file) onto ``target`` (plain dict of the same section).
+
+    Structural problems are appended to ``problems`` (one message each) and the loader goes on;
+    a leaf with a wrong type keeps its inherited value and its path goes into ``bad``.
+    """
     for key, value in data.items():
         path = f"{prefix}{key}"
         if key not in schema:
@@ -308,17 +316,22 @@ def _merge(target: dict, data: Mapping, schema: dict, prefix: str, source: str, 
                 elsewhere = _other_sections_with(key)
                 if elsewhere:
                     hint = f" (it belongs in [{elsewhere[0]}])"
-            raise _cfg_err(source, path, f"unknown key{hint}")
+            problems.append(str(_cfg_err(source, path, f"unknown key{hint}")))
+            continue
         sub = schema[key]
         if isinstance(sub, dict):
             if not isinstance(value, Mapping):
-                raise _cfg_err(source, path, f"expected a table [{path}], got {_type_name(value)}")
-            _merge(target[key], value, sub, path + ".", source, explicit)
+                problems.append(str(_cfg_err(source, path, f"expected a table [{path}], got {_type_name(value)}")))
+                continue
+            _merge(target[key], value, sub, path + ".", source, explicit, problems, bad)
         else:
-            target[key] = _convert_leaf(value, sub, source)
+            try:
+                target[key] = _convert_leaf(value, sub, source)
+            except ConfigError as exc:
+                problems.append(str(exc))
+                bad.add(path)
+                continue
             explicit.add(path)
-
-
 def _get(d: dict, path: str):
     for k in path.split("."):
         d = d[k]
@@ -332,16 +345,28 @@ def _set(d: dict, path: str, value) -> None:
     d[ks[-1]] = value
 
 
+
+
+def _plain_sizes(merged: dict) -> dict[str, int | None]:
+    """``n_modes`` / ``n_wheels`` of a plain scenario dict (``None`` where the defining array is malformed)."""
+    out: dict[str, int | None] = {}
+    for sym, (path, axis, _) in DIMENSIONS.items():
+        if path is None:
+            continue
+        a = np.asarray(_get(merged, path), dtype=float)
+        shape = _LEAVES[path].spec.shape
+        fits = a.ndim == len(shape) and all(isinstance(s, str) or a.shape[i] == s for i, s in enumerate(shape))
+        out[sym] = int(a.shape[axis]) if fits else None
+    return out
+
+
 def _autosize(merged: dict, explicit: set) -> None:
-    """Resize neutral inherited arrays to the file's N and n (module docstring, 'Resizing')."""
-    omega_f = np.asarray(_get(merged, "spacecraft.modes.omega_f"), dtype=float)
-    axes = np.asarray(_get(merged, "wheels.axes"), dtype=float)
-    sizes = {"N": omega_f.shape[0] if omega_f.ndim == 1 else None}
-    sizes["n"] = axes.shape[1] if axes.ndim == 2 and axes.shape[0] == 3 else None
+    """Resize neutral inherited arrays to the file's ``n_modes`` and ``n_wheels`` (module docstring, 'Resizing')."""
+    sizes = _plain_sizes(merged)
     for path, fill in AUTO_SIZED.items():
         if path in explicit:
             continue
-        want = sizes[ARRAY_SHAPES[path][0]]
+        want = sizes.get(ARRAY_SHAPES[path][0])
         cur = np.asarray(_get(merged, path), dtype=float)
         if want is None or cur.shape == (want,):
             continue
@@ -360,28 +385,14 @@ def _from_plain(d: Mapping, schema: dict = _SCHEMA, cls=Scenario, prefix: str = 
             kwargs[f.name] = _from_plain(v, sub, _SECTION_CLASSES[path], path + ".")
         elif sub.kind == "array":
             a = np.array(v, dtype=float)
-            shape = ARRAY_SHAPES.get(sub.path)
-            if a.size == 0 and sub.ndim == 2 and shape is not None and isinstance(shape[1], int):
-                a = a.reshape(0, shape[1])  # "[]" for an (N, 3) array with N = 0
+            shape = sub.spec.shape
+            if a.size == 0 and len(shape) == 2 and isinstance(shape[1], int):
+                a = a.reshape(0, shape[1])  # "[]" for an (n_modes, 3) array with n_modes = 0
             kwargs[f.name] = a
         else:
             kwargs[f.name] = v
     return cls(**kwargs)
 
-
-_SECTION_CLASSES = {
-    "spacecraft": Spacecraft,
-    "spacecraft.modes": FlexModes,
-    "wheels": Wheels,
-    "piezo": Piezo,
-    "faults": Faults,
-    "disturbance": Disturbance,
-    "uncertainty": Uncertainty,
-    "initial": InitialState,
-    "controller": ControllerConfig,
-    "baseline": BaselineConfig,
-    "sim": SimConfig,
-}
 
 # ----------------------------------------------------------------------------- dict <-> scenario
 
@@ -426,8 +437,9 @@ def scenario_from_dict(d: Mapping, source: str = "<dict>", *, base_dir=None) -> 
 
     Raises
     ------
-    ConfigError : unknown key, wrong type, bad ``base``.
-    ParameterError : a value fails :func:`validate_scenario` (reason ends with ``(in SOURCE)``).
+    ConfigErrors : unknown keys, wrong types (every one, then the value errors of the rest).
+    ConfigError : bad ``base``.
+    ScenarioErrors : values fail :func:`validate_scenario` (each reason ends with ``(in SOURCE)``).
     """
     return _from_dict(d, source, Path(".") if base_dir is None else Path(base_dir), ())
 
@@ -440,25 +452,29 @@ def _from_dict(d: Mapping, source: str, base_dir: Path, chain: tuple) -> Scenari
         start = _resolve_base(d["base"], source, base_dir, chain)
     merged = scenario_to_dict(start)
     explicit: set[str] = set()
+    problems: list[str] = []
+    bad: set[str] = set()
     body = {k: v for k, v in d.items() if k not in _TOP_EXTRA}
-    _merge(merged, body, _SCHEMA, "", source, explicit)
-    try:
-        if "initial.attitude_kind" in explicit and "initial.attitude" not in explicit:
-            if merged["initial"]["attitude_kind"] != start.initial.attitude_kind:
-                raise ParameterError(
-                    "initial.attitude",
-                    f"initial.attitude_kind changed to {merged['initial']['attitude_kind']!r} "
-                    f"but initial.attitude is not given (the inherited one is {start.initial.attitude_kind!r})",
-                )
-        _autosize(merged, explicit)
-        scn = _from_plain(merged)
-        validate_scenario(scn)
-    except ParameterError as exc:
-        err = ParameterError(exc.field, f"{exc.reason} (in {source})")
+    _merge(merged, body, _SCHEMA, "", source, explicit, problems, bad)
+    errors: list[ParameterError] = []
+    if "initial.attitude_kind" in explicit and "initial.attitude" not in explicit:
+        if merged["initial"]["attitude_kind"] != start.initial.attitude_kind:
+            errors.append(ParameterError(
+                "initial.attitude",
+                f"initial.attitude_kind changed to {merged['initial']['attitude_kind']!r} "
+                f"but initial.attitude is not given (the inherited one is {start.initial.attitude_kind!r})",
+            ))
+            bad.add("initial.attitude")
+    _autosize(merged, explicit)
+    scn = _from_plain(merged)
+    errors += scenario_errors(scn, _bad=frozenset(bad))
+    if problems:
+        raise ConfigErrors(problems + [f"{source}: {e}" for e in errors])
+    if errors:
+        err = ScenarioErrors([ParameterError(e.field, f"{e.reason} (in {source})") for e in errors])
         err.source = source
-        raise err from None
+        raise err
     return scn
-
 
 def _resolve_base(base, source: str, base_dir: Path, chain: tuple) -> Scenario:
     if not isinstance(base, str):
@@ -536,32 +552,165 @@ def _fmt_value(v) -> str:
     return _fmt_scalar(v)
 
 
-def dumps_scenario(scn: Scenario) -> str:
-    """Full TOML text of ``scn``: every field, lossless (``loads_scenario`` gives it back exactly)."""
-    d = scenario_to_dict(scn)
-    lines = [
-        "# flexsat scenario: full dump (every field); see flexsat.config for the layout.",
-        f"name = {_fmt_scalar(d['name'])}",
-        f"description = {_fmt_scalar(d['description'])}",
-    ]
 
-    def table(name: str, sec: dict):
+
+def _shape_txt(shape: tuple) -> str:
+    return "(" + ", ".join(str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+
+
+def _allowed(leaf: _Leaf) -> str:
+    """The allowed values of a leaf in words: an enum, true/false, a range, or ``""``."""
+    if leaf.choices is not None:
+        return " | ".join(json.dumps(c) for c in leaf.choices)
+    if leaf.kind == "bool":
+        return "true | false"
+    if leaf.spec.range is not None:
+        return str(leaf.spec.range)
+    if leaf.kind in ("float", "array"):
+        return "finite"
+    return ""
+
+
+def _facts(leaf: _Leaf) -> str:
+    """``unit; shape; allowed values`` of a leaf, the part of its comment that is not prose."""
+    parts = []
+    if leaf.spec.unit != "-":
+        parts.append(leaf.spec.unit)
+    if leaf.spec.shape:
+        parts.append(f"shape {_shape_txt(leaf.spec.shape)}")
+    allowed = _allowed(leaf)
+    if allowed:
+        parts.append(allowed)
+    return "; ".join(parts)
+
+
+def _section_doc(cls, quote: str = "") -> str:
+    """First paragraph of a section's docstring, on one line (RST ````x```` as ``quote x quote``)."""
+    doc = (cls.__doc__ or "").strip().split("\n\n")[0]
+    return " ".join(doc.split()).replace("``", quote)
+
+
+def _comment(text: str, width: int = 100) -> list[str]:
+    """``text`` as wrapped TOML comment lines (a bracketed provenance tag is never split)."""
+    text = re.sub(r"\[[^\]]*\]$", lambda m: m.group(0).replace(" ", "\xa0"), text)
+    lines = textwrap.wrap(text, width=width, initial_indent="# ", subsequent_indent="#   ",
+                          break_long_words=False, break_on_hyphens=False)
+    return [ln.replace("\xa0", " ") for ln in lines]
+
+
+def dumps_scenario(scn: Scenario, *, comments: bool = False) -> str:
+    """Full TOML text of ``scn``: every field, lossless (``loads_scenario`` gives it back exactly).
+
+    With ``comments``, each section opens with its summary and each key is preceded by a comment
+    with its unit, shape, allowed values, description and provenance (``flexsat config dump``).
+    """
+    d = scenario_to_dict(scn)
+    if comments:
+        lines = _comment("flexsat scenario: every parameter, each with its unit, shape, allowed values, description "
+                         "and provenance tag ([P] paper, [P-fixed] paper corrected, [B] benchmark, [C] chosen, "
+                         "[D] derived); docs/parameters.md lists them all.")
+    else:
+        lines = ["# flexsat scenario: full dump (every field); see flexsat.config for the layout."]
+
+    def key(path: str, name: str, v) -> None:
+        if comments:
+            leaf = _LEAVES[path]
+            facts = _facts(leaf)
+            lines.extend(_comment(f"{facts + '. ' if facts else ''}{leaf.spec.description} [{leaf.spec.source}]"))
+        lines.append(f"{name} = {_fmt_value(v)}")
+
+    def table(path: str, sec: dict):
         lines.append("")
-        lines.append(f"[{name}]")
+        lines.append(f"[{path}]")
+        if comments:
+            lines.extend(_comment(_section_doc(_SECTION_CLASSES[path])))
         subs = []
         for k, v in sec.items():
             if isinstance(v, dict):
                 subs.append((k, v))
             else:
-                lines.append(f"{k} = {_fmt_value(v)}")
+                key(f"{path}.{k}", k, v)
         for k, v in subs:
-            table(f"{name}.{k}", v)
+            table(f"{path}.{k}", v)
 
+    for k, v in d.items():
+        if not isinstance(v, dict):
+            key(k, k, v)
     for k, v in d.items():
         if isinstance(v, dict):
             table(k, v)
     return "\n".join(lines) + "\n"
 
+
+# ----------------------------------------------------------------------------- docs/parameters.md
+
+
+def _md(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def _default_txt(leaf: _Leaf) -> str:
+    v = leaf.default
+    if leaf.kind == "array":
+        a = np.asarray(v, dtype=float)
+        if a.size and np.all(a == a.ravel()[0]) and a.ndim == 1:
+            return f"{a.ravel()[0]:g} each"
+        if a.ndim == 2 and a.shape[0] == a.shape[1] and np.array_equal(a, np.eye(a.shape[0])):
+            return "identity"
+        if a.ndim == 2 and not np.any(a):
+            return "zeros"
+        return json.dumps(np.vectorize(lambda x: float(f"{x:.12g}"))(a).tolist()).replace('"', "")
+    if leaf.kind == "str":
+        return json.dumps(v)
+    if leaf.kind == "bool":
+        return "true" if v else "false"
+    return f"{v:g}" if leaf.kind == "float" else str(v)
+
+
+def parameters_markdown() -> str:
+    """The text of docs/parameters.md: one table per section, generated from the field declarations.
+
+    Write it with ``flexsat config docs > docs/parameters.md``; a test checks the committed page is current.
+    """
+    out = [
+        "# Scenario parameters",
+        "",
+        "<!-- generated from src/flexsat/params.py by `flexsat config docs > docs/parameters.md`; edit there -->",
+        "",
+        "Every field of a scenario TOML file, section by section, as declared in `flexsat.params`. Every field is "
+        "optional in a file: it defaults to the file's `base` scenario, else to the value below (scenario S0 "
+        "with the ESO on). `flexsat config dump [SCENARIO]` writes a complete file with these facts as comments.",
+        "",
+        "Shapes use the symbols `n_modes` (length of `spacecraft.modes.omega_f`), `n_wheels` (columns of "
+        "`wheels.axes`) and `n_attitude` (3, or 4 for a quaternion). Every number must be finite unless its "
+        "range says `or inf`; a range applies to each entry of an array. Provenance: [P] the paper, [P-fixed] "
+        "the paper corrected (docs/deviations.md), [B] benchmark literature, [C] chosen by flexsat, [D] derived.",
+        "",
+        "| name | shape | unit | allowed | default | description |",
+        "|---|---|---|---|---|---|",
+    ]
+    for path in ("name", "description"):
+        out.append(_md_row(_LEAVES[path], path))
+    for sec, cls in _SECTION_CLASSES.items():
+        out += ["", f"## [{sec}]", "", _md(_section_doc(cls, "`")), "",
+                "| name | shape | unit | allowed | default | description |", "|---|---|---|---|---|---|"]
+        for path, leaf in _LEAVES.items():
+            if path.rsplit(".", 1)[0] == sec:
+                out.append(_md_row(leaf, path.rsplit(".", 1)[1]))
+    out += ["", "## Rules across fields", "",
+            "Besides each field's own range, `validate_scenario` checks (every violation is reported, one line "
+            "each, naming the field):", ""]
+    for r in _RULES:
+        out.append(f"- {_md(r.doc)}")
+    return "\n".join(out) + "\n"
+
+
+def _md_row(leaf: _Leaf, name: str) -> str:
+    shape = _shape_txt(leaf.spec.shape) if leaf.spec.shape else "scalar"
+    unit = leaf.spec.unit
+    cells = [f"`{name}`", shape, _md(unit), _md(_allowed(leaf)), _md(_default_txt(leaf)),
+             _md(f"{leaf.spec.description} [{leaf.spec.source}]")]
+    return "| " + " | ".join(cells) + " |"
 
 # ----------------------------------------------------------------------------- comparison
 
@@ -597,302 +746,385 @@ def _getattr_path(obj, path: str):
 # ----------------------------------------------------------------------------- validation
 
 
-def _fail(field: str, reason: str):
-    raise ParameterError(field, reason)
+class _Checks:
+    """Collects the errors of one scenario; a field with an error is not used by later rules."""
+
+    def __init__(self, bad=()):
+        self.found: list[tuple[tuple, ParameterError]] = []
+        self.bad: set[str] = set(bad)
+        self.sizes: dict[str, int | None] = {}
+        self.attitude_kind: str | None = None
+
+    def add(self, order: tuple, field: str, reason: str, *, block: bool = True) -> None:
+        self.found.append((order, ParameterError(field, reason)))
+        if block:
+            self.bad.add(field)
+
+    def ok(self, *paths: str) -> bool:
+        return not any(p == b or p.startswith(b + ".") for p in paths for b in self.bad)
+
+    def errors(self) -> list[ParameterError]:
+        return [e for _, e in sorted(self.found, key=lambda t: t[0])]
 
 
-def _check_leaf_types(scn: Scenario) -> None:
-    for path, leaf in _LEAVES.items():
-        v = _getattr_path(scn, path)
-        if leaf.kind == "float":
-            if not _is_real(v):
-                _fail(path, f"expected a number, got {_type_name(v)} {v!r}")
-            if not math.isfinite(float(v)):
-                _fail(path, f"must be finite, got {float(v)!r}")
-        elif leaf.kind == "int":
-            if not _is_int(v):
-                _fail(path, f"expected an integer, got {_type_name(v)} {v!r}")
-        elif leaf.kind == "bool":
-            if not isinstance(v, (bool, np.bool_)):
-                _fail(path, f"expected true or false, got {_type_name(v)} {v!r}")
-        elif leaf.kind == "str":
-            if not isinstance(v, str):
-                _fail(path, f"expected a string, got {_type_name(v)} {v!r}")
-            if leaf.choices is not None and v not in leaf.choices:
-                opts = ", ".join(repr(c) for c in leaf.choices)
-                _fail(path, f"{v!r} is not one of {opts}{_suggest(v, leaf.choices)}")
-        else:
-            a = np.asarray(v)
-            if a.dtype.kind not in "iuf":
-                _fail(path, f"expected an array of numbers, got dtype {a.dtype}")
-            if not np.all(np.isfinite(a)):
-                bad = a[~np.isfinite(a)].ravel()[0]
-                _fail(path, f"must be finite, contains {float(bad)!r}")
+@dataclasses.dataclass(frozen=True)
+class _Rule:
+    """A rule that ties fields together: runs when none of ``reads`` has an error yet."""
+
+    name: str
+    reads: tuple[str, ...]
+    doc: str
+    fn: Callable
+    block: bool
 
 
-def _shape_str(shape) -> str:
-    return "(" + ", ".join(str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+#: The cross-field rules of :func:`validate_scenario`, in the order they run.
+_RULES: list[_Rule] = []
 
 
-def _check_shapes(scn: Scenario) -> tuple[int, int]:
-    omega_f = np.asarray(scn.spacecraft.modes.omega_f)
-    if omega_f.ndim != 1:
-        _fail("spacecraft.modes.omega_f", f"expected a 1-D array (N,), got shape {_shape_str(omega_f.shape)}")
-    axes = np.asarray(scn.wheels.axes)
-    if axes.ndim != 2 or axes.shape[0] != 3:
-        _fail("wheels.axes", f"expected shape (3, n) (columns are the spin axes), got {_shape_str(axes.shape)}")
-    N, n = omega_f.shape[0], axes.shape[1]
-    if n < 3:
-        _fail("wheels.axes", f"needs at least 3 wheels (columns) to span 3-D, got {n}")
-    sizes = {"N": N, "n": n}
-    why = {"N": f"N = {N} modes from spacecraft.modes.omega_f", "n": f"n = {n} wheels from wheels.axes"}
-    kind = scn.initial.attitude_kind
-    for path, spec in ARRAY_SHAPES.items():
+def _rule(*reads: str, block: bool = True):
+    """Register ``fn(scn, sizes) -> iterable of (field, reason)`` as a rule reading ``reads``.
+
+    ``block``: a field the rule finds wrong is not used by later rules (for premises such as
+    "``J_s`` is SPD"; timing rules do not block, so that every timing error is reported).
+    """
+
+    def deco(fn):
+        doc = " ".join((fn.__doc__ or "").split())
+        _RULES.append(_Rule(fn.__name__.lstrip("_"), reads, doc, fn, block))
+        return fn
+
+    return deco
+
+
+def _first_bad(a: np.ndarray, mask: np.ndarray) -> str:
+    """``x`` or ``x at [i]`` / ``x at [i, j]`` for the first entry where ``mask`` holds."""
+    if a.ndim == 0:
+        return repr(float(a))
+    idx = tuple(int(i) for i in np.argwhere(mask)[0])
+    return f"{float(a[idx])!r} at [{', '.join(map(str, idx))}]"
+
+
+def _check_leaf(scn, leaf: _Leaf, ck: _Checks, order: tuple) -> None:
+    """Type, enum, finiteness, range and shape of one field, from its declaration."""
+    path, spec = leaf.path, leaf.spec
+    v = _getattr_path(scn, path)
+    if leaf.kind == "str":
+        if not isinstance(v, str):
+            ck.add(order, path, f"expected a string, got {_type_name(v)} {v!r}")
+        elif leaf.choices is not None and v not in leaf.choices:
+            opts = ", ".join(repr(c) for c in leaf.choices)
+            ck.add(order, path, f"{v!r} is not one of {opts}{_suggest(v, leaf.choices)}")
+        return
+    if leaf.kind == "bool":
+        if not isinstance(v, (bool, np.bool_)):
+            ck.add(order, path, f"expected true or false, got {_type_name(v)} {v!r}")
+        return
+    if leaf.kind == "int" and not _is_int(v):
+        ck.add(order, path, f"expected an integer, got {_type_name(v)} {v!r}")
+        return
+    if leaf.kind == "float" and not _is_real(v):
+        ck.add(order, path, f"expected a number, got {_type_name(v)} {v!r}")
+        return
+    a = np.asarray(v)
+    if a.dtype.kind not in "iuf":
+        ck.add(order, path, f"expected an array of numbers, got dtype {a.dtype}")
+        return
+    a = a.astype(float)
+    rng = spec.range
+    allow_inf = rng is not None and rng.allow_inf
+    nonfinite = np.isnan(a) | (np.isinf(a) & (not allow_inf or a < 0))
+    if np.any(nonfinite):
+        ck.add(order, path, f"must be finite, got {_first_bad(a, nonfinite)}" if a.ndim == 0 else
+               f"must be finite, contains {_first_bad(a, nonfinite)}")
+        return
+    if rng is not None:
+        outside = ~rng.contains(a)
+        if np.any(outside):
+            why = f" ({spec.why})" if spec.why else ""
+            unit = f" {spec.unit}" if spec.unit not in ("-", "") and a.ndim == 0 else ""
+            ck.add(order, path, f"must be {rng}{why}, got {_first_bad(a, outside)}{unit}")
+    if leaf.kind == "array":
+        _check_shape(leaf, a, ck, order)
+
+
+def _check_shape(leaf: _Leaf, a: np.ndarray, ck: _Checks, order: tuple) -> None:
+    shape = leaf.spec.shape
+    want = tuple(ck.sizes.get(s) if isinstance(s, str) else s for s in shape)
+    if any(w is None for w in want):
+        return  # a size that is itself malformed is reported on its defining field
+    if a.shape == want:
+        return
+    syms = [s for s in shape if isinstance(s, str)]
+    if syms == ["n_attitude"]:
+        note = f" for attitude_kind {ck.attitude_kind!r}"
+    elif syms:
+        parts = []
+        for s in dict.fromkeys(syms):
+            src, _, what = DIMENSIONS[s]
+            parts.append(f"{s} = {ck.sizes[s]} {what} from {src}")
+        note = f" ({'; '.join(parts)})"
+    else:
+        note = ""
+    hint = f"; give {leaf.path} explicitly" if syms and syms != ["n_attitude"] else ""
+    ck.add(order, leaf.path, f"expected shape {_shape_txt(want)}{note}, got {_shape_txt(a.shape)}{hint}")
+
+
+def _sizes(scn, ck: _Checks) -> None:
+    """The sizes of :data:`flexsat.params.DIMENSIONS`; a malformed defining field is reported here."""
+    for sym, (path, axis, what) in DIMENSIONS.items():
+        if path is None:
+            continue
+        ck.sizes[sym] = None
+        if not ck.ok(path):
+            continue
         a = np.asarray(_getattr_path(scn, path))
-        if spec == ("attitude",):
-            want = (_ATTITUDE_LEN[kind],)
-            note = f" for attitude_kind {kind!r}"
-        else:
-            want = tuple(sizes[s] if isinstance(s, str) else s for s in spec)
-            syms = [s for s in spec if isinstance(s, str)]
-            note = f" ({'; '.join(why[s] for s in syms)})" if syms else ""
-        if a.shape != want:
-            hint = f"; give {path} explicitly" if path in AUTO_SIZED or any(isinstance(s, str) for s in spec) else ""
-            _fail(path, f"expected shape {_shape_str(want)}{note}, got {_shape_str(a.shape)}{hint}")
-    return N, n
+        shape = _LEAVES[path].spec.shape
+        if a.ndim != len(shape) or any(not isinstance(s, str) and a.shape[i] != s for i, s in enumerate(shape)):
+            dims = "1-D array" if len(shape) == 1 else "shape"
+            ck.add((_ORDER[path], 0), path, f"expected a {dims} {_shape_txt(shape)} ({what}), got shape "
+                   f"{_shape_txt(a.shape)}")
+            continue
+        ck.sizes[sym] = int(a.shape[axis])
+    kind = scn.initial.attitude_kind if ck.ok("initial.attitude_kind") else None
+    ck.attitude_kind = kind
+    ck.sizes["n_attitude"] = _ATTITUDE_LEN.get(kind) if isinstance(kind, str) else None
 
 
-def _positive(path: str, v, *, strict: bool = True, what: str = "") -> None:
-    a = np.asarray(v, dtype=float)
-    bad = a <= 0 if strict else a < 0
-    if np.any(bad):
-        x = float(a[bad].ravel()[0]) if a.ndim else float(a)
-        _fail(path, f"must be {'> 0' if strict else '>= 0'}{what}, got {x!r}")
+def scenario_errors(scn: Scenario, *, _bad: frozenset = frozenset()) -> list[ParameterError]:
+    """Every problem of ``scn``, one :class:`ParameterError` each (``[]`` if it is valid).
+
+    Per field (from its declaration in :mod:`flexsat.params`): type, enum, finiteness, range and
+    shape against ``n_modes`` / ``n_wheels`` (:data:`ARRAY_SHAPES`). Then the cross-field rules
+    (``_RULES``; listed on docs/parameters.md), each skipped when a field it reads is already wrong.
+    Order: fields in declaration order, then the rules.
+    """
+    if not isinstance(scn, Scenario):
+        return [ParameterError("scenario", f"expected a flexsat.params.Scenario, got {type(scn).__name__}")]
+    ck = _Checks(_bad)
+    for i, (path, cls) in enumerate(_SECTION_CLASSES.items()):
+        if not ck.ok(path):
+            continue
+        v = _getattr_path(scn, path)
+        if not isinstance(v, cls):
+            ck.add((-1, i), path, f"expected a {cls.__name__}, got {type(v).__name__}")
+    for path, leaf in _LEAVES.items():
+        if ck.ok(path) and leaf.kind in ("str", "int"):
+            _check_leaf(scn, leaf, ck, (_ORDER[path], 0))  # enums and integers first: sizes depend on them
+    _sizes(scn, ck)
+    for path, leaf in _LEAVES.items():
+        if ck.ok(path) and leaf.kind not in ("str", "int"):
+            _check_leaf(scn, leaf, ck, (_ORDER[path], 1))
+    base = len(_ORDER)
+    for j, r in enumerate(_RULES):
+        if ck.ok(*r.reads):
+            for field, reason in r.fn(scn, ck.sizes) or ():
+                ck.add((base + j, 0), field, reason, block=r.block)
+    return ck.errors()
 
 
-def _spd(path: str, J: np.ndarray, name: str) -> None:
-    scale = max(1.0, float(np.max(np.abs(J))))
-    asym = float(np.max(np.abs(J - J.T)))
-    if asym > 1e-10 * scale:
-        _fail(path, f"{name} is not symmetric (max |J - J^T| = {asym:.3g})")
-    ev = np.linalg.eigvalsh(0.5 * (J + J.T))
-    if ev[0] <= 1e-12 * scale:
-        _fail(path, f"{name} is not positive definite (eigenvalues {np.array2string(ev, precision=4)})")
+def validate_scenario(scn: Scenario) -> None:
+    """Check every field of ``scn``; raise :class:`flexsat.params.ScenarioErrors` listing every problem.
+
+    ``ScenarioErrors`` is a :class:`ParameterError` whose ``errors`` hold one error per problem and
+    whose ``field`` / ``reason`` are the first's; see :func:`scenario_errors` for what is checked.
+    Campaigns call this on dispersed scenarios. It never modifies or resizes anything.
+    """
+    errors = scenario_errors(scn)
+    if errors:
+        raise ScenarioErrors(errors)
 
 
 def _is_multiple(a: float, b: float) -> bool:
     r = a / b
     k = round(r)
-    return k >= 1 and abs(r - k) <= 1e-9 * k
+    return k >= 1 and abs(r - k) <= MULTIPLE_RTOL * k
 
 
 #: RK4 stability limit on the negative real axis, |lambda dt| < 2.785.
 _RK4_REAL_LIMIT = 2.785
 
 
-def validate_scenario(scn: Scenario) -> None:
-    """Check every field of ``scn``; raise :class:`ParameterError` on the first problem.
-
-    Checks, in order: field types and enum strings; finiteness; array shapes
-    against ``N`` (modes) and ``n`` (wheels) (:data:`ARRAY_SHAPES`); value ranges;
-    inertia symmetric positive definite (``J_s`` and the truth
-    ``J_true = scale J_s + delta_J``, spec §2.7); ``M = J_b - delta^T delta > 0``
-    with ``J_b = J_s - G diag(I_w) G^T`` (spec §2.2, nominal and truth); wheel axes
-    unit and spanning 3-D; controller timing (``t_s`` a multiple of ``dt_c``,
-    ``dt_c`` of ``sim.dt``); ``|bias_i| < tau_max`` (spec §2.5); ``alpha_output = 0``
-    (spec §3.1); RK4 stability of the armature-current pole with ``dc_motor``
-    (spec §2.3, §8). The message names the dotted field. Campaigns call this on
-    dispersed scenarios. It never modifies or resizes anything.
-    """
-    if not isinstance(scn, Scenario):
-        raise ParameterError("scenario", f"expected a flexsat.params.Scenario, got {type(scn).__name__}")
-    for path, cls in _SECTION_CLASSES.items():
-        v = _getattr_path(scn, path)
-        if not isinstance(v, cls):
-            _fail(path, f"expected a {cls.__name__}, got {type(v).__name__}")
-    _check_leaf_types(scn)
-    if not scn.name.strip():
-        _fail("name", "must be a non-empty string")
-    N, n = _check_shapes(scn)
-
-    # --- spacecraft and modes (spec §2.2)
-    sc, md = scn.spacecraft, scn.spacecraft.modes
-    J_s = np.asarray(sc.J_s, dtype=float)
-    _spd("spacecraft.J_s", J_s, "J_s")
-    _positive("spacecraft.modes.omega_f", md.omega_f, what=" (natural frequencies, rad/s)")
-    _positive("spacecraft.modes.zeta", md.zeta, strict=False, what=" (damping ratios)")
-
-    # --- wheels (spec §2.3)
-    w = scn.wheels
-    G = np.asarray(w.axes, dtype=float)
-    norms = np.linalg.norm(G, axis=0)
-    bad = np.abs(norms - 1.0) > 1e-9
-    if np.any(bad):
-        i = int(np.argmax(bad))
-        _fail("wheels.axes", f"column {i} (wheel {i} spin axis) has norm {norms[i]:.12g}, must be a unit vector")
-    sv = np.linalg.svd(G, compute_uv=False)
-    if sv[-1] < 1e-6:
-        _fail("wheels.axes", f"spin axes do not span 3-D (rank {int(np.sum(sv > 1e-6))} < 3)")
-    _positive("wheels.I_w", w.I_w, what=" (wheel spin inertia, kg m^2)")
-    _positive("wheels.tau_max", w.tau_max, what=" (N m)")
-    _positive("wheels.R_a", w.R_a, what=" (Ohm)")
-    _positive("wheels.L_a", w.L_a, what=" (H)")
-    _positive("wheels.K_m", w.K_m, what=" (N m/A)")
-    _positive("wheels.K_b", w.K_b, strict=False, what=" (V s/rad)")
-    _positive("wheels.b", w.b, strict=False, what=" (N m s/rad)")
-    _positive("wheels.b_hat", w.b_hat, strict=False, what=" (N m s/rad)")
-    _positive("wheels.e_max", w.e_max, what=" (V)")
-    _positive("wheels.tau_c", w.tau_c, what=" (s)")
-
-    # --- M = J_b - delta^T delta (spec §2.2), nominal and truth
-    delta = np.asarray(md.delta, dtype=float)
-    Iw = np.asarray(w.I_w, dtype=float)
-    GIG = G @ np.diag(Iw) @ G.T
-    _check_M(J_s, GIG, delta, "nominal", "wheels.I_w", "spacecraft.modes.delta")
-
-    # --- piezo (spec §2.4)
-    p = scn.piezo
-    _positive("piezo.k_p", p.k_p, strict=False)
-    _positive("piezo.P_gain", p.P_gain, strict=False)
-    _positive("piezo.u_max", p.u_max)
-
-    # --- faults (spec §2.5)
-    f = scn.faults
-    e = np.asarray(f.effectiveness, dtype=float)
-    if np.any((e < 0.0) | (e > 1.0)):
-        x = float(e[(e < 0.0) | (e > 1.0)][0])
-        _fail("faults.effectiveness", f"each entry must lie in [0, 1] (fraction of the command delivered), got {x!r}")
-    _positive("faults.onset", f.onset, strict=False, what=" (s)")
-    bias = np.asarray(f.bias, dtype=float)
-    if np.any(np.abs(bias) >= w.tau_max):
-        i = int(np.argmax(np.abs(bias) >= w.tau_max))
-        _fail(
-            "faults.bias",
-            f"|bias[{i}]| = {abs(bias[i])!r} N m is >= wheels.tau_max = {w.tau_max!r} N m: "
-            "the saturated command could never cancel it",
-        )
-
-    # --- disturbance (spec §2.6)
-    d = scn.disturbance
-    _positive("disturbance.amplitude", d.amplitude, strict=False, what=" (N m)")
-    _positive("disturbance.omega0", d.omega0, strict=False, what=" (rad/s)")
-
-    # --- uncertainty (spec §2.7)
-    u = scn.uncertainty
-    _positive("uncertainty.inertia_scale", u.inertia_scale)
-    _positive("uncertainty.omega_f_scale", u.omega_f_scale)
-    _positive("uncertainty.zeta_scale", u.zeta_scale, strict=False)
-    dJ = np.asarray(u.delta_J, dtype=float)
-    if float(np.max(np.abs(dJ - dJ.T))) > 1e-10 * max(1.0, float(np.max(np.abs(dJ)))):
-        _fail("uncertainty.delta_J", "must be symmetric")
-    J_true = u.inertia_scale * J_s + dJ
-    upath = "uncertainty.delta_J" if np.any(dJ != 0.0) else "uncertainty.inertia_scale"
-    _spd(upath, J_true, "truth inertia J_true = inertia_scale J_s + delta_J")
-    _check_M(J_true, GIG, delta, "truth", upath, upath)
-
-    # --- initial state (spec §8)
-    ini = scn.initial
-    if ini.attitude_kind == "quaternion":
-        qn = float(np.linalg.norm(ini.attitude))
-        if abs(qn - 1.0) > 1e-6:
-            _fail("initial.attitude", f"quaternion must have unit norm (|q| = {qn:.9g})")
-
-    # --- controller (spec §3 to §6)
-    c = scn.controller
-    _positive("controller.t_s", c.t_s, what=" (s)")
-    _positive("controller.dt_c", c.dt_c, what=" (s)")
-    if c.N_p < 1:
-        _fail("controller.N_p", f"prediction horizon must be >= 1, got {c.N_p}")
-    if c.N_u < 1:
-        _fail("controller.N_u", f"control horizon must be >= 1, got {c.N_u}")
-    if c.N_u > c.N_p:
-        _fail("controller.N_u", f"control horizon N_u = {c.N_u} exceeds the prediction horizon N_p = {c.N_p}")
-    _positive("controller.Q", c.Q, strict=False, what=" (state weights)")
-    _positive("controller.R", c.R, what=" (input-rate weights; keeps the QP Hessian positive definite)")
-    _positive("controller.K_e", c.K_e, what=" (the error dynamics e'' + K_edot e' + K_e e must be Hurwitz)")
-    _positive("controller.K_edot", c.K_edot, what=" (the error dynamics e'' + K_edot e' + K_e e must be Hurwitz)")
-    _positive("controller.du_max", c.du_max, what=" (N m per t_s)")
-    _positive("controller.eps_L", c.eps_L, strict=False)
-    _positive("controller.beta", c.beta, what=" (ESO gains)")
-    af = np.asarray(c.alpha_fal, dtype=float)
-    if np.any((af <= 0.0) | (af > 1.0)):
-        _fail("controller.alpha_fal", f"fal exponents must lie in (0, 1], got {af.tolist()}")
-    _positive("controller.delta_fal", c.delta_fal, what=" (fal linear-zone widths)")
-    _positive("controller.b0", c.b0, what=" (ESO input gain)")
-    if c.alpha_output != 0.0:
-        _fail(
-            "controller.alpha_output",
-            f"must be 0, got {c.alpha_output!r}: y = sigma + alpha h_w has relative degree 1 for alpha != 0 "
-            "(h_w_dot = -u) with unstable zero dynamics, so the FBL of spec §3.1 does not apply (not supported)",
-        )
-
-    # --- baseline (spec §7)
-    b = scn.baseline
-    _positive("baseline.Q_o", b.Q_o, strict=False)
-    _positive("baseline.R_o", b.R_o)
-    _positive("baseline.omega_max", b.omega_max, what=" (rad/s)")
-    _positive("baseline.k1", b.k1)
-    _positive("baseline.k2", b.k2)
-    if not 0.0 < b.a < 1.0:
-        _fail("baseline.a", f"fixed-time SMC exponent must lie in (0, 1), got {b.a!r}")
-    if not b.b_exp > 1.0:
-        _fail("baseline.b_exp", f"fixed-time SMC exponent must be > 1, got {b.b_exp!r}")
-    _positive("baseline.k3", b.k3, strict=False)
-    _positive("baseline.eps", b.eps)
-    _positive("baseline.tau_filter", b.tau_filter, what=" (s)")
-    if not 0.0 <= b.accel_margin <= 1.0:
-        _fail("baseline.accel_margin", f"must lie in [0, 1] (fraction of the nominal wheel torque; 0 = no acceleration rows), got {b.accel_margin!r}")
-    _positive("baseline.phi_bl", b.phi_bl, strict=False, what=" (rad/s)")
-    _positive("baseline.t_s", b.t_s, what=" (s)")
-    if b.N_p < 1:
-        _fail("baseline.N_p", f"prediction horizon must be >= 1, got {b.N_p}")
-    if not 1 <= b.N_u <= b.N_p:
-        _fail("baseline.N_u", f"need 1 <= N_u <= N_p = {b.N_p}, got {b.N_u}")
-    if scn.controller.kind == "baseline" and not _is_multiple(b.t_s, scn.controller.dt_c):
-        _fail("baseline.t_s", f"must be an integer multiple of controller.dt_c = {scn.controller.dt_c!r} s, got {b.t_s!r} s")
-
-    # --- simulation timing (spec §8)
-    s = scn.sim
-    _positive("sim.t_final", s.t_final, what=" (s)")
-    _positive("sim.dt", s.dt, what=" (s)")
-    _positive("sim.dt_log", s.dt_log, what=" (s)")
-    if not _is_multiple(c.t_s, c.dt_c):
-        _fail("controller.t_s", f"must be an integer multiple of controller.dt_c = {c.dt_c!r} s, got {c.t_s!r} s")
-    if not _is_multiple(c.dt_c, s.dt):
-        _fail("controller.dt_c", f"must be an integer multiple of sim.dt = {s.dt!r} s, got {c.dt_c!r} s")
-    if not _is_multiple(s.dt_log, s.dt):
-        _fail("sim.dt_log", f"must be an integer multiple of sim.dt = {s.dt!r} s, got {s.dt_log!r} s")
-    if not _is_multiple(s.t_final, c.dt_c):
-        _fail("sim.t_final", f"must be an integer multiple of controller.dt_c = {c.dt_c!r} s, got {s.t_final!r} s")
-    if s.dt_log >= c.dt_c and not _is_multiple(s.dt_log, c.dt_c):
-        _fail("sim.dt_log", f"must be an integer multiple of controller.dt_c = {c.dt_c!r} s (the closed loop logs "
-              f"at inner steps), got {s.dt_log!r} s")
-    if not _is_multiple(s.t_final, s.dt_log):
-        _fail("sim.dt_log", f"must divide sim.t_final = {s.t_final!r} s so that the last sample is logged, got {s.dt_log!r} s")
-    if w.actuator == "dc_motor" and s.integrator == "rk4":
-        lam = w.R_a / w.L_a + 1.0 / w.tau_c
-        if s.dt * lam >= _RK4_REAL_LIMIT:
-            _fail(
-                "sim.dt",
-                f"{s.dt!r} s exceeds the RK4 stability limit {_RK4_REAL_LIMIT / lam:.4g} s of the dc_motor "
-                f"current pole R_a/L_a + 1/tau_c = {lam:.4g} 1/s (spec §8: dt = 1e-3 with dc_motor)",
-            )
+def _spd(path: str, J: np.ndarray, name: str):
+    if not is_symmetric(J):
+        yield path, f"{name} is not symmetric (max |J - J^T| = {float(np.max(np.abs(J - J.T))):.3g})"
+        return
+    scale = max(1.0, float(np.max(np.abs(J))))
+    ev = np.linalg.eigvalsh(0.5 * (J + J.T))
+    if ev[0] <= 1e-12 * scale:
+        yield path, f"{name} is not positive definite (eigenvalues {np.array2string(ev, precision=4)})"
 
 
-def _check_M(J: np.ndarray, GIG: np.ndarray, delta: np.ndarray, which: str, jb_path: str, m_path: str) -> None:
+def _check_M(J: np.ndarray, GIG: np.ndarray, delta: np.ndarray, which: str, jb_path: str, m_path: str):
     J_b = J - GIG
     ev = np.linalg.eigvalsh(0.5 * (J_b + J_b.T))
     if ev[0] <= 0.0:
-        _fail(jb_path, f"{which} J_b = J - G diag(I_w) G^T is not positive definite (min eigenvalue {ev[0]:.4g} kg m^2)")
+        yield jb_path, (f"{which} J_b = J - G diag(I_w) G^T is not positive definite "
+                        f"(min eigenvalue {ev[0]:.4g} kg m^2)")
+        return
     M = J_b - delta.T @ delta
     ev = np.linalg.eigvalsh(0.5 * (M + M.T))
     if ev[0] <= 0.0:
-        _fail(
-            m_path,
-            f"{which} M = J_b - delta^T delta is not positive definite (min eigenvalue {ev[0]:.4g} kg m^2; "
-            "spec §2.2 needs M > 0)",
-        )
+        yield m_path, (f"{which} M = J_b - delta^T delta is not positive definite (min eigenvalue {ev[0]:.4g} "
+                       "kg m^2; the hub equation needs M > 0)")
 
+
+def _GIG(scn) -> np.ndarray:
+    G = np.asarray(scn.wheels.axes, dtype=float)
+    return G @ np.diag(np.asarray(scn.wheels.I_w, dtype=float)) @ G.T
+
+
+@_rule("name")
+def _name_nonempty(scn, sizes):
+    """`name` is not blank."""
+    if not scn.name.strip():
+        yield "name", "must be a non-empty string"
+
+
+@_rule("wheels.axes")
+def _wheel_count(scn, sizes):
+    """`wheels.axes` has at least 3 columns (wheels)."""
+    n = sizes["n_wheels"]
+    if n is not None and n < 3:
+        yield "wheels.axes", f"needs at least 3 wheels (columns) to span 3-D, got {n}"
+
+
+@_rule("wheels.axes")
+def _axes_unit(scn, sizes):
+    """Each column of `wheels.axes` is a unit vector within `flexsat.params.AXIS_NORM_TOL` (one error per column)."""
+    G = np.asarray(scn.wheels.axes, dtype=float)
+    norms = np.linalg.norm(G, axis=0)
+    for i in np.flatnonzero(axes_norm_error(G) > AXIS_NORM_TOL):
+        yield "wheels.axes", (f"column {i} (wheel {i} spin axis) has norm {norms[i]:.12g}, must be a unit vector "
+                              f"(tolerance {AXIS_NORM_TOL:g})")
+
+
+@_rule("wheels.axes")
+def _axes_span(scn, sizes):
+    """The spin axes span 3-D (smallest singular value of `G` at least `flexsat.params.SPAN_SV_MIN`)."""
+    G = np.asarray(scn.wheels.axes, dtype=float)
+    sv = np.linalg.svd(G, compute_uv=False)
+    if sv[-1] < SPAN_SV_MIN:
+        yield "wheels.axes", f"spin axes do not span 3-D (rank {int(np.sum(sv > SPAN_SV_MIN))} < 3)"
+
+
+@_rule("spacecraft.J_s")
+def _inertia_spd(scn, sizes):
+    """`spacecraft.J_s` is symmetric (`flexsat.params.SYMMETRY_RTOL`) and positive definite."""
+    yield from _spd("spacecraft.J_s", np.asarray(scn.spacecraft.J_s, dtype=float), "J_s")
+
+
+@_rule("spacecraft.J_s", "wheels.axes", "wheels.I_w", "spacecraft.modes.delta")
+def _nominal_M(scn, sizes):
+    """Nominal `J_b = J_s - G diag(I_w) G^T` and `M = J_b - delta^T delta` are positive definite."""
+    yield from _check_M(np.asarray(scn.spacecraft.J_s, dtype=float), _GIG(scn),
+                        np.asarray(scn.spacecraft.modes.delta, dtype=float), "nominal", "wheels.I_w",
+                        "spacecraft.modes.delta")
+
+
+@_rule("faults.bias", "wheels.tau_max")
+def _bias_below_limit(scn, sizes):
+    """`|faults.bias[i]| < wheels.tau_max` for every wheel (else the saturated command could never cancel it)."""
+    bias, tau = np.asarray(scn.faults.bias, dtype=float), scn.wheels.tau_max
+    over = np.abs(bias) >= tau
+    if np.any(over):
+        i = int(np.argmax(over))
+        yield "faults.bias", (f"|bias[{i}]| = {abs(bias[i])!r} N m is >= wheels.tau_max = {tau!r} N m: "
+                              "the saturated command could never cancel it")
+
+
+@_rule("uncertainty.delta_J")
+def _delta_J_symmetric(scn, sizes):
+    """`uncertainty.delta_J` is symmetric (`flexsat.params.SYMMETRY_RTOL`)."""
+    if not is_symmetric(scn.uncertainty.delta_J):
+        yield "uncertainty.delta_J", "must be symmetric"
+
+
+@_rule("spacecraft.J_s", "uncertainty.inertia_scale", "uncertainty.delta_J", "wheels.axes", "wheels.I_w",
+       "spacecraft.modes.delta")
+def _truth_inertia(scn, sizes):
+    """Truth `J_true = inertia_scale J_s + delta_J` is positive definite, and so are its `J_b` and `M`."""
+    u = scn.uncertainty
+    dJ = np.asarray(u.delta_J, dtype=float)
+    J_true = u.inertia_scale * np.asarray(scn.spacecraft.J_s, dtype=float) + dJ
+    path = "uncertainty.delta_J" if np.any(dJ != 0.0) else "uncertainty.inertia_scale"
+    spd = list(_spd(path, J_true, "truth inertia J_true = inertia_scale J_s + delta_J"))
+    if spd:
+        yield from spd
+        return
+    yield from _check_M(J_true, _GIG(scn), np.asarray(scn.spacecraft.modes.delta, dtype=float), "truth", path, path)
+
+
+@_rule("initial.attitude_kind", "initial.attitude")
+def _quaternion_unit(scn, sizes):
+    """A quaternion `initial.attitude` has unit norm within `flexsat.params.QUATERNION_NORM_TOL`."""
+    if scn.initial.attitude_kind == "quaternion":
+        qn = float(np.linalg.norm(scn.initial.attitude))
+        if abs(qn - 1.0) > QUATERNION_NORM_TOL:
+            yield "initial.attitude", f"quaternion must have unit norm (|q| = {qn:.9g})"
+
+
+@_rule("controller.N_p", "controller.N_u")
+def _controller_horizons(scn, sizes):
+    """`controller.N_u <= controller.N_p`."""
+    c = scn.controller
+    if c.N_u > c.N_p:
+        yield "controller.N_u", f"control horizon N_u = {c.N_u} exceeds the prediction horizon N_p = {c.N_p}"
+
+
+@_rule("baseline.N_p", "baseline.N_u")
+def _baseline_horizons(scn, sizes):
+    """`baseline.N_u <= baseline.N_p`."""
+    b = scn.baseline
+    if b.N_u > b.N_p:
+        yield "baseline.N_u", f"need 1 <= N_u <= N_p = {b.N_p}, got {b.N_u}"
+
+
+def _multiple_rule(field: str, of: str, *, when: Callable | None = None, extra: str = ""):
+    """A timing rule: ``field`` is an integer multiple of ``of`` (within ``MULTIPLE_RTOL``)."""
+
+    def fn(scn, sizes):
+        a, b = _getattr_path(scn, field), _getattr_path(scn, of)
+        if (when is None or when(scn)) and not _is_multiple(a, b):
+            yield field, f"must be an integer multiple of {of} = {b!r} s{extra}, got {a!r} s"
+
+    fn.__name__ = f"{field.replace('.', '_')}_multiple_of_{of.replace('.', '_')}"
+    cond = " when `controller.kind = \"baseline\"`" if field == "baseline.t_s" else ""
+    cond = " when it is longer" if field == "sim.dt_log" and of == "controller.dt_c" else cond
+    fn.__doc__ = f"`{field}` is an integer multiple of `{of}`{cond}."
+    reads = (field, of) + (("controller.kind",) if field == "baseline.t_s" else ())
+    _rule(*reads, block=False)(fn)
+
+
+_multiple_rule("controller.t_s", "controller.dt_c")
+_multiple_rule("controller.dt_c", "sim.dt")
+_multiple_rule("sim.dt_log", "sim.dt")
+_multiple_rule("sim.t_final", "controller.dt_c")
+_multiple_rule("sim.dt_log", "controller.dt_c", when=lambda s: s.sim.dt_log >= s.controller.dt_c,
+               extra=" (the closed loop logs at inner steps)")
+_multiple_rule("baseline.t_s", "controller.dt_c",
+               when=lambda s: s.controller.kind == "baseline")
+
+
+@_rule("sim.t_final", "sim.dt_log", block=False)
+def _last_sample_logged(scn, sizes):
+    """`sim.dt_log` divides `sim.t_final` (the last sample is logged)."""
+    s = scn.sim
+    if not _is_multiple(s.t_final, s.dt_log):
+        yield "sim.dt_log", (f"must divide sim.t_final = {s.t_final!r} s so that the last sample is logged, "
+                             f"got {s.dt_log!r} s")
+
+
+@_rule("wheels.actuator", "sim.integrator", "wheels.R_a", "wheels.L_a", "wheels.tau_c", "sim.dt", block=False)
+def _rk4_stable(scn, sizes):
+    """With `dc_motor` and `rk4`, `sim.dt` is inside the RK4 stability limit 2.785 / (R_a/L_a + 1/tau_c) of the
+    current pole (docs/deviations.md I3)."""
+    w, s = scn.wheels, scn.sim
+    if w.actuator == "dc_motor" and s.integrator == "rk4":
+        lam = w.R_a / w.L_a + 1.0 / w.tau_c
+        if s.dt * lam >= _RK4_REAL_LIMIT:
+            yield "sim.dt", (f"{s.dt!r} s exceeds the RK4 stability limit {_RK4_REAL_LIMIT / lam:.4g} s of the "
+                             f"dc_motor current pole R_a/L_a + 1/tau_c = {lam:.4g} 1/s (use dt = 1e-3 with dc_motor)")
 
 # ----------------------------------------------------------------------------- built-ins
 
