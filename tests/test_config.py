@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from flexsat import config as cfg
 from flexsat.errors import ConfigError
-from flexsat.params import ParameterError, Scenario
+from flexsat.params import ParameterError, Scenario, ScenarioErrors
 
 BUILTINS = ["S0", "S1", "S2", "S3a", "S3b", "S4"]
 
@@ -27,13 +27,21 @@ def load(text: str):
     return cfg.loads_scenario(text, source="t.toml")
 
 
-def perr(text: str) -> ParameterError:
-    with pytest.raises(ParameterError) as ei:
+def perr(text: str) -> ScenarioErrors:
+    """The aggregate error of ``text``: one line per error, each naming its field and the file."""
+    with pytest.raises(ScenarioErrors) as ei:
         load(text)
-    msg = str(ei.value)
-    assert "\n" not in msg
-    assert msg.endswith("(in t.toml)")
-    return ei.value
+    e = ei.value
+    assert str(e).splitlines() == [str(x) for x in e.errors]
+    for x in e.errors:
+        assert "\n" not in str(x) and str(x).startswith(f"{x.field}: ") and str(x).endswith("(in t.toml)")
+    assert (e.field, e.reason) == (e.errors[0].field, e.errors[0].reason)
+    return e
+
+
+def has(e: ScenarioErrors, field: str, fragment: str = "") -> bool:
+    """``e`` reports ``field`` with ``fragment`` in the reason."""
+    return any(x.field == field and fragment in x.reason for x in e.errors)
 
 
 def cerr(text: str) -> ConfigError:
@@ -168,7 +176,9 @@ def test_autosize_modes():
 def test_autosize_modes_physical_data_never_guessed():
     e = perr("[spacecraft.modes]\nomega_f = [0.7681, 1.1038, 1.8733, 2.5496]\n")
     assert e.field == "spacecraft.modes.zeta"
-    assert "expected shape (4,)" in e.reason and "N = 4 modes" in e.reason and "explicitly" in e.reason
+    assert "expected shape (4,)" in e.reason and "n_modes = 4" in e.reason and "explicitly" in e.reason
+    # every physical array that no longer fits is reported at once
+    assert [x.field for x in e.errors] == ["spacecraft.modes.zeta", "spacecraft.modes.delta", "spacecraft.modes.delta_p"]
 
 
 def test_autosize_wheels():
@@ -181,7 +191,7 @@ def test_autosize_wheels():
 
 def test_autosize_refuses_non_neutral_inherited():
     e = perr('base = "S2"\n' + PYRAMID)
-    assert e.field == "faults.effectiveness" and "n = 4 wheels" in e.reason
+    assert e.field == "faults.effectiveness" and "n_wheels = 4" in e.reason
 
 
 def test_no_autosize_of_explicit_value():
@@ -401,10 +411,11 @@ PARAM_CASES = [
     ("[wheels]\naxes = [[2.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]\n", "wheels.axes", "unit vector"),
     ("[wheels]\naxes = [[1.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]\n", "wheels.axes", "do not span 3-D (rank 2"),
     ("[wheels]\naxes = [[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]]\n", "wheels.axes", "at least 3 wheels"),
-    ("[wheels]\naxes = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]\n", "wheels.axes", "expected shape (3, n)"),
+    ("[wheels]\naxes = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]\n", "wheels.axes", "expected shape (3, n_wheels)"),
     ('[wheels]\nactuator = "dcmotor"\n', "wheels.actuator", "did you mean 'dc_motor'"),
     ("[wheels]\ntau_max = 0.0\n", "wheels.tau_max", "must be > 0"),
-    ("[wheels]\ntau_max = inf\n", "wheels.tau_max", "must be finite"),
+    ("[wheels]\ntau_max = nan\n", "wheels.tau_max", "must be finite"),
+    ("[wheels]\ntau_max = -inf\n", "wheels.tau_max", "must be > 0 or inf, got -inf"),
     ("[wheels]\nR_a = 0.0\n", "wheels.R_a", "must be > 0"),
     ("[wheels]\nL_a = -1e-3\n", "wheels.L_a", "must be > 0"),
     ("[wheels]\nK_m = 0.0\n", "wheels.K_m", "must be > 0"),
@@ -440,9 +451,9 @@ PARAM_CASES = [
     ('[initial]\nattitude_kind = "euler"\nattitude = [1.0, 2.0, 3.0]\n', "initial.attitude_kind", "did you mean 'euler321_deg'"),
     ('[initial]\nattitude_kind = "quaternion"\nattitude = [1.0, 0.1, 0, 0]\n', "initial.attitude", "unit norm"),
     ("[initial]\nomega_BN_B = [0.0, 0.0]\n", "initial.omega_BN_B", "expected shape (3,)"),
-    ("[initial]\neta = [0.0, 0.0]\n", "initial.eta", "N = 3 modes"),
+    ("[initial]\neta = [0.0, 0.0]\n", "initial.eta", "n_modes = 3 from spacecraft.modes.omega_f"),
     ("[initial]\neta_dot = [0.0, inf, 0.0]\n", "initial.eta_dot", "must be finite"),
-    ("[initial]\nOmega = [0.0, 0.0]\n", "initial.Omega", "n = 3 wheels"),
+    ("[initial]\nOmega = [0.0, 0.0]\n", "initial.Omega", "n_wheels = 3 from wheels.axes"),
     ("[initial]\ni_a = [0.0, 0.0, 0.0, 0.0]\n", "initial.i_a", "expected shape (3,)"),
     # controller
     ('[controller]\nkind = "mpc"\n', "controller.kind", "is not one of 'hybrid', 'baseline', 'none'"),
@@ -498,9 +509,7 @@ PARAM_CASES = [
 @pytest.mark.parametrize("text, field, fragment", PARAM_CASES, ids=[f"{c[1]}-{i}" for i, c in enumerate(PARAM_CASES)])
 def test_parameter_errors(text, field, fragment):
     e = perr(text)
-    assert e.field == field
-    assert str(e).startswith(f"{field}: ")
-    assert fragment in e.reason
+    assert has(e, field, fragment), str(e)
 
 
 def test_ideal_actuator_allows_10ms():

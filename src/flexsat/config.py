@@ -778,6 +778,10 @@ class _Rule:
     block: bool
 
 
+#: The tolerances of :mod:`flexsat.params` that rules cite (their values appear on docs/parameters.md).
+_TOLERANCES = {"AXIS_NORM_TOL": AXIS_NORM_TOL, "SPAN_SV_MIN": SPAN_SV_MIN, "SYMMETRY_RTOL": SYMMETRY_RTOL,
+               "QUATERNION_NORM_TOL": QUATERNION_NORM_TOL, "MULTIPLE_RTOL": MULTIPLE_RTOL}
+
 #: The cross-field rules of :func:`validate_scenario`, in the order they run.
 _RULES: list[_Rule] = []
 
@@ -791,6 +795,8 @@ def _rule(*reads: str, block: bool = True):
 
     def deco(fn):
         doc = " ".join((fn.__doc__ or "").split())
+        for name, value in _TOLERANCES.items():
+            doc = doc.replace(f"`flexsat.params.{name}`", f"`{name}` = {value:.0e}".replace("e-0", "e-"))
         _RULES.append(_Rule(fn.__name__.lstrip("_"), reads, doc, fn, block))
         return fn
 
@@ -833,7 +839,7 @@ def _check_leaf(scn, leaf: _Leaf, ck: _Checks, order: tuple) -> None:
     a = a.astype(float)
     rng = spec.range
     allow_inf = rng is not None and rng.allow_inf
-    nonfinite = np.isnan(a) | (np.isinf(a) & (not allow_inf or a < 0))
+    nonfinite = np.isnan(a) | (np.isinf(a) & (not allow_inf))  # -inf with allow_inf: the range rejects it
     if np.any(nonfinite):
         ck.add(order, path, f"must be finite, got {_first_bad(a, nonfinite)}" if a.ndim == 0 else
                f"must be finite, contains {_first_bad(a, nonfinite)}")
@@ -861,8 +867,7 @@ def _check_shape(leaf: _Leaf, a: np.ndarray, ck: _Checks, order: tuple) -> None:
     elif syms:
         parts = []
         for s in dict.fromkeys(syms):
-            src, _, what = DIMENSIONS[s]
-            parts.append(f"{s} = {ck.sizes[s]} {what} from {src}")
+            parts.append(f"{s} = {ck.sizes[s]} from {DIMENSIONS[s][0]}")
         note = f" ({'; '.join(parts)})"
     else:
         note = ""
@@ -881,8 +886,8 @@ def _sizes(scn, ck: _Checks) -> None:
         a = np.asarray(_getattr_path(scn, path))
         shape = _LEAVES[path].spec.shape
         if a.ndim != len(shape) or any(not isinstance(s, str) and a.shape[i] != s for i, s in enumerate(shape)):
-            dims = "1-D array" if len(shape) == 1 else "shape"
-            ck.add((_ORDER[path], 0), path, f"expected a {dims} {_shape_txt(shape)} ({what}), got shape "
+            dims = "a 1-D array" if len(shape) == 1 else "shape"
+            ck.add((_ORDER[path], 0), path, f"expected {dims} {_shape_txt(shape)} ({what}), got shape "
                    f"{_shape_txt(a.shape)}")
             continue
         ck.sizes[sym] = int(a.shape[axis])
@@ -1091,7 +1096,7 @@ def _multiple_rule(field: str, of: str, *, when: Callable | None = None, extra: 
     fn.__name__ = f"{field.replace('.', '_')}_multiple_of_{of.replace('.', '_')}"
     cond = " when `controller.kind = \"baseline\"`" if field == "baseline.t_s" else ""
     cond = " when it is longer" if field == "sim.dt_log" and of == "controller.dt_c" else cond
-    fn.__doc__ = f"`{field}` is an integer multiple of `{of}`{cond}."
+    fn.__doc__ = f"`{field}` is an integer multiple of `{of}`{cond} (within `flexsat.params.MULTIPLE_RTOL`)."
     reads = (field, of) + (("controller.kind",) if field == "baseline.t_s" else ())
     _rule(*reads, block=False)(fn)
 

@@ -232,9 +232,9 @@ class ParamSpec:
 #: Symbolic array dimensions: symbol -> (defining field, axis of that field, what it counts).
 #: ``n_attitude`` is 3 or 4 by ``initial.attitude_kind`` (set by :func:`flexsat.config.validate_scenario`).
 DIMENSIONS: dict[str, tuple[str | None, int, str]] = {
-    "n_modes": ("spacecraft.modes.omega_f", 0, "modes"),
-    "n_wheels": ("wheels.axes", 1, "wheels"),
-    "n_attitude": (None, 0, "attitude entries"),
+    "n_modes": ("spacecraft.modes.omega_f", 0, "one entry per mode"),
+    "n_wheels": ("wheels.axes", 1, "one column per wheel"),
+    "n_attitude": (None, 0, "3, or 4 for a quaternion"),
 }
 
 

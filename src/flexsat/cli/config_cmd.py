@@ -1,26 +1,32 @@
-"""``flexsat config``: dump or check scenario files (spec §9, :mod:`flexsat.config`).
+"""``flexsat config``: dump, check or document scenario files (:mod:`flexsat.config`, docs/parameters.md).
 
 * ``flexsat config dump [SCENARIO]`` prints the full TOML of a built-in scenario
   (``S0`` ... ``S4``), of a scenario file, or of the default scenario when no
-  argument is given; every field is written, so the output is a complete,
-  editable starting point.
+  argument is given; every field is written, each with a comment giving its
+  unit, shape, allowed values, description and provenance, so the output is a
+  complete, editable starting point (``--no-comments`` for the bare TOML).
 * ``flexsat config check FILE`` loads and validates a file (or a built-in name)
   and prints ``ok: NAME``.
+* ``flexsat config docs`` prints docs/parameters.md (the parameter tables,
+  generated from :mod:`flexsat.params`).
 
-Errors (syntax, unknown keys, invalid values) surface as one line on stderr and
-exit code 2 through :func:`flexsat.cli.main`.
+A file with errors (unknown keys, wrong types, invalid values) has every error
+printed on stderr, one ``flexsat: error: ...`` line each, and exits with code 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "config",
-        help="dump or check scenario TOML files",
-        description="Dump the full TOML of a scenario, or validate a scenario file.",
+        help="dump, check or document scenario TOML files",
+        description="Dump the full TOML of a scenario, validate a scenario file, or print the parameter reference "
+        "(docs/parameters.md).",
     )
     sub = p.add_subparsers(dest="config_action", metavar="ACTION")
     sub.required = True
@@ -28,7 +34,8 @@ def register(subparsers) -> None:
     d = sub.add_parser(
         "dump",
         help="print the full TOML of a scenario (default scenario if none given)",
-        description="Print every field of a scenario as TOML.",
+        description="Print every field of a scenario as TOML, each with its unit, allowed values, description and "
+        "provenance as a comment (docs/parameters.md).",
     )
     d.add_argument(
         "scenario",
@@ -37,29 +44,66 @@ def register(subparsers) -> None:
         metavar="SCENARIO",
         help="built-in name (see 'flexsat scenarios') or path to a TOML file; default: the dataclass defaults",
     )
+    d.add_argument("--no-comments", action="store_true", help="write the bare TOML, without the comments")
     d.set_defaults(func=_dump)
 
     c = sub.add_parser(
         "check",
         help="validate a scenario file and print 'ok: NAME'",
-        description="Load and validate a scenario file (or built-in name).",
+        description="Load and validate a scenario file (or built-in name); every error is reported, one per line.",
     )
     c.add_argument("file", metavar="FILE", help="path to a TOML scenario file, or a built-in name")
     c.set_defaults(func=_check)
+
+    m = sub.add_parser(
+        "docs",
+        help="print the parameter reference (docs/parameters.md) as Markdown",
+        description="Print the tables of every scenario parameter (name, shape, unit, allowed values, default, "
+        "description), generated from the declarations in flexsat.params.",
+    )
+    m.set_defaults(func=_docs)
+
+
+def _report_all(fn):
+    """Run ``fn``; an error that lists several problems prints one ``flexsat: error:`` line each (exit 2)."""
+    from flexsat.config import ConfigErrors
+    from flexsat.params import ScenarioErrors
+
+    try:
+        return fn()
+    except (ScenarioErrors, ConfigErrors) as exc:
+        if os.environ.get("FLEXSAT_DEBUG"):
+            raise
+        for line in str(exc).splitlines():
+            print(f"flexsat: error: {line}", file=sys.stderr)
+        return 2
 
 
 def _dump(args: argparse.Namespace) -> int:
     from flexsat.config import dumps_scenario, resolve_scenario
     from flexsat.params import Scenario
 
-    scn = Scenario() if args.scenario is None else resolve_scenario(args.scenario)
-    print(dumps_scenario(scn), end="")
-    return 0
+    def run():
+        scn = Scenario() if args.scenario is None else resolve_scenario(args.scenario)
+        print(dumps_scenario(scn, comments=not args.no_comments), end="")
+        return 0
+
+    return _report_all(run)
 
 
 def _check(args: argparse.Namespace) -> int:
     from flexsat.config import resolve_scenario
 
-    scn = resolve_scenario(args.file)
-    print(f"ok: {scn.name}")
+    def run():
+        scn = resolve_scenario(args.file)
+        print(f"ok: {scn.name}")
+        return 0
+
+    return _report_all(run)
+
+
+def _docs(args: argparse.Namespace) -> int:
+    from flexsat.config import parameters_markdown
+
+    print(parameters_markdown(), end="")
     return 0
