@@ -37,7 +37,33 @@ def test_dump_default(capsys):
     rc, out, err = run(capsys, "config", "dump")
     assert rc == 0 and err == ""
     assert cfg.scenario_diff(cfg.loads_scenario(out), Scenario()) == []
-    assert out == cfg.dumps_scenario(Scenario())
+    assert out == cfg.dumps_scenario(Scenario(), comments=True)
+    assert "# N m; > 0 or inf. Per-wheel motor torque command limit" in out
+    rc, bare, _ = run(capsys, "config", "dump", "--no-comments")
+    assert rc == 0 and bare == cfg.dumps_scenario(Scenario())
+
+
+def test_docs_prints_the_parameter_page(capsys):
+    rc, out, err = run(capsys, "config", "docs")
+    assert (rc, err) == (0, "") and out == cfg.parameters_markdown()
+
+
+def test_check_reports_every_error_one_line_each(capsys, tmp_path):
+    p = tmp_path / "many.toml"
+    p.write_text("[wheels]\nI_w = [10.0, -1.0, 10.0]\nR_a = 0.0\n[controller]\nt_s = 0.105\n[sim]\ndt_log = 0.0015\n")
+    rc, out, err = run(capsys, "config", "check", str(p))
+    assert rc == 2 and out == "" and "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert all(ln.startswith("flexsat: error: ") and ln.endswith(f"(in {p})") for ln in lines)
+    for fragment in ("wheels.I_w: must be > 0", "wheels.R_a: must be > 0", "controller.t_s: must be an integer multiple",
+                     "sim.dt_log: must be an integer multiple of sim.dt"):
+        assert sum(fragment in ln for ln in lines) == 1, (fragment, err)
+    p.write_text("[wheels]\ntau_mx = 5\nR_a = \"x\"\nI_w = [10.0, -1.0, 10.0]\n")
+    rc, out, err = run(capsys, "config", "dump", str(p))
+    lines = err.strip().splitlines()
+    assert rc == 2 and out == "" and len(lines) == 3
+    assert "wheels.tau_mx: unknown key" in lines[0] and "wheels.R_a: expected a number" in lines[1]
+    assert "wheels.I_w: must be > 0" in lines[2]
 
 
 @pytest.mark.parametrize("name", ["S2", "S4"])

@@ -244,8 +244,18 @@ def test_load_builtin_unknown_lists_names():
 
 @pytest.mark.parametrize("name", BUILTINS)
 def test_builtin_files_have_provenance(name):
+    """Each value a built-in sets carries a provenance tag; the files cite the project docs, not the spec."""
+    import re
+
     text = (resources.files("flexsat") / "scenarios" / f"{name}.toml").read_text()
-    assert "[P" in text and "[C" in text and "spec §" in text
+    assert "spec §" not in text and "docs/parameters.md" in text
+    lines = text.splitlines()
+    tag = re.compile(r"\[(P|P-fixed|B|C|D)[ ,\]]")
+    for i, ln in enumerate(lines):
+        if " = " not in ln or ln.startswith(("#", " ", "name ", "description ", "base ")):
+            continue
+        where = lines[i - 1] if ln.rstrip().endswith("[") else ln  # a matrix: the comment line above it
+        assert tag.search(where), f"{name}.toml: {ln!r} has no provenance tag"
 
 
 # (faults E_f, A_d (None: d = 0), J_true/J, ESO) per spec §9

@@ -601,8 +601,8 @@ def _comment(text: str, width: int = 100) -> list[str]:
 def dumps_scenario(scn: Scenario, *, comments: bool = False) -> str:
     """Full TOML text of ``scn``: every field, lossless (``loads_scenario`` gives it back exactly).
 
-    With ``comments``, each section opens with its summary and each key is preceded by a comment
-    with its unit, shape, allowed values, description and provenance (``flexsat config dump``).
+    With ``comments``, each section header is preceded by the section's summary and each key by a
+    comment with its unit, shape, allowed values, description and provenance (``flexsat config dump``).
     """
     d = scenario_to_dict(scn)
     if comments:
@@ -621,9 +621,9 @@ def dumps_scenario(scn: Scenario, *, comments: bool = False) -> str:
 
     def table(path: str, sec: dict):
         lines.append("")
-        lines.append(f"[{path}]")
         if comments:
             lines.extend(_comment(_section_doc(_SECTION_CLASSES[path])))
+        lines.append(f"[{path}]")
         subs = []
         for k, v in sec.items():
             if isinstance(v, dict):

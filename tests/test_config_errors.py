@@ -1,0 +1,345 @@
+"""Every error of a scenario is reported at once; the field declarations drive the checks, the dump and the docs.
+
+One case per validation rule (each file has two or more independent violations, and every one must be
+reported), plus generated cases that break every declared range, every finiteness requirement, every
+enum and every TOML type of the schema in a single file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pickle
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexsat import config as cfg
+from flexsat.cli import main
+from flexsat.params import (
+    AXIS_NORM_TOL,
+    DIMENSIONS,
+    ParameterError,
+    Scenario,
+    ScenarioErrors,
+    param_spec,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+
+#: An independent second violation added to the rule cases that break a single field.
+OTHER = "[piezo]\nu_max = 0.0\n"
+OTHER_HIT = ("piezo.u_max", "must be > 0")
+
+
+def errors_of(text: str) -> ScenarioErrors:
+    with pytest.raises(ScenarioErrors) as ei:
+        cfg.loads_scenario(text, source="t.toml")
+    e = ei.value
+    assert str(e).splitlines() == [str(x) for x in e.errors]
+    for x in e.errors:
+        assert str(x).startswith(f"{x.field}: ") and str(x).endswith(" (in t.toml)")
+    return e
+
+
+def reported(e, field: str, fragment: str) -> bool:
+    return any(x.field == field and fragment in x.reason for x in e.errors)
+
+
+# (rule names it covers, TOML text, [(field, fragment), ...]): every listed error must be reported
+RULE_CASES = [
+    (["name_nonempty"], 'name = "  "\n' + OTHER, [("name", "non-empty"), OTHER_HIT]),
+    (["wheel_count"], "[wheels]\naxes = [[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]]\n" + OTHER,
+     [("wheels.axes", "at least 3 wheels"), ("wheels.I_w", "expected shape (2,)"), OTHER_HIT]),
+    (["axes_unit"], "[wheels]\naxes = [[2.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.5]]\n" + OTHER,
+     [("wheels.axes", "column 0"), ("wheels.axes", "column 2"), OTHER_HIT]),
+    (["axes_span"], "[wheels]\naxes = [[1.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]\n" + OTHER,
+     [("wheels.axes", "do not span 3-D"), OTHER_HIT]),
+    (["inertia_spd", "delta_J_symmetric"],
+     "[spacecraft]\nJ_s = [[350.0, 3.0, 4.0], [3.5, 270.0, 10.0], [4.0, 10.0, 190.0]]\n"
+     "[uncertainty]\ndelta_J = [[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]\n",
+     [("spacecraft.J_s", "not symmetric"), ("uncertainty.delta_J", "must be symmetric")]),
+    (["inertia_spd"], "[spacecraft]\nJ_s = [[1.0, 0, 0], [0, -1.0, 0], [0, 0, 1.0]]\n" + OTHER,
+     [("spacecraft.J_s", "not positive definite"), OTHER_HIT]),
+    (["nominal_M", "bias_below_limit"],
+     "[spacecraft.modes]\ndelta = [[20.0, 0, 0], [0, 0, 0], [0, 0, 0]]\n[faults]\nbias = [5.0, 0.0, 0.0]\n",
+     [("spacecraft.modes.delta", "M = J_b - delta^T delta"), ("faults.bias", "could never cancel")]),
+    (["nominal_M"], "[wheels]\nI_w = [400.0, 10.0, 10.0]\n" + OTHER,
+     [("wheels.I_w", "J_b = J - G diag(I_w) G^T"), OTHER_HIT]),
+    (["truth_inertia", "quaternion_unit"],
+     '[uncertainty]\ninertia_scale = 0.1\n[initial]\nattitude_kind = "quaternion"\nattitude = [1.0, 0.1, 0, 0]\n',
+     [("uncertainty.inertia_scale", "truth M"), ("initial.attitude", "unit norm")]),
+    (["controller_horizons", "baseline_horizons"], "[controller]\nN_u = 11\n[baseline]\nN_u = 60\n",
+     [("controller.N_u", "exceeds the prediction horizon"), ("baseline.N_u", "N_u <= N_p")]),
+    (["controller_t_s_multiple_of_controller_dt_c", "sim_t_final_multiple_of_controller_dt_c"],
+     "[controller]\nt_s = 0.105\n[sim]\nt_final = 20.005\n",
+     [("controller.t_s", "integer multiple of controller.dt_c"), ("sim.t_final", "integer multiple of controller.dt_c"),
+      ("sim.dt_log", "must divide sim.t_final")]),
+    (["controller_dt_c_multiple_of_sim_dt"], "[controller]\nt_s = 0.105\ndt_c = 0.0105\n",
+     [("controller.dt_c", "integer multiple of sim.dt"), ("sim.t_final", "integer multiple of controller.dt_c")]),
+    (["sim_dt_log_multiple_of_sim_dt", "last_sample_logged"], "[sim]\ndt_log = 0.0015\n" + OTHER,
+     [("sim.dt_log", "integer multiple of sim.dt"), ("sim.dt_log", "must divide sim.t_final"), OTHER_HIT]),
+    (["sim_dt_log_multiple_of_controller_dt_c"], "[sim]\ndt_log = 0.015\n" + OTHER,
+     [("sim.dt_log", "integer multiple of controller.dt_c"), OTHER_HIT]),
+    (["baseline_t_s_multiple_of_controller_dt_c"], '[controller]\nkind = "baseline"\n[baseline]\nt_s = 0.505\n' + OTHER,
+     [("baseline.t_s", "integer multiple of controller.dt_c"), OTHER_HIT]),
+    (["last_sample_logged"], "[sim]\nt_final = 20.0\ndt_log = 0.3\n" + OTHER,
+     [("sim.dt_log", "must divide sim.t_final"), OTHER_HIT]),
+    (["rk4_stable"], "[sim]\ndt = 0.01\n" + OTHER, [("sim.dt", "RK4 stability limit"), OTHER_HIT]),
+]
+
+
+def test_every_rule_has_a_multi_error_case():
+    covered = {name for names, _, _ in RULE_CASES for name in names}
+    assert covered == {r.name for r in cfg._RULES}
+
+
+@pytest.mark.parametrize("names, text, expected", RULE_CASES, ids=["+".join(c[0]) + f"-{i}" for i, c in enumerate(RULE_CASES)])
+def test_rule_reports_every_error_of_the_file(names, text, expected):
+    assert len(expected) >= 2
+    e = errors_of(text)
+    for field, fragment in expected:
+        assert reported(e, field, fragment), f"{field}: {fragment!r} missing from\n{e}"
+
+
+# ---------------------------------------------------------------------------- generated from the declarations
+
+
+def _default_shape(shape: tuple) -> tuple:
+    sizes = {"n_modes": 3, "n_wheels": 3, "n_attitude": 3}
+    return tuple(sizes[s] if isinstance(s, str) else s for s in shape)
+
+
+def _override(d: dict, path: str, value) -> None:
+    *secs, key = path.split(".")
+    for s in secs:
+        d = d.setdefault(s, {})
+    d[key] = value
+
+
+def _outside(rng) -> float:
+    if math.isfinite(rng.lo):
+        return rng.lo if rng.lo_open else rng.lo - 1.0
+    return rng.hi if rng.hi_open else rng.hi + 1.0
+
+
+def _value(leaf, x):
+    if leaf.kind == "array":
+        return np.full(_default_shape(leaf.spec.shape), x).tolist()
+    return int(x) if leaf.kind == "int" else float(x)
+
+
+def test_every_range_violation_is_reported_at_once():
+    leaves = [leaf for leaf in cfg._LEAVES.values() if leaf.spec.range is not None]
+    assert len(leaves) > 40
+    d: dict = {}
+    for leaf in leaves:
+        _override(d, leaf.path, _value(leaf, _outside(leaf.spec.range)))
+    with pytest.raises(ScenarioErrors) as ei:
+        cfg.scenario_from_dict(d, "t.toml")
+    for leaf in leaves:
+        assert reported(ei.value, leaf.path, f"must be {leaf.spec.range}"), leaf.path
+
+
+def test_every_non_finite_number_is_reported_at_once():
+    leaves = [leaf for leaf in cfg._LEAVES.values() if leaf.kind in ("float", "array")]
+    d: dict = {}
+    for leaf in leaves:
+        _override(d, leaf.path, _value(leaf, math.nan))
+    with pytest.raises(ScenarioErrors) as ei:
+        cfg.scenario_from_dict(d, "t.toml")
+    for leaf in leaves:
+        assert reported(ei.value, leaf.path, "must be finite"), leaf.path
+
+
+def test_every_bad_enum_is_reported_at_once():
+    leaves = [leaf for leaf in cfg._LEAVES.values() if leaf.choices is not None]
+    assert {leaf.path for leaf in leaves} >= {"wheels.actuator", "piezo.mode", "controller.kind", "sim.integrator"}
+    d: dict = {}
+    for leaf in leaves:
+        _override(d, leaf.path, leaf.choices[0] + "x")
+    with pytest.raises(ScenarioErrors) as ei:
+        cfg.scenario_from_dict(d, "t.toml")
+    for leaf in leaves:
+        assert reported(ei.value, leaf.path, "is not one of"), leaf.path
+
+
+def test_every_wrong_toml_type_and_unknown_key_is_reported_at_once():
+    d: dict = {"nmae": "x", "wheels": {"tau_mx": 1.0}}
+    for leaf in cfg._LEAVES.values():
+        _override(d, leaf.path, {"float": "x", "int": 1.5, "bool": 1, "str": 3, "array": "x"}[leaf.kind])
+    with pytest.raises(cfg.ConfigErrors) as ei:
+        cfg.scenario_from_dict(d, "t.toml")
+    lines = ei.value.errors
+    assert str(ei.value).splitlines() == lines
+    assert len(lines) == len(cfg._LEAVES) + 2
+    for leaf in cfg._LEAVES.values():
+        assert any(ln.startswith(f"t.toml: {leaf.path}: expected") for ln in lines), leaf.path
+    assert any("nmae: unknown key (did you mean 'name'?)" in ln for ln in lines)
+
+
+def test_structural_and_value_errors_come_together():
+    text = "[wheels]\ntau_mx = 5\nI_w = [10.0, -1.0, 10.0]\n[controller]\nN_p = 1.5\nK_e = 0.0\n"
+    with pytest.raises(cfg.ConfigErrors) as ei:
+        cfg.loads_scenario(text, source="t.toml")
+    msg = str(ei.value)
+    for fragment in ("t.toml: wheels.tau_mx: unknown key", "t.toml: controller.N_p: expected an integer",
+                     "t.toml: wheels.I_w: must be > 0", "t.toml: controller.K_e: must be > 0"):
+        assert fragment in msg
+
+
+def test_every_shape_error_is_reported_at_once():
+    e = errors_of("[initial]\neta = [0.0]\nOmega = [0.0, 0.0]\n[controller]\nQ = [1.0]\nbeta = [1.0]\n")
+    for field in ("initial.eta", "initial.Omega", "controller.Q", "controller.beta"):
+        assert reported(e, field, "expected shape"), field
+
+
+def test_programmatic_validation_lists_every_error():
+    s = Scenario()
+    bad = s.replace(wheels=dataclasses.replace(s.wheels, R_a=-1.0, L_a=0.0),
+                    sim=dataclasses.replace(s.sim, t_final=math.inf))
+    with pytest.raises(ParameterError) as ei:  # the aggregate is a ParameterError: old callers keep working
+        cfg.validate_scenario(bad)
+    e = ei.value
+    assert isinstance(e, ScenarioErrors)
+    assert [x.field for x in e.errors] == ["wheels.R_a", "wheels.L_a", "sim.t_final"]
+    assert (e.field, e.reason) == (e.errors[0].field, e.errors[0].reason)
+    assert len(cfg.scenario_errors(bad)) == 3
+    assert cfg.scenario_errors(Scenario()) == []
+
+
+def test_errors_pickle():
+    e = ScenarioErrors([ParameterError("a.b", "bad"), ParameterError("c", "worse")])
+    back = pickle.loads(pickle.dumps(e))
+    assert str(back) == str(e) and [x.field for x in back.errors] == ["a.b", "c"]
+    p = pickle.loads(pickle.dumps(ParameterError("x.y", "why")))
+    assert (p.field, p.reason) == ("x.y", "why")
+    c = pickle.loads(pickle.dumps(cfg.ConfigErrors(["f: a: b", "f: c: d"])))
+    assert c.errors == ["f: a: b", "f: c: d"]
+
+
+def test_a_rule_whose_inputs_are_wrong_is_skipped():
+    """A malformed J_s is reported once: the rules that use it (M, truth inertia) do not pile on."""
+    e = errors_of("[spacecraft]\nJ_s = [[1.0, 0], [0, 1.0]]\n")
+    assert [x.field for x in e.errors] == ["spacecraft.J_s"]
+
+
+# ---------------------------------------------------------------------------- tolerances, inf
+
+
+def _axes_scaled(col_norm: float) -> Scenario:
+    s = Scenario()
+    G = np.eye(3)
+    G[:, 1] *= col_norm
+    return s.replace(wheels=dataclasses.replace(s.wheels, axes=G))
+
+
+def test_axis_norm_tolerance_is_the_shared_constant():
+    cfg.validate_scenario(_axes_scaled(1.0 + 0.5 * AXIS_NORM_TOL))
+    with pytest.raises(ScenarioErrors, match=r"column 1 .* must be a unit vector \(tolerance 1e-09\)"):
+        cfg.validate_scenario(_axes_scaled(1.0 + 2.0 * AXIS_NORM_TOL))
+
+
+def test_tau_max_inf_validates_and_round_trips():
+    s = cfg.loads_scenario("[wheels]\ntau_max = inf\n[faults]\nbias = [0.5, 0.0, 0.0]\n")
+    assert s.wheels.tau_max == math.inf
+    cfg.validate_scenario(s)
+    for comments in (False, True):
+        text = cfg.dumps_scenario(s, comments=comments)
+        assert "tau_max = inf" in text
+        back = cfg.loads_scenario(text)
+        assert cfg.scenario_diff(back, s) == [] and back.wheels.tau_max == math.inf
+    assert "or inf" in str(param_spec(s.wheels, "tau_max").range)
+
+
+def test_inf_is_refused_where_the_range_does_not_allow_it():
+    e = errors_of("[wheels]\ne_max = inf\n[controller]\ndu_max = inf\n")
+    assert reported(e, "wheels.e_max", "must be finite") and reported(e, "controller.du_max", "must be finite")
+
+
+# ---------------------------------------------------------------------------- declarations, dump, docs
+
+
+def test_every_field_declares_its_facts():
+    for leaf in cfg._LEAVES.values():
+        spec = leaf.spec
+        assert spec.unit and spec.description.endswith((".", ")")), leaf.path
+        assert (leaf.kind == "array") == bool(spec.shape), leaf.path
+        if leaf.kind in ("bool", "str"):
+            assert spec.range is None, leaf.path
+        if spec.fill is not None:
+            assert spec.shape and spec.shape[0] in DIMENSIONS and np.all(np.asarray(leaf.default) == spec.fill)
+    assert cfg.ARRAY_SHAPES["wheels.axes"] == (3, "n_wheels")
+    assert cfg.ARRAY_SHAPES["spacecraft.modes.delta"] == ("n_modes", 3)
+
+
+def test_declaration_rejects_unknown_provenance_and_dimension():
+    from flexsat.params import ParamSpec
+
+    with pytest.raises(ValueError, match="provenance"):
+        ParamSpec("s", "x.", "Q")
+    with pytest.raises(ValueError, match="dimension"):
+        ParamSpec("s", "x.", "C", shape=("n_things",))
+
+
+@pytest.mark.parametrize("name", [None, "S2", "S4"])
+def test_commented_dump_documents_every_key_and_is_lossless(name):
+    scn = Scenario() if name is None else cfg.load_builtin(name)
+    text = cfg.dumps_scenario(scn, comments=True)
+    assert tomllib.loads(text) == cfg.scenario_to_dict(scn)
+    back = cfg.loads_scenario(text)
+    assert cfg.scenario_diff(back, scn) == []
+    lines = text.splitlines()
+    section = ""
+    for i, ln in enumerate(lines):
+        if ln.startswith("["):
+            section = ln.strip("[]") + "."
+        elif " = " in ln and not ln.startswith(("#", " ")):
+            key = ln.split(" = ")[0]
+            j = i
+            while lines[j - 1].startswith("#"):
+                j -= 1
+            comment = " ".join(c.lstrip("# ") for c in lines[j:i])
+            leaf = cfg._LEAVES[section + key if section else key]
+            assert f"[{leaf.spec.source}]" in comment, leaf.path
+            assert " ".join(leaf.spec.description.split()) in comment, leaf.path
+            if leaf.spec.unit != "-":
+                assert comment.startswith(leaf.spec.unit), leaf.path
+            if leaf.spec.range is not None:
+                assert str(leaf.spec.range) in comment, leaf.path
+    assert all(len(ln) <= 100 for ln in lines if ln.startswith("#"))
+
+
+def test_docs_parameters_page_is_generated():
+    page = (REPO / "docs" / "parameters.md").read_text(encoding="utf-8")
+    assert page == cfg.parameters_markdown(), "regenerate: flexsat config docs > docs/parameters.md"
+    for leaf in cfg._LEAVES.values():
+        assert f"| `{leaf.path.rsplit('.', 1)[-1]}` |" in page
+    for r in cfg._RULES:
+        assert r.doc.replace("|", "\\|") in page
+
+
+def _user_texts():
+    for sub in ("scenarios", "campaigns"):
+        for entry in (resources.files("flexsat") / sub).iterdir():
+            if entry.name.endswith(".toml"):
+                yield f"{sub}/{entry.name}", entry.read_text(encoding="utf-8")
+    yield "dump", cfg.dumps_scenario(Scenario(), comments=True)
+    yield "docs", cfg.parameters_markdown()
+
+
+@pytest.mark.parametrize("where, text", list(_user_texts()), ids=[w for w, _ in _user_texts()])
+def test_user_visible_text_cites_project_docs_not_the_spec(where, text):
+    assert "spec §" not in " ".join(text.replace("#", " ").split())
+
+
+def test_config_help_cites_no_spec(capsys):
+    for argv in (["config", "--help"], ["config", "dump", "--help"], ["config", "check", "--help"],
+                 ["config", "docs", "--help"]):
+        with pytest.raises(SystemExit):
+            main(argv)
+        out, _ = capsys.readouterr()
+        assert "spec §" not in out and "usage:" in out
