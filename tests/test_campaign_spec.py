@@ -108,7 +108,7 @@ def test_fingerprint_ignores_runs_and_output_but_not_the_physics():
         ('name = "hybrid_no_eso"', 'name = "hybrid"', "duplicate variant"),
         ('kind = "baseline"', 'kind = "baseline"\ncontroller = { kind = "hybrid" }', "both given"),
         ("[overrides.wheels]", "[overrides.wheel]", "wheel"),
-        ("sample = 3", "sample = 3\ntrajectory_dt_log = 0.015", "trajectory_dt_log = 0.015: sim.dt_log"),
+        ("sample = 3", "sample = 3\ntrajectory_dt_log = 0.03", "trajectory_dt_log = 0.03: sim.dt_log"),
     ],
 )
 def test_bad_campaign_files_fail_with_one_line(old, new, msg):

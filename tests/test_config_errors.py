@@ -181,14 +181,15 @@ def test_every_wrong_toml_type_and_unknown_key_is_reported_at_once():
     assert any("nmae: unknown key (did you mean 'name'?)" in ln for ln in lines)
 
 
-def test_structural_and_value_errors_come_together():
-    text = "[wheels]\ntau_mx = 5\nI_w = [10.0, -1.0, 10.0]\n[controller]\nN_p = 1.5\nK_e = 0.0\n"
+def test_values_are_checked_once_the_structure_is_sound():
+    """A misspelt table would make the values it meant to set look wrong: structure first, all of it."""
+    text = "[wheel]\nactuator = \"ideal\"\n[sim]\ndt = 0.01\ndt_lg = 0.01\n[controller]\nN_p = 1.5\n"
     with pytest.raises(cfg.ConfigErrors) as ei:
         cfg.loads_scenario(text, source="t.toml")
-    msg = str(ei.value)
-    for fragment in ("t.toml: wheels.tau_mx: unknown key", "t.toml: controller.N_p: expected an integer",
-                     "t.toml: wheels.I_w: must be > 0", "t.toml: controller.K_e: must be > 0"):
-        assert fragment in msg
+    assert [ln.split(": ")[1] for ln in ei.value.errors] == ["wheel", "sim.dt_lg", "controller.N_p"]
+    assert "RK4" not in str(ei.value)  # dt = 0.01 is fine with the ideal actuator the file meant to set
+    e = errors_of(text.replace("[wheel]", "[wheels]").replace("dt_lg = 0.01\n", "").replace("1.5", "0"))
+    assert [x.field for x in e.errors] == ["controller.N_p"]
 
 
 def test_every_shape_error_is_reported_at_once():

@@ -45,14 +45,15 @@ Rules
   ``I_w``) and non-neutral inherited values (the faults of ``S2``) are never
   guessed: they are rejected with a message naming the field, and the file must
   give them. :func:`validate_scenario` itself never resizes.
-* **Every error at once.** Unknown keys, wrong TOML types and syntax errors raise
+* **Every error at once.** Unknown keys and wrong TOML types raise
   :class:`ConfigErrors` (a :class:`flexsat.errors.ConfigError`), one line
   ``FILE: dotted.key: reason`` per problem (with the closest valid key as a
-  suggestion), followed by the value errors of the rest of the file. A file whose
-  structure is sound but whose values are not raises
+  suggestion). A file whose structure is sound but whose values are not raises
   :class:`flexsat.params.ScenarioErrors` (a :class:`flexsat.params.ParameterError`),
-  one ``dotted.field: reason (in FILE)`` line per problem. A syntax error stops
-  at the first.
+  one ``dotted.field: reason (in FILE)`` line per problem. Values are checked
+  only once the structure is sound (a misspelt ``[wheel]`` would otherwise raise
+  false alarms about the values it meant to set); a TOML syntax error stops at
+  the first.
 
 :func:`dumps_scenario` writes every field, losslessly (floats use ``repr``, so
 ``loads_scenario(dumps_scenario(s))`` reproduces every array bit for bit; see
@@ -114,10 +115,10 @@ __all__ = [
 
 
 class ConfigErrors(ConfigError):
-    """Every problem of one scenario file that is malformed (unknown keys, wrong TOML types).
+    """Every structural problem of one scenario file (unknown keys, wrong TOML types).
 
-    ``errors`` holds one line ``FILE: dotted.key: reason`` per problem (structure first, then the
-    value errors of the well-formed rest); ``str(err)`` joins them with newlines.
+    ``errors`` holds one line ``FILE: dotted.key: reason`` per problem; ``str(err)`` joins them
+    with newlines (one line, like any :class:`ConfigError`, when there is one problem).
     """
 
     def __init__(self, lines):
@@ -305,8 +306,8 @@ def _merge(target: dict, data: Mapping, schema: dict, prefix: str, source: str, 
            problems: list[str], bad: set) -> None:
     """Overlay ``data`` (one table of the file) onto ``target`` (plain dict of the same section).
 
-    Structural problems are appended to ``problems`` (one message each) and the loader goes on;
-    a leaf with a wrong type keeps its inherited value and its path goes into ``bad``.
+    Structural problems are appended to ``problems`` (one message each) and the merge goes on,
+    so that every one is reported; a leaf with a wrong type keeps its inherited value.
     """
     for key, value in data.items():
         path = f"{prefix}{key}"
@@ -437,7 +438,7 @@ def scenario_from_dict(d: Mapping, source: str = "<dict>", *, base_dir=None) -> 
 
     Raises
     ------
-    ConfigErrors : unknown keys, wrong types (every one, then the value errors of the rest).
+    ConfigErrors : unknown keys, wrong types (every one).
     ConfigError : bad ``base``.
     ScenarioErrors : values fail :func:`validate_scenario` (each reason ends with ``(in SOURCE)``).
     """
@@ -456,6 +457,8 @@ def _from_dict(d: Mapping, source: str, base_dir: Path, chain: tuple) -> Scenari
     bad: set[str] = set()
     body = {k: v for k, v in d.items() if k not in _TOP_EXTRA}
     _merge(merged, body, _SCHEMA, "", source, explicit, problems, bad)
+    if problems:  # values are checked once the structure is sound: a misspelt key would cause false alarms
+        raise ConfigErrors(problems)
     errors: list[ParameterError] = []
     if "initial.attitude_kind" in explicit and "initial.attitude" not in explicit:
         if merged["initial"]["attitude_kind"] != start.initial.attitude_kind:
@@ -468,8 +471,6 @@ def _from_dict(d: Mapping, source: str, base_dir: Path, chain: tuple) -> Scenari
     _autosize(merged, explicit)
     scn = _from_plain(merged)
     errors += scenario_errors(scn, _bad=frozenset(bad))
-    if problems:
-        raise ConfigErrors(problems + [f"{source}: {e}" for e in errors])
     if errors:
         err = ScenarioErrors([ParameterError(e.field, f"{e.reason} (in {source})") for e in errors])
         err.source = source
