@@ -762,6 +762,8 @@ class _Checks:
             self.bad.add(field)
 
     def ok(self, *paths: str) -> bool:
+        if not self.bad:
+            return True
         return not any(p == b or p.startswith(b + ".") for p in paths for b in self.bad)
 
     def errors(self) -> list[ParameterError]:
@@ -833,12 +835,21 @@ def _check_leaf(scn, leaf: _Leaf, ck: _Checks, order: tuple) -> None:
     if leaf.kind == "float" and not _is_real(v):
         ck.add(order, path, f"expected a number, got {_type_name(v)} {v!r}")
         return
+    rng = spec.range
+    if leaf.kind != "array":  # scalar fast path (campaigns validate every case)
+        x = float(v)
+        if math.isnan(x) or (math.isinf(x) and not (rng is not None and rng.allow_inf)):
+            ck.add(order, path, f"must be finite, got {x!r}")
+        elif rng is not None and not rng.contains(x):
+            why = f" ({spec.why})" if spec.why else ""
+            unit = f" {spec.unit}" if spec.unit not in ("-", "") else ""
+            ck.add(order, path, f"must be {rng}{why}, got {x!r}{unit}")
+        return
     a = np.asarray(v)
     if a.dtype.kind not in "iuf":
         ck.add(order, path, f"expected an array of numbers, got dtype {a.dtype}")
         return
     a = a.astype(float)
-    rng = spec.range
     allow_inf = rng is not None and rng.allow_inf
     nonfinite = np.isnan(a) | (np.isinf(a) & (not allow_inf))  # -inf with allow_inf: the range rejects it
     if np.any(nonfinite):
@@ -849,10 +860,8 @@ def _check_leaf(scn, leaf: _Leaf, ck: _Checks, order: tuple) -> None:
         outside = ~rng.contains(a)
         if np.any(outside):
             why = f" ({spec.why})" if spec.why else ""
-            unit = f" {spec.unit}" if spec.unit not in ("-", "") and a.ndim == 0 else ""
-            ck.add(order, path, f"must be {rng}{why}, got {_first_bad(a, outside)}{unit}")
-    if leaf.kind == "array":
-        _check_shape(leaf, a, ck, order)
+            ck.add(order, path, f"must be {rng}{why}, got {_first_bad(a, outside)}")
+    _check_shape(leaf, a, ck, order)
 
 
 def _check_shape(leaf: _Leaf, a: np.ndarray, ck: _Checks, order: tuple) -> None:

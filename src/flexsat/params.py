@@ -153,8 +153,10 @@ class Range:
     hi_open: bool = False
     allow_inf: bool = False
 
-    def contains(self, a) -> np.ndarray:
-        """Boolean mask of the entries of ``a`` inside the range (finite-or-allowed-inf included)."""
+    def contains(self, a):
+        """Whether ``a`` lies in the range: a bool for a number, a boolean mask for an array."""
+        if isinstance(a, (int, float)):
+            return (a > self.lo if self.lo_open else a >= self.lo) and (a < self.hi if self.hi_open else a <= self.hi)
         a = np.asarray(a, dtype=float)
         ok = (a > self.lo) if self.lo_open else (a >= self.lo)
         ok &= (a < self.hi) if self.hi_open else (a <= self.hi)
@@ -290,8 +292,8 @@ ZETA_BENCHMARK = (0.0056, 0.0086, 0.0128, 0.0252)
 #: Piezo influence matrix, rows = modes [P Table 1]; source of the values not found.
 DELTA_P_PAPER = ((70.26, -4.23, 2.34), (4.80, 31.96, 1.24), (-1.05, 2.55, 29.84))
 
-GT0 = gt(0.0)
-GE0 = ge(0.0)
+_GT0 = gt(0.0)
+_GE0 = ge(0.0)
 
 
 @dataclass(frozen=True)
@@ -301,10 +303,10 @@ class FlexModes(_Section):
 
     omega_f: np.ndarray = param(
         OMEGA_F_BENCHMARK[:3], "rad/s", "Natural frequencies Omega_j of the flexible modes; their number sets n_modes "
-        "(benchmark 4th mode 2.5496).", "P, B", shape=("n_modes",), range=GT0, why="natural frequencies")
+        "(benchmark 4th mode 2.5496).", "P, B", shape=("n_modes",), range=_GT0, why="natural frequencies")
     zeta: np.ndarray = param(
         ZETA_BENCHMARK[:3], "-", "Modal damping ratios xi_j (benchmark 4th mode 0.0252).", "B",
-        shape=("n_modes",), range=GE0, why="damping ratios")
+        shape=("n_modes",), range=_GE0, why="damping ratios")
     delta: np.ndarray = param(
         DELTA_BENCHMARK[:3], "kg^1/2 m", "Rigid-elastic coupling matrix, one row per mode (benchmark row 4: "
         "[1.23637, -2.6581, -1.1253]).", "P, B", shape=("n_modes", 3))
@@ -344,10 +346,10 @@ class Piezo(_Section):
     mode: Literal["strain_rate", "paper_literal", "off"] = param(
         "strain_rate", "-", "Piezo law: strain_rate = collocated u_p = k_p delta_p^T eta_dot; paper_literal = "
         "u_p = delta^T P eta_dot with P = P_gain I; off = no piezo input.", "P-fixed")
-    k_p: float = param(5e-4, "-", "Strain-rate gain of the strain_rate law.", "C", range=GE0)
-    P_gain: float = param(0.3, "-", "The paper's gain P of the paper_literal law.", "P", range=GE0)
+    k_p: float = param(5e-4, "-", "Strain-rate gain of the strain_rate law.", "C", range=_GE0)
+    P_gain: float = param(0.3, "-", "The paper's gain P of the paper_literal law.", "P", range=_GE0)
     u_max: float = param(100.0, "-", "Saturation of each piezo input, paper units (not binding at the default "
-                         "k_p).", "C", range=GT0)
+                         "k_p).", "C", range=_GT0)
 
 
 @dataclass(frozen=True)
@@ -360,24 +362,24 @@ class Wheels(_Section):
         "P", shape=(3, "n_wheels"))
     I_w: np.ndarray = param(
         (10.0,) * 3, "kg m^2", "Axial spin inertia of each wheel (unrealistically large, 0.1 is an option: "
-        "docs/deviations.md §12 #14).", "P", shape=("n_wheels",), range=GT0, why="wheel spin inertia")
+        "docs/deviations.md §12 #14).", "P", shape=("n_wheels",), range=_GT0, why="wheel spin inertia")
     actuator: Literal["ideal", "dc_motor"] = param(
         "dc_motor", "-", "Wheel actuator: ideal (torque in = torque out) or dc_motor (armature circuit with a "
         "current loop).", "C")
     tau_max: float = param(
         5.0, "N m", "Per-wheel motor torque command limit, applied by the controllers and clipped by the plant; "
         "inf = no limit (docs/deviations.md I2).", "P u_max = 5", range=gt(0.0, allow_inf=True))
-    R_a: float = param(1.0, "Ohm", "Armature resistance.", "P", range=GT0)
-    L_a: float = param(5e-3, "H", "Armature inductance.", "C", range=GT0)
-    K_m: float = param(0.2, "N m/A", "Motor torque constant.", "P", range=GT0)
+    R_a: float = param(1.0, "Ohm", "Armature resistance.", "P", range=_GT0)
+    L_a: float = param(5e-3, "H", "Armature inductance.", "C", range=_GT0)
+    K_m: float = param(0.2, "N m/A", "Motor torque constant.", "P", range=_GT0)
     K_b: float = param(0.2, "V s/rad", "Back-EMF constant (= K_m; paper 5e-4, docs/deviations.md §12 #6).", "C",
-                       range=GE0)
+                       range=_GE0)
     b: float = param(1.21e-3, "N m s/rad", "Viscous bearing friction on the wheel speed relative to the hub.", "P",
-                     range=GE0)
-    e_max: float = param(28.0, "V", "Motor voltage limit.", "C", range=GT0)
-    tau_c: float = param(0.01, "s", "Time constant of the motor current loop.", "C", range=GT0)
+                     range=_GE0)
+    e_max: float = param(28.0, "V", "Motor voltage limit.", "C", range=_GT0)
+    tau_c: float = param(0.01, "s", "Time constant of the motor current loop.", "C", range=_GT0)
     b_hat: float = param(1.21e-3, "N m s/rad", "Friction coefficient the current loop compensates (= b).", "C",
-                         range=GE0)
+                         range=_GE0)
 
     @property
     def n_wheels(self) -> int:
@@ -394,7 +396,7 @@ class Faults(_Section):
     bias: np.ndarray = param(
         (0.0,) * 3, "N m", "Additive torque u_bar_i of each wheel, in body-torque sign for the wheel's own axis; "
         "|u_bar_i| < wheels.tau_max.", "C", shape=("n_wheels",), fill=0.0)
-    onset: float = param(0.0, "s", "Fault onset time t_f.", "C", range=GE0)
+    onset: float = param(0.0, "s", "Fault onset time t_f.", "C", range=_GE0)
 
 
 @dataclass(frozen=True)
@@ -405,8 +407,8 @@ class Disturbance(_Section):
     kind: Literal["none", "constant", "eq78"] = param(
         "none", "-", "Disturbance model: none, constant (d = constant) or eq78 (paper Eq. 78).", "P Eq. 78")
     amplitude: float = param(0.1, "N m", "Amplitude A_d of eq78 (paper 2, see docs/deviations.md §13 #2; 0.1 is "
-                             "torque-feasible).", "C", range=GE0)
-    omega0: float = param(0.0011, "rad/s", "Orbital rate w0 of eq78.", "P", range=GE0)
+                             "torque-feasible).", "C", range=_GE0)
+    omega0: float = param(0.0011, "rad/s", "Orbital rate w0 of eq78.", "P", range=_GE0)
     phase: float = param(0.0, "rad", "Phase ph of eq78.", "C")
     constant: np.ndarray = param((0.0,) * 3, "N m", "Body torque for kind = constant.", "C", shape=(3,))
 
@@ -419,14 +421,14 @@ class Uncertainty(_Section):
     """
 
     inertia_scale: float = param(1.0, "-", "Scale s of the truth inertia J_true = s J_s + delta_J (S1 to S4: 1.3; "
-                                 "0.7 as a check).", "C", range=GT0)
+                                 "0.7 as a check).", "C", range=_GT0)
     delta_J: np.ndarray = param(((0.0,) * 3,) * 3, "kg m^2", "Symmetric additive perturbation of the truth "
                                 "inertia.", "C", shape=(3, 3))
     omega_f_scale: np.ndarray = param(
         (1.0,) * 3, "-", "Factors on the truth modal frequencies (lets campaigns disperse the plant's modes while "
-        "the controller keeps the nominal ones).", "C", shape=("n_modes",), range=GT0, fill=1.0)
+        "the controller keeps the nominal ones).", "C", shape=("n_modes",), range=_GT0, fill=1.0)
     zeta_scale: np.ndarray = param((1.0,) * 3, "-", "Factors on the truth modal damping ratios.", "C",
-                                   shape=("n_modes",), range=GE0, fill=1.0)
+                                   shape=("n_modes",), range=_GE0, fill=1.0)
 
 
 AttitudeKind = Literal["mrp", "quaternion", "euler321_deg"]
@@ -476,21 +478,21 @@ class ControllerConfig(_Section):
     kind: Literal["hybrid", "baseline", "none"] = param(
         "hybrid", "-", "Controller: hybrid (FBL + LMPC + ESO), baseline (the ref[17]-style reconstruction, "
         "[baseline]) or none (zero command).", "C")
-    t_s: float = param(0.1, "s", "MPC sample time; an integer multiple of dt_c.", "C", range=GT0)
-    dt_c: float = param(0.01, "s", "Inner FBL/ESO period; an integer multiple of sim.dt.", "C", range=GT0)
+    t_s: float = param(0.1, "s", "MPC sample time; an integer multiple of dt_c.", "C", range=_GT0)
+    dt_c: float = param(0.01, "s", "Inner FBL/ESO period; an integer multiple of sim.dt.", "C", range=_GT0)
     N_p: int = param(10, "-", "Prediction horizon (paper N_p = N_u).", "P, C", range=ge(1))
     N_u: int = param(10, "-", "Control horizon, 1 <= N_u <= N_p.", "P, C", range=ge(1))
     Q: np.ndarray = param((1500.0,) * 6, "-", "Diagonal state weight on z = [e; e_dot].", "P", shape=(6,),
-                          range=GE0, why="state weights")
-    R: np.ndarray = param((10.0,) * 3, "-", "Diagonal weight on the move dv.", "P", shape=(3,), range=GT0,
+                          range=_GE0, why="state weights")
+    R: np.ndarray = param((10.0,) * 3, "-", "Diagonal weight on the move dv.", "P", shape=(3,), range=_GT0,
                           why="input-rate weights; keeps the QP Hessian positive definite")
-    K_e: float = param(1.0, "-", "Auxiliary-law gain on e.", "P", range=GT0, why=_HURWITZ)
-    K_edot: float = param(7.0, "-", "Auxiliary-law gain on e_dot.", "P", range=GT0, why=_HURWITZ)
-    du_max: float = param(1.0, "N m", "Torque-rate limit per t_s.", "C", range=GT0)
+    K_e: float = param(1.0, "-", "Auxiliary-law gain on e.", "P", range=_GT0, why=_HURWITZ)
+    K_edot: float = param(7.0, "-", "Auxiliary-law gain on e_dot.", "P", range=_GT0, why=_HURWITZ)
+    du_max: float = param(1.0, "N m", "Torque-rate limit per t_s.", "C", range=_GT0)
     discretization: Literal["zoh", "euler"] = param(
         "zoh", "-", "Prediction model: zoh (exact) or euler (paper Eq. 67).", "P-fixed")
     lyapunov: bool = param(True, "-", "Include the Lyapunov contraction row.", "P-fixed")
-    eps_L: float = param(0.0, "-", "Margin of the Lyapunov row.", "C", range=GE0)
+    eps_L: float = param(0.0, "-", "Margin of the Lyapunov row.", "C", range=_GE0)
     rate_rows: bool = param(True, "-", "Include the torque-rate rows.", "C")
     qp_backend: Literal["active_set", "daqp", "quadprog"] = param(
         "active_set", "-", "QP solver: active_set (flexsat's own), daqp or quadprog.", "C")
@@ -498,12 +500,12 @@ class ControllerConfig(_Section):
     beta: np.ndarray = param(
         (2.0, 0.12589254117941673, 60.0, 113.30328706147506), "-", "ESO gains: per-layer bandwidths 1 and 30 "
         "rad/s (flexsat.control.eso.bandwidth_gains(1, 30)); the paper's 10, 50, 50, 50 are unstable with the S2 "
-        "faults (docs/deviations.md I7).", "C", shape=(4,), range=GT0, why="ESO gains")
+        "faults (docs/deviations.md I7).", "C", shape=(4,), range=_GT0, why="ESO gains")
     alpha_fal: np.ndarray = param((0.1, 0.1), "-", "fal exponents of the two ESO layers.", "P", shape=(2,),
                                   range=between(0.0, 1.0, lo_open=True), why="fal exponents")
     delta_fal: np.ndarray = param((0.1, 0.1), "-", "fal linear-zone widths of the two ESO layers.", "P",
-                                  shape=(2,), range=GT0, why="fal linear-zone widths")
-    b0: float = param(1.0, "-", "ESO input gain (paper 0.001, docs/deviations.md §12 #17).", "C", range=GT0,
+                                  shape=(2,), range=_GT0, why="fal linear-zone widths")
+    b0: float = param(1.0, "-", "ESO input gain (paper 0.001, docs/deviations.md §12 #17).", "C", range=_GT0,
                       why="ESO input gain")
     piezo: bool = param(True, "-", "Run the piezo loop.", "C")
     alpha_output: float = param(
@@ -522,22 +524,22 @@ class BaselineConfig(_Section):
     """
 
     Q_o: np.ndarray = param((1.0,) * 3, "-", "Diagonal weight of the kinematic MPC on sigma (literal: the same).",
-                            "C", shape=(3,), range=GE0)
+                            "C", shape=(3,), range=_GE0)
     R_o: np.ndarray = param(
         (0.1,) * 3, "-", "Diagonal weight on the move dw of w = sigma_dot; larger only slows the final approach "
-        "(literal: the same).", "C", shape=(3,), range=GT0)
-    omega_max: float = param(0.05, "rad/s", "Body-rate limit of the outer loop.", "C", range=GT0)
-    k1: float = param(0.5, "-", "SMC gain k1.", "C", range=GT0)
-    k2: float = param(0.5, "-", "SMC gain k2.", "C", range=GT0)
+        "(literal: the same).", "C", shape=(3,), range=_GT0)
+    omega_max: float = param(0.05, "rad/s", "Body-rate limit of the outer loop.", "C", range=_GT0)
+    k1: float = param(0.5, "-", "SMC gain k1.", "C", range=_GT0)
+    k2: float = param(0.5, "-", "SMC gain k2.", "C", range=_GT0)
     a: float = param(0.5, "-", "Fixed-time SMC exponent a.", "C", range=between(0.0, 1.0, lo_open=True, hi_open=True),
                      why="fixed-time SMC exponent")
     b_exp: float = param(1.5, "-", "Fixed-time SMC exponent b.", "C", range=gt(1.0), why="fixed-time SMC exponent")
-    k3: float = param(0.5, "N m", "SMC switching gain k3.", "C", range=GE0)
-    eps: float = param(0.01, "-", "SMC parameter eps.", "C", range=GT0)
+    k3: float = param(0.5, "N m", "SMC switching gain k3.", "C", range=_GE0)
+    eps: float = param(0.01, "-", "SMC parameter eps.", "C", range=_GT0)
     tau_filter: float = param(0.5, "s", "Low-pass time constant of omega_d_dot (rate_hold = zoh_filter only).", "C",
-                              range=GT0)
+                              range=_GT0)
     t_s: float = param(0.5, "s", "Outer (kinematic MPC) sample time; an integer multiple of controller.dt_c "
-                       "(literal 0.1).", "C", range=GT0)
+                       "(literal 0.1).", "C", range=_GT0)
     N_p: int = param(50, "-", "Prediction horizon of the kinematic MPC (literal 10).", "C", range=ge(1))
     N_u: int = param(50, "-", "Control horizon of the kinematic MPC, 1 <= N_u <= N_p (literal 10).", "C",
                      range=ge(1))
@@ -548,7 +550,7 @@ class BaselineConfig(_Section):
         "rows).", "C", range=between(0.0, 1.0), why="fraction of the nominal wheel torque; 0 = no acceleration rows")
     phi_bl: float = param(
         1e-3, "rad/s", "Half-width of the linear boundary layer of sig^a(s) (s phi_bl^(a-1) for |s| < phi_bl; "
-        "removes the chattering of |s|^a at 0; literal 0).", "C", range=GE0)
+        "removes the chattering of |s|^a at 0; literal 0).", "C", range=_GE0)
     rate_hold: Literal["foh", "zoh_filter"] = param(
         "foh", "-", "How omega_d is applied between outer samples: foh ramps it with the exact feedforward "
         "(omega_d,k - omega_d,k-1) / t_s; zoh_filter holds it and low-pass filters the difference quotient "
@@ -560,13 +562,13 @@ class SimConfig(_Section):
     """Simulation settings (docs/deviations.md R10, I3)."""
 
     t_final: float = param(100.0, "s", "Duration; an integer multiple of controller.dt_c and of dt_log.", "C",
-                           range=GT0)
+                           range=_GT0)
     dt: float = param(1e-3, "s", "Plant RK4 step (1e-3 with dc_motor, 1e-2 is enough with ideal); RK4 must be "
-                      "stable on the dc_motor current pole.", "C", range=GT0)
+                      "stable on the dc_motor current pole.", "C", range=_GT0)
     integrator: Literal["rk4", "solve_ivp"] = param(
         "rk4", "-", "Plant integrator: rk4 (fixed step) or solve_ivp (LSODA with held inputs).", "C")
     dt_log: float = param(0.01, "s", "Logging period; an integer multiple of dt (and of controller.dt_c when "
-                          "longer) that divides t_final.", "C", range=GT0)
+                          "longer) that divides t_final.", "C", range=_GT0)
 
 
 @dataclass(frozen=True)
