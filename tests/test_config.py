@@ -338,10 +338,15 @@ def test_validate_scenario_accepts_defaults_and_builtins():
         cfg.validate_scenario(Scenario().replace(wheels=dataclasses.replace(Scenario().wheels, tau_max=-1.0)))
 
 
-def test_every_array_field_has_a_shape_rule():
+def test_every_array_default_fits_its_declared_shape():
     arrays = {p for p, leaf in cfg._LEAVES.items() if leaf.kind == "array"}
     assert arrays == set(cfg.ARRAY_SHAPES)
     assert set(cfg.AUTO_SIZED) <= arrays
+    s = Scenario()
+    sizes = {"n_modes": s.spacecraft.modes.n_modes, "n_wheels": s.wheels.n_wheels, "n_attitude": 3}
+    for path, shape in cfg.ARRAY_SHAPES.items():
+        want = tuple(sizes[d] if isinstance(d, str) else d for d in shape)
+        assert cfg._getattr_path(s, path).shape == want, path
 
 
 # ============================================================================ loader errors (ConfigError)
