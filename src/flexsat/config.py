@@ -1183,7 +1183,7 @@ def _load_builtin_uncached(name: str, chain: tuple) -> Scenario:
 
 @functools.lru_cache(maxsize=None)
 def load_builtin(name: str) -> Scenario:
-    """The built-in scenario ``name`` (spec §9); unknown names raise :class:`ConfigError` listing them."""
+    """The built-in scenario ``name`` (scenarios/NAME.toml; docs/reproducing.md); unknown names raise :class:`ConfigError` listing them."""
     return _load_builtin_uncached(name, (("builtin", name),))
 
 
