@@ -97,7 +97,8 @@ def test_every_rule_has_a_multi_error_case():
     assert covered == {r.name for r in cfg._RULES}
 
 
-@pytest.mark.parametrize("names, text, expected", RULE_CASES, ids=["+".join(c[0]) + f"-{i}" for i, c in enumerate(RULE_CASES)])
+@pytest.mark.parametrize("names, text, expected", RULE_CASES,
+                         ids=["+".join(c[0]) + f"-{i}" for i, c in enumerate(RULE_CASES)])
 def test_rule_reports_every_error_of_the_file(names, text, expected):
     assert len(expected) >= 2
     e = errors_of(text)

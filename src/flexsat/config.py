@@ -92,6 +92,7 @@ from flexsat.params import (
     ScenarioErrors,
     axes_norm_error,
     is_symmetric,
+    spans_3d,
 )
 
 __all__ = [
@@ -1018,9 +1019,9 @@ def _axes_unit(scn, sizes):
 def _axes_span(scn, sizes):
     """The spin axes span 3-D (smallest singular value of `G` at least `flexsat.params.SPAN_SV_MIN`)."""
     G = np.asarray(scn.wheels.axes, dtype=float)
-    sv = np.linalg.svd(G, compute_uv=False)
-    if sv[-1] < SPAN_SV_MIN:
-        yield "wheels.axes", f"spin axes do not span 3-D (rank {int(np.sum(sv > SPAN_SV_MIN))} < 3)"
+    if not spans_3d(G):
+        sv = np.linalg.svd(G, compute_uv=False)
+        yield "wheels.axes", f"spin axes do not span 3-D (rank {int(np.sum(sv >= SPAN_SV_MIN))} < 3)"
 
 
 @_rule("spacecraft.J_s")
@@ -1183,7 +1184,10 @@ def _load_builtin_uncached(name: str, chain: tuple) -> Scenario:
 
 @functools.lru_cache(maxsize=None)
 def load_builtin(name: str) -> Scenario:
-    """The built-in scenario ``name`` (scenarios/NAME.toml; docs/reproducing.md); unknown names raise :class:`ConfigError` listing them."""
+    """The built-in scenario ``name`` (scenarios/NAME.toml; docs/reproducing.md).
+
+    Unknown names raise :class:`ConfigError` listing them.
+    """
     return _load_builtin_uncached(name, (("builtin", name),))
 
 
