@@ -213,6 +213,12 @@ def test_programmatic_validation_lists_every_error():
     assert cfg.scenario_errors(Scenario()) == []
 
 
+def test_integer_fields_print_as_integers():
+    e = errors_of("[controller]\nN_p = 0\nN_u = 0\n")
+    assert [str(x) for x in e.errors] == ["controller.N_p: must be >= 1, got 0 (in t.toml)",
+                                          "controller.N_u: must be >= 1, got 0 (in t.toml)"]
+
+
 def test_errors_pickle():
     e = ScenarioErrors([ParameterError("a.b", "bad"), ParameterError("c", "worse")])
     back = pickle.loads(pickle.dumps(e))

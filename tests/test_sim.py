@@ -96,7 +96,7 @@ def test_simulate_cli_writes_result_and_metrics(tmp_path, capsys):
 
 def test_bad_controller_settings_are_one_line_errors(tmp_path, capsys):
     cases = {
-        "controller.N_p": "[controller]\nN_p = 0\nN_u = 0\n",
+        "controller.N_p": "[controller]\nN_p = 0\n",
         "controller.Q": "[controller]\nQ = [-1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\n",
         "faults.bias": "[faults]\nbias = [6.0, 0.0, 0.0]\n",
     }

@@ -844,7 +844,8 @@ def _check_leaf(scn, leaf: _Leaf, ck: _Checks, order: tuple) -> None:
         elif rng is not None and not rng.contains(x):
             why = f" ({spec.why})" if spec.why else ""
             unit = f" {spec.unit}" if spec.unit not in ("-", "") else ""
-            ck.add(order, path, f"must be {rng}{why}, got {x!r}{unit}")
+            got = repr(v) if leaf.kind == "int" else repr(x)
+            ck.add(order, path, f"must be {rng}{why}, got {got}{unit}")
         return
     a = np.asarray(v)
     if a.dtype.kind not in "iuf":
