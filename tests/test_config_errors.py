@@ -142,7 +142,7 @@ def test_every_range_violation_is_reported_at_once():
     with pytest.raises(ScenarioErrors) as ei:
         cfg.scenario_from_dict(d, "t.toml")
     for leaf in leaves:
-        assert reported(ei.value, leaf.path, f"must be {leaf.spec.range}"), leaf.path
+        assert reported(ei.value, leaf.path, leaf.spec.range.requirement()), leaf.path
 
 
 def test_every_non_finite_number_is_reported_at_once():

@@ -845,7 +845,7 @@ def _check_leaf(scn, leaf: _Leaf, ck: _Checks, order: tuple) -> None:
             why = f" ({spec.why})" if spec.why else ""
             unit = f" {spec.unit}" if spec.unit not in ("-", "") else ""
             got = repr(v) if leaf.kind == "int" else repr(x)
-            ck.add(order, path, f"must be {rng}{why}, got {got}{unit}")
+            ck.add(order, path, f"{rng.requirement()}{why}, got {got}{unit}")
         return
     a = np.asarray(v)
     if a.dtype.kind not in "iuf":
@@ -862,7 +862,7 @@ def _check_leaf(scn, leaf: _Leaf, ck: _Checks, order: tuple) -> None:
         outside = ~rng.contains(a)
         if np.any(outside):
             why = f" ({spec.why})" if spec.why else ""
-            ck.add(order, path, f"must be {rng}{why}, got {_first_bad(a, outside)}")
+            ck.add(order, path, f"{rng.requirement()}{why}, got {_first_bad(a, outside)}")
     _check_shape(leaf, a, ck, order)
 
 

@@ -162,6 +162,11 @@ class Range:
         ok &= (a < self.hi) if self.hi_open else (a <= self.hi)
         return ok
 
+    def requirement(self) -> str:
+        """``"must be > 0"``, ``"must be in [0, 1]"``, ``"must be 0"``: the phrase of a violation."""
+        txt = str(self)
+        return f"must be {'in ' if txt[0] in '[(' else ''}{txt}"
+
     def __str__(self) -> str:
         lo, hi = _num(self.lo), _num(self.hi)
         if self.lo == self.hi:
