@@ -91,6 +91,7 @@ from flexsat.params import (
     Scenario,
     ScenarioErrors,
     axes_norm_error,
+    integer_multiple,
     is_symmetric,
     spans_3d,
 )
@@ -953,9 +954,7 @@ def validate_scenario(scn: Scenario) -> None:
 
 
 def _is_multiple(a: float, b: float) -> bool:
-    r = a / b
-    k = round(r)
-    return k >= 1 and abs(r - k) <= MULTIPLE_RTOL * k
+    return integer_multiple(a, b) is not None
 
 
 #: RK4 stability limit on the negative real axis, |lambda dt| < 2.785.

@@ -45,6 +45,7 @@ __all__ = [
     "SPAN_SV_MIN",
     "QUATERNION_NORM_TOL",
     "MULTIPLE_RTOL",
+    "integer_multiple",
     "axes_norm_error",
     "is_symmetric",
     "spans_3d",
@@ -117,6 +118,13 @@ SPAN_SV_MIN = 1e-6
 QUATERNION_NORM_TOL = 1e-6
 #: ``a`` is an integer multiple ``k >= 1`` of ``b`` when ``|a/b - k| <= MULTIPLE_RTOL * k``.
 MULTIPLE_RTOL = 1e-9
+
+
+def integer_multiple(a: float, b: float) -> int | None:
+    """``k >= 1`` with ``|a/b - k| <= MULTIPLE_RTOL k`` (``a`` is ``k`` steps of ``b``), else ``None``."""
+    r = a / b
+    k = round(r)
+    return int(k) if k >= 1 and abs(r - k) <= MULTIPLE_RTOL * k else None
 
 
 def axes_norm_error(G) -> np.ndarray:
