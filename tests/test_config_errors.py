@@ -351,3 +351,16 @@ def test_config_help_cites_no_spec(capsys):
             main(argv)
         out, _ = capsys.readouterr()
         assert "spec §" not in out and "usage:" in out
+
+
+def test_shared_tolerance_predicates():
+    from flexsat.params import MULTIPLE_RTOL, SYMMETRY_RTOL, axes_norm_error, integer_multiple, is_symmetric, spans_3d
+
+    assert integer_multiple(0.3, 0.1) == 3 and integer_multiple(100.0, 0.01) == 10000  # 2.9999999999999996
+    assert integer_multiple(0.105, 0.01) is None and integer_multiple(0.005, 0.01) is None
+    assert integer_multiple(1.0 + 0.5 * MULTIPLE_RTOL, 1.0) == 1 and integer_multiple(1.0 + 2 * MULTIPLE_RTOL, 1.0) is None
+    J = np.array([[350.0, 3.0], [3.0 + 0.5 * SYMMETRY_RTOL * 350.0, 270.0]])
+    assert is_symmetric(J) and not is_symmetric(J + np.array([[0.0, 0.0], [2 * SYMMETRY_RTOL * 350.0, 0.0]]))
+    assert spans_3d(np.eye(3)) and not spans_3d(np.array([[1.0, 0, 1], [0, 1, 0], [0, 0, 0]]))
+    assert not spans_3d(np.eye(3)[:, :2])
+    np.testing.assert_allclose(axes_norm_error(np.diag([1.0, 2.0, 0.5])), [0.0, 1.0, 0.5])
