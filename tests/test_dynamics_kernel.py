@@ -247,3 +247,25 @@ def test_from_scenario_uses_truth_inertia_and_piezo_switch():
     assert p.piezo.mode == scn.piezo.mode and np.any(p.K_p != 0)
     off = Plant.from_scenario(scn.replace(controller=scn.controller.__class__(piezo=False)))
     assert np.all(off.K_p == 0)
+
+
+def test_plant_and_validator_share_the_axis_tolerance():
+    """A spin axis of norm 1 + AXIS_NORM_TOL / 10 passes both; 1 + 10 AXIS_NORM_TOL fails both."""
+    from dataclasses import replace
+
+    from flexsat import params
+    from flexsat.config import validate_scenario
+
+    scn = Scenario()
+    for factor, ok in ((1.0 + 0.1 * params.AXIS_NORM_TOL, True), (1.0 + 10.0 * params.AXIS_NORM_TOL, False)):
+        G = np.array(scn.wheels.axes, dtype=float)
+        G[:, 0] *= factor
+        s = replace(scn, wheels=replace(scn.wheels, axes=G))
+        if ok:
+            validate_scenario(s)
+            Plant.from_scenario(s)
+        else:
+            with pytest.raises(ParameterError, match="wheels.axes"):
+                validate_scenario(s)
+            with pytest.raises(ParameterError, match="wheels.axes"):
+                Plant.from_scenario(s)

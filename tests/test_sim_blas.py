@@ -37,7 +37,7 @@ def _assert_same_run(a: SimResult, b: SimResult):
     for f in fields(SimResult):
         x, y = getattr(a, f.name), getattr(b, f.name)
         if isinstance(y, np.ndarray):
-            floor = momentum if f.name in ("H_N", "ledger_N") else 0.0
+            floor = momentum if f.name in ("H_N", "H_norm", "ledger_N") else 0.0
             assert_close_to_signal(x, y, CLOSED_LOOP_PATH_RTOL, f.name, floor=floor)
     assert a.n_switches == b.n_switches
     assert set(a.mpc) == set(b.mpc)

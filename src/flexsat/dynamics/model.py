@@ -25,8 +25,7 @@ Equations (spec §2.2, generalised to n wheels with spin axes ``G = [g_1..g_n]``
 so the body torque of the wheels is ``u = -G tau_w`` (Basilisk convention, spec §16).
 Actuators (spec §2.3, §2.5), with the motor torque command ``tau_c`` clipped to
 ``+-tau_max`` (the driver's command limit, :attr:`flexsat.params.Wheels.tau_max`;
-``inf`` disables it in these kernels and so in ``propagate``; the closed loop refuses
-it, since the LMPC needs a finite torque box, and so does scenario validation):
+``inf`` disables it, in these kernels and so in ``propagate`` and the plant of ``simulate``):
 
 * ``ideal``: ``tau_w = tau_c`` before the fault onset, ``tau_w = e_f tau_c - u_bar`` after it;
 * ``dc_motor``: ``tau_m = K_m i_a`` (``e_f K_m i_a - u_bar`` after the onset), ``tau_w = tau_m - b Omega``,

@@ -18,7 +18,7 @@ from flexsat.dynamics import model as K
 from flexsat import params, signals
 from flexsat.params import Disturbance, Faults, InitialState, ParameterError, Piezo, Spacecraft, Wheels
 
-__all__ = ["StateLayout", "Plant", "plant_model", "truth_piezo", "piezo_gain_matrix", "AXIS_NORM_TOL"]
+__all__ = ["StateLayout", "Plant", "plant_model", "truth_piezo", "piezo_gain_matrix"]
 
 
 @dataclass(frozen=True)
@@ -91,10 +91,6 @@ def piezo_gain_matrix(modes, piezo: Piezo) -> np.ndarray:
     raise ParameterError("piezo.mode", f"unknown mode {piezo.mode!r} (strain_rate, paper_literal, off)")
 
 
-#: Tolerance on the unit norm of the wheel spin axes (shared with the scenario validator).
-AXIS_NORM_TOL = getattr(params, "AXIS_NORM_TOL", 1e-9)
-
-
 def _c(a, shape=None) -> np.ndarray:
     """A fresh, writable, C-contiguous float64 copy (one numba type for every array)."""
     out = np.array(a, dtype=float, order="C", copy=True)
@@ -134,19 +130,20 @@ def plant_model(
     Raises
     ------
     ParameterError
-        Inconsistent sizes (faults vs wheels, modal arrays), spin axes not unit vectors (to
-        ``AXIS_NORM_TOL``) or not spanning 3-D, ``M`` not positive definite, non-positive wheel
-        inertia, motor constants or ``tau_max``.
+        Inconsistent sizes (faults vs wheels, modal arrays), spin axes not unit vectors or not
+        spanning 3-D, ``J_s`` not symmetric (the tolerances of :mod:`flexsat.params` the validator
+        uses: ``AXIS_NORM_TOL``, ``SPAN_SV_MIN``, ``SYMMETRY_RTOL``), ``M`` not positive definite,
+        non-positive wheel inertia, motor constants or ``tau_max``.
     """
     piezo = piezo if piezo is not None else Piezo(mode="off")
     G = _c(wheels.axes)
     if G.ndim != 2 or G.shape[0] != 3 or G.shape[1] < 3:
         raise ParameterError("wheels.axes", f"must be 3 x n with n >= 3 (got shape {G.shape})")
     nw = G.shape[1]
-    if np.linalg.matrix_rank(G) < 3:
-        raise ParameterError("wheels.axes", "the spin axes must span 3-D")
-    if not np.allclose(np.linalg.norm(G, axis=0), 1.0, rtol=0, atol=AXIS_NORM_TOL):
-        raise ParameterError("wheels.axes", f"columns must be unit vectors (to {AXIS_NORM_TOL:g})")
+    if not params.spans_3d(G):
+        raise ParameterError("wheels.axes", f"the spin axes must span 3-D (smallest singular value >= {params.SPAN_SV_MIN:g})")
+    if np.any(params.axes_norm_error(G) > params.AXIS_NORM_TOL):
+        raise ParameterError("wheels.axes", f"columns must be unit vectors (to {params.AXIS_NORM_TOL:g})")
     Iw = _c(_check_len("wheels.I_w", wheels.I_w, nw, "one per wheel"))
     if np.any(Iw <= 0):
         raise ParameterError("wheels.I_w", "must be > 0")
@@ -168,7 +165,7 @@ def plant_model(
     modes = spacecraft.modes
     Nm = modes.n_modes
     J_s = _c(spacecraft.J_s)
-    if J_s.shape != (3, 3) or not np.allclose(J_s, J_s.T, rtol=0, atol=1e-12 * np.abs(J_s).max()):
+    if J_s.shape != (3, 3) or not params.is_symmetric(J_s):
         raise ParameterError("spacecraft.J_s", "must be a symmetric 3 x 3 matrix")
     J_b = _c(J_s - G @ np.diag(Iw) @ G.T)
     delta = _c(modes.delta, (Nm, 3))
