@@ -300,13 +300,14 @@ def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, row, xd):
     n = x.shape[0]
     o_h = 6 + 2 * nm
     zero3 = np.zeros(3)
-    row[lay.t] = t
-    o = lay.sigma_BN  # sigma | omega | eta | eta_dot | h_w | i_a | ledger: the order of x
-    for i in range(n):
-        row[o + i] = x[i]
+    # the calls that take the model first, in one block (its reference counts then cancel)
     diagnostics_into(x, m, row[lay.Omega:lay.Omega + nw + N_DIAG_EXTRA])
+    derivative_into(t, x, tau, zero3, zero3, m, xd)
+    up = piezo_input(x[6 + nm:o_h], zero3, m.K_p, m.up_max)
+    d = disturbance_torque(t, m)
+    G = m.G
     if m.dc_motor:
-        Om = wheel_speed(x[3:6], x[o_h:o_h + nw], m.G, m.I_w)
+        Om = wheel_speed(x[3:6], x[o_h:o_h + nw], G, m.I_w)
         e = motor_voltage(Om, x[o_h + nw:o_h + 2 * nw], tau, m)
         oe = lay.voltage
         for j in range(nw):
@@ -314,15 +315,15 @@ def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, row, xd):
         row[lay.P_elec] = electrical_power(x, tau, m)
     else:
         row[lay.P_elec] = 0.0
-    derivative_into(t, x, tau, zero3, zero3, m, xd)
+    row[lay.t] = t
+    o = lay.sigma_BN  # sigma | omega | eta | eta_dot | h_w | i_a | ledger: the order of x
+    for i in range(n):
+        row[o + i] = x[i]
     oc = lay.tau_cmd
     ow = lay.tau_w
     for j in range(nw):
         row[oc + j] = tau[j]
         row[ow + j] = xd[o_h + j]
-    up = piezo_input(x[6 + nm:o_h], zero3, m.K_p, m.up_max)
-    d = disturbance_torque(t, m)
-    G = m.G
     for i in range(3):
         acc = 0.0
         for j in range(nw):

@@ -285,53 +285,56 @@ def momentum_N(x, m):
 @njit(**_JIT)
 def kinetic_energy(x, m):
     """``T = 1/2 w^T J_b w + w^T delta^T eta_dot + 1/2 |eta_dot|^2 + 1/2 sum_i h_i^2 / I_w,i``, J (spec §2.2)."""
-    nm = m.delta.shape[0]
-    nw = m.G.shape[1]
-    o_h = 6 + 2 * nm
     J = m.J_b
+    delta = m.delta
+    Iw = m.I_w  # (every field read before the loops: see derivative_into)
+    nm = delta.shape[0]
+    nw = Iw.shape[0]
+    o_h = 6 + 2 * nm
     w0, w1, w2 = x[3], x[4], x[5]
     T = 0.5 * (w0 * (J[0, 0] * w0 + J[0, 1] * w1 + J[0, 2] * w2)
                + w1 * (J[1, 0] * w0 + J[1, 1] * w1 + J[1, 2] * w2)
                + w2 * (J[2, 0] * w0 + J[2, 1] * w1 + J[2, 2] * w2))
     for k in range(nm):
         p = x[6 + nm + k]
-        T += p * (m.delta[k, 0] * w0 + m.delta[k, 1] * w1 + m.delta[k, 2] * w2) + 0.5 * p * p
+        T += p * (delta[k, 0] * w0 + delta[k, 1] * w1 + delta[k, 2] * w2) + 0.5 * p * p
     for j in range(nw):
         h = x[o_h + j]
-        T += 0.5 * h * h / m.I_w[j]
+        T += 0.5 * h * h / Iw[j]
     return T
 
 
 @njit(**_JIT)
 def potential_energy(x, m):
     """Modal strain energy ``1/2 eta^T K eta = 1/2 sum_k omega_f,k^2 eta_k^2``, J."""
+    k_diag = m.k_diag
     V = 0.0
-    for k in range(m.delta.shape[0]):
-        V += 0.5 * m.k_diag[k] * x[6 + k] * x[6 + k]
+    for k in range(k_diag.shape[0]):
+        V += 0.5 * k_diag[k] * x[6 + k] * x[6 + k]
     return V
 
 
 @njit(**_JIT)
 def magnetic_energy(x, m):
     """Energy in the armature inductances ``1/2 L_a sum_i i_i^2``, J (0 for ``ideal``)."""
-    if not m.dc_motor:
+    dc, L_a, nm, nw = m.dc_motor, m.L_a, m.delta.shape[0], m.G.shape[1]
+    if not dc:
         return 0.0
-    nw = m.G.shape[1]
-    o_i = 6 + 2 * m.delta.shape[0] + nw
+    o_i = 6 + 2 * nm + nw
     E = 0.0
     for j in range(nw):
         E += x[o_i + j] * x[o_i + j]
-    return 0.5 * m.L_a * E
+    return 0.5 * L_a * E
 
 
 @njit(**_JIT)
 def electrical_power(x, tau_cmd, m):
     """Electrical power into the motors ``sum_i e_i i_i`` (voltages of :func:`motor_voltage`), W (0 for ``ideal``)."""
-    if not m.dc_motor:
-        return 0.0
     nm = m.delta.shape[0]
     nw = m.G.shape[1]
     o_h = 6 + 2 * nm
+    if not m.dc_motor:
+        return 0.0
     i_a = x[o_h + nw:o_h + 2 * nw]
     e = motor_voltage(wheel_speed(x[3:6], x[o_h:o_h + nw], m.G, m.I_w), i_a, tau_cmd, m)
     P = 0.0
@@ -351,17 +354,21 @@ def diagnostics_into(x, m, out):
     nm = m.delta.shape[0]
     nw = m.G.shape[1]
     o_h = 6 + 2 * nm
+    # the calls first, in one block (then the model's reference counts cancel), the copies after
     Om = wheel_speed(x[3:6], x[o_h:o_h + nw], m.G, m.I_w)
+    H = momentum_N(x, m)
+    T = kinetic_energy(x, m)
+    V = potential_energy(x, m)
+    E = magnetic_energy(x, m)
     for j in range(nw):
         out[j] = Om[j]
-    H = momentum_N(x, m)
     out[nw] = H[0]
     out[nw + 1] = H[1]
     out[nw + 2] = H[2]
     out[nw + 3] = np.sqrt(H[0] * H[0] + H[1] * H[1] + H[2] * H[2])
-    out[nw + 4] = kinetic_energy(x, m)
-    out[nw + 5] = potential_energy(x, m)
-    out[nw + 6] = magnetic_energy(x, m)
+    out[nw + 4] = T
+    out[nw + 5] = V
+    out[nw + 6] = E
 
 
 @njit(**_JIT)
