@@ -46,7 +46,6 @@ from flexsat.dynamics.model import (
     derivative_into,
     diagnostics_into,
     disturbance_torque,
-    electrical_power,
     motor_voltage,
     piezo_input,
     rk4_advance,
@@ -290,7 +289,8 @@ def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, row, xd):
 
     At time ``t``, state ``x`` and held wheel command ``tau``: the state, the plant diagnostics
     (:func:`~flexsat.dynamics.model.diagnostics_into`: wheel speeds, ``H_N``, ``|H_N|``, energies),
-    the current-loop voltage and electrical power (dc_motor, spec §2.3), the net wheel torque
+    the current-loop voltage (:func:`~flexsat.dynamics.model.motor_voltage`) and the electrical
+    power ``sum_i e_i i_i`` (dc_motor, spec §2.3), the net wheel torque
     ``tau_w = h_w_dot`` (:func:`~flexsat.dynamics.model.derivative_into`, written into the scratch
     ``xd``), the body torque ``u_delivered = -G tau_w``, the piezo input ``u_p`` (spec §2.4),
     ``d(t)`` (spec §2.6), and the controller signals passed in.
@@ -310,9 +310,11 @@ def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, row, xd):
         Om = wheel_speed(x[3:6], x[o_h:o_h + nw], G, m.I_w)
         e = motor_voltage(Om, x[o_h + nw:o_h + 2 * nw], tau, m)
         oe = lay.voltage
+        P = 0.0
         for j in range(nw):
             row[oe + j] = e[j]
-        row[lay.P_elec] = electrical_power(x, tau, m)
+            P += e[j] * x[o_h + nw + j]  # electrical power sum_i e_i i_i
+        row[lay.P_elec] = P
     else:
         row[lay.P_elec] = 0.0
     row[lay.t] = t

@@ -38,9 +38,9 @@ external torque is ``d(t) + L_ext`` (spec §2.6 plus a user torque).
 
 Every kernel takes the plant as one named argument, a :class:`PlantModel` built by
 :func:`flexsat.dynamics.plant.plant_model`. The diagnostics (:func:`wheel_speed`,
-:func:`motor_voltage`, :func:`momentum_N`, the energies, :func:`electrical_power`,
-gathered by :func:`diagnostics_into`) are written once here and used by ``Plant``,
-the open-loop trajectory and the closed-loop log.
+:func:`motor_voltage`, and in :func:`diagnostics_into` the inertial momentum and the
+energies) are written once here and used by ``Plant``, the open-loop trajectory and
+the closed-loop log.
 
 Performance notes: every kernel is written with explicit loops on small
 arrays (no ``@`` on 3-vectors, no temporaries). :func:`derivative_into` and
@@ -255,117 +255,63 @@ N_DIAG_EXTRA = 7
 
 
 @njit(**_JIT)
-def state_momentum_B(x, m):
-    """Total angular momentum in B of the state ``x`` (:func:`total_momentum_B`), N m s."""
-    nm = m.delta.shape[0]
-    nw = m.G.shape[1]
-    o_h = 6 + 2 * nm
-    return total_momentum_B(x[3:6], x[6 + nm:o_h], x[o_h:o_h + nw], m.J_b, m.delta, m.G)
+def diagnostics_into(x, m, out):
+    """Plant diagnostics of the state ``x`` into ``out``: ``[Omega (n) | H_N (3) | |H_N| | E_kin | E_pot | E_mag]``.
 
+    The one implementation of the diagnostics, shared by ``Plant``, the open-loop trajectory and
+    the closed-loop log (spec §2.2, §2.3, §2.8):
 
-@njit(**_JIT)
-def momentum_N(x, m):
-    """Total inertial angular momentum ``H_N = C_BN^T H_B`` (spec §2.2, §2.8), N m s; allocates the result.
+    * ``Omega = h_w / I_w - G^T omega`` (:func:`wheel_speed`), rad/s;
+    * ``H_N = C_BN^T H_B = H + [8 s x (s x H) + 4 (1 - s.s) s x H] / (1 + s.s)^2`` with ``H = H_B``
+      of :func:`total_momentum_B` and ``s = sigma_BN``, N m s, and its norm;
+    * ``E_kin = 1/2 w^T J_b w + w^T delta^T eta_dot + 1/2 |eta_dot|^2 + 1/2 sum_i h_i^2 / I_w,i``, J;
+    * ``E_pot = 1/2 sum_k omega_f,k^2 eta_k^2``, J;
+    * ``E_mag = 1/2 L_a sum_i i_i^2`` (0 for ``ideal``), J.
 
-    ``C_BN^T H = H + [8 s x (s x H) + 4 (1 - s.s) s x H] / (1 + s.s)^2`` with ``s = sigma_BN``.
+    One compiled function (not one per quantity): each function taking the model costs compile time.
     """
-    H = state_momentum_B(x, m)
+    J = m.J_b
+    delta = m.delta
+    G = m.G
+    Iw = m.I_w
+    k_diag = m.k_diag
+    dc, L_a = m.dc_motor, m.L_a
+    nm = delta.shape[0]
+    nw = G.shape[1]
+    o_h = 6 + 2 * nm
+    Om = wheel_speed(x[3:6], x[o_h:o_h + nw], G, Iw)
+    H = total_momentum_B(x[3:6], x[6 + nm:o_h], x[o_h:o_h + nw], J, delta, G)
+    for j in range(nw):
+        out[j] = Om[j]
     s0, s1, s2 = x[0], x[1], x[2]
     ss = s0 * s0 + s1 * s1 + s2 * s2
     sh = s0 * H[0] + s1 * H[1] + s2 * H[2]
     c1 = 4.0 * (1.0 - ss)
     q = 1.0 / ((1.0 + ss) * (1.0 + ss))
-    out = np.empty(3)
-    out[0] = H[0] + q * (8.0 * (s0 * sh - ss * H[0]) + c1 * (s1 * H[2] - s2 * H[1]))
-    out[1] = H[1] + q * (8.0 * (s1 * sh - ss * H[1]) + c1 * (s2 * H[0] - s0 * H[2]))
-    out[2] = H[2] + q * (8.0 * (s2 * sh - ss * H[2]) + c1 * (s0 * H[1] - s1 * H[0]))
-    return out
-
-
-@njit(**_JIT)
-def kinetic_energy(x, m):
-    """``T = 1/2 w^T J_b w + w^T delta^T eta_dot + 1/2 |eta_dot|^2 + 1/2 sum_i h_i^2 / I_w,i``, J (spec §2.2)."""
-    J = m.J_b
-    delta = m.delta
-    Iw = m.I_w  # (every field read before the loops: see derivative_into)
-    nm = delta.shape[0]
-    nw = Iw.shape[0]
-    o_h = 6 + 2 * nm
+    HN0 = H[0] + q * (8.0 * (s0 * sh - ss * H[0]) + c1 * (s1 * H[2] - s2 * H[1]))
+    HN1 = H[1] + q * (8.0 * (s1 * sh - ss * H[1]) + c1 * (s2 * H[0] - s0 * H[2]))
+    HN2 = H[2] + q * (8.0 * (s2 * sh - ss * H[2]) + c1 * (s0 * H[1] - s1 * H[0]))
+    out[nw] = HN0
+    out[nw + 1] = HN1
+    out[nw + 2] = HN2
+    out[nw + 3] = np.sqrt(HN0 * HN0 + HN1 * HN1 + HN2 * HN2)
     w0, w1, w2 = x[3], x[4], x[5]
     T = 0.5 * (w0 * (J[0, 0] * w0 + J[0, 1] * w1 + J[0, 2] * w2)
                + w1 * (J[1, 0] * w0 + J[1, 1] * w1 + J[1, 2] * w2)
                + w2 * (J[2, 0] * w0 + J[2, 1] * w1 + J[2, 2] * w2))
+    V = 0.0
     for k in range(nm):
         p = x[6 + nm + k]
         T += p * (delta[k, 0] * w0 + delta[k, 1] * w1 + delta[k, 2] * w2) + 0.5 * p * p
+        V += 0.5 * k_diag[k] * x[6 + k] * x[6 + k]
     for j in range(nw):
         h = x[o_h + j]
         T += 0.5 * h * h / Iw[j]
-    return T
-
-
-@njit(**_JIT)
-def potential_energy(x, m):
-    """Modal strain energy ``1/2 eta^T K eta = 1/2 sum_k omega_f,k^2 eta_k^2``, J."""
-    k_diag = m.k_diag
-    V = 0.0
-    for k in range(k_diag.shape[0]):
-        V += 0.5 * k_diag[k] * x[6 + k] * x[6 + k]
-    return V
-
-
-@njit(**_JIT)
-def magnetic_energy(x, m):
-    """Energy in the armature inductances ``1/2 L_a sum_i i_i^2``, J (0 for ``ideal``)."""
-    dc, L_a, nm, nw = m.dc_motor, m.L_a, m.delta.shape[0], m.G.shape[1]
-    if not dc:
-        return 0.0
-    o_i = 6 + 2 * nm + nw
     E = 0.0
-    for j in range(nw):
-        E += x[o_i + j] * x[o_i + j]
-    return 0.5 * L_a * E
-
-
-@njit(**_JIT)
-def electrical_power(x, tau_cmd, m):
-    """Electrical power into the motors ``sum_i e_i i_i`` (voltages of :func:`motor_voltage`), W (0 for ``ideal``)."""
-    nm = m.delta.shape[0]
-    nw = m.G.shape[1]
-    o_h = 6 + 2 * nm
-    if not m.dc_motor:
-        return 0.0
-    i_a = x[o_h + nw:o_h + 2 * nw]
-    e = motor_voltage(wheel_speed(x[3:6], x[o_h:o_h + nw], m.G, m.I_w), i_a, tau_cmd, m)
-    P = 0.0
-    for j in range(nw):
-        P += e[j] * i_a[j]
-    return P
-
-
-@njit(**_JIT)
-def diagnostics_into(x, m, out):
-    """Plant diagnostics of the state ``x`` into ``out``: ``[Omega (n) | H_N (3) | |H_N| | E_kin | E_pot | E_mag]``.
-
-    The one implementation of the diagnostics (:func:`wheel_speed`, :func:`momentum_N`,
-    :func:`kinetic_energy`, :func:`potential_energy`, :func:`magnetic_energy`), shared by
-    ``Plant``, the open-loop trajectory and the closed-loop log.
-    """
-    nm = m.delta.shape[0]
-    nw = m.G.shape[1]
-    o_h = 6 + 2 * nm
-    # the calls first, in one block (then the model's reference counts cancel), the copies after
-    Om = wheel_speed(x[3:6], x[o_h:o_h + nw], m.G, m.I_w)
-    H = momentum_N(x, m)
-    T = kinetic_energy(x, m)
-    V = potential_energy(x, m)
-    E = magnetic_energy(x, m)
-    for j in range(nw):
-        out[j] = Om[j]
-    out[nw] = H[0]
-    out[nw + 1] = H[1]
-    out[nw + 2] = H[2]
-    out[nw + 3] = np.sqrt(H[0] * H[0] + H[1] * H[1] + H[2] * H[2])
+    if dc:
+        for j in range(nw):
+            E += x[o_h + nw + j] * x[o_h + nw + j]
+        E *= 0.5 * L_a
     out[nw + 4] = T
     out[nw + 5] = V
     out[nw + 6] = E

@@ -334,25 +334,34 @@ class Plant:
         x = _vec(x)
         return K.wheel_speed(x[L.omega], x[L.h_w], self.G, self.I_w)
 
+    def diagnostics(self, x) -> np.ndarray:
+        """``[Omega (n) | H_N (3) | |H_N| | E_kin | E_pot | E_mag]`` of the state ``x`` (:func:`~flexsat.dynamics.model.diagnostics_into`)."""
+        out = np.empty(self.layout.n_wheels + K.N_DIAG_EXTRA)
+        K.diagnostics_into(_vec(x), self.model, out)
+        return out
+
     def momentum_B(self, x) -> np.ndarray:
         """Total angular momentum in B, ``H_B = J_b omega + delta^T eta_dot + G h_w`` (spec §2.2)."""
-        return K.state_momentum_B(_vec(x), self.model)
+        L = self.layout
+        x = _vec(x)
+        return K.total_momentum_B(x[L.omega], x[L.eta_dot], x[L.h_w], self.J_b, self.model.delta, self.G)
 
     def momentum_N(self, x) -> np.ndarray:
-        """Total inertial angular momentum ``H_N = C_BN^T H_B``."""
-        return K.momentum_N(_vec(x), self.model)
+        """Total inertial angular momentum ``H_N = C_BN^T H_B``, N m s."""
+        nw = self.layout.n_wheels
+        return self.diagnostics(x)[nw:nw + 3].copy()
 
     def kinetic_energy(self, x) -> float:
-        """``T = 1/2 w^T J_b w + w^T delta^T eta_dot + 1/2 |eta_dot|^2 + 1/2 sum h_i^2 / I_w,i``."""
-        return float(K.kinetic_energy(_vec(x), self.model))
+        """``T = 1/2 w^T J_b w + w^T delta^T eta_dot + 1/2 |eta_dot|^2 + 1/2 sum h_i^2 / I_w,i``, J."""
+        return float(self.diagnostics(x)[self.layout.n_wheels + 4])
 
     def potential_energy(self, x) -> float:
-        """Modal strain energy ``1/2 eta^T K eta``."""
-        return float(K.potential_energy(_vec(x), self.model))
+        """Modal strain energy ``1/2 eta^T K eta``, J."""
+        return float(self.diagnostics(x)[self.layout.n_wheels + 5])
 
     def magnetic_energy(self, x) -> float:
-        """Energy stored in the armature inductances, ``1/2 L_a sum i^2`` (0 for ``ideal``)."""
-        return float(K.magnetic_energy(_vec(x), self.model))
+        """Energy stored in the armature inductances, ``1/2 L_a sum i^2``, J (0 for ``ideal``)."""
+        return float(self.diagnostics(x)[self.layout.n_wheels + 6])
 
     def piezo_input(self, x, up_ext=None) -> np.ndarray:
         """Delivered piezo inputs ``u_p = sat(u_p,ext + K_p eta_dot)`` (spec §2.4)."""
@@ -378,5 +387,12 @@ class Plant:
         return K.motor_voltage(Om, _vec(x[L.i_a]), _vec(tau_cmd), self.model)
 
     def electrical_power(self, x, tau_cmd) -> float:
-        """Electrical power into the motors, ``sum_i e_i i_i``, W (0 for ``ideal``)."""
-        return float(K.electrical_power(_vec(x), _vec(tau_cmd), self.model))
+        """Electrical power into the motors, ``sum_i e_i i_i`` (voltages of :meth:`motor_voltage`), W (0 for ``ideal``)."""
+        if not self.layout.dc_motor:
+            return 0.0
+        x = _vec(x)
+        e, i = self.motor_voltage(x, tau_cmd), x[self.layout.i_a]
+        P = 0.0
+        for j in range(e.shape[0]):  # the order of the closed-loop log's sum
+            P += e[j] * i[j]
+        return P
