@@ -83,9 +83,16 @@ def mrp_G(sigma):
 
 @njit(cache=True)
 def mrp_G_inv(sigma):
-    """Inverse of ``G(sigma)``: ``G^-1 = 16 / (1 + sigma.sigma)^2 G^T`` (never singular)."""
+    """Inverse of ``G(sigma)``: ``G^-1 = 16 / (1 + sigma.sigma)^2 G^T`` (never singular; Schaub & Junkins
+    §3.5). The one implementation in flexsat; returns a new C-contiguous (3, 3) array."""
     s2 = sigma[0] ** 2 + sigma[1] ** 2 + sigma[2] ** 2
-    return (16.0 / (1.0 + s2) ** 2) * mrp_G(sigma).T
+    c = 16.0 / (1.0 + s2) ** 2
+    G = mrp_G(sigma)
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = c * G[j, i]
+    return out
 
 
 @njit(cache=True)

@@ -9,7 +9,8 @@ Public API::
 
 Modules (one concept each): :mod:`~flexsat.control.base` (the Controller protocol and
 its records), :mod:`~flexsat.control.allocation` (body torque -> wheels),
-:mod:`~flexsat.control.fbl` (nominal feedback linearisation), :mod:`~flexsat.control.lmpc`
+:mod:`~flexsat.control.fbl` (nominal feedback linearisation), :mod:`~flexsat.control.mpc_core`
+(the condensed-MPC core shared by both outer loops), :mod:`~flexsat.control.lmpc`
 (condensed Lyapunov MPC), :mod:`~flexsat.control.eso` (cascade ESO),
 :mod:`~flexsat.control.hybrid` (the paper's controller) and
 :mod:`~flexsat.control.baseline_smc` (the ref[17]-style baseline, reconstructed).
@@ -21,7 +22,8 @@ from flexsat.control.baseline_smc import BaselineController
 from flexsat.control.eso import CascadeESO
 from flexsat.control.fbl import NominalModel
 from flexsat.control.hybrid import HybridController
-from flexsat.control.lmpc import LMPC, QPRecord
+from flexsat.control.lmpc import LMPC
+from flexsat.control.mpc_core import QPRecord
 
 __all__ = [
     "Controller",

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from flexsat.blas import single_threaded_blas
 from flexsat.params import ParameterError, Wheels
 
 __all__ = [
@@ -151,10 +152,12 @@ class WheelAllocation:
 
     @classmethod
     def from_wheels(cls, wheels: Wheels) -> "WheelAllocation":
+        """Allocation of a wheel set; ``G^+`` computed inside :func:`~flexsat.blas.single_threaded_blas`."""
         G = np.ascontiguousarray(wheels.axes, dtype=float)
         if not wheels.tau_max > 0.0:
             raise ParameterError("wheels.tau_max", "must be > 0")
-        Gp = pseudo_inverse(G)
+        with single_threaded_blas():
+            Gp = pseudo_inverse(G)
         G.setflags(write=False)
         Gp.setflags(write=False)
         return cls(G=G, G_pinv=Gp, tau_max=float(wheels.tau_max))

@@ -69,24 +69,34 @@ solved) or 2 (QP failed: the previous ``omega_d`` is held, clipped to
 from __future__ import annotations
 
 import logging
-import time
 from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from flexsat.attitude import mrp_G
+from flexsat.attitude import mrp_G, mrp_G_inv
+from flexsat.blas import single_threaded_blas
 from flexsat.control.allocation import allocate_saturate
 from flexsat.control.base import ControlOutput, Measurement, make_control_output, make_mpc_record
-from flexsat.control.fbl import NominalModel, fbl_terms, matvec, unpack_model
+from flexsat.control.fbl import NominalModel, fbl_terms, matvec
 from flexsat.control.hybrid import mpc_ratio
-from flexsat.control.lmpc import ConstraintLayout, cost_matrices, fill_move_rows, prediction_matrices, shift_warm_start
+from flexsat.control.mpc_core import (
+    CondensedMPC,
+    ConstraintLayout,
+    cost_matrices,
+    fill_move_bounds,
+    fill_move_rows,
+    prediction_matrices,
+)
 from flexsat.dynamics.model import nonlinear_term
 from flexsat.params import BaselineConfig, ControllerConfig, ParameterError, Piezo, Spacecraft, Wheels
-from flexsat.qp import WarmStart, make_solver
 
 __all__ = [
     "BaselineController",
+    "BaselineState",
+    "SMCParameters",
+    "KinematicMPCData",
     "KinematicMPC",
     "smc_inner_update",
     "assemble_kinematic_qp",
@@ -115,9 +125,39 @@ def spec_literal_baseline(**overrides) -> BaselineConfig:
     return replace(BaselineConfig(**kw), **overrides)
 
 
-# baseline state: [omega_d (3) | omega_d_dot_raw (3) | omega_d_dot_filtered (3) | u_prev (3)]
-# foh: omega_d is the ramp's current value, advanced by dt_c omega_d_dot_raw after each update.
-_B_WD, _B_WDD_RAW, _B_WDD, _B_U, _B_SIZE = 0, 3, 6, 9, 12
+class BaselineState(NamedTuple):
+    """The baseline's memory, updated in place by :func:`smc_inner_update` and the outer step.
+
+    omega_d : (3,) body-rate command applied at the next update, rad/s (``foh``: the ramp's current
+    value, advanced by ``dt_c omega_d_dot_raw`` after each update).   omega_d_dot_raw : (3,) difference
+    quotient of the outer commands, rad/s^2.   omega_d_dot : (3,) the feedforward used (``foh``: the raw
+    one; ``zoh_filter``: low-pass filtered).   u_prev : (3,) last applied body torque, N m.
+    """
+
+    omega_d: np.ndarray
+    omega_d_dot_raw: np.ndarray
+    omega_d_dot: np.ndarray
+    u_prev: np.ndarray
+
+
+class SMCParameters(NamedTuple):
+    """Gains of the fixed-time SMC inner loop (module docstring); built in :class:`BaselineController`.
+
+    ``k1, k2, a, b_exp, k3, eps, phi_bl`` as :class:`~flexsat.params.BaselineConfig`;
+    ``alpha = 1 - exp(-dt_c / tau_filter)`` (used when not ``foh``); ``foh``: first-order hold of the
+    outer command; ``dt_c``: inner period, s.
+    """
+
+    k1: float
+    k2: float
+    a: float
+    b_exp: float
+    k3: float
+    eps: float
+    alpha: float
+    phi_bl: float
+    foh: bool
+    dt_c: float
 
 
 @njit(cache=True)
@@ -134,55 +174,44 @@ def _sig_bl(s, p, phi):
 
 
 @njit(cache=True)
-def smc_inner_update(prm, bprm, st, sigma, omega, eta, eta_dot, h_w):
-    """Fixed-time SMC inner update (module docstring), in place on ``st``.
+def smc_inner_update(model, gains, state, sigma, omega, eta, eta_dot, h_w):
+    """Fixed-time SMC inner update (module docstring), in place on the :class:`BaselineState` ``state``.
 
-    ``bprm = [k1, k2, a, b_exp, k3, eps, alpha, phi_bl, foh, dt_c]`` with
-    ``alpha = 1 - exp(-dt_c / tau_filter)`` (used when ``foh = 0``) and ``foh`` 1.0 for the
-    first-order hold (``omega_d_dot = st[omega_d_dot_raw]`` exactly, ``st[omega_d]`` advanced by
-    ``dt_c omega_d_dot`` after the update) or 0.0 for the filtered zero-order hold.
-    Returns ``[tau_cmd (n) | u_c | u_c_raw | omega_d | v_eff | xi_hat (= 0) | u_p]``.
+    ``model`` is :class:`~flexsat.control.fbl.NominalModelData`, ``gains`` :class:`SMCParameters`. With
+    ``gains.foh`` the feedforward is ``omega_d_dot_raw`` exactly and ``omega_d`` is advanced by
+    ``dt_c omega_d_dot`` after the update; otherwise ``omega_d_dot`` is the filtered zero-order hold.
+    Returns fresh arrays ``(tau_cmd (n), u_c, u_c_raw, omega_d, v_eff, xi_hat (= 0), u_p)``.
     """
-    J_b, M, M_inv, delta, delta_p, c_diag, k_diag, G, G_pinv, K_p, up_max, tau_max, piezo_on = unpack_model(prm)
-    nw = G.shape[1]
-    k1, k2, a, bx, k3, eps, alpha = bprm[0], bprm[1], bprm[2], bprm[3], bprm[4], bprm[5], bprm[6]
-    phi, foh, dt_c = bprm[7], bprm[8] > 0.5, bprm[9]
-    E, D, D_inv, ydot, u_p = fbl_terms(prm, sigma, omega, eta, eta_dot, h_w)
-    Nx = nonlinear_term(omega, eta, eta_dot, h_w, u_p, J_b, delta, delta_p, c_diag, k_diag, G)
-    if foh:
+    g = gains
+    E, D, D_inv, ydot, u_p = fbl_terms(model, sigma, omega, eta, eta_dot, h_w)
+    Nx = nonlinear_term(omega, eta, eta_dot, h_w, u_p, model.J_b, model.delta, model.delta_p, model.c_diag,
+                        model.k_diag, model.G)
+    wdd = state.omega_d_dot
+    wdd_raw = state.omega_d_dot_raw
+    if g.foh:
         for k in range(3):
-            st[_B_WDD + k] = st[_B_WDD_RAW + k]
+            wdd[k] = wdd_raw[k]
     else:  # low-pass filter of omega_d_dot (exact for a signal held over dt_c)
         for k in range(3):
-            st[_B_WDD + k] += alpha * (st[_B_WDD_RAW + k] - st[_B_WDD + k])
+            wdd[k] += g.alpha * (wdd_raw[k] - wdd[k])
     r = np.empty(3)
     tanh_s = np.empty(3)
-    wd = np.empty(3)
+    wd = state.omega_d.copy()
     for k in range(3):
-        wd[k] = st[_B_WD + k]
         s = omega[k] - wd[k]
-        r[k] = st[_B_WDD + k] - k1 * _sig_bl(s, a, phi) - k2 * _sig(s, bx)
-        tanh_s[k] = np.tanh(s / eps)
-    Mr = matvec(M, r)
+        r[k] = wdd[k] - g.k1 * _sig_bl(s, g.a, g.phi_bl) - g.k2 * _sig(s, g.b_exp)
+        tanh_s[k] = np.tanh(s / g.eps)
+    Mr = matvec(model.M, r)
     u_raw = np.empty(3)
     for k in range(3):
-        u_raw[k] = -Nx[k] + Mr[k] - k3 * tanh_s[k]
-    tau, u_c = allocate_saturate(u_raw, G, G_pinv, tau_max)
+        u_raw[k] = -Nx[k] + Mr[k] - g.k3 * tanh_s[k]
+    tau, u_c = allocate_saturate(u_raw, model.G, model.G_pinv, model.tau_max)
     v_eff = E + matvec(D, u_c)
-    out = np.empty(nw + 18)
-    for j in range(nw):
-        out[j] = tau[j]
     for k in range(3):
-        st[_B_U + k] = u_c[k]
-        out[nw + k] = u_c[k]
-        out[nw + 3 + k] = u_raw[k]
-        out[nw + 6 + k] = wd[k]
-        out[nw + 9 + k] = v_eff[k]
-        out[nw + 12 + k] = 0.0
-        out[nw + 15 + k] = u_p[k]
-        if foh:
-            st[_B_WD + k] = wd[k] + dt_c * st[_B_WDD_RAW + k]
-    return out
+        state.u_prev[k] = u_c[k]
+        if g.foh:
+            state.omega_d[k] = wd[k] + g.dt_c * wdd_raw[k]
+    return tau, u_c, u_raw, wd, v_eff, np.zeros(3), u_p
 
 
 def acceleration_limits(J_b, G_pinv, tau_max: float, margin: float) -> np.ndarray:
@@ -221,47 +250,48 @@ def kinematic_prediction(t_s: float, N_p: int, N_u: int, hold: str = "foh"):
     return Psi, Gamma, Theta
 
 
+class KinematicMPCData(NamedTuple):
+    """The constant data of the kinematic MPC's compiled assembly (built in :class:`KinematicMPC` only).
+
+    K_z (3 N_u, 3), K_v (3 N_u, 3) : linear cost ``f = K_z sigma + K_v w_prev``.
+    box_limit (3,) : ``omega_max`` per axis, rad/s.   rate_limit (3,) : ``alpha_max t_s`` per axis, rad/s
+    (zero without acceleration rows).   N_u : control horizon.   accel_rows : whether the acceleration rows exist.
+    """
+
+    K_z: np.ndarray
+    K_v: np.ndarray
+    box_limit: np.ndarray
+    rate_limit: np.ndarray
+    N_u: int
+    accel_rows: bool
+
+
 @njit(cache=True)
-def assemble_kinematic_qp(A, b, f, Kz, Kv, sigma, omega_d_prev, N_u, omega_max, dw_max):
-    """Fill ``A``, ``b``, ``f`` of the kinematic MPC in place; returns ``(G(sigma)^-1, w_prev)``.
+def assemble_kinematic_qp(qp, data, sigma, omega_d_prev):
+    """Fill the :class:`~flexsat.control.mpc_core.QPBuffers` ``qp`` of the kinematic MPC in place for the
+    :class:`KinematicMPCData` ``data``; returns ``(G(sigma)^-1, w_prev)``.
 
     ``w_prev = G(sigma) omega_d_prev`` (the previous body-rate command in the current MRP set).
-    Rows, move-major within each block: rate box ``[+G^-1 L_i; -G^-1 L_i] dW <= omega_max -+
-    omega_d_prev`` and, when ``A`` has ``12 N_u`` rows, acceleration box ``[+G^-1 E_i; -G^-1 E_i]
-    dW <= dw_max`` (``L_i`` sums moves ``0..i``, ``E_i`` picks move ``i``); ``f = K_z sigma +
-    K_v w_prev``.
+    Rows (:mod:`flexsat.control.mpc_core` with ``M = G(sigma)^-1``): rate box ``+-G^-1 L_i dW <=
+    omega_max -+ omega_d_prev`` and, with ``accel_rows``, acceleration box ``+-G^-1 E_i dW <= dw_max``
+    (no first-move offset: ``dw = 0`` is always feasible); ``f = K_z sigma + K_v w_prev``.
     """
-    Gs = mrp_G(sigma)
-    s2 = sigma[0] * sigma[0] + sigma[1] * sigma[1] + sigma[2] * sigma[2]
-    c = 16.0 / (1.0 + s2) ** 2
-    Ginv = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            Ginv[i, j] = c * Gs[j, i]
-    w_prev = matvec(Gs, omega_d_prev)
+    A, b, f = qp.A, qp.b, qp.f
+    Kz, Kv = data.K_z, data.K_v
+    N_u = data.N_u
+    Ginv = mrp_G_inv(sigma)
+    w_prev = matvec(mrp_G(sigma), omega_d_prev)
     for r in range(3 * N_u):
         s = 0.0
         for k in range(3):
             s += Kz[r, k] * sigma[k] + Kv[r, k] * w_prev[k]
         f[r] = s
-    blk = 3 * N_u
-    accel = A.shape[0] == 4 * blk
-    fill_move_rows(A, Ginv, N_u, accel)
-    for i in range(N_u):
-        for j in range(3):
-            rp = 3 * i + j
-            rm = blk + rp
-            b[rp] = omega_max - omega_d_prev[j]
-            b[rm] = omega_max + omega_d_prev[j]
-            if accel:
-                ap = 2 * blk + rp
-                am = 3 * blk + rp
-                b[ap] = dw_max[j]
-                b[am] = dw_max[j]
+    fill_move_rows(A, Ginv, N_u, data.accel_rows)
+    fill_move_bounds(b, data.box_limit, omega_d_prev, data.rate_limit, np.zeros(3), N_u, data.accel_rows)
     return Ginv, w_prev
 
 
-class KinematicMPC:
+class KinematicMPC(CondensedMPC):
     """Outer kinematic MPC of the baseline (module docstring).
 
     Parameters
@@ -271,6 +301,9 @@ class KinematicMPC:
         :class:`~flexsat.params.BaselineConfig`.
     accel_max : (3,) body-acceleration bound ``alpha_max``, rad/s^2 (:func:`acceleration_limits`);
         ``None`` for no acceleration rows (spec literal).
+
+    The set-up (prediction, cost, the solver's factor of ``H``) runs inside
+    :func:`~flexsat.blas.single_threaded_blas`.
     """
 
     def __init__(self, config: ControllerConfig, baseline: BaselineConfig, *, accel_max=None,
@@ -293,39 +326,31 @@ class KinematicMPC:
             raise ParameterError("baseline.rate_hold", f"must be 'foh' or 'zoh_filter', got {baseline.rate_hold!r}")
         if accel_max is None:
             self.accel_max = None
-            self._dw_max = np.zeros(3)
+            dw_max = np.zeros(3)
         else:
             am = np.asarray(accel_max, dtype=float)
             if am.shape != (3,) or not np.all(am > 0.0) or not np.all(np.isfinite(am)):
                 raise ParameterError("baseline.accel_margin", "acceleration bounds must be 3 finite values > 0")
             self.accel_max = am
-            self._dw_max = np.ascontiguousarray(am * self.t_s)
+            dw_max = np.ascontiguousarray(am * self.t_s)
         self.Q_o = Q
-        self.Psi, self.Gamma, self.Theta = kinematic_prediction(self.t_s, self.N_p, self.N_u, self.hold)
-        self.H, self.K_z, self.K_v = cost_matrices(self.Psi, self.Gamma, self.Theta, Q, R, self.N_p, self.N_u)
-        self.solver = make_solver(config.qp_backend, self.H)
-        n = 3 * self.N_u
-        nblk = 2 if self.accel_max is None else 4
-        self._A = np.zeros((nblk * n, n))
-        self._b = np.zeros(nblk * n)
-        self._f = np.zeros(n)
-        # the LMPC's row layout with three "wheels" (the body axes): rate box rows of move i touch
-        # moves 0..i, acceleration rows (the LMPC's rate rows) move i only; no Lyapunov row
-        layout = ConstraintLayout(self.N_u, 3, self.accel_max is not None, False)
-        self._shift = layout.shift
-        self._row_support = layout.row_support  # the solver reads nothing else of A
-        self._row_support_view = self._row_support.view()  # read-only, for the QP records
-        self._row_support_view.flags.writeable = False
-        self._warm: WarmStart | None = None
-        self.record_qps = bool(record_qps)
-        self.records: list = []
+        with single_threaded_blas():
+            self.Psi, self.Gamma, self.Theta = kinematic_prediction(self.t_s, self.N_p, self.N_u, self.hold)
+            H, K_z, K_v = cost_matrices(self.Psi, self.Gamma, self.Theta, Q, R, self.N_p, self.N_u)
+            # the LMPC's row layout with three "wheels" (the body axes): rate box rows of move i touch
+            # moves 0..i, acceleration rows (the LMPC's rate rows) move i only; no Lyapunov row
+            layout = ConstraintLayout(self.N_u, 3, self.accel_max is not None, False)
+            super().__init__(H, layout, config.qp_backend, record_qps=record_qps)
+        self.data = KinematicMPCData(K_z=K_z, K_v=K_v, box_limit=np.full(3, self.omega_max), rate_limit=dw_max,
+                                     N_u=self.N_u, accel_rows=self.accel_max is not None)
 
-    def reset(self) -> None:
-        self._warm = None
-        self.records = []
+    @property
+    def K_z(self) -> np.ndarray:
+        return self.data.K_z
 
-    def invalidate_warm_start(self) -> None:
-        self._warm = None
+    @property
+    def K_v(self) -> np.ndarray:
+        return self.data.K_v
 
     def step(self, sigma, omega_d_prev, t: float = 0.0):
         """One outer step from ``sigma`` and the previous body-rate command.
@@ -335,26 +360,12 @@ class KinematicMPC:
         """
         sigma = np.ascontiguousarray(sigma, dtype=float)
         wd_prev = np.ascontiguousarray(omega_d_prev, dtype=float)
-        Ginv, w_prev = assemble_kinematic_qp(self._A, self._b, self._f, self.K_z, self.K_v, sigma, wd_prev,
-                                             self.N_u, self.omega_max, self._dw_max)
-        t0 = time.perf_counter()
-        sol = self.solver.solve(self._f, self._A, self._b, self._warm, self._row_support)
-        solve_time = time.perf_counter() - t0
-        if self.record_qps:
-            from flexsat.control.lmpc import QPRecord
-
-            self.records.append(QPRecord(
-                t=float(t), branch=0, H=self.H, f=self._f.copy(), A=self._A.copy(), b=self._b.copy(),
-                x=np.array(sol.x, dtype=float), lam=np.array(sol.lam, dtype=float),
-                active=np.array(sol.active, dtype=np.int64), status=str(sol.status), iterations=int(sol.iterations),
-                warm_x=None if self._warm is None else np.array(self._warm.x, dtype=float),
-                warm_active=None if self._warm is None else np.array(self._warm.active, dtype=np.int64),
-                row_support=self._row_support_view))
+        Ginv, w_prev = assemble_kinematic_qp(self.qp, self.data, sigma, wd_prev)
+        sol, solve_time = self._solve(t, 0, self.qp.f, self.qp.A, self.qp.b, self._warm, self._row_support)
         if sol.status == "optimal":
             x = np.asarray(sol.x, dtype=float)
             w0 = w_prev + x[0:3]
-            xs, act = shift_warm_start(x, np.asarray(sol.active, dtype=np.int64), self._shift)
-            self._warm = WarmStart(x=xs, active=act)
+            self._accept(x, np.asarray(sol.active, dtype=np.int64))
             omega_d = Ginv @ w0
             return omega_d, w0, sol.status, int(sol.iterations), int(len(sol.active)), 0, solve_time
         self._warm = None
@@ -381,6 +392,16 @@ class BaselineController:
     def __init__(self, spacecraft: Spacecraft, wheels: Wheels, piezo: Piezo, config: ControllerConfig,
                  baseline: BaselineConfig, *, record_qps: bool = False):
         self.config, self.baseline = config, baseline
+        with single_threaded_blas():
+            self._setup(spacecraft, wheels, piezo, config, baseline, record_qps)
+        self._state = BaselineState(omega_d=np.zeros(3), omega_d_dot_raw=np.zeros(3), omega_d_dot=np.zeros(3),
+                                    u_prev=np.zeros(3))
+        self._wd_cmd = np.zeros(3)
+        self._count = 0
+        self._ready = False
+
+    def _setup(self, spacecraft, wheels, piezo, config, baseline, record_qps) -> None:
+        """Validate the gains and build the nominal model, the outer MPC and the SMC gains."""
         b = baseline
         if not (0.0 < b.a < 1.0 and b.b_exp > 1.0 and b.k1 > 0 and b.k2 > 0 and b.k3 >= 0 and b.eps > 0):
             raise ParameterError("baseline", "need k1, k2 > 0, 0 < a < 1 < b_exp, k3 >= 0, eps > 0")
@@ -407,13 +428,9 @@ class BaselineController:
             raise ParameterError("baseline.t_s", str(exc)) from None
         self.foh = self.mpc.hold == "foh"
         alpha = 1.0 if b.tau_filter == 0 else 1.0 - np.exp(-float(config.dt_c) / b.tau_filter)
-        self._bprm = np.array([b.k1, b.k2, b.a, b.b_exp, b.k3, b.eps, alpha, b.phi_bl,
-                               1.0 if self.foh else 0.0, float(config.dt_c)], dtype=float)
-        self._st = np.zeros(_B_SIZE)
-        self._wd_cmd = np.zeros(3)
-        self._count = 0
-        self._nw = self.model.n_wheels
-        self._ready = False
+        self.gains = SMCParameters(k1=float(b.k1), k2=float(b.k2), a=float(b.a), b_exp=float(b.b_exp),
+                                   k3=float(b.k3), eps=float(b.eps), alpha=float(alpha), phi_bl=float(b.phi_bl),
+                                   foh=bool(self.foh), dt_c=float(config.dt_c))
 
     @classmethod
     def from_scenario(cls, scn, *, record_qps: bool = False) -> "BaselineController":
@@ -439,7 +456,8 @@ class BaselineController:
 
     def reset(self, t0: float, meas: Measurement) -> None:
         """``omega_d = 0``, filter and ``omega_d_dot`` zero, counter and warm start cleared."""
-        self._st[:] = 0.0
+        for a in self._state:
+            a[:] = 0.0
         self._wd_cmd = np.zeros(3)
         self._count = 0
         self.mpc.reset()
@@ -459,13 +477,11 @@ class BaselineController:
             omega_d, w0, status, iters, n_act, branch, solve_time = self.mpc.step(sigma, wd_old, t)
             self._wd_cmd = np.asarray(omega_d, dtype=float)
             # foh: the ramp restarts exactly at the previous command; zoh: the new command is held
-            self._st[_B_WD:_B_WD + 3] = wd_old if self.foh else omega_d
-            self._st[_B_WDD_RAW:_B_WDD_RAW + 3] = (omega_d - wd_old) / self.mpc.t_s
+            self._state.omega_d[:] = wd_old if self.foh else omega_d
+            self._state.omega_d_dot_raw[:] = (omega_d - wd_old) / self.mpc.t_s
             z = np.concatenate([sigma, mrp_G(sigma) @ arr[1]])
             rec = make_mpc_record(float(t), str(status), iters, n_act, branch, solve_time,
                                   float(sigma @ (self.mpc.Q_o * sigma)), False, omega_d.copy(), z)
         self._count += 1
-        out = smc_inner_update(self.model.prm, self._bprm, self._st, *arr)
-        nw = self._nw
-        return make_control_output(out[0:nw], out[nw:nw + 3], out[nw + 3:nw + 6], out[nw + 6:nw + 9],
-                                   out[nw + 9:nw + 12], out[nw + 12:nw + 15], out[nw + 15:nw + 18], rec)
+        tau, u_c, u_raw, wd, v_eff, xi, u_p = smc_inner_update(self.model.data, self.gains, self._state, *arr)
+        return make_control_output(tau, u_c, u_raw, wd, v_eff, xi, u_p, rec)

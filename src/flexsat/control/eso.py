@@ -48,14 +48,16 @@ S0/S1 ``0.75 .. 1.55``. Only the sum ``xi_hat`` matters in the linear region, so
 swapping the two bandwidths gives the same loop. The paper's values stay available as
 :data:`PAPER_BETA`.
 
-State layout (flat, 12): ``[z1 (3) | z2 (3) | s1 (3) | s2 (3)]``. Parameter vector
-(:func:`eso_parameters`): ``[dt, b0, beta1..4, alpha1, alpha2, delta1, delta2, g1, g2]``.
+State layout (flat, 12): ``[z1 (3) | z2 (3) | s1 (3) | s2 (3)]``. Parameters: the named
+:class:`ESOParameters` (built by :func:`eso_parameters`).
 
 Shadow switch (spec §2.1): :func:`eso_reset` sets ``z1 = s1 = y_dot+``,
 ``z2 = xi_hat+``, ``s2 = 0`` with ``xi_hat+ = D(x+) D(x-)^-1 xi_hat-`` computed by the caller.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -64,6 +66,7 @@ from flexsat.params import ControllerConfig, ParameterError
 
 __all__ = [
     "fal",
+    "ESOParameters",
     "eso_parameters",
     "eso_step",
     "eso_estimate",
@@ -114,10 +117,31 @@ def fal(e, alpha, delta):
     return abs(e) ** alpha * (1.0 if e > 0.0 else -1.0)
 
 
-def eso_parameters(config: ControllerConfig, dt: float | None = None) -> np.ndarray:
-    """Flat parameter vector ``[dt, b0, beta1..4, alpha1, alpha2, delta1, delta2, g1, g2]`` from a config.
+class ESOParameters(NamedTuple):
+    """Gains of the cascade ESO as the compiled kernels see them (module docstring); built by :func:`eso_parameters`.
 
-    ``g_i = delta_i^(alpha_i - 1)`` are the fal slopes of the linear region (precomputed).
+    ``dt`` step, s; ``b0`` input gain; ``beta1..beta4`` layer gains; ``alpha1, alpha2``, ``delta1, delta2``
+    fal exponents and widths; ``lin1, lin2 = delta^(alpha - 1)`` the fal slopes of the linear region.
+    """
+
+    dt: float
+    b0: float
+    beta1: float
+    beta2: float
+    beta3: float
+    beta4: float
+    alpha1: float
+    alpha2: float
+    delta1: float
+    delta2: float
+    lin1: float
+    lin2: float
+
+
+def eso_parameters(config: ControllerConfig, dt: float | None = None) -> ESOParameters:
+    """:class:`ESOParameters` from a config (``dt`` defaults to ``config.dt_c``).
+
+    ``lin_i = delta_i^(alpha_i - 1)`` are the fal slopes of the linear region (precomputed).
     """
     beta = np.asarray(config.beta, dtype=float)
     alpha = np.asarray(config.alpha_fal, dtype=float)
@@ -130,7 +154,8 @@ def eso_parameters(config: ControllerConfig, dt: float | None = None) -> np.ndar
     if not step > 0.0:
         raise ParameterError("controller.dt_c", "must be > 0")
     lin = dfal ** (alpha - 1.0)
-    return np.concatenate([[step, float(config.b0)], beta, alpha, dfal, lin]).astype(float)
+    return ESOParameters(step, float(config.b0), *(float(x) for x in beta), *(float(x) for x in alpha),
+                         *(float(x) for x in dfal), *(float(x) for x in lin))
 
 
 @njit(cache=True)
@@ -142,12 +167,13 @@ def _fal_lin(e, alpha, delta, lin):
 
 
 @njit(cache=True)
-def eso_step(x, ydot, v_eff, eprm):
-    """One forward-Euler step of both layers, in place on the flat state ``x`` (module docstring)."""
-    dt, b0 = eprm[0], eprm[1]
-    b1, b2, b3, b4 = eprm[2], eprm[3], eprm[4], eprm[5]
-    a1, a2, d1, d2 = eprm[6], eprm[7], eprm[8], eprm[9]
-    g1, g2 = eprm[10], eprm[11]
+def eso_step(x, ydot, v_eff, p):
+    """One forward-Euler step of both layers, in place on the flat state ``x`` (module docstring);
+    ``p`` is :class:`ESOParameters`."""
+    dt, b0 = p.dt, p.b0
+    b1, b2, b3, b4 = p.beta1, p.beta2, p.beta3, p.beta4
+    a1, a2, d1, d2 = p.alpha1, p.alpha2, p.delta1, p.delta2
+    g1, g2 = p.lin1, p.lin2
     for i in range(3):
         z1, z2, s1, s2 = x[i], x[3 + i], x[6 + i], x[9 + i]
         e1 = z1 - ydot[i]
@@ -194,12 +220,12 @@ class CascadeESO:
     """
 
     def __init__(self, config: ControllerConfig, dt: float | None = None):
-        self.eprm = eso_parameters(config, dt)
+        self.params = eso_parameters(config, dt)
         self.state = np.zeros(ESO_STATE_SIZE)
 
     @property
     def dt(self) -> float:
-        return float(self.eprm[0])
+        return self.params.dt
 
     @property
     def xi_hat(self) -> np.ndarray:
@@ -213,5 +239,5 @@ class CascadeESO:
 
     def update(self, ydot, v_eff) -> np.ndarray:
         """Propagate one step with the measurement ``y_dot_k`` and held ``v_eff,k``; returns ``xi_hat_{k+1}``."""
-        eso_step(self.state, np.asarray(ydot, dtype=float), np.asarray(v_eff, dtype=float), self.eprm)
+        eso_step(self.state, np.asarray(ydot, dtype=float), np.asarray(v_eff, dtype=float), self.params)
         return eso_estimate(self.state)

@@ -37,26 +37,36 @@ never knows ``b``.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import scipy.linalg as sla
 from numba import njit
 
-from flexsat.attitude import mrp_G
+from flexsat.attitude import mrp_G_inv
+from flexsat.blas import single_threaded_blas
 from flexsat.control.allocation import allocate_saturate
 from flexsat.control.base import ControlOutput, Measurement, make_control_output
 from flexsat.control.eso import ESO_STATE_SIZE, eso_estimate, eso_parameters, eso_reset, eso_step
-from flexsat.control.fbl import NominalModel, fbl_terms, fbl_terms_views, matvec, unpack_model
-from flexsat.control.lmpc import AUX_SIZE, LMPC, assemble_qp, cost_matrices, discretize, prediction_matrices
+from flexsat.control.fbl import NominalModel, fbl_terms, matvec
+from flexsat.control.lmpc import LMPC, discretize
+from flexsat.control.mpc_core import cost_matrices, prediction_matrices
 from flexsat.params import ControllerConfig, ParameterError, Piezo, Spacecraft, Wheels
 
-__all__ = ["HybridController", "inner_update", "mpc_assemble", "mpc_ratio", "small_signal_loop", "small_signal_radius",
-           "unconstrained_mpc_gain"]
+__all__ = ["HybridController", "HybridState", "inner_update", "mpc_ratio", "small_signal_loop",
+           "small_signal_radius", "unconstrained_mpc_gain"]
 
-# controller state vector: [eso (12) | u_prev (3) | v_hold (3)]
-_S_ESO = 0
-_S_U = ESO_STATE_SIZE
-_S_V = ESO_STATE_SIZE + 3
-_S_SIZE = ESO_STATE_SIZE + 6
+
+class HybridState(NamedTuple):
+    """The hybrid controller's memory, updated in place by the compiled kernels.
+
+    eso : (12,) ESO state ``[z1 | z2 | s1 | s2]`` (control/eso.py).   u_prev : (3,) last applied body
+    torque, N m.   v_hold : (3,) virtual input held from the last MPC step.
+    """
+
+    eso: np.ndarray
+    u_prev: np.ndarray
+    v_hold: np.ndarray
 
 
 def mpc_ratio(t_s: float, dt_c: float) -> int:
@@ -107,10 +117,10 @@ def small_signal_loop(config: ControllerConfig, b: float, *, axis: int = 0, actu
     dt = float(config.dt_c)
     ratio = mpc_ratio(float(config.t_s), dt)
     K = unconstrained_mpc_gain(config, axis)
-    eprm = eso_parameters(config)
-    b0 = eprm[1]
-    b1, b3 = eprm[2], eprm[4]
-    g1, g2 = eprm[3] * eprm[10], eprm[5] * eprm[11]
+    p = eso_parameters(config)
+    b0 = p.b0
+    b1, b3 = p.beta1, p.beta3
+    g1, g2 = p.beta2 * p.lin1, p.beta4 * p.lin2
     eso_on = bool(config.eso)
     lag = actuator_tau > 0.0
     ne = 4 if eso_on else 0
@@ -165,73 +175,31 @@ def small_signal_radius(config: ControllerConfig, b: float, *, axis: int = 0, ac
 
 
 @njit(cache=True)
-def inner_update(prm, eprm, eso_on, st, sigma, omega, eta, eta_dot, h_w):
+def inner_update(model, eso, eso_on, state, sigma, omega, eta, eta_dot, h_w):
     """The inner update (module docstring) as one compiled call.
 
-    ``st`` is the controller state ``[eso (12) | u_prev (3) | v_hold (3)]``, updated in place
-    (ESO propagated, ``u_prev <- u_c``). Returns one fresh array
-    ``[tau_cmd (n) | u_c | u_c_raw | v | v_eff | xi_hat | u_p]``.
+    ``model`` is :class:`~flexsat.control.fbl.NominalModelData`, ``eso`` the
+    :class:`~flexsat.control.eso.ESOParameters`, ``state`` the :class:`HybridState`, updated in
+    place (ESO propagated, ``u_prev <- u_c``). Returns fresh arrays
+    ``(tau_cmd (n), u_c, u_c_raw, v, v_eff, xi_hat, u_p)``.
     """
-    J_b, M, M_inv, delta, delta_p, c_diag, k_diag, G, G_pinv, K_p, up_max, tau_max, piezo_on = unpack_model(prm)
-    nw = G.shape[1]
-    E, D, D_inv, ydot, u_p = fbl_terms_views(J_b, M, M_inv, delta, delta_p, c_diag, k_diag, G, K_p, up_max,
-                                             piezo_on, sigma, omega, eta, eta_dot, h_w)
-    eso = st[_S_ESO:_S_ESO + ESO_STATE_SIZE]
+    E, D, D_inv, ydot, u_p = fbl_terms(model, sigma, omega, eta, eta_dot, h_w)
     if eso_on:
-        xi = eso_estimate(eso)
+        xi = eso_estimate(state.eso)
     else:
         xi = np.zeros(3)
+    v = state.v_hold.copy()
     r = np.empty(3)
     for k in range(3):
-        r[k] = st[_S_V + k] - xi[k] - E[k]
+        r[k] = v[k] - xi[k] - E[k]
     u_raw = matvec(D_inv, r)
-    tau, u_c = allocate_saturate(u_raw, G, G_pinv, tau_max)
+    tau, u_c = allocate_saturate(u_raw, model.G, model.G_pinv, model.tau_max)
     v_eff = E + matvec(D, u_c)
     if eso_on:
-        eso_step(eso, ydot, v_eff, eprm)
-    out = np.empty(nw + 18)
-    for j in range(nw):
-        out[j] = tau[j]
+        eso_step(state.eso, ydot, v_eff, eso)
     for k in range(3):
-        st[_S_U + k] = u_c[k]
-        out[nw + k] = u_c[k]
-        out[nw + 3 + k] = u_raw[k]
-        out[nw + 6 + k] = st[_S_V + k]
-        out[nw + 9 + k] = v_eff[k]
-        out[nw + 12 + k] = xi[k]
-        out[nw + 15 + k] = u_p[k]
-    return out
-
-
-@njit(cache=True)
-def mpc_assemble(prm, eso_on, st, sigma, omega, eta, eta_dot, h_w, A, b, f, Kz, Kv, P_L, iprm, fprm):
-    """FBL terms + QP assembly of an MPC step in one compiled call.
-
-    Computes ``z = [sigma; G(sigma) omega]``, ``E``, ``D`` and the prior ``xi_hat`` and fills the
-    LMPC buffers with :func:`~flexsat.control.lmpc.assemble_qp` (``E_eff = E + xi_hat``,
-    ``v_prev`` and ``u_prev`` from ``st``). Returns ``[z (6) | v_prev (3) | aux (AUX_SIZE)]``.
-    """
-    J_b, M, M_inv, delta, delta_p, c_diag, k_diag, G, G_pinv, K_p, up_max, tau_max, piezo_on = unpack_model(prm)
-    E, D, D_inv, ydot, u_p = fbl_terms_views(J_b, M, M_inv, delta, delta_p, c_diag, k_diag, G, K_p, up_max,
-                                             piezo_on, sigma, omega, eta, eta_dot, h_w)
-    if eso_on:
-        xi = eso_estimate(st[_S_ESO:_S_ESO + ESO_STATE_SIZE])
-        for k in range(3):
-            E[k] += xi[k]
-    z = np.empty(6)
-    for k in range(3):
-        z[k] = sigma[k]
-        z[3 + k] = ydot[k]
-    v_prev = st[_S_V:_S_V + 3].copy()
-    aux = assemble_qp(A, b, f, Kz, Kv, z, v_prev, st[_S_U:_S_U + 3], E, D, G, G_pinv, P_L, iprm, fprm)
-    out = np.empty(9 + AUX_SIZE)
-    for k in range(6):
-        out[k] = z[k]
-    for k in range(3):
-        out[6 + k] = v_prev[k]
-    for k in range(AUX_SIZE):
-        out[9 + k] = aux[k]
-    return out
+        state.u_prev[k] = u_c[k]
+    return tau, u_c, u_raw, v, v_eff, xi, u_p
 
 
 class HybridController:
@@ -257,14 +225,15 @@ class HybridController:
         if config.alpha_output != 0.0:
             raise NotImplementedError("output y = sigma + alpha h_w with alpha != 0 has relative degree 1 (spec §3.1)")
         self.config = config
-        self.model = NominalModel.from_parameters(spacecraft, wheels, piezo, piezo_on=bool(config.piezo))
-        self.lmpc = LMPC(config, self.model.allocation, record_qps=record_qps)
+        with single_threaded_blas():
+            self.model = NominalModel.from_parameters(spacecraft, wheels, piezo, piezo_on=bool(config.piezo))
+            self.lmpc = LMPC(config, self.model.allocation, record_qps=record_qps)
         self.eso_on = bool(config.eso)
-        self._eprm = eso_parameters(config)
+        self.eso = eso_parameters(config)
         self.ratio = mpc_ratio(float(config.t_s), float(config.dt_c))
-        self._st = np.zeros(_S_SIZE)
+        self._state = HybridState(eso=np.zeros(ESO_STATE_SIZE), u_prev=np.zeros(3), v_hold=np.zeros(3))
+        self._zeros3 = np.zeros(3)
         self._count = 0
-        self._nw = self.model.n_wheels
         self._ready = False
 
     @classmethod
@@ -302,50 +271,48 @@ class HybridController:
         """Current (prior) ESO estimate, zero when the ESO is off."""
         if not self.eso_on:
             return np.zeros(3)
-        return eso_estimate(self._st[_S_ESO:_S_ESO + ESO_STATE_SIZE])
+        return eso_estimate(self._state.eso)
 
     @property
     def v_hold(self) -> np.ndarray:
         """Virtual input held from the last MPC step."""
-        return self._st[_S_V:_S_V + 3].copy()
+        return self._state.v_hold.copy()
 
     @property
     def u_prev(self) -> np.ndarray:
         """Last applied (saturated) body torque."""
-        return self._st[_S_U:_S_U + 3].copy()
+        return self._state.u_prev.copy()
 
     # --------------------------------------------------------------- protocol
     def reset(self, t0: float, meas: Measurement) -> None:
         """Initialise: ESO ``z1 = s1 = y_dot(0)``, ``z2 = s2 = 0`` (spec §6); ``u_prev = 0``;
         ``v_prev = E(x0)`` (the virtual input of zero torque); MPC counter and warm start cleared."""
         arr = self._arrays(meas)
-        E, D, D_inv, ydot, u_p = fbl_terms(self.model.prm, *arr)
-        self._st[:] = 0.0
-        eso_reset(self._st[_S_ESO:_S_ESO + ESO_STATE_SIZE], ydot, np.zeros(3))
-        self._st[_S_V:_S_V + 3] = E
+        E, D, D_inv, ydot, u_p = fbl_terms(self.model.data, *arr)
+        st = self._state
+        for a in st:
+            a[:] = 0.0
+        eso_reset(st.eso, ydot, np.zeros(3))
+        st.v_hold[:] = E
         self._count = 0
         self.lmpc.reset()
         self._ready = True
 
     def _on_switch(self, arr) -> None:
         """Shadow-switch handling of spec §2.1 (module docstring)."""
-        prm = self.model.prm
         sigma_p = arr[0]
-        E_p, D_p, Dinv_p, ydot_p, _ = fbl_terms(prm, *arr)
+        E_p, D_p, Dinv_p, ydot_p, _ = fbl_terms(self.model.data, *arr)
         s2 = float(sigma_p @ sigma_p)
         sigma_m = -sigma_p / s2
-        M = self.model.M
-        eso = self._st[_S_ESO:_S_ESO + ESO_STATE_SIZE]
+        st = self._state
         if self.eso_on:
-            xi_m = eso_estimate(eso)
-            # D(x-)^-1 = M G(sigma-)^-1 = M (16/(1+|s-|^2)^2) G(s-)^T
-            sm2 = float(sigma_m @ sigma_m)
-            Dinv_m = M @ ((16.0 / (1.0 + sm2) ** 2) * mrp_G(sigma_m).T)
+            xi_m = eso_estimate(st.eso)
+            Dinv_m = self.model.M @ mrp_G_inv(sigma_m)  # D(x-)^-1 = M G(sigma-)^-1
             xi_p = D_p @ (Dinv_m @ xi_m)
         else:
             xi_p = np.zeros(3)
-        eso_reset(eso, ydot_p, xi_p)
-        self._st[_S_V:_S_V + 3] = E_p + xi_p + D_p @ self._st[_S_U:_S_U + 3]
+        eso_reset(st.eso, ydot_p, xi_p)
+        st.v_hold[:] = E_p + xi_p + D_p @ st.u_prev
         self.lmpc.invalidate_warm_start()
 
     def update(self, t: float, meas: Measurement) -> ControlOutput:
@@ -356,15 +323,12 @@ class HybridController:
         if meas.switched:
             self._on_switch(arr)
         rec = None
+        st = self._state
+        data = self.model.data
         if self._count % self.ratio == 0:
-            lm = self.lmpc
-            A, b, f = lm.buffers
-            o = mpc_assemble(self.model.prm, self.eso_on, self._st, *arr, A, b, f, lm.K_z, lm.K_v, lm.P_L,
-                             lm.iprm, lm.fprm)
-            v, rec = lm.solve_assembled(t, o[0:6], o[6:9], o[9:])
-            self._st[_S_V:_S_V + 3] = v
+            xi = eso_estimate(st.eso) if self.eso_on else self._zeros3
+            v, rec = self.lmpc.step_at_state(t, data, *arr, st.v_hold.copy(), st.u_prev, xi, self.eso_on)
+            st.v_hold[:] = v
         self._count += 1
-        out = inner_update(self.model.prm, self._eprm, self.eso_on, self._st, *arr)
-        nw = self._nw
-        return make_control_output(out[0:nw], out[nw:nw + 3], out[nw + 3:nw + 6], out[nw + 6:nw + 9],
-                                   out[nw + 9:nw + 12], out[nw + 12:nw + 15], out[nw + 15:nw + 18], rec)
+        tau, u_c, u_raw, v, v_eff, xi, u_p = inner_update(data, self.eso, self.eso_on, st, *arr)
+        return make_control_output(tau, u_c, u_raw, v, v_eff, xi, u_p, rec)
