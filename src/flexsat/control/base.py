@@ -19,9 +19,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+import numba
 import numpy as np
+from numba import njit
 
-__all__ = ["Measurement", "MPCRecord", "ControlOutput", "Controller", "make_control_output", "make_mpc_record"]
+__all__ = ["Measurement", "MPCRecord", "ControlOutput", "Controller", "make_control_output", "make_mpc_record",
+           "measurement_arrays", "pack_output", "split_output", "resolve_kernel", "ResolvedKernels"]
 
 
 @dataclass(frozen=True)
@@ -120,12 +123,75 @@ def make_control_output(tau_cmd, u_c, u_c_raw, v, v_eff, xi_hat, u_p, mpc=None) 
     return o
 
 
+@njit(cache=True)
+def pack_output(tau, u_c, u_c_raw, v, v_eff, xi_hat, u_p):
+    """One fresh array ``[tau_cmd (n) | u_c | u_c_raw | v | v_eff | xi_hat | u_p]`` (inside a kernel)."""
+    nw = tau.shape[0]
+    out = np.empty(nw + 18)
+    for j in range(nw):
+        out[j] = tau[j]
+    for k in range(3):
+        out[nw + k] = u_c[k]
+        out[nw + 3 + k] = u_c_raw[k]
+        out[nw + 6 + k] = v[k]
+        out[nw + 9 + k] = v_eff[k]
+        out[nw + 12 + k] = xi_hat[k]
+        out[nw + 15 + k] = u_p[k]
+    return out
+
+
+def split_output(out: np.ndarray, nw: int, mpc=None) -> ControlOutput:
+    """The :class:`ControlOutput` of an array of :func:`pack_output` (fields are views of ``out``)."""
+    return make_control_output(out[0:nw], out[nw:nw + 3], out[nw + 3:nw + 6], out[nw + 6:nw + 9],
+                               out[nw + 9:nw + 12], out[nw + 12:nw + 15], out[nw + 15:nw + 18], mpc)
+
+
 def make_mpc_record(t, status, iterations, active_set_size, branch, solve_time, V, lyapunov_active, v, z) -> MPCRecord:
     """An :class:`MPCRecord` equal to ``MPCRecord(...)``, built without the frozen ``__init__`` (hot path)."""
     o = _object_new(MPCRecord)
     o.__dict__.update(t=t, status=status, iterations=iterations, active_set_size=active_set_size, branch=branch,
                       solve_time=solve_time, V=V, lyapunov_active=lyapunov_active, v=v, z=z)
     return o
+
+
+def measurement_arrays(meas: Measurement) -> tuple:
+    """``(sigma_BN, omega_BN_B, eta, eta_dot, h_w)`` as C-contiguous 1-D float64 arrays (the types the
+    controllers' kernels are resolved for, :func:`resolve_kernel`); other shapes raise ``ValueError``."""
+    out = (np.ascontiguousarray(meas.sigma_BN, dtype=float), np.ascontiguousarray(meas.omega_BN_B, dtype=float),
+           np.ascontiguousarray(meas.eta, dtype=float), np.ascontiguousarray(meas.eta_dot, dtype=float),
+           np.ascontiguousarray(meas.h_w, dtype=float))
+    if out[0].shape != (3,) or out[1].shape != (3,) or out[2].ndim != 1 or out[3].ndim != 1 or out[4].ndim != 1:
+        raise ValueError("Measurement: sigma_BN and omega_BN_B must have shape (3,), eta, eta_dot and h_w be 1-D")
+    return out
+
+
+def resolve_kernel(dispatcher, *args):
+    """The entry point of a numba ``dispatcher`` for the numba types of ``args``, compiled now (or
+    loaded from the cache).
+
+    Calling the entry point skips numba's per-call type resolution, which types every field of a
+    NamedTuple argument on every call (about 1 us per NamedTuple: the named structures of the
+    controllers would otherwise double the cost of the 100 Hz inner update). The caller must pass
+    arguments of exactly these types on every call: the entry point does not check dtype, rank or
+    layout. The controllers pass only their own structures and the arrays of
+    :func:`measurement_arrays`.
+    """
+    return dispatcher.compile(tuple(numba.typeof(a) for a in args))
+
+
+class ResolvedKernels:
+    """Mixin for objects that keep :func:`resolve_kernel` entry points in attributes named ``_k_*``.
+
+    Entry points do not pickle: they are dropped from the pickled state and resolved again by the
+    subclass's ``_resolve_kernels()`` (which it also calls at the end of its set-up).
+    """
+
+    def __getstate__(self):
+        return {k: v for k, v in self.__dict__.items() if not k.startswith("_k_")}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._resolve_kernels()
 
 
 @runtime_checkable

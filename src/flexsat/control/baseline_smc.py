@@ -78,7 +78,16 @@ from numba import njit
 from flexsat.attitude import mrp_G, mrp_G_inv
 from flexsat.blas import single_threaded_blas
 from flexsat.control.allocation import allocate_saturate
-from flexsat.control.base import ControlOutput, Measurement, make_control_output, make_mpc_record
+from flexsat.control.base import (
+    ControlOutput,
+    Measurement,
+    ResolvedKernels,
+    make_mpc_record,
+    measurement_arrays,
+    pack_output,
+    resolve_kernel,
+    split_output,
+)
 from flexsat.control.fbl import NominalModel, fbl_terms, matvec
 from flexsat.control.hybrid import mpc_ratio
 from flexsat.control.mpc_core import (
@@ -180,7 +189,8 @@ def smc_inner_update(model, gains, state, sigma, omega, eta, eta_dot, h_w):
     ``model`` is :class:`~flexsat.control.fbl.NominalModelData`, ``gains`` :class:`SMCParameters`. With
     ``gains.foh`` the feedforward is ``omega_d_dot_raw`` exactly and ``omega_d`` is advanced by
     ``dt_c omega_d_dot`` after the update; otherwise ``omega_d_dot`` is the filtered zero-order hold.
-    Returns fresh arrays ``(tau_cmd (n), u_c, u_c_raw, omega_d, v_eff, xi_hat (= 0), u_p)``.
+    Returns one fresh array (:func:`~flexsat.control.base.pack_output`)
+    ``[tau_cmd (n) | u_c | u_c_raw | omega_d | v_eff | xi_hat (= 0) | u_p]``.
     """
     g = gains
     E, D, D_inv, ydot, u_p = fbl_terms(model, sigma, omega, eta, eta_dot, h_w)
@@ -211,7 +221,7 @@ def smc_inner_update(model, gains, state, sigma, omega, eta, eta_dot, h_w):
         state.u_prev[k] = u_c[k]
         if g.foh:
             state.omega_d[k] = wd[k] + g.dt_c * wdd_raw[k]
-    return tau, u_c, u_raw, wd, v_eff, np.zeros(3), u_p
+    return pack_output(tau, u_c, u_raw, wd, v_eff, np.zeros(3), u_p)
 
 
 def acceleration_limits(J_b, G_pinv, tau_max: float, margin: float) -> np.ndarray:
@@ -291,7 +301,7 @@ def assemble_kinematic_qp(qp, data, sigma, omega_d_prev):
     return Ginv, w_prev
 
 
-class KinematicMPC(CondensedMPC):
+class KinematicMPC(CondensedMPC, ResolvedKernels):
     """Outer kinematic MPC of the baseline (module docstring).
 
     Parameters
@@ -343,6 +353,11 @@ class KinematicMPC(CondensedMPC):
             super().__init__(H, layout, config.qp_backend, record_qps=record_qps)
         self.data = KinematicMPCData(K_z=K_z, K_v=K_v, box_limit=np.full(3, self.omega_max), rate_limit=dw_max,
                                      N_u=self.N_u, accel_rows=self.accel_max is not None)
+        self._resolve_kernels()
+
+    def _resolve_kernels(self) -> None:
+        """The assembly's entry point (:func:`~flexsat.control.base.resolve_kernel`)."""
+        self._k_assemble = resolve_kernel(assemble_kinematic_qp, self.qp, self.data, np.zeros(3), np.zeros(3))
 
     @property
     def K_z(self) -> np.ndarray:
@@ -360,7 +375,9 @@ class KinematicMPC(CondensedMPC):
         """
         sigma = np.ascontiguousarray(sigma, dtype=float)
         wd_prev = np.ascontiguousarray(omega_d_prev, dtype=float)
-        Ginv, w_prev = assemble_kinematic_qp(self.qp, self.data, sigma, wd_prev)
+        if sigma.shape != (3,) or wd_prev.shape != (3,):
+            raise ValueError("KinematicMPC.step: sigma and omega_d_prev must have shape (3,)")
+        Ginv, w_prev = self._k_assemble(self.qp, self.data, sigma, wd_prev)
         sol, solve_time = self._solve(t, 0, self.qp.f, self.qp.A, self.qp.b, self._warm, self._row_support)
         if sol.status == "optimal":
             x = np.asarray(sol.x, dtype=float)
@@ -373,7 +390,7 @@ class KinematicMPC(CondensedMPC):
         return omega_d, mrp_G(sigma) @ omega_d, sol.status, int(sol.iterations), 0, 2, solve_time
 
 
-class BaselineController:
+class BaselineController(ResolvedKernels):
     """ref[17]-style baseline (reconstructed, spec §7): kinematic MPC + fixed-time SMC.
 
     Parameters
@@ -399,6 +416,14 @@ class BaselineController:
         self._wd_cmd = np.zeros(3)
         self._count = 0
         self._ready = False
+        self._nw = self.model.n_wheels
+        self._resolve_kernels()
+
+    def _resolve_kernels(self) -> None:
+        """The inner update's entry point (:func:`~flexsat.control.base.resolve_kernel`)."""
+        N, n = self.model.n_modes, self.model.n_wheels
+        self._k_inner = resolve_kernel(smc_inner_update, self.model.data, self.gains, self._state,
+                                       np.zeros(3), np.zeros(3), np.zeros(N), np.zeros(N), np.zeros(n))
 
     def _setup(self, spacecraft, wheels, piezo, config, baseline, record_qps) -> None:
         """Validate the gains and build the nominal model, the outer MPC and the SMC gains."""
@@ -466,8 +491,7 @@ class BaselineController:
     def update(self, t: float, meas: Measurement) -> ControlOutput:
         if not self._ready:
             raise RuntimeError("BaselineController.update called before reset")
-        arr = tuple(np.ascontiguousarray(a, dtype=float)
-                    for a in (meas.sigma_BN, meas.omega_BN_B, meas.eta, meas.eta_dot, meas.h_w))
+        arr = measurement_arrays(meas)
         sigma = arr[0]
         if meas.switched:  # the QP data jump with the MRP set; omega_d (body frame) is unchanged
             self.mpc.invalidate_warm_start()
@@ -483,5 +507,4 @@ class BaselineController:
             rec = make_mpc_record(float(t), str(status), iters, n_act, branch, solve_time,
                                   float(sigma @ (self.mpc.Q_o * sigma)), False, omega_d.copy(), z)
         self._count += 1
-        tau, u_c, u_raw, wd, v_eff, xi, u_p = smc_inner_update(self.model.data, self.gains, self._state, *arr)
-        return make_control_output(tau, u_c, u_raw, wd, v_eff, xi, u_p, rec)
+        return split_output(self._k_inner(self.model.data, self.gains, self._state, *arr), self._nw, rec)

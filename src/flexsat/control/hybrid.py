@@ -46,7 +46,15 @@ from numba import njit
 from flexsat.attitude import mrp_G_inv
 from flexsat.blas import single_threaded_blas
 from flexsat.control.allocation import allocate_saturate
-from flexsat.control.base import ControlOutput, Measurement, make_control_output
+from flexsat.control.base import (
+    ControlOutput,
+    Measurement,
+    ResolvedKernels,
+    measurement_arrays,
+    pack_output,
+    resolve_kernel,
+    split_output,
+)
 from flexsat.control.eso import ESO_STATE_SIZE, eso_estimate, eso_parameters, eso_reset, eso_step
 from flexsat.control.fbl import NominalModel, fbl_terms, matvec
 from flexsat.control.lmpc import LMPC, discretize
@@ -180,18 +188,18 @@ def inner_update(model, eso, eso_on, state, sigma, omega, eta, eta_dot, h_w):
 
     ``model`` is :class:`~flexsat.control.fbl.NominalModelData`, ``eso`` the
     :class:`~flexsat.control.eso.ESOParameters`, ``state`` the :class:`HybridState`, updated in
-    place (ESO propagated, ``u_prev <- u_c``). Returns fresh arrays
-    ``(tau_cmd (n), u_c, u_c_raw, v, v_eff, xi_hat, u_p)``.
+    place (ESO propagated, ``u_prev <- u_c``). Returns one fresh array
+    ``[tau_cmd (n) | u_c | u_c_raw | v | v_eff | xi_hat | u_p]`` (one array: boxing seven would cost
+    about 4 us per call), split into :class:`~flexsat.control.base.ControlOutput` by :func:`~flexsat.control.base.split_output`.
     """
     E, D, D_inv, ydot, u_p = fbl_terms(model, sigma, omega, eta, eta_dot, h_w)
     if eso_on:
         xi = eso_estimate(state.eso)
     else:
         xi = np.zeros(3)
-    v = state.v_hold.copy()
     r = np.empty(3)
     for k in range(3):
-        r[k] = v[k] - xi[k] - E[k]
+        r[k] = state.v_hold[k] - xi[k] - E[k]
     u_raw = matvec(D_inv, r)
     tau, u_c = allocate_saturate(u_raw, model.G, model.G_pinv, model.tau_max)
     v_eff = E + matvec(D, u_c)
@@ -199,10 +207,10 @@ def inner_update(model, eso, eso_on, state, sigma, omega, eta, eta_dot, h_w):
         eso_step(state.eso, ydot, v_eff, eso)
     for k in range(3):
         state.u_prev[k] = u_c[k]
-    return tau, u_c, u_raw, v, v_eff, xi, u_p
+    return pack_output(tau, u_c, u_raw, state.v_hold, v_eff, xi, u_p)
 
 
-class HybridController:
+class HybridController(ResolvedKernels):
     """LMPC + FBL + cascade ESO (+ piezo) controller of the paper, as fixed by the spec.
 
     Parameters
@@ -233,6 +241,8 @@ class HybridController:
         self.ratio = mpc_ratio(float(config.t_s), float(config.dt_c))
         self._state = HybridState(eso=np.zeros(ESO_STATE_SIZE), u_prev=np.zeros(3), v_hold=np.zeros(3))
         self._zeros3 = np.zeros(3)
+        self._nw = self.model.n_wheels
+        self._resolve_kernels()
         self._count = 0
         self._ready = False
 
@@ -260,11 +270,13 @@ class HybridController:
         return self.lmpc.records if self.lmpc.record_qps else None
 
     # ---------------------------------------------------------------- helpers
-    @staticmethod
-    def _arrays(meas: Measurement):
-        return (np.ascontiguousarray(meas.sigma_BN, dtype=float), np.ascontiguousarray(meas.omega_BN_B, dtype=float),
-                np.ascontiguousarray(meas.eta, dtype=float), np.ascontiguousarray(meas.eta_dot, dtype=float),
-                np.ascontiguousarray(meas.h_w, dtype=float))
+    def _resolve_kernels(self) -> None:
+        """The inner update's entry point (:func:`~flexsat.control.base.resolve_kernel`)."""
+        N, n = self.model.n_modes, self.model.n_wheels
+        self._k_inner = resolve_kernel(inner_update, self.model.data, self.eso, self.eso_on, self._state,
+                                       np.zeros(3), np.zeros(3), np.zeros(N), np.zeros(N), np.zeros(n))
+
+    _arrays = staticmethod(measurement_arrays)
 
     @property
     def xi_hat(self) -> np.ndarray:
@@ -330,5 +342,4 @@ class HybridController:
             v, rec = self.lmpc.step_at_state(t, data, *arr, st.v_hold.copy(), st.u_prev, xi, self.eso_on)
             st.v_hold[:] = v
         self._count += 1
-        tau, u_c, u_raw, v, v_eff, xi, u_p = inner_update(data, self.eso, self.eso_on, st, *arr)
-        return make_control_output(tau, u_c, u_raw, v, v_eff, xi, u_p, rec)
+        return split_output(self._k_inner(data, self.eso, self.eso_on, st, *arr), self._nw, rec)

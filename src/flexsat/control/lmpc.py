@@ -67,7 +67,7 @@ from numba import njit
 
 from flexsat.blas import single_threaded_blas
 from flexsat.control.allocation import WheelAllocation, box_saturate
-from flexsat.control.base import MPCRecord, make_mpc_record
+from flexsat.control.base import MPCRecord, ResolvedKernels, make_mpc_record, resolve_kernel
 from flexsat.control.fbl import fbl_terms
 from flexsat.control.mpc_core import (
     CondensedMPC,
@@ -290,7 +290,7 @@ def assemble_qp_at_state(qp, data, model, sigma, omega, eta, eta_dot, h_w, v_pre
     return z, assemble_qp(qp, data, z, v_prev, u_prev, E, D)
 
 
-class LMPC(CondensedMPC):
+class LMPC(CondensedMPC, ResolvedKernels):
     """Condensed Lyapunov MPC of spec §4 (interface of spec §10: ``step(z, v_prev, u_prev, E, D)``).
 
     Parameters
@@ -341,6 +341,11 @@ class LMPC(CondensedMPC):
         full_to_1 = np.full(layout.n_rows, -1, dtype=np.int64)
         full_to_1[self._keep1] = np.arange(self._keep1.size)
         self._full_to_1 = full_to_1
+        self._resolve_kernels()
+
+    def _resolve_kernels(self) -> None:
+        """:meth:`step_at_state` resolves its kernel on its first call (it needs the model's type)."""
+        self._k_at_state = None
 
     @property
     def K_z(self) -> np.ndarray:
@@ -398,12 +403,16 @@ class LMPC(CondensedMPC):
         (:class:`~flexsat.control.fbl.NominalModelData`) and the assembly in one compiled call
         (:func:`assemble_qp_at_state`), then the solve and the fallback chain.
 
-        ``sigma, omega, eta, eta_dot, h_w`` are C-contiguous float arrays; ``v_prev`` (3,) must be an
-        array the caller will not modify (it goes into the record); ``xi_hat`` (3,) is added to ``E``
-        when ``with_xi``.
+        ``sigma, omega, eta, eta_dot, h_w`` are the arrays of
+        :func:`~flexsat.control.base.measurement_arrays`, ``v_prev``, ``u_prev``, ``xi_hat`` (3,) float
+        arrays and ``with_xi`` a bool, the same types on every call (the kernel is resolved once,
+        :func:`~flexsat.control.base.resolve_kernel`); ``v_prev`` must be an array the caller will not
+        modify (it goes into the record); ``xi_hat`` is added to ``E`` when ``with_xi``.
         """
-        z, terms = assemble_qp_at_state(self.qp, self.data, model, sigma, omega, eta, eta_dot, h_w,
-                                        v_prev, u_prev, xi_hat, with_xi)
+        args = (self.qp, self.data, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, xi_hat, with_xi)
+        if self._k_at_state is None:
+            self._k_at_state = resolve_kernel(assemble_qp_at_state, *args)
+        z, terms = self._k_at_state(*args)
         return self._solve_step(t, z, v_prev, terms)
 
     def _solve_step(self, t: float, z: np.ndarray, v_prev: np.ndarray, terms: LyapunovTerms):
