@@ -240,7 +240,6 @@ class HybridController(ResolvedKernels):
         self.eso = eso_parameters(config)
         self.ratio = mpc_ratio(float(config.t_s), float(config.dt_c))
         self._state = HybridState(eso=np.zeros(ESO_STATE_SIZE), u_prev=np.zeros(3), v_hold=np.zeros(3))
-        self._zeros3 = np.zeros(3)
         self._nw = self.model.n_wheels
         self._resolve_kernels()
         self._count = 0
@@ -338,8 +337,7 @@ class HybridController(ResolvedKernels):
         st = self._state
         data = self.model.data
         if self._count % self.ratio == 0:
-            xi = eso_estimate(st.eso) if self.eso_on else self._zeros3
-            v, rec = self.lmpc.step_at_state(t, data, *arr, st.v_hold.copy(), st.u_prev, xi, self.eso_on)
+            v, rec = self.lmpc.step_at_state(t, data, *arr, st.v_hold.copy(), st.u_prev, st.eso, self.eso_on)
             st.v_hold[:] = v
         self._count += 1
         return split_output(self._k_inner(data, self.eso, self.eso_on, st, *arr), self._nw, rec)

@@ -68,6 +68,7 @@ from numba import njit
 from flexsat.blas import single_threaded_blas
 from flexsat.control.allocation import WheelAllocation, box_saturate
 from flexsat.control.base import MPCRecord, ResolvedKernels, make_mpc_record, resolve_kernel
+from flexsat.control.eso import eso_estimate
 from flexsat.control.fbl import fbl_terms
 from flexsat.control.mpc_core import (
     CondensedMPC,
@@ -86,6 +87,7 @@ __all__ = [
     "discretize",
     "lyapunov_matrix",
     "LMPCData",
+    "LyapunovBuffers",
     "LyapunovTerms",
     "assemble_qp",
     "assemble_qp_at_state",
@@ -167,10 +169,22 @@ class LMPCData(NamedTuple):
     eps_L: float
 
 
+class LyapunovBuffers(NamedTuple):
+    """Per-step arrays the compiled assembly writes in place (owned by :class:`LMPC`).
+
+    z (6,) : error state ``[sigma; G(sigma) omega]`` (written by :func:`assemble_qp_at_state` only).
+    v_aux_sat (3,) : saturated auxiliary law ``v_aux,sat``.   a (3,) : *unnormalised* Lyapunov row
+    ``a = 2 B^T P_L z``.
+    """
+
+    z: np.ndarray
+    v_aux_sat: np.ndarray
+    a: np.ndarray
+
+
 class LyapunovTerms(NamedTuple):
-    """What :func:`assemble_qp` returns besides the QP: ``v_aux,sat`` (3,), the *unnormalised*
-    Lyapunov row ``a = 2 B^T P_L z`` (3,) with ``rhs = a^T (v_aux,sat - v_prev) - eps_L z^T z``,
-    and ``V = z^T P_L z``."""
+    """The Lyapunov data of one assembled step (:meth:`LMPC.build`): ``v_aux,sat`` (3,), ``a = 2 B^T P_L z``
+    (3,), ``rhs = a^T (v_aux,sat - v_prev) - eps_L z^T z`` and ``V = z^T P_L z``."""
 
     v_aux_sat: np.ndarray
     a: np.ndarray
@@ -179,11 +193,13 @@ class LyapunovTerms(NamedTuple):
 
 
 @njit(cache=True)
-def assemble_qp(qp, data, z, v_prev, u_prev, E_eff, D):
-    """Fill the :class:`~flexsat.control.mpc_core.QPBuffers` ``qp`` in place (module docstring) for
-    the :class:`LMPCData` ``data``; returns :class:`LyapunovTerms`.
+def assemble_qp(qp, lyap, data, z, v_prev, u_prev, E_eff, D):
+    """Fill the :class:`~flexsat.control.mpc_core.QPBuffers` ``qp`` and ``lyap.v_aux_sat``, ``lyap.a``
+    (:class:`LyapunovBuffers`) in place (module docstring) for the :class:`LMPCData` ``data``.
 
-    Only the structurally nonzero entries of ``A`` are written (``A`` is zeroed once by the caller).
+    Returns ``(rhs, V)``: ``rhs = a^T (v_aux,sat - v_prev) - eps_L z^T z`` (before the row's
+    normalisation) and ``V = z^T P_L z``. Only the structurally nonzero entries of ``A`` are written
+    (``A`` is zeroed once by the caller).
     """
     A, b, f = qp.A, qp.b, qp.f
     N_u = data.N_u
@@ -236,10 +252,10 @@ def assemble_qp(qp, data, z, v_prev, u_prev, E_eff, D):
     for k in range(3):
         u_aux[k] = D_inv[k, 0] * r3[0] + D_inv[k, 1] * r3[1] + D_inv[k, 2] * r3[2]
     u_sat = box_saturate(u_aux, G, G_pinv, data.tau_max)
-    v_aux_sat = np.empty(3)
+    v_aux_sat = lyap.v_aux_sat
     for k in range(3):
         v_aux_sat[k] = E_eff[k] + D[k, 0] * u_sat[0] + D[k, 1] * u_sat[1] + D[k, 2] * u_sat[2]
-    a = np.empty(3)
+    a = lyap.a
     V = 0.0
     zz = 0.0
     for i in range(6):
@@ -268,26 +284,28 @@ def assemble_qp(qp, data, z, v_prev, u_prev, E_eff, D):
             A[r, 1] = 0.0
             A[r, 2] = 0.0
             b[r] = 1.0
-    return LyapunovTerms(v_aux_sat, a, rhs, V)
+    return rhs, V
 
 
 @njit(cache=True)
-def assemble_qp_at_state(qp, data, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, xi_hat, with_xi):
+def assemble_qp_at_state(qp, lyap, data, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state, with_xi):
     """FBL terms (:func:`~flexsat.control.fbl.fbl_terms` of the :class:`~flexsat.control.fbl.NominalModelData`
     ``model``) and :func:`assemble_qp` in one compiled call.
 
-    ``z = [sigma; G(sigma) omega]``; ``E_eff = E + xi_hat`` when ``with_xi`` (the ESO is on), else ``E``.
-    Returns ``(z, LyapunovTerms)``.
+    Writes ``lyap.z = [sigma; G(sigma) omega]``; ``E_eff = E + xi_hat`` with the prior ESO estimate
+    ``xi_hat`` of ``eso_state`` (:func:`~flexsat.control.eso.eso_estimate`) when ``with_xi`` (the ESO is
+    on), else ``E``. Returns ``(rhs, V)`` of :func:`assemble_qp`.
     """
     E, D, D_inv, ydot, u_p = fbl_terms(model, sigma, omega, eta, eta_dot, h_w)
     if with_xi:
+        xi_hat = eso_estimate(eso_state)
         for k in range(3):
             E[k] += xi_hat[k]
-    z = np.empty(6)
+    z = lyap.z
     for k in range(3):
         z[k] = sigma[k]
         z[3 + k] = ydot[k]
-    return z, assemble_qp(qp, data, z, v_prev, u_prev, E, D)
+    return assemble_qp(qp, lyap, data, z, v_prev, u_prev, E, D)
 
 
 class LMPC(CondensedMPC, ResolvedKernels):
@@ -341,6 +359,7 @@ class LMPC(CondensedMPC, ResolvedKernels):
         full_to_1 = np.full(layout.n_rows, -1, dtype=np.int64)
         full_to_1[self._keep1] = np.arange(self._keep1.size)
         self._full_to_1 = full_to_1
+        self.lyap = LyapunovBuffers(z=np.zeros(6), v_aux_sat=np.zeros(3), a=np.zeros(3))
         self._resolve_kernels()
 
     def _resolve_kernels(self) -> None:
@@ -369,12 +388,13 @@ class LMPC(CondensedMPC, ResolvedKernels):
         """Assemble the QP of the step; returns ``(f, A, b, terms)`` (``A, b, f`` are the internal
         buffers :attr:`qp`, ``terms`` the :class:`LyapunovTerms` of :func:`assemble_qp`)."""
         E_eff = np.asarray(E, dtype=float) if xi_hat is None else np.asarray(E, dtype=float) + np.asarray(xi_hat, float)
-        terms = assemble_qp(
-            self.qp, self.data,
+        rhs, V = assemble_qp(
+            self.qp, self.lyap, self.data,
             np.ascontiguousarray(z, dtype=float), np.ascontiguousarray(v_prev, dtype=float),
             np.ascontiguousarray(u_prev, dtype=float), np.ascontiguousarray(E_eff, dtype=float),
             np.ascontiguousarray(D, dtype=float),
         )
+        terms = LyapunovTerms(v_aux_sat=self.lyap.v_aux_sat.copy(), a=self.lyap.a.copy(), rhs=rhs, V=V)
         return self.qp.f, self.qp.A, self.qp.b, terms
 
     def step(self, z, v_prev, u_prev, E, D, xi_hat=None, t: float = 0.0) -> tuple[np.ndarray, MPCRecord]:
@@ -395,27 +415,30 @@ class LMPC(CondensedMPC, ResolvedKernels):
         z = np.array(z, dtype=float)
         v_prev = np.array(v_prev, dtype=float)
         terms = self.build(z, v_prev, u_prev, E, D, xi_hat)[3]
-        return self._solve_step(t, z, v_prev, terms)
+        return self._solve_step(t, z, v_prev, terms.v_aux_sat, terms.a, terms.rhs, terms.V)
 
-    def step_at_state(self, t: float, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, xi_hat,
+    def step_at_state(self, t: float, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state,
                       with_xi: bool) -> tuple[np.ndarray, MPCRecord]:
         """:meth:`step` from a measured state: the FBL terms of ``model``
         (:class:`~flexsat.control.fbl.NominalModelData`) and the assembly in one compiled call
         (:func:`assemble_qp_at_state`), then the solve and the fallback chain.
 
         ``sigma, omega, eta, eta_dot, h_w`` are the arrays of
-        :func:`~flexsat.control.base.measurement_arrays`, ``v_prev``, ``u_prev``, ``xi_hat`` (3,) float
-        arrays and ``with_xi`` a bool, the same types on every call (the kernel is resolved once,
-        :func:`~flexsat.control.base.resolve_kernel`); ``v_prev`` must be an array the caller will not
-        modify (it goes into the record); ``xi_hat`` is added to ``E`` when ``with_xi``.
+        :func:`~flexsat.control.base.measurement_arrays`, ``v_prev``, ``u_prev`` (3,) float
+        arrays, ``eso_state`` the (12,) ESO state and ``with_xi`` a bool, the same types on every call
+        (the kernel is resolved once, :func:`~flexsat.control.base.resolve_kernel`); ``v_prev`` must be
+        an array the caller will not modify (it goes into the record); the ESO estimate of
+        ``eso_state`` is added to ``E`` when ``with_xi``.
         """
-        args = (self.qp, self.data, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, xi_hat, with_xi)
+        lyap = self.lyap
+        args = (self.qp, lyap, self.data, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state, with_xi)
         if self._k_at_state is None:
             self._k_at_state = resolve_kernel(assemble_qp_at_state, *args)
-        z, terms = self._k_at_state(*args)
-        return self._solve_step(t, z, v_prev, terms)
+        rhs, V = self._k_at_state(*args)
+        return self._solve_step(t, lyap.z.copy(), v_prev, lyap.v_aux_sat, lyap.a, rhs, V)
 
-    def _solve_step(self, t: float, z: np.ndarray, v_prev: np.ndarray, terms: LyapunovTerms):
+    def _solve_step(self, t: float, z: np.ndarray, v_prev: np.ndarray, v_aux_sat: np.ndarray, a: np.ndarray,
+                    rhs: float, V: float):
         """Solve the QP in :attr:`qp`, run the fallback chain (spec §4.6), update the warm start."""
         f, A, b = self.qp.f, self.qp.A, self.qp.b
         warm = self._warm
@@ -447,16 +470,15 @@ class LMPC(CondensedMPC, ResolvedKernels):
             n_active = int(active_full.size)
         else:
             branch = 2
-            v = terms.v_aux_sat.copy()
+            v = v_aux_sat.copy()
             self._warm = None
             n_active = 0
-        rhs = float(terms.rhs)
+        rhs = float(rhs)
         if self.layout.lyapunov:
-            a = terms.a
             slack = rhs - float(a[0] * (v[0] - v_prev[0]) + a[1] * (v[1] - v_prev[1]) + a[2] * (v[2] - v_prev[2]))
             lyap_active = slack <= 1e-9 * (1.0 + abs(rhs) + abs(a[0]) + abs(a[1]) + abs(a[2]))
         else:
             lyap_active = False
         rec = make_mpc_record(float(t), str(sol.status), iters, n_active, branch, solve_time,
-                              float(terms.V), bool(lyap_active), v.copy(), z)
+                              float(V), bool(lyap_active), v.copy(), z)
         return v, rec
