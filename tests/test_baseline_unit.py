@@ -73,7 +73,8 @@ def test_nominal_parameters_only(monkeypatch):
     b = BaselineController.from_scenario(SimpleNamespace(spacecraft=clean.spacecraft, wheels=clean.wheels,
                                                          piezo=clean.piezo, controller=clean.controller,
                                                          baseline=clean.baseline))
-    np.testing.assert_array_equal(a.model.prm, b.model.prm)
+    for fa, fb in zip(a.model.data, b.model.data):
+        np.testing.assert_array_equal(fa, fb)
     np.testing.assert_array_equal(a.accel_max, b.accel_max)
     assert isinstance(a, Controller)
     rng = np.random.default_rng(0)
@@ -144,7 +145,7 @@ def test_kinematic_mpc_rate_and_acceleration_limits():
     cfg, bl = ControllerConfig(), BaselineConfig()
     alpha = np.array([0.0024, 0.0068, 0.0029])
     mpc = KinematicMPC(cfg, bl, accel_max=alpha)
-    assert mpc._A.shape == (12 * bl.N_u, 3 * bl.N_u)
+    assert mpc.qp.A.shape == (12 * bl.N_u, 3 * bl.N_u)
     dw = alpha * bl.t_s
     rng = np.random.default_rng(3)
     for _ in range(30):
@@ -163,7 +164,7 @@ def test_kinematic_mpc_rate_and_acceleration_limits():
     assert np.all(np.sign(omega_d) == -np.sign(sig))
     # without accel_max (spec literal) there are no acceleration rows and the rate limit is reached at once
     lit = KinematicMPC(cfg, spec_literal_baseline())
-    assert lit._A.shape == (60, 30) and lit.t_s == 0.1
+    assert lit.qp.A.shape == (60, 30) and lit.t_s == 0.1
     omega_d, *_ = lit.step(sig, np.zeros(3))
     assert np.isclose(np.max(np.abs(omega_d)), bl.omega_max, rtol=1e-6)
 
@@ -190,7 +191,7 @@ def _check_smc_law(scn, n_steps):
     cmd_prev = np.zeros(3)
     for k in range(n_steps):
         m = _meas(rng)
-        wdd_before = ctl._st[6:9].copy()
+        wdd_before = ctl._state.omega_d_dot.copy()
         out = ctl.update(0.01 * k, m)
         if out.mpc is not None:  # new outer command
             cmd = out.mpc.v
@@ -202,9 +203,9 @@ def _check_smc_law(scn, n_steps):
             wdd = slope
         else:  # held command; omega_d_dot filtered (exact first-order lag of the held raw derivative)
             np.testing.assert_array_equal(out.v, start)
-            wdd = ctl._st[6:9]
+            wdd = ctl._state.omega_d_dot
             alpha = 1 - np.exp(-0.01 / bl.tau_filter)
-            np.testing.assert_allclose(wdd, wdd_before + alpha * (ctl._st[3:6] - wdd_before), atol=1e-15)
+            np.testing.assert_allclose(wdd, wdd_before + alpha * (ctl._state.omega_d_dot_raw - wdd_before), atol=1e-15)
         x = np.zeros(L.size)
         x[L.sigma], x[L.omega], x[L.eta], x[L.eta_dot], x[L.h_w] = m.sigma_BN, m.omega_BN_B, m.eta, m.eta_dot, m.h_w
         N = M @ plant.derivative(0.0, x, np.zeros(3))[L.omega]  # omega_dot = M^-1 N(x) at zero torque

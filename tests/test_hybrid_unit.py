@@ -69,7 +69,8 @@ def test_never_touches_truth_parameters(monkeypatch):
     monkeypatch.setattr(Scenario, "truth_spacecraft", boom)
     a = HybridController.from_scenario(wild)
     b = HybridController.from_scenario(clean)
-    np.testing.assert_array_equal(a.model.prm, b.model.prm)
+    for fa, fb in zip(a.model.data, b.model.data):
+        np.testing.assert_array_equal(fa, fb)
     np.testing.assert_array_equal(a.model.M, clean.spacecraft.J_s - 10 * np.eye(3) - clean.spacecraft.modes.delta.T
                                   @ clean.spacecraft.modes.delta)
     # only the four nominal sections are read: a bare namespace with them suffices
@@ -204,7 +205,7 @@ def test_shadow_switch_mapping():
     for k in range(15):
         ctl2.update(0.01 * k, m_minus)
     ctl2._on_switch(ctl2._arrays(_meas(sig_p, **kw)))
-    st = ctl2._st
+    st = ctl2._state.eso
     ydot_p = mrp_G(sig_p) @ w
     np.testing.assert_allclose(st[0:3], ydot_p, atol=1e-17)
     np.testing.assert_allclose(st[6:9], ydot_p, atol=1e-17)

@@ -8,15 +8,8 @@ import scipy.linalg as sla
 
 from flexsat.control.allocation import WheelAllocation, pyramid_axes
 from flexsat.control.fbl import NominalModel
-from flexsat.control.lmpc import (
-    LMPC,
-    ConstraintLayout,
-    continuous_error_model,
-    cost_matrices,
-    discretize,
-    lyapunov_matrix,
-    prediction_matrices,
-)
+from flexsat.control.lmpc import LMPC, continuous_error_model, discretize, lyapunov_matrix
+from flexsat.control.mpc_core import ConstraintLayout, cost_matrices, prediction_matrices
 from flexsat.params import ControllerConfig, Piezo, Spacecraft, Wheels
 from flexsat.qp import WarmStart, make_solver
 
@@ -163,7 +156,7 @@ def test_box_rows_identity_wheels_equal_spec_formula():
     a = 2 * (lm.P_L @ z)[3:]
     np.testing.assert_allclose(A[120, :3], a / np.linalg.norm(a), atol=1e-14)
     assert not np.any(A[120, 3:])
-    np.testing.assert_allclose(aux[3:6], a, atol=1e-15)
+    np.testing.assert_allclose(aux.a, a, atol=1e-15)
     np.testing.assert_allclose(f, lm.K_z @ z + lm.K_v @ vp, rtol=1e-12, atol=1e-10)
 
 
@@ -218,10 +211,10 @@ def test_lyapunov_decrease_on_nominal_linear_model():
         for k in range(150):
             f, A, b, aux = lm.build(z, v, v, np.zeros(3), np.eye(3))
             vaux = -cfg.K_e * z[:3] - cfg.K_edot * z[3:]
-            unsat = np.array_equal(aux[:3], vaux)
+            unsat = np.array_equal(aux.v_aux_sat, vaux)
             v_new, rec = lm.step(z, v, v, np.zeros(3), np.eye(3))
             a = 2 * (lm.P_L @ z)[3:]
-            lhs, rhs = a @ (v_new - v), a @ (aux[:3] - v)
+            lhs, rhs = a @ (v_new - v), a @ (aux.v_aux_sat - v)
             assert lhs <= rhs + 1e-9 * (1 + abs(rhs)), (trial, k, rec.branch)
             z_next = A_d @ z + B_d @ v_new
             if unsat and rec.branch < 2 and lm.V(z) > 1e-24:
@@ -345,7 +338,6 @@ def test_warm_start_chain_in_closed_loop(s2_qp_sequence):
     """Each warm start is the previous applied solution shifted one move; branch 1 maps the active rows."""
     scn, res = s2_qp_sequence
     qps = res.qps
-    from flexsat.control.lmpc import ConstraintLayout
 
     lay = ConstraintLayout(scn.controller.N_u, 3, True, True)
     keep1 = lay.keep_branch1
