@@ -53,6 +53,50 @@ def _run(ctl, meas_list):
     return [ctl.update(0.01 * k, m) for k, m in enumerate(meas_list)]
 
 
+# ----------------------------------------------------------------------------- BLAS context
+def _setup_arrays(ctl):
+    """Every set-up matrix of a built-in controller (nominal model, allocation, MPC cost and prediction)."""
+    out = {f"model.{k}": np.asarray(v) for k, v in ctl.model.data._asdict().items()}
+    out["G_pinv"] = ctl.model.allocation.G_pinv
+    mpc = ctl.lmpc if isinstance(ctl, HybridController) else ctl.mpc
+    for name in ("H", "K_z", "K_v", "Psi", "Gamma", "Theta"):
+        out[f"mpc.{name}"] = getattr(mpc, name)
+    if isinstance(ctl, HybridController):
+        out["mpc.P_L"] = ctl.lmpc.P_L
+    elif ctl.accel_max is not None:
+        out["accel_max"] = ctl.accel_max
+    return out
+
+
+@pytest.mark.parametrize("kind", ["hybrid", "baseline"])
+def test_setup_is_the_same_inside_and_outside_a_single_threaded_blas_context(kind):
+    """The built-in controllers compute their set-up inside ``single_threaded_blas()`` themselves, so a
+    controller built under a multi-threaded BLAS and one built inside the context have bit-identical
+    matrices and outputs (the same code path twice; issue: a result never depends on how the caller
+    built the controller). Horizon 60: there a 4-thread OpenBLAS changes ``H`` by ~1e-12 when the
+    context is missing."""
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    from flexsat.blas import single_threaded_blas
+    from flexsat.config import load_builtin
+    from flexsat.sim import build_controller
+
+    scn = load_builtin("S2")
+    scn = replace(scn, controller=replace(scn.controller, kind=kind, N_p=60, N_u=60),
+                  baseline=replace(scn.baseline, N_p=60, N_u=60))
+    with threadpoolctl.threadpool_limits(limits=4, user_api="blas"):
+        outside = build_controller(scn)
+    with single_threaded_blas():
+        inside = build_controller(scn)
+    a, b = _setup_arrays(outside), _setup_arrays(inside)
+    assert a.keys() == b.keys()
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    ms = [_random_meas(np.random.default_rng(3)) for _ in range(25)]
+    for oa, ob in zip(_run(outside, ms), _run(inside, ms)):
+        for name in ("tau_cmd", "u_c", "u_c_raw", "v", "v_eff", "xi_hat", "u_p"):
+            np.testing.assert_array_equal(getattr(oa, name), getattr(ob, name), err_msg=name)
+
+
 # ----------------------------------------------------------------------------- nominal only
 def test_never_touches_truth_parameters(monkeypatch):
     """Extreme uncertainty, faults and disturbance change nothing in the controller."""
