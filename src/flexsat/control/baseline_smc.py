@@ -350,7 +350,7 @@ class KinematicMPC(CondensedMPC, ResolvedKernels):
             # the LMPC's row layout with three "wheels" (the body axes): rate box rows of move i touch
             # moves 0..i, acceleration rows (the LMPC's rate rows) move i only; no Lyapunov row
             layout = ConstraintLayout(self.N_u, 3, self.accel_max is not None, False)
-            super().__init__(H, layout, config.qp_backend, record_qps=record_qps)
+            super().__init__(H, K_z, K_v, layout, config.qp_backend, record_qps=record_qps)
         self.data = KinematicMPCData(K_z=K_z, K_v=K_v, box_limit=np.full(3, self.omega_max), rate_limit=dw_max,
                                      N_u=self.N_u, accel_rows=self.accel_max is not None)
         self._resolve_kernels()
@@ -358,14 +358,6 @@ class KinematicMPC(CondensedMPC, ResolvedKernels):
     def _resolve_kernels(self) -> None:
         """The assembly's entry point (:func:`~flexsat.control.base.resolve_kernel`)."""
         self._k_assemble = resolve_kernel(assemble_kinematic_qp, self.qp, self.data, np.zeros(3), np.zeros(3))
-
-    @property
-    def K_z(self) -> np.ndarray:
-        return self.data.K_z
-
-    @property
-    def K_v(self) -> np.ndarray:
-        return self.data.K_v
 
     def step(self, sigma, omega_d_prev, t: float = 0.0):
         """One outer step from ``sigma`` and the previous body-rate command.

@@ -346,7 +346,7 @@ class LMPC(CondensedMPC, ResolvedKernels):
             H, K_z, K_v = cost_matrices(self.Psi, self.Gamma, self.Theta, Q, R, N_p, N_u)
             P_L = np.ascontiguousarray(lyapunov_matrix(config.K_e, config.K_edot))
             layout = ConstraintLayout(N_u, allocation.n_wheels, bool(config.rate_rows), bool(config.lyapunov))
-            super().__init__(H, layout, config.qp_backend, record_qps=record_qps)
+            super().__init__(H, K_z, K_v, layout, config.qp_backend, record_qps=record_qps)
         nw = allocation.n_wheels
         self.data = LMPCData(
             K_z=K_z, K_v=K_v, P_L=P_L, G=allocation.G, G_pinv=allocation.G_pinv,
@@ -365,14 +365,6 @@ class LMPC(CondensedMPC, ResolvedKernels):
     def _resolve_kernels(self) -> None:
         """:meth:`step_at_state` resolves its kernel on its first call (it needs the model's type)."""
         self._k_at_state = None
-
-    @property
-    def K_z(self) -> np.ndarray:
-        return self.data.K_z
-
-    @property
-    def K_v(self) -> np.ndarray:
-        return self.data.K_v
 
     @property
     def P_L(self) -> np.ndarray:

@@ -277,15 +277,17 @@ def _read_only(a: np.ndarray) -> np.ndarray:
 
 
 class CondensedMPC:
-    """What a condensed MPC keeps between steps: the QP solver (``H`` factored once), the buffers,
-    the layout's row supports and shift, the warm start and the QP records.
+    """What a condensed MPC keeps between steps: the cost (``H``, factored once by the QP solver, and
+    ``f = K_z z + K_v v_prev``), the buffers, the layout's row supports and shift, the warm start and
+    the QP records.
 
     Subclasses (:class:`~flexsat.control.lmpc.LMPC`, :class:`~flexsat.control.baseline_smc.KinematicMPC`)
     assemble :attr:`qp` in their compiled kernels and call :meth:`_solve` and :meth:`_accept`.
     """
 
-    def __init__(self, H: np.ndarray, layout: ConstraintLayout, qp_backend: str, *, record_qps: bool = False):
-        self.H = H
+    def __init__(self, H: np.ndarray, K_z: np.ndarray, K_v: np.ndarray, layout: ConstraintLayout, qp_backend: str,
+                 *, record_qps: bool = False):
+        self.H, self.K_z, self.K_v = H, K_z, K_v
         self.layout = layout
         self.solver = make_solver(qp_backend, H)
         self.qp = QPBuffers(A=np.zeros((layout.n_rows, 3 * layout.N_u)), b=np.zeros(layout.n_rows),
