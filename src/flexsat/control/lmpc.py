@@ -355,7 +355,7 @@ class LMPC(CondensedMPC, ResolvedKernels):
             tau_max=float(allocation.tau_max), K_e=float(config.K_e), K_edot=float(config.K_edot),
             eps_L=float(config.eps_L))
         self._keep1 = layout.keep_branch1
-        self._rs1 = self._register_row_support(np.ascontiguousarray(self._row_support[self._keep1]))
+        self._rs1 = np.ascontiguousarray(self._row_support[self._keep1])
         full_to_1 = np.full(layout.n_rows, -1, dtype=np.int64)
         full_to_1[self._keep1] = np.arange(self._keep1.size)
         self._full_to_1 = full_to_1

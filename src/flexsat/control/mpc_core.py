@@ -294,15 +294,9 @@ class CondensedMPC:
                             f=np.zeros(3 * layout.N_u))
         self._shift = layout.shift
         self._row_support = layout.row_support  # the solver reads nothing else of A
-        self._rs_views = {id(self._row_support): _read_only(self._row_support)}  # for the records
         self.record_qps = bool(record_qps)
         self.records: list[QPRecord] = []
         self._warm: WarmStart | None = None
-
-    def _register_row_support(self, rs: np.ndarray) -> np.ndarray:
-        """Keep a read-only view of another row-support array (a fallback's) for the records."""
-        self._rs_views[id(rs)] = _read_only(rs)
-        return rs
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
@@ -332,7 +326,7 @@ class CondensedMPC:
                 active=np.array(sol.active, dtype=np.int64), status=str(sol.status), iterations=int(sol.iterations),
                 warm_x=None if warm is None or warm.x is None else np.array(warm.x, dtype=float),
                 warm_active=None if warm is None or warm.active is None else np.array(warm.active, dtype=np.int64),
-                row_support=None if row_support is None else self._rs_views[id(row_support)],
+                row_support=None if row_support is None else _read_only(row_support),
             ))
         return sol, dt
 
