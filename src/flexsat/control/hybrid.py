@@ -59,7 +59,7 @@ from flexsat.control.eso import ESO_STATE_SIZE, eso_estimate, eso_parameters, es
 from flexsat.control.fbl import NominalModel, fbl_terms, matvec
 from flexsat.control.lmpc import LMPC, discretize
 from flexsat.control.mpc_core import cost_matrices, prediction_matrices
-from flexsat.params import ControllerConfig, ParameterError, Piezo, Spacecraft, Wheels
+from flexsat.params import ControllerConfig, ParameterError, Piezo, Spacecraft, Wheels, integer_multiple
 
 __all__ = ["HybridController", "HybridState", "inner_update", "mpc_ratio", "small_signal_loop",
            "small_signal_radius", "unconstrained_mpc_gain"]
@@ -79,10 +79,10 @@ class HybridState(NamedTuple):
 
 def mpc_ratio(t_s: float, dt_c: float) -> int:
     """Integer number of inner updates per MPC step; ``t_s`` must be a multiple of ``dt_c``."""
-    if not (dt_c > 0.0 and t_s > 0.0):
-        raise ParameterError("controller.t_s/dt_c", "must be > 0")
-    r = int(round(t_s / dt_c))
-    if r < 1 or abs(r * dt_c - t_s) > 1e-9 * t_s:
+    if not (0.0 < dt_c < np.inf and 0.0 < t_s < np.inf):
+        raise ParameterError("controller.t_s/dt_c", "must be finite and > 0")
+    r = integer_multiple(t_s, dt_c)  # the validator's rule and tolerance (flexsat.params.MULTIPLE_RTOL)
+    if r is None:
         raise ParameterError("controller.t_s", f"t_s = {t_s} must be an integer multiple of dt_c = {dt_c}")
     return r
 
