@@ -1,28 +1,43 @@
 # flexsat: the two commands of the README.
-#   make run   -> set up .venv if missing and reproduce the paper into out/
-#   make test  -> set up .venv if missing and run the whole test suite
+#   make run    -> core install in .venv (if missing), warm the kernel cache, reproduce the paper into out/reproduce
+#   make test   -> .venv with the test extras (pytest, hypothesis, DAQP/quadprog/OSQP, dask, Basilisk), whole suite
+#   make setup  -> core install + `flexsat warmup` (compiles every numba kernel once into the cache)
+#   make bench  -> .venv with the bench extras (the reference QP solvers), the benchmark suite
+# Each install level has its own stamp, so `make run` then `make test` adds the test extras to the same venv,
+# and an edit of pyproject.toml reinstalls every level on its next use.
 PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.flexsat-installed
+CORE := $(VENV)/.flexsat-core
+TEST := $(VENV)/.flexsat-test
+BENCH := $(VENV)/.flexsat-bench
 
 .PHONY: run test bench setup clean
 
-$(STAMP): pyproject.toml
+$(CORE): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[test,bench,dask]"
-	touch $(STAMP)
+	$(BIN)/python -m pip install --quiet -e .
+	touch $@
 
-setup: $(STAMP)
+$(TEST): pyproject.toml $(CORE)
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	touch $@
 
-run: $(STAMP)
+$(BENCH): pyproject.toml $(CORE)
+	$(BIN)/python -m pip install --quiet -e ".[bench]"
+	touch $@
+
+setup: $(CORE)
+	$(BIN)/flexsat warmup
+
+run: setup
 	$(BIN)/flexsat reproduce --out out/reproduce
 
-test: $(STAMP)
+test: $(TEST)
 	$(BIN)/python -m pytest -q
 
-bench: $(STAMP)
+bench: $(BENCH)
 	$(BIN)/python -m benchmarks.run --out out/bench
 
 clean:

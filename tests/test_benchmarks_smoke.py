@@ -23,6 +23,8 @@ from benchmarks.scaling import slope  # noqa: E402
 
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):
+    for package in ("daqp", "quadprog", "osqp"):  # the `bench` extra; `make test` installs it
+        pytest.importorskip(package)
     out = tmp_path_factory.mktemp("bench")
     proc = subprocess.run([sys.executable, "-m", "benchmarks.run", "--out", str(out), "--quick"], cwd=ROOT,
                           capture_output=True, text=True, timeout=600)

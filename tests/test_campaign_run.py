@@ -167,6 +167,7 @@ def test_two_workers_equal_one_worker(campaign, special, serial_run, tmp_path):
 
 @pytest.mark.slow
 def test_dask_local_cluster_equals_one_worker(campaign, special, serial_run, tmp_path):
+    pytest.importorskip("distributed")
     from distributed import LocalCluster
 
     from flexsat.campaign import DaskExecutor

@@ -150,6 +150,7 @@ def test_eso_inside_equals_standalone():
 
 @pytest.mark.parametrize("eso,piezo", [(False, True), (True, False)])
 def test_switches(eso, piezo):
+    pytest.importorskip("daqp")
     cfg = ControllerConfig(eso=eso, piezo=piezo, lyapunov=False, rate_rows=False, qp_backend="daqp")
     ctl = HybridController.from_scenario(Scenario(controller=cfg))
     assert ctl.lmpc.layout.n_rows == 60 and ctl.lmpc.solver.name == "daqp"

@@ -282,6 +282,9 @@ def test_warm_start_is_the_shifted_solution():
 @pytest.mark.parametrize("backend", ["active_set", "daqp", "quadprog"])
 def test_recorded_qps_agree_with_reference_solver(backend):
     """Every recorded QP's solution matches quadprog on the same data (1e-7)."""
+    pytest.importorskip("quadprog")
+    if backend != "active_set":
+        pytest.importorskip(backend)
     lm, cfg = _linear_lmpc(qp_backend=backend)
     lm.record_qps = True
     model = NominalModel.from_parameters(Spacecraft(), Wheels(), Piezo())

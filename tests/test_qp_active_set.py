@@ -45,6 +45,8 @@ def test_q1_500_random_qps_match_daqp_and_quadprog():
     Each QP is solved cold, from the guaranteed feasible point (pure primal path,
     N&W Alg. 16.3) and from the optimal working set (one iteration).
     """
+    pytest.importorskip("daqp")
+    pytest.importorskip("quadprog")
     rng = np.random.default_rng(20240501)
     n_active_total = 0
     quadprog_failures = 0
@@ -133,6 +135,7 @@ def test_problem_residuals_by_hand():
 
 
 def _compare_quadprog(H, f, A, b, sol, tol=1e-8):
+    pytest.importorskip("quadprog")
     ref = make_solver("quadprog", H).solve(f, A, b)
     assert ref.status == "optimal"
     assert sol.status == "optimal"
@@ -266,6 +269,7 @@ def test_rows_and_size_may_change_between_calls():
     rng = np.random.default_rng(16)
     H = random_spd(rng, 12, 2.0)
     solver = make_solver("active_set", H)
+    pytest.importorskip("quadprog")
     quad = make_solver("quadprog", H)
     for m in (5, 80, 0, 200, 3):
         f = rng.standard_normal(12) * 5
@@ -503,6 +507,7 @@ def test_row_support_is_exact_and_entries_outside_are_never_read(seed):
     again = solver.solve(f, junk, b, row_support=rs)
     np.testing.assert_array_equal(again.x, sparse.x)
     for backend in ("daqp", "quadprog"):
+        pytest.importorskip(backend)
         ref = make_solver(backend, H).solve(f, np.where(inside, A, 1e3), b, row_support=rs)
         np.testing.assert_allclose(ref.x, sparse.x, rtol=0, atol=1e-8)
 

@@ -9,6 +9,9 @@ from test_qp_cases import random_feasible_qp, random_infeasible_qp, random_spd
 
 from flexsat.qp import BACKENDS, QPProblem, WarmStart, make_solver
 
+for _package in ("daqp", "quadprog", "osqp"):  # the `qp` extra; `make test` installs it
+    pytest.importorskip(_package)
+
 EXACT = ("active_set", "daqp", "quadprog")
 
 

@@ -30,6 +30,9 @@ import pytest
 
 from flexsat.qp import WarmStart, make_solver
 
+pytest.importorskip("daqp")  # the reference of the generated sequences (`qp` extra; `make test` installs it)
+pytest.importorskip("quadprog")
+
 TS = 0.1
 U_MAX = 5.0
 DU_MAX = 1.0

@@ -6,6 +6,11 @@ callable ``func(args) -> int``. :func:`main` turns every expected failure
 (:class:`flexsat.params.ParameterError`, :class:`flexsat.errors.FlexsatError`,
 unreadable files) into one line on stderr and exit code 2; no traceback
 reaches the user unless ``FLEXSAT_DEBUG=1``.
+
+Before a command that runs compiled kernels (:data:`COMPILING`), :func:`main` prints one line on
+stderr when numba's kernel cache is cold (:func:`flexsat.kernels.cold_kernels`): the first run in a
+fresh environment spends :data:`flexsat.kernels.COLD_COMPILE_S` compiling; later runs load the
+kernels. ``flexsat warmup`` (run by ``make setup``) fills the cache ahead.
 """
 
 from __future__ import annotations
@@ -24,7 +29,23 @@ COMMANDS = [
     "propagate_cmd",
     "reproduce_cmd",
     "campaign_cmd",
+    "warmup_cmd",
 ]
+
+#: Sub-commands that run numba kernels (and compile them on a cold cache).
+COMPILING = frozenset({"simulate", "propagate", "reproduce", "campaign", "warmup"})
+
+
+def announce_compilation(command: str) -> bool:
+    """Print the one-line first-run notice on stderr if ``command`` compiles and the cache is cold."""
+    if command not in COMPILING:
+        return False
+    from flexsat.kernels import COLD_COMPILE_S, cache_is_cold
+
+    if not cache_is_cold():
+        return False
+    print(f"compiling flexsat kernels, first run only, about {COLD_COMPILE_S:.0f} s", file=sys.stderr, flush=True)
+    return True
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,6 +73,8 @@ def main(argv: list[str] | None = None) -> int:
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     try:
+        if not (args.command == "warmup" and args.check):
+            announce_compilation(args.command)
         return int(args.func(args) or 0)
     except (ParameterError, FlexsatError) as exc:
         if os.environ.get("FLEXSAT_DEBUG"):

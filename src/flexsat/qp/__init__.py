@@ -18,7 +18,7 @@ from flexsat.qp.active_set import (
     make_workspace,
     stack_hessian,
 )
-from flexsat.qp.backends import BACKENDS, make_solver
+from flexsat.qp.backends import BACKENDS, BackendUnavailableError, backend_available, make_solver
 from flexsat.qp.problem import STATUSES, QPProblem, QPSolution, WarmStart, duality_gap, kkt_residuals
 
 __all__ = [
@@ -27,6 +27,8 @@ __all__ = [
     "WarmStart",
     "make_solver",
     "BACKENDS",
+    "BackendUnavailableError",
+    "backend_available",
     "STATUSES",
     "ActiveSetSolver",
     "active_set_kernel",

@@ -619,7 +619,7 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
         or rs.shape[1] != 2 or (rs.shape[0] != m and rs.shape[0] != 0)
     ):
         if info.shape[0] >= INFO_SIZE:
-            _reject(x, lam, info, 8, m, n)
+            _reject(x, lam, info, np.int64(8), m, n)
         return
     H = Hdata[0]
     Linv = Hdata[1]
@@ -668,7 +668,7 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
             a0 = rs[i, 0]
             a1 = rs[i, 1]
             if a0 < 0 or a1 < a0 or a1 > n:
-                _reject(x, lam, info, 8, m, n)
+                _reject(x, lam, info, np.int64(8), m, n)
                 return
             lo[i] = a0
             hi[i] = a1
@@ -704,14 +704,14 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
     it = 0
     status = -1
     # ---------------- start (module docstring, "Start") ----------------
-    nW = _factor_rows(A, lo, hi, b, u, LinvT, QT, RT, dinv, W, inW, cW, lamW, 0, W0, v, d, w, y, tol_rank, m, n)
+    nW = _factor_rows(A, lo, hi, b, u, LinvT, QT, RT, dinv, W, inW, cW, lamW, np.int64(0), W0, v, d, w, y, tol_rank, m, n)
     _eqp(QT, RT, dinv, cW, nW, u, Linv, e, lamW, y, xW, tq, n)
-    have_AT = False
+    have_AT = np.bool_(False)
     n_mv = 0  # iteration mat-vecs done in row form; A' is built after _MV_ROWS of them
     # row scales, A's finiteness check and the slack at x_W0 in one pass over A
     finite, worst = _scales_slack(A, lo, hi, b, xW, tol_feas, s, tolv, ainv, m, n)
     if not finite:
-        _reject(x, lam, info, 1, m, n)
+        _reject(x, lam, info, np.int64(1), m, n)
         return
     feasible = worst <= 0.0
     negative = False
@@ -731,7 +731,7 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
         # feasible, hence optimal (one mat-vec, no iteration)
         for k in range(nW):
             inW[W[k]] = 0
-        nW = 0
+        nW = np.int64(0)
         primal_start = True
         eqp_valid = False
         for k in range(n):
@@ -774,7 +774,7 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
         _slack(A, AT, have_AT, lo, hi, b, x, s, tolv, m, n)
         while status < 0:
             # most violated row outside W (lowest index on ties)
-            j = -1
+            j = np.int64(-1)
             worst = 0.0
             for i in range(m):
                 if inW[i] == 0 and -s[i] > tolv[i] and -s[i] > worst:
@@ -797,7 +797,7 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
                 for k in range(nW):
                     rdir[k] = -rdir[k]
                 tdual = np.inf
-                kd = -1
+                kd = np.int64(-1)
                 for k in range(nW):
                     if rdir[k] < 0.0:
                         ratio = lamW[k] / (-rdir[k])
@@ -857,7 +857,7 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
             if abs(p[k]) > pmax:
                 pmax = abs(p[k])
         alpha = 1.0
-        blk = -1
+        blk = np.int64(-1)
         if pmax > 0.0:
             n_mv += 1
             if allow_AT and n_mv >= _MV_ROWS and not have_AT:

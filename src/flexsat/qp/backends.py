@@ -32,6 +32,11 @@ primal infeasible, inaccurate or not); everything else (iteration limit,
 cycling, OSQP inaccurate solution, a quadprog return that fails its KKT check)
 is reported as ``"max_iterations"``. No backend raises on infeasible data.
 
+DAQP, quadprog and OSQP are optional (the ``qp`` extra: ``pip install "flexsat[qp]"``) and
+imported only when their backend is built; a missing one raises
+:class:`BackendUnavailableError` (a :class:`~flexsat.errors.FlexsatError`, so the CLI prints one
+line) naming the package and the extra. The own solver needs neither.
+
 Known limitation of quadprog (seen in the tests): on degenerate data (many rows
 through one vertex) it can declare a feasible QP "inconsistent" or return a
 non-KKT point; the latter is caught by the KKT check above, the former is
@@ -44,10 +49,12 @@ import logging
 
 import numpy as np
 
+from flexsat.errors import FlexsatError
 from flexsat.qp.active_set import ActiveSetSolver, _check_row_support, factor_hessian
 from flexsat.qp.problem import QPSolution, WarmStart, _solution_from_residuals, check_qp_data
 
-__all__ = ["BACKENDS", "make_solver", "DaqpSolver", "QuadprogSolver", "OsqpSolver", "ActiveSetSolver"]
+__all__ = ["BACKENDS", "make_solver", "backend_available", "BackendUnavailableError", "DaqpSolver", "QuadprogSolver",
+           "OsqpSolver", "ActiveSetSolver"]
 
 _log = logging.getLogger(__name__)
 
@@ -55,6 +62,38 @@ _log = logging.getLogger(__name__)
 BACKENDS = ("active_set", "daqp", "quadprog", "osqp")
 
 _ACTIVE_TOL = 1e-12
+
+#: The Python package each reference backend imports (all three in the ``qp`` extra).
+_PACKAGES = {"daqp": "daqp", "quadprog": "quadprog", "osqp": "osqp"}
+
+
+class BackendUnavailableError(FlexsatError, ImportError):
+    """A QP backend was asked for whose package is not installed."""
+
+
+def _import_backend(backend):
+    """The module of a reference backend's package, or :class:`BackendUnavailableError`."""
+    import importlib
+
+    package = _PACKAGES[backend]
+    try:
+        return importlib.import_module(package)
+    except ImportError as exc:
+        raise BackendUnavailableError(
+            f"QP backend {backend!r} needs the package {package!r}, which is not installed "
+            f"(pip install \"flexsat[qp]\"; the default backend \"active_set\" needs no extra package)"
+        ) from exc
+
+
+def backend_available(backend) -> bool:
+    """True when ``make_solver(backend, H)`` can import what it needs (no import error raised)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown QP backend {backend!r}; allowed: {', '.join(BACKENDS)}")
+    if backend == "active_set":
+        return True
+    import importlib.util
+
+    return importlib.util.find_spec(_PACKAGES[backend]) is not None
 
 
 def _check_warm(warm, n, m):
@@ -118,9 +157,7 @@ class DaqpSolver:
     name = "daqp"
 
     def __init__(self, H, *, primal_tol=1e-12, dual_tol=1e-12, iter_limit=None):
-        import daqp
-
-        self._daqp = daqp
+        self._daqp = _import_backend("daqp")
         self.H, self._Linv, self._LinvT = factor_hessian(H)
         self.n = self.H.shape[0]
         self.primal_tol = float(primal_tol)
@@ -194,9 +231,7 @@ class QuadprogSolver:
     name = "quadprog"
 
     def __init__(self, H, *, check_tol=1e-6):
-        import quadprog
-
-        self._qp = quadprog
+        self._qp = _import_backend("quadprog")
         self.check_tol = float(check_tol)
         self.H, self._Linv, self._LinvT = factor_hessian(H)
         self.n = self.H.shape[0]
@@ -255,10 +290,9 @@ class OsqpSolver:
     name = "osqp"
 
     def __init__(self, H, *, eps_abs=1e-10, eps_rel=1e-10, max_iter=200000):
-        import osqp
         from scipy import sparse
 
-        self._osqp = osqp
+        self._osqp = _import_backend("osqp")
         self._sparse = sparse
         self.H, self._Linv, self._LinvT = factor_hessian(H)
         self.n = self.H.shape[0]
@@ -347,6 +381,8 @@ def make_solver(backend, H, **options):
     ValueError
         Unknown backend name (the message lists :data:`BACKENDS`), or ``H`` not
         symmetric positive definite.
+    BackendUnavailableError
+        The backend's package (``qp`` extra) is not installed.
     """
     try:
         factory = _FACTORIES[backend]

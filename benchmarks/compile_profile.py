@@ -1,0 +1,118 @@
+"""What each numba kernel costs to compile: ``python -m benchmarks.compile_profile [--out FILE] [--scenarios S2,S4]``.
+
+In a fresh interpreter with ``NUMBA_CACHE_DIR`` pointing at an empty temporary folder, runs a short
+``simulate`` of each scenario (1 s simulated) and records numba's ``numba:compile`` events
+(:mod:`numba.core.event`): one event per (dispatcher, signature) compiled, nested when a kernel
+compiles the kernels it calls. Reported per kernel and signature: the inclusive time (the event's
+duration) and the exclusive time (minus the nested compiles), and per kernel the number of
+signatures compiled, which flags specialisations that do not pay (the same kernel compiled for
+int and float arguments, C and A layouts, read-only arrays). The sum of the exclusive times is the
+compile share of the cold first run. Not part of ``make bench`` (a cold compile of every kernel,
+about a minute on the 2-core machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+_SCRIPT = r"""
+import json, sys, time
+from collections import defaultdict
+from numba.core import event
+
+records = []
+stack = []
+
+class _Rec(event.Listener):
+    def on_start(self, ev):
+        stack.append([time.perf_counter(), 0.0])
+
+    def on_end(self, ev):
+        t0, nested = stack.pop()
+        dt = time.perf_counter() - t0
+        if stack:
+            stack[-1][1] += dt
+        d = ev.data["dispatcher"]
+        py = getattr(d, "py_func", None)
+        name = f"{py.__module__}.{py.__qualname__}" if py is not None else repr(d)
+        records.append({"kernel": name, "signature": str(ev.data["args"]), "inclusive_s": dt,
+                        "exclusive_s": dt - nested, "depth": len(stack)})
+
+event.register("numba:compile", _Rec())
+t0 = time.perf_counter()
+from dataclasses import replace
+from flexsat.config import load_builtin, validate_scenario
+from flexsat.sim import simulate
+t_import = time.perf_counter() - t0
+n_import = len(records)
+phases = {"import": {"wall_s": t_import, "compiles": n_import}}
+for name in sys.argv[1].split(","):
+    scn = load_builtin(name)
+    scn = replace(scn, sim=replace(scn.sim, t_final=1.0))
+    validate_scenario(scn)
+    n0 = len(records)
+    t0 = time.perf_counter()
+    simulate(scn)
+    phases[name] = {"wall_s": time.perf_counter() - t0, "compiles": len(records) - n0}
+print(json.dumps({"phases": phases, "records": records}))
+"""
+
+
+def run(scenarios: str = "S2,S4", timeout: float = 1800.0) -> dict:
+    """Per-kernel compile record of a cold first run (module docstring); JSON-ready."""
+    env = dict(os.environ)
+    root = Path(__file__).resolve().parents[1]
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(root / "src"), env.get("PYTHONPATH", "")) if p)
+    with tempfile.TemporaryDirectory(prefix="flexsat-numba-profile-") as tmp:
+        env["NUMBA_CACHE_DIR"] = tmp
+        proc = subprocess.run([sys.executable, "-c", _SCRIPT, scenarios], env=env, capture_output=True, text=True,
+                              timeout=timeout, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else f"rc {proc.returncode}")
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    kernels: dict[str, dict] = {}
+    for r in out["records"]:
+        k = kernels.setdefault(r["kernel"], {"signatures": [], "exclusive_s": 0.0, "max_inclusive_s": 0.0})
+        k["signatures"].append(r["signature"])
+        k["exclusive_s"] += r["exclusive_s"]
+        k["max_inclusive_s"] = max(k["max_inclusive_s"], r["inclusive_s"])
+    out["kernels"] = dict(sorted(kernels.items(), key=lambda kv: -kv[1]["exclusive_s"]))
+    out["total_exclusive_s"] = sum(r["exclusive_s"] for r in out["records"])
+    return out
+
+
+def format_table(out: dict) -> str:
+    """The per-kernel table: exclusive compile time, signature count, the signatures when more than one."""
+    lines = [f"{'kernel':<58s} {'excl. s':>8s} {'incl. s':>8s} {'sigs':>4s}"]
+    for name, k in out["kernels"].items():
+        lines.append(f"{name:<58s} {k['exclusive_s']:8.2f} {k['max_inclusive_s']:8.2f} {len(k['signatures']):4d}")
+        if len(k["signatures"]) > 1:
+            for s in k["signatures"]:
+                lines.append(f"    {s}")
+    lines.append(f"{'total (sum of exclusive times)':<58s} {out['total_exclusive_s']:8.2f}")
+    for ph, v in out["phases"].items():
+        lines.append(f"phase {ph}: {v['wall_s']:.2f} s wall, {v['compiles']} compiles")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m benchmarks.compile_profile", description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, help="also write the record to this JSON file")
+    p.add_argument("--scenarios", default="S2,S4", help="built-in scenarios to run, comma-separated (default S2,S4)")
+    ns = p.parse_args(argv)
+    out = run(ns.scenarios)
+    print(format_table(out))
+    if ns.out is not None:
+        ns.out.parent.mkdir(parents=True, exist_ok=True)
+        ns.out.write_text(json.dumps(out, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,161 @@
+"""The compiled kernels' on-disk cache: is it cold, and warming it (``flexsat warmup``).
+
+Every flexsat kernel is ``@njit(cache=True)``: numba compiles it on its first call (the QP kernel
+at the import of :mod:`flexsat.qp`, it has an explicit signature) and stores the machine code in its
+cache (``__pycache__`` beside the source, or ``$NUMBA_CACHE_DIR``); later processes load it in
+milliseconds. The first closed loop in a fresh environment therefore pays the compilation
+(:data:`COLD_COMPILE_S`), every later one does not.
+
+:func:`cold_kernels` tells, without importing or compiling anything, which of the
+:data:`KEY_KERNELS` (kernels that every closed loop compiles) have no fresh cache entry for this
+machine: it reads numba's index file of each one (the file numba itself reads, found by numba's own
+cache locators; an entry counts only if the source file is unchanged since, the numba version is
+the same and it was compiled for this CPU). :func:`warm_up` runs every variant of the closed loop
+that ``flexsat reproduce`` runs, plus an open-loop propagation, for a few controller periods, so
+that every kernel lands in the cache. The library only logs; the CLI prints the announcement.
+"""
+
+from __future__ import annotations
+
+import ast
+import logging
+import time
+from dataclasses import replace
+from pathlib import Path
+
+__all__ = ["KEY_KERNELS", "COLD_COMPILE_S", "cold_kernels", "cache_is_cold", "warm_up", "warmup_scenarios"]
+
+log = logging.getLogger(__name__)
+
+_PKG = Path(__file__).resolve().parent
+
+#: Kernels every closed loop compiles, as (source file relative to the package, function name):
+#: the loop step, the plant derivative and the QP kernel. The cache counts as cold when one of them
+#: has no fresh entry. ``tests/test_kernels.py`` checks that each names a cached numba dispatcher.
+KEY_KERNELS = (
+    ("sim.py", "loop_step"),
+    ("dynamics/model.py", "derivative_into"),
+    ("qp/active_set.py", "active_set_kernel"),
+)
+
+#: CPU seconds of the cold compilation of :func:`warm_up` (every kernel of ``flexsat reproduce``),
+#: measured with ``python -m benchmarks.run --only first_run`` on the project's 2-core x86-64
+#: machine; the wall time is about this on an idle machine, more when other work shares the cores.
+COLD_COMPILE_S = 40
+
+
+def _kernel_lineno(path: Path, name: str) -> int | None:
+    """``co_firstlineno`` numba uses for the module-level function ``name`` (its first decorator's line)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef) and node.name == name:
+            return min([d.lineno for d in node.decorator_list] + [node.lineno])
+    return None
+
+
+def _index_entries(path: Path, name: str, lineno: int) -> dict:
+    """The entries of numba's cache index for ``name`` defined at ``path:lineno`` ({} if none or stale).
+
+    A stand-in function with the same file, line and qualified name is handed to numba's
+    ``FunctionCache``, which finds the index through numba's locators (``NUMBA_CACHE_DIR``,
+    ``__pycache__``, the user-wide cache) and discards it when the source changed.
+    """
+    from numba.core.caching import FunctionCache
+
+    ns: dict = {}
+    exec(compile("\n" * (lineno - 1) + f"def {name}():\n    pass\n", str(path), "exec"), ns)
+    cache = FunctionCache(ns[name])
+    return cache._cache_file._load_index()
+
+
+def cold_kernels() -> list[str]:
+    """The :data:`KEY_KERNELS` (``"file:function"``) without a fresh cache entry for this machine.
+
+    Cheap (reads three small index files; imports numba but no flexsat kernel module). An empty
+    list means the closed loop loads its kernels instead of compiling them. With
+    ``NUMBA_DISABLE_JIT=1`` nothing is compiled and the list is empty. A numba whose cache
+    internals differ from the ones read here makes every kernel count as cold (logged).
+    """
+    from numba.core import config
+
+    if config.DISABLE_JIT:
+        return []
+    try:
+        from numba.core.registry import cpu_target
+
+        magic = cpu_target.target_context.codegen().magic_tuple()
+    except Exception as exc:  # pragma: no cover - depends on numba internals
+        log.debug("cannot read numba's target description (%s); cache taken as cold", exc)
+        magic = None
+    cold = []
+    for rel, name in KEY_KERNELS:
+        path = _PKG / rel
+        label = f"{rel}:{name}"
+        try:
+            lineno = _kernel_lineno(path, name)
+            entries = {} if lineno is None else _index_entries(path, name, lineno)
+        except Exception as exc:  # pragma: no cover - depends on numba internals
+            log.debug("cannot read the numba cache index of %s (%s); taken as cold", label, exc)
+            entries = {}
+        if lineno is None:
+            log.debug("kernel %s not found in its module; taken as cold", label)
+        fresh = [k for k in entries if magic is None or (isinstance(k, tuple) and len(k) > 1 and k[1] == magic)]
+        if not fresh:
+            cold.append(label)
+    log.debug("numba cache: cold key kernels %s", cold)
+    return cold
+
+
+def cache_is_cold() -> bool:
+    """True when a closed loop would compile its kernels (:func:`cold_kernels` is not empty)."""
+    return bool(cold_kernels())
+
+
+def warmup_scenarios(t_final: float = 0.05) -> dict:
+    """The closed loops :func:`warm_up` runs: every built-in scenario with the hybrid controller,
+    S2 with the ESO off and S4 with the ref[17]-style baseline (the runs of ``flexsat reproduce``),
+    each for ``t_final`` seconds with its own actuator and step, plus S2 with the ideal actuator at
+    10 ms (``reproduce --quick``). Name -> :class:`~flexsat.params.Scenario`."""
+    from flexsat.config import builtin_names, load_builtin
+
+    def short(scn, **ctrl):
+        return replace(scn, sim=replace(scn.sim, t_final=t_final), controller=replace(scn.controller, **ctrl))
+
+    out = {}
+    for name in builtin_names():
+        out[name] = short(load_builtin(name), kind="hybrid")
+    s2, s4 = load_builtin("S2"), load_builtin("S4")
+    out["S2_eso_off"] = short(s2, kind="hybrid", eso=False)
+    out["S2_ideal"] = replace(short(s2, kind="hybrid"), wheels=replace(s2.wheels, actuator="ideal"),
+                              sim=replace(s2.sim, t_final=t_final, dt=0.01))
+    out["S4_baseline"] = short(s4, kind="baseline")
+    return out
+
+
+def warm_up(t_final: float = 0.05) -> dict:
+    """Compile (or load) every kernel ``flexsat simulate``, ``propagate`` and ``reproduce`` use.
+
+    Runs :func:`warmup_scenarios` through :func:`flexsat.sim.simulate` and a short open-loop
+    propagation of S2 with zero inputs. Returns the wall time of each, s (the first one carries the
+    compilation of the shared kernels), and ``"total"``.
+    """
+    from flexsat.config import load_builtin
+    from flexsat.dynamics.inputs import InputSchedule
+    from flexsat.dynamics.integrate import propagate
+    from flexsat.sim import simulate
+
+    times = {}
+    t_all = time.perf_counter()
+    for name, scn in warmup_scenarios(t_final).items():
+        t0 = time.perf_counter()
+        simulate(scn)
+        times[name] = time.perf_counter() - t0
+        log.info("warm-up %s: %.2f s", name, times[name])
+    t0 = time.perf_counter()
+    scn = load_builtin("S2")
+    propagate(scn, InputSchedule.zeros(scn.wheels.n_wheels), t_final=10 * scn.sim.dt, method="rk4")
+    times["propagate"] = time.perf_counter() - t0
+    times["total"] = time.perf_counter() - t_all
+    log.info("warm-up done in %.2f s", times["total"])
+    return times
+
