@@ -5,16 +5,20 @@
   repeated and interleaved (ideal, dc_motor, ideal, ...). Real-time factor = simulated / wall time.
 * Split: one more run of each with a timing proxy around ``controller.update`` gives the time spent in
   the controller; the rest is the simulator (measurements, logging, plant integration).
-* First call: a fresh interpreter imports flexsat and runs a 1 s S2 case (dc_motor) twice, with
-  ``NUMBA_CACHE_DIR`` pointing at an empty temporary folder (every kernel is compiled: the cold
-  start) and with the normal on-disk cache (the kernels are loaded: what a user sees after the first
-  run). Reported: import time, first ``simulate`` (compile or load + run), second ``simulate``.
+* First run: fresh interpreters import flexsat and run a 1 s S2 case (dc_motor), a 1 s S4 case and the
+  S2 case again, side by side on one temporary ``NUMBA_CACHE_DIR``: first on the empty folder (every
+  kernel is compiled: the cold start of a fresh install), then on the same folder, now filled (the
+  kernels are loaded: every later run). Reported per process: import time, first ``simulate`` of
+  S2 (compile or load + run), first ``simulate`` of S4 after it (the kernels S2 did not need), the
+  second S2, and the process wall and CPU time (CPU time is the compile work, whatever else shares
+  the cores). In quick mode only the warm process runs, on the normal cache.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -33,38 +37,38 @@ from dataclasses import replace
 from flexsat.config import load_builtin, validate_scenario
 from flexsat.sim import simulate
 t1 = time.perf_counter()
-scn = load_builtin("S2")
-scn = replace(scn, sim=replace(scn.sim, t_final=1.0))
-validate_scenario(scn)
+s2, s4 = (load_builtin(n) for n in ("S2", "S4"))
+s2, s4 = (replace(s, sim=replace(s.sim, t_final=1.0)) for s in (s2, s4))
+validate_scenario(s2)
+validate_scenario(s4)
 t2 = time.perf_counter()
-simulate(scn)
+simulate(s2)
 t3 = time.perf_counter()
-simulate(scn)
+simulate(s4)
 t4 = time.perf_counter()
-print(json.dumps({"import_s": t1 - t0, "first_simulate_s": t3 - t2, "second_simulate_s": t4 - t3}))
+simulate(s2)
+t5 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "first_simulate_s": t3 - t2, "first_simulate_S4_s": t4 - t3,
+                  "second_simulate_s": t5 - t4}))
 """
 
 
-def first_call(*, cold: bool, timeout: float = 900.0) -> dict:
-    """Run :data:`_FIRST_CALL_SCRIPT` in a fresh interpreter (``cold``: with an empty numba cache).
-
-    Import time, first and second ``simulate`` (seconds), the process wall time and the compile/load
-    share; or ``{"error": ...}`` when the process fails, runs past ``timeout`` seconds or does not end
-    its output with the JSON line (the suite goes on either way).
-    """
+def _first_call_process(cache_dir: str | None, timeout: float) -> dict:
+    """One fresh interpreter running :data:`_FIRST_CALL_SCRIPT` (``cache_dir``: its ``NUMBA_CACHE_DIR``)."""
     env = dict(os.environ)
     root = Path(__file__).resolve().parents[1]
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(root / "src"), env.get("PYTHONPATH", "")) if p)
-    with tempfile.TemporaryDirectory(prefix="flexsat-numba-cache-") as tmp:
-        if cold:
-            env["NUMBA_CACHE_DIR"] = tmp
-        t0 = clock()
-        try:
-            proc = subprocess.run([sys.executable, "-c", _FIRST_CALL_SCRIPT], env=env, capture_output=True,
-                                  text=True, timeout=timeout, check=False)
-        except subprocess.TimeoutExpired:
-            return {"error": f"timed out after {timeout:g} s", "process_wall_s": clock() - t0}
-        wall = clock() - t0
+    if cache_dir is not None:
+        env["NUMBA_CACHE_DIR"] = cache_dir
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = clock()
+    try:
+        proc = subprocess.run([sys.executable, "-c", _FIRST_CALL_SCRIPT], env=env, capture_output=True,
+                              text=True, timeout=timeout, check=False)
+    except subprocess.TimeoutExpired:
+        return {"error": f"timed out after {timeout:g} s", "process_wall_s": clock() - t0}
+    wall = clock() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         return {"error": proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else f"rc {proc.returncode}"}
     lines = proc.stdout.strip().splitlines()
@@ -76,6 +80,28 @@ def first_call(*, cold: bool, timeout: float = 900.0) -> dict:
         return {"error": f"unexpected output ({type(exc).__name__}): last stdout line {last[:200]!r}",
                 "process_wall_s": wall}
     out["process_wall_s"] = wall
+    out["process_cpu_s"] = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return out
+
+
+def first_call(*, cold: bool, timeout: float = 900.0) -> dict:
+    """The first-run processes (module docstring): ``{"cold_cache": ..., "warm_cache": ...}``.
+
+    ``cold``: an empty temporary numba cache, compiled into by the first process and loaded from by the
+    second; else only the warm process, on the normal cache. Each entry holds the times of
+    :data:`_FIRST_CALL_SCRIPT` (seconds), the process wall and CPU time and the compile/load share, or
+    ``{"error": ...}`` when the process fails, runs past ``timeout`` seconds or does not end its output
+    with the JSON line (the suite goes on either way).
+    """
+    if not cold:
+        return {"cold_cache": {"skipped": "quick mode"}, "warm_cache": _first_call_process(None, timeout)}
+    with tempfile.TemporaryDirectory(prefix="flexsat-numba-cache-") as tmp:
+        out = {"cold_cache": _first_call_process(tmp, timeout)}
+        out["warm_cache"] = _first_call_process(tmp, timeout)
+    c, w = out["cold_cache"], out["warm_cache"]
+    if "error" not in c and "error" not in w:
+        out["cold_minus_warm"] = {"wall_s": c["process_wall_s"] - w["process_wall_s"],
+                                  "cpu_s": c["process_cpu_s"] - w["process_cpu_s"]}
     return out
 
 
@@ -121,6 +147,5 @@ def run(*, t_final: float = 100.0, reps: int = 5, cold_compile: bool = True) -> 
             split={"wall_s": wall_split, "controller_s": proxy.time_s, "simulator_s": wall_split - proxy.time_s,
                    "inner_periods": int(round(t_final / scn.controller.dt_c)) + 1},
         )
-    out["first_call"] = {"warm_cache": first_call(cold=False)}
-    out["first_call"]["cold_cache"] = first_call(cold=True) if cold_compile else {"skipped": "quick mode"}
+    out["first_call"] = first_call(cold=cold_compile)
     return out

@@ -153,18 +153,24 @@ def format_table(results: dict) -> str:
             L.append(f"    {k:<9} dt = {c['dt']:g}: median {c['median_s']:.3f} s  min {c['min_s']:.3f} s  "
                      f"p95 {c['p95_s']:.3f} s  real-time x{c['real_time_factor']:.0f}  "
                      f"(controller {sp['controller_s']:.3f} s + simulator {sp['simulator_s']:.3f} s)")
-        for k, c in r["first_call"].items():
-            lab = f"    first call, {k.replace('_', ' ')}:"
+        fc = r["first_call"]
+        L.append("    first run in a fresh process (1 s S2, then 1 s S4, then S2 again), cold vs warm numba cache:")
+        for k in ("cold_cache", "warm_cache"):
+            c = fc.get(k, {})
+            lab = f"      {k.replace('_', ' '):<10}"
             if "error" in c:
                 L.append(f"{lab} error: {c['error']}")
             elif "skipped" in c:
                 L.append(f"{lab} skipped ({c['skipped']})")
             elif "import_s" in c:
-                L.append(f"{lab} import {c['import_s']:.2f} s, first simulate "
-                         f"{c['first_simulate_s']:.2f} s (compile/load {c['compile_or_load_s']:.2f} s), "
-                         f"second {c['second_simulate_s']:.3f} s")
+                L.append(f"{lab} process {c['process_wall_s']:6.2f} s wall {c['process_cpu_s']:6.2f} s CPU | import "
+                         f"{c['import_s']:.2f} s, first S2 {c['first_simulate_s']:.2f} s, first S4 "
+                         f"{c['first_simulate_S4_s']:.2f} s, second S2 {c['second_simulate_s']:.3f} s")
             else:
                 L.append(f"{lab} {c}")
+        if "cold_minus_warm" in fc:
+            d = fc["cold_minus_warm"]
+            L.append(f"      compilation (cold - warm): {d['wall_s']:.1f} s wall, {d['cpu_s']:.1f} s CPU")
 
     if "scaling" in b:
         r = b["scaling"]

@@ -20,6 +20,7 @@ FORBIDDEN = {
     "qp": ["dynamics", "control", "sim", "metrics", "campaign", "report", "cli", "config"],
     "control": ["sim", "metrics", "campaign", "report", "cli", "config"],
     "sim": ["campaign", "report", "cli"],
+    "kernels": ["campaign", "report", "cli"],
     "metrics": ["campaign", "report", "cli", "control"],
     "campaign": ["report", "cli"],
     "report": ["cli", "campaign"],
