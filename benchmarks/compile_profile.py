@@ -7,7 +7,8 @@ compiles the kernels it calls. Reported per kernel and signature: the inclusive 
 duration) and the exclusive time (minus the nested compiles), and per kernel the number of
 signatures compiled, which flags specialisations that do not pay (the same kernel compiled for
 int and float arguments, C and A layouts, read-only arrays). The sum of the exclusive times is the
-compile share of the cold first run. Not part of ``make bench`` (a cold compile of every kernel,
+compile share of the cold first run; the shares per module and the process CPU time follow (CPU
+time is the compile work whatever else shares the cores; wall times grow with the machine's load). Not part of ``make bench`` (a cold compile of every kernel,
 about a minute on the 2-core machine).
 """
 
@@ -60,7 +61,9 @@ for name in sys.argv[1].split(","):
     t0 = time.perf_counter()
     simulate(scn)
     phases[name] = {"wall_s": time.perf_counter() - t0, "compiles": len(records) - n0}
-print(json.dumps({"phases": phases, "records": records}))
+import resource
+ru = resource.getrusage(resource.RUSAGE_SELF)
+print(json.dumps({"phases": phases, "records": records, "process_cpu_s": ru.ru_utime + ru.ru_stime}))
 """
 
 
@@ -84,6 +87,11 @@ def run(scenarios: str = "S2,S4", timeout: float = 1800.0) -> dict:
         k["max_inclusive_s"] = max(k["max_inclusive_s"], r["inclusive_s"])
     out["kernels"] = dict(sorted(kernels.items(), key=lambda kv: -kv[1]["exclusive_s"]))
     out["total_exclusive_s"] = sum(r["exclusive_s"] for r in out["records"])
+    modules: dict[str, float] = {}
+    for name, k in out["kernels"].items():
+        mod = ".".join(name.split(".")[:2]) if name.startswith("flexsat.") else "numba (library overloads)"
+        modules[mod] = modules.get(mod, 0.0) + k["exclusive_s"]
+    out["modules"] = dict(sorted(modules.items(), key=lambda kv: -kv[1]))
     return out
 
 
@@ -96,6 +104,9 @@ def format_table(out: dict) -> str:
             for s in k["signatures"]:
                 lines.append(f"    {s}")
     lines.append(f"{'total (sum of exclusive times)':<58s} {out['total_exclusive_s']:8.2f}")
+    for mod, t in out["modules"].items():
+        lines.append(f"  {mod:<56s} {t:8.2f}  ({100 * t / out['total_exclusive_s']:.0f} %)")
+    lines.append(f"process CPU time {out['process_cpu_s']:.1f} s")
     for ph, v in out["phases"].items():
         lines.append(f"phase {ph}: {v['wall_s']:.2f} s wall, {v['compiles']} compiles")
     return "\n".join(lines)

@@ -17,7 +17,7 @@ import pytest
 from flexsat import kernels
 
 SRC = Path(__file__).resolve().parents[1] / "src"
-NOTICE = "compiling flexsat kernels, first run only"
+NOTICE = "compiling flexsat kernels, first run only"  # flexsat.cli.NOTICE, spelled out as users read it
 
 
 def _flexsat(args, cache_dir, timeout=900):
@@ -42,6 +42,16 @@ def test_empty_cache_is_cold_and_check_compiles_nothing(tmp_path):
     assert proc.returncode == 1, proc.stderr
     assert "kernel cache: cold" in proc.stdout and NOTICE not in proc.stderr
     assert not list(tmp_path.rglob("*.nbc"))  # the probe compiled nothing
+
+
+def test_no_notice_when_the_command_fails_before_compiling(tmp_path):
+    """A scenario error on a cold cache: the one-line error alone (the notice comes with compilation)."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text('base = "S0"\n[controller]\nN_p = 0\nN_u = 0\n')
+    proc = _flexsat(["simulate", str(bad), "--out", str(tmp_path / "o")], tmp_path / "cache", timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [proc.stderr.strip()] and "controller.N_p" in proc.stderr
+    assert NOTICE not in proc.stderr
 
 
 def test_missing_backend_package_is_one_clear_error(monkeypatch):

@@ -10,7 +10,10 @@ milliseconds. The first closed loop in a fresh environment therefore pays the co
 :data:`KEY_KERNELS` (kernels that every closed loop compiles) have no fresh cache entry for this
 machine: it reads numba's index file of each one (the file numba itself reads, found by numba's own
 cache locators; an entry counts only if the source file is unchanged since, the numba version is
-the same and it was compiled for this CPU). :func:`warm_up` runs every variant of the closed loop
+the same and it was compiled for this CPU). :func:`on_first_compile` calls back when this process
+starts compiling a flexsat kernel (numba's ``numba:compile`` event fires on a cache miss only), so
+that the CLI can say so exactly when it happens, and never when the kernels are loaded or the
+command fails before reaching them. :func:`warm_up` runs every variant of the closed loop
 that ``flexsat reproduce`` runs, plus an open-loop propagation, for a few controller periods, so
 that every kernel lands in the cache. The library only logs; the CLI prints the announcement.
 """
@@ -23,7 +26,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-__all__ = ["KEY_KERNELS", "COLD_COMPILE_S", "cold_kernels", "cache_is_cold", "warm_up", "warmup_scenarios"]
+__all__ = ["KEY_KERNELS", "COLD_COMPILE_S", "cold_kernels", "cache_is_cold", "on_first_compile", "warm_up",
+           "warmup_scenarios"]
 
 log = logging.getLogger(__name__)
 
@@ -109,6 +113,55 @@ def cold_kernels() -> list[str]:
 def cache_is_cold() -> bool:
     """True when a closed loop would compile its kernels (:func:`cold_kernels` is not empty)."""
     return bool(cold_kernels())
+
+
+class _FirstCompile:
+    """The process's one ``numba:compile`` listener of :func:`on_first_compile` (built lazily)."""
+
+    listener = None
+    callback = None
+    fired = False
+    pid = None
+
+
+def on_first_compile(callback) -> None:
+    """Call ``callback()`` once, when this process first compiles a flexsat kernel (not on cache loads).
+
+    Registers (once per process) a listener for numba's ``numba:compile`` event
+    (:mod:`numba.core.event`), which numba fires only when a signature is compiled, not when it is
+    loaded from the cache. A later call replaces the callback; after it has fired, nothing more is
+    called in this process. The callback runs in the registering process only (a forked worker
+    inherits the listener but stays silent) and before the compilation it announces; the library
+    logs the same at INFO level.
+    """
+    import os
+
+    from numba.core import event
+
+    state = _FirstCompile
+    state.callback = callback
+    if state.listener is not None:
+        return
+    state.pid = os.getpid()
+
+    class _Listener(event.Listener):
+        def on_start(self, ev):
+            if state.fired or os.getpid() != state.pid:
+                return
+            py = getattr(ev.data.get("dispatcher"), "py_func", None)
+            if py is None or not getattr(py, "__module__", "").startswith("flexsat."):
+                return
+            state.fired = True
+            log.info("compiling flexsat kernels (first: %s.%s), about %d s", py.__module__, py.__qualname__,
+                     COLD_COMPILE_S)
+            if state.callback is not None:
+                state.callback()
+
+        def on_end(self, ev):
+            pass
+
+    state.listener = _Listener()
+    event.register("numba:compile", state.listener)
 
 
 def warmup_scenarios(t_final: float = 0.05) -> dict:

@@ -7,10 +7,12 @@ callable ``func(args) -> int``. :func:`main` turns every expected failure
 unreadable files) into one line on stderr and exit code 2; no traceback
 reaches the user unless ``FLEXSAT_DEBUG=1``.
 
-Before a command that runs compiled kernels (:data:`COMPILING`), :func:`main` prints one line on
-stderr when numba's kernel cache is cold (:func:`flexsat.kernels.cold_kernels`): the first run in a
-fresh environment spends :data:`flexsat.kernels.COLD_COMPILE_S` compiling; later runs load the
-kernels. ``flexsat warmup`` (run by ``make setup``) fills the cache ahead.
+For a command that runs compiled kernels (:data:`COMPILING`), :func:`main` prints :data:`NOTICE` once
+on stderr at the moment numba starts compiling a flexsat kernel (a cold cache: the first run in a
+fresh environment spends about :data:`flexsat.kernels.COLD_COMPILE_S` compiling; later runs load the
+kernels and print nothing). ``flexsat warmup`` (run by ``make setup``) fills the cache ahead; ``reproduce`` and ``campaign``
+with ``--jobs`` > 1 on a cold cache run it first, so that the kernels are compiled once, not once per
+worker.
 """
 
 from __future__ import annotations
@@ -32,20 +34,21 @@ COMMANDS = [
     "warmup_cmd",
 ]
 
+#: The first-run notice (stderr, once per process, only when a kernel is compiled).
+NOTICE = "compiling flexsat kernels, first run only"
+
 #: Sub-commands that run numba kernels (and compile them on a cold cache).
 COMPILING = frozenset({"simulate", "propagate", "reproduce", "campaign", "warmup"})
 
 
-def announce_compilation(command: str) -> bool:
-    """Print the one-line first-run notice on stderr if ``command`` compiles and the cache is cold."""
+def announce_compilation(command: str) -> None:
+    """For a command that runs kernels: print the one-line first-run notice on stderr when (and only if)
+    this process starts compiling a flexsat kernel (:func:`flexsat.kernels.on_first_compile`)."""
     if command not in COMPILING:
-        return False
-    from flexsat.kernels import COLD_COMPILE_S, cache_is_cold
+        return
+    from flexsat.kernels import COLD_COMPILE_S, on_first_compile
 
-    if not cache_is_cold():
-        return False
-    print(f"compiling flexsat kernels, first run only, about {COLD_COMPILE_S:.0f} s", file=sys.stderr, flush=True)
-    return True
+    on_first_compile(lambda: print(f"{NOTICE}, about {COLD_COMPILE_S:.0f} s", file=sys.stderr, flush=True))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -73,8 +76,12 @@ def main(argv: list[str] | None = None) -> int:
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     try:
-        if not (args.command == "warmup" and args.check):
-            announce_compilation(args.command)
+        announce_compilation(args.command)
+        if args.command in ("reproduce", "campaign") and (getattr(args, "jobs", None) or 1) > 1:
+            from flexsat.kernels import cache_is_cold, warm_up
+
+            if cache_is_cold():  # compile once here rather than once in every worker process
+                warm_up()
         return int(args.func(args) or 0)
     except (ParameterError, FlexsatError) as exc:
         if os.environ.get("FLEXSAT_DEBUG"):
