@@ -4,7 +4,8 @@ In a fresh interpreter with ``NUMBA_CACHE_DIR`` pointing at an empty temporary f
 ``simulate`` of each scenario (1 s simulated) and records numba's ``numba:compile`` events
 (:mod:`numba.core.event`): one event per (dispatcher, signature) compiled, nested when a kernel
 compiles the kernels it calls. Reported per kernel and signature: the inclusive time (the event's
-duration) and the exclusive time (minus the nested compiles), and per kernel the number of
+duration, in CPU time of the compiling thread, so that other work on the machine does not inflate it)
+and the exclusive time (minus the nested compiles), and per kernel the number of
 signatures compiled, which flags specialisations that do not pay (the same kernel compiled for
 int and float arguments, C and A layouts, read-only arrays). The sum of the exclusive times is the
 compile share of the cold first run; the shares per module and the process CPU time follow (CPU
@@ -32,11 +33,11 @@ stack = []
 
 class _Rec(event.Listener):
     def on_start(self, ev):
-        stack.append([time.perf_counter(), 0.0])
+        stack.append([time.thread_time(), 0.0])
 
     def on_end(self, ev):
         t0, nested = stack.pop()
-        dt = time.perf_counter() - t0
+        dt = time.thread_time() - t0
         if stack:
             stack[-1][1] += dt
         d = ev.data["dispatcher"]
@@ -97,7 +98,8 @@ def run(scenarios: str = "S2,S4", timeout: float = 1800.0) -> dict:
 
 def format_table(out: dict) -> str:
     """The per-kernel table: exclusive compile time, signature count, the signatures when more than one."""
-    lines = [f"{'kernel':<58s} {'excl. s':>8s} {'incl. s':>8s} {'sigs':>4s}"]
+    lines = ["compile CPU time per kernel (s; exclusive of nested compiles, and the largest inclusive)",
+             f"{'kernel':<58s} {'excl. s':>8s} {'incl. s':>8s} {'sigs':>4s}"]
     for name, k in out["kernels"].items():
         lines.append(f"{name:<58s} {k['exclusive_s']:8.2f} {k['max_inclusive_s']:8.2f} {len(k['signatures']):4d}")
         if len(k["signatures"]) > 1:

@@ -42,9 +42,10 @@ KEY_KERNELS = (
     ("qp/active_set.py", "active_set_kernel"),
 )
 
-#: CPU seconds of the cold compilation of :func:`warm_up` (every kernel of ``flexsat reproduce``),
-#: measured with ``python -m benchmarks.run --only first_run`` on the project's 2-core x86-64
-#: machine; the wall time is about this on an idle machine, more when other work shares the cores.
+#: Seconds of the cold compilation of :func:`warm_up` (every kernel of ``flexsat reproduce``): its
+#: CPU time on an empty ``NUMBA_CACHE_DIR`` on the project's 2-core x86-64 machine (about 42 s with
+#: ``/usr/bin/time flexsat warmup``; ``python -m benchmarks.compile_profile`` splits it by kernel).
+#: The wall time is about this on an idle machine and grows when other work shares the cores.
 COLD_COMPILE_S = 40
 
 

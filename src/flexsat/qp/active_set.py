@@ -131,6 +131,11 @@ __all__ = [
 ]
 
 _FASTMATH = {"reassoc", "contract", "nsz"}
+# The helpers below are called only from the kernel: no CPython wrapper (about 10 % of the QP's
+# compile time; benchmarks/compile_profile.py). Integer and boolean arguments that the kernel would
+# pass as constants are spelt np.int64(...) / np.bool_(...): a literal argument makes numba compile
+# the helper once more for ``Literal[int](0)`` beside ``int64`` (nine such duplicates before).
+_HELPER = dict(cache=True, no_cpython_wrapper=True)
 # after this many iteration mat-vecs A p in row form, build A' once (column-form
 # mat-vecs are ~1.6x faster at n = 30, the transpose costs ~3 of them)
 _MV_ROWS = 4
@@ -203,7 +208,7 @@ def stack_hessian(H):
 # --------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(**_HELPER)
 def _all_finite(v, k):
     """``True`` iff ``v[:k]`` is finite.
 
@@ -217,7 +222,7 @@ def _all_finite(v, k):
     return True
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(**_HELPER, fastmath=_FASTMATH)
 def _row_combination(M, a, out, n):
     """``out = M^T a = sum_k a_k M[k, :]`` over full contiguous rows of ``M``.
 
@@ -235,7 +240,7 @@ def _row_combination(M, a, out, n):
                 out[i] += ak * M[k, i]
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(**_HELPER, fastmath=_FASTMATH)
 def _row_combination_row(M, A, j, lo, hi, out, n):
     """``out = M^T a_j`` for row ``j`` of ``A``, over its support ``lo[j] <= k < hi[j]`` only."""
     for i in range(n):
@@ -247,7 +252,7 @@ def _row_combination_row(M, A, j, lo, hi, out, n):
                 out[i] += ak * M[k, i]
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(**_HELPER, fastmath=_FASTMATH)
 def _dot_row(A, j, lo, hi, x):
     """``a_j' x`` over the support of row ``j``."""
     acc = 0.0
@@ -256,7 +261,7 @@ def _dot_row(A, j, lo, hi, x):
     return acc
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(**_HELPER, fastmath=_FASTMATH)
 def _matvec_T(AT, x, out, m, n):
     """``out = A x`` from ``AT = A'`` (``n x m``): length-``m`` axpys, 4 columns at a time."""
     for i in range(m):
@@ -277,7 +282,7 @@ def _matvec_T(AT, x, out, m, n):
         k += 1
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(**_HELPER, fastmath=_FASTMATH)
 def _matvec(A, AT, have_AT, lo, hi, x, out, m, n):
     """``out = A x``: row form from ``A`` over the row supports, or column form from ``AT`` once it exists."""
     if have_AT:
@@ -290,7 +295,7 @@ def _matvec(A, AT, have_AT, lo, hi, x, out, m, n):
             out[i] = acc
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(**_HELPER, fastmath=_FASTMATH)
 def _slack(A, AT, have_AT, lo, hi, b, x, s, tolv, m, n):
     """``s = b - A x``; returns ``max_i (a_i'x - b_i - tolv_i)`` (``<= 0``: feasible; ``-inf`` if ``m == 0``)."""
     _matvec(A, AT, have_AT, lo, hi, x, s, m, n)
@@ -321,7 +326,7 @@ def _slack(A, AT, have_AT, lo, hi, b, x, s, tolv, m, n):
     return max(max(w0, w1), max(w2, w3))
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(**_HELPER, fastmath=_FASTMATH)
 def _scales_slack(A, lo, hi, b, x, tol_feas, s, tolv, ainv, m, n):
     """One pass over ``A`` (row supports): per-row tolerance ``tolv_i = tol_feas min(1, ||a_i||) max(1, |b_i|)``,
     ``ainv_i = 1/||a_i||`` and the slack ``s = b - A x``.
@@ -349,7 +354,7 @@ def _scales_slack(A, lo, hi, b, x, tol_feas, s, tolv, ainv, m, n):
     return finite, worst
 
 
-@njit(cache=True)
+@njit(**_HELPER)
 def _reject(x, lam, info, flags, m, n):
     """Invalid input: zero outputs, ``info = [2, 0, ..., 0, flags]`` (nothing solved)."""
     if flags & 8 == 0:
@@ -363,7 +368,7 @@ def _reject(x, lam, info, flags, m, n):
     info[INFO_SIZE - 1] = flags
 
 
-@njit(cache=True)
+@njit(**_HELPER)
 def _transpose(A, AT, lo, hi, m, n):
     """``AT = A'`` with zeros outside the row supports (built lazily, once iterations need several ``A p``)."""
     for i in range(m):
@@ -375,7 +380,7 @@ def _transpose(A, AT, lo, hi, m, n):
             AT[k, i] = 0.0
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(**_HELPER, fastmath=_FASTMATH)
 def _project(QT, nW, v, d, w, y, n):
     """Gram–Schmidt: ``d = Q'v``, ``w = v - Q d`` (re-orthogonalised if needed); returns ``||w||``."""
     vv = 0.0
@@ -413,7 +418,7 @@ def _project(QT, nW, v, d, w, y, n):
     return math.sqrt(ww)
 
 
-@njit(cache=True)
+@njit(**_HELPER)
 def _append(QT, RT, dinv, W, inW, cW, lamW, nW, j, d, w, rho, cj, lamj, n):
     """Append row ``j`` (projection ``d``, residual ``w``, ``rho = ||w||``) to the factorisation.
 
@@ -434,7 +439,7 @@ def _append(QT, RT, dinv, W, inW, cW, lamW, nW, j, d, w, rho, cj, lamj, n):
     return nW + 1
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(**_HELPER, fastmath=_FASTMATH)
 def _remove(QT, RT, dinv, W, inW, cW, lamW, nW, pos, n):
     """Remove working-set slot ``pos``: delete column ``pos`` of ``R`` and restore
     triangularity with Givens rotations, applied to the rows of ``Q'`` as well."""
@@ -472,7 +477,7 @@ def _remove(QT, RT, dinv, W, inW, cW, lamW, nW, pos, n):
     return nW - 1
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(**_HELPER, fastmath=_FASTMATH)
 def _solve_R(RT, dinv, nW, rhs, out, t):
     """``out = R^{-1} rhs`` by column-oriented back substitution (``t``: scratch)."""
     for k in range(nW):
@@ -484,7 +489,7 @@ def _solve_R(RT, dinv, nW, rhs, out, t):
             t[l] -= RT[k, l] * ok
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(**_HELPER, fastmath=_FASTMATH)
 def _eqp(QT, RT, dinv, cW, nW, u, Linv, e, lamW, y, xW, t, n):
     """Minimiser on the working set: ``e = R^-T c_W``, ``lam_W = R^-1 e``, ``x_W = u - L^-T Q e``."""
     for k in range(nW):
@@ -504,7 +509,7 @@ def _eqp(QT, RT, dinv, cW, nW, u, Linv, e, lamW, y, xW, t, n):
         xW[k] = u[k] - xW[k]
 
 
-@njit(cache=True)
+@njit(**_HELPER)
 def _argmin_lam(lamW, W, nW, ainv):
     """Slot of the most negative scaled multiplier ``lam_k ||a_k||``; exact ties go to the lowest row index.
 
@@ -521,7 +526,7 @@ def _argmin_lam(lamW, W, nW, ainv):
     return best, bval
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(**_HELPER, fastmath=_FASTMATH)
 def _dot(a, b, n):
     acc = 0.0
     for k in range(n):
@@ -534,7 +539,7 @@ def _dot(a, b, n):
 # --------------------------------------------------------------------------
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(**_HELPER, fastmath=_FASTMATH)
 def _factor_rows(A, lo, hi, b, u, LinvT, QT, RT, dinv, W, inW, cW, lamW, nW, W0, v, d, w, y, tol_rank, m, n):
     """Add the rows of ``W0`` (valid, not yet in ``W``, independent; in the given order)."""
     for idx in range(W0.shape[0]):
