@@ -9,8 +9,8 @@ and the exclusive time (minus the nested compiles), and per kernel the number of
 signatures compiled, which flags specialisations that do not pay (the same kernel compiled for
 int and float arguments, C and A layouts, read-only arrays). The sum of the exclusive times is the
 compile share of the cold first run; the shares per module and the process CPU time follow (CPU
-time is the compile work whatever else shares the cores; wall times grow with the machine's load). Not part of ``make bench`` (a cold compile of every kernel,
-about a minute on the 2-core machine).
+time is the compile work whatever else shares the cores; wall times grow with the machine's load).
+Not part of ``make bench`` (a cold compile of every kernel, about a minute on the 2-core machine).
 """
 
 from __future__ import annotations

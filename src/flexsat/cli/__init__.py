@@ -10,9 +10,9 @@ reaches the user unless ``FLEXSAT_DEBUG=1``.
 For a command that runs compiled kernels (:data:`COMPILING`), :func:`main` prints :data:`NOTICE` once
 on stderr at the moment numba starts compiling a flexsat kernel (a cold cache: the first run in a
 fresh environment spends about :data:`flexsat.kernels.COLD_COMPILE_S` compiling; later runs load the
-kernels and print nothing). ``flexsat warmup`` (run by ``make setup``) fills the cache ahead; ``reproduce`` and ``campaign``
-with ``--jobs`` > 1 on a cold cache run it first, so that the kernels are compiled once, not once per
-worker.
+kernels and print nothing). ``flexsat warmup`` (run by ``make setup``) fills the cache ahead;
+``reproduce`` and ``campaign`` with ``--jobs`` > 1 on a cold cache run it first, so that the kernels
+are compiled once, not once per worker.
 """
 
 from __future__ import annotations

@@ -709,7 +709,8 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
     it = 0
     status = -1
     # ---------------- start (module docstring, "Start") ----------------
-    nW = _factor_rows(A, lo, hi, b, u, LinvT, QT, RT, dinv, W, inW, cW, lamW, np.int64(0), W0, v, d, w, y, tol_rank, m, n)
+    nW = _factor_rows(A, lo, hi, b, u, LinvT, QT, RT, dinv, W, inW, cW, lamW, np.int64(0), W0, v, d, w, y, tol_rank,
+                      m, n)
     _eqp(QT, RT, dinv, cW, nW, u, Linv, e, lamW, y, xW, tq, n)
     have_AT = np.bool_(False)
     n_mv = 0  # iteration mat-vecs done in row form; A' is built after _MV_ROWS of them
