@@ -120,6 +120,15 @@ def test_bad_campaign_files_fail_with_one_line(old, new, msg):
     assert "bad.toml" in str(ei.value)
 
 
+def test_a_trajectory_step_breaking_several_rules_reports_each_on_its_own_line():
+    text = GOOD.replace("sample = 3", "sample = 3\ntrajectory_dt_log = 0.015", 1)
+    with pytest.raises(ConfigError) as ei:
+        loads_campaign(text, "bad.toml")
+    lines = str(ei.value).splitlines()
+    assert len(lines) >= 2 and len(lines) == len(ei.value.errors)
+    assert all(line.startswith("bad.toml: output.trajectory_dt_log = 0.015: ") for line in lines)
+
+
 def test_invalid_variant_value_is_a_parameter_error():
     with pytest.raises(ParameterError, match="controller.kind"):
         loads_campaign(GOOD.replace('kind = "baseline"', 'kind = "pid"'), "bad.toml")

@@ -50,7 +50,10 @@ def test_no_notice_when_the_command_fails_before_compiling(tmp_path):
     bad.write_text('base = "S0"\n[controller]\nN_p = 0\nN_u = 0\n')
     proc = _flexsat(["simulate", str(bad), "--out", str(tmp_path / "o")], tmp_path / "cache", timeout=120)
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines() == [proc.stderr.strip()] and "controller.N_p" in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    # both errors of the file, one line each, and no first-run notice
+    assert len(lines) == 2 and all(line.startswith("flexsat: error: ") for line in lines)
+    assert "controller.N_p" in lines[0] and "controller.N_u" in lines[1]
     assert NOTICE not in proc.stderr
 
 

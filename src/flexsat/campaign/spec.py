@@ -420,7 +420,13 @@ def loads_campaign(text: str, source: str = "<string>", *, base_dir: str | Path 
             validate_scenario(dataclasses.replace(base, sim=dataclasses.replace(base.sim,
                                                                                 dt_log=kw["trajectory_dt_log"])))
         except ParameterError as exc:
-            raise ConfigError(f"{source}: output.trajectory_dt_log = {kw['trajectory_dt_log']:g}: {exc}") from None
+            head = f"{source}: output.trajectory_dt_log = {kw['trajectory_dt_log']:g}"
+            errors = getattr(exc, "errors", None) or [exc]
+            if len(errors) == 1:
+                raise ConfigError(f"{head}: {errors[0]}") from None
+            from flexsat.config import ConfigErrors
+
+            raise ConfigErrors([f"{head}: {e}" for e in errors]) from None
     if "percentiles_of" in o:
         lst = _typed(o, "percentiles_of", list, "output.", source)
         for m in lst:

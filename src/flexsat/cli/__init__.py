@@ -86,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ParameterError, FlexsatError) as exc:
         if os.environ.get("FLEXSAT_DEBUG"):
             raise
-        print(f"flexsat: error: {exc}", file=sys.stderr)
+        for line in str(exc).splitlines() or [type(exc).__name__]:  # a file with several errors: one line each
+            print(f"flexsat: error: {line}", file=sys.stderr)
         return 2
     except (OSError, ValueError) as exc:
         if os.environ.get("FLEXSAT_DEBUG"):
