@@ -322,6 +322,35 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "passes. The 25 % margin is a fixed worst-case design (0.4 effectiveness / 1.3 inertia = 0.31), not knowledge "
        "of the fault; its price is that the baseline is no faster without faults. It has no integral action, hence "
        "the 0.005° residual."),
+    _d("I9", "Every error of a scenario file at once", "scenario files, docs/parameters.md",
+       "—",
+       "Each parameter declares its shape, unit, allowed values, description and provenance once (params.py); "
+       "the loader, the validator, `flexsat config dump` and docs/parameters.md are derived from the "
+       "declarations. A file's structural errors (unknown keys, wrong TOML types) are all reported together; "
+       "its values are checked once the structure is sound, again all together, one line per error. A "
+       "cross-field rule (SPD inertia, M positive definite, axes unit and spanning, timing multiples, RK4 "
+       "stability) is skipped when a field it reads is already wrong, so one bad J_s gives one error, not three. "
+       "One set of tolerances (params.AXIS_NORM_TOL = 1e-9, SYMMETRY_RTOL, SPAN_SV_MIN, MULTIPLE_RTOL) is used "
+       "by the validator, the plant and the controllers. wheels.tau_max = inf is accepted and means no limit.",
+       "Values checked against a misspelt section would raise false alarms; fixing a file one error per run "
+       "took five rounds for one added mode."),
+    _d("I10", "Tests that hold on any x86-64 CPU and BLAS", "tests/conftest.py",
+       "—",
+       "Bit equality is asserted only where the same code path runs twice (determinism, resume, one worker vs "
+       "N, save/load). Two code paths (compiled vs reference loop, row supports vs dense, warm vs cold start, "
+       "backend vs backend) agree to 1e-10 (one evaluation) or 1e-9 (a closed-loop run) of the signal's scale "
+       "and in iteration counts within one. The warm-start property (a warm start never needs more iterations "
+       "than a cold one) is asserted as at most one more, on at most 1 % of the recorded QPs. The built-in "
+       "controllers compute their set-up matrices with one BLAS thread whatever the caller's pool.",
+       "A rounding tie-break between two constraint rows can flip on another CPU (AVX-512 or not) or BLAS "
+       "thread count, which changed an iteration count by one and a closed loop by 1e-16 relative on an AMD EPYC."),
+    _d("I11", "First run", "flexsat warmup",
+       "—",
+       "numba compiles the kernels on first use into its cache; the CLI prints one notice on stderr when a "
+       "compilation actually starts (numba's compile event), not before a command that fails on its input. "
+       "The time it announces is the measured CPU time of a full cold compile on a 2-core machine. "
+       "`make setup` runs `flexsat warmup`; `--jobs > 1` on a cold cache compiles once in the parent first.",
+       "Half a minute of silence looks like a hang; a notice before a one-line input error would hide it."),
 )
 
 GROUPS = (
