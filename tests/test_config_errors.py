@@ -72,6 +72,8 @@ RULE_CASES = [
     (["truth_inertia", "quaternion_unit"],
      '[uncertainty]\ninertia_scale = 0.1\n[initial]\nattitude_kind = "quaternion"\nattitude = [1.0, 0.1, 0, 0]\n',
      [("uncertainty.inertia_scale", "truth M"), ("initial.attitude", "unit norm")]),
+    (["finite_torque_box"], "[wheels]\ntau_max = inf\n" + OTHER,
+     [("wheels.tau_max", "needs controller.kind"), OTHER_HIT]),
     (["controller_horizons", "baseline_horizons"], "[controller]\nN_u = 11\n[baseline]\nN_u = 60\n",
      [("controller.N_u", "exceeds the prediction horizon"), ("baseline.N_u", "N_u <= N_p")]),
     (["controller_t_s_multiple_of_controller_dt_c", "sim_t_final_multiple_of_controller_dt_c"],
@@ -252,7 +254,7 @@ def test_axis_norm_tolerance_is_the_shared_constant():
 
 
 def test_tau_max_inf_validates_and_round_trips():
-    s = cfg.loads_scenario("[wheels]\ntau_max = inf\n[faults]\nbias = [0.5, 0.0, 0.0]\n")
+    s = cfg.loads_scenario("[wheels]\ntau_max = inf\n[faults]\nbias = [0.5, 0.0, 0.0]\n[controller]\nkind = \"none\"\n")
     assert s.wheels.tau_max == math.inf
     cfg.validate_scenario(s)
     for comments in (False, True):

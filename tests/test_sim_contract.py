@@ -187,16 +187,16 @@ def test_tau_max_inf_works_in_the_kernel(actuator):
     assert not np.allclose(a.x, clipped.x)
 
 
-def test_tau_max_inf_in_the_closed_loop_runs_or_is_refused_clearly():
-    """The plant takes ``inf``; a controller that needs a finite torque box must say so, naming the key."""
+def test_tau_max_inf_in_the_closed_loop_is_refused_by_the_validator():
+    """The plant takes ``inf``; the controllers size their torque box from the limit, so validation refuses it
+    (one line naming the key) before anything runs."""
+    from flexsat.config import validate_scenario
+
     scn = load_builtin("S2")
     scn = replace(scn, wheels=replace(scn.wheels, tau_max=np.inf), sim=replace(scn.sim, t_final=0.3))
-    try:
-        res = simulate(scn)
-    except ParameterError as e:
-        assert "tau_max" in str(e)
-    else:
-        assert res.success and np.all(np.isfinite(res.tau_cmd))
+    with pytest.raises(ParameterError, match="wheels.tau_max: inf .*needs controller.kind"):
+        validate_scenario(scn)
+    validate_scenario(replace(scn, controller=replace(scn.controller, kind="none")))  # open loop: accepted
 
 
 def test_propagate_out_picks_the_format_from_the_suffix(tmp_path, capsys):

@@ -1049,6 +1049,15 @@ def _bias_below_limit(scn, sizes):
                               "the saturated command could never cancel it")
 
 
+@_rule("wheels.tau_max", "controller.kind")
+def _finite_torque_box(scn, sizes):
+    """`wheels.tau_max = inf` (no motor limit) only with `controller.kind = "none"`: the hybrid's MPC torque box
+    and the baseline's acceleration box are sized from a finite per-wheel limit."""
+    if not np.isfinite(scn.wheels.tau_max) and scn.controller.kind != "none":
+        yield "wheels.tau_max", (f"inf (no limit) needs controller.kind = \"none\"; the {scn.controller.kind} "
+                                 "controller sizes its torque box from a finite limit")
+
+
 @_rule("uncertainty.delta_J")
 def _delta_J_symmetric(scn, sizes):
     """`uncertainty.delta_J` is symmetric (`flexsat.params.SYMMETRY_RTOL`)."""

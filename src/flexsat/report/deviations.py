@@ -331,7 +331,9 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "cross-field rule (SPD inertia, M positive definite, axes unit and spanning, timing multiples, RK4 "
        "stability) is skipped when a field it reads is already wrong, so one bad J_s gives one error, not three. "
        "One set of tolerances (params.AXIS_NORM_TOL = 1e-9, SYMMETRY_RTOL, SPAN_SV_MIN, MULTIPLE_RTOL) is used "
-       "by the validator, the plant and the controllers. wheels.tau_max = inf is accepted and means no limit.",
+       "by the validator, the plant and the controllers. wheels.tau_max = inf means no limit in the plant (open-loop "
+       "runs with controller.kind = \"none\"); the closed-loop controllers size their torque box from a finite "
+       "limit, so validation refuses inf with them.",
        "Values checked against a misspelt section would raise false alarms; fixing a file one error per run "
        "took five rounds for one added mode."),
     _d("I10", "Tests that hold on any x86-64 CPU and BLAS", "tests/conftest.py",
