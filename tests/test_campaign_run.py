@@ -258,7 +258,7 @@ def test_cli_campaign_and_report(tmp_path, capsys):
     rc = main(["campaign", str(path), "--out", str(d), "--jobs", "1", "--run-fn", "flexsat.campaign.fakes:fake_run",
                "--trajectory-fn", "flexsat.campaign.fakes:fake_trajectory"])
     cap = capsys.readouterr()
-    assert rc == 0
+    assert rc == 0, cap.err
     assert "\r" not in cap.err  # no progress bar when stderr is not a terminal
     for v in ("hybrid", "hybrid_no_eso", "baseline"):
         assert f"\n{v}: " in cap.out

@@ -74,7 +74,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    # force: a second main() in one process (tests, notebooks) must not log to the first call's stderr
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr, force=True)
     try:
         announce_compilation(args.command)
         if args.command in ("reproduce", "campaign") and (getattr(args, "jobs", None) or 1) > 1:

@@ -152,8 +152,9 @@ def _fmtv(x) -> str:
 
 
 def print_summary(df, summaries, campaign_desc: dict, *, worst: int = 3, rank_by: str = "final_error_deg",
-                  rank_order: str = "desc", out=sys.stdout) -> None:
+                  rank_order: str = "desc", out=None) -> None:
     """Per variant: success rate with Wilson 95 % CI, percentiles, worst runs with dispersed values."""
+    out = sys.stdout if out is None else out  # resolved per call: sys.stdout may be replaced
     from flexsat.campaign.stats import worst_runs
 
     crit = campaign_desc.get("success", [])
