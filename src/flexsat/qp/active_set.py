@@ -131,13 +131,17 @@ __all__ = [
 ]
 
 _FASTMATH = {"reassoc", "contract", "nsz"}
+# default tolerance of the certificates of "optimal" and "infeasible" (params[3])
+_TOL_KKT = 1e-9
+# largest ||Q'w|| / ||w|| accepted from one Gram-Schmidt pass before a second one (_project)
+_ORTH_TOL = 1e-13
 # after this many iteration mat-vecs A p in row form, build A' once (column-form
 # mat-vecs are ~1.6x faster at n = 30, the transpose costs ~3 of them)
 _MV_ROWS = 4
 
 #: Status codes written by the kernel into ``info[0]``.
-STATUS_CODES = {0: "optimal", 1: "infeasible", 2: "max_iterations"}
-_STATUS_NAMES = ("optimal", "infeasible", "max_iterations")
+STATUS_CODES = {0: "optimal", 1: "infeasible", 2: "max_iterations", 3: "inaccurate"}
+_STATUS_NAMES = ("optimal", "infeasible", "max_iterations", "inaccurate")
 
 #: Length of the kernel's ``info`` output:
 #: ``[status, iterations, n_active, primal, dual, complementarity, gap, phase, input_flags]``
@@ -394,14 +398,25 @@ def _project(QT, nW, v, d, w, y, n):
     ww = 0.0
     for k in range(n):
         ww += w[k] * w[k]
-    if nW > 0 and ww < 1e-2 * vv:
-        # one classical re-orthogonalisation pass when ||w|| < 0.1 ||v|| ("twice is
-        # enough", Giraud et al. 2005); above that ratio one pass leaves |Q'w| <~ 10 eps ||w||
-        for l in range(nW):
-            acc = 0.0
-            for k in range(n):
-                acc += QT[l, k] * w[k]
-            y[l] = acc
+    if nW == 0:
+        return math.sqrt(ww)
+    # y = Q'w: what the first pass left of w along Q
+    yy = 0.0
+    for l in range(nW):
+        acc = 0.0
+        for k in range(n):
+            acc += QT[l, k] * w[k]
+        y[l] = acc
+        yy += acc * acc
+    if ww < 1e-2 * vv or yy > _ORTH_TOL * _ORTH_TOL * ww:
+        # one classical re-orthogonalisation pass ("twice is enough", Giraud et al. 2005) when
+        # ||w|| < 0.1 ||v|| or when the first pass left ||Q'w|| > _ORTH_TOL ||w||. The second test
+        # is what keeps Q orthonormal: a single pass returns Q'w = (I - Q'Q) Q'v, so the loss of
+        # orthogonality ||I - Q'Q|| of the old columns enters the new column amplified by
+        # ||v|| / ||w|| (up to 10), and over a long run of additions it grows geometrically
+        # (measured: 1e-8 at 38 rows, 1 at 72 on a warm start of 86 rows). Every column then
+        # has |Q'q| <= _ORTH_TOL, so the loss only adds up, and the rank test
+        # ||(I - QQ')v|| <= tol_rank ||v|| measures the distance of v from the span of W.
         for l in range(nW):
             yl = y[l]
             d[l] += yl
@@ -419,7 +434,14 @@ def _append(QT, RT, dinv, W, inW, cW, lamW, nW, j, d, w, rho, cj, lamj, n):
 
     ``RT`` holds ``R'`` row-wise (row ``k`` of ``RT`` is column ``k`` of ``R``) and
     ``dinv`` the reciprocals of ``diag(R)``.
+
+    A full working set (``nW >= n``: ``W`` spans ``R^n``, so no row is independent of it)
+    is left as it is and ``nW`` returned unchanged: the callers test ``nW < n`` before they
+    append, and this guard makes a write past the ``n``-row arrays impossible even if one
+    did not (the kernel then ends on its iteration cap, a defined status).
     """
+    if nW >= n:
+        return nW
     for l in range(nW):
         RT[nW, l] = d[l]
     RT[nW, nW] = rho
@@ -529,6 +551,83 @@ def _dot(a, b, n):
     return acc
 
 
+@njit(cache=True)
+def _row_scale(b, ainv, i, xn):
+    """Rounding scale of row ``i`` at a point of norm ``xn``: ``1 + |b_i| + ||a_i|| ||x||``."""
+    return 1.0 + abs(b[i]) + xn / ainv[i]
+
+
+@njit(cache=True)
+def _certify(b, s, W, nW, lam, ainv, f, hx, x, dual, tol, m, n):
+    """KKT certificate of an optimal exit (module docstring, "Certified verdicts").
+
+    ``s = b - A x``, ``hx = H x``, ``dual = ||H x + f + A' lam||_inf``, ``lam >= 0``.
+    Written with ``not (... <= ...)`` so that a NaN fails every test.
+    """
+    xn = 0.0
+    for k in range(n):
+        xn += x[k] * x[k]
+    xn = math.sqrt(xn)
+    for i in range(m):  # primal feasibility
+        if not (-s[i] <= tol * _row_scale(b, ainv, i, xn)):
+            return False
+    scale = 1.0
+    fmax = 0.0
+    hmax = 0.0
+    for k in range(n):
+        fmax = max(fmax, abs(f[k]))
+        hmax = max(hmax, abs(hx[k]))
+    scale += fmax + hmax
+    for l in range(nW):
+        j = W[l]
+        lj = lam[j]
+        if not (lj >= 0.0):  # dual feasibility
+            return False
+        if lj > 0.0:
+            scale += lj / ainv[j]
+            if not (abs(s[j]) <= tol * _row_scale(b, ainv, j, xn)):  # complementarity
+                return False
+    return dual <= tol * scale  # stationarity
+
+
+@njit(cache=True)
+def _farkas(A, lo, hi, b, W, nW, c, j, x, u, ainv, tol, z, n):
+    """Check the infeasibility certificate ``y = e_j + sum_k c_k e_{W_k}`` (``c >= 0``).
+
+    ``y >= 0`` and ``y'(A x - b) = z'x - b'y`` with ``z = A'y``: if ``b'y < 0`` and
+    ``2 ||z|| X <= -b'y`` with ``X = max(1, ||x||, ||u||)``, no ``x`` with
+    ``||x|| <= 2 X`` satisfies ``A x <= b``; ``b'y`` must also be below
+    ``-tol sum_i y_i max(1, |b_i|)`` (beyond the rounding of ``b``).
+    (Module docstring, "Certified verdicts".) ``z``: scratch of length ``n``.
+    """
+    if j < 0:
+        return False
+    for k in range(n):
+        z[k] = 0.0
+    for k in range(lo[j], hi[j]):
+        z[k] += A[j, k]
+    by = b[j]
+    sb = max(1.0, abs(b[j]))
+    for l in range(nW):
+        cl = c[l]
+        if not (cl >= 0.0):
+            return False
+        i = W[l]
+        for k in range(lo[i], hi[i]):
+            z[k] += cl * A[i, k]
+        by += cl * b[i]
+        sb += cl * max(1.0, abs(b[i]))
+    zn = 0.0
+    xn = 0.0
+    un = 0.0
+    for k in range(n):
+        zn += z[k] * z[k]
+        xn += x[k] * x[k]
+        un += u[k] * u[k]
+    X = max(1.0, math.sqrt(max(xn, un)))
+    return by < -tol * sb and 2.0 * math.sqrt(zn) * X <= -by
+
+
 # --------------------------------------------------------------------------
 # the kernel
 # --------------------------------------------------------------------------
@@ -563,11 +662,11 @@ KERNEL_SIGNATURE = (
 )
 
 
-@njit(KERNEL_SIGNATURE, cache=True, fastmath=_FASTMATH)
-def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw):
-    """Solve ``min 1/2 x'Hx + f'x  s.t.  A x <= b`` (module docstring; spec §5).
+@njit(cache=True, fastmath=_FASTMATH)
+def _solve_from(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw):
+    """One solve of ``min 1/2 x'Hx + f'x  s.t.  A x <= b`` from the given start (module docstring).
 
-    Compiled entry point: callable from other numba kernels; it allocates nothing.
+    :func:`active_set_kernel` is the entry point (it adds the cold re-solve); nothing is allocated.
 
     Parameters
     ----------
@@ -587,15 +686,17 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
     W0 : (k,) int64
         Warm working set (row indices ``0 <= i < m``; repeated entries are
         skipped, linearly dependent rows dropped).
-    params : (3,) float64
-        ``[tol_feas, tol_opt, tol_rank]`` (module docstring, "Tolerances"; the
-        rank-check tolerance is relative).
+    params : (3,) or (4,) float64
+        ``[tol_feas, tol_opt, tol_rank, tol_kkt]`` (module docstring, "Tolerances" and
+        "Certified verdicts"; the rank-check tolerance is relative; ``tol_kkt``
+        defaults to ``1e-9`` when ``params`` has 3 entries).
     max_iter : int
         Iteration cap (passes).
     x : (n,) float64, out
         Solution (last iterate if not optimal).
     lam : (m,) float64, out
-        Multipliers, ``lam >= 0``, ``H x + f + A'lam = 0``.
+        Multipliers, ``lam >= 0``, ``H x + f + A'lam = 0``; after "infeasible" the
+        certificate ``y >= 0`` (``A'y = 0``, ``b'y < 0``, ``y_j = 1`` at the violated row).
     active : (n,) int64, out
         ``active[:q]`` is the working set at exit (ascending), ``q = info[2]``.
     info : (INFO_SIZE,) float64, out
@@ -627,6 +728,7 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
     tol_feas = params[0]
     tol_opt = params[1]
     tol_rank = params[2]
+    tol_kkt = params[3] if params.shape[0] > 3 else _TOL_KKT
     # work-array views
     u = fw[0:n]
     yu = fw[n : 2 * n]
@@ -703,6 +805,7 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
 
     it = 0
     status = -1
+    jinf = -1
     # ---------------- start (module docstring, "Start") ----------------
     nW = _factor_rows(A, lo, hi, b, u, LinvT, QT, RT, dinv, W, inW, cW, lamW, 0, W0, v, d, w, y, tol_rank, m, n)
     _eqp(QT, RT, dinv, cW, nW, u, Linv, e, lamW, y, xW, tq, n)
@@ -804,11 +907,13 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
                         if ratio < tdual or (ratio == tdual and W[k] < W[kd]):
                             tdual = ratio
                             kd = k
-                if rho <= tol_rank * vn or rho == 0.0:
-                    # a_j depends on the rows of W: pure dual step, or infeasibility
-                    # (a_j = sum c_k a_k with c <= 0 proves A x <= b empty)
+                if nW >= n or rho <= tol_rank * vn or rho == 0.0:
+                    # a_j depends on the rows of W (always so once W has n rows): pure dual
+                    # step, or infeasibility (a_j = sum c_k a_k with c <= 0 proves A x <= b
+                    # empty; the certificate y = (1 at j, -c on W) is checked below)
                     if kd < 0:
                         status = 1
+                        jinf = j
                         break
                     for k in range(nW):
                         lamW[k] += tdual * rdir[k]
@@ -954,9 +1059,17 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
     # ---------------- outputs and residuals (fresh, from x and lam) ----------------
     for i in range(m):
         lam[i] = 0.0
-    for k in range(nW):
-        lk = lamW[k]
-        lam[W[k]] = lk if lk > 0.0 else 0.0
+    if status == 1 and not _farkas(A, lo, hi, b, W, nW, rdir, jinf, x, u, ainv, tol_kkt, p, n):
+        status = 3  # the infeasibility certificate does not hold
+    if status == 1:
+        # the certificate y: 1 at the violated row j, -c >= 0 on the rows that a_j depends on
+        lam[jinf] = 1.0
+        for k in range(nW):
+            lam[W[k]] = rdir[k]
+    else:
+        for k in range(nW):
+            lk = lamW[k]
+            lam[W[k]] = lk if lk > 0.0 else 0.0
     for k in range(nW):
         active[k] = W[k]
     for k in range(1, nW):  # ascending (insertion sort, q <= n)
@@ -1000,6 +1113,8 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
     for k in range(n):
         if abs(y[k]) > dual:
             dual = abs(y[k])
+    if status == 0 and not _certify(b, s, W, nW, lam, ainv, f, hx, x, dual, tol_kkt, m, n):
+        status = 3
     info[0] = status
     info[1] = it
     info[2] = nW
@@ -1009,6 +1124,25 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
     info[6] = abs(xhx + _dot(f, x, n) + blam)
     info[7] = 0.0 if primal_start else 1.0
     info[8] = 0.0
+
+
+@njit(KERNEL_SIGNATURE, cache=True)
+def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw):
+    """Solve ``min 1/2 x'Hx + f'x  s.t.  A x <= b`` (module docstring; spec §5).
+
+    Compiled entry point: callable from other numba kernels; it allocates nothing.
+    Arguments and outputs as :func:`_solve_from`. A warm start never changes the verdict:
+    "optimal" and "infeasible" come with checked certificates (module docstring, "Certified
+    verdicts"), which do not depend on the start; a warm-started solve that ends otherwise
+    ("max_iterations", "inaccurate") is solved again cold (no ``x0``, empty ``W0``), and
+    ``info[1]`` then counts the passes of both.
+    """
+    _solve_from(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw)
+    if info[0] >= 2.0 and info[INFO_SIZE - 1] == 0.0 and (use_x0 or W0.shape[0] > 0):
+        it_warm = info[1]
+        _solve_from(Hdata, f, A, b, rs, x0, False, W0[:0], params, max_iter, x, lam, active, info, fw, fm, iw)
+        info[1] += it_warm
+
 
 
 # --------------------------------------------------------------------------
@@ -1061,6 +1195,10 @@ class ActiveSetSolver:
         Optimality tolerance: ``lam_i ||a_i|| >= -tol_opt``.
     tol_rank : float, default 1e-10
         Relative rank-check tolerance for additions to the working set.
+    tol_kkt : float, default 1e-9
+        Tolerance of the certificates checked before "optimal" and "infeasible"
+        are returned (module docstring, "Certified verdicts"); a verdict that fails
+        its check comes back as "inaccurate".
     max_iter : int or None
         Iteration cap; default ``10 (n + m)`` per solve (spec §5).
 
@@ -1078,13 +1216,13 @@ class ActiveSetSolver:
 
     name = "active_set"
 
-    def __init__(self, H, *, tol_feas=1e-12, tol_opt=1e-12, tol_rank=1e-10, max_iter=None):
+    def __init__(self, H, *, tol_feas=1e-12, tol_opt=1e-12, tol_rank=1e-10, tol_kkt=_TOL_KKT, max_iter=None):
         self.H, Linv, LinvT = factor_hessian(H)
         self.n = self.H.shape[0]
         self._Linv = Linv
         self._LinvT = LinvT
         self._Hdata = np.ascontiguousarray(np.stack([self.H, Linv, LinvT]))
-        for name, val in (("tol_feas", tol_feas), ("tol_opt", tol_opt), ("tol_rank", tol_rank)):
+        for name, val in (("tol_feas", tol_feas), ("tol_opt", tol_opt), ("tol_rank", tol_rank), ("tol_kkt", tol_kkt)):
             if not (val > 0.0 and math.isfinite(val)):
                 raise ValueError(f"{name} must be a positive finite number, got {val!r}")
         if max_iter is not None and int(max_iter) < 1:
@@ -1092,8 +1230,9 @@ class ActiveSetSolver:
         self.tol_feas = float(tol_feas)
         self.tol_opt = float(tol_opt)
         self.tol_rank = float(tol_rank)
+        self.tol_kkt = float(tol_kkt)
         self.max_iter = None if max_iter is None else int(max_iter)
-        self._params = np.array([self.tol_feas, self.tol_opt, self.tol_rank])
+        self._params = np.array([self.tol_feas, self.tol_opt, self.tol_rank, self.tol_kkt])
         self._m_cap = -1
         self._converting = False
         self._info = np.zeros(INFO_SIZE)
@@ -1242,7 +1381,9 @@ def _check_row_support(row_support, m, n):
         raise ValueError(f"row_support must have shape ({m}, 2), got {rs.shape}")
     if rs.size and not (np.issubdtype(rs.dtype, np.integer) and rs.dtype != np.bool_):
         raise ValueError(f"row_support must hold integer column indices, got dtype {rs.dtype}")
-    rs = np.array(rs, dtype=np.int64, order="C")
+    # astype, not np.array(rs, dtype=...): the latter keeps a non-canonical int64 dtype object (an
+    # unpickled array's), which the fast path's identity test would send back here for ever
+    rs = rs.astype(np.int64, order="C")
     bad = (rs[:, 0] < 0) | (rs[:, 1] < rs[:, 0]) | (rs[:, 1] > n)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])

@@ -46,7 +46,7 @@ __all__ = [
 ]
 
 #: The statuses a :class:`QPSolution` can carry.
-STATUSES = ("optimal", "infeasible", "max_iterations")
+STATUSES = ("optimal", "infeasible", "max_iterations", "inaccurate")
 
 
 def _as_matrix(name, value, shape=None):
@@ -224,11 +224,16 @@ class QPSolution:
         Primal solution (last iterate when not optimal).
     lam : (m,) ndarray
         Multipliers, ``lam >= 0`` with ``H x + f + A^T lam = 0`` (module
-        docstring); zero outside the working set.
+        docstring); zero outside the working set. Own solver, status
+        ``"infeasible"``: the Farkas certificate ``y >= 0``, ``A^T y = 0``,
+        ``b^T y < 0`` instead.
     active : (q,) ndarray of int
         Working set at exit, ascending row indices (linearly independent rows).
     status : str
-        One of ``"optimal"``, ``"infeasible"``, ``"max_iterations"``.
+        One of :data:`STATUSES`: ``"optimal"`` (own solver: KKT conditions checked),
+        ``"infeasible"`` (own solver: certificate checked), ``"max_iterations"``, or
+        ``"inaccurate"`` (own solver: the solve ended, but its verdict failed its check;
+        :mod:`flexsat.qp.active_set`, "Certified verdicts").
     iterations : int
         Iteration count as the backend defines it (own solver: working-set
         changes + 1, see :mod:`flexsat.qp.active_set`).
