@@ -100,6 +100,32 @@ a removal, in either phase) plus the final verifying pass. ``max_iter``
 defaults to ``10 (n + m)`` (spec §5); on reaching it the status is
 ``"max_iterations"``.
 
+*Memory safety.* The working set holds at most ``n`` rows (the arrays ``Q'``, ``R'``,
+``W`` have ``n`` rows): every addition requires ``q < n`` and a passed rank check; in the
+dual phase a violated row met with ``q = n`` is dependent on ``W`` by definition (pure
+dual step or infeasibility), and ``_append`` refuses a full set (no write). The rank
+check is only as good as the orthonormality of ``Q``: one Gram–Schmidt pass returns
+``Q'w = (I - Q'Q) Q'v``, so the orthogonality loss of the old columns enters the new one
+amplified by ``||v|| / ||w||`` and compounds over long runs of additions (a warm start
+of 86 rows of the hybrid MPC's QP lost it completely; rows dependent to 1e-15 then
+passed the test at 6e-6, and the working set outgrew its arrays). A second pass is
+therefore made whenever the first leaves ``||Q'w|| > 1e-13 ||w||`` (measured, one
+extra ``Q'w`` product), besides the ``||w|| < 0.1 ||v||`` rule; the loss then only adds up.
+
+*Certified verdicts.* ``"optimal"`` is returned only after a KKT check relative to the
+data (``tol_kkt``, default 1e-9), with the row scale ``r_i = 1 + |b_i| + ||a_i|| ||x||``:
+primal ``a_i'x - b_i <= tol r_i``; dual ``lam >= 0``; complementarity ``|a_i'x - b_i|
+<= tol r_i`` on the rows with ``lam_i > 0``; stationarity ``||H x + f + A'lam||_inf <=
+tol (1 + ||f||_inf + ||H||_inf ||x||_inf + sum_i lam_i ||a_i||)``. ``"infeasible"``
+comes with a Farkas certificate, returned in ``lam``: ``y >= 0`` (1 at the violated row
+``j``, ``-c`` on the rows of ``W`` with ``a_j = sum c_k a_k``, ``c <= 0``), checked as
+``b'y < -tol sum_i y_i max(1, |b_i|)`` and ``2 ||A'y|| X <= -b'y`` with ``X = max(1,
+||x||, ||u||)``: no ``x`` with ``||x|| <= 2X`` is feasible (``y'(Ax - b) = (A'y)'x -
+b'y > 0``). A verdict that fails its check is returned as ``"inaccurate"`` (status 3).
+Because both verdicts are proofs, a warm start cannot change them; a warm-started
+solve ending ``"max_iterations"`` or ``"inaccurate"`` is solved again cold
+(:func:`active_set_kernel`).
+
 Compiled interface
 ------------------
 :func:`active_set_kernel` is the numba kernel (``@njit(cache=True)``, no
@@ -558,10 +584,10 @@ def _row_scale(b, ainv, i, xn):
 
 
 @njit(cache=True)
-def _certify(b, s, W, nW, lam, ainv, f, hx, x, dual, tol, m, n):
+def _certify(H, b, s, W, nW, lam, ainv, f, x, dual, tol, m, n):
     """KKT certificate of an optimal exit (module docstring, "Certified verdicts").
 
-    ``s = b - A x``, ``hx = H x``, ``dual = ||H x + f + A' lam||_inf``, ``lam >= 0``.
+    ``s = b - A x``, ``dual = ||H x + f + A' lam||_inf``, ``lam >= 0``.
     Written with ``not (... <= ...)`` so that a NaN fails every test.
     """
     xn = 0.0
@@ -571,13 +597,17 @@ def _certify(b, s, W, nW, lam, ainv, f, hx, x, dual, tol, m, n):
     for i in range(m):  # primal feasibility
         if not (-s[i] <= tol * _row_scale(b, ainv, i, xn)):
             return False
-    scale = 1.0
     fmax = 0.0
-    hmax = 0.0
+    xmax = 0.0
+    hnorm = 0.0  # ||H||_inf
     for k in range(n):
         fmax = max(fmax, abs(f[k]))
-        hmax = max(hmax, abs(hx[k]))
-    scale += fmax + hmax
+        xmax = max(xmax, abs(x[k]))
+        acc = 0.0
+        for i in range(n):
+            acc += abs(H[k, i])
+        hnorm = max(hnorm, acc)
+    scale = 1.0 + fmax + hnorm * xmax
     for l in range(nW):
         j = W[l]
         lj = lam[j]
@@ -1113,7 +1143,7 @@ def _solve_from(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, ac
     for k in range(n):
         if abs(y[k]) > dual:
             dual = abs(y[k])
-    if status == 0 and not _certify(b, s, W, nW, lam, ainv, f, hx, x, dual, tol_kkt, m, n):
+    if status == 0 and not _certify(H, b, s, W, nW, lam, ainv, f, x, dual, tol_kkt, m, n):
         status = 3
     info[0] = status
     info[1] = it
