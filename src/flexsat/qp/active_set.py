@@ -584,10 +584,11 @@ def _row_scale(b, ainv, i, xn):
 
 
 @njit(cache=True)
-def _certify(H, b, s, W, nW, lam, ainv, f, x, dual, tol, m, n):
+def _certify(H, hnorm, b, s, W, nW, lam, ainv, f, x, dual, tol, m, n):
     """KKT certificate of an optimal exit (module docstring, "Certified verdicts").
 
-    ``s = b - A x``, ``dual = ||H x + f + A' lam||_inf``, ``lam >= 0``.
+    ``s = b - A x``, ``dual = ||H x + f + A' lam||_inf``, ``lam >= 0``; ``hnorm = ||H||_inf``
+    (computed here if negative).
     Written with ``not (... <= ...)`` so that a NaN fails every test.
     """
     xn = 0.0
@@ -599,14 +600,16 @@ def _certify(H, b, s, W, nW, lam, ainv, f, x, dual, tol, m, n):
             return False
     fmax = 0.0
     xmax = 0.0
-    hnorm = 0.0  # ||H||_inf
     for k in range(n):
         fmax = max(fmax, abs(f[k]))
         xmax = max(xmax, abs(x[k]))
-        acc = 0.0
-        for i in range(n):
-            acc += abs(H[k, i])
-        hnorm = max(hnorm, acc)
+    if hnorm < 0.0:
+        hnorm = 0.0
+        for k in range(n):
+            acc = 0.0
+            for i in range(n):
+                acc += abs(H[k, i])
+            hnorm = max(hnorm, acc)
     scale = 1.0 + fmax + hnorm * xmax
     for l in range(nW):
         j = W[l]
@@ -716,10 +719,10 @@ def _solve_from(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, ac
     W0 : (k,) int64
         Warm working set (row indices ``0 <= i < m``; repeated entries are
         skipped, linearly dependent rows dropped).
-    params : (3,) or (4,) float64
-        ``[tol_feas, tol_opt, tol_rank, tol_kkt]`` (module docstring, "Tolerances" and
-        "Certified verdicts"; the rank-check tolerance is relative; ``tol_kkt``
-        defaults to ``1e-9`` when ``params`` has 3 entries).
+    params : (3,), (4,) or (5,) float64
+        ``[tol_feas, tol_opt, tol_rank, tol_kkt, ||H||_inf]`` (module docstring,
+        "Tolerances" and "Certified verdicts"; the rank-check tolerance is relative;
+        ``tol_kkt`` defaults to ``1e-9``, ``||H||_inf`` is computed when missing).
     max_iter : int
         Iteration cap (passes).
     x : (n,) float64, out
@@ -759,6 +762,7 @@ def _solve_from(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, ac
     tol_opt = params[1]
     tol_rank = params[2]
     tol_kkt = params[3] if params.shape[0] > 3 else _TOL_KKT
+    hnorm = params[4] if params.shape[0] > 4 else -1.0  # ||H||_inf if the caller has it
     # work-array views
     u = fw[0:n]
     yu = fw[n : 2 * n]
@@ -1143,7 +1147,7 @@ def _solve_from(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, ac
     for k in range(n):
         if abs(y[k]) > dual:
             dual = abs(y[k])
-    if status == 0 and not _certify(H, b, s, W, nW, lam, ainv, f, x, dual, tol_kkt, m, n):
+    if status == 0 and not _certify(H, hnorm, b, s, W, nW, lam, ainv, f, x, dual, tol_kkt, m, n):
         status = 3
     info[0] = status
     info[1] = it
@@ -1262,7 +1266,8 @@ class ActiveSetSolver:
         self.tol_rank = float(tol_rank)
         self.tol_kkt = float(tol_kkt)
         self.max_iter = None if max_iter is None else int(max_iter)
-        self._params = np.array([self.tol_feas, self.tol_opt, self.tol_rank, self.tol_kkt])
+        hnorm = float(np.abs(self.H).sum(axis=1).max(initial=0.0))
+        self._params = np.array([self.tol_feas, self.tol_opt, self.tol_rank, self.tol_kkt, hnorm])
         self._m_cap = -1
         self._converting = False
         self._info = np.zeros(INFO_SIZE)
