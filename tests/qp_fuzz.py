@@ -253,9 +253,14 @@ def _warm_start(rng, p, cold):
     m, n = p.A.shape
     act = np.asarray(cold.active, dtype=np.int64) if cold.status == "optimal" else np.zeros(0, np.int64)
     act = act[rng.random(act.size) > 0.3]
-    if m:
-        act = np.concatenate([act, rng.integers(0, m, int(rng.integers(0, max(1, n // 3))))])
-    rng.shuffle(act)
+    if m and rng.random() < 0.25:
+        # a long warm set (n rows or more, in row order as the MPC's shifted sets are): a long
+        # run of additions to the factorisation, where Q can lose its orthogonality
+        act = np.sort(np.concatenate([act, rng.permutation(m)[: n + int(rng.integers(0, n + 1))]]))
+    else:
+        if m:
+            act = np.concatenate([act, rng.integers(0, m, int(rng.integers(0, max(1, n // 3))))])
+        rng.shuffle(act)
     u = rng.random()
     if u < 1 / 3:
         x = None
@@ -359,6 +364,9 @@ def run_bank(n_problems, seed, *, with_daqp=True):
     return out
 
 
+_VERDICTS = {"optimal", "infeasible"}  # the certified ones
+
+
 def summary(outcomes):
     """Counts of every finding (a dict of ints and Counters), the numbers the command prints."""
     o = outcomes
@@ -371,6 +379,7 @@ def summary(outcomes):
         "feasible_called_infeasible": sum(r.feasible is True and "infeasible" in (r.cold, r.warm) for r in o),
         "infeasible_called_optimal": sum(r.feasible is False and "optimal" in (r.cold, r.warm) for r in o),
         "warm_cold_status_differ": sum(r.cold != r.warm for r in o),
+        "warm_cold_verdicts_contradict": sum(r.cold != r.warm and {r.cold, r.warm} <= _VERDICTS for r in o),
         "warm_cold_max_dx": float(np.nanmax([r.dx_warm_cold for r in o] + [0.0])),
         "cold_status": Counter(r.cold for r in o),
         "daqp_status": Counter(r.daqp for r in o if r.daqp is not None),
@@ -384,7 +393,7 @@ def format_summary(s):
     lines = [f"QP fuzz bank: {s['problems']} problems ({', '.join(KINDS)})"]
     for key in ("out_of_bounds", "optimal_failing_kkt_cold", "optimal_failing_kkt_warm",
                 "infeasible_uncertified", "feasible_called_infeasible", "infeasible_called_optimal",
-                "warm_cold_status_differ"):
+                "warm_cold_status_differ", "warm_cold_verdicts_contradict"):
         lines.append(f"  {key.replace('_', ' '):<34} {s[key]}")
     lines.append(f"  {'warm/cold max |dx| (relative)':<34} {s['warm_cold_max_dx']:.2e}")
     for key in ("cold_status", "daqp_status", "not_optimal_by_kind"):
