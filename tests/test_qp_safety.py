@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from numba import njit
 
 from qp_fuzz import farkas_check, kkt_check, FuzzProblem
 from test_qp_cases import random_feasible_qp, random_infeasible_qp
@@ -78,6 +79,11 @@ def test_kernel_is_in_bounds_under_numba_boundscheck(request):
     assert "bounds-checked: 300 QPs and 2 closed loops" in proc.stdout
 
 
+@njit
+def _call_append(QT, RT, dinv, W, inW, cW, lamW, nW, j, d, w, rho, cj, lamj, n):
+    return _append(QT, RT, dinv, W, inW, cW, lamW, nW, j, d, w, rho, cj, lamj, n)  # compiled-only helper
+
+
 def test_append_refuses_a_full_working_set():
     """``_append`` with ``nW = n`` writes nothing and returns ``n`` (the arrays hold ``n`` rows)."""
     n = 3
@@ -85,10 +91,10 @@ def test_append_refuses_a_full_working_set():
     dinv, cW, lamW = np.zeros(n), np.zeros(n), np.zeros(n)
     W, inW = np.arange(n, dtype=np.int64), np.zeros(5, dtype=np.int64)
     before = [a.copy() for a in (QT, RT, dinv, W, inW, cW, lamW)]
-    assert _append(QT, RT, dinv, W, inW, cW, lamW, n, 4, np.ones(n), np.ones(n), 1.0, 2.0, 3.0, n) == n
+    assert _call_append(QT, RT, dinv, W, inW, cW, lamW, n, 4, np.ones(n), np.ones(n), 1.0, 2.0, 3.0, n) == n
     for a, b in zip((QT, RT, dinv, W, inW, cW, lamW), before):
         assert np.array_equal(a, b)
-    assert _append(QT, RT, dinv, W, inW, cW, lamW, 0, 4, np.ones(n), np.ones(n), 2.0, 2.0, 3.0, n) == 1
+    assert _call_append(QT, RT, dinv, W, inW, cW, lamW, 0, 4, np.ones(n), np.ones(n), 2.0, 2.0, 3.0, n) == 1
     assert W[0] == 4 and inW[4] == 1 and RT[0, 0] == 2.0
 
 

@@ -6,6 +6,13 @@ callable ``func(args) -> int``. :func:`main` turns every expected failure
 (:class:`flexsat.params.ParameterError`, :class:`flexsat.errors.FlexsatError`,
 unreadable files) into one line on stderr and exit code 2; no traceback
 reaches the user unless ``FLEXSAT_DEBUG=1``.
+
+For a command that runs compiled kernels (:data:`COMPILING`), :func:`main` prints :data:`NOTICE` once
+on stderr at the moment numba starts compiling a flexsat kernel (a cold cache: the first run in a
+fresh environment spends about :data:`flexsat.kernels.COLD_COMPILE_S` compiling; later runs load the
+kernels and print nothing). ``flexsat warmup`` (run by ``make setup``) fills the cache ahead;
+``reproduce`` and ``campaign`` with ``--jobs`` > 1 on a cold cache run it first, so that the kernels
+are compiled once, not once per worker.
 """
 
 from __future__ import annotations
@@ -24,7 +31,24 @@ COMMANDS = [
     "propagate_cmd",
     "reproduce_cmd",
     "campaign_cmd",
+    "warmup_cmd",
 ]
+
+#: The first-run notice (stderr, once per process, only when a kernel is compiled).
+NOTICE = "compiling flexsat kernels, first run only"
+
+#: Sub-commands that run numba kernels (and compile them on a cold cache).
+COMPILING = frozenset({"simulate", "propagate", "reproduce", "campaign", "warmup"})
+
+
+def announce_compilation(command: str) -> None:
+    """For a command that runs kernels: print the one-line first-run notice on stderr when (and only if)
+    this process starts compiling a flexsat kernel (:func:`flexsat.kernels.on_first_compile`)."""
+    if command not in COMPILING:
+        return
+    from flexsat.kernels import COLD_COMPILE_S, on_first_compile
+
+    on_first_compile(lambda: print(f"{NOTICE}, about {COLD_COMPILE_S:.0f} s", file=sys.stderr, flush=True))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,11 +76,18 @@ def main(argv: list[str] | None = None) -> int:
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     try:
+        announce_compilation(args.command)
+        if args.command in ("reproduce", "campaign") and (getattr(args, "jobs", None) or 1) > 1:
+            from flexsat.kernels import cache_is_cold, warm_up
+
+            if cache_is_cold():  # compile once here rather than once in every worker process
+                warm_up()
         return int(args.func(args) or 0)
     except (ParameterError, FlexsatError) as exc:
         if os.environ.get("FLEXSAT_DEBUG"):
             raise
-        print(f"flexsat: error: {exc}", file=sys.stderr)
+        for line in str(exc).splitlines() or [type(exc).__name__]:  # a file with several errors: one line each
+            print(f"flexsat: error: {line}", file=sys.stderr)
         return 2
     except (OSError, ValueError) as exc:
         if os.environ.get("FLEXSAT_DEBUG"):
