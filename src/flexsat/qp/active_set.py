@@ -124,7 +124,8 @@ comes with a Farkas certificate, returned in ``lam``: ``y >= 0`` (1 at the viola
 b'y > 0``). A verdict that fails its check is returned as ``"inaccurate"`` (status 3).
 Because both verdicts are proofs, a warm start cannot change them; a warm-started
 solve ending ``"max_iterations"`` or ``"inaccurate"`` is solved again cold
-(:func:`active_set_kernel`).
+(:meth:`ActiveSetSolver.solve`; a compiled caller of :func:`active_set_kernel` does
+the same).
 
 Compiled interface
 ------------------
@@ -700,11 +701,16 @@ KERNEL_SIGNATURE = (
 )
 
 
-@njit(**_HELPER, fastmath=_FASTMATH)
-def _solve_from(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw):
-    """One solve of ``min 1/2 x'Hx + f'x  s.t.  A x <= b`` from the given start (module docstring).
+@njit(KERNEL_SIGNATURE, cache=True, fastmath=_FASTMATH)
+def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw):
+    """Solve ``min 1/2 x'Hx + f'x  s.t.  A x <= b`` (module docstring; spec §5).
 
-    :func:`active_set_kernel` is the entry point (it adds the cold re-solve); nothing is allocated.
+    Compiled entry point: callable from other numba kernels; it allocates nothing. "optimal" and
+    "infeasible" come with checked certificates (module docstring, "Certified verdicts"), which do
+    not depend on the start. A caller that passed a warm start and gets status 2 or 3
+    ("max_iterations", "inaccurate") calls again cold (``use_x0 = False``, empty ``W0``), as
+    :meth:`ActiveSetSolver.solve` does, so that a warm start never changes the verdict. (The
+    re-solve is not inside the kernel: a second compiled unit around it cost about 4 s of compile.)
 
     Parameters
     ----------
@@ -1166,25 +1172,6 @@ def _solve_from(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, ac
     info[8] = 0.0
 
 
-@njit(KERNEL_SIGNATURE, cache=True)
-def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw):
-    """Solve ``min 1/2 x'Hx + f'x  s.t.  A x <= b`` (module docstring; spec §5).
-
-    Compiled entry point: callable from other numba kernels; it allocates nothing.
-    Arguments and outputs as :func:`_solve_from`. A warm start never changes the verdict:
-    "optimal" and "infeasible" come with checked certificates (module docstring, "Certified
-    verdicts"), which do not depend on the start; a warm-started solve that ends otherwise
-    ("max_iterations", "inaccurate") is solved again cold (no ``x0``, empty ``W0``), and
-    ``info[1]`` then counts the passes of both.
-    """
-    _solve_from(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw)
-    if info[0] >= 2.0 and info[INFO_SIZE - 1] == 0.0 and (use_x0 or W0.shape[0] > 0):
-        it_warm = info[1]
-        _solve_from(Hdata, f, A, b, rs, x0, np.bool_(False), W0[:0], params, max_iter, x, lam, active, info, fw, fm, iw)
-        info[1] += it_warm
-
-
-
 # --------------------------------------------------------------------------
 # Python wrapper
 # --------------------------------------------------------------------------
@@ -1367,6 +1354,15 @@ class ActiveSetSolver:
             if self._converting:
                 raise
             return self._solve_converted(f, A, b, warm, row_support)
+        if info[0] >= 2.0 and info[8] == 0.0 and (use_x0 or W0.shape[0] > 0):
+            # a warm start never changes the verdict: an uncertified warm solve is solved again cold
+            # ("Certified verdicts" in the module docstring); the iterations of both count
+            it_warm = info[1]
+            active_set_kernel(
+                Hdata, f, A, b, rs, x0_none, False, _EMPTY_INT, params,
+                10 * (n + m) if max_iter is None else max_iter, x, lam, active, info, fw, fm, iw,
+            )
+            info[1] += it_warm
         st, its, q, primal, dual, comp, gap, _, flags = info.tolist()
         if flags != 0.0:
             if flags == 8.0:  # inconsistent shapes: the converting path names the offending argument
