@@ -100,6 +100,33 @@ a removal, in either phase) plus the final verifying pass. ``max_iter``
 defaults to ``10 (n + m)`` (spec §5); on reaching it the status is
 ``"max_iterations"``.
 
+*Memory safety.* The working set holds at most ``n`` rows (the arrays ``Q'``, ``R'``,
+``W`` have ``n`` rows): every addition requires ``q < n`` and a passed rank check; in the
+dual phase a violated row met with ``q = n`` is dependent on ``W`` by definition (pure
+dual step or infeasibility), and ``_append`` refuses a full set (no write). The rank
+check is only as good as the orthonormality of ``Q``: one Gram–Schmidt pass returns
+``Q'w = (I - Q'Q) Q'v``, so the orthogonality loss of the old columns enters the new one
+amplified by ``||v|| / ||w||`` and compounds over long runs of additions (a warm start
+of 86 rows of the hybrid MPC's QP lost it completely; rows dependent to 1e-15 then
+passed the test at 6e-6, and the working set outgrew its arrays). A second pass is
+therefore made whenever the first leaves ``||Q'w|| > 1e-13 ||w||`` (measured, one
+extra ``Q'w`` product), besides the ``||w|| < 0.1 ||v||`` rule; the loss then only adds up.
+
+*Certified verdicts.* ``"optimal"`` is returned only after a KKT check relative to the
+data (``tol_kkt``, default 1e-9), with the row scale ``r_i = 1 + |b_i| + ||a_i|| ||x||``:
+primal ``a_i'x - b_i <= tol r_i``; dual ``lam >= 0``; complementarity ``|a_i'x - b_i|
+<= tol r_i`` on the rows with ``lam_i > 0``; stationarity ``||H x + f + A'lam||_inf <=
+tol (1 + ||f||_inf + ||H||_inf ||x||_inf + sum_i lam_i ||a_i||)``. ``"infeasible"``
+comes with a Farkas certificate, returned in ``lam``: ``y >= 0`` (1 at the violated row
+``j``, ``-c`` on the rows of ``W`` with ``a_j = sum c_k a_k``, ``c <= 0``), checked as
+``b'y < -tol sum_i y_i max(1, |b_i|)`` and ``2 ||A'y|| X <= -b'y`` with ``X = max(1,
+||x||, ||u||)``: no ``x`` with ``||x|| <= 2X`` is feasible (``y'(Ax - b) = (A'y)'x -
+b'y > 0``). A verdict that fails its check is returned as ``"inaccurate"`` (status 3).
+Because both verdicts are proofs, a warm start cannot change them; a warm-started
+solve ending ``"max_iterations"`` or ``"inaccurate"`` is solved again cold
+(:meth:`ActiveSetSolver.solve`; a compiled caller of :func:`active_set_kernel` does
+the same).
+
 Compiled interface
 ------------------
 :func:`active_set_kernel` is the numba kernel (``@njit(cache=True)``, no
@@ -131,6 +158,10 @@ __all__ = [
 ]
 
 _FASTMATH = {"reassoc", "contract", "nsz"}
+# default tolerance of the certificates of "optimal" and "infeasible" (params[3])
+_TOL_KKT = 1e-9
+# largest ||Q'w|| / ||w|| accepted from one Gram-Schmidt pass before a second one (_project)
+_ORTH_TOL = 1e-13
 # The helpers below are called only from the kernel: no CPython wrapper (about 10 % of the QP's
 # compile time; benchmarks/compile_profile.py). Integer and boolean arguments that the kernel would
 # pass as constants are spelt np.int64(...) / np.bool_(...): a literal argument makes numba compile
@@ -141,8 +172,8 @@ _HELPER = dict(cache=True, no_cpython_wrapper=True)
 _MV_ROWS = 4
 
 #: Status codes written by the kernel into ``info[0]``.
-STATUS_CODES = {0: "optimal", 1: "infeasible", 2: "max_iterations"}
-_STATUS_NAMES = ("optimal", "infeasible", "max_iterations")
+STATUS_CODES = {0: "optimal", 1: "infeasible", 2: "max_iterations", 3: "inaccurate"}
+_STATUS_NAMES = ("optimal", "infeasible", "max_iterations", "inaccurate")
 
 #: Length of the kernel's ``info`` output:
 #: ``[status, iterations, n_active, primal, dual, complementarity, gap, phase, input_flags]``
@@ -399,14 +430,25 @@ def _project(QT, nW, v, d, w, y, n):
     ww = 0.0
     for k in range(n):
         ww += w[k] * w[k]
-    if nW > 0 and ww < 1e-2 * vv:
-        # one classical re-orthogonalisation pass when ||w|| < 0.1 ||v|| ("twice is
-        # enough", Giraud et al. 2005); above that ratio one pass leaves |Q'w| <~ 10 eps ||w||
-        for l in range(nW):
-            acc = 0.0
-            for k in range(n):
-                acc += QT[l, k] * w[k]
-            y[l] = acc
+    if nW == 0:
+        return math.sqrt(ww)
+    # y = Q'w: what the first pass left of w along Q
+    yy = 0.0
+    for l in range(nW):
+        acc = 0.0
+        for k in range(n):
+            acc += QT[l, k] * w[k]
+        y[l] = acc
+        yy += acc * acc
+    if ww < 1e-2 * vv or yy > _ORTH_TOL * _ORTH_TOL * ww:
+        # one classical re-orthogonalisation pass ("twice is enough", Giraud et al. 2005) when
+        # ||w|| < 0.1 ||v|| or when the first pass left ||Q'w|| > _ORTH_TOL ||w||. The second test
+        # is what keeps Q orthonormal: a single pass returns Q'w = (I - Q'Q) Q'v, so the loss of
+        # orthogonality ||I - Q'Q|| of the old columns enters the new column amplified by
+        # ||v|| / ||w|| (up to 10), and over a long run of additions it grows geometrically
+        # (measured: 1e-8 at 38 rows, 1 at 72 on a warm start of 86 rows). Every column then
+        # has |Q'q| <= _ORTH_TOL, so the loss only adds up, and the rank test
+        # ||(I - QQ')v|| <= tol_rank ||v|| measures the distance of v from the span of W.
         for l in range(nW):
             yl = y[l]
             d[l] += yl
@@ -424,7 +466,14 @@ def _append(QT, RT, dinv, W, inW, cW, lamW, nW, j, d, w, rho, cj, lamj, n):
 
     ``RT`` holds ``R'`` row-wise (row ``k`` of ``RT`` is column ``k`` of ``R``) and
     ``dinv`` the reciprocals of ``diag(R)``.
+
+    A full working set (``nW >= n``: ``W`` spans ``R^n``, so no row is independent of it)
+    is left as it is and ``nW`` returned unchanged: the callers test ``nW < n`` before they
+    append, and this guard makes a write past the ``n``-row arrays impossible even if one
+    did not (the kernel then ends on its iteration cap, a defined status).
     """
+    if nW >= n:
+        return nW
     for l in range(nW):
         RT[nW, l] = d[l]
     RT[nW, nW] = rho
@@ -534,6 +583,90 @@ def _dot(a, b, n):
     return acc
 
 
+@njit(**_HELPER)
+def _row_scale(b, ainv, i, xn):
+    """Rounding scale of row ``i`` at a point of norm ``xn``: ``1 + |b_i| + ||a_i|| ||x||``."""
+    return 1.0 + abs(b[i]) + xn / ainv[i]
+
+
+@njit(**_HELPER)
+def _certify(H, hnorm, b, s, W, nW, lam, ainv, f, x, dual, tol, m, n):
+    """KKT certificate of an optimal exit (module docstring, "Certified verdicts").
+
+    ``s = b - A x``, ``dual = ||H x + f + A' lam||_inf``, ``lam >= 0``; ``hnorm = ||H||_inf``
+    (computed here if negative).
+    Written with ``not (... <= ...)`` so that a NaN fails every test.
+    """
+    xn = 0.0
+    for k in range(n):
+        xn += x[k] * x[k]
+    xn = math.sqrt(xn)
+    for i in range(m):  # primal feasibility
+        if not (-s[i] <= tol * _row_scale(b, ainv, i, xn)):
+            return False
+    fmax = 0.0
+    xmax = 0.0
+    for k in range(n):
+        fmax = max(fmax, abs(f[k]))
+        xmax = max(xmax, abs(x[k]))
+    if hnorm < 0.0:
+        hnorm = 0.0
+        for k in range(n):
+            acc = 0.0
+            for i in range(n):
+                acc += abs(H[k, i])
+            hnorm = max(hnorm, acc)
+    scale = 1.0 + fmax + hnorm * xmax
+    for l in range(nW):
+        j = W[l]
+        lj = lam[j]
+        if not (lj >= 0.0):  # dual feasibility
+            return False
+        if lj > 0.0:
+            scale += lj / ainv[j]
+            if not (abs(s[j]) <= tol * _row_scale(b, ainv, j, xn)):  # complementarity
+                return False
+    return dual <= tol * scale  # stationarity
+
+
+@njit(**_HELPER)
+def _farkas(A, lo, hi, b, W, nW, c, j, x, u, ainv, tol, z, n):
+    """Check the infeasibility certificate ``y = e_j + sum_k c_k e_{W_k}`` (``c >= 0``).
+
+    ``y >= 0`` and ``y'(A x - b) = z'x - b'y`` with ``z = A'y``: if ``b'y < 0`` and
+    ``2 ||z|| X <= -b'y`` with ``X = max(1, ||x||, ||u||)``, no ``x`` with
+    ``||x|| <= 2 X`` satisfies ``A x <= b``; ``b'y`` must also be below
+    ``-tol sum_i y_i max(1, |b_i|)`` (beyond the rounding of ``b``).
+    (Module docstring, "Certified verdicts".) ``z``: scratch of length ``n``.
+    """
+    if j < 0:
+        return False
+    for k in range(n):
+        z[k] = 0.0
+    for k in range(lo[j], hi[j]):
+        z[k] += A[j, k]
+    by = b[j]
+    sb = max(1.0, abs(b[j]))
+    for l in range(nW):
+        cl = c[l]
+        if not (cl >= 0.0):
+            return False
+        i = W[l]
+        for k in range(lo[i], hi[i]):
+            z[k] += cl * A[i, k]
+        by += cl * b[i]
+        sb += cl * max(1.0, abs(b[i]))
+    zn = 0.0
+    xn = 0.0
+    un = 0.0
+    for k in range(n):
+        zn += z[k] * z[k]
+        xn += x[k] * x[k]
+        un += u[k] * u[k]
+    X = max(1.0, math.sqrt(max(xn, un)))
+    return by < -tol * sb and 2.0 * math.sqrt(zn) * X <= -by
+
+
 # --------------------------------------------------------------------------
 # the kernel
 # --------------------------------------------------------------------------
@@ -572,7 +705,12 @@ KERNEL_SIGNATURE = (
 def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw):
     """Solve ``min 1/2 x'Hx + f'x  s.t.  A x <= b`` (module docstring; spec §5).
 
-    Compiled entry point: callable from other numba kernels; it allocates nothing.
+    Compiled entry point: callable from other numba kernels; it allocates nothing. "optimal" and
+    "infeasible" come with checked certificates (module docstring, "Certified verdicts"), which do
+    not depend on the start. A caller that passed a warm start and gets status 2 or 3
+    ("max_iterations", "inaccurate") calls again cold (``use_x0 = False``, empty ``W0``), as
+    :meth:`ActiveSetSolver.solve` does, so that a warm start never changes the verdict. (The
+    re-solve is not inside the kernel: a second compiled unit around it cost about 4 s of compile.)
 
     Parameters
     ----------
@@ -592,15 +730,17 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
     W0 : (k,) int64
         Warm working set (row indices ``0 <= i < m``; repeated entries are
         skipped, linearly dependent rows dropped).
-    params : (3,) float64
-        ``[tol_feas, tol_opt, tol_rank]`` (module docstring, "Tolerances"; the
-        rank-check tolerance is relative).
+    params : (3,), (4,) or (5,) float64
+        ``[tol_feas, tol_opt, tol_rank, tol_kkt, ||H||_inf]`` (module docstring,
+        "Tolerances" and "Certified verdicts"; the rank-check tolerance is relative;
+        ``tol_kkt`` defaults to ``1e-9``, ``||H||_inf`` is computed when missing).
     max_iter : int
         Iteration cap (passes).
     x : (n,) float64, out
         Solution (last iterate if not optimal).
     lam : (m,) float64, out
-        Multipliers, ``lam >= 0``, ``H x + f + A'lam = 0``.
+        Multipliers, ``lam >= 0``, ``H x + f + A'lam = 0``; after "infeasible" the
+        certificate ``y >= 0`` (``A'y = 0``, ``b'y < 0``, ``y_j = 1`` at the violated row).
     active : (n,) int64, out
         ``active[:q]`` is the working set at exit (ascending), ``q = info[2]``.
     info : (INFO_SIZE,) float64, out
@@ -632,6 +772,8 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
     tol_feas = params[0]
     tol_opt = params[1]
     tol_rank = params[2]
+    tol_kkt = params[3] if params.shape[0] > 3 else _TOL_KKT
+    hnorm = params[4] if params.shape[0] > 4 else -1.0  # ||H||_inf if the caller has it
     # work-array views
     u = fw[0:n]
     yu = fw[n : 2 * n]
@@ -708,6 +850,7 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
 
     it = 0
     status = -1
+    jinf = np.int64(-1)
     # ---------------- start (module docstring, "Start") ----------------
     nW = _factor_rows(A, lo, hi, b, u, LinvT, QT, RT, dinv, W, inW, cW, lamW, np.int64(0), W0, v, d, w, y, tol_rank,
                       m, n)
@@ -810,11 +953,13 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
                         if ratio < tdual or (ratio == tdual and W[k] < W[kd]):
                             tdual = ratio
                             kd = k
-                if rho <= tol_rank * vn or rho == 0.0:
-                    # a_j depends on the rows of W: pure dual step, or infeasibility
-                    # (a_j = sum c_k a_k with c <= 0 proves A x <= b empty)
+                if nW >= n or rho <= tol_rank * vn or rho == 0.0:
+                    # a_j depends on the rows of W (always so once W has n rows): pure dual
+                    # step, or infeasibility (a_j = sum c_k a_k with c <= 0 proves A x <= b
+                    # empty; the certificate y = (1 at j, -c on W) is checked below)
                     if kd < 0:
                         status = 1
+                        jinf = j
                         break
                     for k in range(nW):
                         lamW[k] += tdual * rdir[k]
@@ -960,9 +1105,17 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
     # ---------------- outputs and residuals (fresh, from x and lam) ----------------
     for i in range(m):
         lam[i] = 0.0
-    for k in range(nW):
-        lk = lamW[k]
-        lam[W[k]] = lk if lk > 0.0 else 0.0
+    if status == 1 and not _farkas(A, lo, hi, b, W, nW, rdir, jinf, x, u, ainv, tol_kkt, p, n):
+        status = 3  # the infeasibility certificate does not hold
+    if status == 1:
+        # the certificate y: 1 at the violated row j, -c >= 0 on the rows that a_j depends on
+        lam[jinf] = 1.0
+        for k in range(nW):
+            lam[W[k]] = rdir[k]
+    else:
+        for k in range(nW):
+            lk = lamW[k]
+            lam[W[k]] = lk if lk > 0.0 else 0.0
     for k in range(nW):
         active[k] = W[k]
     for k in range(1, nW):  # ascending (insertion sort, q <= n)
@@ -1006,6 +1159,8 @@ def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, l
     for k in range(n):
         if abs(y[k]) > dual:
             dual = abs(y[k])
+    if status == 0 and not _certify(H, hnorm, b, s, W, nW, lam, ainv, f, x, dual, tol_kkt, m, n):
+        status = 3
     info[0] = status
     info[1] = it
     info[2] = nW
@@ -1067,6 +1222,10 @@ class ActiveSetSolver:
         Optimality tolerance: ``lam_i ||a_i|| >= -tol_opt``.
     tol_rank : float, default 1e-10
         Relative rank-check tolerance for additions to the working set.
+    tol_kkt : float, default 1e-9
+        Tolerance of the certificates checked before "optimal" and "infeasible"
+        are returned (module docstring, "Certified verdicts"); a verdict that fails
+        its check comes back as "inaccurate".
     max_iter : int or None
         Iteration cap; default ``10 (n + m)`` per solve (spec §5).
 
@@ -1084,13 +1243,13 @@ class ActiveSetSolver:
 
     name = "active_set"
 
-    def __init__(self, H, *, tol_feas=1e-12, tol_opt=1e-12, tol_rank=1e-10, max_iter=None):
+    def __init__(self, H, *, tol_feas=1e-12, tol_opt=1e-12, tol_rank=1e-10, tol_kkt=_TOL_KKT, max_iter=None):
         self.H, Linv, LinvT = factor_hessian(H)
         self.n = self.H.shape[0]
         self._Linv = Linv
         self._LinvT = LinvT
         self._Hdata = np.ascontiguousarray(np.stack([self.H, Linv, LinvT]))
-        for name, val in (("tol_feas", tol_feas), ("tol_opt", tol_opt), ("tol_rank", tol_rank)):
+        for name, val in (("tol_feas", tol_feas), ("tol_opt", tol_opt), ("tol_rank", tol_rank), ("tol_kkt", tol_kkt)):
             if not (val > 0.0 and math.isfinite(val)):
                 raise ValueError(f"{name} must be a positive finite number, got {val!r}")
         if max_iter is not None and int(max_iter) < 1:
@@ -1098,8 +1257,10 @@ class ActiveSetSolver:
         self.tol_feas = float(tol_feas)
         self.tol_opt = float(tol_opt)
         self.tol_rank = float(tol_rank)
+        self.tol_kkt = float(tol_kkt)
         self.max_iter = None if max_iter is None else int(max_iter)
-        self._params = np.array([self.tol_feas, self.tol_opt, self.tol_rank])
+        hnorm = float(np.abs(self.H).sum(axis=1).max(initial=0.0))
+        self._params = np.array([self.tol_feas, self.tol_opt, self.tol_rank, self.tol_kkt, hnorm])
         self._m_cap = -1
         self._converting = False
         self._info = np.zeros(INFO_SIZE)
@@ -1193,6 +1354,15 @@ class ActiveSetSolver:
             if self._converting:
                 raise
             return self._solve_converted(f, A, b, warm, row_support)
+        if info[0] >= 2.0 and info[8] == 0.0 and (use_x0 or W0.shape[0] > 0):
+            # a warm start never changes the verdict: an uncertified warm solve is solved again cold
+            # ("Certified verdicts" in the module docstring); the iterations of both count
+            it_warm = info[1]
+            active_set_kernel(
+                Hdata, f, A, b, rs, x0_none, False, _EMPTY_INT, params,
+                10 * (n + m) if max_iter is None else max_iter, x, lam, active, info, fw, fm, iw,
+            )
+            info[1] += it_warm
         st, its, q, primal, dual, comp, gap, _, flags = info.tolist()
         if flags != 0.0:
             if flags == 8.0:  # inconsistent shapes: the converting path names the offending argument
@@ -1248,7 +1418,9 @@ def _check_row_support(row_support, m, n):
         raise ValueError(f"row_support must have shape ({m}, 2), got {rs.shape}")
     if rs.size and not (np.issubdtype(rs.dtype, np.integer) and rs.dtype != np.bool_):
         raise ValueError(f"row_support must hold integer column indices, got dtype {rs.dtype}")
-    rs = np.array(rs, dtype=np.int64, order="C")
+    # astype, not np.array(rs, dtype=...): the latter keeps a non-canonical int64 dtype object (an
+    # unpickled array's), which the fast path's identity test would send back here for ever
+    rs = rs.astype(np.int64, order="C")
     bad = (rs[:, 0] < 0) | (rs[:, 1] < rs[:, 0]) | (rs[:, 1] > n)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
