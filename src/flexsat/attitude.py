@@ -125,7 +125,7 @@ def mrp_to_dcm(sigma):
 @njit(cache=True)
 def quat_to_mrp(q):
     """MRP from a scalar-first unit quaternion; returns the set with ``|sigma| <= 1``."""
-    n = np.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+    n = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])  # x * x: as compiled, also in Python
     q0 = q[0] / n
     sign = 1.0 if q0 >= 0.0 else -1.0
     sigma = np.empty(3)
@@ -240,10 +240,17 @@ def dcm_to_euler321(C):
     return out
 
 
-@njit(cache=True)
 def euler321_to_mrp(phi, theta, psi):
-    """MRP from 3-2-1 Euler angles in radians."""
-    return dcm_to_mrp(euler321_to_dcm(phi, theta, psi))
+    """MRP with ``|sigma| <= 1`` from 3-2-1 Euler angles in radians: ``euler321_to_dcm``, then
+    ``dcm_to_quat``, then ``quat_to_mrp``.
+
+    Called from Python only (a scenario's initial attitude), so it runs the Python source of the
+    three compiled functions (``py_func``) instead of compiling them (about 1.4 s of a cold first
+    run); the result is bit-identical to the compiled chain (same IEEE operations, the same libm
+    ``sin``/``cos``).
+    """
+    C = euler321_to_dcm.py_func(float(phi), float(theta), float(psi))
+    return quat_to_mrp.py_func(dcm_to_quat.py_func(C))
 
 
 @njit(cache=True)

@@ -144,6 +144,9 @@ class WheelAllocation:
     G : (3, n) unit spin axes as columns.
     G_pinv : (n, 3) minimum-norm right inverse ``G^+``.
     tau_max : per-wheel motor torque limit, N m [P 5].
+
+    ``G`` and ``G_pinv`` are fresh, writable, C-contiguous float64 arrays (treat them as constants):
+    the type the kernels are compiled for everywhere (one signature each).
     """
 
     G: np.ndarray
@@ -153,13 +156,11 @@ class WheelAllocation:
     @classmethod
     def from_wheels(cls, wheels: Wheels) -> "WheelAllocation":
         """Allocation of a wheel set; ``G^+`` computed inside :func:`~flexsat.blas.single_threaded_blas`."""
-        G = np.ascontiguousarray(wheels.axes, dtype=float)
+        G = np.array(wheels.axes, dtype=float, order="C", copy=True)
         if not wheels.tau_max > 0.0:
             raise ParameterError("wheels.tau_max", "must be > 0")
         with single_threaded_blas():
-            Gp = pseudo_inverse(G)
-        G.setflags(write=False)
-        Gp.setflags(write=False)
+            Gp = np.array(pseudo_inverse(G), dtype=float, order="C", copy=True)
         return cls(G=G, G_pinv=Gp, tau_max=float(wheels.tau_max))
 
     @property

@@ -123,7 +123,7 @@ def make_control_output(tau_cmd, u_c, u_c_raw, v, v_eff, xi_hat, u_p, mpc=None) 
     return o
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)  # called from kernels only
 def pack_output(tau, u_c, u_c_raw, v, v_eff, xi_hat, u_p):
     """One fresh array ``[tau_cmd (n) | u_c | u_c_raw | v | v_eff | xi_hat | u_p]`` (inside a kernel)."""
     nw = tau.shape[0]

@@ -158,7 +158,7 @@ def eso_parameters(config: ControllerConfig, dt: float | None = None) -> ESOPara
                          *(float(x) for x in dfal), *(float(x) for x in lin))
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)  # called from kernels only
 def _fal_lin(e, alpha, delta, lin):
     """``fal`` with the linear-region slope ``lin = delta^(alpha - 1)`` precomputed."""
     if abs(e) < delta:

@@ -22,8 +22,7 @@ With the exact nominal model, no saturation and ``xi_hat = 0``, ``y_ddot = v``
 exactly (spec §3.3, test T4).
 
 The parameters of the nominal model travel to the compiled kernels as one named structure,
-:class:`NominalModelData` (a NamedTuple of read-only arrays and scalars, built only by
-:func:`nominal_model`).
+:class:`NominalModelData` (a NamedTuple of arrays and scalars, built only by :func:`nominal_model`).
 """
 
 from __future__ import annotations
@@ -47,8 +46,9 @@ __all__ = ["NominalModel", "NominalModelData", "nominal_model", "FBLTerms", "FBL
 class NominalModelData(NamedTuple):
     """The nominal design model as the compiled kernels see it (spec §2.2, §3); built by :func:`nominal_model`.
 
-    Arrays are C-contiguous float64 and read-only, so that every model has the same numba type
-    (one compiled signature per kernel for any number of modes and wheels).
+    Arrays are fresh, writable, C-contiguous float64 copies (treat them as constants), the plant's
+    convention: every model has the same numba type and the kernels both call (``piezo_input``,
+    ``matmul``) compile once (one signature per kernel for any number of modes and wheels).
 
     Attributes
     ----------
@@ -74,10 +74,9 @@ class NominalModelData(NamedTuple):
     piezo_on: bool
 
 
-def _frozen(a) -> np.ndarray:
-    out = np.array(a, dtype=float, order="C")
-    out.setflags(write=False)
-    return out
+def _c(a) -> np.ndarray:
+    """A fresh, writable, C-contiguous float64 copy (one numba type for every array)."""
+    return np.array(a, dtype=float, order="C", copy=True)
 
 
 def nominal_model(spacecraft: Spacecraft, wheels: Wheels, piezo: Piezo, piezo_on: bool = True,
@@ -104,14 +103,14 @@ def nominal_model(spacecraft: Spacecraft, wheels: Wheels, piezo: Piezo, piezo_on
         k_diag = np.asarray(modes.omega_f, float) ** 2
         K_p = piezo_gain_matrix(modes, piezo)
         return NominalModelData(
-            J_b=_frozen(J_b), M=_frozen(M), M_inv=_frozen(M_inv), delta=_frozen(np.reshape(delta, (-1, 3))),
-            delta_p=_frozen(np.reshape(np.asarray(modes.delta_p, dtype=float), (-1, 3))),
-            c_diag=_frozen(c_diag), k_diag=_frozen(k_diag), G=_frozen(G), G_pinv=_frozen(alloc.G_pinv),
-            K_p=_frozen(np.reshape(np.asarray(K_p, dtype=float), (3, -1))), up_max=float(piezo.u_max),
+            J_b=_c(J_b), M=_c(M), M_inv=_c(M_inv), delta=_c(np.reshape(delta, (-1, 3))),
+            delta_p=_c(np.reshape(np.asarray(modes.delta_p, dtype=float), (-1, 3))),
+            c_diag=_c(c_diag), k_diag=_c(k_diag), G=_c(G), G_pinv=_c(alloc.G_pinv),
+            K_p=_c(np.reshape(np.asarray(K_p, dtype=float), (3, -1))), up_max=float(piezo.u_max),
             tau_max=float(alloc.tau_max), piezo_on=bool(piezo_on))
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)  # called from kernels only
 def matvec(A, x):
     """``A x`` with explicit loops (no BLAS call for tiny matrices)."""
     m, n = A.shape
@@ -124,7 +123,7 @@ def matvec(A, x):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)  # called from kernels only
 def matmul(A, B):
     """``A B`` with explicit loops (no BLAS call for tiny matrices)."""
     m, n = A.shape

@@ -174,7 +174,7 @@ class QPBuffers(NamedTuple):
     f: np.ndarray
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)  # called from kernels only
 def fill_move_rows(A, M, N_u, rate_on):
     """Write the structurally nonzero entries of the move-constraint rows into ``A`` (in place).
 
@@ -203,7 +203,7 @@ def fill_move_rows(A, M, N_u, rate_on):
                     A[qm, 3 * i + k] = -M[j, k]
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)  # called from kernels only
 def fill_move_bounds(b, box_limit, box_offset, rate_limit, rate_offset0, N_u, rate_on):
     """Write the right-hand sides of the rows of :func:`fill_move_rows` into ``b`` (in place).
 
@@ -230,19 +230,26 @@ def fill_move_bounds(b, box_limit, box_offset, rate_limit, rate_offset0, N_u, ra
 @njit(cache=True)
 def shift_warm_start(x, active, shift):
     """Warm start of the next step: ``x`` shifted one move (``[dv_1, ..., dv_{N_u-1}, 0]``) and the
-    active rows mapped through ``shift`` (rows leaving the horizon dropped), ascending."""
+    active rows mapped through ``shift`` (rows leaving the horizon dropped), ascending.
+
+    The rows are sorted by insertion as they are mapped (an active set holds a few rows; ``np.sort``
+    would compile numba's quicksort, most of this kernel's compile time)."""
     n = x.shape[0]
     xs = np.zeros(n)
     for i in range(n - 3):
         xs[i] = x[i + 3]
-    tmp = np.empty(active.shape[0], dtype=np.int64)
+    out = np.empty(active.shape[0], dtype=np.int64)
     q = 0
     for i in range(active.shape[0]):
         r = shift[active[i]]
         if r >= 0:
-            tmp[q] = r
+            j = q
+            while j > 0 and out[j - 1] > r:
+                out[j] = out[j - 1]
+                j -= 1
+            out[j] = r
             q += 1
-    return xs, np.sort(tmp[:q])
+    return xs, out[:q]
 
 
 @dataclass(frozen=True)
