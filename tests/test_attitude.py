@@ -177,6 +177,15 @@ def test_euler_mrp_euler(phi, theta, psi):
     np.testing.assert_allclose(_wrap(e - np.array([phi, theta, psi])), 0.0, atol=1e-9)
 
 
+@SETTINGS
+@given(angle, pitch, angle)
+def test_euler_to_mrp_equals_the_compiled_chain(phi, theta, psi):
+    """euler321_to_mrp runs the Python source of the compiled conversions (no compile on a first run)."""
+    s = att.euler321_to_mrp(phi, theta, psi)
+    assert_close_to_signal(s, att.dcm_to_mrp(att.euler321_to_dcm(phi, theta, psi)), IDENTITY_RTOL,
+                           "euler321_to_mrp vs compiled chain", floor=1.0)
+
+
 def test_euler_elementary_rotations():
     """C_BN = R1(phi) R2(theta) R3(psi) (spec §2.1)."""
     a, b, c = 0.3, -0.4, 1.1

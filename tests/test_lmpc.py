@@ -279,6 +279,22 @@ def test_warm_start_is_the_shifted_solution():
     np.testing.assert_array_equal(lm.records[-1].warm_x, ws.x)
 
 
+def test_shift_warm_start_maps_and_sorts_any_active_set():
+    """The compiled shift (insertion sort) against NumPy's mapping and sort, for unsorted active sets."""
+    from flexsat.control.mpc_core import shift_warm_start
+
+    layout = ConstraintLayout(4, 3, True, True)
+    shift = layout.shift
+    rng = np.random.default_rng(5)
+    x = rng.normal(size=3 * layout.N_u)
+    for size in (0, 1, 2, 7, layout.n_rows):
+        active = rng.permutation(layout.n_rows)[:size].astype(np.int64)
+        xs, act = shift_warm_start(x, active, shift)
+        np.testing.assert_array_equal(xs, np.concatenate([x[3:], np.zeros(3)]))
+        mapped = shift[active]
+        np.testing.assert_array_equal(act, np.sort(mapped[mapped >= 0]))
+
+
 @pytest.mark.parametrize("backend", ["active_set", "daqp", "quadprog"])
 def test_recorded_qps_agree_with_reference_solver(backend):
     """Every recorded QP's solution matches quadprog on the same data (1e-7)."""

@@ -78,7 +78,10 @@ def mrp_G(sigma):
     G[1, 2] -= 2.0 * sigma[0]
     G[2, 0] -= 2.0 * sigma[1]
     G[2, 1] += 2.0 * sigma[0]
-    return 0.25 * G
+    for i in range(3):  # loops, not array expressions: these compile faster (same arithmetic)
+        for j in range(3):
+            G[i, j] *= 0.25
+    return G
 
 
 @njit(cache=True)
@@ -102,12 +105,15 @@ def mrp_G_dot(sigma, sigma_dot):
     ``G_dot = 1/4 [ -2 (sigma.sigma_dot) I + 2 sigma_dot× + 2 (sigma_dot sigma^T + sigma sigma_dot^T) ]``
     """
     sd = sigma[0] * sigma_dot[0] + sigma[1] * sigma_dot[1] + sigma[2] * sigma_dot[2]
-    Gd = 2.0 * skew(sigma_dot)
+    Gd = skew(sigma_dot)
     for i in range(3):
         for j in range(3):
-            Gd[i, j] += 2.0 * (sigma_dot[i] * sigma[j] + sigma[i] * sigma_dot[j])
+            Gd[i, j] = 2.0 * Gd[i, j] + 2.0 * (sigma_dot[i] * sigma[j] + sigma[i] * sigma_dot[j])
         Gd[i, i] -= 2.0 * sd
-    return 0.25 * Gd
+    for i in range(3):
+        for j in range(3):
+            Gd[i, j] *= 0.25
+    return Gd
 
 
 @njit(cache=True)
@@ -118,7 +124,13 @@ def mrp_to_dcm(sigma):
     """
     s2 = sigma[0] ** 2 + sigma[1] ** 2 + sigma[2] ** 2
     S = skew(sigma)
-    C = np.eye(3) + (8.0 * (S @ S) - 4.0 * (1.0 - s2) * S) / (1.0 + s2) ** 2
+    SS = S @ S
+    c4 = 4.0 * (1.0 - s2)
+    den = (1.0 + s2) ** 2
+    C = np.empty((3, 3))
+    for i in range(3):  # a loop, not array expressions and np.eye: compiles faster (same arithmetic)
+        for j in range(3):
+            C[i, j] = (1.0 if i == j else 0.0) + (8.0 * SS[i, j] - c4 * S[i, j]) / den
     return C
 
 

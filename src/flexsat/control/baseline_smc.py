@@ -216,8 +216,10 @@ def smc_inner_update(model, gains, state, sigma, omega, eta, eta_dot, h_w):
     for k in range(3):
         u_raw[k] = -Nx[k] + Mr[k] - g.k3 * tanh_s[k]
     tau, u_c = allocate_saturate(u_raw, model.G, model.G_pinv, model.tau_max)
-    v_eff = E + matvec(D, u_c)
-    for k in range(3):
+    Du = matvec(D, u_c)
+    v_eff = np.empty(3)
+    for k in range(3):  # loops, not array expressions (compile faster, same sums)
+        v_eff[k] = E[k] + Du[k]
         state.u_prev[k] = u_c[k]
         if g.foh:
             state.omega_d[k] = wd[k] + g.dt_c * wdd_raw[k]

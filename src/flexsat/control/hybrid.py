@@ -202,7 +202,10 @@ def inner_update(model, eso, eso_on, state, sigma, omega, eta, eta_dot, h_w):
         r[k] = state.v_hold[k] - xi[k] - E[k]
     u_raw = matvec(D_inv, r)
     tau, u_c = allocate_saturate(u_raw, model.G, model.G_pinv, model.tau_max)
-    v_eff = E + matvec(D, u_c)
+    Du = matvec(D, u_c)
+    v_eff = np.empty(3)
+    for k in range(3):  # a loop, not an array expression (compiles faster, same sums)
+        v_eff[k] = E[k] + Du[k]
     if eso_on:
         eso_step(state.eso, ydot, v_eff, eso)
     for k in range(3):
