@@ -156,3 +156,19 @@ def test_rigid_hub_supported():
     np.testing.assert_allclose(m.M, sc.J_s - 10 * np.eye(3), atol=1e-13)
     T = m.terms(np.array([0.1, 0.0, 0.0]), np.array([0.01, 0.0, 0.0]), np.zeros(0), np.zeros(0), np.zeros(3))
     assert np.all(np.isfinite(T.E))
+
+
+@pytest.mark.parametrize("kind", ["triad", "pyramid"])
+def test_model_arrays_have_the_plants_numba_type(kind):
+    """The arrays the kernels receive are fresh, writable C-contiguous float64 (the plant's type), so
+    that a kernel that both call (``piezo_input``, ``matmul``) compiles once; they are copies."""
+    import numba
+
+    wheels = _wheels(kind)
+    model = NominalModel.from_parameters(Spacecraft(), wheels, Piezo(), piezo_on=True)
+    arrays = {f: getattr(model.data, f) for f in model.data._fields if isinstance(getattr(model.data, f), np.ndarray)}
+    arrays.update(alloc_G=model.allocation.G, alloc_G_pinv=model.allocation.G_pinv)
+    for name, a in arrays.items():
+        assert numba.typeof(a) == numba.typeof(np.zeros(a.shape)), name
+    assert not np.shares_memory(model.allocation.G, np.asarray(wheels.axes))
+    assert not np.shares_memory(model.data.G, model.allocation.G)
