@@ -166,7 +166,7 @@ def test_model_arrays_have_the_plants_numba_type(kind):
 
     wheels = _wheels(kind)
     model = NominalModel.from_parameters(Spacecraft(), wheels, Piezo(), piezo_on=True)
-    arrays = {f: getattr(model.data, f) for f in model.data._fields if isinstance(getattr(model.data, f), np.ndarray)}
+    arrays = {f: a for f, a in zip(model.data._fields, model.data) if isinstance(a, np.ndarray)}
     arrays.update(alloc_G=model.allocation.G, alloc_G_pinv=model.allocation.G_pinv)
     for name, a in arrays.items():
         assert numba.typeof(a) == numba.typeof(np.zeros(a.shape)), name

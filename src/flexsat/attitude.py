@@ -21,6 +21,8 @@ References: Schaub & Junkins, *Analytical Mechanics of Space Systems*, 4th ed.,
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -222,10 +224,14 @@ def dcm_to_mrp(C):
 
 @njit(cache=True)
 def euler321_to_dcm(phi, theta, psi):
-    """``C_BN = R1(phi) R2(theta) R3(psi)`` for 3-2-1 Euler angles in radians."""
-    cph, sph = np.cos(phi), np.sin(phi)
-    cth, sth = np.cos(theta), np.sin(theta)
-    cps, sps = np.cos(psi), np.sin(psi)
+    """``C_BN = R1(phi) R2(theta) R3(psi)`` for 3-2-1 Euler angles in radians (scalars).
+
+    ``math.cos``/``math.sin``: the C library's functions both compiled and in Python
+    (:func:`euler321_to_mrp` runs this source in Python; NumPy's own SIMD versions may differ by an ulp).
+    """
+    cph, sph = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cps, sps = math.cos(psi), math.sin(psi)
     C = np.empty((3, 3))
     C[0, 0] = cth * cps
     C[0, 1] = cth * sps
@@ -258,8 +264,8 @@ def euler321_to_mrp(phi, theta, psi):
 
     Called from Python only (a scenario's initial attitude), so it runs the Python source of the
     three compiled functions (``py_func``) instead of compiling them (about 1.4 s of a cold first
-    run); the result is bit-identical to the compiled chain (same IEEE operations, the same libm
-    ``sin``/``cos``).
+    run); the result is the compiled chain's to the last bit (the same IEEE operations and the C
+    library's ``sin``/``cos``).
     """
     C = euler321_to_dcm.py_func(float(phi), float(theta), float(psi))
     return quat_to_mrp.py_func(dcm_to_quat.py_func(C))
