@@ -21,6 +21,8 @@ References: Schaub & Junkins, *Analytical Mechanics of Space Systems*, 4th ed.,
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -78,7 +80,10 @@ def mrp_G(sigma):
     G[1, 2] -= 2.0 * sigma[0]
     G[2, 0] -= 2.0 * sigma[1]
     G[2, 1] += 2.0 * sigma[0]
-    return 0.25 * G
+    for i in range(3):  # loops, not array expressions: these compile faster (same arithmetic)
+        for j in range(3):
+            G[i, j] *= 0.25
+    return G
 
 
 @njit(cache=True)
@@ -102,12 +107,15 @@ def mrp_G_dot(sigma, sigma_dot):
     ``G_dot = 1/4 [ -2 (sigma.sigma_dot) I + 2 sigma_dot× + 2 (sigma_dot sigma^T + sigma sigma_dot^T) ]``
     """
     sd = sigma[0] * sigma_dot[0] + sigma[1] * sigma_dot[1] + sigma[2] * sigma_dot[2]
-    Gd = 2.0 * skew(sigma_dot)
+    Gd = skew(sigma_dot)
     for i in range(3):
         for j in range(3):
-            Gd[i, j] += 2.0 * (sigma_dot[i] * sigma[j] + sigma[i] * sigma_dot[j])
+            Gd[i, j] = 2.0 * Gd[i, j] + 2.0 * (sigma_dot[i] * sigma[j] + sigma[i] * sigma_dot[j])
         Gd[i, i] -= 2.0 * sd
-    return 0.25 * Gd
+    for i in range(3):
+        for j in range(3):
+            Gd[i, j] *= 0.25
+    return Gd
 
 
 @njit(cache=True)
@@ -118,14 +126,20 @@ def mrp_to_dcm(sigma):
     """
     s2 = sigma[0] ** 2 + sigma[1] ** 2 + sigma[2] ** 2
     S = skew(sigma)
-    C = np.eye(3) + (8.0 * (S @ S) - 4.0 * (1.0 - s2) * S) / (1.0 + s2) ** 2
+    SS = S @ S
+    c4 = 4.0 * (1.0 - s2)
+    den = (1.0 + s2) ** 2
+    C = np.empty((3, 3))
+    for i in range(3):  # a loop, not array expressions and np.eye: compiles faster (same arithmetic)
+        for j in range(3):
+            C[i, j] = (1.0 if i == j else 0.0) + (8.0 * SS[i, j] - c4 * S[i, j]) / den
     return C
 
 
 @njit(cache=True)
 def quat_to_mrp(q):
     """MRP from a scalar-first unit quaternion; returns the set with ``|sigma| <= 1``."""
-    n = np.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+    n = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])  # x * x: as compiled, also in Python
     q0 = q[0] / n
     sign = 1.0 if q0 >= 0.0 else -1.0
     sigma = np.empty(3)
@@ -210,10 +224,14 @@ def dcm_to_mrp(C):
 
 @njit(cache=True)
 def euler321_to_dcm(phi, theta, psi):
-    """``C_BN = R1(phi) R2(theta) R3(psi)`` for 3-2-1 Euler angles in radians."""
-    cph, sph = np.cos(phi), np.sin(phi)
-    cth, sth = np.cos(theta), np.sin(theta)
-    cps, sps = np.cos(psi), np.sin(psi)
+    """``C_BN = R1(phi) R2(theta) R3(psi)`` for 3-2-1 Euler angles in radians (scalars).
+
+    ``math.cos``/``math.sin``: the C library's functions both compiled and in Python
+    (:func:`euler321_to_mrp` runs this source in Python; NumPy's own SIMD versions may differ by an ulp).
+    """
+    cph, sph = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cps, sps = math.cos(psi), math.sin(psi)
     C = np.empty((3, 3))
     C[0, 0] = cth * cps
     C[0, 1] = cth * sps
@@ -240,10 +258,17 @@ def dcm_to_euler321(C):
     return out
 
 
-@njit(cache=True)
 def euler321_to_mrp(phi, theta, psi):
-    """MRP from 3-2-1 Euler angles in radians."""
-    return dcm_to_mrp(euler321_to_dcm(phi, theta, psi))
+    """MRP with ``|sigma| <= 1`` from 3-2-1 Euler angles in radians: ``euler321_to_dcm``, then
+    ``dcm_to_quat``, then ``quat_to_mrp``.
+
+    Called from Python only (a scenario's initial attitude), so it runs the Python source of the
+    three compiled functions (``py_func``) instead of compiling them (about 1.4 s of a cold first
+    run); the result is the compiled chain's to the last bit (the same IEEE operations and the C
+    library's ``sin``/``cos``).
+    """
+    C = euler321_to_dcm.py_func(float(phi), float(theta), float(psi))
+    return quat_to_mrp.py_func(dcm_to_quat.py_func(C))
 
 
 @njit(cache=True)
