@@ -353,6 +353,30 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "The time it announces is the measured CPU time of a full cold compile on a 2-core machine. "
        "`make setup` runs `flexsat warmup`; `--jobs > 1` on a cold cache compiles once in the parent first.",
        "Half a minute of silence looks like a hang; a notice before a one-line input error would hide it."),
+    _d("I12", "Result contract", "SimResult, flexsat simulate / propagate",
+       "—",
+       "A run carries success, status and message: \"ok\", \"nonfinite\" (the state became NaN or inf) or "
+       "\"diverged\" (the hub turned more than 0.5 rad in one RK4 step, |ω|·dt > 0.5: the fixed step no longer "
+       "resolves the motion). `flexsat simulate` exits 1 on a run that did not succeed. simulate and propagate "
+       "write one schema, from one table of signal names and units (flexsat.signals), with the units in the "
+       "Parquet field metadata and DataFrame.attrs; MPC statuses are strings and the branch metrics are numbered "
+       "by the branch they count. One rule builds the truth plant for both: the piezo loop runs when "
+       "controller.piezo is true, whatever controller.kind is (before, simulate switched it off for "
+       "kind = \"none\" and propagate did not).",
+       "A diverged run that returns a shorter array looks like a success; two schemas for one state made "
+       "simulate and propagate outputs impossible to compare. The piezo loop is an analog loop of the plant, "
+       "independent of the attitude controller."),
+    _d("I13", "Certified QP verdicts", "flexsat.qp.active_set",
+       "Active-set pseudocode (Algorithm 1) with no termination test beyond the multipliers' signs.",
+       "Before returning \"optimal\", the solver checks primal feasibility, λ ≥ 0, complementarity and "
+       "stationarity at tol_kkt = 1e-9 scaled to the row norms and ‖x‖; \"infeasible\" comes with a checked Farkas "
+       "certificate. A verdict that fails its check is returned as \"inaccurate\" (the MPC falls back as for "
+       "infeasible); a warm start ending max_iterations or inaccurate is re-solved cold, so a warm start never "
+       "changes a certified verdict. The Gram-Schmidt step of the working-set factorisation re-orthogonalises "
+       "when a first pass leaves ‖Qᵀw‖ > 1e-13‖w‖, and the working set can never exceed n rows.",
+       "On long, ill-conditioned warm starts the orthogonality loss compounded, the rank test stopped working, "
+       "dependent rows filled the working set and the dual phase wrote past its arrays (heap corruption). The "
+       "extra pass changes the S4 baseline row of Table 4 by 4e-13 relative, beyond its printed digits."),
 )
 
 GROUPS = (
