@@ -19,21 +19,48 @@ Every executor has the same small interface (the contract):
 dataclasses of importable modules): process pools pickle them to send them to
 workers. Dask is imported only by :class:`DaskExecutor`.
 
-Workers are started with the ``forkserver`` context where the platform has it,
-else ``spawn`` (never ``fork``: numba and threads do not survive it). Compiled
-numba kernels are cached on disk (``cache=True``), so workers load rather than
-recompile them.
+Workers are started with the ``spawn`` context on Linux and ``forkserver`` where
+another platform has it, else ``spawn`` (never ``fork``: numba and threads do not
+survive it). Compiled numba kernels are cached on disk (``cache=True``), so
+workers load rather than recompile them.
+
+Workers die with the campaign process, even after ``kill -9`` (no orphans):
+
+* on Linux each worker asks the kernel for ``SIGKILL`` when its parent dies
+  (``prctl(PR_SET_PDEATHSIG)``, prctl(2)); with ``spawn`` the parent is the
+  campaign process itself, and the signal arrives even while the worker is inside
+  a compiled kernel that holds the GIL;
+* everywhere, a daemon thread of each worker waits on
+  :func:`multiprocessing.parent_process`'s sentinel (a pipe that reaches EOF, or
+  on Windows a process handle that is signalled, when the campaign process ends)
+  and exits the worker; it needs the GIL, so it acts between compiled calls.
+
+The helper processes of :mod:`multiprocessing` then end by themselves: the
+resource tracker and the forkserver read pipes whose last writers were the
+campaign and its workers, reach EOF and exit. Prefer the ``spawn`` default on
+Linux; the pool's workers are created by the thread that first calls
+``map_unordered`` (``PR_SET_PDEATHSIG`` follows the creating thread), which must
+outlive the pool, as :func:`flexsat.campaign.run_campaign` does.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import ctypes
 import logging
 import multiprocessing as mp
+import multiprocessing.connection
 import os
+import re
+import signal
+import sys
+import threading
 from typing import Any, Callable, Iterable, Iterator
 
-__all__ = ["SerialExecutor", "ProcessExecutor", "DaskExecutor", "make_executor"]
+from .spec import CampaignError
+
+__all__ = ["SerialExecutor", "ProcessExecutor", "DaskExecutor", "make_executor", "check_scheduler_address",
+           "DEFAULT_CONNECT_TIMEOUT_S"]
 
 log = logging.getLogger(__name__)
 
@@ -66,7 +93,38 @@ class SerialExecutor(_Base):
 
 
 def _default_context() -> str:
+    if sys.platform.startswith("linux"):
+        return "spawn"  # the workers' parent is the campaign: PR_SET_PDEATHSIG watches it
     return "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+
+
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def _exit_when_ready(sentinel) -> None:
+    multiprocessing.connection.wait([sentinel])
+    os._exit(1)  # the campaign is gone: nothing of this worker's is worth finishing
+
+
+def _die_with_parent(campaign_pid: int) -> None:
+    """Worker initializer: end this worker when process ``campaign_pid`` ends (see the module docstring)."""
+    if sys.platform.startswith("linux") and os.getppid() == campaign_pid:
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):  # pragma: no cover - no prctl in this libc
+            pass
+        if os.getppid() != campaign_pid:  # the campaign died before prctl took effect
+            os._exit(1)
+    parent = mp.parent_process()
+    if parent is not None and getattr(parent, "sentinel", None) is not None:
+        threading.Thread(target=_exit_when_ready, args=(parent.sentinel,), daemon=True,
+                         name="flexsat-parent-watch").start()
+
+
+def _worker_init(campaign_pid: int) -> None:
+    """Initializer of every pool worker: die with the campaign, then one BLAS thread."""
+    _die_with_parent(campaign_pid)
+    _one_blas_thread()
 
 
 def _one_blas_thread() -> None:
@@ -93,8 +151,8 @@ class ProcessExecutor(_Base):
     Parameters
     ----------
     jobs : number of worker processes (>= 1).
-    context : multiprocessing start method, ``"forkserver"`` or ``"spawn"`` (default:
-        forkserver where available).
+    context : multiprocessing start method, ``"forkserver"`` or ``"spawn"`` (default: spawn on
+        Linux, else forkserver where available).
     max_in_flight : tasks submitted ahead (default ``2 * jobs``).
     """
 
@@ -107,7 +165,8 @@ class ProcessExecutor(_Base):
         self.workers = int(jobs)
         self.max_in_flight = int(max_in_flight or 2 * jobs)
         self._pool = cf.ProcessPoolExecutor(
-            max_workers=jobs, mp_context=mp.get_context(ctx_name), initializer=_one_blas_thread
+            max_workers=jobs, mp_context=mp.get_context(ctx_name), initializer=_worker_init,
+            initargs=(os.getpid(),),
         )
         self.description = f"local process pool ({jobs} workers, {ctx_name})"
 
@@ -135,6 +194,28 @@ class ProcessExecutor(_Base):
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
+DEFAULT_CONNECT_TIMEOUT_S = 5.0
+
+_ADDRESS = re.compile(r"^(?:(?P<scheme>[a-z][a-z0-9+.-]*)://)?(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+)"
+                      r"(?::(?P<port>[0-9]{1,5}))?/?$")
+_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx", "inproc")
+
+
+def check_scheduler_address(address: str) -> None:
+    """Refuse what cannot be a dask scheduler address (``[SCHEME://]HOST:PORT``) with :class:`CampaignError`."""
+    m = _ADDRESS.match(address.strip())
+    hint = "expected [tcp://]HOST:PORT, e.g. tcp://127.0.0.1:8786"
+    if not m:
+        raise CampaignError(f"--scheduler {address!r} is not a scheduler address ({hint})")
+    scheme = m.group("scheme") or "tcp"
+    if scheme not in _SCHEMES:
+        raise CampaignError(f"--scheduler {address!r}: unknown protocol {scheme!r} (one of {', '.join(_SCHEMES)})")
+    if scheme != "inproc" and m.group("port") is None:
+        raise CampaignError(f"--scheduler {address!r} has no port ({hint})")
+    if m.group("port") is not None and not 0 < int(m.group("port")) < 65536:
+        raise CampaignError(f"--scheduler {address!r}: port out of range 1..65535")
+
+
 class DaskExecutor(_Base):
     """Tasks on an existing ``dask.distributed`` cluster (``--scheduler ADDRESS``).
 
@@ -143,15 +224,28 @@ class DaskExecutor(_Base):
     address : scheduler address (``tcp://host:8786``) or a ``distributed.Client``-compatible
         cluster object (e.g. a ``LocalCluster``).
     max_in_flight : tasks submitted ahead (default ``2 *`` the cluster's total threads).
+    connect_timeout : seconds to reach the scheduler before :class:`CampaignError`.
+
+    A malformed address or an unreachable scheduler is a :class:`CampaignError` with one line
+    (checked before dask is imported, then by connecting with ``connect_timeout``).
 
     The workers need flexsat importable (the same environment); results come back to
     this process, which alone writes files, so workers need no shared file system.
     """
 
-    def __init__(self, address, *, max_in_flight: int | None = None):
-        from distributed import Client  # imported only when a cluster is asked for
-
-        self._client = Client(address, set_as_default=False)
+    def __init__(self, address, *, max_in_flight: int | None = None,
+                 connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S):
+        if isinstance(address, str):
+            check_scheduler_address(address)
+        try:
+            from distributed import Client  # imported only when a cluster is asked for
+        except ImportError:
+            raise CampaignError("--scheduler needs dask.distributed: pip install 'flexsat[dask]'") from None
+        try:
+            self._client = Client(address, set_as_default=False, timeout=connect_timeout)
+        except (OSError, TimeoutError) as exc:  # distributed raises OSError("Timed out trying to connect ...")
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            raise CampaignError(f"cannot connect to the dask scheduler at {address}: {first}") from None
         nthreads = sum(self._client.nthreads().values()) or 1
         self.workers = int(nthreads)
         self.max_in_flight = int(max_in_flight or 2 * nthreads)
@@ -186,15 +280,16 @@ class DaskExecutor(_Base):
         self._client.close()
 
 
-def make_executor(jobs: int = 1, scheduler: str | None = None):
+def make_executor(jobs: int = 1, scheduler: str | None = None, *,
+                  connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S):
     """``DaskExecutor(scheduler)`` if given, else ``ProcessExecutor(jobs)`` for ``jobs > 1``, else serial.
 
     ``jobs = 0`` means one worker per CPU core.
     """
-    if scheduler:
-        return DaskExecutor(scheduler)
+    if scheduler is not None:
+        return DaskExecutor(scheduler, connect_timeout=connect_timeout)
     if jobs == 0:
         jobs = os.cpu_count() or 1
     if jobs < 0:
-        raise ValueError(f"--jobs must be >= 0, got {jobs}")
+        raise CampaignError(f"--jobs must be >= 0, got {jobs}")
     return ProcessExecutor(jobs) if jobs > 1 else SerialExecutor()

@@ -5,6 +5,7 @@ Layout of ``DIR``::
     provenance.json            package version, campaign file (text + SHA-256), fingerprint, seed,
                                command, platform, one entry per session (start, end, executor)
     parts/part-*.parquet       one small table per finished chunk (the source of truth)
+    parts/damaged/             parts found unreadable on --resume, set aside (their runs are redone)
     summary.parquet            all parts consolidated: one row per (index, variant), sorted
     trajectories/*.parquet     time histories of the worst / sampled runs, manifest.json
 
@@ -14,6 +15,20 @@ or Ctrl-C leaves either the whole part or none of it: nothing that finished is
 lost. Resuming reads the parts, skips their ``(index, variant)`` pairs and
 drops duplicates (keeping the first part in name order) on consolidation.
 Nothing is pickled.
+
+Damage from outside (a disk filling up, a copy cut short) is repaired on resume,
+with a warning naming the file: an unreadable part is moved into ``parts/damaged/``
+and its runs are run again; an unreadable ``provenance.json`` is rebuilt from the
+campaign file once the intact parts are checked to belong to it (the dispersed
+values of their runs are recomputed and compared; the earlier session records are
+lost).
+
+Host information: by default ``provenance.json`` records the host name
+(``platform.node``) and the command line and campaign file as given, absolute
+paths included (where and how a folder was made). ``host_info=False`` (the CLI's
+``--no-host-info``, or ``FLEXSAT_NO_HOST_INFO=1``) leaves the host name out and
+reduces every absolute path to its file name, for folders that are shared; the
+CPU, OS and package versions are always recorded.
 
 This module is the campaign's storage layer; it writes only inside ``DIR``.
 """
@@ -36,7 +51,7 @@ from .cases import DISP_PREFIX, META_COLUMNS, METRIC_PREFIX
 from .spec import Campaign, CampaignError
 
 __all__ = ["ResultStore", "rows_to_table", "read_summary", "read_provenance", "read_trajectories",
-           "platform_info"]
+           "platform_info", "host_info_default", "DamagedProvenanceError"]
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +60,8 @@ _SUMMARY = "summary.parquet"
 _PARTS = "parts"
 _TRAJ = "trajectories"
 _MANIFEST = "manifest.json"
+_DAMAGED = "damaged"
+_KIND = "flexsat-campaign"
 
 
 def _now() -> str:
@@ -74,8 +91,29 @@ def _atomic_write_table(path: Path, table) -> None:
     os.replace(tmp, path)
 
 
-def platform_info() -> dict[str, str]:
-    """Python, OS and the versions of the numerical stack (provenance)."""
+class DamagedProvenanceError(CampaignError):
+    """``provenance.json`` exists but cannot be read as a campaign record."""
+
+
+def host_info_default() -> bool:
+    """Whether provenance records the host name and absolute paths: yes unless ``FLEXSAT_NO_HOST_INFO`` is set
+    to something other than ``""`` or ``"0"``."""
+    return os.environ.get("FLEXSAT_NO_HOST_INFO", "") in ("", "0")
+
+
+def _without_paths(args: Sequence[str]) -> list[str]:
+    """``args`` with every absolute path (also in ``--opt=/a/b``) reduced to its file name."""
+    out = []
+    for a in args:
+        key, eq, val = a.partition("=") if a.startswith("-") else ("", "", a)
+        if os.path.isabs(val):
+            val = os.path.basename(val.rstrip("/\\")) or val
+        out.append(f"{key}{eq}{val}")
+    return out
+
+
+def platform_info(host: bool = True) -> dict[str, str]:
+    """Python, OS, CPU and the versions of the numerical stack (provenance); ``host``: with the host name."""
     import importlib.metadata as md
 
     vers = {}
@@ -84,9 +122,12 @@ def platform_info() -> dict[str, str]:
             vers[pkg] = md.version(pkg)
         except md.PackageNotFoundError:
             vers[pkg] = "absent"
-    return {"python": sys.version.split()[0], "implementation": platform.python_implementation(),
-            "platform": platform.platform(), "machine": platform.machine(), "node": platform.node(),
+    info = {"python": sys.version.split()[0], "implementation": platform.python_implementation(),
+            "platform": platform.platform(), "machine": platform.machine(), "processor": platform.processor(),
             "cpu_count": str(os.cpu_count()), **vers}
+    if host:
+        info["node"] = platform.node()
+    return info
 
 
 def _column_order(names: Iterable[str]) -> list[str]:
@@ -155,25 +196,38 @@ class ResultStore:
 
     # ---------------------------------------------------------------- sessions
     def open(self, campaign: Campaign, *, resume: bool, command: Sequence[str] | None = None,
-             executor: str = "", campaign_path: str | None = None) -> dict:
+             executor: str = "", campaign_path: str | None = None, host_info: bool | None = None) -> dict:
         """Prepare the folder for a session and return the provenance record.
 
         A fresh folder gets a new ``provenance.json``. An existing campaign folder is
         continued only with ``resume=True`` and only if the campaign's fingerprint matches;
-        otherwise :class:`CampaignError`. Stale temporary files are removed.
+        otherwise :class:`CampaignError`. Stale temporary files are removed. On resume,
+        unreadable parts are moved into ``parts/damaged/`` and a damaged ``provenance.json``
+        is rebuilt when the intact parts belong to ``campaign`` (warnings name the files).
+        ``host_info`` (default :func:`host_info_default`): record the host name and absolute
+        paths.
         """
         from flexsat import __version__
-        import hashlib
 
-        fp = campaign.fingerprint()
-        session = {"started_utc": _now(), "finished_utc": None, "command": list(command or []),
+        host = host_info_default() if host_info is None else bool(host_info)
+        cmd = list(command or [])
+        session = {"started_utc": _now(), "finished_utc": None, "command": cmd if host else _without_paths(cmd),
                    "executor": executor, "runs": campaign.runs, "flexsat_version": __version__}
+        prov = None
+        damaged = None
         if self.provenance_path.exists():
-            prov = read_provenance(self.dir)
+            try:
+                prov = read_provenance(self.dir)
+            except DamagedProvenanceError as exc:
+                if not resume:
+                    raise CampaignError(f"{exc}; --resume rebuilds it from the campaign file if the parts "
+                                        "belong to it, or use another --out folder") from None
+                damaged = str(exc)
+        if prov is not None:
             if not resume:
                 raise CampaignError(f"{self.dir} already holds campaign {prov.get('campaign', {}).get('name')!r}; "
                                     "use --resume to continue it, or another --out folder")
-            if prov.get("fingerprint") != fp:
+            if prov.get("fingerprint") != campaign.fingerprint():
                 old = prov.get("identity", {})
                 new = campaign.identity()
                 diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
@@ -181,33 +235,109 @@ class ResultStore:
                                     "resume needs the same campaign file, use another --out folder")
             prov["sessions"].append(session)
             prov["campaign"]["runs"] = max(int(prov["campaign"].get("runs", 0)), campaign.runs)
-        else:
-            if self.dir.exists() and any(p.name != ".DS_Store" for p in self.dir.iterdir()):
-                raise CampaignError(f"{self.dir} is not empty and holds no campaign; use another --out folder")
-            prov = {
-                "kind": "flexsat-campaign",
-                "format": 1,
-                "flexsat_version": __version__,
-                "created_utc": session["started_utc"],
-                "fingerprint": fp,
-                "master_seed": campaign.seed,
-                "seeding": "run i: numpy.random.SeedSequence(master_seed, spawn_key=(i,)); dispersion d: "
-                           "SeedSequence(master_seed, spawn_key=(i, zlib.crc32(d)))",
-                "campaign": campaign.describe(),
-                "campaign_file": {"path": campaign_path or campaign.source,
-                                  "sha256": hashlib.sha256(campaign.text.encode("utf-8")).hexdigest(),
-                                  "text": campaign.text},
-                "identity": campaign.identity(),
-                "variant_order": list(campaign.variant_names),
-                "platform": platform_info(),
-                "sessions": [session],
-            }
+        elif damaged is None and self.dir.exists() and any(p.name != ".DS_Store" for p in self.dir.iterdir()):
+            raise CampaignError(f"{self.dir} is not empty and holds no campaign; use another --out folder")
         self.dir.mkdir(parents=True, exist_ok=True)
         self.parts_dir.mkdir(exist_ok=True)
         for stale in self.parts_dir.glob(".*.tmp"):
             stale.unlink()
+        if resume:
+            self._set_aside_damaged_parts()
+        if prov is None:
+            prov = self._new_provenance(campaign, session, campaign_path, host)
+            if damaged is not None:
+                n = self._check_parts_belong(campaign, damaged)
+                prov["rebuilt"] = {"utc": session["started_utc"], "reason": damaged,
+                                   "note": "rebuilt from the campaign file on resume; earlier sessions are lost"}
+                log.warning("%s; rebuilt it from the campaign file (the %d intact parts belong to this campaign; "
+                            "the records of earlier sessions are lost)", damaged, n)
         _atomic_write_json(self.provenance_path, prov)
         return prov
+
+    def _new_provenance(self, campaign: Campaign, session: dict, campaign_path: str | None, host: bool) -> dict:
+        import hashlib
+
+        from flexsat import __version__
+
+        path = campaign_path or campaign.source
+        if not host and path and os.path.isabs(path):
+            path = os.path.basename(path)
+        return {
+            "kind": _KIND,
+            "format": 1,
+            "flexsat_version": __version__,
+            "created_utc": session["started_utc"],
+            "fingerprint": campaign.fingerprint(),
+            "master_seed": campaign.seed,
+            "seeding": "run i: numpy.random.SeedSequence(master_seed, spawn_key=(i,)); dispersion d: "
+                       "SeedSequence(master_seed, spawn_key=(i, zlib.crc32(d)))",
+            "campaign": campaign.describe(),
+            "campaign_file": {"path": path,
+                              "sha256": hashlib.sha256(campaign.text.encode("utf-8")).hexdigest(),
+                              "text": campaign.text},
+            "identity": campaign.identity(),
+            "variant_order": list(campaign.variant_names),
+            "platform": platform_info(host),
+            "host_info": host,
+            "sessions": [session],
+        }
+
+    def _set_aside_damaged_parts(self) -> list[Path]:
+        """Move every part that cannot be read as a result table into ``parts/damaged/``."""
+        import pyarrow.parquet as pq
+
+        moved = []
+        for p in self.part_files():
+            try:
+                t = pq.read_table(p)
+                missing = [c for c in ("index", "variant") if c not in t.column_names]
+                if missing:
+                    raise ValueError(f"no column {', '.join(missing)}")
+                t.column("index").to_pylist()  # decodes the data pages, not only the footer
+            except Exception as exc:  # any failure to read means the file is damaged
+                dest_dir = self.parts_dir / _DAMAGED
+                dest_dir.mkdir(exist_ok=True)
+                dest = dest_dir / p.name
+                if dest.exists():
+                    dest = dest_dir / f"{p.stem}-{uuid.uuid4().hex[:8]}{p.suffix}"
+                os.replace(p, dest)
+                moved.append(dest)
+                msg = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+                log.warning("unreadable part %s (%s) moved to %s; its runs are run again", p, msg, dest)
+        return moved
+
+    def _check_parts_belong(self, campaign: Campaign, damaged: str) -> int:
+        """Check that the intact parts were made by ``campaign`` (variants, seeds, dispersed values).
+
+        The dispersed values of the first run of every part are recomputed with
+        :func:`flexsat.campaign.cases.build_case` (no simulation) and compared exactly: the
+        same code path computed them. Returns the number of parts; raises :class:`CampaignError`.
+        """
+        import pyarrow.parquet as pq
+
+        from .cases import build_case
+
+        names = set(campaign.variant_names)
+        parts = self.part_files()
+        for p in parts:
+            t = pq.read_table(p)
+            row = {k: v[0] for k, v in t.slice(0, 1).to_pydict().items()}
+            case = build_case(campaign, int(row["index"]))
+            why = None
+            if not set(t.column("variant").to_pylist()) <= names:
+                why = "other variants"
+            elif "seed_entropy" in row and row["seed_entropy"] != case.seed["seed_entropy"]:
+                why = "another seed"
+            else:
+                got = {k: v for k, v in row.items() if k.startswith(DISP_PREFIX) and v is not None}
+                if set(got) != set(case.values) or any(
+                        not (got[k] == case.values[k] or (got[k] != got[k] and case.values[k] != case.values[k]))
+                        for k in got):
+                    why = f"dispersed values of run {row['index']} differ"
+            if why:
+                raise CampaignError(f"{damaged}, and the parts in {self.parts_dir} were not made by this campaign "
+                                    f"({p.name}: {why}); use another --out folder")
+        return len(parts)
 
     def close_session(self, **info) -> None:
         """Stamp the current session as finished (with ``info``: row counts, status counts...)."""
@@ -280,7 +410,19 @@ def read_provenance(directory: str | Path) -> dict:
     p = Path(directory) / _PROVENANCE
     if not p.is_file():
         raise CampaignError(f"{directory} is not a campaign folder (no {_PROVENANCE})")
-    return json.loads(p.read_text(encoding="utf-8"))
+    try:
+        prov = json.loads(p.read_bytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DamagedProvenanceError(f"{p} is damaged ({type(exc).__name__}: {exc})") from None
+    bad = None
+    if not isinstance(prov, dict) or prov.get("kind") != _KIND:
+        bad = "not a flexsat campaign record"
+    elif not isinstance(prov.get("sessions"), list) or not isinstance(prov.get("campaign"), dict) \
+            or not isinstance(prov.get("fingerprint"), str):
+        bad = "fields missing"
+    if bad:
+        raise DamagedProvenanceError(f"{p} is damaged ({bad})")
+    return prov
 
 
 def read_summary(directory: str | Path):

@@ -83,7 +83,8 @@ def plan_chunks(campaign: Campaign, done: set[tuple[int, str]], chunk_size: int)
 def run_campaign(campaign: Campaign, out_dir: str | Path, *, executor=None, resume: bool = False,
                  run_fn: RunFunction | None = None, trajectory_fn: Callable | None = None,
                  trajectories: bool = True, chunk_size: int | None = None, progress: ProgressFn | None = None,
-                 command: Sequence[str] | None = None, campaign_path: str | None = None) -> CampaignOutcome:
+                 command: Sequence[str] | None = None, campaign_path: str | None = None,
+                 host_info: bool | None = None) -> CampaignOutcome:
     """Run (or resume) ``campaign`` into ``out_dir``.
 
     Parameters
@@ -98,17 +99,20 @@ def run_campaign(campaign: Campaign, out_dir: str | Path, *, executor=None, resu
     progress : ``progress(done, total)`` after each chunk, counting (index, variant) rows of this
         session.
     command : the command line, for provenance.
+    host_info : record the host name and absolute paths in provenance (default: yes unless
+        ``FLEXSAT_NO_HOST_INFO`` is set; see :mod:`flexsat.campaign.results`).
 
     A run that raises or yields NaN becomes a failed row; the campaign goes on. On an
     interruption (``KeyboardInterrupt``) or an executor failure, every finished chunk is already
-    on disk and ``resume=True`` continues from there.
+    on disk and ``resume=True`` continues from there; resuming also repairs a damaged folder
+    (:meth:`ResultStore.open`).
     """
     t0 = time.perf_counter()
     executor = executor or SerialExecutor()
     run_fn = run_fn or simulate_and_measure
     store = ResultStore(out_dir)
     store.open(campaign, resume=resume, command=command, executor=executor.description,
-               campaign_path=campaign_path)
+               campaign_path=campaign_path, host_info=host_info)
     done = store.done_pairs()
     names = campaign.variant_names
     n_skipped = sum(1 for (i, v) in done if i < campaign.runs and v in names)

@@ -443,5 +443,11 @@ def loads_campaign(text: str, source: str = "<string>", *, base_dir: str | Path 
 def load_campaign(path: str | Path, *, metric_names: set[str] | None | bool = True) -> Campaign:
     """Read a campaign file (scenario paths relative to the file); see :func:`loads_campaign`."""
     p = Path(path)
-    text = p.read_text(encoding="utf-8")
+    data = p.read_bytes()
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise CampaignError(f"{p}: not UTF-8 text (byte 0x{data[exc.start]:02x} on line {line}); "
+                            "save the campaign file as UTF-8") from None
     return loads_campaign(text, str(p), base_dir=p.parent, metric_names=metric_names)

@@ -35,7 +35,14 @@ def register(subparsers) -> None:
                    help="local worker processes (default 1: in-process; 0: one per CPU core)")
     g.add_argument("--scheduler", metavar="ADDR", default=None,
                    help="address of a running dask.distributed scheduler (tcp://host:8786)")
-    p.add_argument("--resume", action="store_true", help="continue DIR: skip the (index, variant) pairs already done")
+    p.add_argument("--scheduler-timeout", type=float, default=None, metavar="S",
+                   help="seconds to reach the --scheduler before giving up (default 5)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue DIR: skip the (index, variant) pairs already done; unreadable parts are moved to "
+                        "DIR/parts/damaged/ and rerun, a damaged provenance.json is rebuilt (with a warning)")
+    p.add_argument("--no-host-info", action="store_true",
+                   help="leave the host name and absolute paths out of DIR/provenance.json (default: recorded, "
+                        "unless FLEXSAT_NO_HOST_INFO=1)")
     p.add_argument("--runs", type=int, default=None, metavar="N", help="override the number of runs of the file")
     p.add_argument("--chunk-size", type=int, default=None, metavar="N", help="runs per work unit (default: automatic)")
     p.add_argument("--no-trajectories", action="store_true", help="do not re-run the worst/sampled runs for trajectories")
@@ -206,16 +213,23 @@ def _campaign(args: argparse.Namespace) -> int:
     campaign = load_campaign(path, metric_names=None if run_fn else True)
     if args.runs is not None:
         campaign = campaign.with_runs(args.runs)
+    from flexsat.campaign.executors import DEFAULT_CONNECT_TIMEOUT_S
+    from flexsat.errors import ConfigError
+
     if args.chunk_size is not None and args.chunk_size < 1:
-        raise ValueError("--chunk-size must be >= 1")
+        raise ConfigError("--chunk-size must be >= 1")
+    timeout = DEFAULT_CONNECT_TIMEOUT_S if args.scheduler_timeout is None else args.scheduler_timeout
+    if not (math.isfinite(timeout) and timeout > 0):
+        raise ConfigError(f"--scheduler-timeout must be a positive number of seconds, got {timeout}")
     bar = _ProgressBar(sys.stderr) if sys.stderr.isatty() else None
     out = Path(args.out)
     try:
-        with make_executor(args.jobs, args.scheduler) as ex:
+        with make_executor(args.jobs, args.scheduler, connect_timeout=timeout) as ex:
             outcome = run_campaign(campaign, out, executor=ex, resume=args.resume, run_fn=run_fn,
                                    trajectory_fn=traj_fn, trajectories=not args.no_trajectories,
                                    chunk_size=args.chunk_size, progress=bar, command=sys.argv,
-                                   campaign_path=str(path.resolve()))
+                                   campaign_path=str(path.resolve()),
+                                   host_info=False if args.no_host_info else None)
     except KeyboardInterrupt:
         if bar:
             bar.finish()
