@@ -198,11 +198,13 @@ DEFAULT_CONNECT_TIMEOUT_S = 5.0
 
 _ADDRESS = re.compile(r"^(?:(?P<scheme>[a-z][a-z0-9+.-]*)://)?(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+)"
                       r"(?::(?P<port>[0-9]{1,5}))?/?$")
-_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx", "inproc")
+_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
 
 
 def check_scheduler_address(address: str) -> None:
     """Refuse what cannot be a dask scheduler address (``[SCHEME://]HOST:PORT``) with :class:`CampaignError`."""
+    if address.startswith("inproc://"):
+        return  # in-process scheduler (inproc://IP/PID/N), for tests
     m = _ADDRESS.match(address.strip())
     hint = "expected [tcp://]HOST:PORT, e.g. tcp://127.0.0.1:8786"
     if not m:
@@ -210,7 +212,7 @@ def check_scheduler_address(address: str) -> None:
     scheme = m.group("scheme") or "tcp"
     if scheme not in _SCHEMES:
         raise CampaignError(f"--scheduler {address!r}: unknown protocol {scheme!r} (one of {', '.join(_SCHEMES)})")
-    if scheme != "inproc" and m.group("port") is None:
+    if m.group("port") is None:
         raise CampaignError(f"--scheduler {address!r} has no port ({hint})")
     if m.group("port") is not None and not 0 < int(m.group("port")) < 65536:
         raise CampaignError(f"--scheduler {address!r}: port out of range 1..65535")
