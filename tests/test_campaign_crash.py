@@ -192,6 +192,18 @@ def test_resume_rebuilds_a_truncated_provenance(campaign, fresh, tmp_path, caplo
     assert run_campaign(campaign, d, resume=True, run_fn=fake_run, trajectories=False).n_new == 0
 
 
+def test_resume_rebuilds_a_missing_provenance(campaign, fresh, tmp_path, caplog):
+    d = tmp_path / "r"
+    _interrupted(campaign, fresh.directory, d)
+    (d / "provenance.json").unlink()
+    with pytest.raises(CampaignError, match="not empty and holds no campaign"):
+        run_campaign(campaign, d, run_fn=fake_run, trajectories=False)
+    with caplog.at_level(logging.WARNING, logger="flexsat.campaign"):
+        out = run_campaign(campaign, d, resume=True, run_fn=fake_run, trajectories=False)
+    assert any("provenance.json is missing" in r.getMessage() for r in caplog.records)
+    pd.testing.assert_frame_equal(_cmp(out.summary), _cmp(fresh.summary))
+
+
 def test_damaged_provenance_with_parts_of_another_campaign_is_refused(campaign, fresh, tmp_path):
     d = tmp_path / "r"
     _interrupted(campaign, fresh.directory, d)

@@ -223,6 +223,8 @@ class ResultStore:
                     raise CampaignError(f"{exc}; --resume rebuilds it from the campaign file if the parts "
                                         "belong to it, or use another --out folder") from None
                 damaged = str(exc)
+        elif resume and self.part_files():
+            damaged = f"{self.provenance_path} is missing"
         if prov is not None:
             if not resume:
                 raise CampaignError(f"{self.dir} already holds campaign {prov.get('campaign', {}).get('name')!r}; "
