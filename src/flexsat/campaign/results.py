@@ -251,8 +251,9 @@ class ResultStore:
                 n = self._check_parts_belong(campaign, damaged)
                 prov["rebuilt"] = {"utc": session["started_utc"], "reason": damaged,
                                    "note": "rebuilt from the campaign file on resume; earlier sessions are lost"}
-                log.warning("%s; rebuilt it from the campaign file (the %d intact parts belong to this campaign; "
-                            "the records of earlier sessions are lost)", damaged, n)
+                checked = f"the {n} intact parts belong to this campaign" if n else "no parts to check"
+                log.warning("%s; rebuilt it from the campaign file (%s; the records of earlier sessions are lost)",
+                            damaged, checked)
         _atomic_write_json(self.provenance_path, prov)
         return prov
 
