@@ -62,12 +62,14 @@ Rules
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
 import difflib
 import functools
 import json
 import math
 import numbers
+import os
 import re
 import textwrap
 import tomllib
@@ -82,6 +84,9 @@ from flexsat.errors import ConfigError
 from flexsat.params import (
     AXIS_NORM_TOL,
     DIMENSIONS,
+    MAX_STEP_COUNT,
+    MEMORY_BUDGET_ENV,
+    MEMORY_FRACTION,
     MULTIPLE_RTOL,
     QUATERNION_NORM_TOL,
     SPAN_SV_MIN,
@@ -92,7 +97,10 @@ from flexsat.params import (
     ScenarioErrors,
     axes_norm_error,
     integer_multiple,
+    gib,
     is_symmetric,
+    memory_budget,
+    physical_memory,
     spans_3d,
 )
 
@@ -113,6 +121,10 @@ __all__ = [
     "ConfigErrors",
     "ARRAY_SHAPES",
     "AUTO_SIZED",
+    "memory_budget",
+    "memory_estimate",
+    "physical_memory",
+    "MEMORY_BUDGET_ENV",
 ]
 
 
@@ -249,6 +261,29 @@ def _cfg_err(source: str, key: str, reason: str) -> ConfigError:
     return ConfigError(f"{source}: {key}: {reason}")
 
 
+#: Deepest nesting of an array value the loaders follow (the deepest field is a matrix, 2 levels).
+MAX_ARRAY_DEPTH = 16
+
+
+def _short(v, n: int = 60) -> str:
+    """``repr(v)`` cut to ``n`` characters (a message stays one short line whatever the value)."""
+    try:
+        r = repr(v)
+    except ValueError:  # an integer of more than sys.get_int_max_str_digits() digits
+        return f"<an integer of {int(v).bit_length()} bits>"
+    r = " ".join(r.split())
+    return r if len(r) <= n else r[: n - 3] + "..."
+
+
+def _to_float(v, leaf: _Leaf, source: str) -> float:
+    """``float(v)``; an integer too large for a float is a :class:`ConfigError`, not an ``OverflowError``."""
+    try:
+        return float(v)
+    except OverflowError:
+        raise _cfg_err(source, leaf.path, f"number out of the float range (an integer of {int(v).bit_length()} "
+                       "bits)") from None
+
+
 def _convert_array(value, leaf: _Leaf, source: str) -> list:
     """Check a (nested) list of numbers is rectangular; return it as nested Python lists of floats."""
     if isinstance(value, np.ndarray):
@@ -259,16 +294,19 @@ def _convert_array(value, leaf: _Leaf, source: str) -> list:
         want = "an array of numbers" if leaf.ndim == 1 else "an array of arrays (a list of rows)"
         raise _cfg_err(source, leaf.path, f"expected {want}, got {_type_name(value)}")
 
-    def walk(v):
+    def walk(v, depth=1):
         if isinstance(v, (list, tuple)):
-            items = [walk(x) for x in v]
+            if depth > MAX_ARRAY_DEPTH:
+                raise _cfg_err(source, leaf.path, f"array nested more than {MAX_ARRAY_DEPTH} levels deep "
+                               f"(expected {leaf.ndim})")
+            items = [walk(x, depth + 1) for x in v]
             shapes = {s for _, s in items}
             if len(shapes) > 1:
                 raise _cfg_err(source, leaf.path, "ragged array: rows have different lengths or depths")
             inner = shapes.pop() if shapes else ()
             return [x for x, _ in items], (len(v),) + inner
         if _is_real(v):
-            return float(v), ()
+            return _to_float(v, leaf, source), ()
         raise _cfg_err(source, leaf.path, f"expected an array of numbers, found a {_type_name(v)} element")
 
     out, _ = walk(value)
@@ -282,19 +320,19 @@ def _convert_leaf(value, leaf: _Leaf, source: str):
         raise _cfg_err(source, leaf.path, f"expected {want[leaf.kind]}, got a table")
     if leaf.kind == "float":
         if not _is_real(value):
-            raise _cfg_err(source, leaf.path, f"expected a number, got {_type_name(value)} {value!r}")
-        return float(value)
+            raise _cfg_err(source, leaf.path, f"expected a number, got {_type_name(value)} {_short(value)}")
+        return _to_float(value, leaf, source)
     if leaf.kind == "int":
         if not _is_int(value):
-            raise _cfg_err(source, leaf.path, f"expected an integer, got {_type_name(value)} {value!r}")
+            raise _cfg_err(source, leaf.path, f"expected an integer, got {_type_name(value)} {_short(value)}")
         return int(value)
     if leaf.kind == "bool":
         if not isinstance(value, (bool, np.bool_)):
-            raise _cfg_err(source, leaf.path, f"expected true or false, got {_type_name(value)} {value!r}")
+            raise _cfg_err(source, leaf.path, f"expected true or false, got {_type_name(value)} {_short(value)}")
         return bool(value)
     if leaf.kind == "str":
         if not isinstance(value, str):
-            raise _cfg_err(source, leaf.path, f"expected a string, got {_type_name(value)} {value!r}")
+            raise _cfg_err(source, leaf.path, f"expected a string, got {_type_name(value)} {_short(value)}")
         return value
     return _convert_array(value, leaf, source)
 
@@ -506,6 +544,10 @@ def _parse_toml(text: str, source: str) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: TOML syntax error: {exc}") from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise ConfigError(f"{source}: TOML nesting too deep (arrays or inline tables nested hundreds of levels; "
+                          f"the deepest scenario value is {max(leaf.ndim for leaf in _LEAVES.values())} levels)"
+                          ) from None
 
 
 def loads_scenario(text: str, source: str = "<string>") -> Scenario:
@@ -822,30 +864,34 @@ def _check_leaf(scn, leaf: _Leaf, ck: _Checks, order: tuple) -> None:
     v = _getattr_path(scn, path)
     if leaf.kind == "str":
         if not isinstance(v, str):
-            ck.add(order, path, f"expected a string, got {_type_name(v)} {v!r}")
+            ck.add(order, path, f"expected a string, got {_type_name(v)} {_short(v)}")
         elif leaf.choices is not None and v not in leaf.choices:
             opts = ", ".join(repr(c) for c in leaf.choices)
-            ck.add(order, path, f"{v!r} is not one of {opts}{_suggest(v, leaf.choices)}")
+            ck.add(order, path, f"{_short(v)} is not one of {opts}{_suggest(v, leaf.choices)}")
         return
     if leaf.kind == "bool":
         if not isinstance(v, (bool, np.bool_)):
-            ck.add(order, path, f"expected true or false, got {_type_name(v)} {v!r}")
+            ck.add(order, path, f"expected true or false, got {_type_name(v)} {_short(v)}")
         return
     if leaf.kind == "int" and not _is_int(v):
-        ck.add(order, path, f"expected an integer, got {_type_name(v)} {v!r}")
+        ck.add(order, path, f"expected an integer, got {_type_name(v)} {_short(v)}")
         return
     if leaf.kind == "float" and not _is_real(v):
-        ck.add(order, path, f"expected a number, got {_type_name(v)} {v!r}")
+        ck.add(order, path, f"expected a number, got {_type_name(v)} {_short(v)}")
         return
     rng = spec.range
     if leaf.kind != "array":  # scalar fast path (campaigns validate every case)
-        x = float(v)
+        try:
+            x = float(v)
+        except OverflowError:
+            ck.add(order, path, f"out of the float range, got {_short(v)}")
+            return
         if math.isnan(x) or (math.isinf(x) and not (rng is not None and rng.allow_inf)):
             ck.add(order, path, f"must be finite, got {x!r}")
         elif rng is not None and not rng.contains(x):
             why = f" ({spec.why})" if spec.why else ""
             unit = f" {spec.unit}" if spec.unit not in ("-", "") else ""
-            got = repr(v) if leaf.kind == "int" else repr(x)
+            got = _short(v) if leaf.kind == "int" else repr(x)
             ck.add(order, path, f"{rng.requirement()}{why}, got {got}{unit}")
         return
     a = np.asarray(v)
@@ -909,13 +955,15 @@ def _sizes(scn, ck: _Checks) -> None:
     ck.sizes["n_attitude"] = _ATTITUDE_LEN.get(kind) if isinstance(kind, str) else None
 
 
-def scenario_errors(scn: Scenario, *, _bad: frozenset = frozenset()) -> list[ParameterError]:
+def scenario_errors(scn: Scenario, *, memory_budget_bytes: float | None = None,
+                    _bad: frozenset = frozenset()) -> list[ParameterError]:
     """Every problem of ``scn``, one :class:`ParameterError` each (``[]`` if it is valid).
 
     Per field (from its declaration in :mod:`flexsat.params`): type, enum, finiteness, range and
     shape against ``n_modes`` / ``n_wheels`` (:data:`ARRAY_SHAPES`). Then the cross-field rules
     (``_RULES``; listed on docs/parameters.md), each skipped when a field it reads is already wrong.
-    Order: fields in declaration order, then the rules.
+    Order: fields in declaration order, then the rules. ``memory_budget_bytes`` overrides
+    :func:`memory_budget` for the resource rule.
     """
     if not isinstance(scn, Scenario):
         return [ParameterError("scenario", f"expected a flexsat.params.Scenario, got {type(scn).__name__}")]
@@ -934,21 +982,33 @@ def scenario_errors(scn: Scenario, *, _bad: frozenset = frozenset()) -> list[Par
         if ck.ok(path) and leaf.kind not in ("str", "int"):
             _check_leaf(scn, leaf, ck, (_ORDER[path], 1))
     base = len(_ORDER)
-    for j, r in enumerate(_RULES):
-        if ck.ok(*r.reads):
-            for field, reason in r.fn(scn, ck.sizes) or ():
-                ck.add((base + j, 0), field, reason, block=r.block)
+    token = _BUDGET.set(memory_budget() if memory_budget_bytes is None else float(memory_budget_bytes))
+    try:
+        for j, r in enumerate(_RULES):
+            if ck.ok(*r.reads):
+                try:
+                    with np.errstate(all="ignore"):
+                        found = list(r.fn(scn, ck.sizes) or ())
+                except (np.linalg.LinAlgError, OverflowError, ZeroDivisionError, FloatingPointError) as exc:
+                    # values each in range but extreme together (1e300 inertias): a clean error, not a traceback
+                    found = [(r.reads[0], f"cannot be checked ({r.name}): numerical failure "
+                                          f"({type(exc).__name__}); the values are too extreme")]
+                for field, reason in found:
+                    ck.add((base + j, 0), field, reason, block=r.block)
+    finally:
+        _BUDGET.reset(token)
     return ck.errors()
 
 
-def validate_scenario(scn: Scenario) -> None:
+def validate_scenario(scn: Scenario, *, memory_budget_bytes: float | None = None) -> None:
     """Check every field of ``scn``; raise :class:`flexsat.params.ScenarioErrors` listing every problem.
 
     ``ScenarioErrors`` is a :class:`ParameterError` whose ``errors`` hold one error per problem and
     whose ``field`` / ``reason`` are the first's; see :func:`scenario_errors` for what is checked.
     Campaigns call this on dispersed scenarios. It never modifies or resizes anything.
+    ``memory_budget_bytes`` overrides :func:`memory_budget` (the resource rule).
     """
-    errors = scenario_errors(scn)
+    errors = scenario_errors(scn, memory_budget_bytes=memory_budget_bytes)
     if errors:
         raise ScenarioErrors(errors)
 
@@ -1110,6 +1170,10 @@ def _multiple_rule(field: str, of: str, *, when: Callable | None = None, extra: 
 
     def fn(scn, sizes):
         a, b = _getattr_path(scn, field), _getattr_path(scn, of)
+        if not a / b <= MAX_STEP_COUNT:  # no exact count: sim.t_final is reported by the step-count rule
+            if field != "sim.t_final" and of != "sim.dt_log":
+                yield field, f"is {a / b:.3g} times {of} = {b!r} s, more than the 2^53 a step count can hold"
+            return
         if (when is None or when(scn)) and not _is_multiple(a, b):
             yield field, f"must be an integer multiple of {of} = {b!r} s{extra}, got {a!r} s"
 
@@ -1135,7 +1199,7 @@ _multiple_rule("baseline.t_s", "controller.dt_c",
 def _last_sample_logged(scn, sizes):
     """`sim.dt_log` divides `sim.t_final` (the last sample is logged)."""
     s = scn.sim
-    if not _is_multiple(s.t_final, s.dt_log):
+    if s.t_final / s.dt_log <= MAX_STEP_COUNT and not _is_multiple(s.t_final, s.dt_log):
         yield "sim.dt_log", (f"must divide sim.t_final = {s.t_final!r} s so that the last sample is logged, "
                              f"got {s.dt_log!r} s")
 
@@ -1150,6 +1214,180 @@ def _rk4_stable(scn, sizes):
         if s.dt * lam >= _RK4_REAL_LIMIT:
             yield "sim.dt", (f"{s.dt!r} s exceeds the RK4 stability limit {_RK4_REAL_LIMIT / lam:.4g} s of the "
                              f"dc_motor current pole R_a/L_a + 1/tau_c = {lam:.4g} 1/s (use dt = 1e-3 with dc_motor)")
+
+def _rk4_amplification(z):
+    """``|R(z)|`` of RK4, ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24`` (stable where it is ``<= 1``)."""
+    return np.abs(1.0 + z * (1.0 + z * (0.5 + z * (1.0 / 6.0 + z / 24.0))))
+
+
+def _rk4_radius(direction: complex) -> float:
+    """Largest ``r`` with ``|R(s e)| <= 1`` for every ``0 <= s <= r`` along the unit direction ``e``
+    (2.785 on the negative real axis, 2.828 on the imaginary axis)."""
+    s = np.linspace(0.0, 4.0, 801)[1:]
+    bad = np.flatnonzero(_rk4_amplification(s * direction) > 1.0 + 1e-12)
+    if bad.size == 0:  # pragma: no cover - every direction of the closed left half-plane leaves by 4
+        return 4.0
+    hi = float(s[bad[0]])
+    lo = hi - 0.005
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _rk4_amplification(mid * direction) <= 1.0 + 1e-12 else (lo, mid)
+    return lo
+
+
+#: Beyond this many modes the flexible poles are estimated mode by mode (diagonal of the coupled modal
+#: mass and damping), so that validation stays linear in the mode count.
+_RK4_EXACT_MODES = 200
+
+
+def _flexible_poles(scn) -> np.ndarray:
+    """Poles of the truth plant's flexible modes with the piezo strain-rate loop closed (unsaturated).
+
+    Eliminating the hub acceleration of ``J_b omega_dot + delta^T eta_ddot = 0`` from
+    ``eta_ddot + (C + delta_p K_p) eta_dot + K eta + delta omega_dot = 0`` (docs/model.md) gives the modal
+    mass ``M_eta = I - delta J_b^-1 delta^T``; the poles are the eigenvalues of
+    ``[[0, I], [-M_eta^-1 K, -M_eta^-1 (C + delta_p K_p)]]`` with the truth ``omega_f omega_f_scale`` and
+    ``zeta zeta_scale``, ``J_b = inertia_scale J_s + delta_J - G diag(I_w) G^T`` and ``K_p`` of the loop the
+    plant runs (``piezo`` if ``controller.piezo``). Above ``_RK4_EXACT_MODES`` modes: mode by mode.
+    """
+    u, md = scn.uncertainty, scn.spacecraft.modes
+    w = np.asarray(md.omega_f, dtype=float) * np.asarray(u.omega_f_scale, dtype=float)
+    z = np.asarray(md.zeta, dtype=float) * np.asarray(u.zeta_scale, dtype=float)
+    n = w.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=complex)
+    delta = np.asarray(md.delta, dtype=float).reshape(n, 3)
+    delta_p = np.asarray(md.delta_p, dtype=float).reshape(n, 3)
+    J_b = u.inertia_scale * np.asarray(scn.spacecraft.J_s, dtype=float) + np.asarray(u.delta_J, dtype=float) - _GIG(scn)
+    p = scn.piezo
+    if not scn.controller.piezo or p.mode == "off":
+        K_p = np.zeros((3, n))
+    elif p.mode == "strain_rate":
+        K_p = p.k_p * delta_p.T
+    else:  # paper_literal
+        K_p = p.P_gain * delta.T
+    D = np.linalg.solve(J_b, delta.T)  # J_b^-1 delta^T, (3, n)
+    if n > _RK4_EXACT_MODES:
+        m = 1.0 - np.einsum("kj,jk->k", delta, D)
+        c = 2.0 * z * w + np.einsum("kj,jk->k", delta_p, K_p)
+        disc = np.sqrt((c * c - 4.0 * m * w * w).astype(complex))
+        return np.concatenate([(-c + disc) / (2.0 * m), (-c - disc) / (2.0 * m)])
+    M_eta = np.eye(n) - delta @ D
+    C = np.diag(2.0 * z * w) + delta_p @ K_p
+    A = np.zeros((2 * n, 2 * n))
+    A[:n, n:] = np.eye(n)
+    A[n:, :n] = -np.linalg.solve(M_eta, np.diag(w * w))
+    A[n:, n:] = -np.linalg.solve(M_eta, C)
+    return np.linalg.eigvals(A)
+
+
+@_rule("sim.integrator", "sim.dt", "spacecraft.modes", "uncertainty", "spacecraft.J_s", "wheels.axes", "wheels.I_w",
+       "piezo", "controller.piezo", block=False)
+def _rk4_stable_modes(scn, sizes):
+    """With `rk4`, `sim.dt` puts every pole of the truth flexible modes (`omega_f_scale`, `zeta_scale`, the hub
+    coupling and the piezo strain-rate loop closed) inside the RK4 stability region: `|R(lambda dt)| <= 1`,
+    `R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24`, for `lambda dt` with its real part taken as `-|Re|`; on the real axis
+    that is `|lambda| dt <= 2.785`, for a lightly damped mode `|lambda| dt <= 2.828`."""
+    if scn.sim.integrator != "rk4":
+        return
+    dt = float(scn.sim.dt)
+    lam = _flexible_poles(scn)
+    if lam.size == 0:
+        return
+    zs = dt * (-np.abs(lam.real) + 1j * np.abs(lam.imag))
+    unstable = _rk4_amplification(zs) > 1.0 + 1e-12
+    if not np.any(unstable):
+        return
+    if not np.all(np.isfinite(lam)):
+        yield "sim.dt", "the truth flexible-mode poles are not finite (extreme omega_f, zeta or coupling)"
+        return
+    k = int(np.argmax(np.where(unstable, np.abs(lam), -np.inf)))
+    r = _rk4_radius(zs[k] / abs(zs[k]))
+    kind = "real" if abs(lam[k].imag) <= 1e-12 * abs(lam[k]) else "oscillatory"
+    yield "sim.dt", (f"{dt!r} s is outside the RK4 stability region for the fastest truth flexible-mode/piezo pole, "
+                     f"{kind} |lambda| = {abs(lam[k]):.4g} 1/s (|lambda| dt = {abs(lam[k]) * dt:.4g}, the limit in "
+                     f"its direction is {r:.4g}; 2.785 on the real axis, 2.828 on the imaginary one): use "
+                     f"sim.dt <= {r / abs(lam[k]):.4g} s (and controller.dt_c a multiple of it) or check "
+                     "uncertainty.omega_f_scale")
+
+
+# ----------------------------------------------------------------------------- resource bounds
+
+#: Copies of the log a run holds at its peak: the log matrix, the per-signal arrays, the written table.
+LOG_COPIES = 3
+#: Bytes per MPC step record (a Python record of eight fields, then a column entry of each).
+MPC_RECORD_BYTES = 600
+
+_BUDGET: contextvars.ContextVar[float] = contextvars.ContextVar("flexsat_memory_budget")
+
+
+def _budget_origin() -> str:
+    if os.environ.get(MEMORY_BUDGET_ENV, "").strip():
+        return f"${MEMORY_BUDGET_ENV}"
+    return f"{MEMORY_FRACTION:.0%} of {physical_memory() / 2**30:.3g} GiB physical memory; set ${MEMORY_BUDGET_ENV}"
+
+
+def memory_estimate(scn: Scenario) -> dict[str, float]:
+    """Estimated peak memory of one ``simulate`` run of ``scn``, bytes, by part (floats: never overflows).
+
+    ``log``: ``LOG_COPIES * 8 * (t_final / dt_log + 1) * columns`` (the columns of
+    :data:`flexsat.signals.SIM_SIGNALS` for ``n_modes`` and ``n_wheels``); ``mpc``: ``MPC_RECORD_BYTES`` per MPC
+    step; ``qp``: the dense MPC matrices, ``8 (2 n_z N_p n_v N_u + (n_z N_p)^2 + 3 (n_v N_u)^2 + (4 n_v N_u + 1)
+    n_v N_u)`` with ``n_z = 6`` for the hybrid (``controller.N_p``, ``N_u``) and ``n_z = 3`` for the baseline's
+    kinematic MPC (``baseline.N_p``, ``N_u``), ``n_v = 3`` (the prediction matrix, the stacked weight, the
+    Hessian and its factor, the constraint rows). Compare with :func:`memory_budget`.
+    """
+    from flexsat import signals
+
+    nm = float(np.asarray(scn.spacecraft.modes.omega_f).shape[0])
+    nw = float(np.asarray(scn.wheels.axes).shape[-1])
+    dc = scn.wheels.actuator == "dc_motor"
+    cols = float(sum(signals.width(sg, 1, 1, dc) if sg.width in ("1", "3") else
+                     {"modes": nm, "wheels": nw, "motor": nw if dc else 0.0}[sg.width] for sg in signals.SIM_SIGNALS))
+    t_final = float(scn.sim.t_final)
+    out = {"log": LOG_COPIES * 8.0 * (t_final / float(scn.sim.dt_log) + 1.0) * cols, "mpc": 0.0, "qp": 0.0}
+    kind = scn.controller.kind
+    if kind in ("hybrid", "baseline"):
+        sec, nz = (scn.controller, 6.0) if kind == "hybrid" else (scn.baseline, 3.0)
+        Np, Nu, nv = float(sec.N_p), float(sec.N_u), 3.0
+        out["mpc"] = MPC_RECORD_BYTES * (t_final / float(sec.t_s) + 1.0)
+        out["qp"] = 8.0 * (2 * nz * Np * nv * Nu + (nz * Np) ** 2 + 3 * (nv * Nu) ** 2 + (4 * nv * Nu + 1) * nv * Nu)
+    return out
+
+
+@_rule("sim.t_final", "sim.dt", "sim.dt_log", "controller.dt_c")
+def _step_counts(scn, sizes):
+    """The step counts `sim.t_final / sim.dt`, `/ controller.dt_c` and `/ sim.dt_log` are finite and at most
+    2^53 (exact integers in a float)."""
+    s = scn.sim
+    for of in ("sim.dt", "controller.dt_c", "sim.dt_log"):
+        n = float(s.t_final) / float(_getattr_path(scn, of))
+        if not n <= MAX_STEP_COUNT:
+            yield "sim.t_final", (f"{s.t_final!r} s is {n:.3g} steps of {of} = {_getattr_path(scn, of)!r} s, more "
+                                  f"than the 2^53 a step count can hold")
+            return
+
+
+@_rule("sim.t_final", "sim.dt_log", "controller.kind", "controller.N_p", "controller.N_u", "controller.t_s",
+       "baseline.N_p", "baseline.N_u", "baseline.t_s", "spacecraft.modes.omega_f", "wheels.axes", "wheels.actuator")
+def _memory_budget(scn, sizes):
+    """The estimated memory of a run (the log of every signal for `sim.t_final / sim.dt_log` samples, the MPC
+    records and the dense MPC matrices of `N_p`, `N_u`; `flexsat.config.memory_estimate`) is within the budget:
+    `$FLEXSAT_MEMORY_BUDGET_GIB` GiB, else 25 % of the machine's physical memory."""
+    est = memory_estimate(scn)
+    total = est["log"] + est["mpc"] + est["qp"]
+    budget = _BUDGET.get()
+    if total <= budget:
+        return
+    if est["qp"] >= est["log"] + est["mpc"]:
+        sec = "controller" if scn.controller.kind == "hybrid" else "baseline"
+        c = _getattr_path(scn, sec)
+        field, what = f"{sec}.N_p", f"the MPC matrices of N_p = {_short(c.N_p)}, N_u = {_short(c.N_u)}"
+    else:
+        field, what = "sim.t_final", (f"the log of {scn.sim.t_final / scn.sim.dt_log + 1:.3g} samples "
+                                      f"(t_final = {scn.sim.t_final!r} s / dt_log = {scn.sim.dt_log!r} s)")
+    yield field, (f"the run would need about {gib(total)} of memory ({what}: {gib(max(est.values()))}), more "
+                  f"than the budget of {gib(budget)} ({_budget_origin()})")
 
 # ----------------------------------------------------------------------------- built-ins
 

@@ -13,6 +13,11 @@ single axis, ``t_min = 2 sqrt(theta J_ii / u_i)`` with the *truth* inertia and t
 *delivered* (faulted) authority ``u_i = e_i tau_max`` (anchors §2.1). No
 controller can settle faster on the same case, so ``settle / t_min >= 1`` is a
 physical sanity check of every run.
+
+A run that did not succeed (``SimResult.success`` false: non-finite or diverged) or whose log
+stops before ``sim.t_final`` has no metrics: every metric computed from the trajectory is NaN
+(never a finite-looking number from truncated data), ``has_nan`` is 1, and only the bounds
+``t_min_*``, which depend on the scenario alone, are kept.
 """
 
 from __future__ import annotations
@@ -133,8 +138,19 @@ class Metrics:
         return out
 
 
+def _failed_metrics(scn: Scenario, result) -> Metrics:
+    """The metrics of a failed or truncated run: NaN everywhere but the scenario's bounds, ``has_nan = 1``."""
+    nan = float("nan")
+    nm, nw = int(result.eta.shape[1]), int(result.h_w.shape[1])
+    bound = time_optimal_bound(scn)
+    per_field = {"peak_eta_modes": (nan,) * nm, "eta_settle_modes": (nan,) * nm, "final_hw": (nan,) * nw,
+                 "mpc_branch_fraction": (nan,) * 3, "has_nan": 1.0,
+                 "t_min_bound": max(bound["t_min_phi"], bound["t_min_theta"], bound["t_min_psi"]), **bound}
+    return Metrics(**{f.name: per_field.get(f.name, nan) for f in fields(Metrics)})
+
+
 def compute_metrics(result, scenario: Scenario | None = None) -> Metrics:
-    """Metrics of a :class:`flexsat.sim.SimResult` (spec §8)."""
+    """Metrics of a :class:`flexsat.sim.SimResult` (spec §8); all NaN but the bounds for a failed run."""
     scn = scenario if scenario is not None else result.scenario
     t = result.t
     eul = result.euler_deg
@@ -146,6 +162,8 @@ def compute_metrics(result, scenario: Scenario | None = None) -> Metrics:
     n_inner = int(round(scn.sim.t_final / dt_c))
     t_last = (n_inner // log_every) * log_every * dt_c
     truncated = t.size == 0 or t[-1] < t_last - 1e-9
+    if truncated or has_nan:
+        return _failed_metrics(scn, result)
     s2 = [settling_time(t, eul[:, i], rel=0.02) for i in range(3)]
     sa = [settling_time(t, eul[:, i], band=0.1) for i in range(3)]
     if truncated:

@@ -27,6 +27,7 @@ torque command of the controllers is ``u_c`` (3-vector); wheel commands are
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field, fields, replace
 from typing import Literal
 
@@ -45,6 +46,12 @@ __all__ = [
     "SPAN_SV_MIN",
     "QUATERNION_NORM_TOL",
     "MULTIPLE_RTOL",
+    "MEMORY_BUDGET_ENV",
+    "MEMORY_FRACTION",
+    "MAX_STEP_COUNT",
+    "memory_budget",
+    "physical_memory",
+    "gib",
     "integer_multiple",
     "axes_norm_error",
     "is_symmetric",
@@ -122,9 +129,51 @@ MULTIPLE_RTOL = 1e-9
 
 def integer_multiple(a: float, b: float) -> int | None:
     """``k >= 1`` with ``|a/b - k| <= MULTIPLE_RTOL k`` (``a`` is ``k`` steps of ``b``), else ``None``."""
-    r = a / b
+    with np.errstate(all="ignore"):
+        r = a / b
+    if not math.isfinite(r):  # a huge quotient (t_final = 1e308): no finite count of steps
+        return None
     k = round(r)
     return int(k) if k >= 1 and abs(r - k) <= MULTIPLE_RTOL * k else None
+
+
+#: Environment variable that sets the memory budget of one run, in GiB (:func:`memory_budget`).
+MEMORY_BUDGET_ENV = "FLEXSAT_MEMORY_BUDGET_GIB"
+#: Default memory budget of one run: this fraction of the machine's physical memory.
+MEMORY_FRACTION = 0.25
+#: Step counts are floats in the timing checks: above 2**53 they are no longer exact integers.
+MAX_STEP_COUNT = 2.0**53
+#: Memory assumed where the physical memory cannot be read (``os.sysconf``), bytes.
+_FALLBACK_MEMORY = 8 * 2**30
+
+
+def physical_memory() -> float:
+    """The machine's physical memory in bytes (``os.sysconf``; :data:`_FALLBACK_MEMORY` where unknown)."""
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):  # pragma: no cover - not POSIX
+        return float(_FALLBACK_MEMORY)
+
+
+def memory_budget() -> float:
+    """Bytes one run may use: ``$FLEXSAT_MEMORY_BUDGET_GIB`` GiB if set, else :data:`MEMORY_FRACTION` of the
+    physical memory. ``flexsat.config.validate_scenario(scn, memory_budget_bytes=...)`` overrides it for one
+    call."""
+    env = os.environ.get(MEMORY_BUDGET_ENV, "").strip()
+    if env:
+        try:
+            gib = float(env)
+        except ValueError:
+            gib = math.nan
+        if not (math.isfinite(gib) and gib > 0):
+            raise ParameterError(MEMORY_BUDGET_ENV, f"expected a positive number of GiB, got {env!r}")
+        return gib * 2**30
+    return MEMORY_FRACTION * physical_memory()
+
+
+def gib(nbytes: float) -> str:
+    """``"1.23 GiB"`` (a memory estimate in a message)."""
+    return f"{nbytes / 2**30:.3g} GiB" if math.isfinite(nbytes) else "more than 1e308 bytes"
 
 
 def axes_norm_error(G) -> np.ndarray:

@@ -112,7 +112,11 @@ class SimResult:
 
     Result contract: ``status`` is one of :data:`STATUSES` (``"ok"``, ``"nonfinite"``,
     ``"diverged"``), ``success`` is ``status == "ok"`` and ``message`` says what happened and when
-    (empty when ``ok``). A run that did not succeed keeps the samples logged before it stopped.
+    (empty when ``ok``). A run that did not succeed keeps the samples logged before it stopped: its
+    output is *partial* (:attr:`partial`; ``result.json`` and the Parquet metadata say so),
+    ``bad_signal`` names the first non-finite signal (a state column such as ``omega2``, or the
+    controller's ``taucmd1``; the fastest state for ``diverged``) and ``t_stop`` is the time the
+    run stopped.
     ``mpc`` holds one entry per MPC step (``t``, ``status`` as strings, ``iterations``,
     ``active_set_size``, ``branch`` 0/1/2, ``solve_time``, ``V``, ``lyapunov_active``); ``qps`` the
     QPs the MPC solved when ``simulate(..., record_qps=True)`` (``None`` otherwise; not saved).
@@ -155,6 +159,13 @@ class SimResult:
     n_switches: int = 0
     wall_time: float = 0.0
     provenance: dict = field(default_factory=dict)
+    bad_signal: str = ""
+    t_stop: float = float("nan")
+
+    @property
+    def partial(self) -> bool:
+        """The log stops before ``sim.t_final``: the run did not succeed (``success`` false)."""
+        return not self.success
 
     def __post_init__(self):
         if self.status not in STATUSES:
@@ -190,7 +201,8 @@ class SimResult:
         """Write :meth:`columns` to a Parquet file, each field's unit in its metadata (key ``unit``)."""
         cols = self.columns()
         signals.write_parquet(path, cols, signals.units(signals.SIM_SIGNALS, cols),
-                              {"status": self.status, "message": self.message})
+                              {"status": self.status, "message": self.message,
+                               "partial": "true" if self.partial else "false"})
 
     def mpc_to_pandas(self):
         """Per-MPC-step records as a :class:`pandas.DataFrame`."""
@@ -213,8 +225,10 @@ class SimResult:
         self.to_parquet(d / "trajectory.parquet")
         pq.write_table(pa.table({k: np.asarray(v) for k, v in self.mpc.items()}), d / "mpc.parquet")
         meta = dict(self.provenance)
-        meta.update(status=self.status, success=self.success, message=self.message, n_switches=self.n_switches,
-                    wall_time=self.wall_time, scenario_toml=dumps_scenario(self.scenario))
+        meta.update(status=self.status, success=self.success, partial=self.partial, message=self.message)
+        if not self.success:
+            meta.update(bad_signal=self.bad_signal, t_stop=self.t_stop)
+        meta.update(n_switches=self.n_switches, wall_time=self.wall_time, scenario_toml=dumps_scenario(self.scenario))
         (d / "result.json").write_text(json.dumps(meta, indent=2, default=float))
         return d
 
@@ -234,7 +248,9 @@ class SimResult:
             mpc["status"] = np.asarray(mpc["status"], dtype=str)
         arrays = signals.stack_columns(cols, signals.SIM_SIGNALS, len(cols["t"]))
         meta.pop("success", None)
+        meta.pop("partial", None)
         return cls(
+            bad_signal=str(meta.pop("bad_signal", "")), t_stop=float(meta.pop("t_stop", float("nan"))),
             scenario=scn, mpc=mpc, status=str(meta.pop("status", "ok")), message=str(meta.pop("message", "")),
             n_switches=int(meta.pop("n_switches", 0)), wall_time=float(meta.pop("wall_time", 0.0)), provenance=meta,
             **arrays,
@@ -413,6 +429,21 @@ def _entry_point(dispatcher, args):
     return cres.entry_point if cres is not None else dispatcher
 
 
+def _first_bad_signal(code: int, x: np.ndarray, tau: np.ndarray, layout) -> str:
+    """The column name of the signal that stopped a run: for a non-finite state the first non-finite
+    wheel command of the controller (``taucmd1``, ...) if any, else the first non-finite state column;
+    for a diverged run the largest body-rate component."""
+    names = layout.names()
+    if code == _LOOP_NONFINITE:
+        bad_tau = np.flatnonzero(~np.isfinite(np.asarray(tau, dtype=float)))
+        if bad_tau.size:
+            return f"taucmd{int(bad_tau[0]) + 1} (the controller's wheel command)"
+        bad = np.flatnonzero(~np.isfinite(x))
+        return names[int(bad[0])] if bad.size else "?"
+    om = layout.omega
+    return names[om.start + int(np.argmax(np.abs(x[om])))]
+
+
 def _is_vec(a, n: int) -> bool:
     return isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == (n,) and a.flags.c_contiguous
 
@@ -490,7 +521,7 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -
     j = 0
     n_switches = 0
     switched = False
-    status, message = "ok", ""
+    status, message, bad_signal, t_stop = "ok", "", "", float("nan")
     for k in range(n_inner + 1):
         t = k * dt_c
         if controller is not None:
@@ -523,10 +554,13 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -
             code, nsw = nsw >> 32, nsw & _SWITCH_MASK
             n_switches += nsw
             status = _LOOP_STATUS[code]
-            what = "became non-finite" if code == _LOOP_NONFINITE else (
-                f"diverged (|omega| dt > {DIVERGED_TURN_PER_STEP} rad per RK4 step)")
+            t_stop = t + dt_c
+            bad_signal = _first_bad_signal(code, x, tau, L)
+            what = f"became non-finite (first: {bad_signal})" if code == _LOOP_NONFINITE else (
+                f"diverged (|omega| dt > {DIVERGED_TURN_PER_STEP} rad per RK4 step; fastest: {bad_signal})")
             t_log = (j - 1) * log_every * dt_c
-            message = f"the plant state {what} at t = {t + dt_c:.6g} s; the log stops at t = {t_log:.6g} s"
+            message = (f"the plant state {what} at t = {t_stop:.6g} s; the log stops at t = {t_log:.6g} s "
+                       "(partial output)")
             log.warning("%s: %s", scenario.name, message)
             break
         switched = nsw > 0
@@ -548,7 +582,7 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -
     res = SimResult(
         scenario=scenario, euler_deg=euler, att_error_deg=err, mpc=mpc, status=status, message=message,
         qps=list(qps) if qps is not None else None, n_switches=n_switches,
-        wall_time=time.perf_counter() - t_wall0,
+        wall_time=time.perf_counter() - t_wall0, bad_signal=bad_signal, t_stop=t_stop,
         provenance=dict(flexsat_version=__version__, scenario_name=scenario.name, created_unix=time.time()),
         **rec,
     )

@@ -2,10 +2,17 @@
 
 Each sub-command lives in its own module of this package and exposes
 ``register(subparsers)``, which adds its parser and sets ``func`` to a
-callable ``func(args) -> int``. :func:`main` turns every expected failure
-(:class:`flexsat.params.ParameterError`, :class:`flexsat.errors.FlexsatError`,
-unreadable files) into one line on stderr and exit code 2; no traceback
-reaches the user unless ``FLEXSAT_DEBUG=1``.
+callable ``func(args) -> int``. Exit codes (:data:`EXIT_USER_ERROR`, :data:`EXIT_INTERNAL_ERROR`):
+
+* 0 success; 1 a run that finished without success (``SimResult.success`` false; a warning line);
+* 2 a user error: bad arguments, a bad scenario or input file (:class:`flexsat.params.ParameterError`,
+  :class:`flexsat.errors.FlexsatError`), a file that cannot be read or written (``OSError``), a file
+  that is not UTF-8; one ``flexsat: error: ...`` line per problem on stderr;
+* 3 an internal error: any other exception is a bug in flexsat, reported on one line that says so
+  (rerun with ``FLEXSAT_DEBUG=1`` for the traceback);
+* 130 interrupted.
+
+No traceback reaches the user unless ``FLEXSAT_DEBUG=1``.
 
 For a command that runs compiled kernels (:data:`COMPILING`), :func:`main` prints :data:`NOTICE` once
 on stderr at the moment numba starts compiling a flexsat kernel (a cold cache: the first run in a
@@ -40,6 +47,34 @@ NOTICE = "compiling flexsat kernels, first run only"
 #: Sub-commands that run numba kernels (and compile them on a cold cache).
 COMPILING = frozenset({"simulate", "propagate", "reproduce", "campaign", "warmup"})
 
+#: Exit code of a user error (bad argument, bad input file) and of an internal error (a bug).
+EXIT_USER_ERROR, EXIT_INTERNAL_ERROR = 2, 3
+
+#: Environment variable that lets every exception through with its traceback.
+DEBUG_ENV = "FLEXSAT_DEBUG"
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error: ``flexsat: error: PROG: MESSAGE`` (no usage block), exit 2."""
+
+    def error(self, message: str):  # noqa: D102 - argparse's hook
+        msg = " ".join(message.split())
+        prog = self.prog.removeprefix("flexsat").strip()
+        print(f"flexsat: error: {prog + ': ' if prog else ''}{msg} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(EXIT_USER_ERROR)
+
+
+def output_path(value: str) -> str:
+    """argparse ``type`` of an ``--out`` path: non-blank (``--out ""`` would write into the current folder)."""
+    if not value.strip():
+        raise argparse.ArgumentTypeError("must be a non-empty path (an empty one would write into the current folder)")
+    return value
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
+
 
 def announce_compilation(command: str) -> None:
     """For a command that runs kernels: print the one-line first-run notice on stderr when (and only if)
@@ -54,7 +89,7 @@ def announce_compilation(command: str) -> None:
 def build_parser() -> argparse.ArgumentParser:
     from flexsat import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="flexsat",
         description="Attitude control of flexible spacecraft: simulate, reproduce the paper, run campaigns.",
     )
@@ -72,7 +107,12 @@ def main(argv: list[str] | None = None) -> int:
     from flexsat.params import ParameterError
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argument errors (one line from _Parser.error) return 2; --help, --version exit
+        if exc.code in (0, None):
+            raise
+        return EXIT_USER_ERROR
     level = logging.WARNING - 10 * min(args.verbose, 2)
     # force: a second main() in one process (tests, notebooks) must not log to the first call's stderr
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr, force=True)
@@ -85,20 +125,30 @@ def main(argv: list[str] | None = None) -> int:
                 warm_up()
         return int(args.func(args) or 0)
     except (ParameterError, FlexsatError) as exc:
-        if os.environ.get("FLEXSAT_DEBUG"):
+        if os.environ.get(DEBUG_ENV):
             raise
         for line in str(exc).splitlines() or [type(exc).__name__]:  # a file with several errors: one line each
             print(f"flexsat: error: {line}", file=sys.stderr)
-        return 2
-    except (OSError, ValueError) as exc:
-        if os.environ.get("FLEXSAT_DEBUG"):
+        return EXIT_USER_ERROR
+    except OSError as exc:  # a file that cannot be read or written (the message names it)
+        if os.environ.get(DEBUG_ENV):
             raise
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"flexsat: error: {msg}", file=sys.stderr)
-        return 2
+        print(f"flexsat: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except UnicodeDecodeError as exc:  # a reader that did not name its file; the loaders of flexsat do
+        if os.environ.get(DEBUG_ENV):
+            raise
+        print(f"flexsat: error: an input file is not UTF-8 text (byte {exc.start}: {exc.reason})", file=sys.stderr)
+        return EXIT_USER_ERROR
     except KeyboardInterrupt:
         print("flexsat: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # anything else is a bug: say so, never dress it up as a user error
+        if os.environ.get(DEBUG_ENV):
+            raise
+        print(f"flexsat: internal error: {type(exc).__name__}: {_one_line(exc)[:300]} (a bug in flexsat; rerun "
+              f"with {DEBUG_ENV}=1 for the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL_ERROR
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -16,6 +16,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from flexsat.cli import output_path
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -31,7 +33,8 @@ def register(sub) -> None:
     )
     p.add_argument("scenario", help="scenario TOML file or built-in name")
     p.add_argument("--inputs", default=None, help="inputs CSV (t, us1..us<n>[, L1..L3][, up1..up3]); default: zero inputs")
-    p.add_argument("--out", required=True, help="trajectory file to write: .csv (CSV) or .parquet (Parquet)")
+    p.add_argument("--out", required=True, type=output_path,
+                   help="trajectory file to write: .csv (CSV) or .parquet (Parquet)")
     p.add_argument("--dt-out", type=float, default=None, help="output period, s (default: scenario sim.dt_log)")
     p.add_argument("--dt", type=float, default=None, help="RK4 step, s (default: scenario sim.dt)")
     p.add_argument("--t-final", type=float, default=None, help="end of the run, s (default: scenario sim.t_final)")

@@ -20,10 +20,12 @@ import json
 import time
 from pathlib import Path
 
+from flexsat.cli import output_path
+
 
 def register(sub) -> None:
     p = sub.add_parser("reproduce", help="reproduce the paper's Tables 2-4 and Figs. 4-22 with report.html")
-    p.add_argument("--out", help="output directory (created)")
+    p.add_argument("--out", type=output_path, help="output directory (created)")
     p.add_argument("--quick", action="store_true",
                    help="CI mode: ideal actuator at dt = 10 ms (lower fidelity; same 100 s window)")
     p.add_argument("--jobs", type=int, default=1,

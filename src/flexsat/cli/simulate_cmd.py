@@ -7,11 +7,13 @@ import math
 import sys
 from pathlib import Path
 
+from flexsat.cli import output_path
+
 
 def register(sub) -> None:
     p = sub.add_parser("simulate", help="run one closed-loop scenario and write the result and its metrics")
     p.add_argument("scenario", help="scenario TOML file or built-in name (see `flexsat scenarios`)")
-    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--out", required=True, type=output_path, help="output directory")
     p.add_argument("--t-final", type=float, default=None, help="override sim.t_final (s)")
     p.set_defaults(func=run)
 
@@ -56,12 +58,15 @@ def run(args) -> int:
     res = simulate(scn)
     out = Path(args.out)
     res.save(out)
-    m = compute_metrics(res).as_dict()
+    m = compute_metrics(res).as_dict()  # all NaN but the bounds when the run did not succeed
     (out / "metrics.json").write_text(json.dumps(m, indent=2, default=float, allow_nan=True))
     print(f"scenario {scn.name}: {scn.sim.t_final:g} s simulated in {res.wall_time:.2f} s wall ({res.status})")
-    print(format_metrics_table(m))
-    print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json, metrics.json")
-    if not res.success:
-        print(f"flexsat: warning: {res.message}", file=sys.stderr)
-        return 1
-    return 0
+    if res.success:
+        print(format_metrics_table(m))
+        print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json, metrics.json")
+        return 0
+    print(f"  no metrics: the run stopped at t = {res.t_stop:.6g} s ({res.status}, {res.bad_signal})")
+    print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json (partial output up to t = "
+          f"{float(res.t[-1]) if len(res.t) else 0.0:.6g} s), metrics.json (NaN)")
+    print(f"flexsat: warning: {res.message}", file=sys.stderr)
+    return 1

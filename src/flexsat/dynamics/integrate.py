@@ -34,7 +34,7 @@ from flexsat import signals
 from flexsat.dynamics import model as K
 from flexsat.dynamics.inputs import InputSchedule
 from flexsat.dynamics.plant import Plant, StateLayout
-from flexsat.params import ParameterError
+from flexsat.params import MAX_STEP_COUNT, ParameterError, gib, memory_budget
 
 __all__ = ["Trajectory", "propagate", "integrate", "trajectory_to_csv", "output_times", "METHODS", "IVP_METHODS"]
 
@@ -169,6 +169,29 @@ def _trajectory(plant: Plant, t, X, **info) -> Trajectory:
 
 
 # ------------------------------------------------------------------ time grids
+
+
+#: Copies of the output a propagation holds at its peak (state history, columns with diagnostics, written table).
+OUTPUT_COPIES = 3
+
+
+def check_resources(plant: Plant, t_final: float, dt: float, dt_out: float) -> None:
+    """Refuse a run whose step counts overflow (``t_final / dt`` or ``/ dt_out`` above 2^53) or whose output,
+    ``OUTPUT_COPIES * 8 * (t_final / dt_out + 1) * columns`` bytes (the columns of
+    :meth:`Trajectory.columns`), exceeds :func:`flexsat.params.memory_budget`: a :class:`ParameterError`."""
+    for name, step in (("dt", dt), ("dt_out", dt_out)):
+        n = t_final / step
+        if not n <= MAX_STEP_COUNT:
+            raise ParameterError("t_final", f"{t_final!r} s is {n:.3g} steps of {name} = {step!r} s, more than "
+                                 "the 2^53 a step count can hold")
+    L = plant.layout
+    cols = sum(signals.width(sg, L.n_modes, L.n_wheels, L.dc_motor) for sg in signals.PLANT_SIGNALS)
+    need = OUTPUT_COPIES * 8.0 * (t_final / dt_out + 1.0) * cols
+    budget = memory_budget()
+    if need > budget:
+        raise ParameterError("t_final", f"the output of {t_final / dt_out + 1:.3g} samples would need about "
+                             f"{gib(need)} of memory, more than the budget of {gib(budget)} (set "
+                             "$FLEXSAT_MEMORY_BUDGET_GIB to change it)")
 
 
 def output_times(t_final: float, dt_out: float) -> np.ndarray:
@@ -324,6 +347,7 @@ def integrate(
     x0 = np.ascontiguousarray(x0, dtype=float)
     if x0.shape != (plant.layout.size,):
         raise ParameterError("x0", f"must have shape ({plant.layout.size},), got {x0.shape}")
+    check_resources(plant, float(t_final), float(dt), float(dt_out))
     t_out = output_times(float(t_final), float(dt_out))
     changes = _zoh_changes(plant, inputs, float(t_final))
     w0 = time.perf_counter()
