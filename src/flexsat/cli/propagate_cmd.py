@@ -64,6 +64,7 @@ def run(args) -> int:
     import numpy as np
 
     from flexsat.dynamics.inputs import InputSchedule, read_inputs_csv
+    from flexsat.errors import FlexsatError
     from flexsat.dynamics.integrate import propagate
 
     out = Path(args.out)
@@ -72,6 +73,10 @@ def run(args) -> int:
         print(f"flexsat: error: --out {out}: unknown file type {out.suffix or '(none)'!r} "
               f"(use {' or '.join(_FORMATS)})", file=sys.stderr)
         return 2
+    if not out.parent.is_dir():  # fail before the run, not after it
+        raise FlexsatError(f"--out {out}: the folder {out.parent} does not exist")
+    if out.is_dir():
+        raise FlexsatError(f"--out {out}: is a folder, expected a {' or '.join(_FORMATS)} file")
     scn = _load_scenario(args.scenario)
     n = scn.wheels.n_wheels
     inputs = read_inputs_csv(args.inputs, n) if args.inputs else InputSchedule.zeros(n)

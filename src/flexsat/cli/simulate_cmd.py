@@ -55,8 +55,9 @@ def run(args) -> int:
     if args.t_final is not None:
         scn = replace(scn, sim=replace(scn.sim, t_final=args.t_final))
     validate_scenario(scn)
-    res = simulate(scn)
     out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)  # an unusable --out fails now, not after the run
+    res = simulate(scn)
     res.save(out)
     m = compute_metrics(res).as_dict()  # all NaN but the bounds when the run did not succeed
     (out / "metrics.json").write_text(json.dumps(m, indent=2, default=float, allow_nan=True))

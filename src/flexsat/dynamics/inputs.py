@@ -257,9 +257,14 @@ def parse_inputs_csv(text: str, n_wheels: int, *, source: str = "<inputs>") -> I
 
 
 def read_inputs_csv(path, n_wheels: int) -> InputSchedule:
-    """Read an inputs CSV file (:func:`parse_inputs_csv`); ``OSError`` if unreadable."""
+    """Read an inputs CSV file (:func:`parse_inputs_csv`); ``OSError`` if unreadable, :class:`InputFileError`
+    naming the file if it is not UTF-8 text."""
     p = Path(path)
-    return parse_inputs_csv(p.read_text(encoding="utf-8"), n_wheels, source=str(p))
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputFileError(f"{p}: not UTF-8 text (byte {exc.start}); an inputs table must be CSV text") from None
+    return parse_inputs_csv(text, n_wheels, source=str(p))
 
 
 def inputs_to_csv(schedule: InputSchedule) -> str:
