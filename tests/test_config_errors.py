@@ -91,6 +91,11 @@ RULE_CASES = [
     (["last_sample_logged"], "[sim]\nt_final = 20.0\ndt_log = 0.3\n" + OTHER,
      [("sim.dt_log", "must divide sim.t_final"), OTHER_HIT]),
     (["rk4_stable"], "[sim]\ndt = 0.01\n" + OTHER, [("sim.dt", "RK4 stability limit"), OTHER_HIT]),
+    (["rk4_stable_modes"], '[wheels]\nactuator = "ideal"\n[uncertainty]\nomega_f_scale = [600.0, 1.0, 1.0]\n'
+     "[sim]\ndt = 0.01\n" + OTHER, [("sim.dt", "outside the RK4 stability region"), OTHER_HIT]),
+    (["step_counts"], "[sim]\nt_final = 1e308\n" + OTHER, [("sim.t_final", "more than the 2^53"), OTHER_HIT]),
+    (["memory_budget"], "[controller]\nN_p = 100000\nN_u = 100000\n" + OTHER,
+     [("controller.N_p", "more than the budget"), OTHER_HIT]),
 ]
 
 

@@ -1170,11 +1170,13 @@ def _multiple_rule(field: str, of: str, *, when: Callable | None = None, extra: 
 
     def fn(scn, sizes):
         a, b = _getattr_path(scn, field), _getattr_path(scn, of)
+        if when is not None and not when(scn):
+            return
         if not a / b <= MAX_STEP_COUNT:  # no exact count: sim.t_final is reported by the step-count rule
             if field != "sim.t_final" and of != "sim.dt_log":
                 yield field, f"is {a / b:.3g} times {of} = {b!r} s, more than the 2^53 a step count can hold"
             return
-        if (when is None or when(scn)) and not _is_multiple(a, b):
+        if not _is_multiple(a, b):
             yield field, f"must be an integer multiple of {of} = {b!r} s{extra}, got {a!r} s"
 
     fn.__name__ = f"{field.replace('.', '_')}_multiple_of_{of.replace('.', '_')}"
@@ -1281,8 +1283,10 @@ def _flexible_poles(scn) -> np.ndarray:
     return np.linalg.eigvals(A)
 
 
-@_rule("sim.integrator", "sim.dt", "spacecraft.modes", "uncertainty", "spacecraft.J_s", "wheels.axes", "wheels.I_w",
-       "piezo", "controller.piezo", block=False)
+@_rule("sim.integrator", "sim.dt", "spacecraft.modes.omega_f", "spacecraft.modes.zeta", "spacecraft.modes.delta",
+       "spacecraft.modes.delta_p", "uncertainty.omega_f_scale", "uncertainty.zeta_scale", "uncertainty.inertia_scale",
+       "uncertainty.delta_J", "spacecraft.J_s", "wheels.axes", "wheels.I_w", "piezo.mode", "piezo.k_p",
+       "piezo.P_gain", "controller.piezo", block=False)
 def _rk4_stable_modes(scn, sizes):
     """With `rk4`, `sim.dt` puts every pole of the truth flexible modes (`omega_f_scale`, `zeta_scale`, the hub
     coupling and the piezo strain-rate loop closed) inside the RK4 stability region: `|R(lambda dt)| <= 1`,
