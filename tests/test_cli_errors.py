@@ -46,8 +46,8 @@ def files(tmp_path):
     f["big_int"] = tmp_path / "bigint.toml"
     f["big_int"].write_text('base = "S0"\n[controller]\nN_p = 1' + "0" * 400 + "\n")
     f["modes"] = tmp_path / "modes.toml"
-    f["modes"].write_text('base = "S2"\n[wheels]\nactuator = "ideal"\n[uncertainty]\nomega_f_scale = [600.0, 1.0, 1.0]\n'
-                          '[sim]\ndt = 0.01\n')
+    f["modes"].write_text('base = "S2"\n[wheels]\nactuator = "ideal"\n[uncertainty]\n'
+                          'omega_f_scale = [600.0, 1.0, 1.0]\n[sim]\ndt = 0.01\n')
     f["out"] = tmp_path / "out"
     return f
 

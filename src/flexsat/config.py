@@ -991,7 +991,7 @@ def scenario_errors(scn: Scenario, *, memory_budget_bytes: float | None = None,
                         found = list(r.fn(scn, ck.sizes) or ())
                 except (np.linalg.LinAlgError, OverflowError, ZeroDivisionError, FloatingPointError) as exc:
                     # values each in range but extreme together (1e300 inertias): a clean error, not a traceback
-                    found = [(r.reads[0], f"cannot be checked ({r.name}): numerical failure "
+                    found = [(r.reads[0], f"cannot be checked with {', '.join(r.reads[1:5])}: numerical failure "
                                           f"({type(exc).__name__}); the values are too extreme")]
                 for field, reason in found:
                     ck.add((base + j, 0), field, reason, block=r.block)
@@ -1246,8 +1246,8 @@ def _flexible_poles(scn) -> np.ndarray:
     """Poles of the truth plant's flexible modes with the piezo strain-rate loop closed (unsaturated).
 
     Eliminating the hub acceleration of ``J_b omega_dot + delta^T eta_ddot = 0`` from
-    ``eta_ddot + (C + delta_p K_p) eta_dot + K eta + delta omega_dot = 0`` (docs/model.md) gives the modal
-    mass ``M_eta = I - delta J_b^-1 delta^T``; the poles are the eigenvalues of
+    ``eta_ddot + (C + delta_p K_p) eta_dot + K eta + delta omega_dot = 0`` (:mod:`flexsat.dynamics.model`)
+    gives the modal mass ``M_eta = I - delta J_b^-1 delta^T``; the poles are the eigenvalues of
     ``[[0, I], [-M_eta^-1 K, -M_eta^-1 (C + delta_p K_p)]]`` with the truth ``omega_f omega_f_scale`` and
     ``zeta zeta_scale``, ``J_b = inertia_scale J_s + delta_J - G diag(I_w) G^T`` and ``K_p`` of the loop the
     plant runs (``piezo`` if ``controller.piezo``). Above ``_RK4_EXACT_MODES`` modes: mode by mode.

@@ -144,7 +144,8 @@ class Trajectory:
         """Write :meth:`columns` to a Parquet file, each field's unit in its metadata (key ``unit``)."""
         cols = self.columns()
         signals.write_parquet(path, cols, signals.units(signals.PLANT_SIGNALS, cols),
-                              {"method": self.method, "success": self.success, "message": self.message})
+                              {"method": self.method, "success": self.success, "message": self.message,
+                               "partial": "false" if self.success else "true"})
 
 
 def trajectory_to_csv(traj: Trajectory, float_format: str = "%.17g") -> str:
