@@ -146,6 +146,19 @@ def test_an_unexpected_exception_is_an_internal_error(monkeypatch, capsys):
         main(["config", "docs"])
 
 
+def test_out_of_memory_is_a_resource_error_not_a_bug(monkeypatch, capsys):
+    import flexsat.config
+
+    def oom():
+        raise MemoryError("Unable to allocate 1.31 TiB")
+
+    monkeypatch.setattr(flexsat.config, "parameters_markdown", oom)
+    monkeypatch.delenv("FLEXSAT_DEBUG", raising=False)
+    assert main(["config", "docs"]) == EXIT_USER_ERROR
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("flexsat: error: out of memory (Unable to allocate 1.31 TiB)")
+
+
 def test_help_still_exits_zero(capsys):
     with pytest.raises(SystemExit) as ei:
         main(["simulate", "--help"])

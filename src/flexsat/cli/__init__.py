@@ -8,6 +8,7 @@ callable ``func(args) -> int``. Exit codes (:data:`EXIT_USER_ERROR`, :data:`EXIT
 * 2 a user error: bad arguments, a bad scenario or input file (:class:`flexsat.params.ParameterError`,
   :class:`flexsat.errors.FlexsatError`), a file that cannot be read or written (``OSError``), a file
   that is not UTF-8; one ``flexsat: error: ...`` line per problem on stderr;
+* 2 also for a run out of memory (``MemoryError``);
 * 3 an internal error: any other exception is a bug in flexsat, reported on one line that says so
   (rerun with ``FLEXSAT_DEBUG=1`` for the traceback);
 * 130 interrupted.
@@ -143,6 +144,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("flexsat: interrupted", file=sys.stderr)
         return 130
+    except MemoryError as exc:  # a resource limit, not a bug; validation refuses what exceeds the budget
+        if os.environ.get(DEBUG_ENV):
+            raise
+        print(f"flexsat: error: out of memory ({_one_line(exc)[:200]}); lower the sizes of the run or the "
+              "$FLEXSAT_MEMORY_BUDGET_GIB that validation checks them against", file=sys.stderr)
+        return EXIT_USER_ERROR
     except Exception as exc:  # anything else is a bug: say so, never dress it up as a user error
         if os.environ.get(DEBUG_ENV):
             raise
