@@ -100,14 +100,16 @@ def _cases(f):
         (["config", "check", str(f["binary_toml"])], "not UTF-8"),
         (["config", "check", str(f["deep"])], "nesting too deep"),
         (["reproduce", "--out", ""], "non-empty"),
+        (["campaign", "smoke", "--out", ""], "non-empty"),
+        (["campaign", "smoke", "--out", "x", "--chunk-size", "0"], "--chunk-size must be >= 1"),
         (["simulate", "S0", "--out", out, "--bogus"], "unrecognized arguments"),
     ]
 
 
-CASE_IDS = [f"case{i}" for i in range(43)]
+CASE_IDS = [f"case{i}" for i in range(45)]
 
 
-@pytest.mark.parametrize("i", range(43), ids=CASE_IDS)
+@pytest.mark.parametrize("i", range(45), ids=CASE_IDS)
 def test_bad_input_gives_one_error_line_and_exit_2(i, files, capsys, monkeypatch):
     monkeypatch.delenv("FLEXSAT_DEBUG", raising=False)
     cases = _cases(files)

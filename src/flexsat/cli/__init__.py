@@ -119,7 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr, force=True)
     try:
         announce_compilation(args.command)
-        if args.command in ("reproduce", "campaign") and (getattr(args, "jobs", None) or 1) > 1:
+        if (args.command in ("reproduce", "campaign") and (getattr(args, "jobs", None) or 1) > 1
+                and not getattr(args, "run_fn", None)):  # a user run function may not use flexsat's kernels
             from flexsat.kernels import cache_is_cold, warm_up
 
             if cache_is_cold():  # compile once here rather than once in every worker process

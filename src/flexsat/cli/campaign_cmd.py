@@ -21,6 +21,8 @@ import sys
 import time
 from pathlib import Path
 
+from flexsat.cli import output_path
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -29,7 +31,7 @@ def register(subparsers) -> None:
         description="Run (or resume) a Monte Carlo campaign file into an output folder.",
     )
     p.add_argument("campaign", metavar="CAMPAIGN", help="campaign TOML file, or a shipped campaign name (e.g. smoke)")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (parts, summary.parquet, provenance)")
+    p.add_argument("--out", required=True, type=output_path, metavar="DIR", help="output folder (parts, summary.parquet, provenance)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--jobs", "-j", type=int, default=1, metavar="N",
                    help="local worker processes (default 1: in-process; 0: one per CPU core)")
