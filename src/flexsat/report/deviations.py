@@ -377,6 +377,29 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "On long, ill-conditioned warm starts the orthogonality loss compounded, the rank test stopped working, "
        "dependent rows filled the working set and the dual phase wrote past its arrays (heap corruption). The "
        "extra pass changes the S4 baseline row of Table 4 by 4e-13 relative, beyond its printed digits."),
+    _d("I14", "Resource and stability limits of a scenario", "scenario files",
+       "—",
+       "Validation refuses a scenario whose step counts (t_final over dt, dt_c or dt_log) are not finite or "
+       "exceed 2^53, whose estimated memory exceeds a budget (25 % of physical memory by default, "
+       "FLEXSAT_MEMORY_BUDGET_GIB overrides; the estimate counts three copies of the log, 600 bytes per MPC "
+       "record and the dense MPC matrices, a deliberate over-estimate), or whose RK4 step is unstable on a "
+       "fast pole of the truth plant: each flexible mode with its truth scaling and its coupling to the hub, "
+       "the piezo strain-rate loop at its linear gain, and the DC-motor current loop. The test is the exact "
+       "RK4 region |R(λ dt)| ≤ 1 (2.785 on the real axis, 2.828 on the imaginary axis), and the message gives "
+       "the largest stable step. The linear model leaves out saturation and gyroscopic terms; the "
+       "\"diverged\" status stays as the backstop.",
+       "An absurd horizon or duration allocated tens of GB before failing; an unstable step produced a "
+       "diverged run that was reported with finite-looking metrics."),
+    _d("I15", "Campaign processes and damaged folders", "flexsat campaign",
+       "—",
+       "On Linux the worker pool starts with spawn and every worker asks the kernel to kill it when the "
+       "campaign process dies (PR_SET_PDEATHSIG); a watcher thread in each worker covers other platforms "
+       "between compiled calls. --resume moves unreadable parts to parts/damaged/ and reruns their runs, and "
+       "rebuilds a damaged provenance.json only after the intact parts are checked against the campaign file "
+       "(variants, seed, and the dispersed values of each part's first run). provenance.json records the host "
+       "name and absolute paths by default (--no-host-info or FLEXSAT_NO_HOST_INFO=1 leaves them out).",
+       "After kill -9 the forkserver, the resource tracker and the workers stayed alive for minutes; a "
+       "truncated provenance.json blocked --resume without naming the file."),
 )
 
 GROUPS = (
