@@ -475,15 +475,21 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -
     (:func:`loop_step`) writing into one preallocated log matrix; the Python side only builds the
     :class:`~flexsat.control.base.Measurement` and calls the controller.
     """
-    from flexsat.control.base import Measurement
-
     t_wall0 = time.perf_counter()
+    # the whole run, set-up and loop, with one BLAS thread: a result never depends on the caller's pool
     with single_threaded_blas():
         plant = build_plant(scenario)
         if controller is None:
             controller = build_controller(scenario)
             if controller is not None and record_qps and hasattr(controller, "record_qps"):
                 controller.record_qps = True
+        return _run(scenario, plant, controller, t_wall0)
+
+
+def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float) -> SimResult:
+    """The closed loop of :func:`simulate` (inside its BLAS context)."""
+    from flexsat.control.base import Measurement
+
     L = plant.layout
     cfg, simc = scenario.controller, scenario.sim
     dt_c = cfg.dt_c
