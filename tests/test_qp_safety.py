@@ -66,10 +66,13 @@ print("bounds-checked:", s["problems"], "QPs and", len(sys.argv) - 3, "closed lo
 
 
 @pytest.mark.slow
-def test_kernel_is_in_bounds_under_numba_boundscheck(request):
+def test_kernel_is_in_bounds_under_numba_boundscheck(request, tmp_path_factory):
     """A QP bank and the overflow scenarios with ``NUMBA_BOUNDSCHECK=1`` (scratch numba cache kept
-    in pytest's cache directory: the first run compiles the kernels, about a minute)."""
-    cache = request.config.cache.mkdir("numba_boundscheck")
+    in pytest's cache directory, or a temporary one under ``-p no:cacheprovider``: the first run
+    compiles the kernels, about a minute)."""
+    pytest_cache = getattr(request.config, "cache", None)
+    cache = (pytest_cache.mkdir("numba_boundscheck") if pytest_cache is not None
+             else tmp_path_factory.mktemp("numba_boundscheck"))
     src = Path(__file__).resolve().parents[1] / "src"
     env = dict(os.environ, NUMBA_BOUNDSCHECK="1", NUMBA_CACHE_DIR=str(cache),
                PYTHONPATH=os.pathsep.join([str(src), os.environ.get("PYTHONPATH", "")]))
