@@ -1,4 +1,4 @@
-"""``flexsat scenarios``: list the built-in scenarios with their descriptions (spec §9)."""
+"""``flexsat scenarios``: list the built-in scenarios with their descriptions."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "scenarios",
         help="list the built-in scenarios",
-        description="List the built-in scenarios (spec §9); use 'flexsat config dump NAME' to see one in full.",
+        description="List the built-in scenarios; use 'flexsat config dump NAME' to see one in full.",
     )
     p.set_defaults(func=_list)
 
