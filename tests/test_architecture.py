@@ -13,6 +13,8 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "flexsat"
 
 # floor -> modules (dotted, relative to flexsat) it must never import
 FORBIDDEN = {
+    "workers": ["blas", "signals", "attitude", "params", "config", "dynamics", "control", "qp", "sim", "metrics",
+                "campaign", "report", "cli"],
     "signals": ["blas", "attitude", "params", "config", "dynamics", "control", "qp", "sim", "metrics", "campaign",
                 "report", "cli"],
     "blas": ["attitude", "params", "config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "report", "cli"],

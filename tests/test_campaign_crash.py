@@ -313,3 +313,43 @@ def test_host_information_is_optional(campaign, tmp_path, monkeypatch):
         assert rec["campaign_file"]["path"] == "crash.toml"
         assert rec["sessions"][0]["command"] == [os.path.basename(sys.executable), "-m", "flexsat", "campaign",
                                                  "crash.toml", "--out=x"]
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="needs /proc (Linux)")
+def test_kill_9_of_reproduce_with_jobs_leaves_no_worker_alive_within_5_s(tmp_path):
+    """``flexsat reproduce --jobs 2`` uses the same dying-with-the-parent pool (flexsat.workers)."""
+    cmd = [sys.executable, "-m", "flexsat", "reproduce", "--quick", "--jobs", "2", "--out", str(tmp_path / "r")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=tmp_path,
+                            env={**os.environ, "PYTHONPATH": SRC})
+    tree: set[int] = set()
+    try:
+        deadline = time.monotonic() + 240  # a cold cache: the parent compiles before it starts workers
+        while time.monotonic() < deadline:
+            if proc.poll() is not None:
+                pytest.fail("reproduce ended before its workers were seen: " + proc.stderr.read().decode()[-500:])
+            tree |= _descendants(proc.pid)
+            workers = [p for p in tree if _alive(p) and b"multiprocessing" in Path(f"/proc/{p}/cmdline").read_bytes()]
+            if len(workers) >= 2:
+                break
+            time.sleep(0.02)
+        else:
+            pytest.fail("reproduce started no workers in time")
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        tree |= set(workers)
+        t_kill = time.monotonic()
+        while time.monotonic() - t_kill < 5.0 and any(_alive(p) for p in tree):
+            time.sleep(0.05)
+        left = {p: Path(f"/proc/{p}/cmdline").read_bytes()[:100] for p in tree if _alive(p)}
+        assert not left, f"alive 5 s after kill -9 of reproduce: {left}"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for p in tree:
+            if _alive(p):
+                try:
+                    os.kill(p, signal.SIGKILL)
+                except OSError:
+                    pass
+        proc.stderr.close()

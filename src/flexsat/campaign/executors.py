@@ -46,16 +46,14 @@ outlive the pool, as :func:`flexsat.campaign.run_campaign` does.
 from __future__ import annotations
 
 import concurrent.futures as cf
-import ctypes
 import logging
 import multiprocessing as mp
-import multiprocessing.connection
 import os
 import re
-import signal
-import sys
-import threading
 from typing import Any, Callable, Iterable, Iterator
+
+from flexsat.workers import default_context as _default_context
+from flexsat.workers import worker_init as _worker_init
 
 from .spec import CampaignError
 
@@ -90,59 +88,6 @@ class SerialExecutor(_Base):
     def map_unordered(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Any]:
         for t in tasks:
             yield fn(t)
-
-
-def _default_context() -> str:
-    if sys.platform.startswith("linux"):
-        return "spawn"  # the workers' parent is the campaign: PR_SET_PDEATHSIG watches it
-    return "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
-
-
-_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
-
-
-def _exit_when_ready(sentinel) -> None:
-    multiprocessing.connection.wait([sentinel])
-    os._exit(1)  # the campaign is gone: nothing of this worker's is worth finishing
-
-
-def _die_with_parent(campaign_pid: int) -> None:
-    """Worker initializer: end this worker when process ``campaign_pid`` ends (see the module docstring)."""
-    if sys.platform.startswith("linux") and os.getppid() == campaign_pid:
-        try:
-            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
-        except (OSError, AttributeError):  # pragma: no cover - no prctl in this libc
-            pass
-        if os.getppid() != campaign_pid:  # the campaign died before prctl took effect
-            os._exit(1)
-    parent = mp.parent_process()
-    if parent is not None and getattr(parent, "sentinel", None) is not None:
-        threading.Thread(target=_exit_when_ready, args=(parent.sentinel,), daemon=True,
-                         name="flexsat-parent-watch").start()
-
-
-def _worker_init(campaign_pid: int) -> None:
-    """Initializer of every pool worker: die with the campaign, then one BLAS thread."""
-    _die_with_parent(campaign_pid)
-    _one_blas_thread()
-
-
-def _one_blas_thread() -> None:
-    """Worker initializer: limit BLAS to one thread per worker process.
-
-    With ``jobs`` workers on ``jobs`` cores, OpenBLAS helper threads in every
-    worker compete for the same cores; the benchmark suite measured 1 -> 2
-    worker scaling efficiency of 72 % with them and 84 % without
-    (``make bench``, section 1e). The simulations use tiny matrices, so BLAS
-    threading never pays here.
-    """
-    try:
-        import numpy  # noqa: F401
-        import scipy.linalg  # noqa: F401
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
-        return
-    threadpool_limits(limits=1, user_api="blas")
 
 
 class ProcessExecutor(_Base):

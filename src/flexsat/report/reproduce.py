@@ -31,7 +31,6 @@ import logging
 import platform
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from typing import Callable, Mapping, Sequence
@@ -191,10 +190,9 @@ def run_scenarios(runs: Mapping[str, RunSpec], *, jobs: int = 1, progress: Calla
             res[k] = _simulate(runs[k].scenario)
             note(f"ran {k} ({res[k].wall_time:.1f} s)")
     else:
-        import multiprocessing as mp
+        from flexsat.workers import process_pool
 
-        ctx = mp.get_context("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        with process_pool(jobs) as pool:  # workers die with this process, even after kill -9
             fut = {k: pool.submit(_simulate, runs[k].scenario) for k in order}
             for k in order:
                 res[k] = fut[k].result()
