@@ -56,12 +56,11 @@ def test_infeasible_verdicts_hold(stats):
 
 
 def test_warm_start_never_changes_the_verdict(outcomes, stats):
-    """Certified verdicts never contradict; a status differs only where one start could not certify
-    its verdict ("inaccurate": after the cold re-solve of a warm start, the cold side)."""
+    """Certified verdicts never contradict, and warm and cold starts give the same status (an
+    uncertified cold verdict is refined from its own working set before it is returned)."""
     assert stats["warm_cold_verdicts_contradict"] == 0
     differ = [(o.index, o.cold, o.warm) for o in outcomes if o.cold != o.warm]
-    assert all(cold == "inaccurate" for _, cold, _ in differ), differ
-    assert len(differ) <= 0.002 * N_PROBLEMS
+    assert not differ, differ
     # both certified optimal on a strictly convex QP: the same point up to the conditioning
     assert stats["warm_cold_max_dx"] <= 1e-5
 

@@ -123,9 +123,11 @@ comes with a Farkas certificate, returned in ``lam``: ``y >= 0`` (1 at the viola
 ||x||, ||u||)``: no ``x`` with ``||x|| <= 2X`` is feasible (``y'(Ax - b) = (A'y)'x -
 b'y > 0``). A verdict that fails its check is returned as ``"inaccurate"`` (status 3).
 Because both verdicts are proofs, a warm start cannot change them; a warm-started
-solve ending ``"max_iterations"`` or ``"inaccurate"`` is solved again cold
-(:meth:`ActiveSetSolver.solve`; a compiled caller of :func:`active_set_kernel` does
-the same).
+solve ending ``"max_iterations"`` or ``"inaccurate"`` is solved again cold, and a
+verdict still ``"inaccurate"`` gets one refinement pass started from its own point and
+working set (:meth:`ActiveSetSolver.solve`; a compiled caller of
+:func:`active_set_kernel` does the same). On the seeded 10,000-problem bank
+(``tests/qp_fuzz.py``) warm and cold starts then agree on every status.
 
 Compiled interface
 ------------------
@@ -1363,6 +1365,16 @@ class ActiveSetSolver:
                 10 * (n + m) if max_iter is None else max_iter, x, lam, active, info, fw, fm, iw,
             )
             info[1] += it_warm
+        if info[0] == 3.0 and info[8] == 0.0:
+            # an uncertified verdict (cold, or cold again): one refinement pass from its own point and
+            # working set; a certified result of it cannot contradict any other certified verdict
+            it_first = info[1]
+            x_ref, w_ref = x.copy(), active[: int(info[2])].copy()
+            active_set_kernel(
+                Hdata, f, A, b, rs, x_ref, True, w_ref, params,
+                10 * (n + m) if max_iter is None else max_iter, x, lam, active, info, fw, fm, iw,
+            )
+            info[1] += it_first
         st, its, q, primal, dual, comp, gap, _, flags = info.tolist()
         if flags != 0.0:
             if flags == 8.0:  # inconsistent shapes: the converting path names the offending argument
