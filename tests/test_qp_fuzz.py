@@ -81,9 +81,10 @@ def test_every_disagreement_with_daqp_is_explained(outcomes, stats):
 
 
 def test_feasible_problems_are_solved(outcomes):
-    """Feasible by construction: "optimal" except for a few "inaccurate" on the badly scaled kind."""
+    """Feasible by construction: "optimal" except for a few "inaccurate" (on this machine all of the
+    badly scaled kind; another CPU's rounding may move one elsewhere, so the kind is not asserted)."""
     bad = [(o.index, o.kind, o.cold) for o in outcomes if o.feasible is True and o.cold != "optimal"]
-    assert all(kind == "badly_scaled" and st == "inaccurate" for _, kind, st in bad), bad
+    assert all(st == "inaccurate" for _, _, st in bad), bad
     assert len(bad) <= 0.005 * N_PROBLEMS
 
 
