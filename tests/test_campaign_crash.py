@@ -94,6 +94,31 @@ def _alive(pid: int) -> bool:
     return state != "Z"  # a zombie has ended; its reaper just has not collected it
 
 
+def _kill_9_and_check(proc, tree: set[int], what: str) -> None:
+    """``kill -9`` the process, then assert that none of ``tree`` is alive 5 s later."""
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=10)
+    t_kill = time.monotonic()
+    while time.monotonic() - t_kill < 5.0 and any(_alive(p) for p in tree):
+        time.sleep(0.05)
+    left = {p: Path(f"/proc/{p}/cmdline").read_bytes()[:100] for p in tree if _alive(p)}
+    assert not left, f"alive 5 s after kill -9 of {what}: {left}"
+
+
+def _reap(proc, tree: set[int]) -> None:
+    """Never leave strays behind, even when an assertion failed."""
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+    for p in tree:
+        if _alive(p):
+            try:
+                os.kill(p, signal.SIGKILL)
+            except OSError:
+                pass
+    proc.stderr.close()
+
+
 _LIBRARY = """
 import sys
 from flexsat.campaign import ProcessExecutor, load_campaign, run_campaign
@@ -132,24 +157,9 @@ def test_kill_9_leaves_no_process_alive_within_5_s(tmp_path, how):
             pytest.fail("campaign wrote no parts in time")
         workers = [p for p in tree if _alive(p)]
         assert len(workers) >= 3, "expected 2 workers and a resource tracker"  # (+ forkserver)
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
-        t_kill = time.monotonic()
-        while time.monotonic() - t_kill < 5.0 and any(_alive(p) for p in tree):
-            time.sleep(0.05)
-        left = {p: Path(f"/proc/{p}/cmdline").read_bytes()[:100] for p in tree if _alive(p)}
-        assert not left, f"alive 5 s after kill -9 of the campaign: {left}"
+        _kill_9_and_check(proc, tree, "the campaign")
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        for p in tree:  # never leave strays behind, even when the assertion failed
-            if _alive(p):
-                try:
-                    os.kill(p, signal.SIGKILL)
-                except OSError:
-                    pass
-        proc.stderr.close()
+        _reap(proc, tree)
     # what was finished is intact and resumes to the same table
     c = load_campaign(path, metric_names=None).with_runs(12)
     out = run_campaign(c, d, resume=True, run_fn=fake_run, trajectories=False)
@@ -334,22 +344,6 @@ def test_kill_9_of_reproduce_with_jobs_leaves_no_worker_alive_within_5_s(tmp_pat
             time.sleep(0.02)
         else:
             pytest.fail("reproduce started no workers in time")
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
-        tree |= set(workers)
-        t_kill = time.monotonic()
-        while time.monotonic() - t_kill < 5.0 and any(_alive(p) for p in tree):
-            time.sleep(0.05)
-        left = {p: Path(f"/proc/{p}/cmdline").read_bytes()[:100] for p in tree if _alive(p)}
-        assert not left, f"alive 5 s after kill -9 of reproduce: {left}"
+        _kill_9_and_check(proc, tree, "reproduce")
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        for p in tree:
-            if _alive(p):
-                try:
-                    os.kill(p, signal.SIGKILL)
-                except OSError:
-                    pass
-        proc.stderr.close()
+        _reap(proc, tree)
