@@ -52,7 +52,7 @@ INCONSISTENCIES: tuple[Deviation, ...] = (
        "Writes −ω×h_w on the left-hand side and multiplies ω̇ by the total inertia I_s although u is the wheels' "
        "reaction torque.",
        "J_b ω̇ + δᵀη̈ + ω×(J_b ω + δᵀη̇ + h_w) = u + d with J_b = J_s − I_w and h_w the absolute wheel momentum "
-       "(spec §2.2).",
+       "(flexsat.dynamics.model).",
        "Follows from Ḣ_B + ω×H_B = d with H_B = J_b ω + δᵀη̇ + h_w (the PROPAT/Basilisk bookkeeping). With the "
        "paper's form total angular momentum is not conserved; with flexsat's it is conserved to 1e-12 (test T1)."),
     _d("§12 #2", "Wheel momentum", "Eq. (14)", "h_w = I_w ω, i.e. set by the body rate.",
@@ -61,7 +61,7 @@ INCONSISTENCIES: tuple[Deviation, ...] = (
     _d("§12 #3", "Two different wheel/hub models", "Eq. (26) vs Eq. (12)",
        "Eq. (26) drops the flexible terms, and its motor term −I_w K_t T_m⁻¹(ω + Ω) uses the absolute speed and has "
        "no voltage input.",
-       "One model: Eqs. (2.2a–c) of the spec plus the DC-motor model of spec §2.3 (back-EMF and friction on the "
+       "One model: the hub, modal and wheel equations plus the DC-motor model of flexsat.dynamics.model (back-EMF and friction on the "
        "relative shaft speed Ω).",
        "Back-EMF and bearing friction depend on the shaft speed relative to the stator, which is fixed in the body."),
     _d("§12 #4", "Where I_s − δᵀδ appears", "Eq. (17)", "\"I_sp = I_s − δ′δ substituted into Eq. (12)\".",
@@ -79,7 +79,7 @@ INCONSISTENCIES: tuple[Deviation, ...] = (
        "K_b dθ/dt is the back-EMF, not the applied voltage."),
     _d("§12 #8", "State vector and drift/input fields of the FBL", "Eqs. (42)–(43)",
        "f(x) mixes terms (η̈ inside f, u inside f, δ′η̇ outside the cross product), x omits η and η̇, and g uses I_s⁻¹.",
-       "x = [σ, ω, η, η̇, h_w]; E(x) = L_f²h and D(x) = G(σ)M⁻¹ from the explicit ODE (spec §3.2).",
+       "x = [σ, ω, η, η̇, h_w]; E(x) = L_f²h and D(x) = G(σ)M⁻¹ from the explicit ODE (flexsat.control.fbl).",
        "Obtained by eliminating η̈; checked by finite differences (ÿ = v to 1e-12 on the nominal model)."),
     _d("§12 #9", "Output y = σ + αh_w does not have relative degree 2", "Eqs. (44), (49)–(50), (59)–(62)",
        "Claims relative degree 2 for y = σ + αh_w.",
@@ -188,7 +188,7 @@ IMPOSSIBLE_CLAIMS: tuple[Deviation, ...] = (
        "V̇ = −zᵀz + 2zᵀP_L Bξ is not sign-definite when ξ ≠ 0."),
     _d("§13 #5", "~20 s vibration settling", "Tables 2–4 vibration settling columns",
        "Modal settling of 11–32 s.",
-       "Reached with the collocated piezo loop at k_p = 5·10⁻⁴ (spec §2.4).",
+       "Reached with the collocated piezo loop at k_p = 5·10⁻⁴ (piezo.k_p, docs/parameters.md).",
        "Natural damping alone settles in 930 / 421 / 167 s (2 %, 4/(ξΩ)); with the paper's P = 0.3 the piezo loop "
        "over-damps to a 10⁴-s creep."),
 )
@@ -201,7 +201,7 @@ REPRODUCTION_CHOICES: tuple[Deviation, ...] = (
        "reproducible. Table 3: S2 with the ESO off vs on (the fault case, as the paper's §5-2 text describes the ESO "
        "acting under faults, disturbance and uncertainty). Table 4: S4 (J₁₇/δ₁₇ plant, faults, A_d = 0.1) with the "
        "hybrid controller vs the ref[17]-style baseline (reconstructed).",
-       "These are the feasible analogues of the paper's cases (spec §9); the paper-amplitude case is shown for what "
+       "These are the feasible analogues of the paper's cases (the built-in scenarios, `flexsat scenarios`); the paper-amplitude case is shown for what "
        "it is, a loss of attitude."),
     _d("R2", "Settling-time definition", "Tables 2–4", "Never defined.",
        "Last time |angle_i| (or |η_j|) is outside 2 % of its own peak; a signal still outside at the end is \"not "
@@ -238,7 +238,7 @@ REPRODUCTION_CHOICES: tuple[Deviation, ...] = (
     _d("R9", "The ref[17] controller", "§5-3, Table 4, Figs. 16–22",
        "Compared against ref [17] (Khodaverdian & Malekzadeh 2023), whose text was not accessible.",
        "A reconstruction from the paper's description: kinematic MPC outer loop + fixed-time sliding-mode inner "
-       "loop (spec §7), labelled \"ref[17]-style baseline (reconstructed)\" everywhere; Ω, ξ and δ_p of the J₁₇ "
+       "loop (flexsat.control.baseline_smc), labelled \"ref[17]-style baseline (reconstructed)\" everywhere; Ω, ξ and δ_p of the J₁₇ "
        "plant reuse the benchmark values.",
        "Presenting it as a reproduction of [17] would be false; its gains are [C] choices."),
     _d("R10", "Actuator and rates", "§2 actuator model, §5", "Motor data only; no current loop, no rates.",
@@ -250,18 +250,18 @@ REPRODUCTION_CHOICES: tuple[Deviation, ...] = (
 
 #: Decisions where the spec is silent (spec preamble: "decide as a careful GNC engineer would").
 IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
-    _d("I1", "Friction compensation under faults", "spec §2.5 (dc_motor faults)",
+    _d("I1", "Friction compensation under faults", "faults with the dc_motor actuator (flexsat.dynamics.model)",
        "Spec: with the fault at the motor-torque level the body sees ≈ E_f u_c + ū.",
        "τ_m = e_f K_m i − ū and the current loop compensates friction with b̂Ω, so the body receives exactly "
        "E_f u_c + ū + (b − e_f b̂) Ω; the tests check this exact form.",
        "A loss of motor effectiveness also scales the friction compensation the motor delivers; the residual is "
        "below 1e-3 N·m for |Ω| < 1 rad/s and is part of the mismatch the ESO sees."),
-    _d("I2", "Plant-side command clip", "spec §2.5",
+    _d("I2", "Plant-side command clip", "wheels.tau_max (flexsat.dynamics.model)",
        "u_c is saturated at ±u_max.",
        "Besides the controller's per-wheel saturation, the plant clips each wheel command at ±tau_max "
        "(wheels.tau_max; inf disables it).",
        "The limit is a property of the motor drive, so an open-loop input file cannot exceed it either."),
-    _d("I3", "Stiff current loop and integrators", "spec §8",
+    _d("I3", "Stiff current loop and integrators", "sim.dt, sim.integrator (flexsat.sim)",
        "RK4 at 1 ms with dc_motor; solve_ivp acceptable.",
        "Scenario validation rejects RK4 steps above the stability limit 2.785/(R_a/L_a + 1/τ_c) (9.28 ms for the "
        "defaults) with the dc_motor actuator. The solve_ivp option uses LSODA; DOP853 is explicit and sits at its "
@@ -276,9 +276,9 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "—",
        "Rejected with a one-line message naming the field: non-unit wheel axes (not normalised silently), "
        "|q| ≠ 1 quaternions, R ≤ 0 (the QP must be strictly convex), t_s not a multiple of dt_c, dt_c not a "
-       "multiple of dt, |ū_i| ≥ tau_max (the controller could never cancel the bias), α ≠ 0 (spec §3.1).",
+       "multiple of dt, |ū_i| ≥ tau_max (the controller could never cancel the bias), α ≠ 0 (flexsat.control.fbl).",
        "A misspelt or impossible setting silently ignored is the worst kind of bug in a simulation tool."),
-    _d("I6", "MPC details the spec leaves open", "spec §4.4–§4.6",
+    _d("I6", "MPC details the design leaves open", "flexsat.control.lmpc",
        "Frozen E_k and D_k; fallback chain; warm start from the shifted solution.",
        "The torque-box mapping and v_aux,sat use E_k + ξ̂ (what the inner law actually subtracts; equal to the "
        "spec with the ESO off); the initial MPC memory is v_{−1} = E(x₀); at a shadow switch v_prev = E⁺ + ξ̂⁺ + "
@@ -287,7 +287,7 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "solution. With more than three wheels the torque box acts on the minimum-norm allocation G⁺u and "
        "v_aux,sat is scaled uniformly into the box.",
        "Mapping with E_k alone would let the QP plan torques the inner law then clips."),
-    _d("I7", "Cascade ESO gains", "paper §5-2 (β₁..β₄ = 10, 50, 50, 50), spec §6",
+    _d("I7", "Cascade ESO gains", "paper §5-2 (β₁..β₄ = 10, 50, 50, 50), flexsat.control.eso",
        "β = 10/50/50/50 with α = δ = 0.1 and b₀ = 1 (spec); the paper claims robustness to the faults.",
        "Per-layer bandwidth parameterisation (Gao 2003): a critically damped double pole per layer at 1 rad/s "
        "(layer 1) and 30 rad/s (layer 2), i.e. β = 2, 0.1259, 60, 113.3 with the paper's α, δ and b₀ = 1 kept. The "
@@ -305,7 +305,7 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "actuator_tau=1/300)`. The spec's prototype ESO-off S2 row (anchors §3) is reproduced to the digit with rate "
        "rows off (35.5/21.4/28.7 s, 0.015/0.010/0.020°); its ESO-on row is reproduced by none of the variants tried "
        "(E vs E + ξ̂ mapping, exact-ZOH ESO, ESO fed v, b₀ = 0.5, b₀ = 0.001)."),
-    _d("I8", "The ref[17]-style baseline, made a competent competitor", "paper §5-3, Table 4; spec §7",
+    _d("I8", "The ref[17]-style baseline, made a competent competitor", "paper §5-3, Table 4; flexsat.control.baseline_smc",
        "Spec §7 reconstruction: kinematic MPC (t_s = 0.1 s, N = 10, |ω_d| ≤ 0.05 rad/s) + fixed-time SMC "
        "(k₁ = k₂ = 0.5, a = 0.5, b = 1.5, k₃ = 0.5, ε = 0.01).",
        "Same structure and gains, plus: (1) an acceleration box in the kinematic MPC, each move changes the rate "
@@ -403,17 +403,18 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
 )
 
 GROUPS = (
-    ("Inconsistencies in the paper (spec §12)", INCONSISTENCIES),
-    ("Physically impossible or unsupported claims (spec §13)", IMPOSSIBLE_CLAIMS),
+    ("Inconsistencies in the paper", INCONSISTENCIES),
+    ("Physically impossible or unsupported claims", IMPOSSIBLE_CLAIMS),
     ("Choices the reproduction had to make", REPRODUCTION_CHOICES),
-    ("Implementation decisions where the spec is silent", IMPLEMENTATION_DECISIONS),
+    ("Implementation decisions where the paper is silent", IMPLEMENTATION_DECISIONS),
 )
 
 _INTRO = (
     "Where flexsat departs from Salehipour, Malekzadeh and Mortazavi, \"Hybrid Fault-Tolerant Controller Based "
     "Nonlinear Model Predictive Control For a Flexible Satellite\", and why. Written for a reader with the paper "
     "open: each entry gives the place in the paper, what the paper says, what flexsat does and the reason. The "
-    "project's specification (model.md, §12 and §13) holds the derivations."
+    "derivations are in the docstrings of the flexsat modules the entries name; docs/parameters.md lists every "
+    "parameter and docs/conventions.md the frames and signs."
 )
 
 

@@ -168,7 +168,7 @@ def render_report(
     if momentum:
         parts.append('<h2 id="momentum">Momentum ledger</h2><p>At rest all of the body momentum '
                      "H_B = C_BN H_N sits in the wheels, and H_N changes only by the disturbance's impulse "
-                     "(spec §13 #1). S0 (d = 0, H_N(0) = 0): the wheels return to zero. S3b (A_d = 2): they end on "
+                     "(docs/deviations.md §13 #1). S0 (d = 0, H_N(0) = 0): the wheels return to zero. S3b (A_d = 2): they end on "
                      "the ledger, which no controller can dump.</p>")
         parts.append(_momentum_html(momentum))
     parts.append(DEV.to_html(heading_level=2))

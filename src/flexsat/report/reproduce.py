@@ -147,9 +147,9 @@ def plan_runs(*, quick: bool = False, t_final: float | None = None) -> dict[str,
         RunSpec("S2_eso_off", _ctrl(hybrid["S2"], eso=False), "fault, ESO off (S2, eso = false)",
                 "Table 3 'Without Cascade ESO'; Figs. 11-15"),
         RunSpec("S3a", _ctrl(hybrid["S3a"], eso=True), "paper-literal A_d = 2 with faults (S3a)",
-                "Table 2 paper-literal row: loss of attitude (spec §13 #2)"),
+                "Table 2 paper-literal row: loss of attitude (docs/deviations.md §13 #2)"),
         RunSpec("S3b", _ctrl(hybrid["S3b"], eso=True), "A_d = 2, no fault (S3b)",
-                "wheel momentum equals the disturbance ledger (spec §13 #1)"),
+                "wheel momentum equals the disturbance ledger (docs/deviations.md §13 #1)"),
         RunSpec("S4", hybrid["S4"], "this paper's hybrid (S4)", "Table 4 'Method in this paper'; Figs. 16-22"),
         RunSpec("S4_baseline", _ctrl(S["S4"], kind="baseline"), F.BASELINE_LABEL,
                 "Table 4 'Method in ref[17]'; Figs. 16-22"),
@@ -218,7 +218,7 @@ def build_tables(runs: Mapping[str, RunSpec], results: Mapping, metrics: Mapping
     m3a = metrics["S3a"]
     t3a = runs["S3a"].scenario.sim.t_final
     lit = "Fault, paper-literal A_d = 2 (S3a)"
-    s3a_note = (f"not reproducible (spec §13 #2): |d| reaches [4.0, 2.83, 4.0] N m against a faulted authority of "
+    s3a_note = (f"not reproducible (docs/deviations.md §13 #2): |d| reaches [4.0, 2.83, 4.0] N m against a faulted authority of "
                 f"[3.0, 2.5, 2.0] N m; loss of attitude, error {m3a.final_error_deg:.1f}° at {t3a:g} s")
     t2 = T.ReproTable(
         "table2", "Table 2. Hybrid controller during actuator faults",
@@ -236,13 +236,13 @@ def build_tables(runs: Mapping[str, RunSpec], results: Mapping, metrics: Mapping
         "true. Same column definitions as Table 2.",
         tuple(trio("table3", "Without Cascade ESO", "S2_eso_off") + trio("table3", "With Cascade ESO", "S2")),
         ("Without the ESO the nominal MPC + FBL leaves a small offset under the disturbance's constant part "
-         "(spec §12 #25); compare the 0.1° band and final-error columns of the checks.",),
+         "(docs/deviations.md §12 #25); compare the 0.1° band and final-error columns of the checks.",),
     )
     t4 = T.ReproTable(
         "table4", "Table 4. This paper's hybrid vs the ref[17]-style baseline (reconstructed)",
         "Paper's Table 4 beside flexsat on the J17/δ17 plant (paper Eqs. 79-80; S4: faults, A_d = 0.1, "
         "J_true = 1.3 J). The baseline is flexsat's reconstruction of ref [17] from the paper's description "
-        "(spec §7), not a reproduction of [17].",
+        "(flexsat.control.baseline_smc), not a reproduction of [17].",
         tuple(trio("table4", "Method in this paper", "S4") + trio("table4", "Method in ref[17]", "S4_baseline")),
     )
     return {"table2": t2, "table3": t3, "table4": t4}
@@ -339,7 +339,7 @@ def build_figures(runs: Mapping[str, RunSpec], results: Mapping) -> list[FigureI
         "extra01_momentum_ledger_S3b", fig,
         "S3b (paper-amplitude disturbance A_d = 2, no fault): the wheels' momentum G h_w (N m s) ends on the "
         "disturbance ledger C_BN (H_N(0) + ∫C_BNᵀd dt) once the body is at rest; no controller can dump it "
-        "without an external-torque actuator (spec §13 #1). The paper's claim that the wheels stop after the "
+        "without an external-torque actuator (docs/deviations.md §13 #1). The paper's claim that the wheels stop after the "
         "manoeuvre is impossible under its own disturbance.", extra))
     fig, _ = F.plot_momentum_decay(results["S0"], label=runs["S0"].label)
     fig.suptitle("Momentum norms, S0 (d = 0, H_N(0) = 0)", fontsize=10)
@@ -353,7 +353,7 @@ def build_figures(runs: Mapping[str, RunSpec], results: Mapping) -> list[FigureI
     items.append(FigureItem(
         "extra03_qp_iterations_S2", fig,
         "S2: active-set QP iterations, active-set size, fallback branch (0 full QP, 1 rate rows i = 0 dropped, "
-        "2 bounded fallback v_aux,sat; spec §4.6) and solve time per MPC step.", extra))
+        "2 bounded fallback v_aux,sat; flexsat.control.lmpc) and solve time per MPC step.", extra))
     fig, _ = F.plot_delivered_vs_commanded(results["S2"], label=runs["S2"].label)
     fig.suptitle("Delivered vs commanded body torque under faults, S2", fontsize=10)
     items.append(FigureItem(
@@ -364,13 +364,13 @@ def build_figures(runs: Mapping[str, RunSpec], results: Mapping) -> list[FigureI
     fig.suptitle("Lyapunov function along the run, S2", fontsize=10)
     items.append(FigureItem(
         "extra05_lyapunov_S2", fig,
-        "S2: V(z) = zᵀP_L z at each MPC step (spec §4.5), with the steps where the Lyapunov contraction row was "
-        "active. With faults and disturbance only ultimate boundedness holds (spec §13 #4).", extra))
+        "S2: V(z) = zᵀP_L z at each MPC step (flexsat.control.lmpc), with the steps where the Lyapunov contraction row was "
+        "active. With faults and disturbance only ultimate boundedness holds (docs/deviations.md §13 #4).", extra))
     items.append(FigureItem("extra06_loss_of_attitude_S3a", _loss_of_attitude(runs, results),
                             "Paper-literal disturbance with faults (S3a) vs the feasible fault case (S2): "
                             "principal-angle attitude error (deg, log scale) and the disturbance d_i(t) of S3a "
                             "against the faulted authority ±E_f u_max (N m). Axes 1 and 3 are short of authority "
-                            "from the start: loss of attitude is physics, not tuning (spec §13 #2).", extra))
+                            "from the start: loss of attitude is physics, not tuning (docs/deviations.md §13 #2).", extra))
     return items
 
 
