@@ -56,6 +56,8 @@ RULE_CASES = [
      [("wheels.axes", "at least 3 wheels"), ("wheels.I_w", "expected shape (2,)"), OTHER_HIT]),
     (["axes_unit"], "[wheels]\naxes = [[2.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.5]]\n" + OTHER,
      [("wheels.axes", "column 0"), ("wheels.axes", "column 2"), OTHER_HIT]),
+    (["layout_axes"], '[wheels]\nlayout = "pyramid"\naxes = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]\n'
+     + OTHER, [("wheels.axes", "differ from the axes of wheels.layout = 'pyramid'"), OTHER_HIT]),
     (["axes_span"], "[wheels]\naxes = [[1.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]\n" + OTHER,
      [("wheels.axes", "do not span 3-D"), OTHER_HIT]),
     (["inertia_spd", "delta_J_symmetric"],

@@ -102,6 +102,7 @@ from flexsat.params import (
     memory_budget,
     physical_memory,
     spans_3d,
+    wheel_layout_axes,
 )
 
 __all__ = [
@@ -110,6 +111,7 @@ __all__ = [
     "scenario_from_dict",
     "scenario_to_dict",
     "dumps_scenario",
+    "scenario_notes",
     "validate_scenario",
     "scenario_errors",
     "scenario_diff",
@@ -508,6 +510,7 @@ def _from_dict(d: Mapping, source: str, base_dir: Path, chain: tuple) -> Scenari
                 f"but initial.attitude is not given (the inherited one is {start.initial.attitude_kind!r})",
             ))
             bad.add("initial.attitude")
+    _layout_fill(merged, explicit)
     _autosize(merged, explicit)
     scn = _from_plain(merged)
     errors += scenario_errors(scn, _bad=frozenset(bad))
@@ -516,6 +519,20 @@ def _from_dict(d: Mapping, source: str, base_dir: Path, chain: tuple) -> Scenari
         err.source = source
         raise err
     return scn
+
+def _layout_fill(merged: dict, explicit: set) -> None:
+    """``wheels.axes`` from ``wheels.layout`` unless the file gives them (rule ``layout_axes`` compares them).
+
+    An invalid layout or angle leaves the axes as they are: the field checks report it.
+    """
+    w = merged["wheels"]
+    layout, angle = w.get("layout"), w.get("pyramid_angle")
+    if "wheels.axes" in explicit or layout not in _LEAVES["wheels.layout"].choices or layout == "custom":
+        return
+    if not (_is_real(angle) and _LEAVES["wheels.pyramid_angle"].spec.range.contains(float(angle))):
+        return
+    w["axes"] = wheel_layout_axes(layout, float(angle)).tolist()
+
 
 def _resolve_base(base, source: str, base_dir: Path, chain: tuple) -> Scenario:
     if not isinstance(base, str):
@@ -619,7 +636,9 @@ def _allowed(leaf: _Leaf) -> str:
 def _facts(leaf: _Leaf) -> str:
     """``unit; shape; allowed values`` of a leaf, the part of its comment that is not prose."""
     parts = []
-    if leaf.spec.unit != "-":
+    if leaf.kind in ("float", "int", "array"):
+        parts.append("dimensionless" if leaf.spec.unit == "-" else leaf.spec.unit)  # every number states its unit
+    elif leaf.spec.unit != "-":
         parts.append(leaf.spec.unit)
     if leaf.spec.shape:
         parts.append(f"shape {_shape_txt(leaf.spec.shape)}")
@@ -643,12 +662,111 @@ def _comment(text: str, width: int = 100) -> list[str]:
     return [ln.replace("\xa0", " ") for ln in lines]
 
 
-def dumps_scenario(scn: Scenario, *, comments: bool = False) -> str:
+def _parses(value_text: str) -> bool:
+    try:
+        tomllib.loads("x = " + value_text)
+    except tomllib.TOMLDecodeError:
+        return False
+    return True
+
+
+def _file_comments(text: str) -> dict[str, str]:
+    """``{dotted.key: comment}``: the comment a scenario file writes on a key's line or in the lines right above
+    it (inside a table), e.g. ``effectiveness = [0.6, 0.5, 0.4] # E_f [P Eq. 27]`` -> ``"E_f [P Eq. 27]"``."""
+    notes: dict[str, str] = {}
+    table, block, pending = "", [], None  # pending: (path, parts, value text) of a multi-line value
+    for raw in text.splitlines():
+        ln = raw.strip()
+        if pending is not None:
+            path, parts, acc = pending
+            acc += "\n" + raw
+            if not _parses(acc):
+                pending = (path, parts, acc)
+                continue
+            pending = None
+            if parts:
+                notes[path] = " ".join(parts)
+            continue
+        if not ln:
+            block = []
+            continue
+        if ln.startswith("#"):
+            block.append(ln.lstrip("#").strip())
+            continue
+        m = re.match(r"\[\s*([A-Za-z0-9_.-]+)\s*\]\s*(#.*)?$", ln)
+        if m:
+            table, block = m.group(1) + ".", []
+            continue
+        m = re.match(r"([A-Za-z0-9_-]+)\s*=(.*)$", ln)
+        if m:
+            path, rest = table + m.group(1), m.group(2)
+            parts = list(block) if table else []  # the header comment of a file is not a key's note
+            cut = next((i for i, c in enumerate(rest) if c == "#" and _parses(rest[:i])), None)
+            if cut is not None:
+                parts.append(rest[cut + 1:].strip())
+            if cut is None and not _parses(rest):
+                pending = (path, parts, rest)
+            elif parts:
+                notes[path] = " ".join(parts)
+        block = []
+    return notes
+
+
+def _leaf_paths(d: Mapping, prefix: str = "") -> set[str]:
+    out: set[str] = set()
+    for k, v in d.items():
+        if isinstance(v, Mapping):
+            out |= _leaf_paths(v, f"{prefix}{k}.")
+        else:
+            out.add(prefix + k)
+    return out
+
+
+def scenario_notes(spec: str) -> dict[str, str]:
+    """``{dotted.key: "FILE: comment"}``: the comments of a scenario file and of its ``base`` chain on the keys
+    they set (a key a file sets replaces the note of its base), for ``dumps_scenario(..., notes=...)``.
+
+    ``spec`` is a built-in name or a path, as for :func:`resolve_scenario` (which must have accepted it).
+    """
+    notes: dict[str, str] = {}
+    seen: set[str] = set()
+
+    def visit(name: str, text: str, base_dir: Path) -> None:
+        if name in seen:  # a circular chain is the loader's error; never loop here
+            return
+        seen.add(name)
+        d = tomllib.loads(text)
+        base = d.get("base")
+        if isinstance(base, str):
+            if base in builtin_names():
+                visit(f"{base}.toml", _builtin_files()[base].read_text(encoding="utf-8"), Path("."))
+            elif (base_dir / base).is_file():
+                bp = (base_dir / base).resolve()
+                visit(str(bp), bp.read_text(encoding="utf-8"), bp.parent)
+        own = _file_comments(text)
+        label = Path(name).name
+        for path in _leaf_paths({k: v for k, v in d.items() if k not in _TOP_EXTRA}):
+            notes.pop(path, None)
+            if path in own and path in _LEAVES:
+                notes[path] = f"{label}: {own[path]}"
+
+    if spec in builtin_names():
+        visit(f"{spec}.toml", _builtin_files()[spec].read_text(encoding="utf-8"), Path("."))
+    else:
+        p = Path(spec).resolve()
+        visit(str(p), p.read_text(encoding="utf-8"), p.parent)
+    return notes
+
+
+def dumps_scenario(scn: Scenario, *, comments: bool = False, notes: Mapping[str, str] | None = None) -> str:
     """Full TOML text of ``scn``: every field, lossless (``loads_scenario`` gives it back exactly).
 
     With ``comments``, each section header is preceded by the section's summary and each key by a
-    comment with its unit, shape, allowed values, description and provenance (``flexsat config dump``).
+    comment with its unit (``dimensionless`` for a pure number), shape, allowed values, description and
+    provenance (``flexsat config dump``); ``notes`` (:func:`scenario_notes`) adds the comment the scenario's
+    own file gave a key, e.g. ``# S2.toml: E_f [P Eq. 27]``.
     """
+    notes = notes or {}
     d = scenario_to_dict(scn)
     if comments:
         lines = _comment("flexsat scenario: every parameter, each with its unit, shape, allowed values, description "
@@ -662,6 +780,8 @@ def dumps_scenario(scn: Scenario, *, comments: bool = False) -> str:
             leaf = _LEAVES[path]
             facts = _facts(leaf)
             lines.extend(_comment(f"{facts + '. ' if facts else ''}{leaf.spec.description} [{leaf.spec.source}]"))
+            if path in notes:
+                lines.extend(_comment(notes[path]))
         lines.append(f"{name} = {_fmt_value(v)}")
 
     def table(path: str, sec: dict):
@@ -1073,6 +1193,20 @@ def _axes_unit(scn, sizes):
     for i in np.flatnonzero(axes_norm_error(G) > AXIS_NORM_TOL):
         yield "wheels.axes", (f"column {i} (wheel {i} spin axis) has norm {norms[i]:.12g}, must be a unit vector "
                               f"(tolerance {AXIS_NORM_TOL:g})")
+
+
+@_rule("wheels.layout", "wheels.pyramid_angle", "wheels.axes")
+def _layout_axes(scn, sizes):
+    """With `wheels.layout` other than `custom`, `wheels.axes` are the layout's (`flexsat.params.wheel_layout_axes`,
+    to `flexsat.params.AXIS_NORM_TOL`): give axes only with `layout = "custom"`."""
+    w = scn.wheels
+    if w.layout == "custom":
+        return
+    want = wheel_layout_axes(w.layout, w.pyramid_angle)
+    G = np.asarray(w.axes, dtype=float)
+    if G.shape != want.shape or float(np.max(np.abs(G - want))) > AXIS_NORM_TOL:
+        yield "wheels.axes", (f"differ from the axes of wheels.layout = {w.layout!r} (flexsat.params.wheel_layout_axes"
+                              f"); omit wheels.axes (they are computed) or set wheels.layout = \"custom\"")
 
 
 @_rule("wheels.axes")

@@ -3,7 +3,8 @@
 * ``flexsat config dump [SCENARIO]`` prints the full TOML of a built-in scenario
   (``S0`` ... ``S4``), of a scenario file, or of the default scenario when no
   argument is given; every field is written, each with a comment giving its
-  unit, shape, allowed values, description and provenance, so the output is a
+  unit, shape, allowed values, description and provenance, plus the comment the
+  scenario's own file (or its ``base`` chain) wrote on the key, so the output is a
   complete, editable starting point (``--no-comments`` for the bare TOML).
 * ``flexsat config check FILE`` loads and validates a file (or a built-in name)
   and prints ``ok: NAME``.
@@ -80,12 +81,13 @@ def _report_all(fn):
 
 
 def _dump(args: argparse.Namespace) -> int:
-    from flexsat.config import dumps_scenario, resolve_scenario
+    from flexsat.config import dumps_scenario, resolve_scenario, scenario_notes
     from flexsat.params import Scenario
 
     def run():
         scn = Scenario() if args.scenario is None else resolve_scenario(args.scenario)
-        print(dumps_scenario(scn, comments=not args.no_comments), end="")
+        notes = scenario_notes(args.scenario) if args.scenario is not None else None
+        print(dumps_scenario(scn, comments=not args.no_comments, notes=notes), end="")
         return 0
 
     return _report_all(run)
