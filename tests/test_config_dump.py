@@ -17,6 +17,7 @@ import pytest
 
 from flexsat import config as cfg
 from flexsat.cli import main
+from flexsat.control.allocation import pyramid_axes
 from flexsat.params import AXIS_NORM_TOL, PYRAMID_ISOTROPIC_DEG, ScenarioErrors, wheel_layout_axes
 
 TIGHT = 1e-15  # rounding of one cos/sin pair
@@ -118,12 +119,14 @@ def test_layout_axes_are_unit_and_span(layout, n):
 def test_isotropic_pyramid_and_skew_geometry():
     G = wheel_layout_axes("pyramid", PYRAMID_ISOTROPIC_DEG)
     np.testing.assert_allclose(G @ G.T, 4.0 / 3.0 * np.eye(3), rtol=0, atol=1e-15)
-    for i in range(4):  # azimuths 0, 90, 180, 270 deg about z, elevation 30 deg
+    for i in range(4):  # azimuths 0, 90, 180, 270 deg about z, cant 30 deg from z
         g = wheel_layout_axes("pyramid", 30.0)[:, i]
-        assert math.degrees(math.asin(g[2])) == pytest.approx(30.0, abs=1e-12)
+        assert math.degrees(math.acos(g[2])) == pytest.approx(30.0, abs=1e-12)
         assert math.degrees(math.atan2(g[1], g[0])) % 360.0 == pytest.approx(90.0 * i, abs=1e-12)
     skew = wheel_layout_axes("orthogonal_skew")[:, 3]
     np.testing.assert_allclose(np.degrees(np.arccos(skew)), math.degrees(math.acos(1 / math.sqrt(3))), atol=1e-12)
+    # the one pyramid convention: the allocation module's helper gives the same axes
+    np.testing.assert_allclose(wheel_layout_axes("pyramid", 40.0), pyramid_axes(40.0), rtol=0, atol=1e-15)
     with pytest.raises(ValueError, match="custom"):
         wheel_layout_axes("custom")
 

@@ -418,24 +418,25 @@ class Piezo(_Section):
 
 
 WheelLayout = Literal["custom", "pyramid", "orthogonal", "orthogonal_skew"]
-#: Pyramid elevation ``atan(1/sqrt 2)`` in degrees: four wheels with ``G G^T = (4/3) I`` (isotropic).
-PYRAMID_ISOTROPIC_DEG = math.degrees(math.atan(1.0 / math.sqrt(2.0)))
+#: Pyramid cant angle ``acos(1/sqrt 3)`` in degrees: four wheels with ``G G^T = (4/3) I`` (isotropic).
+PYRAMID_ISOTROPIC_DEG = math.degrees(math.acos(1.0 / math.sqrt(3.0)))
 
 
 def wheel_layout_axes(layout: str, pyramid_angle: float = PYRAMID_ISOTROPIC_DEG) -> np.ndarray:
     """Spin axes ``G`` (3 x n, unit columns to rounding) of a standard wheel layout.
 
     ``"orthogonal"``: ``I_3``. ``"orthogonal_skew"``: ``[I_3, (1, 1, 1)/sqrt 3]`` (the 4th wheel at
-    54.74 deg from each axis). ``"pyramid"``: ``g_i = [cos b cos a_i, cos b sin a_i, sin b]`` with
-    azimuths ``a_i = 0, 90, 180, 270`` deg about body z and elevation ``b = pyramid_angle`` (deg).
+    54.74 deg from each axis). ``"pyramid"``: ``g_i = [sin b cos a_i, sin b sin a_i, cos b]`` with
+    azimuths ``a_i = 0, 90, 180, 270`` deg about body z and cant angle ``b = pyramid_angle`` (deg) from
+    body z (the convention of :func:`flexsat.control.allocation.pyramid_axes`).
     """
     if layout == "orthogonal":
         return np.eye(3)
     if layout == "orthogonal_skew":
         return np.hstack([np.eye(3), np.full((3, 1), 1.0 / math.sqrt(3.0))])
     if layout == "pyramid":
-        c, s = math.cos(math.radians(pyramid_angle)), math.sin(math.radians(pyramid_angle))
-        return np.array([[c, 0.0, -c, 0.0], [0.0, c, 0.0, -c], [s, s, s, s]])
+        s, c = math.sin(math.radians(pyramid_angle)), math.cos(math.radians(pyramid_angle))
+        return np.array([[s, 0.0, -s, 0.0], [0.0, s, 0.0, -s], [c, c, c, c]])
     raise ValueError(f"no standard axes for wheel layout {layout!r} (custom gives them explicitly)")
 
 
@@ -449,11 +450,11 @@ class Wheels(_Section):
 
     layout: WheelLayout = param(
         "custom", "-", "Spin-axis layout: custom (axes as given), pyramid (4 wheels at azimuths 0, 90, 180, 270 "
-        "deg about body z, elevation pyramid_angle), orthogonal (3 wheels on x, y, z) or orthogonal_skew (x, y, "
+        "deg about body z, cant pyramid_angle from z), orthogonal (3 wheels on x, y, z) or orthogonal_skew (x, y, "
         "z and a 4th along (1, 1, 1)/sqrt 3); anything but custom computes axes (docs/spacecraft.md).", "C")
     pyramid_angle: float = param(
-        PYRAMID_ISOTROPIC_DEG, "deg", "Elevation of each pyramid spin axis above the body x-y plane (layout = "
-        "pyramid); the default atan(1/sqrt 2) gives G G^T = (4/3) I.", "C", range=between(0.0, 90.0, lo_open=True,
+        PYRAMID_ISOTROPIC_DEG, "deg", "Cant angle of each pyramid spin axis from the body z axis (layout = "
+        "pyramid); the default acos(1/sqrt 3) gives G G^T = (4/3) I.", "C", range=between(0.0, 90.0, lo_open=True,
                                                                                          hi_open=True))
     axes: np.ndarray = param(
         np.eye(3).tolist(), "-", "Unit spin axes g_i as the columns of a (3, n_wheels) matrix (rows are the body "
