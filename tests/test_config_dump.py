@@ -94,13 +94,14 @@ def test_inline_and_block_comments_of_a_user_file_are_notes(tmp_path):
                     '[disturbance]\namplitude = 0.05  # N m, measured "#3"\n', encoding="utf-8")
     child = tmp_path / "child.toml"
     child.write_text('base = "base.toml"\nname = "c"\n[disturbance]\namplitude = 0.02\n'
-                     '[spacecraft]\nJ_s = [  # from the CAD model\n  [350.0, 3.0, 4.0],\n  [3.0, 270.0, 10.0],\n'
-                     '  [4.0, 10.0, 190.0],\n]\n', encoding="utf-8")
+                     '[spacecraft]\nJ_s = [  # from the CAD model\n  [350.0, 3.0, 4.0],  # row 1, no note\n'
+                     '  [3.0, 270.0, 10.0],\n  [4.0, 10.0, 190.0],\n]\n[piezo]\nk_p = 1e-3\n', encoding="utf-8")
     notes = cfg.scenario_notes(str(child))
     assert notes["faults.effectiveness"] == "base.toml: lost 60 % on wheel 3"
     assert "disturbance.amplitude" not in notes  # the child sets it again, without a comment
     assert notes["disturbance.kind"] == "S2.toml: paper Eq. 78 [P form]"
-    assert "spacecraft.J_s" not in notes  # a comment inside a multi-line value belongs to no key
+    assert "piezo.k_p" not in notes  # the key after a multi-line value is read again
+    assert notes["spacecraft.J_s"] == "child.toml: from the CAD model"  # on the line that opens the array
     text = cfg.dumps_scenario(cfg.load_scenario(child), comments=True, notes=notes)
     assert cfg.scenario_diff(cfg.loads_scenario(text), cfg.load_scenario(child)) == []
 

@@ -702,6 +702,8 @@ def _file_comments(text: str) -> dict[str, str]:
             path, rest = table + m.group(1), m.group(2)
             parts = list(block) if table else []  # the header comment of a file is not a key's note
             cut = next((i for i, c in enumerate(rest) if c == "#" and _parses(rest[:i])), None)
+            if cut is None and "#" in rest and rest.split("#", 1)[0].strip() in ("[", "[["):
+                cut = rest.index("#")  # `J_s = [  # comment`: a multi-line array opened on the key's line
             if cut is not None:
                 parts.append(rest[cut + 1:].strip())
             if cut is None and not _parses(rest):
