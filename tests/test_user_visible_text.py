@@ -203,3 +203,15 @@ def test_every_deviation_reference_points_to_an_existing_item():
             if m.group(1) not in items:
                 bad.append(f"{p.relative_to(REPO)}: docs/deviations.md {m.group(1)}")
     assert bad == [], "\n".join(bad)
+
+
+def test_every_relative_link_of_the_docs_resolves():
+    pages = sorted((REPO / "docs").glob("*.md")) + [REPO / "README.md"]
+    bad = []
+    for page in pages:
+        for target in re.findall(r"\]\(([^)\s]+)\)", page.read_text(encoding="utf-8")):
+            if re.match(r"[a-z]+:", target) or target.startswith("#"):
+                continue
+            if not (page.parent / target.split("#", 1)[0]).exists():
+                bad.append(f"{page.relative_to(REPO)}: {target}")
+    assert bad == [], "\n".join(bad)
