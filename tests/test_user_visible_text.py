@@ -122,7 +122,11 @@ def _modules():
     for info in pkgutil.walk_packages(flexsat.__path__, "flexsat."):
         if info.name.endswith("__main__"):
             continue
-        yield importlib.import_module(info.name)
+        try:
+            yield importlib.import_module(info.name)
+        except ModuleNotFoundError as exc:  # a module of an optional extra whose package is not installed
+            if (exc.name or "").startswith("flexsat"):
+                raise
 
 
 def _docstrings():
@@ -178,7 +182,8 @@ def _tree_texts():
     files = [REPO / "README.md"] + [p for r in roots if r.is_dir() for p in sorted(r.rglob("*"))
                                     if p.suffix in (".py", ".md", ".toml") and p.is_file()]
     for p in files:
-        yield p, p.read_text(encoding="utf-8")
+        if p.resolve() != Path(__file__).resolve():  # this file's own examples are not references
+            yield p, p.read_text(encoding="utf-8")
 
 
 def test_every_model_reference_points_to_an_existing_section():
@@ -186,7 +191,7 @@ def test_every_model_reference_points_to_an_existing_section():
     assert {"0", "1", "2.1", "2.8", "3.4", "4.6", "5", "6", "7", "8", "16"} <= sections
     refs, bad = 0, []
     for p, text in _tree_texts():
-        for m in re.finditer(r"docs/model\.md\s*§\s*(\d+(?:\.\d+)*)", _flat(text)):
+        for m in re.finditer(r"model\.md\)?\s*§\s*(\d+(?:\.\d+)*)", _flat(text)):  # also [model.md](model.md) §2
             refs += 1
             if m.group(1) not in sections:
                 bad.append(f"{p.relative_to(REPO)}: docs/model.md §{m.group(1)}")
@@ -199,7 +204,7 @@ def test_every_deviation_reference_points_to_an_existing_item():
     assert {"§12 #1", "§12 #28", "§13 #5", "R1", "I1"} <= items
     bad = []
     for p, text in _tree_texts():
-        for m in re.finditer(r"docs/deviations\.md,?\s*(§\d+ #\d+|[RI]\d+\b)", _flat(text)):
+        for m in re.finditer(r"deviations\.md\)?,?\s*(§\d+ #\d+|[RI]\d+\b)", _flat(text)):
             if m.group(1) not in items:
                 bad.append(f"{p.relative_to(REPO)}: docs/deviations.md {m.group(1)}")
     assert bad == [], "\n".join(bad)
