@@ -83,6 +83,8 @@ import numpy as np
 from flexsat.errors import ConfigError
 from flexsat.params import (
     AXIS_NORM_TOL,
+    CONTROLLER_ENTRY_POINT_GROUP,
+    CONTROLLER_ENTRY_RE,
     DIMENSIONS,
     MAX_STEP_COUNT,
     MEMORY_BUDGET_ENV,
@@ -151,7 +153,7 @@ class _Leaf:
     """One scalar or array field of the scenario tree, with its declaration."""
 
     path: str
-    kind: str  # "float" | "int" | "bool" | "str" | "array"
+    kind: str  # "float" | "int" | "bool" | "str" | "array" | "table"
     spec: ParamSpec
     default: Any
     choices: tuple[str, ...] | None = None
@@ -189,6 +191,8 @@ def _build_schema(cls, prefix: str = "", sections: dict | None = None) -> dict[s
             kind = "float"
         elif isinstance(val, str):
             kind = "str"
+        elif isinstance(val, Mapping):
+            kind = "table"  # free keys and TOML values (controller.options)
         else:  # pragma: no cover - a new field type in params.py
             raise TypeError(f"config: no TOML mapping for field {path} of type {type(val).__name__}")
         out[f.name] = _Leaf(path, kind, spec, val, choices)
@@ -313,8 +317,45 @@ def _convert_array(value, leaf: _Leaf, source: str) -> list:
     return out
 
 
+def _convert_table(value, leaf: _Leaf, source: str, where: str = "", depth: int = 0) -> dict:
+    """A table leaf (``controller.options``): a mapping of string keys to TOML values (strings, booleans,
+    integers, floats, arrays and tables of them) -> plain nested Python values."""
+    path = leaf.path + where
+    if not isinstance(value, Mapping):
+        raise _cfg_err(source, path, f"expected a table, got {_type_name(value)} {_short(value)}")
+    if depth > MAX_ARRAY_DEPTH:
+        raise _cfg_err(source, path, f"tables nested more than {MAX_ARRAY_DEPTH} levels deep")
+
+    def item(v, at: str, d: int):
+        if d > MAX_ARRAY_DEPTH:
+            raise _cfg_err(source, leaf.path + at, f"nested more than {MAX_ARRAY_DEPTH} levels deep")
+        if isinstance(v, (bool, np.bool_)):
+            return bool(v)
+        if _is_int(v):
+            return int(v)
+        if _is_real(v):
+            return _to_float(v, leaf, source)
+        if isinstance(v, str):
+            return v
+        if isinstance(v, Mapping):
+            return _convert_table(v, leaf, source, at, d + 1)
+        if isinstance(v, (list, tuple, np.ndarray)):
+            return [item(x, f"{at}[{i}]", d + 1) for i, x in enumerate(list(v))]
+        raise _cfg_err(source, leaf.path + at, f"expected a string, number, boolean, array or table, got "
+                       f"{_type_name(v)} {_short(v)}")
+
+    out = {}
+    for k, v in value.items():
+        if not isinstance(k, str):
+            raise _cfg_err(source, path, f"keys must be strings, got {_type_name(k)} {_short(k)}")
+        out[k] = item(v, f"{where}.{k}", depth)
+    return out
+
+
 def _convert_leaf(value, leaf: _Leaf, source: str):
     """TOML value -> plain Python value of the leaf's kind (type errors are ConfigError)."""
+    if leaf.kind == "table":
+        return _convert_table(value, leaf, source)
     if isinstance(value, Mapping):
         want = {"float": "a number", "int": "an integer", "bool": "true or false", "str": "a string", "array": "an array"}
         raise _cfg_err(source, leaf.path, f"expected {want[leaf.kind]}, got a table")
@@ -459,6 +500,8 @@ def scenario_to_dict(scn: Scenario) -> dict:
                 out[name] = int(v)
             elif sub.kind == "bool":
                 out[name] = bool(v)
+            elif sub.kind == "table":
+                out[name] = _convert_table(v, sub, "scenario")
             else:
                 out[name] = str(v)
         return out
@@ -588,7 +631,15 @@ def _fmt_scalar(v) -> str:
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
 
 
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
 def _fmt_value(v) -> str:
+    if isinstance(v, Mapping):  # an inline table (controller.options)
+        items = ", ".join(f"{k if _BARE_KEY.match(k) else json.dumps(k)} = {_fmt_value(x)}" for k, x in v.items())
+        return "{" + (" " + items + " " if items else "") + "}"
+    if isinstance(v, list) and any(isinstance(x, Mapping) for x in v):
+        return "[" + ", ".join(_fmt_value(x) for x in v) + "]"
     if isinstance(v, list):
         if v and isinstance(v[0], list):
             rows = "".join(f"    {_fmt_value(r)},\n" for r in v)
@@ -609,6 +660,8 @@ def _allowed(leaf: _Leaf) -> str:
         return " | ".join(json.dumps(c) for c in leaf.choices)
     if leaf.kind == "bool":
         return "true | false"
+    if leaf.kind == "table":
+        return "table"
     if leaf.spec.range is not None:
         return str(leaf.spec.range)
     if leaf.kind in ("float", "array"):
@@ -671,7 +724,7 @@ def dumps_scenario(scn: Scenario, *, comments: bool = False) -> str:
         lines.append(f"[{path}]")
         subs = []
         for k, v in sec.items():
-            if isinstance(v, dict):
+            if isinstance(v, dict) and f"{path}.{k}" not in _LEAVES:
                 subs.append((k, v))
             else:
                 key(f"{path}.{k}", k, v)
@@ -707,6 +760,8 @@ def _default_txt(leaf: _Leaf) -> str:
         return json.dumps(np.vectorize(lambda x: float(f"{x:.12g}"))(a).tolist()).replace('"', "")
     if leaf.kind == "str":
         return json.dumps(v)
+    if leaf.kind == "table":
+        return _fmt_value(dict(v))
     if leaf.kind == "bool":
         return "true" if v else "false"
     return f"{v:g}" if leaf.kind == "float" else str(v)
@@ -862,6 +917,12 @@ def _check_leaf(scn, leaf: _Leaf, ck: _Checks, order: tuple) -> None:
     """Type, enum, finiteness, range and shape of one field, from its declaration."""
     path, spec = leaf.path, leaf.spec
     v = _getattr_path(scn, path)
+    if leaf.kind == "table":
+        try:
+            _convert_table(v, leaf, "scenario")
+        except ConfigError as exc:
+            ck.add(order, path, str(exc).split(f"{path}", 1)[-1].lstrip(".: ") or "not a table of TOML values")
+        return
     if leaf.kind == "str":
         if not isinstance(v, str):
             ck.add(order, path, f"expected a string, got {_type_name(v)} {_short(v)}")
@@ -1204,6 +1265,28 @@ def _last_sample_logged(scn, sizes):
     if s.t_final / s.dt_log <= MAX_STEP_COUNT and not _is_multiple(s.t_final, s.dt_log):
         yield "sim.dt_log", (f"must divide sim.t_final = {s.t_final!r} s so that the last sample is logged, "
                              f"got {s.dt_log!r} s")
+
+
+@_rule("controller.kind", "controller.entry", "controller.options", block=False)
+def _python_controller_entry(scn, sizes):
+    """`controller.entry` is given exactly when `controller.kind = "python"`, as `package.module:Name` or the name
+    of an entry point of the group `flexsat.controllers`; `controller.options` only with `kind = "python"`
+    (docs/controllers.md)."""
+    c = scn.controller
+    if c.kind == "python":
+        if not c.entry:
+            yield "controller.entry", ('is empty; kind "python" needs the controller to build, as '
+                                       f'"package.module:Name" or an entry point of {CONTROLLER_ENTRY_POINT_GROUP}')
+        elif not CONTROLLER_ENTRY_RE.match(c.entry):
+            yield "controller.entry", (f'{_short(c.entry)} is neither "package.module:Name" nor an entry-point name '
+                                       f"(letters, digits, _ . -)")
+        return
+    if c.entry:
+        yield "controller.entry", (f'{_short(c.entry)} is given but controller.kind is {c.kind!r}; set kind = '
+                                   '"python" or remove the entry')
+    if len(c.options):
+        yield "controller.options", (f"{len(c.options)} option(s) given but controller.kind is {c.kind!r}; options "
+                                     'are for kind = "python" only')
 
 
 @_rule("wheels.actuator", "sim.integrator", "wheels.R_a", "wheels.L_a", "wheels.tau_c", "sim.dt", block=False)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from flexsat.params import ParameterError
 
-__all__ = ["FlexsatError", "ConfigError", "ParameterError", "InputFileError", "SolverError"]
+__all__ = ["FlexsatError", "ConfigError", "ParameterError", "InputFileError", "SolverError", "ControllerError"]
 
 
 class FlexsatError(Exception):
@@ -24,3 +24,11 @@ class InputFileError(FlexsatError):
 
 class SolverError(FlexsatError):
     """A numerical solver failed in a way the caller asked to be told about."""
+
+
+class ControllerError(FlexsatError, ValueError):
+    """A user controller broke the controller contract (docs/controllers.md): ``update`` returned something
+    other than a :class:`flexsat.control.base.ControlOutput`, or an output of the wrong shape or type.
+
+    The message names the field and what was expected (a ``ValueError`` too, for callers that catch that).
+    """

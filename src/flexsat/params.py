@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import math
 import os
+import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from typing import Literal
 
@@ -68,6 +70,9 @@ __all__ = [
     "BaselineConfig",
     "SimConfig",
     "Scenario",
+    "OptionsTable",
+    "CONTROLLER_ENTRY_RE",
+    "CONTROLLER_ENTRY_POINT_GROUP",
     "J_S_PAPER",
     "DELTA_BENCHMARK",
     "DELTA_P_PAPER",
@@ -308,6 +313,9 @@ def param(default, unit: str, description: str, source: str, *, shape: tuple = (
     spec = ParamSpec(unit=unit, description=description, source=source, shape=tuple(shape), range=range, why=why,
                      fill=fill)
     md = {"flexsat": spec}
+    if isinstance(default, Mapping):  # a table field (controller.options): a fresh read-only copy each
+        table = dict(default)
+        return field(default_factory=lambda: OptionsTable(table), metadata=md)
     if shape:
         value = tuple(default)
         return field(default_factory=lambda: np.array(value, dtype=float), metadata=md)
@@ -336,6 +344,41 @@ class _Section:
             spec = f.metadata.get("flexsat")
             if spec is not None and spec.shape:
                 object.__setattr__(self, f.name, _arr(getattr(self, f.name)))
+            elif spec is not None and isinstance(getattr(self, f.name), Mapping):
+                object.__setattr__(self, f.name, OptionsTable(getattr(self, f.name)))
+
+
+#: The entry-point group a ``controller.entry`` without a colon names (``importlib.metadata``).
+CONTROLLER_ENTRY_POINT_GROUP = "flexsat.controllers"
+#: A ``controller.entry``: ``package.module:Name`` (``Name`` may be dotted, ``module:Class.build``) or the
+#: name of an entry point of :data:`CONTROLLER_ENTRY_POINT_GROUP` (no colon).
+CONTROLLER_ENTRY_RE = re.compile(r"^(?:[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*"
+                                 r"|[A-Za-z0-9_][\w.\-]*)$")
+
+
+class OptionsTable(Mapping):
+    """A read-only mapping of TOML values: the keyword arguments of a ``controller.kind = "python"``
+    controller (``controller.options``). Compares equal to a ``dict`` with the same items; pickles."""
+
+    __slots__ = ("_d",)
+
+    def __init__(self, data=()):
+        self._d = dict(data)
+
+    def __getitem__(self, key):
+        return self._d[key]
+
+    def __iter__(self):
+        return iter(self._d)
+
+    def __len__(self) -> int:
+        return len(self._d)
+
+    def __repr__(self) -> str:
+        return f"OptionsTable({self._d!r})"
+
+    def __reduce__(self):
+        return (OptionsTable, (self._d,))
 
 
 # --- reference data ------------------------------------------------------------------------------
@@ -537,8 +580,9 @@ _HURWITZ = "the error dynamics e'' + K_edot e' + K_e e must be Hurwitz"
 class ControllerConfig(_Section):
     """Hybrid FBL + Lyapunov MPC + cascade ESO settings (docs/deviations.md §12 #8 to #17, I6, I7)."""
 
-    kind: Literal["hybrid", "baseline", "none"] = param(
-        "hybrid", "-", "Controller: hybrid (FBL + LMPC + ESO), baseline (the ref[17]-style reconstruction, "
+    kind: Literal["hybrid", "baseline", "none", "python"] = param(
+        "hybrid", "-", "Controller: hybrid (FBL + LMPC + ESO), python (your own: controller.entry, "
+        "docs/controllers.md), baseline (the ref[17]-style reconstruction, "
         "[baseline]) or none (zero command).", "C")
     t_s: float = param(0.1, "s", "MPC sample time; an integer multiple of dt_c.", "C", range=_GT0)
     dt_c: float = param(0.01, "s", "Inner FBL/ESO period; an integer multiple of sim.dt.", "C", range=_GT0)
@@ -575,6 +619,12 @@ class ControllerConfig(_Section):
         range=between(0.0, 0.0),
         why="y = sigma + alpha h_w has relative degree 1 for alpha != 0 (h_w_dot = -u) with unstable zero "
         "dynamics, so the feedback linearisation does not apply; not supported")
+    entry: str = param(
+        "", "-", "The controller of kind python: \"package.module:Name\" (imported) or the name of an entry point of "
+        "the group flexsat.controllers; Name.from_scenario(scenario, **options) builds it if Name has that "
+        "method, else Name(scenario, **options) (docs/controllers.md). Empty for the other kinds.", "C")
+    options: dict = param({}, "-", "Keyword arguments of the kind-python controller (a table of TOML values, "
+                          "[controller.options]); empty for the other kinds.", "C")
 
 
 @dataclass(frozen=True)

@@ -72,13 +72,18 @@ LOOP_SIGNALS: tuple[Signal, ...] = (
     Signal("P_elec", "Pelec", "W", "1", "electrical power into the motors, sum e_i i_i (0 for ideal)"),
     Signal("tau_cmd", "taucmd", "N m", "wheels", "wheel motor torque commands (Basilisk sign)"),
     Signal("tau_w", "tauw", "N m", "wheels", "net axial wheel torques h_w_dot"),
-    Signal("u_c", "uc", "N m", "3", "saturated body torque command of the controller"),
-    Signal("u_c_raw", "ucraw", "N m", "3", "body torque command before saturation"),
+    Signal("u_c", "uc", "N m", "3", "saturated body torque command of the controller "
+           "(a user controller leaving it None: -G_nom tau_cmd, nominal axes)"),
+    Signal("u_c_raw", "ucraw", "N m", "3", "body torque command before saturation "
+           "(left None by a user controller: u_c)"),
     Signal("u_delivered", "u", "N m", "3", "body torque the wheels exert, -G tau_w"),
     Signal("u_p", "up", "-", "3", "delivered piezo inputs (paper units)"),
-    Signal("v", "v", "rad/s^2", "3", "virtual input of the feedback linearisation"),
-    Signal("v_eff", "veff", "rad/s^2", "3", "virtual input after the disturbance compensation"),
-    Signal("xi_hat", "xihat", "rad/s^2", "3", "ESO estimate of the lumped disturbance"),
+    Signal("v", "v", "rad/s^2", "3", "virtual input of the feedback linearisation "
+           "(NaN: not given by a user controller)"),
+    Signal("v_eff", "veff", "rad/s^2", "3", "virtual input after the disturbance compensation "
+           "(NaN: not given by a user controller)"),
+    Signal("xi_hat", "xihat", "rad/s^2", "3", "ESO estimate of the lumped disturbance "
+           "(NaN: not given by a user controller)"),
     Signal("d", "d", "N m", "3", "external disturbance torque d(t), in B"),
     Signal("euler_deg", "euler", "deg", "3", "3-2-1 Euler angles (phi, theta, psi)"),
     Signal("att_error_deg", "att_error_deg", "deg", "1", "principal-angle attitude error"),

@@ -97,6 +97,10 @@ def build_controller(scenario: Scenario):
         from flexsat.control.baseline_smc import BaselineController
 
         return BaselineController.from_scenario(scenario)
+    if kind == "python":  # the user's controller named by controller.entry (docs/controllers.md)
+        from flexsat.control.plugin import build_python_controller
+
+        return build_python_controller(scenario)
     return None
 
 
@@ -448,11 +452,47 @@ def _is_vec(a, n: int) -> bool:
     return isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == (n,) and a.flags.c_contiguous
 
 
-def _as_vec3(a) -> np.ndarray:
-    a = np.ascontiguousarray(a, dtype=float)
-    if a.shape != (3,):
-        raise ValueError(f"controller signals u_c, u_c_raw, v, v_eff, xi_hat must have shape (3,), got {a.shape}")
-    return a
+def _as_vec(a, n: int, name: str) -> np.ndarray:
+    """``a`` as a C-contiguous float64 ``(n,)`` vector, else a one-line :class:`ControllerError` naming it."""
+    from flexsat.errors import ControllerError
+
+    try:
+        v = np.ascontiguousarray(a, dtype=float)
+    except (TypeError, ValueError):
+        raise ControllerError(f"the controller returned ControlOutput.{name} = {type(a).__name__}, not a float "
+                              f"array of shape ({n},) (docs/controllers.md)") from None
+    if v.shape != (n,):
+        raise ControllerError(f"the controller returned ControlOutput.{name} of shape {v.shape}, expected ({n},) "
+                              "(docs/controllers.md)")
+    return v
+
+
+def _controller_signals(out, nw: int, G_nom: np.ndarray, nan3: np.ndarray, first: bool):
+    """``(tau_cmd, (u_c, u_c_raw, v, v_eff, xi_hat), convert)`` of a controller's output ``out``.
+
+    On the ``first`` output of a built-in controller (``first`` true), if every signal is already a
+    C-contiguous float64 vector of its shape, they are passed as they are and ``convert`` is false: the
+    loop then reads them directly every period. Otherwise (and for every user controller, whose later
+    outputs might change type) every output is checked and converted here, and the optional
+    fields left ``None`` are filled (:class:`flexsat.control.base.ControlOutput`): ``u_c = -G_nom
+    tau_cmd`` with the nominal spin axes, ``u_c_raw = u_c``, ``v``, ``v_eff``, ``xi_hat`` NaN.
+    A wrong type or shape is a one-line :class:`flexsat.errors.ControllerError`.
+    """
+    from flexsat.control.base import ControlOutput
+    from flexsat.errors import ControllerError
+
+    if not isinstance(out, ControlOutput):
+        raise ControllerError(f"the controller's update() returned {type(out).__name__}, not a "
+                              "flexsat.control.base.ControlOutput (docs/controllers.md)")
+    tau, ctl = out.tau_cmd, (out.u_c, out.u_c_raw, out.v, out.v_eff, out.xi_hat)
+    if first and _is_vec(tau, nw) and all(_is_vec(a, 3) for a in ctl):
+        return tau, ctl, False
+    tau = _as_vec(tau, nw, "tau_cmd")
+    u_c = -(G_nom @ tau) if out.u_c is None else _as_vec(out.u_c, 3, "u_c")
+    u_c_raw = u_c if out.u_c_raw is None else _as_vec(out.u_c_raw, 3, "u_c_raw")
+    rest = tuple(nan3 if a is None else _as_vec(a, 3, name)
+                 for a, name in zip(ctl[2:], ("v", "v_eff", "xi_hat")))
+    return tau, (u_c, u_c_raw) + rest, True
 
 
 def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -> SimResult:
@@ -520,7 +560,9 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float) -> SimRes
         controller.reset(0.0, Measurement(sigma_BN=y[s_sig], omega_BN_B=y[s_om], eta=y[s_eta], eta_dot=y[s_psi],
                                           h_w=y[s_hw], Omega=y[s_Om], switched=False))
         update = controller.update
-    asarray = np.ascontiguousarray
+    G_nom = np.ascontiguousarray(scenario.wheels.axes, dtype=float)  # the controller's (nominal) spin axes
+    nan3 = np.full(3, np.nan)
+    builtin = controller is not None and type(controller).__module__.startswith("flexsat.control.")
     empty = np.empty
     new = _object_new
     convert = None  # decided on the first output: pass its arrays as they are, or convert them every period
@@ -536,17 +578,13 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float) -> SimRes
             meas.__dict__.update(sigma_BN=y[s_sig], omega_BN_B=y[s_om], eta=y[s_eta], eta_dot=y[s_psi],
                                  h_w=y[s_hw], Omega=y[s_Om], switched=switched)
             out = update(t, meas)
+            if convert is False:  # the built-ins: float64 vectors of the right shapes (checked on the first)
+                tau = out.tau_cmd
+                ctl = (out.u_c, out.u_c_raw, out.v, out.v_eff, out.xi_hat)
+            else:
+                tau, ctl, convert = _controller_signals(out, nw, G_nom, nan3, convert is None and builtin)
             if out.mpc is not None:
                 mpc_rows.append(out.mpc)
-            tau = out.tau_cmd
-            ctl = (out.u_c, out.u_c_raw, out.v, out.v_eff, out.xi_hat)
-            if convert is None:
-                convert = not (_is_vec(tau, nw) and all(_is_vec(a, 3) for a in ctl))
-            if convert:
-                tau = asarray(tau, dtype=float)
-                if tau.shape != (nw,):
-                    raise ValueError(f"tau_cmd must have shape ({nw},), got {tau.shape}")
-                ctl = tuple(_as_vec3(a) for a in ctl)
         row = -1
         if k % log_every == 0:
             row = j

@@ -86,6 +86,15 @@ class MPCRecord:
 class ControlOutput:
     """Commands and internal signals of one inner update.
 
+    Only ``tau_cmd`` is required; every other field is optional (``None``: not computed by this
+    controller) and :func:`flexsat.sim.simulate` logs in its place (docs/controllers.md):
+
+    * ``u_c``: ``-G_nom tau_cmd`` with the *nominal* spin axes ``G_nom = scenario.wheels.axes`` (the
+      controller's own model; the torque the truth wheels deliver is logged as ``u_delivered``);
+    * ``u_c_raw``: ``u_c`` (no saturation stage);
+    * ``v``, ``v_eff``, ``xi_hat``: NaN (the feedback-linearisation signals do not apply);
+    * ``u_p``, ``mpc``: not logged from here (the plant logs the piezo input it applies).
+
     Attributes
     ----------
     tau_cmd : (n,) wheel motor torque commands (Basilisk sign: + spins the wheel up), N m.
@@ -99,19 +108,20 @@ class ControlOutput:
     """
 
     tau_cmd: np.ndarray
-    u_c: np.ndarray
-    u_c_raw: np.ndarray
-    v: np.ndarray
-    v_eff: np.ndarray
-    xi_hat: np.ndarray
-    u_p: np.ndarray
+    u_c: np.ndarray | None = None
+    u_c_raw: np.ndarray | None = None
+    v: np.ndarray | None = None
+    v_eff: np.ndarray | None = None
+    xi_hat: np.ndarray | None = None
+    u_p: np.ndarray | None = None
     mpc: MPCRecord | None = None
 
 
 _object_new = object.__new__
 
 
-def make_control_output(tau_cmd, u_c, u_c_raw, v, v_eff, xi_hat, u_p, mpc=None) -> ControlOutput:
+def make_control_output(tau_cmd, u_c=None, u_c_raw=None, v=None, v_eff=None, xi_hat=None, u_p=None,
+                        mpc=None) -> ControlOutput:
     """A :class:`ControlOutput` equal to ``ControlOutput(...)``, built without the frozen ``__init__``.
 
     The inner loop runs 10^4 times per simulated 100 s; the frozen-dataclass
@@ -208,6 +218,10 @@ class Controller(Protocol):
       with the first call after ``reset`` (never a float modulo on ``t``).
     * A controller sees only nominal parameters (the scenario's ``spacecraft``,
       ``wheels``, ``piezo`` and its own configuration), never the truth plant.
+    * ``update`` returns a :class:`ControlOutput`; only ``tau_cmd`` is required.
+
+    A user controller (``controller.kind = "python"``, :mod:`flexsat.control.plugin`) follows the
+    same contract; docs/controllers.md has a worked example.
     """
 
     def reset(self, t0: float, meas: Measurement) -> None: ...
