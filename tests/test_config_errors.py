@@ -96,6 +96,11 @@ RULE_CASES = [
     (["step_counts"], "[sim]\nt_final = 1e308\n" + OTHER, [("sim.t_final", "more than the 2^53"), OTHER_HIT]),
     (["memory_budget"], "[controller]\nN_p = 100000\nN_u = 100000\n" + OTHER,
      [("controller.N_p", "more than the budget"), OTHER_HIT]),
+    (["python_controller_entry"], '[controller]\nentry = "pkg.mod:PD"\n[controller.options]\ngain = 1.0\n' + OTHER,
+     [("controller.entry", 'set kind = "python"'), ("controller.options", 'for kind = "python" only'), OTHER_HIT]),
+    (["python_controller_entry"], '[controller]\nkind = "python"\nentry = "pkg mod:PD"\n' + OTHER,
+     [("controller.entry", "is neither"), OTHER_HIT]),
+    (["python_controller_entry"], '[controller]\nkind = "python"\n' + OTHER, [("controller.entry", "is empty"), OTHER_HIT]),
 ]
 
 
@@ -178,7 +183,7 @@ def test_every_bad_enum_is_reported_at_once():
 def test_every_wrong_toml_type_and_unknown_key_is_reported_at_once():
     d: dict = {"nmae": "x", "wheels": {"tau_mx": 1.0}}
     for leaf in cfg._LEAVES.values():
-        _override(d, leaf.path, {"float": "x", "int": 1.5, "bool": 1, "str": 3, "array": "x"}[leaf.kind])
+        _override(d, leaf.path, {"float": "x", "int": 1.5, "bool": 1, "str": 3, "array": "x", "table": "x"}[leaf.kind])
     with pytest.raises(cfg.ConfigErrors) as ei:
         cfg.scenario_from_dict(d, "t.toml")
     lines = ei.value.errors

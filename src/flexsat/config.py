@@ -806,7 +806,7 @@ def parameters_markdown() -> str:
 
 
 def _md_row(leaf: _Leaf, name: str) -> str:
-    shape = _shape_txt(leaf.spec.shape) if leaf.spec.shape else "scalar"
+    shape = _shape_txt(leaf.spec.shape) if leaf.spec.shape else ("table" if leaf.kind == "table" else "scalar")
     unit = leaf.spec.unit
     cells = [f"`{name}`", shape, _md(unit), _md(_allowed(leaf)), _md(_default_txt(leaf)),
              _md(f"{leaf.spec.description} [{leaf.spec.source}]")]

@@ -21,6 +21,10 @@ A campaign file::
     [[variant]]
     name = "baseline"
     kind = "baseline"               # shorthand for controller = { kind = "baseline" }
+    [[variant]]                     # your own controller (docs/controllers.md); its module must be
+    name = "my_pd"                  # importable here and on every worker (installed, or on PYTHONPATH)
+    kind = "python"
+    controller = { entry = "my_package.control:PD", options = { omega_n = 0.1 } }
 
     [success]                       # all must hold (and the run must be ok); NaN fails every test
     settle_time = { le = 60.0 }
@@ -291,6 +295,18 @@ def _resolve_ref(ref: str, base_dir: Path, source: str) -> str:
                       f"({', '.join(builtin_names())}) nor a .toml path")
 
 
+def _check_user_controller(scn: Scenario, where: str) -> None:
+    """A ``controller.kind = "python"`` variant: its entry imports and takes its options
+    (:func:`flexsat.control.plugin.check_python_controller`); the workers import it again by name."""
+    from flexsat.control.plugin import check_python_controller
+    from flexsat.params import ParameterError
+
+    try:
+        check_python_controller(scn)
+    except ParameterError as exc:
+        raise ParameterError(exc.field, f"{exc.reason} (in {where})") from None
+
+
 def loads_campaign(text: str, source: str = "<string>", *, base_dir: str | Path = ".",
                    metric_names: set[str] | None | bool = True) -> Campaign:
     """Parse campaign TOML ``text``; scenario paths are relative to ``base_dir``.
@@ -364,6 +380,8 @@ def loads_campaign(text: str, source: str = "<string>", *, base_dir: str | Path 
             ov["controller"] = {**ov.get("controller", {}), "kind": kind}
         vscn = scenario_from_dict({"base": resolved, **_deep_merge(overrides, ov)},
                                   f"{source} [variant {vname}]")
+        if vscn.controller.kind == "python":  # a user controller: its entry must resolve before any run
+            _check_user_controller(vscn, f"{source} [variant {vname}]")
         variants.append(Variant(name=vname, description=_typed(v, "description", str, where, source, default=""),
                                 overrides=ov, scenario=vscn))
 

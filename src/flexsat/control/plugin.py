@@ -31,7 +31,7 @@ from importlib import metadata
 
 from flexsat.params import CONTROLLER_ENTRY_POINT_GROUP, CONTROLLER_ENTRY_RE, ParameterError, Scenario
 
-__all__ = ["resolve_entry", "build_python_controller", "check_protocol"]
+__all__ = ["resolve_entry", "build_python_controller", "check_python_controller", "check_protocol"]
 
 log = logging.getLogger(__name__)
 
@@ -105,13 +105,9 @@ def check_protocol(obj, what: str) -> None:
                                      "update(t, meas) -> ControlOutput (docs/controllers.md)")
 
 
-def build_python_controller(scenario: Scenario):
-    """The controller of a ``controller.kind = "python"`` scenario (module docstring).
-
-    ``scenario`` is passed whole, like to the built-in controllers' ``from_scenario``; the controller
-    must read only its nominal sections (``spacecraft``, ``wheels``, ``piezo``, ``controller``),
-    never ``faults``, ``disturbance``, ``uncertainty`` or ``initial`` (docs/controllers.md).
-    """
+def _builder(scenario: Scenario):
+    """``(how, build, options)``: the callable that builds the controller of ``scenario`` and its keyword
+    arguments, checked against its signature (no construction)."""
     cfg = scenario.controller
     entry = cfg.entry
     target = resolve_entry(entry)
@@ -126,14 +122,36 @@ def build_python_controller(scenario: Scenario):
                                      "builds a controller")
     try:
         sig = inspect.signature(build)
-    except (TypeError, ValueError):  # a builtin without a signature: let the call say
+    except (TypeError, ValueError):  # a builtin without a signature: the call itself will say
         sig = None
     if sig is not None:
         try:
             sig.bind(scenario, **options)
         except TypeError as exc:
-            raise ParameterError("controller.options", f"{how}(scenario, **options) does not accept "
+            raise ParameterError("controller.options", f"{how}(scenario, **options) does not accept the options "
                                                        f"{sorted(options)}: {exc}") from None
+    return how, build, options
+
+
+def check_python_controller(scenario: Scenario) -> None:
+    """Check, without building it, that the controller of a ``kind = "python"`` scenario can be built:
+    the entry resolves to a class or function whose signature takes ``(scenario, **options)``
+    (campaigns call it when they load, so that a bad entry stops them before any run)."""
+    _builder(scenario)
+
+
+def build_python_controller(scenario: Scenario):
+    """The controller of a ``controller.kind = "python"`` scenario (module docstring).
+
+    ``scenario`` is passed whole, like to the built-in controllers' ``from_scenario``; the controller
+    must read only its nominal sections (``spacecraft``, ``wheels``, ``piezo``, ``controller``),
+    never ``faults``, ``disturbance``, ``uncertainty`` or ``initial`` (docs/controllers.md).
+
+    Raises
+    ------
+    ParameterError : on ``controller.entry`` or ``controller.options``, one line (module docstring).
+    """
+    how, build, options = _builder(scenario)
     try:
         ctl = build(scenario, **options)
     except ParameterError:
@@ -141,5 +159,5 @@ def build_python_controller(scenario: Scenario):
     except Exception as exc:  # the user's constructor
         raise ParameterError(_FIELD, f"{how}(scenario, **options) failed: {_one_line(exc)}") from None
     check_protocol(ctl, how)
-    log.debug("built controller %s from %s", type(ctl).__name__, entry)
+    log.debug("built controller %s with %s", type(ctl).__name__, how)
     return ctl
