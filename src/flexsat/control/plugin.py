@@ -157,7 +157,9 @@ def build_python_controller(scenario: Scenario):
     except ParameterError:
         raise
     except Exception as exc:  # the user's constructor
-        raise ParameterError(_FIELD, f"{how}(scenario, **options) failed: {_one_line(exc)}") from None
+        # an argument the constructor behind a from_scenario(scenario, **options) does not take is the options' fault
+        field = "controller.options" if isinstance(exc, TypeError) and "argument" in str(exc) and options else _FIELD
+        raise ParameterError(field, f"{how}(scenario, **options) failed: {_one_line(exc)}") from None
     check_protocol(ctl, how)
     log.debug("built controller %s with %s", type(ctl).__name__, how)
     return ctl

@@ -1,0 +1,208 @@
+"""User controllers: ``controller.kind = "python"`` (flexsat.control.plugin, docs/controllers.md).
+
+The well-behaved controller is the PD of examples/own_controller.py (``own_controller:QuaternionPD``,
+importable once examples/ is on the path); the broken ones are in tests/plugin_controllers.py.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import IDENTITY_RTOL, assert_close_to_signal
+from flexsat import config as cfg
+from flexsat.cli import EXIT_USER_ERROR, main
+from flexsat.errors import ControllerError
+from flexsat.params import ParameterError
+
+REPO = Path(__file__).resolve().parents[1]
+EXAMPLES = REPO / "examples"
+
+
+@pytest.fixture
+def examples_on_path(monkeypatch):
+    """examples/ importable here and in every worker process (spawned workers inherit PYTHONPATH)."""
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    paths = [str(EXAMPLES), str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in paths if p))
+
+
+def _python_scenario(entry: str, options: str = "", t_final: float = 1.0) -> str:
+    return (f'base = "S0"\nname = "user"\n[controller]\nkind = "python"\nentry = "{entry}"\n'
+            + (f"[controller.options]\n{options}\n" if options else "")
+            + f"[sim]\nt_final = {t_final}\ndt_log = 0.1\n")
+
+
+def _short(scn, t_final=2.0):
+    return dataclasses.replace(scn, sim=dataclasses.replace(scn.sim, t_final=t_final, dt_log=0.1))
+
+
+# ---------------------------------------------------------------------------- entry resolution errors
+
+BAD_ENTRIES = [
+    ("no_such_module_for_flexsat:PD", "", "controller.entry", "cannot import module 'no_such_module_for_flexsat'"),
+    ("plugin_broken_module:X", "", "controller.entry", "RuntimeError: this module cannot be imported"),
+    ("plugin_controllers:Exploder", "", "controller.entry", "has no attribute 'Exploder' (did you mean 'Exploding'?)"),
+    ("plugin_controllers:Exploding", "", "controller.entry", "failed: RuntimeError: no gains for this spacecraft"),
+    ("plugin_controllers:NoUpdate", "", "controller.entry", "no callable update"),
+    ("own_controller:QuaternionPD", "gain = 2.0", "controller.options", "unexpected keyword argument 'gain'"),
+    ("plugin_controllers:NoUpdate", "gain = 2.0", "controller.options", "does not accept the options ['gain']"),
+    ("no_such_flexsat_entry_point", "", "controller.entry", "entry point of the group flexsat.controllers"),
+    ("plugin_controllers:ReturnsTuple", "", None, "returned tuple, not a flexsat.control.base.ControlOutput"),
+    ("plugin_controllers:WrongShape", "", None, "ControlOutput.tau_cmd of shape (2,), expected (3,)"),
+]
+
+
+@pytest.mark.parametrize("entry, options, field, fragment", BAD_ENTRIES, ids=[b[0] for b in BAD_ENTRIES])
+def test_a_bad_entry_is_one_line_naming_the_field_and_exit_2(entry, options, field, fragment, tmp_path, capsys,
+                                                             examples_on_path):
+    path = tmp_path / "user.toml"
+    path.write_text(_python_scenario(entry, options))
+    assert main(["simulate", str(path), "--out", str(tmp_path / "out")]) == EXIT_USER_ERROR
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("flexsat: error: "), err
+    assert fragment in lines[0] and "Traceback" not in err
+    if field is not None:
+        assert lines[0].startswith(f"flexsat: error: {field}: ")
+
+
+def test_the_library_errors_are_typed():
+    from flexsat.sim import build_controller, simulate
+
+    with pytest.raises(ParameterError) as ei:
+        build_controller(cfg.loads_scenario(_python_scenario("plugin_controllers:NoUpdate")))
+    assert ei.value.field == "controller.entry"
+    with pytest.raises(ControllerError, match="of shape \\(2,\\), expected \\(3,\\)"):  # a later output, too
+        simulate(_short(cfg.load_builtin("S0"), 1.0), controller=__import__("plugin_controllers").WrongShape(None, 0.5))
+    assert issubclass(ControllerError, ValueError)
+
+
+def test_an_entry_point_of_the_group_is_found(monkeypatch, examples_on_path):
+    from flexsat.control import plugin
+
+    ep = metadata.EntryPoint(name="own_pd", value="own_controller:QuaternionPD", group="flexsat.controllers")
+    monkeypatch.setattr(plugin.metadata, "entry_points", lambda group: [ep] if group == ep.group else [])
+    ctl = plugin.build_python_controller(cfg.loads_scenario(_python_scenario("own_pd", "zeta = 0.7")))
+    assert type(ctl).__name__ == "QuaternionPD" and ctl.P[0, 0] == pytest.approx(2 * 0.7 * 0.1 * 350.0, rel=1e-15)
+
+
+def test_a_factory_function_with_options_builds_the_controller():
+    from flexsat.sim import simulate
+
+    res = simulate(cfg.loads_scenario(_python_scenario("plugin_controllers:make_zero", "scale = 2")))
+    assert res.success and not np.any(res.tau_cmd)
+
+
+# ---------------------------------------------------------------------------- outputs: only tau_cmd
+
+
+def test_a_controller_returning_only_tau_cmd_runs_and_the_rest_is_filled(examples_on_path):
+    from flexsat.metrics import compute_metrics
+    from flexsat.sim import simulate
+
+    scn = cfg.loads_scenario(_python_scenario("own_controller:QuaternionPD", "omega_n = 0.1", t_final=5.0))
+    res = simulate(scn)
+    assert res.success and res.att_error_deg[-1] < res.att_error_deg[0]
+    G = np.asarray(scn.wheels.axes)
+    assert_close_to_signal(res.u_c, -(res.tau_cmd @ G.T), IDENTITY_RTOL)  # u_c = -G_nom tau_cmd
+    assert np.array_equal(res.u_c_raw, res.u_c) and np.any(res.u_c)
+    assert np.isnan(res.v).all() and np.isnan(res.v_eff).all() and np.isnan(res.xi_hat).all()
+    assert res.mpc["t"].size == 0
+    m = compute_metrics(res)
+    assert m.has_nan == 0.0 and m.peak_torque_cmd == pytest.approx(float(np.max(np.abs(res.u_c))), rel=0)
+
+
+def test_the_python_and_the_scenario_file_controller_are_the_same_run(examples_on_path):
+    from own_controller import QuaternionPD
+
+    from flexsat.sim import simulate
+
+    scn = cfg.loads_scenario(_python_scenario("own_controller:QuaternionPD", "omega_n = 0.15", t_final=3.0))
+    by_entry = simulate(scn)
+    by_object = simulate(scn, controller=QuaternionPD.from_scenario(scn, omega_n=0.15))
+    for name in ("sigma_BN", "omega_BN_B", "tau_cmd", "u_c", "eta"):
+        assert np.array_equal(getattr(by_entry, name), getattr(by_object, name)), name
+
+
+def test_dump_and_load_keep_the_entry_and_options(examples_on_path):
+    scn = cfg.loads_scenario(_python_scenario("own_controller:QuaternionPD", 'omega_n = 0.1\nlabel = "x"\n'
+                                              "gains = [1, 2.5]\nnested = { a = true }"))
+    back = cfg.loads_scenario(cfg.dumps_scenario(scn, comments=True))
+    assert cfg.scenario_diff(back, scn) == []
+    assert dict(back.controller.options) == {"omega_n": 0.1, "label": "x", "gains": [1, 2.5], "nested": {"a": True}}
+    assert isinstance(back.controller.options["gains"][0], int)
+
+
+# ---------------------------------------------------------------------------- campaigns: pool and Dask
+
+CAMPAIGN = """
+[campaign]
+name = "user_pd"
+scenario = "S0"
+runs = 3
+seed = 11
+
+[overrides.sim]
+t_final = 2.0
+dt_log = 0.1
+
+[[variant]]
+name = "pd"
+kind = "python"
+controller = { entry = "own_controller:QuaternionPD", options = { omega_n = 0.12 } }
+
+[[variant]]
+name = "pd_soft"
+kind = "python"
+controller = { entry = "own_controller:QuaternionPD", options = { omega_n = 0.05, zeta = 1.0 } }
+
+[dispersion.inertia_scale]
+dist = "uniform"
+low = 0.8
+high = 1.2
+"""
+
+
+def _cmp(df):
+    return df.drop(columns=["wall_time_s"]).sort_values(["index", "variant"]).reset_index(drop=True)
+
+
+def test_a_campaign_refuses_a_bad_entry_when_it_loads(examples_on_path):
+    from flexsat.campaign import loads_campaign
+
+    with pytest.raises(ParameterError) as ei:
+        loads_campaign(CAMPAIGN.replace("QuaternionPD", "QuaternionPID", 1), "c.toml")
+    assert ei.value.field == "controller.entry" and "[variant pd]" in str(ei.value)
+    assert "did you mean 'QuaternionPD'" in str(ei.value) and len(str(ei.value).splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_a_python_controller_campaign_on_two_workers_and_on_dask_gives_identical_summaries(tmp_path,
+                                                                                         examples_on_path):
+    pytest.importorskip("distributed")
+    from distributed import LocalCluster
+
+    from flexsat.campaign import DaskExecutor, ProcessExecutor, loads_campaign, run_campaign
+
+    camp = loads_campaign(CAMPAIGN, "c.toml")
+    with ProcessExecutor(2) as ex:
+        pool = run_campaign(camp, tmp_path / "pool", executor=ex, trajectories=False, chunk_size=1)
+    # processes=True: separate worker processes that must import the entry themselves (from PYTHONPATH)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        with DaskExecutor(cluster.scheduler_address) as ex:
+            dask = run_campaign(camp, tmp_path / "dask", executor=ex, trajectories=False, chunk_size=1)
+    assert (pool.summary["status"] == "ok").all(), pool.summary["error"].tolist()
+    assert len(pool.summary) == 6 and np.isfinite(pool.summary["metric.final_error_deg"]).all()
+    pd.testing.assert_frame_equal(_cmp(pool.summary), _cmp(dask.summary), check_exact=True)
+    # the two variants differ (the options reached the controllers)
+    s = pool.summary.set_index(["index", "variant"])["metric.final_error_deg"]
+    assert s[(0, "pd")] != s[(0, "pd_soft")]
