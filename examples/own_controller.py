@@ -4,8 +4,8 @@ Run it:  python examples/own_controller.py [--quick]
 
 It simulates the same PD controller twice, and the two runs are the same run:
 
-1. from Python, ``simulate(scenario, controller=QuaternionPD.from_scenario(scenario))``;
-2. from a scenario file with ``controller.kind = "python"`` and ``entry = "own_controller:QuaternionPD"``
+1. from Python, ``simulate(scenario, controller=MrpPD.from_scenario(scenario))``;
+2. from a scenario file with ``controller.kind = "python"`` and ``entry = "own_controller:MrpPD"``
    (this folder must be importable: running this script puts it on ``sys.path``; elsewhere use
    ``PYTHONPATH=examples``).
 """
@@ -20,7 +20,7 @@ from flexsat.control.base import ControlOutput
 
 
 # --- the controller of docs/controllers.md (kept identical: tests/test_examples.py checks it) ---------------
-class QuaternionPD:
+class MrpPD:
     """u = -K sigma - P omega + omega x (J omega + G I_w Omega), wheel torques tau = -G^+ u, clipped."""
 
     def __init__(self, J, G, I_w, tau_max, omega_n=0.1, zeta=0.9):
@@ -55,7 +55,7 @@ base = "S0"
 
 [controller]
 kind = "python"
-entry = "own_controller:QuaternionPD"
+entry = "own_controller:MrpPD"
 
 [controller.options]
 omega_n = 0.1
@@ -73,11 +73,11 @@ def run(quick: bool = False) -> dict:
     t_final = 10.0 if quick else 100.0
     scn = load_builtin("S0")
     scn = replace(scn, sim=replace(scn.sim, t_final=t_final, dt_log=0.1))
-    res_py = simulate(scn, controller=QuaternionPD.from_scenario(scn))
+    res_py = simulate(scn, controller=MrpPD.from_scenario(scn))
 
     from_file = loads_scenario(SCENARIO_TOML, source="own_controller.toml")
     from_file = replace(from_file, sim=replace(from_file.sim, t_final=t_final, dt_log=0.1))
-    res_file = simulate(from_file)  # builds own_controller:QuaternionPD with the [controller.options]
+    res_file = simulate(from_file)  # builds own_controller:MrpPD with the [controller.options]
     return {"t_final": t_final, "error_python_deg": float(res_py.att_error_deg[-1]),
             "error_file_deg": float(res_file.att_error_deg[-1]),
             "identical": bool(np.array_equal(res_py.sigma_BN, res_file.sigma_BN)),

@@ -1,6 +1,6 @@
 """User controllers: ``controller.kind = "python"`` (flexsat.control.plugin, docs/controllers.md).
 
-The well-behaved controller is the PD of examples/own_controller.py (``own_controller:QuaternionPD``,
+The well-behaved controller is the PD of examples/own_controller.py (``own_controller:MrpPD``,
 importable once examples/ is on the path); the broken ones are in tests/plugin_controllers.py.
 """
 
@@ -52,7 +52,7 @@ BAD_ENTRIES = [
     ("plugin_controllers:Exploder", "", "controller.entry", "has no attribute 'Exploder' (did you mean 'Exploding'?)"),
     ("plugin_controllers:Exploding", "", "controller.entry", "failed: RuntimeError: no gains for this spacecraft"),
     ("plugin_controllers:NoUpdate", "", "controller.entry", "no callable update"),
-    ("own_controller:QuaternionPD", "gain = 2.0", "controller.options", "unexpected keyword argument 'gain'"),
+    ("own_controller:MrpPD", "gain = 2.0", "controller.options", "unexpected keyword argument 'gain'"),
     ("plugin_controllers:NoUpdate", "gain = 2.0", "controller.options", "does not accept the options ['gain']"),
     ("no_such_flexsat_entry_point", "", "controller.entry", "entry point of the group flexsat.controllers"),
     ("plugin_controllers:ReturnsTuple", "", None, "returned tuple, not a flexsat.control.base.ControlOutput"),
@@ -88,10 +88,10 @@ def test_the_library_errors_are_typed():
 def test_an_entry_point_of_the_group_is_found(monkeypatch, examples_on_path):
     from flexsat.control import plugin
 
-    ep = metadata.EntryPoint(name="own_pd", value="own_controller:QuaternionPD", group="flexsat.controllers")
+    ep = metadata.EntryPoint(name="own_pd", value="own_controller:MrpPD", group="flexsat.controllers")
     monkeypatch.setattr(plugin.metadata, "entry_points", lambda group: [ep] if group == ep.group else [])
     ctl = plugin.build_python_controller(cfg.loads_scenario(_python_scenario("own_pd", "zeta = 0.7")))
-    assert type(ctl).__name__ == "QuaternionPD" and ctl.P[0, 0] == pytest.approx(2 * 0.7 * 0.1 * 350.0, rel=1e-15)
+    assert type(ctl).__name__ == "MrpPD" and ctl.P[0, 0] == pytest.approx(2 * 0.7 * 0.1 * 350.0, rel=1e-15)
 
 
 def test_a_factory_function_with_options_builds_the_controller():
@@ -108,7 +108,7 @@ def test_a_controller_returning_only_tau_cmd_runs_and_the_rest_is_filled(example
     from flexsat.metrics import compute_metrics
     from flexsat.sim import simulate
 
-    scn = cfg.loads_scenario(_python_scenario("own_controller:QuaternionPD", "omega_n = 0.1", t_final=5.0))
+    scn = cfg.loads_scenario(_python_scenario("own_controller:MrpPD", "omega_n = 0.1", t_final=5.0))
     res = simulate(scn)
     assert res.success and res.att_error_deg[-1] < res.att_error_deg[0]
     G = np.asarray(scn.wheels.axes)
@@ -121,19 +121,19 @@ def test_a_controller_returning_only_tau_cmd_runs_and_the_rest_is_filled(example
 
 
 def test_the_python_and_the_scenario_file_controller_are_the_same_run(examples_on_path):
-    from own_controller import QuaternionPD
+    from own_controller import MrpPD
 
     from flexsat.sim import simulate
 
-    scn = cfg.loads_scenario(_python_scenario("own_controller:QuaternionPD", "omega_n = 0.15", t_final=3.0))
+    scn = cfg.loads_scenario(_python_scenario("own_controller:MrpPD", "omega_n = 0.15", t_final=3.0))
     by_entry = simulate(scn)
-    by_object = simulate(scn, controller=QuaternionPD.from_scenario(scn, omega_n=0.15))
+    by_object = simulate(scn, controller=MrpPD.from_scenario(scn, omega_n=0.15))
     for name in ("sigma_BN", "omega_BN_B", "tau_cmd", "u_c", "eta"):
         assert np.array_equal(getattr(by_entry, name), getattr(by_object, name)), name
 
 
 def test_dump_and_load_keep_the_entry_and_options(examples_on_path):
-    scn = cfg.loads_scenario(_python_scenario("own_controller:QuaternionPD", 'omega_n = 0.1\nlabel = "x"\n'
+    scn = cfg.loads_scenario(_python_scenario("own_controller:MrpPD", 'omega_n = 0.1\nlabel = "x"\n'
                                               "gains = [1, 2.5]\nnested = { a = true }"))
     back = cfg.loads_scenario(cfg.dumps_scenario(scn, comments=True))
     assert cfg.scenario_diff(back, scn) == []
@@ -157,12 +157,12 @@ dt_log = 0.1
 [[variant]]
 name = "pd"
 kind = "python"
-controller = { entry = "own_controller:QuaternionPD", options = { omega_n = 0.12 } }
+controller = { entry = "own_controller:MrpPD", options = { omega_n = 0.12 } }
 
 [[variant]]
 name = "pd_soft"
 kind = "python"
-controller = { entry = "own_controller:QuaternionPD", options = { omega_n = 0.05, zeta = 1.0 } }
+controller = { entry = "own_controller:MrpPD", options = { omega_n = 0.05, zeta = 1.0 } }
 
 [dispersion.inertia_scale]
 dist = "uniform"
@@ -179,9 +179,9 @@ def test_a_campaign_refuses_a_bad_entry_when_it_loads(examples_on_path):
     from flexsat.campaign import loads_campaign
 
     with pytest.raises(ParameterError) as ei:
-        loads_campaign(CAMPAIGN.replace("QuaternionPD", "QuaternionPID", 1), "c.toml")
+        loads_campaign(CAMPAIGN.replace("MrpPD", "MrpPID", 1), "c.toml")
     assert ei.value.field == "controller.entry" and "[variant pd]" in str(ei.value)
-    assert "did you mean 'QuaternionPD'" in str(ei.value) and len(str(ei.value).splitlines()) == 1
+    assert "did you mean 'MrpPD'" in str(ei.value) and len(str(ei.value).splitlines()) == 1
 
 
 @pytest.mark.slow
