@@ -206,3 +206,20 @@ def test_a_python_controller_campaign_on_two_workers_and_on_dask_gives_identical
     # the two variants differ (the options reached the controllers)
     s = pool.summary.set_index(["index", "variant"])["metric.final_error_deg"]
     assert s[(0, "pd")] != s[(0, "pd_soft")]
+
+
+def test_the_campaign_command_runs_a_python_variant_and_refuses_a_bad_one(tmp_path, capsys, examples_on_path):
+    good = tmp_path / "c.toml"
+    good.write_text(CAMPAIGN.replace("runs = 3", "runs = 1").replace("t_final = 2.0", "t_final = 0.5"))
+    assert main(["campaign", str(good), "--out", str(tmp_path / "out"), "--no-trajectories"]) == 0
+    import pyarrow.parquet as pq
+
+    df = pq.read_table(tmp_path / "out" / "summary.parquet").to_pandas()
+    assert sorted(df["variant"]) == ["pd", "pd_soft"] and (df["status"] == "ok").all(), df["error"].tolist()
+    capsys.readouterr()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(CAMPAIGN.replace("own_controller:MrpPD", "own_controller:Nope", 1))
+    assert main(["campaign", str(bad), "--out", str(tmp_path / "bad_out")]) == EXIT_USER_ERROR
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("flexsat: error: controller.entry: ") and "[variant pd]" in err[0]
+    assert not (tmp_path / "bad_out").exists()
