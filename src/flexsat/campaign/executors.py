@@ -176,7 +176,9 @@ class DaskExecutor(_Base):
     A malformed address or an unreachable scheduler is a :class:`CampaignError` with one line
     (checked before dask is imported, then by connecting with ``connect_timeout``).
 
-    The workers need flexsat importable (the same environment); results come back to
+    The workers need flexsat importable (the same environment), and the module of every
+    ``controller.entry`` a variant names (``kind = "python"``: each worker imports it by name;
+    install it there or put it on the workers' ``PYTHONPATH``, docs/controllers.md); results come back to
     this process, which alone writes files, so workers need no shared file system.
     """
 
