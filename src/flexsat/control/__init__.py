@@ -13,7 +13,9 @@ its records), :mod:`~flexsat.control.allocation` (body torque -> wheels),
 (the condensed-MPC core shared by both outer loops), :mod:`~flexsat.control.lmpc`
 (condensed Lyapunov MPC), :mod:`~flexsat.control.eso` (cascade ESO),
 :mod:`~flexsat.control.hybrid` (the paper's controller) and
-:mod:`~flexsat.control.baseline_smc` (the ref[17]-style baseline, reconstructed).
+:mod:`~flexsat.control.baseline_smc` (the ref[17]-style baseline, reconstructed); your own
+controller, named by ``controller.entry`` in a scenario, is built by :mod:`~flexsat.control.plugin`
+(docs/controllers.md).
 """
 
 from flexsat.control.allocation import WheelAllocation, pyramid_axes
