@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import sys
 from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import plugin_controllers
 import pytest
 
 from conftest import IDENTITY_RTOL, assert_close_to_signal
@@ -60,7 +60,7 @@ BAD_ENTRIES = [
 ]
 
 
-@pytest.mark.parametrize("entry, options, field, fragment", BAD_ENTRIES, ids=[b[0] for b in BAD_ENTRIES])
+@pytest.mark.parametrize("entry, options, field, fragment", BAD_ENTRIES, ids=[f"{i}-{b[0]}" for i, b in enumerate(BAD_ENTRIES)])
 def test_a_bad_entry_is_one_line_naming_the_field_and_exit_2(entry, options, field, fragment, tmp_path, capsys,
                                                              examples_on_path):
     path = tmp_path / "user.toml"
@@ -81,7 +81,7 @@ def test_the_library_errors_are_typed():
         build_controller(cfg.loads_scenario(_python_scenario("plugin_controllers:NoUpdate")))
     assert ei.value.field == "controller.entry"
     with pytest.raises(ControllerError, match="of shape \\(2,\\), expected \\(3,\\)"):  # a later output, too
-        simulate(_short(cfg.load_builtin("S0"), 1.0), controller=__import__("plugin_controllers").WrongShape(None, 0.5))
+        simulate(_short(cfg.load_builtin("S0"), 1.0), controller=plugin_controllers.WrongShape(None, 0.5))
     assert issubclass(ControllerError, ValueError)
 
 
