@@ -223,3 +223,13 @@ def test_the_campaign_command_runs_a_python_variant_and_refuses_a_bad_one(tmp_pa
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("flexsat: error: controller.entry: ") and "[variant pd]" in err[0]
     assert not (tmp_path / "bad_out").exists()
+
+
+def test_config_check_resolves_the_entry(tmp_path, capsys, examples_on_path):
+    good, bad = tmp_path / "good.toml", tmp_path / "bad.toml"
+    good.write_text(_python_scenario("own_controller:MrpPD", "omega_n = 0.2"))
+    bad.write_text(_python_scenario("own_controller:MrpPD", "omega = 0.2"))
+    assert main(["config", "check", str(good)]) == 0 and capsys.readouterr().out.strip() == "ok: user"
+    assert main(["config", "check", str(bad)]) == EXIT_USER_ERROR
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("flexsat: error: controller.") and "omega" in err[0]

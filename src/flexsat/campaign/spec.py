@@ -296,7 +296,7 @@ def _resolve_ref(ref: str, base_dir: Path, source: str) -> str:
 
 
 def _check_user_controller(scn: Scenario, where: str) -> None:
-    """A ``controller.kind = "python"`` variant: its entry imports and takes its options
+    """A ``controller.kind = "python"`` variant: its entry imports and builds with its options, once
     (:func:`flexsat.control.plugin.check_python_controller`); the workers import it again by name."""
     from flexsat.control.plugin import check_python_controller
     from flexsat.params import ParameterError

@@ -6,7 +6,8 @@
   unit, shape, allowed values, description and provenance, so the output is a
   complete, editable starting point (``--no-comments`` for the bare TOML).
 * ``flexsat config check FILE`` loads and validates a file (or a built-in name)
-  and prints ``ok: NAME``.
+  and prints ``ok: NAME``; for ``controller.kind = "python"`` it also checks that the entry
+  imports and builds with the options (docs/controllers.md).
 * ``flexsat config docs`` prints docs/parameters.md (the parameter tables,
   generated from :mod:`flexsat.params`).
 
@@ -96,6 +97,10 @@ def _check(args: argparse.Namespace) -> int:
 
     def run():
         scn = resolve_scenario(args.file)
+        if scn.controller.kind == "python":  # the user's controller: its entry builds with its options
+            from flexsat.control.plugin import check_python_controller
+
+            check_python_controller(scn)
         print(f"ok: {scn.name}")
         return 0
 

@@ -134,10 +134,10 @@ def _builder(scenario: Scenario):
 
 
 def check_python_controller(scenario: Scenario) -> None:
-    """Check, without building it, that the controller of a ``kind = "python"`` scenario can be built:
-    the entry resolves to a class or function whose signature takes ``(scenario, **options)``
-    (campaigns call it when they load, so that a bad entry stops them before any run)."""
-    _builder(scenario)
+    """Check that the controller of a ``kind = "python"`` scenario can be built: build it once and
+    drop it (:func:`build_python_controller`; its errors). Campaigns call it when they load, so that
+    a bad entry or option stops them before any run, and ``flexsat config check`` does."""
+    build_python_controller(scenario)
 
 
 def build_python_controller(scenario: Scenario):
