@@ -501,8 +501,9 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -
     Parameters
     ----------
     scenario : the complete case; validated by the caller (``flexsat.config.validate_scenario``).
-    controller : an object with the :class:`flexsat.control.base.Controller` interface; default
-        :func:`build_controller` (nominal parameters only).
+    controller : an object with the :class:`flexsat.control.base.Controller` interface (yours too:
+        only ``tau_cmd`` of its output is required, docs/controllers.md); default
+        :func:`build_controller` (nominal parameters only; ``kind = "python"`` builds ``controller.entry``).
     record_qps : keep the QPs the MPC solved (controller permitting) for cross-checks.
 
     Notes
