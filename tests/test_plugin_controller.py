@@ -233,3 +233,17 @@ def test_config_check_resolves_the_entry(tmp_path, capsys, examples_on_path):
     assert main(["config", "check", str(bad)]) == EXIT_USER_ERROR
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("flexsat: error: controller.") and "omega" in err[0]
+
+
+def test_the_filled_u_c_is_the_nominal_command_not_the_faulty_delivered_torque(examples_on_path):
+    """S2's wheel faults (effectiveness, bias) are truth: u_c = -G_nom tau_cmd ignores them, u_delivered does not."""
+    from own_controller import MrpPD
+
+    from flexsat.sim import simulate
+
+    scn = _short(cfg.load_builtin("S2"), 4.0)
+    assert np.any(np.asarray(scn.faults.effectiveness) != 1.0) and scn.faults.onset < 2.0
+    res = simulate(scn, controller=MrpPD.from_scenario(scn))
+    assert_close_to_signal(res.u_c, -(res.tau_cmd @ np.asarray(scn.wheels.axes).T), IDENTITY_RTOL)
+    late = res.t > scn.faults.onset + 0.5
+    assert np.max(np.abs(res.u_delivered[late] - res.u_c[late])) > 0.05 * np.max(np.abs(res.u_c[late]))
