@@ -30,6 +30,10 @@ FORBIDDEN = {
     "report": ["cli", "campaign"],
 }
 
+# upward imports allowed only inside a function body (never at import time): file -> modules.
+# SimResult.plot() and SimResult._repr_html_ are conveniences that draw with the floor above.
+LAZY_UPWARD = {"sim.py": {"flexsat.report.quicklook"}}
+
 
 def _modules(floor):
     p = SRC / floor
@@ -57,9 +61,28 @@ def test_no_upward_imports(floor):
             if not mod.startswith("flexsat."):
                 continue
             top = mod.split(".")[1]
+            if mod in LAZY_UPWARD.get(str(path.relative_to(SRC)), ()):
+                continue  # checked by test_sanctioned_upward_imports_are_lazy
             if top in FORBIDDEN[floor]:
                 bad.append(f"{path.relative_to(SRC)} imports {mod}")
     assert not bad, "layering violated:\n" + "\n".join(bad)
+
+
+def test_sanctioned_upward_imports_are_lazy():
+    """The LAZY_UPWARD imports sit inside functions: importing the lower floor never loads the upper one."""
+    for rel, mods in LAZY_UPWARD.items():
+        tree = ast.parse((SRC / rel).read_text())
+        funcs = (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)
+        top_level, in_funcs, stack = set(), set(), [(n, False) for n in tree.body]
+        while stack:  # every import statement, with whether it sits inside a function body
+            node, inside = stack.pop()
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                (in_funcs if inside else top_level).add(node.module)
+            elif isinstance(node, ast.Import):
+                (in_funcs if inside else top_level).update(a.name for a in node.names)
+            stack += [(c, inside or isinstance(node, funcs)) for c in ast.iter_child_nodes(node)]
+        assert not (mods & top_level), f"{rel} imports {sorted(mods & top_level)} at module level"
+        assert mods <= in_funcs, f"{rel} no longer needs {sorted(mods - in_funcs)}: drop it from LAZY_UPWARD"
 
 
 def test_only_cli_prints():

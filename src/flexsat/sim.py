@@ -179,6 +179,25 @@ class SimResult:
         name = getattr(self.scenario, "name", "?")
         return f"SimResult({name!r}, status={self.status!r}, t_final={t_end}, samples={n}, final_error={err})"
 
+    # --------------------------------------------------------------- quick look
+    def plot(self, which: str = "overview", ax=None, **style):
+        """``(fig, axes)`` of a standard figure of this run (matplotlib, no pyplot; nothing shown or saved).
+
+        ``which``: ``"overview"`` (attitude error, delivered torque, wheel momentum, modes in one
+        figure) or a name of :data:`flexsat.report.quicklook.FIGURES` (``"euler_angles"``,
+        ``"torques"``, ...). ``ax`` and ``style`` as for :mod:`flexsat.report.figures`. The plotting
+        lives one floor up, in :mod:`flexsat.report.quicklook`, imported only when called.
+        """
+        from flexsat.report.quicklook import plot  # lazy, sanctioned upward import (tests/test_architecture.py)
+
+        return plot(self, which, ax, **style)
+
+    def _repr_html_(self) -> str:
+        """A short HTML table for notebooks: status, duration, final error, settling (no figures)."""
+        from flexsat.report.quicklook import summary_html  # lazy, sanctioned upward import (test_architecture)
+
+        return summary_html(self)
+
     # --------------------------------------------------------------- export
     def columns(self) -> dict[str, np.ndarray]:
         """Flat named columns of :data:`flexsat.signals.SIM_SIGNALS` (``t``, ``sigma1``, ..., ``att_error_deg``)."""

@@ -36,6 +36,8 @@ COMMANDS = [
     "config_cmd",
     "scenarios_cmd",
     "simulate_cmd",
+    "plot_cmd",
+    "compare_cmd",
     "propagate_cmd",
     "reproduce_cmd",
     "campaign_cmd",
@@ -46,7 +48,7 @@ COMMANDS = [
 NOTICE = "compiling flexsat kernels, first run only"
 
 #: Sub-commands that run numba kernels (and compile them on a cold cache).
-COMPILING = frozenset({"simulate", "propagate", "reproduce", "campaign", "warmup"})
+COMPILING = frozenset({"simulate", "propagate", "reproduce", "campaign", "warmup", "compare"})
 
 #: Exit code of a user error (bad argument, bad input file) and of an internal error (a bug).
 EXIT_USER_ERROR, EXIT_INTERNAL_ERROR = 2, 3

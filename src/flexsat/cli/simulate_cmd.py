@@ -15,6 +15,8 @@ def register(sub) -> None:
     p.add_argument("scenario", help="scenario TOML file or built-in name (see `flexsat scenarios`)")
     p.add_argument("--out", required=True, type=output_path, help="output directory")
     p.add_argument("--t-final", type=float, default=None, help="override sim.t_final (s)")
+    p.add_argument("--plots", action="store_true",
+                   help="also write the standard figures (DIR/figures/*.png) and a one-run DIR/report.html")
     p.set_defaults(func=run)
 
 
@@ -62,6 +64,11 @@ def run(args) -> int:
     m = compute_metrics(res).as_dict()  # all NaN but the bounds when the run did not succeed
     (out / "metrics.json").write_text(json.dumps(m, indent=2, default=float, allow_nan=True))
     print(f"scenario {scn.name}: {scn.sim.t_final:g} s simulated in {res.wall_time:.2f} s wall ({res.status})")
+    if getattr(args, "plots", False):
+        from flexsat.cli.plot_cmd import write_quicklook
+
+        n_png = len(write_quicklook(res, out, metrics=m)) - 1
+        print(f"wrote {n_png} figures in {out}/figures and {out}/report.html")
     if res.success:
         print(format_metrics_table(m))
         print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json, metrics.json")

@@ -1,0 +1,214 @@
+"""Quick look at one run: the standard figures, an overview figure, a one-run HTML report, a notebook table.
+
+* :func:`standard_figures` -> ``[(name, Figure, caption), ...]``: the figures of
+  :mod:`flexsat.report.figures` that apply to the run (no modal panel without modes, no MPC panels
+  without MPC records, no panel of a signal that was not logged (all NaN));
+* :func:`plot_overview` -> ``(fig, axes)``: attitude error (log scale), delivered body torque, wheel
+  momentum and modal coordinates in one 2 x 2 figure (what ``SimResult.plot()`` draws by default);
+* :func:`plot` -> ``(fig, axes)`` of one named figure (``SimResult.plot(which)``);
+* :func:`summary_html`: a short HTML table (status, duration, final error, settling), the
+  ``_repr_html_`` of :class:`flexsat.sim.SimResult`;
+* :func:`run_report_html`: the one-run ``report.html`` (figures embedded as ``data:`` URIs).
+
+Nothing here prints, shows or saves; ``flexsat simulate --plots`` and ``flexsat plot`` write the files.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+from typing import Sequence
+
+import numpy as np
+
+from flexsat.report import figures as F
+
+__all__ = ["FIGURES", "standard_figures", "plot_overview", "plot", "summary_html", "run_report_html"]
+
+
+def _logged(a) -> bool:
+    """The signal has columns and at least one finite sample (a user controller may log NaN)."""
+    a = np.asarray(a, float)
+    return a.size > 0 and bool(np.any(np.isfinite(a)))
+
+
+def _has_mpc(result) -> bool:
+    return len(np.asarray(result.mpc.get("t", []))) > 0 if isinstance(result.mpc, dict) else False
+
+
+def _has_piezo(result) -> bool:
+    up = np.asarray(result.u_p, float)
+    return _logged(up) and bool(np.any(np.abs(up[np.isfinite(up)]) > 0))
+
+
+#: ``name -> (plot function, caption, applies(result))`` of the standard figures, in report order.
+FIGURES = {
+    "overview": (None, "Attitude error, delivered body torque, wheel momentum and modal coordinates.",
+                 lambda r: True),
+    "euler_angles": (F.plot_euler_angles, "3-2-1 Euler angles (deg), full scale and zoomed on the 0.1° band, "
+                     "with the rigid time-optimal bound.", lambda r: True),
+    "attitude_error": (F.plot_attitude_error, "Principal-angle attitude error (deg, log scale).", lambda r: True),
+    "torques": (F.plot_torques, "Commanded u_c and delivered u body torques (N m) with the command limit.",
+                lambda r: _logged(r.u_delivered)),
+    "momentum": (F.plot_momentum, "Body-axis angular momentum (N m s): wheels G h_w and hub + appendages.",
+                 lambda r: True),
+    "wheel_speeds": (F.plot_wheel_speeds, "Wheel speeds relative to the hub Ω_i (rad/s).",
+                     lambda r: r.Omega.shape[1] > 0),
+    "modal_displacements": (F.plot_modal_displacements, "Modal coordinates η_j (kg^1/2 m).",
+                            lambda r: r.eta.shape[1] > 0),
+    "piezo_inputs": (F.plot_piezo_inputs, "Piezoelectric inputs u_p (paper units).", _has_piezo),
+    "mrps": (F.plot_mrps, "Modified Rodrigues parameters σ_BN (–).", lambda r: True),
+    "qp_stats": (F.plot_qp_stats, "Per-MPC-step QP record: iterations, active set, branch, solve time.", _has_mpc),
+    "lyapunov": (F.plot_lyapunov, "Lyapunov function V(z) at each MPC step (log scale).",
+                 lambda r: _has_mpc(r) and "V" in r.mpc),
+}
+
+
+@F._styled
+def plot_overview(result, ax=None, **style):
+    """Attitude error (deg, log), delivered body torque (N m), wheel momentum G h_w (N m s) and η_j.
+
+    ``ax``: ``None`` or 2 x 2 axes. ``style`` as for every plot of :mod:`flexsat.report.figures`.
+    """
+    by_axis = style.get("label") is None and style.get("color") is None  # one run: a colour per axis / mode
+    st = F._style(style)
+    if ax is None:
+        import matplotlib
+        from matplotlib.figure import Figure
+
+        with matplotlib.rc_context(F.RC):
+            fig = Figure(figsize=(8.0, 5.2), layout="constrained")
+            axes = fig.subplots(2, 2, sharex=True, squeeze=False)
+    else:
+        axes = np.asarray(ax, dtype=object)
+        if axes.size != 4:
+            raise ValueError(f"ax must hold 4 axes (2 x 2), got {axes.size}")
+        axes = axes.reshape(2, 2)
+        fig = axes.flat[0].figure
+    lab = st["label"]
+    kw = F._line_kw(st)
+    t = result.t
+    a = axes[0, 0]
+    a.semilogy(t, np.maximum(result.att_error_deg, 1e-8), label=lab, **kw)
+    a.axhline(0.1, color="0.45", linestyle="--", linewidth=0.8, label="0.1° band")
+    a.set_ylabel("attitude error (deg)")
+    wheels = result.h_w @ np.asarray(result.scenario.wheels.axes, float).T
+    for (a, y, ylab) in ((axes[0, 1], result.u_delivered, "delivered torque u (N m)"),
+                         (axes[1, 0], wheels, "wheel momentum G h_w (N m s)")):
+        for i in range(3):
+            c = F.PALETTE[i][0] if by_axis else kw["color"]
+            a.plot(t, y[:, i], **dict(kw, color=c, linestyle=("-", "--", ":")[i]),
+                   label=f"axis {i + 1}" if lab is None else f"{lab}, axis {i + 1}")
+        a.set_ylabel(ylab)
+    a = axes[1, 1]
+    nm = result.eta.shape[1]
+    for j in range(nm):
+        c = F.PALETTE[j % len(F.PALETTE)][0] if by_axis else kw["color"]
+        a.plot(t, result.eta[:, j], **dict(kw, color=c, linestyle=("-", "--", ":", "-.")[j % 4]),
+               label=f"mode {j + 1}" if lab is None else f"{lab}, mode {j + 1}")
+    if not nm:
+        a.text(0.5, 0.5, "no flexible modes", transform=a.transAxes, ha="center")
+    a.set_ylabel("modal coordinate η (kg$^{1/2}$ m)")
+    t_end = float(t[-1]) if len(t) else float(result.scenario.sim.t_final)
+    for a in axes.flat:
+        a.set_xlim(0.0, t_end or 1.0)
+        a.grid(True, alpha=F.RC["grid.alpha"], linewidth=F.RC["grid.linewidth"])
+    for a in axes[-1, :]:
+        a.set_xlabel("time t (s)")
+    F.figure_legend(fig)
+    return fig, axes
+
+
+def plot(result, which: str = "overview", ax=None, **style):
+    """``(fig, axes)`` of the standard figure ``which`` (a key of :data:`FIGURES`) of one run."""
+    if which not in FIGURES:
+        raise ValueError(f"unknown figure {which!r} (one of {', '.join(FIGURES)})")
+    fn = FIGURES[which][0] or plot_overview
+    return fn(result, ax, **style)
+
+
+def standard_figures(result, *, names: Sequence[str] | None = None) -> list[tuple[str, object, str]]:
+    """``(name, Figure, caption)`` of every standard figure that applies to the run (or of ``names``)."""
+    out = []
+    for name in names or FIGURES:
+        fn, caption, applies = FIGURES[name]
+        if names is None and not applies(result):
+            continue
+        fig, _ = plot(result, name)
+        title = f"{result.scenario.name} ({result.scenario.controller.kind}): {name.replace('_', ' ')}"
+        fig.suptitle(title, fontsize=10)
+        out.append((name, fig, caption))
+    return out
+
+
+# --------------------------------------------------------------------------------------- html
+def _e(s) -> str:
+    return html.escape(str(s), quote=True)
+
+
+def _fmt(v: float, settling: bool = False) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "n/a"
+    if math.isinf(v):
+        return "not settled" if settling else "inf"
+    return f"{v:.4g}"
+
+
+def _summary_rows(result, metrics: dict | None) -> list[tuple[str, str]]:
+    if metrics is None:
+        from flexsat.metrics import compute_metrics
+
+        metrics = compute_metrics(result).as_dict()
+    t = np.asarray(result.t)
+    dur = float(t[-1]) if t.size else 0.0
+    rows = [("scenario", str(result.scenario.name)), ("controller", str(result.scenario.controller.kind)),
+            ("status", result.status + (f": {result.message}" if result.message else "")),
+            ("simulated", f"{dur:g} s of {result.scenario.sim.t_final:g} s"),
+            ("final attitude error", _fmt(float(result.att_error_deg[-1]) if t.size else math.nan) + " deg"),
+            ("settling time, 0.1° band", _fmt(metrics.get("settle_time", math.nan), True) + " s"),
+            ("settling ÷ time-optimal bound", _fmt(metrics.get("settle_over_bound", math.nan), True)),
+            ("peak delivered torque", _fmt(metrics.get("peak_torque", math.nan)) + " N m"),
+            ("wall time", f"{result.wall_time:.3g} s")]
+    return rows
+
+
+def summary_html(result, metrics: dict | None = None) -> str:
+    """A short HTML table of one run: status, duration, final error, settling (``SimResult._repr_html_``)."""
+    body = "".join(f"<tr><th style='text-align:left'>{_e(k)}</th><td style='text-align:left'>{_e(v)}</td></tr>"
+                   for k, v in _summary_rows(result, metrics))
+    return f"<table class='flexsat-result'><caption>flexsat SimResult</caption><tbody>{body}</tbody></table>"
+
+
+def run_report_html(result, figures: Sequence[tuple[str, bytes, str]], *, metrics: dict | None = None,
+                    provenance: dict | None = None) -> str:
+    """The one-run report: summary, every metric, the figures (PNG bytes, embedded), provenance."""
+    from flexsat.report.html import _CSS, png_data_uri
+
+    if metrics is None:
+        from flexsat.metrics import compute_metrics
+
+        metrics = compute_metrics(result).as_dict()
+    title = f"flexsat: {result.scenario.name} ({result.scenario.controller.kind})"
+    parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+             '<meta name="viewport" content="width=device-width, initial-scale=1">',
+             f"<title>{_e(title)}</title><style>{_CSS}</style></head><body>", f"<h1>{_e(title)}</h1>"]
+    if result.scenario.description:
+        parts.append(f"<p>{_e(result.scenario.description)}</p>")
+    parts.append('<h2 id="summary">Summary</h2><table id="summary-table"><tbody>'
+                 + "".join(f"<tr><th class=l>{_e(k)}</th><td class=l>{_e(v)}</td></tr>"
+                           for k, v in _summary_rows(result, metrics)) + "</tbody></table>")
+    parts.append('<h2 id="metrics">Metrics</h2><p class=note>Definitions: docs/reproducing.md and '
+                 "flexsat.metrics; inf: still outside the band at the end; n/a: the run did not succeed.</p>"
+                 '<table id="metrics-table"><thead><tr><th class=l>metric</th><th>value</th></tr></thead><tbody>'
+                 + "".join(f"<tr><td class=l><code>{_e(k)}</code></td><td>{_e(_fmt(v))}</td></tr>"
+                           for k, v in metrics.items()) + "</tbody></table>")
+    parts.append('<h2 id="figures">Figures</h2>')
+    for name, png, caption in figures:
+        parts.append(f'<figure id="{_e(name)}"><img src="{png_data_uri(png)}" alt="{_e(name)}">'
+                     f"<figcaption><strong>{_e(name)}.png</strong> — {_e(caption)}</figcaption></figure>")
+    if provenance is not None:
+        parts.append('<h2 id="provenance">Provenance</h2><pre>'
+                     + _e(json.dumps(provenance, indent=2, sort_keys=True, allow_nan=True, default=str)) + "</pre>")
+    parts.append("</body></html>")
+    return "\n".join(parts) + "\n"
