@@ -298,17 +298,23 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
 
 
 def test_progress_bar_format():
-    from flexsat.cli.campaign_cmd import _ProgressBar
+    from flexsat.cli.progress import ProgressBar
 
     buf = io.StringIO()
-    bar = _ProgressBar(buf, width=10, min_interval=0.0)
+    bar = ProgressBar("campaign", "row", stream=buf, enabled=True)
     bar(0, 20)
     bar(10, 20)
+    bar(20, 20)  # closes itself at the total
     bar(20, 20)
     bar.finish()
     s = buf.getvalue()
-    assert s.startswith("\r[..........] 0/20 rows") and "ETA --:--" in s
-    assert "[#####.....] 10/20 rows  50.0%" in s and "[##########] 20/20 rows 100.0%" in s and s.endswith("\n")
+    assert s.startswith("\r") and "campaign:   0%" in s and "0/20" in s
+    assert "campaign: 100%" in s and "20/20" in s and "row/s" in s and s.endswith("\n") and s.count("\n") == 1
+    off = io.StringIO()
+    quiet = ProgressBar("campaign", "row", stream=off)  # not a terminal: draws nothing
+    quiet(5, 20)
+    quiet.finish()
+    assert off.getvalue() == ""
 
 
 def test_real_simulator_end_to_end(tmp_path):

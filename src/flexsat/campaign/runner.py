@@ -41,6 +41,8 @@ __all__ = ["CampaignOutcome", "run_campaign", "plan_chunks", "auto_chunk_size", 
            "save_trajectories"]
 
 log = logging.getLogger(__name__)
+#: One INFO line per phase (run, consolidate, trajectories); the CLI shows it at the default verbosity.
+phase_log = logging.getLogger("flexsat.phase")
 
 ProgressFn = Callable[[int, int], None]
 
@@ -119,8 +121,8 @@ def run_campaign(campaign: Campaign, out_dir: str | Path, *, executor=None, resu
     total = campaign.runs * len(names) - n_skipped
     pending_runs = sum(1 for i in range(campaign.runs) if any((i, v) not in done for v in names))
     cs = chunk_size or campaign.chunk_size or auto_chunk_size(pending_runs, executor.workers)
-    log.info("campaign %s: %d rows to run, %d already done, chunks of %d runs on %s",
-             campaign.name, total, n_skipped, cs, executor.description)
+    phase_log.info("campaign %s: %d rows to run, %d already done, chunks of %d runs on %s",
+                   campaign.name, total, n_skipped, cs, executor.description)
     tasks = (ChunkTask(campaign, items, run_fn) for items in plan_chunks(campaign, done, cs))
     n_new = 0
     if progress:
@@ -130,6 +132,8 @@ def run_campaign(campaign: Campaign, out_dir: str | Path, *, executor=None, resu
         n_new += len(rows)
         if progress:
             progress(n_new, total)
+    phase_log.info("campaign %s: consolidating %d rows into %s", campaign.name, n_new + n_skipped,
+                   Path(out_dir) / "summary.parquet")
     df = store.consolidate(names)
     summaries = summarize(df, names, campaign.output.percentiles_of) if df is not None else []
     traj = []
@@ -180,6 +184,9 @@ def save_trajectories(campaign: Campaign, store: ResultStore, df, executor, traj
     ``{index, variant, roles, file, error}``.
     """
     roles = select_trajectories(campaign, df)
+    n_have = sum(1 for (i, v) in roles if store.trajectory_path(i, v).is_file())
+    phase_log.info("campaign %s: re-running %d runs for trajectories (%d already saved)", campaign.name,
+                   len(roles) - n_have, n_have)
     entries = {}
     todo = []
     for (i, v), r in sorted(roles.items()):

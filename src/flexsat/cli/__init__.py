@@ -119,6 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     level = logging.WARNING - 10 * min(args.verbose, 2)
     # force: a second main() in one process (tests, notebooks) must not log to the first call's stderr
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr, force=True)
+    from flexsat.cli.progress import configure_phase_log
+
+    configure_phase_log()  # one line per phase of long work (campaign, reproduce) at the default verbosity
     try:
         announce_compilation(args.command)
         if (args.command in ("reproduce", "campaign") and (getattr(args, "jobs", None) or 1) > 1

@@ -2,7 +2,7 @@
 
 * ``flexsat campaign CAMPAIGN --out DIR [--jobs N | --scheduler ADDR] [--resume] [--runs N]``
   runs a campaign file (or a shipped one by name, e.g. ``smoke``) into ``DIR``, with a
-  progress bar and ETA on a terminal, then prints per variant the success rate with its
+  progress bar and ETA on a terminal (:mod:`flexsat.cli.progress`; one line per phase everywhere), then prints per variant the success rate with its
   Wilson 95 % interval, the 5/50/95 percentiles of the key metrics and the worst runs.
 * ``flexsat campaign-report DIR`` writes ``DIR/figures/*.png`` and a self-contained
   ``DIR/report.html``.
@@ -18,7 +18,6 @@ import argparse
 import importlib
 import math
 import sys
-import time
 from pathlib import Path
 
 from flexsat.cli import output_path
@@ -108,46 +107,6 @@ def _import_callable(spec: str):
     return obj
 
 
-def _hms(seconds: float) -> str:
-    if not math.isfinite(seconds):
-        return "--:--"
-    s = int(round(seconds))
-    h, rem = divmod(s, 3600)
-    m, s = divmod(rem, 60)
-    return f"{h:d}:{m:02d}:{s:02d}" if h else f"{m:02d}:{s:02d}"
-
-
-class _ProgressBar:
-    """``[#####.....] done/total rows  pct  elapsed  ETA`` on stderr, at most 10 updates/s."""
-
-    def __init__(self, stream, width: int = 28, min_interval: float = 0.1):
-        self.stream = stream
-        self.width = width
-        self.min_interval = min_interval
-        self.t0 = time.perf_counter()
-        self.last = 0.0
-        self.shown = False
-
-    def __call__(self, done: int, total: int) -> None:
-        now = time.perf_counter()
-        if done < total and now - self.last < self.min_interval and done:
-            return
-        self.last = now
-        el = now - self.t0
-        frac = done / total if total else 1.0
-        eta = el / done * (total - done) if done else float("inf")
-        k = int(self.width * frac)
-        self.stream.write(f"\r[{'#' * k}{'.' * (self.width - k)}] {done}/{total} rows {100 * frac:5.1f}%  "
-                          f"elapsed {_hms(el)}  ETA {_hms(eta)} ")
-        self.stream.flush()
-        self.shown = True
-
-    def finish(self) -> None:
-        if self.shown:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
 def _fmtv(x) -> str:
     try:
         x = float(x)
@@ -223,7 +182,9 @@ def _campaign(args: argparse.Namespace) -> int:
     timeout = DEFAULT_CONNECT_TIMEOUT_S if args.scheduler_timeout is None else args.scheduler_timeout
     if not (math.isfinite(timeout) and timeout > 0):
         raise ConfigError(f"--scheduler-timeout must be a positive number of seconds, got {timeout}")
-    bar = _ProgressBar(sys.stderr) if sys.stderr.isatty() else None
+    from flexsat.cli.progress import ProgressBar
+
+    bar = ProgressBar("campaign", "row")  # drawn only when stderr is a terminal
     out = Path(args.out)
     try:
         with make_executor(args.jobs, args.scheduler, connect_timeout=timeout) as ex:
@@ -233,13 +194,11 @@ def _campaign(args: argparse.Namespace) -> int:
                                    campaign_path=str(path.resolve()),
                                    host_info=False if args.no_host_info else None)
     except KeyboardInterrupt:
-        if bar:
-            bar.finish()
+        bar.finish()
         print(f"flexsat: interrupted; finished runs are saved in {out / 'parts'}; continue with --resume",
               file=sys.stderr)
         return 130
-    if bar:
-        bar.finish()
+    bar.finish()
     if outcome.summary is None:
         print("no runs", file=sys.stderr)
         return 0

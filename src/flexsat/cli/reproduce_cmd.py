@@ -102,8 +102,14 @@ def run(args) -> int:
     (out / "figures").mkdir(parents=True, exist_ok=True)
     mode = "quick (ideal actuator, dt = 10 ms)" if args.quick else "full (DC-motor wheels, dt = 1 ms)"
     print(f"flexsat reproduce: {mode}, {jobs} worker(s)", flush=True)
-    rep = reproduce(quick=args.quick, jobs=jobs, t_final=args.t_final, command=_argv(args),
-                    progress=lambda msg: print(f"  {msg}", flush=True))
+    from flexsat.cli.progress import ProgressBar
+
+    bar = ProgressBar("reproduce", "run")  # drawn only when stderr is a terminal
+    try:
+        rep = reproduce(quick=args.quick, jobs=jobs, t_final=args.t_final, command=_argv(args),
+                        progress=lambda msg: bar.write(f"  {msg}"), counter=bar)
+    finally:
+        bar.finish()
 
     md_all = []
     for key, tab in rep.tables.items():

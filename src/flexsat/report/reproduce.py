@@ -55,6 +55,8 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+#: One INFO line per phase (simulations, tables, figures); the CLI shows it at the default verbosity.
+phase_log = logging.getLogger("flexsat.phase")
 
 #: Simulated duration of ``--quick`` runs, s. The same window as the full runs (spec §8): quick mode
 #: lowers the fidelity (ideal actuator, 10 ms steps), not the window, so that the 2 %-of-peak settling
@@ -174,20 +176,25 @@ def _simulate(scn: Scenario):
     return simulate(scn)
 
 
-def run_scenarios(runs: Mapping[str, RunSpec], *, jobs: int = 1, progress: Callable[[str], None] | None = None) -> dict:
+def run_scenarios(runs: Mapping[str, RunSpec], *, jobs: int = 1, progress: Callable[[str], None] | None = None,
+                  counter: Callable[[int, int], None] | None = None) -> dict:
     """Simulate every run; ``jobs > 1`` uses a process pool (in-memory results, nothing on disk).
 
-    Returns key -> :class:`flexsat.sim.SimResult`, in the order of ``runs``.
+    Returns key -> :class:`flexsat.sim.SimResult`, in the order of ``runs``. ``progress`` gets one
+    line per finished run, ``counter(done, total)`` the count (a progress bar's callable).
     """
     note = progress or (lambda msg: None)
+    count = counter or (lambda done, total: None)
     keys = list(runs)
     # longest first: dc_motor runs dominate; the order does not affect the results
     cost = {k: runs[k].scenario.sim.t_final / runs[k].scenario.sim.dt for k in keys}
     order = sorted(keys, key=lambda k: -cost[k])
     res: dict = {}
+    count(0, len(keys))
     if jobs <= 1 or len(keys) == 1:
         for k in order:
             res[k] = _simulate(runs[k].scenario)
+            count(len(res), len(keys))
             note(f"ran {k} ({res[k].wall_time:.1f} s)")
     else:
         from flexsat.workers import process_pool
@@ -196,6 +203,7 @@ def run_scenarios(runs: Mapping[str, RunSpec], *, jobs: int = 1, progress: Calla
             fut = {k: pool.submit(_simulate, runs[k].scenario) for k in order}
             for k in order:
                 res[k] = fut[k].result()
+                count(len(res), len(keys))
                 note(f"ran {k} ({res[k].wall_time:.1f} s)")
     return {k: res[k] for k in keys}
 
@@ -437,6 +445,7 @@ def reproduce(
     command: Sequence[str] | None = None,
     figures: bool = True,
     progress: Callable[[str], None] | None = None,
+    counter: Callable[[int, int], None] | None = None,
 ) -> Reproduction:
     """Run the reproduction and return it in memory (nothing is written).
 
@@ -446,18 +455,25 @@ def reproduce(
     t_final : override every run's duration, s.   command : the command line, for provenance.
     figures : build the figures (off for table-only use).
     progress : called with one-line progress messages (the CLI prints them).
+    counter : ``counter(done, total)`` as the simulations finish (the CLI's progress bar).
+
+    Each phase (simulations, tables, figures) is logged at INFO on the ``flexsat.phase`` logger.
     """
     from flexsat.metrics import compute_metrics
 
     note = progress or (lambda msg: None)
     t0 = time.perf_counter()
     runs = plan_runs(quick=quick, t_final=t_final)
-    results = run_scenarios(runs, jobs=jobs, progress=note)
+    phase_log.info("reproduce: simulating %d runs on %d worker(s)", len(runs), jobs)
+    results = run_scenarios(runs, jobs=jobs, progress=note, counter=counter)
     t_sim = time.perf_counter()
+    phase_log.info("reproduce: metrics, Tables 2-4 and the momentum ledger")
     metrics = {k: compute_metrics(r) for k, r in results.items()}
     tables = build_tables(runs, results, metrics)
     mom = momentum_summary(runs, results)
     t_tab = time.perf_counter()
+    if figures:
+        phase_log.info("reproduce: building the figures")
     figs = build_figures(runs, results) if figures else []
     t_fig = time.perf_counter()
     note(f"built {len(figs)} figures ({t_fig - t_tab:.1f} s)")
