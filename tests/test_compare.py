@@ -127,6 +127,20 @@ def test_a_run_without_fbl_signals_or_mpc_records_is_compared_and_reported(two, 
     assert "qp_stats" not in [n for n, _, _ in quicklook.standard_figures(user)]
 
 
+def test_a_failed_run_has_no_numbers_and_says_so(two):
+    a, _ = two
+    bad = replace(a, status="diverged", message="the plant state diverged at t = 3 s")
+    comp = C.compare_runs([("ok", a), ("bad", bad)])
+    for row in comp.rows:
+        if row.key != "wall_time":
+            assert math.isnan(row.values[1]) and math.isnan(row.differences[0]), row.key
+    rows = _csv(comp.to_csv())
+    assert rows["status"][2:] == ["ok", "diverged", ""] and rows["final_error_deg"][3:] == ["nan", "nan"]
+    line = next(ln for ln in comp.to_markdown().splitlines() if ln.startswith("| final attitude error |"))
+    assert line.endswith("| n/a | n/a |")
+    assert "the plant state diverged at t = 3 s" in comp._repr_html_() and "<img" not in comp._repr_html_()
+
+
 def test_modes_overlay_with_runs_of_different_mode_counts():
     a = _fake("S0")
     rigid = replace(a, eta=a.eta[:, :0], eta_dot=a.eta_dot[:, :0])

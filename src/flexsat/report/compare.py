@@ -243,6 +243,10 @@ class Comparison:
                 a.set_xlim(0.0, t_end)
         return out
 
+    def _repr_html_(self) -> str:
+        """The runs and metric tables for notebooks (no figures)."""
+        return _tables_html(self)
+
     def to_html(self, *, dpi: int = 110, provenance: dict | None = None) -> str:
         """A self-contained HTML page: runs, metric table, embedded overlay figures, provenance."""
         from flexsat.report.figures import figure_to_png
@@ -305,11 +309,26 @@ def render_compare_html(comp: Comparison, figures: Sequence[tuple[str, bytes, st
 
     e = _e
     title = "flexsat compare: " + " vs ".join(comp.labels)
-    first = comp.runs[0].label
     parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
              '<meta name="viewport" content="width=device-width, initial-scale=1">',
              f"<title>{e(title)}</title><style>{_CSS}</style></head><body>", f"<h1>{e(title)}</h1>",
-             "<p class=note>Metrics as defined in docs/reproducing.md (settling bands) and flexsat.metrics; "
+             _tables_html(comp)]
+    parts.append('<h2 id="figures">Figures</h2>')
+    for name, png, caption in figures:
+        parts.append(f'<figure id="{e(name)}"><img src="{png_data_uri(png)}" alt="{e(name)}">'
+                     f"<figcaption><strong>{e(name)}.png</strong> — {e(caption)}</figcaption></figure>")
+    if provenance is not None:
+        parts.append('<h2 id="provenance">Provenance</h2><pre>'
+                     + e(json.dumps(provenance, indent=2, sort_keys=True, allow_nan=True, default=str)) + "</pre>")
+    parts.append("</body></html>")
+    return "\n".join(parts) + "\n"
+
+
+def _tables_html(comp: Comparison) -> str:
+    """The note, the runs table and the metric table of a comparison (HTML fragment)."""
+    e = _e
+    first = comp.runs[0].label
+    parts = ["<p class=note>Metrics as defined in docs/reproducing.md (settling bands) and flexsat.metrics; "
              f"Δ columns are the difference against the first run, <strong>{e(first)}</strong> "
              "(negative: smaller than the first run). n/a: the run did not succeed or the metric does not "
              "apply.</p>",
@@ -334,15 +353,7 @@ def render_compare_html(comp: Comparison, figures: Sequence[tuple[str, bytes, st
                 cells += f"<td>{e(_fmt(row.key, row.differences[i - 1], diff=True))}</td>"
         parts.append(f'<tr id="m-{e(row.key)}">{cells}</tr>')
     parts.append("</tbody></table>")
-    parts.append('<h2 id="figures">Figures</h2>')
-    for name, png, caption in figures:
-        parts.append(f'<figure id="{e(name)}"><img src="{png_data_uri(png)}" alt="{e(name)}">'
-                     f"<figcaption><strong>{e(name)}.png</strong> — {e(caption)}</figcaption></figure>")
-    if provenance is not None:
-        parts.append('<h2 id="provenance">Provenance</h2><pre>'
-                     + e(json.dumps(provenance, indent=2, sort_keys=True, allow_nan=True, default=str)) + "</pre>")
-    parts.append("</body></html>")
-    return "\n".join(parts) + "\n"
+    return "\n".join(parts)
 
 
 def _e(s) -> str:
