@@ -62,8 +62,8 @@ def test_repr_html_is_a_short_summary_table(res):
     assert text.startswith("<table") and "<img" not in text and "<script" not in text
     m = compute_metrics(res)
     assert "ok" in text and "S2" in text and f"{float(res.att_error_deg[-1]):.4g} deg" in text
-    settle = "not settled" if math.isinf(m.settle_time) else f"{m.settle_time:.4g}"
-    assert f"{settle} s" in text
+    settle = "not settled" if math.isinf(m.settle_time) else f"{m.settle_time:.4g} s"
+    assert f"<td style='text-align:left'>{settle}</td>" in text
     failed = replace(res, status="diverged", message="the plant state diverged at t = 3 s")
     assert "diverged: the plant state diverged" in failed._repr_html_() and "n/a" in failed._repr_html_()
 

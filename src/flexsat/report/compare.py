@@ -15,8 +15,8 @@ loaded with :meth:`~flexsat.sim.SimResult.load`) and returns a :class:`Compariso
 scenario names, result folders written by ``flexsat simulate --out``) into results. Nothing here
 prints or writes a file; the CLI (:mod:`flexsat.cli.compare_cmd`) writes what this returns.
 
-The metrics are those of :func:`flexsat.metrics.compute_metrics` (docs/reproducing.md defines the
-settling bands), plus the torque effort ``∫ ‖u(t)‖² dt`` of the delivered body torque and the
+The metrics are those of :func:`flexsat.metrics.compute_metrics` (a settling time is the last time
+the signal is outside its band: 0.1° absolute or 2 % of its peak), plus the torque effort ``∫ ‖u(t)‖² dt`` of the delivered body torque and the
 electrical energy ``∫ Σ_i e_i i_i dt`` of DC-motor wheels (trapezoidal rule on the logged samples).
 A run that did not succeed has NaN metrics (never numbers from a truncated log), shown as ``n/a``.
 """
@@ -328,7 +328,8 @@ def _tables_html(comp: Comparison) -> str:
     """The note, the runs table and the metric table of a comparison (HTML fragment)."""
     e = _e
     first = comp.runs[0].label
-    parts = ["<p class=note>Metrics as defined in docs/reproducing.md (settling bands) and flexsat.metrics; "
+    parts = ["<p class=note>Metrics of flexsat.metrics: a settling time is the last time the signal is outside its band "
+             "(0.1° absolute, or 2 % of its peak); not settled: still outside at the end of the run. "
              f"Δ columns are the difference against the first run, <strong>{e(first)}</strong> "
              "(negative: smaller than the first run). n/a: the run did not succeed or the metric does not "
              "apply.</p>",

@@ -155,6 +155,12 @@ def _fmt(v: float, settling: bool = False) -> str:
     return f"{v:.4g}"
 
 
+def _with_unit(v: float, unit: str, settling: bool = False) -> str:
+    """``"1.23 s"``; ``"n/a"`` and ``"not settled"`` without a unit."""
+    txt = _fmt(v, settling)
+    return txt if txt in ("n/a", "not settled", "inf") or not unit else f"{txt} {unit}"
+
+
 def _summary_rows(result, metrics: dict | None) -> list[tuple[str, str]]:
     if metrics is None:
         from flexsat.metrics import compute_metrics
@@ -162,13 +168,14 @@ def _summary_rows(result, metrics: dict | None) -> list[tuple[str, str]]:
         metrics = compute_metrics(result).as_dict()
     t = np.asarray(result.t)
     dur = float(t[-1]) if t.size else 0.0
+    nan = math.nan
     rows = [("scenario", str(result.scenario.name)), ("controller", str(result.scenario.controller.kind)),
             ("status", result.status + (f": {result.message}" if result.message else "")),
             ("simulated", f"{dur:g} s of {result.scenario.sim.t_final:g} s"),
-            ("final attitude error", _fmt(float(result.att_error_deg[-1]) if t.size else math.nan) + " deg"),
-            ("settling time, 0.1° band", _fmt(metrics.get("settle_time", math.nan), True) + " s"),
-            ("settling ÷ time-optimal bound", _fmt(metrics.get("settle_over_bound", math.nan), True)),
-            ("peak delivered torque", _fmt(metrics.get("peak_torque", math.nan)) + " N m"),
+            ("final attitude error", _with_unit(float(result.att_error_deg[-1]) if t.size else nan, "deg")),
+            ("settling time, 0.1° band", _with_unit(metrics.get("settle_time", nan), "s", True)),
+            ("settling ÷ time-optimal bound", _with_unit(metrics.get("settle_over_bound", nan), "", True)),
+            ("peak delivered torque", _with_unit(metrics.get("peak_torque", nan), "N m")),
             ("wall time", f"{result.wall_time:.3g} s")]
     return rows
 
@@ -198,8 +205,9 @@ def run_report_html(result, figures: Sequence[tuple[str, bytes, str]], *, metric
     parts.append('<h2 id="summary">Summary</h2><table id="summary-table"><tbody>'
                  + "".join(f"<tr><th class=l>{_e(k)}</th><td class=l>{_e(v)}</td></tr>"
                            for k, v in _summary_rows(result, metrics)) + "</tbody></table>")
-    parts.append('<h2 id="metrics">Metrics</h2><p class=note>Definitions: docs/reproducing.md and '
-                 "flexsat.metrics; inf: still outside the band at the end; n/a: the run did not succeed.</p>"
+    parts.append('<h2 id="metrics">Metrics</h2><p class=note>Definitions: flexsat.metrics (a settling '
+                 "time is the last time the signal is outside its band: 0.1° absolute or 2 % of its peak); inf: "
+                 "still outside the band at the end; n/a: the run did not succeed.</p>"
                  '<table id="metrics-table"><thead><tr><th class=l>metric</th><th>value</th></tr></thead><tbody>'
                  + "".join(f"<tr><td class=l><code>{_e(k)}</code></td><td>{_e(_fmt(v))}</td></tr>"
                            for k, v in metrics.items()) + "</tbody></table>")
