@@ -200,7 +200,8 @@ def test_cli_same_result_twice_gets_unique_labels_and_zero_differences(saved, tm
     assert _csv((out / "metrics.csv").read_text())["header"][2:] == ["A", "B", "delta B"]
 
 
-@pytest.mark.parametrize("case", ["missing", "not_result", "bad_scenario", "unknown_name", "labels", "damaged"])
+@pytest.mark.parametrize("case", ["missing", "not_result", "bad_scenario", "unknown_name", "labels", "damaged",
+                                  "controller"])
 def test_cli_bad_input_is_one_line_and_exit_2(case, saved, tmp_path, capsys):
     other = tmp_path / "plain"
     other.mkdir()
@@ -211,7 +212,7 @@ def test_cli_bad_input_is_one_line_and_exit_2(case, saved, tmp_path, capsys):
     (damaged / "result.json").write_text("{not json")
     args = {"missing": [str(tmp_path / "nope.toml")], "not_result": [str(other)], "bad_scenario": [str(bad)],
             "unknown_name": ["S9x"], "labels": [str(saved), "--label", "only-one"],
-            "damaged": [str(damaged)]}[case]
+            "damaged": [str(damaged)], "controller": ["S0", "--controller", "bogus"]}[case]
     rc = main(["compare", str(saved), *args, "--out", str(tmp_path / "o")])
     cap = capsys.readouterr()
     assert rc == 2
@@ -219,6 +220,7 @@ def test_cli_bad_input_is_one_line_and_exit_2(case, saved, tmp_path, capsys):
     assert len(lines) == 1 and lines[0].startswith("flexsat: error: "), cap.err
     assert "Traceback" not in cap.err + cap.out
     want = {"missing": "nope.toml", "not_result": "not a result folder", "bad_scenario": "dt_c",
-            "unknown_name": "S9x", "labels": "--label", "damaged": "cannot read the result folder"}[case]
+            "unknown_name": "S9x", "labels": "--label", "damaged": "cannot read the result folder",
+            "controller": "controller.kind: 'bogus'"}[case]
     assert want in lines[0]
     assert "ran " not in cap.out  # every input is checked before the first run
