@@ -37,8 +37,14 @@ def _env() -> dict:
     return env
 
 
+#: examples with a test file of their own (it checks the files they write, too)
+OWN_TEST = {"compare_controllers.py": "test_examples_compare.py"}
+
+
 def test_every_example_is_tested():
-    assert sorted(p.name for p in EXAMPLES_DIR.glob("*.py")) == sorted(e[0] for e in EXAMPLES)
+    assert sorted(p.name for p in EXAMPLES_DIR.glob("*.py")) == sorted([e[0] for e in EXAMPLES] + list(OWN_TEST))
+    for test in OWN_TEST.values():
+        assert (REPO / "tests" / test).is_file()
 
 
 @pytest.mark.parametrize("script, args, patterns", EXAMPLES, ids=[e[0] for e in EXAMPLES])
