@@ -22,6 +22,7 @@ FORBIDDEN = {
     "params": ["config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "report", "cli"],
     "dynamics": ["control", "qp", "sim", "metrics", "campaign", "report", "cli", "config"],
     "qp": ["dynamics", "control", "sim", "metrics", "campaign", "report", "cli", "config"],
+    "guidance": ["config", "dynamics", "qp", "control", "sim", "metrics", "campaign", "report", "cli"],
     "control": ["sim", "metrics", "campaign", "report", "cli", "config"],
     "sim": ["campaign", "report", "cli"],
     "kernels": ["campaign", "report", "cli"],

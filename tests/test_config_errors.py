@@ -96,6 +96,17 @@ RULE_CASES = [
     (["step_counts"], "[sim]\nt_final = 1e308\n" + OTHER, [("sim.t_final", "more than the 2^53"), OTHER_HIT]),
     (["memory_budget"], "[controller]\nN_p = 100000\nN_u = 100000\n" + OTHER,
      [("controller.N_p", "more than the budget"), OTHER_HIT]),
+    (["reference_quaternion_unit"], '[reference]\nattitude_kind = "quaternion"\ntarget = [1.0, 0.2, 0.0, 0.0]\n'
+     "times = [0.0, 50.0]\ntargets = [[1.0, 0.0, 0.0, 0.0], [0.9, 0.0, 0.0, 0.0]]\n" + OTHER,
+     [("reference.target", "unit norm"), ("reference.targets", "row 1"), OTHER_HIT]),
+    (["schedule_increasing"], "[reference]\ntimes = [0.0, 50.0, 50.0]\n"
+     "targets = [[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [0.0, 10.0, 0.0]]\n" + OTHER,
+     [("reference.times", "strictly increasing"), OTHER_HIT]),
+    (["planned_needs_box"], '[controller]\nkind = "none"\n[wheels]\ntau_max = inf\n[reference]\nkind = "slew"\n'
+     + OTHER, [("wheels.tau_max", "need a finite box"), OTHER_HIT]),
+    (["schedule_slews_fit"], '[reference]\nkind = "schedule"\ntimes = [0.0, 5.0, 10.0]\n'
+     "targets = [[0.0, 0.0, 0.0], [60.0, 0.0, 0.0], [0.0, 0.0, 0.0]]\n" + OTHER,
+     [("reference.times", "after times[1] = 5.0 s"), ("reference.times", "after times[2] = 10.0 s"), OTHER_HIT]),
 ]
 
 
@@ -117,7 +128,7 @@ def test_rule_reports_every_error_of_the_file(names, text, expected):
 
 
 def _default_shape(shape: tuple) -> tuple:
-    sizes = {"n_modes": 3, "n_wheels": 3, "n_attitude": 3}
+    sizes = {"n_modes": 3, "n_wheels": 3, "n_attitude": 3, "n_schedule": 1, "n_ref_attitude": 3}
     return tuple(sizes[s] if isinstance(s, str) else s for s in shape)
 
 

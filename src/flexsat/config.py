@@ -415,6 +415,25 @@ def _autosize(merged: dict, explicit: set) -> None:
             _set(merged, path, [fill] * want)
 
 
+def _reference_neutral(merged: dict, explicit: set) -> None:
+    """An inherited all-zero ``reference.target`` / ``targets`` (no rotation) follows a change of
+    ``reference.attitude_kind``: three zeros become the identity quaternion ``[1, 0, 0, 0]`` and back."""
+    ref = merged["reference"]
+    want = _ATTITUDE_LEN.get(ref["attitude_kind"]) if isinstance(ref["attitude_kind"], str) else None
+    if want is None:
+        return
+    neutral = [1.0, 0.0, 0.0, 0.0] if want == 4 else [0.0, 0.0, 0.0]
+    for key, rows in (("target", False), ("targets", True)):
+        if f"reference.{key}" in explicit:
+            continue
+        a = np.asarray(ref[key], dtype=float)
+        if a.shape[-1:] == (want,) or a.ndim != (2 if rows else 1):
+            continue
+        is_neutral = np.all(a == 0.0) if a.shape[-1] == 3 else np.all(a == np.array([1.0, 0.0, 0.0, 0.0]))
+        if is_neutral:
+            ref[key] = [list(neutral) for _ in range(a.shape[0])] if rows else list(neutral)
+
+
 def _from_plain(d: Mapping, schema: dict = _SCHEMA, cls=Scenario, prefix: str = ""):
     """Plain nested dict (as from :func:`scenario_to_dict`) -> dataclass tree with float arrays."""
     kwargs = {}
@@ -509,6 +528,7 @@ def _from_dict(d: Mapping, source: str, base_dir: Path, chain: tuple) -> Scenari
             ))
             bad.add("initial.attitude")
     _autosize(merged, explicit)
+    _reference_neutral(merged, explicit)
     scn = _from_plain(merged)
     errors += scenario_errors(scn, _bad=frozenset(bad))
     if errors:
@@ -799,6 +819,7 @@ class _Checks:
         self.bad: set[str] = set(bad)
         self.sizes: dict[str, int | None] = {}
         self.attitude_kind: str | None = None
+        self.ref_attitude_kind: str | None = None
 
     def add(self, order: tuple, field: str, reason: str, *, block: bool = True) -> None:
         self.found.append((order, ParameterError(field, reason)))
@@ -923,6 +944,8 @@ def _check_shape(leaf: _Leaf, a: np.ndarray, ck: _Checks, order: tuple) -> None:
     syms = [s for s in shape if isinstance(s, str)]
     if syms == ["n_attitude"]:
         note = f" for attitude_kind {ck.attitude_kind!r}"
+    elif "n_ref_attitude" in syms:
+        note = f" for reference.attitude_kind {ck.ref_attitude_kind!r}"
     elif syms:
         parts = []
         for s in dict.fromkeys(syms):
@@ -930,7 +953,7 @@ def _check_shape(leaf: _Leaf, a: np.ndarray, ck: _Checks, order: tuple) -> None:
         note = f" ({'; '.join(parts)})"
     else:
         note = ""
-    hint = f"; give {leaf.path} explicitly" if syms and syms != ["n_attitude"] else ""
+    hint = f"; give {leaf.path} explicitly" if syms and syms not in (["n_attitude"], ["n_ref_attitude"]) else ""
     ck.add(order, leaf.path, f"expected shape {_shape_txt(want)}{note}, got {_shape_txt(a.shape)}{hint}")
 
 
@@ -953,6 +976,9 @@ def _sizes(scn, ck: _Checks) -> None:
     kind = scn.initial.attitude_kind if ck.ok("initial.attitude_kind") else None
     ck.attitude_kind = kind
     ck.sizes["n_attitude"] = _ATTITUDE_LEN.get(kind) if isinstance(kind, str) else None
+    rkind = scn.reference.attitude_kind if ck.ok("reference.attitude_kind") else None
+    ck.ref_attitude_kind = rkind
+    ck.sizes["n_ref_attitude"] = _ATTITUDE_LEN.get(rkind) if isinstance(rkind, str) else None
 
 
 def scenario_errors(scn: Scenario, *, memory_budget_bytes: float | None = None,
@@ -1147,6 +1173,62 @@ def _quaternion_unit(scn, sizes):
         qn = float(np.linalg.norm(scn.initial.attitude))
         if abs(qn - 1.0) > QUATERNION_NORM_TOL:
             yield "initial.attitude", f"quaternion must have unit norm (|q| = {qn:.9g})"
+
+
+@_rule("reference.attitude_kind", "reference.target", "reference.targets")
+def _reference_quaternion_unit(scn, sizes):
+    """A quaternion `reference.target` and each row of `reference.targets` have unit norm within
+    `flexsat.params.QUATERNION_NORM_TOL`."""
+    r = scn.reference
+    if r.attitude_kind != "quaternion":
+        return
+    qn = float(np.linalg.norm(r.target))
+    if abs(qn - 1.0) > QUATERNION_NORM_TOL:
+        yield "reference.target", f"quaternion must have unit norm (|q| = {qn:.9g})"
+    rows = np.linalg.norm(np.asarray(r.targets, dtype=float), axis=1)
+    for i in np.flatnonzero(np.abs(rows - 1.0) > QUATERNION_NORM_TOL):
+        yield "reference.targets", f"row {i}: quaternion must have unit norm (|q| = {rows[i]:.9g})"
+
+
+@_rule("reference.times")
+def _schedule_increasing(scn, sizes):
+    """`reference.times` is strictly increasing."""
+    t = np.asarray(scn.reference.times, dtype=float)
+    bad = np.flatnonzero(np.diff(t) <= 0.0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        yield "reference.times", f"must be strictly increasing, got times[{i}] = {float(t[i])!r} s after {float(t[i - 1])!r} s"
+
+
+@_rule("reference.kind", "reference.transition", "wheels.tau_max")
+def _planned_needs_box(scn, sizes):
+    """A planned slew (`reference.kind = "slew"`, or `"schedule"` with `transition = "slew"`) needs a finite
+    `wheels.tau_max`: the planner sizes it inside the nominal torque box."""
+    r = scn.reference
+    planned = r.kind == "slew" or (r.kind == "schedule" and r.transition == "slew")
+    if planned and not np.isfinite(scn.wheels.tau_max):
+        yield "wheels.tau_max", f"inf (no limit): the planned slews of reference.kind = {r.kind!r} need a finite box"
+
+
+@_rule("reference.kind", "reference.transition", "reference.times", "reference.targets", "reference.attitude_kind",
+       "reference.profile", "reference.ramp_fraction", "reference.shaper", "reference.shaper_modes",
+       "reference.authority_margin", "reference.rate_limit", "reference.h_w_max", "reference.momentum_margin",
+       "initial.attitude_kind", "initial.attitude", "spacecraft.J_s", "spacecraft.modes.omega_f",
+       "spacecraft.modes.zeta", "wheels.axes", "wheels.tau_max", block=False)
+def _schedule_slews_fit(scn, sizes):
+    """With `reference.kind = "schedule"` and `transition = "slew"`, each planned slew (from the previous target,
+    the first from the initial attitude) ends before the next of `reference.times` (docs/guidance.md)."""
+    r = scn.reference
+    if r.kind != "schedule" or r.transition != "slew" or not np.isfinite(scn.wheels.tau_max):
+        return
+    from flexsat.guidance import build_reference
+
+    legs = build_reference(scn).legs
+    for i in range(len(legs) - 1):
+        end = legs[i].plan.t_end
+        if end > r.times[i + 1]:
+            yield "reference.times", (f"the planned slew to target {i} lasts {legs[i].plan.duration:.4g} s and ends "
+                                      f"at {end:.4g} s, after times[{i + 1}] = {float(r.times[i + 1])!r} s")
 
 
 @_rule("controller.N_p", "controller.N_u")

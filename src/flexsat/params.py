@@ -67,6 +67,7 @@ __all__ = [
     "ControllerConfig",
     "BaselineConfig",
     "SimConfig",
+    "ReferenceConfig",
     "Scenario",
     "J_S_PAPER",
     "DELTA_BENCHMARK",
@@ -299,6 +300,8 @@ DIMENSIONS: dict[str, tuple[str | None, int, str]] = {
     "n_modes": ("spacecraft.modes.omega_f", 0, "one entry per mode"),
     "n_wheels": ("wheels.axes", 1, "one column per wheel"),
     "n_attitude": (None, 0, "3, or 4 for a quaternion"),
+    "n_schedule": ("reference.times", 0, "one entry per schedule target"),
+    "n_ref_attitude": (None, 0, "3, or 4 for a quaternion (reference.attitude_kind)"),
 }
 
 
@@ -633,6 +636,65 @@ class SimConfig(_Section):
                           "longer) that divides t_final.", "C", range=_GT0)
 
 
+_REF_ATT = "by attitude_kind"
+
+
+@dataclass(frozen=True)
+class ReferenceConfig(_Section):
+    """Commanded attitude ``sigma_RN(t)``, ``omega_RN``, ``omega_RN_dot`` the controller tracks (docs/guidance.md);
+    ``regulate`` is ``sigma_RN = 0``, the paper's regulation to the origin."""
+
+    kind: Literal["regulate", "inertial", "schedule", "spin", "nadir", "hill", "slew"] = param(
+        "regulate", "-", "Reference: regulate (sigma_RN = 0), inertial (fixed target), schedule (targets at times), "
+        "spin (constant omega_RN_N from target), nadir or hill (circular orbit), slew (planned rest-to-rest "
+        "eigen-axis slew from the initial attitude to target).", "C")
+    attitude_kind: AttitudeKind = param(
+        "euler321_deg", "-", "How target and targets are given: mrp (3), quaternion (4, scalar first, unit norm) or "
+        "euler321_deg ((phi, theta, psi) in degrees) of R relative to N.", "C")
+    target: np.ndarray = param(
+        (0.0, 0.0, 0.0), _REF_ATT, "Target attitude of R relative to N (inertial, slew; the attitude at t = 0 of "
+        "spin).", "C", shape=("n_ref_attitude",))
+    times: np.ndarray = param(
+        (0.0,), "s", "Schedule: the time each target is commanded from (strictly increasing); their number sets "
+        "n_schedule.", "C", shape=("n_schedule",), range=_GE0)
+    targets: np.ndarray = param(
+        ((0.0, 0.0, 0.0),), _REF_ATT, "Schedule: one target attitude per row, commanded from times[i].", "C",
+        shape=("n_schedule", "n_ref_attitude"))
+    transition: Literal["slew", "step"] = param(
+        "slew", "-", "Schedule: fly each change of target as a planned rest-to-rest slew starting at times[i] "
+        "(it must end before times[i+1]), or as a step of sigma_RN.", "C")
+    omega_RN_N: np.ndarray = param((0.0,) * 3, "rad/s", "Spin: constant angular velocity of R relative to N, in N.",
+                                   "C", shape=(3,))
+    altitude: float = param(500e3, "m", "Nadir/hill: altitude of the circular orbit above R_E = 6378.137 km "
+                            "(semi-major axis a = R_E + altitude; 500 km gives n = 1.107e-3 rad/s).", "C",
+                            range=_GT0)
+    inclination: float = param(45.0, "deg", "Nadir/hill: orbit inclination.", "C", range=between(0.0, 180.0))
+    raan: float = param(0.0, "deg", "Nadir/hill: right ascension of the ascending node.", "C")
+    arg_latitude: float = param(0.0, "deg", "Nadir/hill: argument of latitude at t = 0.", "C")
+    t_start: float = param(0.0, "s", "Slew: time the planned slew starts (the initial attitude is held before).",
+                           "C", range=_GE0)
+    profile: Literal["versine", "jerk_limited"] = param(
+        "jerk_limited", "-", "Slew acceleration pulse: versine (alpha_max sin^2, smooth jerk) or jerk_limited "
+        "(trapezoidal acceleration with linear ramps of ramp_fraction of each pulse).", "C")
+    ramp_fraction: float = param(0.25, "-", "jerk_limited: fraction of each acceleration pulse spent on each "
+                                 "ramp (0.5 = triangle).", "C", range=between(0.0, 0.5, lo_open=True))
+    shaper: Literal["none", "zv", "zvd"] = param(
+        "none", "-", "Input shaper convolved with the slew acceleration for the nominal flexible modes: none, zv "
+        "or zvd (robust to modal-frequency error).", "C")
+    shaper_modes: int = param(0, "-", "Number of lowest nominal modes the shaper cancels (0 = all).", "C",
+                              range=ge(0))
+    authority_margin: float = param(
+        0.25, "-", "Fraction of the nominal per-wheel torque box the planned feed-forward may use; 0.25 leaves "
+        "the feedback 20 % of the delivered box with effectiveness 0.4 and +30 % inertia, unknown to the planner.",
+        "C", range=between(0.0, 1.0, lo_open=True))
+    rate_limit: float = param(0.05, "rad/s", "Slew: largest planned body rate about the eigen-axis.", "C",
+                              range=gt(0.0, allow_inf=True))
+    h_w_max: float = param(math.inf, "N m s", "Slew: per-wheel momentum capacity the planner assumes (inf = no "
+                           "limit).", "C", range=gt(0.0, allow_inf=True))
+    momentum_margin: float = param(0.7, "-", "Slew: fraction of h_w_max the planned momentum may use (0.7 covers "
+                                   "+30 % inertia).", "C", range=between(0.0, 1.0, lo_open=True))
+
+
 @dataclass(frozen=True)
 class Scenario:
     """A complete, self-consistent simulation case.
@@ -653,6 +715,7 @@ class Scenario:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
 
     def truth_spacecraft(self) -> Spacecraft:
         """The plant's spacecraft: ``J_true = scale J_s + delta_J``, modes scaled by
