@@ -8,11 +8,17 @@ Settling-time definitions (spec §8, [C]; the paper never defines settling):
 * a signal that is still outside its band at the end of the run has settling time ``inf``
   (``settled`` is then false).
 
-The time-optimal bound per axis is the bang-bang rest-to-rest time of a rigid
-single axis, ``t_min = 2 sqrt(theta J_ii / u_i)`` with the *truth* inertia and the
-*delivered* (faulted) authority ``u_i = e_i tau_max`` (anchors §2.1). No
-controller can settle faster on the same case, so ``settle / t_min >= 1`` is a
-physical sanity check of every run.
+The per-axis reference time (:func:`per_axis_reference_time`, formerly called the time-optimal bound; the
+reproduction tables keep that label and its numbers) is the bang-bang rest-to-rest time of a rigid single
+axis, ``t_min = 2 sqrt(theta J_ii / u_i)`` with the *truth* inertia and the *delivered* (faulted) authority
+``u_i = e_i tau_max`` (anchors §2.1). It is a yardstick, **not a bound**: a coupled 3-axis slew can beat it
+(S1's theta settles at 0.74x it). The true lower bound on a rest-to-rest slew is :func:`slew_lower_bound`
+(docs/guidance.md): ``T >= 2 sqrt(Theta J_min / u_max)`` from the momentum the torque norm can build, valid
+for any path.
+
+Tracking metrics (:func:`tracking_metrics`, docs/guidance.md) are computed on arrays: the pointing error
+``sigma_BR`` against the reference, the error against the final target per axis, the modal energy after a
+slew ends and the peak torque.
 
 A run that did not succeed (``SimResult.success`` false: non-finite or diverged) or whose log
 stops before ``sim.t_final`` has no metrics: every metric computed from the trajectory is NaN
@@ -26,10 +32,12 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from flexsat.attitude import mrp_principal_angle, mrp_to_dcm
+from flexsat.attitude import mrp_principal_angle, mrp_to_dcm, mrp_to_euler321
 from flexsat.params import Scenario
 
-__all__ = ["Metrics", "compute_metrics", "settling_time", "time_optimal_bound", "AXES"]
+__all__ = ["Metrics", "compute_metrics", "settling_time", "time_optimal_bound", "per_axis_reference_time",
+           "slew_lower_bound", "disturbance_bound", "TrackingMetrics", "tracking_metrics", "tracking_metrics_of",
+           "AXES"]
 
 AXES = ("phi", "theta", "psi")
 
@@ -60,11 +68,13 @@ def _authority(scenario: Scenario) -> np.ndarray:
     return scenario.wheels.tau_max * np.abs(G) @ eff
 
 
-def time_optimal_bound(scenario: Scenario) -> dict[str, float]:
-    """Rigid bang-bang rest-to-rest bounds for the scenario's IC (anchors §2.1).
+def per_axis_reference_time(scenario: Scenario) -> dict[str, float]:
+    """Rigid bang-bang rest-to-rest times per axis for the scenario's IC (anchors §2.1): reference times, no bound.
 
     Returns ``t_min_phi``, ``t_min_theta``, ``t_min_psi`` (per axis, Euler angle of
     the IC on that axis) and ``t_min_eigen`` (eigen-axis slew with the per-axis box).
+    A coupled slew can settle faster than these (module docstring); the true bound is
+    :func:`slew_lower_bound`.
     """
     J = scenario.truth_spacecraft().J_s
     u = _authority(scenario)
@@ -83,6 +93,150 @@ def time_optimal_bound(scenario: Scenario) -> dict[str, float]:
     else:
         out["t_min_eigen"] = 0.0
     return out
+
+
+#: The old name of :func:`per_axis_reference_time` (the reproduction tables print it as "time-optimal bound").
+time_optimal_bound = per_axis_reference_time
+
+
+def disturbance_bound(scenario: Scenario) -> float:
+    """Largest norm of the scenario's external torque plus the fault biases, N m (a valid upper bound).
+
+    eq78: ``|d|^2 = A_d^2 (p^2 + 2 p + 3)`` with ``p = cos + sin <= sqrt(2)``, so ``|d| <= A_d sqrt(5 + 2 sqrt 2)``;
+    constant: ``|d|``; the biases add at most ``sum |u_bar_i|`` (unit spin axes).
+    """
+    d = scenario.disturbance
+    out = {"none": 0.0, "constant": float(np.linalg.norm(d.constant)),
+           "eq78": d.amplitude * float(np.sqrt(5.0 + 2.0 * np.sqrt(2.0)))}[d.kind]
+    return out + float(np.sum(np.abs(scenario.faults.bias)))
+
+
+def slew_lower_bound(scenario: Scenario, sigma_0=None, sigma_f=None) -> float:
+    """True lower bound on the time of a rest-to-rest slew of the *truth* plant (docs/guidance.md), s.
+
+    ``T >= 2 sqrt(Theta J_min / (u_max + d_max))`` (:func:`flexsat.guidance.slew.slew_time_lower_bound`) with
+    ``Theta`` the principal angle from ``sigma_0`` (default: the initial attitude) to ``sigma_f`` (default: the
+    reference's final target: 0 for regulate, ``reference.target`` for inertial and slew, the last schedule
+    target), ``J_min`` the smallest eigenvalue of the truth inertia, ``u_max`` the largest body-torque norm of
+    the *delivered* (faulted) box and ``d_max`` :func:`disturbance_bound`. It holds for any path and any
+    controller of the rigid body.
+    """
+    from flexsat.guidance import reference_attitude
+    from flexsat.guidance.slew import eigen_axis, max_torque_norm, slew_time_lower_bound
+
+    s0 = scenario.initial.sigma_BN if sigma_0 is None else np.asarray(sigma_0, dtype=float)
+    if sigma_f is None:
+        r = scenario.reference
+        if r.kind == "regulate":
+            sigma_f = np.zeros(3)
+        elif r.kind in ("inertial", "slew"):
+            sigma_f = reference_attitude(r.attitude_kind, r.target)
+        elif r.kind == "schedule":
+            sigma_f = reference_attitude(r.attitude_kind, np.atleast_2d(r.targets)[-1])
+        else:
+            raise ValueError(f"reference.kind {r.kind!r} has no final target: give sigma_f")
+    _, angle = eigen_axis(s0, np.asarray(sigma_f, dtype=float))
+    u = max_torque_norm(scenario.wheels.axes, float(scenario.wheels.tau_max), scenario.faults.effectiveness)
+    return slew_time_lower_bound(angle, scenario.truth_spacecraft().J_s, u + disturbance_bound(scenario))
+
+
+@dataclass(frozen=True)
+class TrackingMetrics:
+    """Metrics of a tracking run (docs/guidance.md; times in s from the run's start, angles in deg).
+
+    ``peak_error_slew_deg``: largest principal angle of ``sigma_BR`` while the slew runs (``t_start <= t <=
+    t_end``); ``settle_<axis>``: last time the 3-2-1 angle of the error against the *final* target leaves the
+    ``band_deg`` band (``inf`` if still outside at the end); ``settle_time``: their maximum;
+    ``final_error_deg``: principal angle of ``sigma_BR`` at the last sample; ``modal_energy_end``: total modal
+    energy ``sum (eta_dot_j^2 + w_j^2 eta_j^2) / 2`` at the first sample at or after ``t_end``;
+    ``vib_settle``: last time the modal energy exceeds ``vib_rel^2`` times its peak over the run (``inf`` if at
+    the end), ``vib_settle_after_slew = vib_settle - t_end``; ``peak_torque``: largest ``|tau|``;
+    ``lower_bound``: the true slew bound given by the caller (NaN if not).
+    """
+
+    peak_error_slew_deg: float
+    settle_phi: float
+    settle_theta: float
+    settle_psi: float
+    settle_time: float
+    final_error_deg: float
+    modal_energy_end: float
+    vib_settle: float
+    vib_settle_after_slew: float
+    peak_torque: float
+    t_slew_start: float
+    t_slew_end: float
+    lower_bound: float
+
+    def as_dict(self) -> dict[str, float]:
+        """``name -> float``."""
+        return {f.name: float(getattr(self, f.name)) for f in fields(self)}
+
+
+def _rows_subtract(sigma, sigma_ref) -> np.ndarray:
+    from flexsat.attitude import mrp_subtract
+
+    return np.array([mrp_subtract(a, b) for a, b in zip(np.asarray(sigma, float), np.asarray(sigma_ref, float))])
+
+
+def tracking_metrics(t, sigma_BN, sigma_RN, eta, eta_dot, tau, *, omega_f, t_slew_start: float = 0.0,
+                     t_slew_end: float | None = None, band_deg: float = 0.1, vib_rel: float = 0.02,
+                     lower_bound: float = float("nan")) -> TrackingMetrics:
+    """:class:`TrackingMetrics` from logged arrays (each ``(n, ...)`` on the grid ``t``).
+
+    ``sigma_RN``: the reference (its last row is the final target); ``tau``: wheel torques ``(n, n_wheels)``
+    (commanded or delivered); ``omega_f``: the modal frequencies of the energy (truth or nominal, rad/s);
+    ``t_slew_end`` defaults to ``t_slew_start`` (a step).
+    """
+    from flexsat.attitude import mrp_principal_angle
+
+    t = np.asarray(t, dtype=float)
+    t_end = float(t_slew_start if t_slew_end is None else t_slew_end)
+    sig, ref = np.asarray(sigma_BN, float), np.asarray(sigma_RN, float)
+    err = _rows_subtract(sig, ref)
+    ang = np.degrees([mrp_principal_angle(e) for e in err])
+    during = (t >= t_slew_start) & (t <= t_end)
+    peak = float(np.max(ang[during])) if np.any(during) else float(ang[np.searchsorted(t, t_slew_start)
+                                                                       if t_slew_start <= t[-1] else -1])
+    to_final = _rows_subtract(sig, np.broadcast_to(ref[-1], ref.shape))
+    eul = np.degrees(np.array([mrp_to_euler321(e) for e in to_final]))
+    st = [settling_time(t, eul[:, i], band=band_deg) for i in range(3)]
+    w = np.atleast_1d(np.asarray(omega_f, float))
+    eta, eta_dot = np.asarray(eta, float).reshape(t.size, -1), np.asarray(eta_dot, float).reshape(t.size, -1)
+    E = 0.5 * np.sum(eta_dot**2 + (w[None, :] * eta) ** 2, axis=1) if w.size else np.zeros(t.size)
+    k_end = int(np.searchsorted(t, t_end - 1e-12))
+    E_end = float(E[min(k_end, t.size - 1)])
+    vib = settling_time(t, np.sqrt(E), band=vib_rel * float(np.sqrt(np.max(E)))) if np.max(E) > 0 else float(t[0])
+    return TrackingMetrics(
+        peak_error_slew_deg=peak, settle_phi=st[0], settle_theta=st[1], settle_psi=st[2], settle_time=max(st),
+        final_error_deg=float(ang[-1]), modal_energy_end=E_end, vib_settle=vib, vib_settle_after_slew=vib - t_end,
+        peak_torque=float(np.max(np.abs(tau))) if np.size(tau) else float("nan"), t_slew_start=float(t_slew_start),
+        t_slew_end=t_end, lower_bound=float(lower_bound))
+
+
+def tracking_metrics_of(result, *, band_deg: float = 0.1, vib_rel: float = 0.02) -> TrackingMetrics:
+    """:func:`tracking_metrics` of a :class:`flexsat.sim.SimResult`: its logged reference (``sigma_RN``; zeros
+    when the run has none), the slew times of its reference (a slew, the last leg of a schedule, else 0), the
+    delivered wheel torques ``tau_w`` and the truth modal frequencies; ``lower_bound`` is
+    :func:`slew_lower_bound` where the reference has a final target."""
+    from flexsat.guidance import build_reference
+
+    scn = result.scenario
+    ref = build_reference(scn)
+    plan = getattr(ref, "plan", None)
+    if plan is None and getattr(ref, "legs", None) and hasattr(ref.legs[-1], "plan"):
+        plan = ref.legs[-1].plan
+    t0, t1 = (plan.t_start, plan.t_end) if plan is not None else (0.0, 0.0)
+    sigma_RN = getattr(result, "sigma_RN", None)
+    if sigma_RN is None:
+        sigma_RN = np.zeros_like(result.sigma_BN)
+    try:
+        lb = slew_lower_bound(scn)
+    except ValueError:
+        lb = float("nan")
+    return tracking_metrics(result.t, result.sigma_BN, sigma_RN, result.eta, result.eta_dot, result.tau_w,
+                            omega_f=scn.truth_spacecraft().modes.omega_f, t_slew_start=t0, t_slew_end=t1,
+                            band_deg=band_deg, vib_rel=vib_rel, lower_bound=lb)
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["Shaper", "zv", "zvd", "convolve", "identity", "mode_shaper"]
+__all__ = ["Shaper", "zv", "zvd", "convolve", "identity", "mode_shaper", "modal_response", "modal_energy"]
 
 
 class Shaper(NamedTuple):
@@ -97,3 +97,31 @@ def mode_shaper(kind: str, omega, zeta) -> Shaper:
     for w, z in zip(np.atleast_1d(omega), np.atleast_1d(zeta)):
         out = convolve(out, one(float(w), float(z)))
     return out
+
+
+def modal_response(t, accel_B, omega, zeta, delta):
+    """Open-loop response of decoupled modes to a body acceleration: ``eta_j`` and ``eta_dot_j`` on the grid ``t``.
+
+    Each mode obeys ``eta_ddot + 2 zeta w eta_dot + w^2 eta = -delta_j . a(t)`` (the modal equation of
+    docs/conventions.md with the hub acceleration ``a = omega_dot`` prescribed), from rest; ``a`` is linear
+    between the samples (``scipy.signal.lsim``, exact for that input). Returns ``(eta, eta_dot)``, ``(n, m)``.
+    """
+    from scipy import signal
+
+    t = np.asarray(t, dtype=float)
+    a = np.asarray(accel_B, dtype=float).reshape(t.size, 3)
+    omega, zeta = np.atleast_1d(np.asarray(omega, dtype=float)), np.atleast_1d(np.asarray(zeta, dtype=float))
+    delta = np.asarray(delta, dtype=float).reshape(omega.size, 3)
+    eta = np.zeros((t.size, omega.size))
+    eta_dot = np.zeros_like(eta)
+    for j, (w, z) in enumerate(zip(omega, zeta)):
+        sys = signal.StateSpace([[0.0, 1.0], [-w * w, -2.0 * z * w]], [[0.0], [1.0]], np.eye(2), np.zeros((2, 1)))
+        _, y, _ = signal.lsim(sys, -(a @ delta[j]), t, interp=True)
+        eta[:, j], eta_dot[:, j] = y[:, 0], y[:, 1]
+    return eta, eta_dot
+
+
+def modal_energy(eta, eta_dot, omega):
+    """Energy of each mode ``E_j = (eta_dot_j^2 + w_j^2 eta_j^2) / 2`` (unit modal mass), ``(n, m)``."""
+    omega = np.atleast_1d(np.asarray(omega, dtype=float))
+    return 0.5 * (np.asarray(eta_dot) ** 2 + (omega[None, :] * np.asarray(eta)) ** 2)
