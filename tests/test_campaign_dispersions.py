@@ -39,10 +39,15 @@ CASES = {
     "disturbance_phase": ('dist = "uniform"\nlow = 0.0\nhigh = 6.283185307179586', ["disturbance.phase"]),
     "modal_frequency": ('dist = "uniform"\nlow = -10.0\nhigh = 10.0', ["uncertainty.omega_f_scale"]),
     "modal_damping": ('dist = "normal"\nmean = 0.0\nstd = 20.0', ["uncertainty.zeta_scale"]),
+    "reference_target": ('mode = "random_axis"\nangle_deg = { dist = "so3_angle", high = 90.0 }',
+                         ["reference.attitude_kind", "reference.target"]),
 }
+#: base scenario of the kinds that need another than S2 (a dispersed target needs a reference with a target)
+BASES = {"reference_target": "S2_shaped"}
 
 
 def _campaign(kind, body, head=HEAD):
+    head = head.replace('scenario = "S2"', f'scenario = "{BASES[kind]}"') if kind in BASES else head
     return loads_campaign(head + f"\n[dispersion.{kind}]\n{body}\n")
 
 
@@ -54,7 +59,7 @@ def test_every_kind_is_covered():
 def test_dispersion_changes_only_its_field(kind):
     body, expected = CASES[kind]
     c = _campaign(kind, body)
-    base = load_builtin("S2")
+    base = load_builtin(BASES.get(kind, "S2"))
     assert scenario_diff(base, c.base) == []
     for i in range(3):
         case = build_case(c, i)

@@ -303,8 +303,27 @@ def _failed_metrics(scn: Scenario, result) -> Metrics:
     return Metrics(**{f.name: per_field.get(f.name, nan) for f in fields(Metrics)})
 
 
+def target_error_euler_deg(scenario: Scenario, t, sigma_BN) -> np.ndarray:
+    """3-2-1 Euler angles (deg, ``(n, 3)``) of the attitude error the settling metrics use with a reference:
+    against the *final* target for references that end at rest on one (inertial, slew, schedule), against the
+    moving reference (``sigma_BR``) for spin, nadir and hill."""
+    from flexsat.guidance import build_reference
+
+    t = np.asarray(t, dtype=float)
+    ref = build_reference(scenario)
+    if ref.kind in ("spin", "nadir", "hill"):
+        sig_ref = ref.sample(t).sigma_RN
+    else:
+        sig_ref = np.broadcast_to(ref.at(float(t[-1])).sigma_RN, (t.size, 3))
+    err = _rows_subtract(sigma_BN, sig_ref)
+    return np.degrees(np.array([mrp_to_euler321(e) for e in err])).reshape(t.size, 3)
+
+
 def compute_metrics(result, scenario: Scenario | None = None) -> Metrics:
-    """Metrics of a :class:`flexsat.sim.SimResult` (spec §8); all NaN but the bounds for a failed run."""
+    """Metrics of a :class:`flexsat.sim.SimResult` (spec §8); all NaN but the bounds for a failed run.
+
+    With a reference other than ``regulate`` the settling times use :func:`target_error_euler_deg` (the error
+    to the target) instead of the Euler angles of ``sigma_BN``."""
     scn = scenario if scenario is not None else result.scenario
     t = result.t
     eul = result.euler_deg
@@ -318,6 +337,8 @@ def compute_metrics(result, scenario: Scenario | None = None) -> Metrics:
     truncated = t.size == 0 or t[-1] < t_last - 1e-9
     if truncated or has_nan:
         return _failed_metrics(scn, result)
+    if scn.reference.kind != "regulate":  # settle on the error to the target (docs/guidance.md)
+        eul = target_error_euler_deg(scn, t, result.sigma_BN)
     s2 = [settling_time(t, eul[:, i], rel=0.02) for i in range(3)]
     sa = [settling_time(t, eul[:, i], band=0.1) for i in range(3)]
     if truncated:

@@ -24,6 +24,7 @@ kind                        field                                  default op  c
 ``disturbance_phase``       ``disturbance.phase``, rad             set         ...
 ``modal_frequency``         ``uncertainty.omega_f_scale`` (truth)  percent     one per mode
 ``modal_damping``           ``uncertainty.zeta_scale`` (truth)     percent     one per mode
+``reference_target``        ``reference.target`` (as MRP)          --          angle, axis, sigma
 ==========================  =====================================  ==========  ===================
 
 Operations for a drawn number ``x`` and the nominal (base scenario) value ``v0``:
@@ -45,6 +46,11 @@ the drawn angle about the base scenario's attitude). The angle distribution
 ``so3_angle`` with ``high = Phi_max`` (degrees) has density proportional to
 ``1 - cos(Phi)`` on ``[0, Phi_max]``: together with a uniform axis it is the
 uniform (Haar) distribution over the ball of rotations of angle ``<= Phi_max``.
+
+``reference_target`` draws the commanded target ``sigma_RN`` (``reference.target``, stored as an MRP with
+``reference.attitude_kind = "mrp"``) with the attitude modes: ``random_axis`` is a target rotated from the
+identity (random slews of the drawn angle for a spacecraft starting at ``sigma_BN = 0``), ``about_nominal``
+composes it with the base target. It needs a base reference with a target (``inertial``, ``slew``, ``spin``).
 
 Modal dispersions change only the truth modes (``uncertainty.omega_f_scale`` /
 ``uncertainty.zeta_scale``, applied by ``Scenario.truth_spacecraft()``); the
@@ -69,6 +75,7 @@ __all__ = [
     "BodyRateDispersion",
     "InertiaPerturbation",
     "AttitudeDispersion",
+    "ReferenceTargetDispersion",
     "DISPERSION_KINDS",
     "APPLY_ORDER",
     "parse_dispersion",
@@ -409,6 +416,11 @@ class AttitudeDispersion(Dispersion):
     angle: Distribution | None = None
 
     def apply(self, scn, rng):
+        sigma, vals = self._draw(scn.initial.sigma_BN, rng)
+        return replace(scn, initial=replace(scn.initial, attitude_kind="mrp", attitude=sigma)), vals
+
+    def _draw(self, nominal, rng):
+        """The drawn MRP (short set; composed with ``nominal`` for ``about_nominal``) and its columns."""
         from flexsat import attitude as att
 
         if self.mode == "uniform":
@@ -427,11 +439,10 @@ class AttitudeDispersion(Dispersion):
         delta = axis * np.tan(ang / 4.0)
         delta, _ = att.mrp_switch(np.ascontiguousarray(delta))
         if self.mode == "about_nominal":
-            sigma = att.mrp_add(np.ascontiguousarray(scn.initial.sigma_BN, dtype=float), delta)
+            sigma = att.mrp_add(np.ascontiguousarray(nominal, dtype=float), delta)
         else:
             sigma = delta
         sigma = np.asarray(sigma, dtype=float)
-        init = replace(scn.initial, attitude_kind="mrp", attitude=sigma)
         vals = {
             "angle_deg": float(np.rad2deg(ang)),
             "axis_x": float(axis[0]),
@@ -442,13 +453,39 @@ class AttitudeDispersion(Dispersion):
             "sigma_3": float(sigma[2]),
             "error_angle_deg": float(np.rad2deg(att.mrp_principal_angle(np.ascontiguousarray(sigma)))),
         }
-        return replace(scn, initial=init), vals
+        return sigma, vals
 
     def describe(self):
         d = {"field": "initial.attitude", "mode": self.mode}
         if self.angle is not None:
             d["angle_deg"] = self.angle.describe()
         return d
+
+
+@dataclass(frozen=True)
+class ReferenceTargetDispersion(AttitudeDispersion):
+    """Commanded target ``reference.target``, stored as an MRP (``reference.attitude_kind = "mrp"``); the modes
+    of :class:`AttitudeDispersion` (``random_axis``: rotation from the identity; ``about_nominal``: composed
+    with the base target). Columns as :class:`AttitudeDispersion` (``error_angle_deg``: the target's angle)."""
+
+    def apply(self, scn, rng):
+        from flexsat.guidance import reference_attitude
+
+        r = scn.reference
+        sigma, vals = self._draw(reference_attitude(r.attitude_kind, r.target), rng)
+        ref = replace(r, attitude_kind="mrp", target=sigma)
+        if r.attitude_kind != "mrp":  # the schedule targets follow the kind: keep them as MRPs of the same rows
+            ref = replace(ref, targets=np.array([reference_attitude(r.attitude_kind, row)
+                                                 for row in np.atleast_2d(r.targets)]))
+        return replace(scn, reference=ref), vals
+
+    def check(self, base, where):
+        if base.reference.kind not in ("inertial", "slew", "spin"):
+            raise ConfigError(f"{where}: the base scenario's reference.kind is {base.reference.kind!r}; a dispersed "
+                              "target acts only with kind = 'inertial', 'slew' or 'spin'")
+
+    def describe(self):
+        return {**super().describe(), "field": "reference.target"}
 
 
 # --------------------------------------------------------------------------------------------
@@ -482,6 +519,7 @@ APPLY_ORDER = (
     "fault_onset",
     "disturbance_amplitude",
     "disturbance_phase",
+    "reference_target",
 )
 
 DISPERSION_KINDS = APPLY_ORDER
@@ -520,6 +558,11 @@ def _parse_inertia_perturbation(kind, table, where):
     return InertiaPerturbation(name=kind, dist=Distribution.from_table(table, where))
 
 
+def _parse_reference_target(kind, table, where):
+    d = _parse_attitude(kind, table, where)
+    return ReferenceTargetDispersion(name=kind, mode=d.mode, angle=d.angle)
+
+
 def _parse_attitude(kind, table, where):
     _check_keys(table, ("mode", "angle_deg"), where)
     mode = table.get("mode")
@@ -546,6 +589,7 @@ _PARSERS: dict[str, Callable[[str, Mapping[str, Any], str], Dispersion]] = {
     "body_rate": _parse_body_rate,
     "inertia_perturbation": _parse_inertia_perturbation,
     "attitude": _parse_attitude,
+    "reference_target": _parse_reference_target,
 }
 
 

@@ -32,7 +32,14 @@ def run_index(scenario: Scenario) -> int:
 
 
 def _angle_deg(scn: Scenario) -> float:
+    """Principal angle of the initial attitude from the commanded target (the origin when regulating), deg."""
     s = np.asarray(scn.initial.sigma_BN, dtype=float)
+    r = scn.reference
+    if r.kind in ("inertial", "slew", "spin"):
+        from flexsat.attitude import mrp_subtract
+        from flexsat.guidance import reference_attitude
+
+        s = mrp_subtract(s, reference_attitude(r.attitude_kind, r.target))
     n = float(np.linalg.norm(s))
     return math.degrees(4.0 * math.atan(min(n, 1.0 / n) if n > 0 else 0.0))
 

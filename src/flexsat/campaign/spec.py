@@ -225,15 +225,17 @@ class Campaign:
 
 
 def known_metric_names() -> set[str] | None:
-    """Metric names the default run function returns (:class:`flexsat.metrics.Metrics`).
+    """Metric names the default run function returns (:class:`flexsat.metrics.Metrics`, and for a scenario
+    with a reference other than ``regulate`` the :class:`flexsat.metrics.TrackingMetrics` as ``track_<name>``).
 
     Tuple-valued fields appear as ``name_1``, ``name_2``, ...: any ``name_<k>`` is accepted.
     """
     try:
-        from flexsat.metrics import Metrics
+        from flexsat.metrics import Metrics, TrackingMetrics
     except ImportError:  # pragma: no cover - metrics is part of the package
         return None
-    return {f.name for f in dataclasses.fields(Metrics)}
+    track = {f"track_{f.name}" for f in dataclasses.fields(TrackingMetrics)}
+    return {f.name for f in dataclasses.fields(Metrics)} | track
 
 
 def _metric_known(name: str, known: set[str] | None) -> bool:
