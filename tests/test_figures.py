@@ -120,7 +120,7 @@ def test_euler_plot_marks_time_optimal_bound_and_band(res):
         spans = [p for p in axes[i, 1].patches]
         assert spans, "0.1 deg band missing"
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
-    assert "±0.1° band" in labels and "time-optimal bound, scenario S2" in labels
+    assert "±0.1° band" in labels and "per-axis reference time, scenario S2" in labels
     # two runs of one scenario share one bound line; two scenarios get one each
     _, ax2 = F.compare(F.plot_euler_angles, [("a", res), ("b", res)])
     assert sum(ln.get_gid() == "t_min" for ln in ax2[0, 0].get_lines()) == 1

@@ -222,3 +222,13 @@ def test_reference_reads_only_nominal_data():
     t = np.linspace(0.0, 80.0, 50)
     for x, y in zip(build_reference(scn).sample(t), build_reference(other).sample(t)):
         assert np.array_equal(x, y)
+
+
+def test_mrp_subtract_rows_is_the_attitude_error():
+    from flexsat.guidance.reference import mrp_subtract_rows
+
+    rng = np.random.default_rng(5)
+    a, b = rng.normal(size=(100, 3)), rng.normal(size=(100, 3)) * 0.5
+    d = mrp_subtract_rows(a, b)
+    for ai, bi, di in zip(a, b, d):
+        np.testing.assert_allclose(di, att.mrp_subtract(ai, bi), atol=1e-12)

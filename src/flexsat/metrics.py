@@ -174,9 +174,9 @@ class TrackingMetrics:
 
 
 def _rows_subtract(sigma, sigma_ref) -> np.ndarray:
-    from flexsat.attitude import mrp_subtract
+    from flexsat.guidance.reference import mrp_subtract_rows
 
-    return np.array([mrp_subtract(a, b) for a, b in zip(np.asarray(sigma, float), np.asarray(sigma_ref, float))])
+    return mrp_subtract_rows(np.asarray(sigma, float).reshape(-1, 3), np.asarray(sigma_ref, float).reshape(-1, 3))
 
 
 def tracking_metrics(t, sigma_BN, sigma_RN, eta, eta_dot, tau, *, omega_f, t_slew_start: float = 0.0,

@@ -39,6 +39,7 @@ __all__ = [
     "Slew",
     "Schedule",
     "mrp_compose",
+    "mrp_subtract_rows",
     "mrp_short",
 ]
 
@@ -79,6 +80,12 @@ def mrp_compose(s_AN: np.ndarray, s_RA: np.ndarray) -> np.ndarray:
         den = 1.0 + a2 * b2 - 2.0 * np.einsum("ij,ij->i", a, b)
     num = (1.0 - a2)[:, None] * b + (1.0 - b2)[:, None] * a - 2.0 * np.cross(b, a)
     return mrp_short(num / den[:, None])
+
+
+def mrp_subtract_rows(sigma_BN, sigma_RN) -> np.ndarray:
+    """``sigma_BR`` with ``C_BR = C_BN C_RN^T``, row by row, short set (:func:`flexsat.attitude.mrp_subtract`
+    vectorised): ``mrp_compose(-sigma_RN, sigma_BN)``."""
+    return mrp_compose(-np.asarray(sigma_RN, dtype=float), np.asarray(sigma_BN, dtype=float))
 
 
 def _grid(t) -> np.ndarray:

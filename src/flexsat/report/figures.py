@@ -178,9 +178,9 @@ def _t_final(result) -> float:
 
 
 def _bound(result) -> dict:
-    from flexsat.metrics import time_optimal_bound
+    from flexsat.metrics import per_axis_reference_time
 
-    return time_optimal_bound(result.scenario)
+    return per_axis_reference_time(result.scenario)
 
 
 def _authority(scenario) -> np.ndarray:
@@ -215,8 +215,8 @@ def plot_euler_angles(result, ax=None, *, zoom: bool = True, band_deg: float = 0
 
     Left column: full scale. Right column (``zoom``): ``±10 band_deg`` with the
     ``±band_deg`` settling band shaded (spec §8's absolute band). A dotted
-    vertical line marks the per-axis time-optimal bound
-    (:func:`flexsat.metrics.time_optimal_bound`) of the run's scenario.
+    vertical line marks the per-axis reference time
+    (:func:`flexsat.metrics.per_axis_reference_time`, a yardstick, not a bound) of the run's scenario.
 
     ``ax``: ``None`` or 3 x 2 axes (3 x 1 with ``zoom=False``).
     """
@@ -231,7 +231,7 @@ def plot_euler_angles(result, ax=None, *, zoom: bool = True, band_deg: float = 0
             a.plot(result.t, result.euler_deg[:, i], label=_label(st), **_line_kw(st))
             if tb is not None:
                 x = tb[f"t_min_{('phi', 'theta', 'psi')[i]}"]
-                lab = f"time-optimal bound, scenario {result.scenario.name}"
+                lab = f"per-axis reference time, scenario {result.scenario.name}"
                 if not any(ln.get_gid() == "t_min" and ln.get_label() == lab for ln in a.get_lines()):
                     a.axvline(x, color=st["color"], linestyle=":", linewidth=1.0, label=lab, gid="t_min")
         if zoom:

@@ -301,7 +301,7 @@ _PAPER_FIGS = {
 
 _WHAT = {
     F.plot_euler_angles: "3-2-1 Euler angles (deg); right column zoomed to ±1° with the ±0.1° band shaded; "
-                         "dotted verticals: per-axis time-optimal bound of each case",
+                         "dotted verticals: per-axis reference time of each case (docs/guidance.md)",
     F.plot_torques: "body control torques (N m): commanded u_c in the case's line style, delivered torque dotted; "
                     "grey dashed: ±5 N m command limit; coloured dotted: faulted authority ±E_f u_max",
     F.plot_modal_displacements: "modal displacements η_j (kg^1/2 m, mass-normalised)",
