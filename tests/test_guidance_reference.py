@@ -232,3 +232,18 @@ def test_mrp_subtract_rows_is_the_attitude_error():
     d = mrp_subtract_rows(a, b)
     for ai, bi, di in zip(a, b, d):
         np.testing.assert_allclose(di, att.mrp_subtract(ai, bi), atol=1e-12)
+
+
+def test_a_long_spin_stays_finite_and_exact_after_many_turns():
+    ref = build_reference(_scn(KINDS["spin"]))
+    w = np.array([0.01, -0.02, 0.03])
+    period = 2 * math.pi / np.linalg.norm(w)
+    t = np.array([period, 2 * period, 1000.5 * period, 1e5])
+    s = ref.sample(t)
+    assert np.all(np.isfinite(s.sigma_RN)) and np.all(np.linalg.norm(s.sigma_RN, axis=1) <= 1.0 + 1e-15)
+    C0 = att.mrp_to_dcm(ref.at(0.0).sigma_RN)
+    for ti, si in zip(t, s.sigma_RN):
+        a = np.linalg.norm(w) * ti
+        e = w / np.linalg.norm(w)
+        Ce = math.cos(a) * np.eye(3) + (1 - math.cos(a)) * np.outer(e, e) - math.sin(a) * att.skew(e)
+        np.testing.assert_allclose(att.mrp_to_dcm(si), C0 @ Ce, atol=1e-9)

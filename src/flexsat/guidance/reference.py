@@ -159,6 +159,7 @@ class AxisRotation(Reference):
     def sample(self, t) -> ReferenceSamples:
         t = _grid(t)
         th, w, al = self.angle(t)
+        th = th - 2.0 * np.pi * np.round(th / (2.0 * np.pi))  # the same rotation, |theta| <= pi: |tan(theta/4)| <= 1
         s_AN = np.tan(th / 4.0)[:, None] * self.axis_N[None, :]  # sigma_AN of C(e_N, theta)
         sigma = mrp_compose(s_AN, np.broadcast_to(self.sigma_0, s_AN.shape))
         return ReferenceSamples(sigma, w[:, None] * self.axis_N, al[:, None] * self.axis_N)
