@@ -66,7 +66,8 @@ def test_s2_bound_is_below_the_solved_minimum_time():
     assert 0.0 < b < 17.8
     ang = float(att.mrp_principal_angle(scn.initial.sigma_BN))
     J_min = float(np.linalg.eigvalsh(scn.truth_spacecraft().J_s)[0])
-    u = max_torque_norm(scn.wheels.axes, scn.wheels.tau_max, scn.faults.effectiveness) + 0.1 * math.sqrt(5.0 + 2.0 * math.sqrt(2.0))
+    d_max = 0.1 * math.sqrt(5.0 + 2.0 * math.sqrt(2.0))  # eq78 at A_d = 0.1
+    u = max_torque_norm(scn.wheels.axes, scn.wheels.tau_max, scn.faults.effectiveness) + d_max
     assert b == pytest.approx(2.0 * math.sqrt(ang * J_min / u), rel=1e-14)
 
 

@@ -25,7 +25,8 @@ def test_single_mode_shaper_cancels_its_mode(fn, zeta):
     w = 1.1038
     s = fn(w, zeta)
     assert s.amplitudes.sum() == pytest.approx(1.0, abs=1e-15) and np.all(s.amplitudes > 0)
-    assert s.times[0] == 0.0 and s.duration == pytest.approx((1 if fn is zv else 2) * math.pi / (w * math.sqrt(1 - zeta**2)))
+    half_period = math.pi / (w * math.sqrt(1 - zeta**2))
+    assert s.times[0] == 0.0 and s.duration == pytest.approx((1 if fn is zv else 2) * half_period)
     assert s.residual_ratio(w, zeta) <= 1e-14
     assert s.residual_ratio(1.2 * w, zeta) > 1e-3  # not a shaper for every frequency
 

@@ -1197,7 +1197,8 @@ def _schedule_increasing(scn, sizes):
     bad = np.flatnonzero(np.diff(t) <= 0.0)
     if bad.size:
         i = int(bad[0]) + 1
-        yield "reference.times", f"must be strictly increasing, got times[{i}] = {float(t[i])!r} s after {float(t[i - 1])!r} s"
+        yield "reference.times", (f"must be strictly increasing, got times[{i}] = {float(t[i])!r} s after "
+                                  f"{float(t[i - 1])!r} s")
 
 
 @_rule("reference.kind", "reference.transition", "wheels.tau_max")
