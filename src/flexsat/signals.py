@@ -80,8 +80,11 @@ LOOP_SIGNALS: tuple[Signal, ...] = (
     Signal("v_eff", "veff", "rad/s^2", "3", "virtual input after the disturbance compensation"),
     Signal("xi_hat", "xihat", "rad/s^2", "3", "ESO estimate of the lumped disturbance"),
     Signal("d", "d", "N m", "3", "external disturbance torque d(t), in B"),
+    Signal("sigma_RN", "sigmaRN", "-", "3", "reference attitude, MRP of R relative to N (0 when regulating)"),
+    Signal("sigma_BR", "sigmaBR", "-", "3", "tracking error, MRP of B relative to R, |sigma_BR| <= 1"),
+    Signal("omega_BR_B", "omegaBR", "rad/s", "3", "rate error omega_BN_B - C_BN omega_RN_N, in B"),
     Signal("euler_deg", "euler", "deg", "3", "3-2-1 Euler angles (phi, theta, psi)"),
-    Signal("att_error_deg", "att_error_deg", "deg", "1", "principal-angle attitude error"),
+    Signal("att_error_deg", "att_error_deg", "deg", "1", "principal angle of the tracking error sigma_BR"),
 )
 
 #: The closed loop's columns: the plant block, then the loop block.

@@ -31,6 +31,7 @@ import json
 import logging
 import time
 from collections import namedtuple
+from typing import NamedTuple
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -52,6 +53,7 @@ from flexsat.dynamics.model import (
     wheel_speed,
 )
 from flexsat.dynamics.plant import Plant
+from flexsat.guidance.tracking import TRACKING_SIZE, mrp_set_switched, tracking_error_into
 from flexsat.params import Scenario
 
 __all__ = ["SimResult", "simulate", "build_plant", "build_controller", "single_threaded_blas", "STATUSES",
@@ -70,10 +72,12 @@ STATUSES = {
 #: step no longer resolves the motion, so nothing after that point means anything.
 DIVERGED_TURN_PER_STEP = 0.5
 
-# status codes of loop_step (high 32 bits of its return value; the low bits count shadow switches)
+# status codes of loop_step (bits 32-33 of its return value; the low bits count shadow switches,
+# bit 34 is the switch of the regulated error's MRP set)
 _LOOP_OK, _LOOP_NONFINITE, _LOOP_DIVERGED = 0, 1, 2
 _LOOP_STATUS = {_LOOP_NONFINITE: "nonfinite", _LOOP_DIVERGED: "diverged"}
 _SWITCH_MASK = (1 << 32) - 1
+_ERROR_SWITCH_BIT = 34
 
 
 def build_plant(scenario: Scenario) -> Plant:
@@ -151,6 +155,9 @@ class SimResult:
     d: np.ndarray
     euler_deg: np.ndarray
     att_error_deg: np.ndarray
+    sigma_RN: np.ndarray | None = None
+    sigma_BR: np.ndarray | None = None
+    omega_BR_B: np.ndarray | None = None
     mpc: dict = field(default_factory=dict)
     success: bool = True
     status: str = "ok"
@@ -168,6 +175,13 @@ class SimResult:
         return not self.success
 
     def __post_init__(self):
+        # regulation defaults for results built without the tracking signals: R = N
+        if self.sigma_RN is None:
+            self.sigma_RN = np.zeros_like(np.asarray(self.sigma_BN, dtype=float))
+        if self.sigma_BR is None:
+            self.sigma_BR = self.sigma_BN
+        if self.omega_BR_B is None:
+            self.omega_BR_B = self.omega_BN_B
         if self.status not in STATUSES:
             raise ValueError(f"unknown status {self.status!r} (one of {', '.join(STATUSES)})")
         self.success = self.status == "ok"
@@ -273,8 +287,8 @@ def _ratio(a: float, b: float, what: str) -> int:
 _JIT = dict(cache=True, error_model="numpy")
 
 #: The signals the compiled loop logs (all of :data:`flexsat.signals.SIM_SIGNALS` but the Euler
-#: angles and the attitude error, computed from ``sigma_BN`` afterwards), in the column order of
-#: the log matrix.
+#: angles and the attitude error, computed from ``sigma_BN`` and ``sigma_BR`` afterwards), in the
+#: column order of the log matrix.
 LOGGED_SIGNALS = tuple(sg for sg in signals.SIM_SIGNALS if sg.name not in ("euler_deg", "att_error_deg"))
 _LOGGED_NAMES = tuple(sg.name for sg in LOGGED_SIGNALS)
 
@@ -299,8 +313,46 @@ def log_layout(n_modes: int, n_wheels: int, dc_motor: bool) -> LogLayout:
     return LogLayout(*off, o)
 
 
+class ReferenceGrid(NamedTuple):
+    """The reference sampled on the inner-update grid ``t_k = k dt_c`` (built once per run by
+    :func:`simulate` from :meth:`flexsat.guidance.Reference.sample`; nominal data only).
+
+    sigma_RN, omega_RN_N, domega_RN_N : (n_inner + 1, 3) (``(1, 3)`` zeros when regulating).
+    on : whether the loop computes the tracking error (false: regulation, ``sigma_BR = sigma_BN``
+    copied, no other work).
+    """
+
+    sigma_RN: np.ndarray
+    omega_RN_N: np.ndarray
+    domega_RN_N: np.ndarray
+    on: bool
+
+
 @njit(**_JIT)
-def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, row, xd):
+def measure_error(x, ref, k, y_prev, y, o):
+    """Write the flight-software block ``[sigma_BR | omega_BR_B | omega_RN_B | domega_RN_B | sigma_RN |
+    omega_RN_N]`` of the state ``x`` at grid index ``k`` into ``y[o:o + 18]``
+    (:func:`flexsat.guidance.tracking.tracking_error_into` with the :class:`ReferenceGrid` ``ref``);
+    returns whether ``sigma_BR``'s MRP set switched against ``y_prev[o:o + 3]``
+    (:func:`~flexsat.guidance.tracking.mrp_set_switched`). When ``ref.on`` is false: the
+    attitude and rate copied, zeros, and no switch (the caller uses the plant's flag).
+    """
+    if ref.on:
+        tracking_error_into(x[0:3], x[3:6], ref.sigma_RN[k], ref.omega_RN_N[k], ref.domega_RN_N[k], y[o:o + 12])
+        for i in range(3):
+            y[o + 12 + i] = ref.sigma_RN[k, i]
+            y[o + 15 + i] = ref.omega_RN_N[k, i]
+        return mrp_set_switched(y_prev[o:o + 3], y[o:o + 3])
+    for i in range(3):
+        y[o + i] = x[i]
+        y[o + 3 + i] = x[3 + i]
+    for i in range(6, 18):
+        y[o + i] = 0.0
+    return False
+
+
+@njit(**_JIT)
+def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row, xd):
     """Write the logged signals of one sample into ``row`` (offsets ``lay``, a :class:`LogLayout`).
 
     At time ``t``, state ``x`` and held wheel command ``tau``: the state, the plant diagnostics
@@ -309,7 +361,8 @@ def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, row, xd):
     power ``sum_i e_i i_i`` (dc_motor, spec §2.3), the net wheel torque
     ``tau_w = h_w_dot`` (:func:`~flexsat.dynamics.model.derivative_into`, written into the scratch
     ``xd``), the body torque ``u_delivered = -G tau_w``, the piezo input ``u_p`` (spec §2.4),
-    ``d(t)`` (spec §2.6), and the controller signals passed in.
+    ``d(t)`` (spec §2.6), the controller signals passed in and the tracking block ``trk`` of the
+    sample's measurement (:func:`measure_error`: ``sigma_BR``, ``omega_BR_B``, ``sigma_RN``).
     """
     nm = m.delta.shape[0]
     nw = m.G.shape[1]
@@ -354,29 +407,42 @@ def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, row, xd):
         row[lay.v + i] = v[i]
         row[lay.v_eff + i] = v_eff[i]
         row[lay.xi_hat + i] = xi_hat[i]
+        row[lay.sigma_BR + i] = trk[i]
+        row[lay.omega_BR_B + i] = trk[3 + i]
+        row[lay.sigma_RN + i] = trk[12 + i]
+
+
+#: Length of the flight-software block of the measurement vector (:func:`measure_error`).
+ERROR_BLOCK = TRACKING_SIZE + 6
 
 
 @njit(**_JIT)
-def loop_step(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, dt, m, lay, R, buf, y):
+def loop_step(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, dt, m, lay, R, buf, y_prev, y, ref, k_ref):
     """One inner period of the closed loop after the controller update, in one compiled call.
 
-    1. if ``log_row >= 0``: log the sample ``(t, x, tau)`` and the controller signals
-       ``u_c, u_c_raw, v, v_eff, xi_hat`` into ``R[log_row]`` (:func:`log_sample`);
+    1. if ``log_row >= 0``: log the sample ``(t, x, tau)``, the controller signals
+       ``u_c, u_c_raw, v, v_eff, xi_hat`` and the tracking block of ``x``'s measurement ``y_prev``
+       into ``R[log_row]`` (:func:`log_sample`);
     2. if ``n_sub > 0``: ``n_sub`` RK4 steps of ``dt`` in place on ``x`` with ``tau`` held
        (:func:`~flexsat.dynamics.model.rk4_advance`; zero external piezo input and user torque);
-    3. write the measurement of the (new) state into ``y``, ``[sigma | omega | eta | eta_dot | h_w | Omega]``.
+    3. write the measurement of the (new) state into ``y``, ``[sigma | omega | eta | eta_dot | h_w | Omega |
+       tracking block]``, the tracking block against the reference at grid index ``k_ref``
+       (:func:`measure_error`, the flight software's side).
 
-    Returns ``n_sw + (status << 32)``: ``n_sw`` shadow-set switches of the RK4 steps and the status
-    of the new state, 0 finite, 1 non-finite, 2 diverged (``|omega| dt > DIVERGED_TURN_PER_STEP``)
-    (an integer: returning a tuple would cost a boxing per call). ``buf`` is the RK4 scratch
+    Returns ``n_sw + (status << 32) + (switched << 34)``: ``n_sw`` shadow-set switches of the RK4
+    steps, the status of the new state, 0 finite, 1 non-finite, 2 diverged (``|omega| dt >
+    DIVERGED_TURN_PER_STEP``) and whether the MRP set of the regulated error switched (tracking:
+    :func:`measure_error`; regulation: ``n_sw > 0``, the plant's own switch) (an integer: returning
+    a tuple would cost a boxing per call). ``buf`` is the RK4 scratch
     (``RK4_BUFFER_ROWS`` rows); its first row doubles as the scratch of :func:`log_sample`.
     """
     G = m.G
     nm = m.delta.shape[0]
     nw = G.shape[1]
     n = x.shape[0]
+    o_e = 6 + 2 * nm + 2 * nw
     if log_row >= 0:
-        log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, R[log_row], buf[0])
+        log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, y_prev[o_e:o_e + ERROR_BLOCK], m, lay, R[log_row], buf[0])
     nsw = 0
     if n_sub > 0:
         zero3 = np.zeros(3)
@@ -395,12 +461,16 @@ def loop_step(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, dt, m, 
     Om = wheel_speed(x[3:6], x[o_h:o_h + nw], G, m.I_w)
     for j in range(nw):
         y[o_h + nw + j] = Om[j]
-    return nsw + (status << 32)
+    sw = measure_error(x, ref, k_ref, y_prev, y, o_e)
+    if not ref.on:
+        sw = nsw > 0
+    return nsw + (status << 32) + ((1 if sw else 0) << 34)
 
 
 @njit(**_JIT)
-def attitude_columns(sigma):
-    """3-2-1 Euler angles and principal angle (radians) of each row of ``sigma`` (``(n, 3)``, ``(n,)``)."""
+def attitude_columns(sigma, sigma_err):
+    """3-2-1 Euler angles of each row of ``sigma`` (``(n, 3)``) and the principal angle (radians) of each
+    row of ``sigma_err`` (``(n,)``; the tracking error ``sigma_BR``, ``sigma_BN`` when regulating)."""
     n = sigma.shape[0]
     euler = np.empty((n, 3))
     err = np.empty(n)
@@ -409,7 +479,7 @@ def attitude_columns(sigma):
         euler[k, 0] = e[0]
         euler[k, 1] = e[1]
         euler[k, 2] = e[2]
-        err[k] = mrp_principal_angle(sigma[k])
+        err[k] = mrp_principal_angle(sigma_err[k])
     return euler, err
 
 
@@ -455,7 +525,7 @@ def _as_vec3(a) -> np.ndarray:
     return a
 
 
-def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -> SimResult:
+def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False, reference=None) -> SimResult:
     """Run the closed loop of ``scenario`` and return a :class:`SimResult`.
 
     Parameters
@@ -464,6 +534,10 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -
     controller : an object with the :class:`flexsat.control.base.Controller` interface; default
         :func:`build_controller` (nominal parameters only).
     record_qps : keep the QPs the MPC solved (controller permitting) for cross-checks.
+    reference : the commanded attitude, an object with ``kind`` and ``sample(t) -> (sigma_RN,
+        omega_RN_N, domega_RN_N)`` (:class:`flexsat.guidance.Reference`); default
+        ``flexsat.guidance.build_reference(scenario)`` (nominal data only). Kind ``"regulate"``
+        skips the tracking work: ``sigma_BR = sigma_BN``, the arithmetic of regulation.
 
     Notes
     -----
@@ -473,7 +547,9 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -
     RK4 steps with ``tau_cmd`` held (spec §8). A non-finite or diverged state stops the run: the
     log keeps the samples before it and ``status`` / ``message`` say why (:data:`STATUSES`). The logging, the RK4 steps and the next measurement are one compiled call
     (:func:`loop_step`) writing into one preallocated log matrix; the Python side only builds the
-    :class:`~flexsat.control.base.Measurement` and calls the controller.
+    :class:`~flexsat.control.base.Measurement` and calls the controller. The reference is sampled
+    once per run on the grid ``t_k = k dt_c`` (:class:`ReferenceGrid`); the tracking error of each
+    measurement (:mod:`flexsat.guidance.tracking`) is part of the same compiled call.
     """
     t_wall0 = time.perf_counter()
     # the whole run, set-up and loop, with one BLAS thread: a result never depends on the caller's pool
@@ -483,10 +559,36 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False) -
             controller = build_controller(scenario)
             if controller is not None and record_qps and hasattr(controller, "record_qps"):
                 controller.record_qps = True
-        return _run(scenario, plant, controller, t_wall0)
+        ref = reference_grid(scenario, reference)
+        return _run(scenario, plant, controller, t_wall0, ref)
 
 
-def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float) -> SimResult:
+def reference_grid(scenario: Scenario, reference=None) -> ReferenceGrid:
+    """The :class:`ReferenceGrid` of a run: ``reference`` (default
+    ``flexsat.guidance.build_reference(scenario)``) sampled at ``t_k = k dt_c``, ``k = 0 .. n_inner``
+    (the times of the loop's updates, computed as the loop computes them). Kind ``"regulate"``: no
+    samples, ``on`` false."""
+    if reference is None and getattr(scenario, "reference", None) is not None:  # TEMP until the guide merge
+        from flexsat.guidance import build_reference
+
+        reference = build_reference(scenario)
+    zeros = np.zeros((1, 3))
+    if reference is None or reference.kind == "regulate":
+        return ReferenceGrid(sigma_RN=zeros, omega_RN_N=zeros.copy(), domega_RN_N=zeros.copy(), on=False)
+    dt_c = scenario.controller.dt_c
+    n_inner = int(round(scenario.sim.t_final / dt_c))
+    t_grid = np.array([k * dt_c for k in range(n_inner + 1)])
+    smp = reference.sample(t_grid)
+    arrs = []
+    for name, a in zip(("sigma_RN", "omega_RN_N", "domega_RN_N"), smp):
+        a = np.ascontiguousarray(a, dtype=float)
+        if a.shape != (n_inner + 1, 3) or not np.all(np.isfinite(a)):
+            raise ValueError(f"reference sample {name} must be a finite ({n_inner + 1}, 3) array, got shape {a.shape}")
+        arrs.append(a)
+    return ReferenceGrid(sigma_RN=arrs[0], omega_RN_N=arrs[1], domega_RN_N=arrs[2], on=True)
+
+
+def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: ReferenceGrid) -> SimResult:
     """The closed loop of :func:`simulate` (inside its BLAS context)."""
     from flexsat.control.base import Measurement
 
@@ -508,21 +610,33 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float) -> SimRes
     # measurement slices of the vector that loop_step fills
     s_sig, s_om, s_eta, s_psi, s_hw = L.sigma, L.omega, L.eta, L.eta_dot, L.h_w
     s_Om = slice(L.h_w.stop, L.h_w.stop + nw)
+    o_e = L.h_w.stop + nw  # the flight-software block (measure_error)
+    s_sBR, s_wBR, s_wRB, s_dwRB, s_sRN, s_wRN = (slice(o_e + 3 * i, o_e + 3 * i + 3) for i in range(6))
 
     tau = np.zeros(nw)
     zero3 = np.zeros(3)
     ctl = (zero3, zero3, zero3, zero3, zero3)  # u_c, u_c_raw, v, v_eff, xi_hat
-    n_y = L.h_w.stop + nw
+    n_y = o_e + ERROR_BLOCK
     y = np.empty(n_y)
-    loop_step(0.0, x, tau, *ctl, -1, 0, dt, m, lay, R, buf, y)
-    step = _entry_point(loop_step, (0.0, x, tau, *ctl, -1, 0, dt, m, lay, R, buf, y))
+    y_prev = np.zeros(n_y)
+    loop_step(0.0, x, tau, *ctl, -1, 0, dt, m, lay, R, buf, y_prev, y, ref, 0)
+    step = _entry_point(loop_step, (0.0, x, tau, *ctl, -1, 0, dt, m, lay, R, buf, y_prev, y, ref, 0))
+    k_last = ref.sigma_RN.shape[0] - 1 if ref.on else 0
+
+    def measurement_of(yy, switched):
+        # Measurement(...) with fresh arrays (views of this period's y), without the frozen __init__
+        meas = _object_new(Measurement)
+        meas.__dict__.update(sigma_BN=yy[s_sig], omega_BN_B=yy[s_om], eta=yy[s_eta], eta_dot=yy[s_psi],
+                             h_w=yy[s_hw], Omega=yy[s_Om], switched=switched, sigma_RN=yy[s_sRN],
+                             omega_RN_N=yy[s_wRN], sigma_BR=yy[s_sBR], omega_BR_B=yy[s_wBR],
+                             omega_RN_B=yy[s_wRB], domega_RN_B=yy[s_dwRB])
+        return meas
+
     if controller is not None:
-        controller.reset(0.0, Measurement(sigma_BN=y[s_sig], omega_BN_B=y[s_om], eta=y[s_eta], eta_dot=y[s_psi],
-                                          h_w=y[s_hw], Omega=y[s_Om], switched=False))
+        controller.reset(0.0, measurement_of(y, False))
         update = controller.update
     asarray = np.ascontiguousarray
     empty = np.empty
-    new = _object_new
     convert = None  # decided on the first output: pass its arrays as they are, or convert them every period
     j = 0
     n_switches = 0
@@ -531,11 +645,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float) -> SimRes
     for k in range(n_inner + 1):
         t = k * dt_c
         if controller is not None:
-            # Measurement(...) with fresh arrays (views of this period's y), without the frozen __init__
-            meas = new(Measurement)
-            meas.__dict__.update(sigma_BN=y[s_sig], omega_BN_B=y[s_om], eta=y[s_eta], eta_dot=y[s_psi],
-                                 h_w=y[s_hw], Omega=y[s_Om], switched=switched)
-            out = update(t, meas)
+            out = update(t, measurement_of(y, switched))
             if out.mpc is not None:
                 mpc_rows.append(out.mpc)
             tau = out.tau_cmd
@@ -552,10 +662,13 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float) -> SimRes
             row = j
             j += 1
         last = k == n_inner
-        y = empty(n_y)  # fresh: the controller may keep the arrays of its measurements
-        nsw = step(t, x, tau, *ctl, row, 0 if last else n_sub, dt, m, lay, R, buf, y)
+        y_prev, y = y, empty(n_y)  # fresh: the controller may keep the arrays of its measurements
+        nsw = step(t, x, tau, *ctl, row, 0 if last else n_sub, dt, m, lay, R, buf, y_prev, y, ref,
+                   k + 1 if k < k_last else k_last)
         if last:
             break
+        switched = (nsw >> _ERROR_SWITCH_BIT) > 0
+        nsw &= (1 << _ERROR_SWITCH_BIT) - 1
         if nsw > _SWITCH_MASK:
             code, nsw = nsw >> 32, nsw & _SWITCH_MASK
             n_switches += nsw
@@ -569,7 +682,6 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float) -> SimRes
                        "(partial output)")
             log.warning("%s: %s", scenario.name, message)
             break
-        switched = nsw > 0
         n_switches += nsw
     R = R[:j]
     rec = {}
@@ -579,7 +691,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float) -> SimRes
 
     sig = rec["sigma_BN"]
     if len(sig):
-        e_rad, err_rad = attitude_columns(sig)
+        e_rad, err_rad = attitude_columns(sig, rec["sigma_BR"])
         euler, err = np.rad2deg(e_rad), np.rad2deg(err_rad)
     else:
         euler, err = np.zeros((0, 3)), np.zeros(0)

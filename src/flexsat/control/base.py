@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["Measurement", "MPCRecord", "ControlOutput", "Controller", "make_control_output", "make_mpc_record",
-           "measurement_arrays", "pack_output", "split_output", "resolve_kernel", "ResolvedKernels"]
+           "measurement_arrays", "tracking_arrays", "pack_output", "split_output", "resolve_kernel", "ResolvedKernels"]
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,24 @@ class Measurement:
     eta_dot : (N,) modal velocities, kg^1/2 m/s.
     h_w : (n,) *absolute* axial wheel momenta ``I_w,i (g_i . omega + Omega_i)``, N m s.
     Omega : (n,) wheel speeds relative to the hub, rad/s.
-    switched : a shadow-set switch of ``sigma_BN`` happened since the previous update (spec §2.1).
+    switched : the MRP set of the regulated error ``sigma_BR`` switched since the previous update
+        (with a zero reference: the plant's shadow switch of ``sigma_BN``, spec §2.1;
+        :func:`flexsat.guidance.tracking.mrp_set_switched`).
+    sigma_RN : (3,) reference attitude, MRP of R relative to N (default 0).
+    omega_RN_N : (3,) reference rate in N, rad/s (default 0).
+    sigma_BR : (3,) tracking error ``sigma_BN (-) sigma_RN``, ``|sigma_BR| <= 1`` (default ``sigma_BN``).
+    omega_BR_B : (3,) rate error ``omega_BN_B - omega_RN_B``, rad/s (default ``omega_BN_B``).
+    omega_RN_B : (3,) reference rate in B, ``C_BN omega_RN_N``, rad/s (default 0).
+    domega_RN_B : (3,) reference acceleration in B, ``C_BN domega_RN_N``, rad/s^2 (default 0).
+
+    Tracking protocol (docs/guidance.md): a controller regulates ``sigma_BR`` and ``omega_BR_B`` to
+    zero and uses ``omega_RN_B``, ``domega_RN_B`` as the reference's feed-forward; the error's
+    kinematics are ``sigma_BR_dot = G(sigma_BR) omega_BR_B`` and
+    ``d/dt_B omega_BR_B = omega_BN_dot - domega_RN_B + omega_BN_B x omega_RN_B``
+    (:mod:`flexsat.guidance.tracking`). The defaults are regulation (``sigma_RN = 0``): then the
+    error is the attitude itself, as for every controller before tracking existed. The reference is
+    sampled from nominal data only (``flexsat.guidance.build_reference``); it tells the controller
+    nothing about the truth plant.
     """
 
     sigma_BN: np.ndarray
@@ -49,6 +66,23 @@ class Measurement:
     h_w: np.ndarray
     Omega: np.ndarray
     switched: bool = False
+    sigma_RN: np.ndarray | None = None
+    omega_RN_N: np.ndarray | None = None
+    sigma_BR: np.ndarray | None = None
+    omega_BR_B: np.ndarray | None = None
+    omega_RN_B: np.ndarray | None = None
+    domega_RN_B: np.ndarray | None = None
+
+    def __post_init__(self):
+        # regulation defaults: the error is the attitude itself, the reference at rest at N
+        put = object.__setattr__
+        for name in ("sigma_RN", "omega_RN_N", "omega_RN_B", "domega_RN_B"):
+            if getattr(self, name) is None:
+                put(self, name, np.zeros(3))
+        if self.sigma_BR is None:
+            put(self, "sigma_BR", self.sigma_BN)
+        if self.omega_BR_B is None:
+            put(self, "omega_BR_B", self.omega_BN_B)
 
 
 @dataclass(frozen=True)
@@ -163,6 +197,20 @@ def measurement_arrays(meas: Measurement) -> tuple:
     if out[0].shape != (3,) or out[1].shape != (3,) or out[2].ndim != 1 or out[3].ndim != 1 or out[4].ndim != 1:
         raise ValueError("Measurement: sigma_BN and omega_BN_B must have shape (3,), eta, eta_dot and h_w be 1-D")
     return out
+
+
+def tracking_arrays(meas: Measurement) -> tuple:
+    """``(sigma_BR, omega_BN_B, eta, eta_dot, h_w, omega_RN_B, domega_RN_B)`` as C-contiguous 1-D
+    float64 arrays: the error system a tracking controller's kernels take (the body rate itself, for
+    the nominal dynamics, and the reference feed-forward; :class:`Measurement`). With the regulation
+    defaults the first five are :func:`measurement_arrays`. Other shapes raise ``ValueError``."""
+    base = measurement_arrays(meas)
+    sig = np.ascontiguousarray(meas.sigma_BR, dtype=float)
+    w = np.ascontiguousarray(meas.omega_RN_B, dtype=float)
+    dw = np.ascontiguousarray(meas.domega_RN_B, dtype=float)
+    if sig.shape != (3,) or w.shape != (3,) or dw.shape != (3,):
+        raise ValueError("Measurement: sigma_BR, omega_RN_B and domega_RN_B must have shape (3,)")
+    return (sig, base[1], base[2], base[3], base[4], w, dw)
 
 
 def resolve_kernel(dispatcher, *args):

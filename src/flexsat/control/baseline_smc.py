@@ -83,12 +83,12 @@ from flexsat.control.base import (
     Measurement,
     ResolvedKernels,
     make_mpc_record,
-    measurement_arrays,
     pack_output,
     resolve_kernel,
     split_output,
+    tracking_arrays,
 )
-from flexsat.control.fbl import NominalModel, fbl_terms, matvec
+from flexsat.control.fbl import NominalModel, fbl_tracking_terms, matvec
 from flexsat.control.hybrid import mpc_ratio
 from flexsat.control.mpc_core import (
     CondensedMPC,
@@ -183,8 +183,12 @@ def _sig_bl(s, p, phi):
 
 
 @njit(cache=True)
-def smc_inner_update(model, gains, state, sigma, omega, eta, eta_dot, h_w):
+def smc_inner_update(model, gains, state, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B):
     """Fixed-time SMC inner update (module docstring), in place on the :class:`BaselineState` ``state``.
+
+    Tracking (module docstring): ``sigma`` is ``sigma_BR``, ``omega`` the body rate; the sliding
+    variable is ``s = omega_BR - omega_d`` and the feed-forward gains ``domega_RN_B - omega x omega_RN_B``
+    (skipped when the reference feed-forward is exactly zero: regulation, today's arithmetic).
 
     ``model`` is :class:`~flexsat.control.fbl.NominalModelData`, ``gains`` :class:`SMCParameters`. With
     ``gains.foh`` the feedforward is ``omega_d_dot_raw`` exactly and ``omega_d`` is advanced by
@@ -193,7 +197,7 @@ def smc_inner_update(model, gains, state, sigma, omega, eta, eta_dot, h_w):
     ``[tau_cmd (n) | u_c | u_c_raw | omega_d | v_eff | xi_hat (= 0) | u_p]``.
     """
     g = gains
-    E, D, D_inv, ydot, u_p = fbl_terms(model, sigma, omega, eta, eta_dot, h_w)
+    E, D, D_inv, ydot, u_p = fbl_tracking_terms(model, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B)
     Nx = nonlinear_term(omega, eta, eta_dot, h_w, u_p, model.J_b, model.delta, model.delta_p, model.c_diag,
                         model.k_diag, model.G)
     wdd = state.omega_d_dot
@@ -204,12 +208,21 @@ def smc_inner_update(model, gains, state, sigma, omega, eta, eta_dot, h_w):
     else:  # low-pass filter of omega_d_dot (exact for a signal held over dt_c)
         for k in range(3):
             wdd[k] += g.alpha * (wdd_raw[k] - wdd[k])
+    ff = False
+    for k in range(3):
+        if omega_RN_B[k] != 0.0 or domega_RN_B[k] != 0.0:
+            ff = True
+    wdd_b = wdd.copy()  # d/dt_B of the body-rate command omega_d + omega_RN_B
+    if ff:
+        wdd_b[0] += domega_RN_B[0] - (omega[1] * omega_RN_B[2] - omega[2] * omega_RN_B[1])
+        wdd_b[1] += domega_RN_B[1] - (omega[2] * omega_RN_B[0] - omega[0] * omega_RN_B[2])
+        wdd_b[2] += domega_RN_B[2] - (omega[0] * omega_RN_B[1] - omega[1] * omega_RN_B[0])
     r = np.empty(3)
     tanh_s = np.empty(3)
     wd = state.omega_d.copy()
     for k in range(3):
-        s = omega[k] - wd[k]
-        r[k] = wdd[k] - g.k1 * _sig_bl(s, g.a, g.phi_bl) - g.k2 * _sig(s, g.b_exp)
+        s = (omega[k] - omega_RN_B[k]) - wd[k]
+        r[k] = wdd_b[k] - g.k1 * _sig_bl(s, g.a, g.phi_bl) - g.k2 * _sig(s, g.b_exp)
         tanh_s[k] = np.tanh(s / g.eps)
     Mr = matvec(model.M, r)
     u_raw = np.empty(3)
@@ -417,7 +430,8 @@ class BaselineController(ResolvedKernels):
         """The inner update's entry point (:func:`~flexsat.control.base.resolve_kernel`)."""
         N, n = self.model.n_modes, self.model.n_wheels
         self._k_inner = resolve_kernel(smc_inner_update, self.model.data, self.gains, self._state,
-                                       np.zeros(3), np.zeros(3), np.zeros(N), np.zeros(N), np.zeros(n))
+                                       np.zeros(3), np.zeros(3), np.zeros(N), np.zeros(N), np.zeros(n),
+                                       np.zeros(3), np.zeros(3))
 
     def _setup(self, spacecraft, wheels, piezo, config, baseline, record_qps) -> None:
         """Validate the gains and build the nominal model, the outer MPC and the SMC gains."""
@@ -485,8 +499,8 @@ class BaselineController(ResolvedKernels):
     def update(self, t: float, meas: Measurement) -> ControlOutput:
         if not self._ready:
             raise RuntimeError("BaselineController.update called before reset")
-        arr = measurement_arrays(meas)
-        sigma = arr[0]
+        arr = tracking_arrays(meas)
+        sigma = arr[0]  # sigma_BR (= sigma_BN when regulating)
         if meas.switched:  # the QP data jump with the MRP set; omega_d (body frame) is unchanged
             self.mpc.invalidate_warm_start()
         rec = None
@@ -497,7 +511,7 @@ class BaselineController(ResolvedKernels):
             # foh: the ramp restarts exactly at the previous command; zoh: the new command is held
             self._state.omega_d[:] = wd_old if self.foh else omega_d
             self._state.omega_d_dot_raw[:] = (omega_d - wd_old) / self.mpc.t_s
-            z = np.concatenate([sigma, mrp_G(sigma) @ arr[1]])
+            z = np.concatenate([sigma, mrp_G(sigma) @ (arr[1] - arr[5])])
             rec = make_mpc_record(float(t), str(status), iters, n_act, branch, solve_time,
                                   float(sigma @ (self.mpc.Q_o * sigma)), False, omega_d.copy(), z)
         self._count += 1

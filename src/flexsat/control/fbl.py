@@ -40,7 +40,8 @@ from flexsat.dynamics.model import nonlinear_term, piezo_input
 from flexsat.dynamics.plant import piezo_gain_matrix
 from flexsat.params import ParameterError, Piezo, Spacecraft, Wheels
 
-__all__ = ["NominalModel", "NominalModelData", "nominal_model", "FBLTerms", "FBLResult", "fbl_terms", "fbl_control"]
+__all__ = ["NominalModel", "NominalModelData", "nominal_model", "FBLTerms", "FBLResult", "fbl_terms",
+           "fbl_tracking_terms", "fbl_control"]
 
 
 class NominalModelData(NamedTuple):
@@ -157,6 +158,53 @@ def fbl_terms(model, sigma, omega, eta, eta_dot, h_w):
         E[i] = (Gd[i, 0] * omega[0] + Gd[i, 1] * omega[1] + Gd[i, 2] * omega[2]
                 + D[i, 0] * Nx[0] + D[i, 1] * Nx[1] + D[i, 2] * Nx[2])
     D_inv = matmul(model.M, mrp_G_inv(sigma))
+    return E, D, D_inv, ydot, u_p
+
+
+@njit(cache=True)
+def fbl_tracking_terms(model, sigma_BR, omega_BN, eta, eta_dot, h_w, omega_RN_B, domega_RN_B):
+    """``(E, D, D_inv, y_dot, u_p)`` of the nominal model on the tracking error ``y = sigma_BR``
+    (:class:`~flexsat.control.base.Measurement`, :mod:`flexsat.guidance.tracking`)::
+
+        omega_BR = omega_BN - omega_RN_B
+        y_dot    = G(sigma_BR) omega_BR
+        y_ddot   = G_dot omega_BR + G (omega_BN_dot - domega_RN_B + omega_BN x omega_RN_B)
+        E        = G_dot(sigma_BR, y_dot) omega_BR + G M^-1 N(x) + G (omega_BN x omega_RN_B - domega_RN_B)
+        D        = G(sigma_BR) M^-1
+
+    with ``omega_BN_dot = M^-1 (N(x) + u)`` the nominal dynamics (``N(x)`` at the body rate
+    ``omega_BN``). With ``omega_RN_B = domega_RN_B = 0`` this is :func:`fbl_terms` at
+    ``sigma = sigma_BR``, to the last bit (the feed-forward term is skipped when both are exactly zero).
+    """
+    if model.piezo_on:
+        u_p = piezo_input(eta_dot, np.zeros(3), model.K_p, model.up_max)
+    else:
+        u_p = np.zeros(3)
+    ff = False
+    for k in range(3):
+        if omega_RN_B[k] != 0.0 or domega_RN_B[k] != 0.0:
+            ff = True
+    omega = np.empty(3)
+    for k in range(3):
+        omega[k] = omega_BN[k] - omega_RN_B[k]
+    Gs = mrp_G(sigma_BR)
+    ydot = matvec(Gs, omega)
+    Gd = mrp_G_dot(sigma_BR, ydot)
+    Nx = nonlinear_term(omega_BN, eta, eta_dot, h_w, u_p, model.J_b, model.delta, model.delta_p, model.c_diag,
+                        model.k_diag, model.G)
+    D = matmul(Gs, model.M_inv)
+    E = np.empty(3)
+    for i in range(3):
+        E[i] = (Gd[i, 0] * omega[0] + Gd[i, 1] * omega[1] + Gd[i, 2] * omega[2]
+                + D[i, 0] * Nx[0] + D[i, 1] * Nx[1] + D[i, 2] * Nx[2])
+    if ff:
+        a = np.empty(3)  # omega_BN x omega_RN_B - domega_RN_B
+        a[0] = omega_BN[1] * omega_RN_B[2] - omega_BN[2] * omega_RN_B[1] - domega_RN_B[0]
+        a[1] = omega_BN[2] * omega_RN_B[0] - omega_BN[0] * omega_RN_B[2] - domega_RN_B[1]
+        a[2] = omega_BN[0] * omega_RN_B[1] - omega_BN[1] * omega_RN_B[0] - domega_RN_B[2]
+        for i in range(3):
+            E[i] += Gs[i, 0] * a[0] + Gs[i, 1] * a[1] + Gs[i, 2] * a[2]
+    D_inv = matmul(model.M, mrp_G_inv(sigma_BR))
     return E, D, D_inv, ydot, u_p
 
 

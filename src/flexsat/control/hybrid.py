@@ -50,13 +50,13 @@ from flexsat.control.base import (
     ControlOutput,
     Measurement,
     ResolvedKernels,
-    measurement_arrays,
     pack_output,
     resolve_kernel,
     split_output,
+    tracking_arrays,
 )
 from flexsat.control.eso import ESO_STATE_SIZE, eso_estimate, eso_parameters, eso_reset, eso_step
-from flexsat.control.fbl import NominalModel, fbl_terms, matvec
+from flexsat.control.fbl import NominalModel, fbl_tracking_terms, matvec
 from flexsat.control.lmpc import LMPC, discretize
 from flexsat.control.mpc_core import cost_matrices, prediction_matrices
 from flexsat.params import ControllerConfig, ParameterError, Piezo, Spacecraft, Wheels, integer_multiple
@@ -183,8 +183,10 @@ def small_signal_radius(config: ControllerConfig, b: float, *, axis: int = 0, ac
 
 
 @njit(cache=True)
-def inner_update(model, eso, eso_on, state, sigma, omega, eta, eta_dot, h_w):
-    """The inner update (module docstring) as one compiled call.
+def inner_update(model, eso, eso_on, state, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B):
+    """The inner update (module docstring) as one compiled call, on the tracking error: ``sigma`` is
+    ``sigma_BR``, ``omega`` the body rate, ``omega_RN_B``, ``domega_RN_B`` the reference
+    feed-forward (:func:`~flexsat.control.fbl.fbl_tracking_terms`; zero when regulating).
 
     ``model`` is :class:`~flexsat.control.fbl.NominalModelData`, ``eso`` the
     :class:`~flexsat.control.eso.ESOParameters`, ``state`` the :class:`HybridState`, updated in
@@ -192,7 +194,7 @@ def inner_update(model, eso, eso_on, state, sigma, omega, eta, eta_dot, h_w):
     ``[tau_cmd (n) | u_c | u_c_raw | v | v_eff | xi_hat | u_p]`` (one array: boxing seven would cost
     about 4 us per call), split into :class:`~flexsat.control.base.ControlOutput` by :func:`~flexsat.control.base.split_output`.
     """
-    E, D, D_inv, ydot, u_p = fbl_terms(model, sigma, omega, eta, eta_dot, h_w)
+    E, D, D_inv, ydot, u_p = fbl_tracking_terms(model, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B)
     if eso_on:
         xi = eso_estimate(state.eso)
     else:
@@ -276,9 +278,10 @@ class HybridController(ResolvedKernels):
         """The inner update's entry point (:func:`~flexsat.control.base.resolve_kernel`)."""
         N, n = self.model.n_modes, self.model.n_wheels
         self._k_inner = resolve_kernel(inner_update, self.model.data, self.eso, self.eso_on, self._state,
-                                       np.zeros(3), np.zeros(3), np.zeros(N), np.zeros(N), np.zeros(n))
+                                       np.zeros(3), np.zeros(3), np.zeros(N), np.zeros(N), np.zeros(n),
+                                       np.zeros(3), np.zeros(3))
 
-    _arrays = staticmethod(measurement_arrays)
+    _arrays = staticmethod(tracking_arrays)
 
     @property
     def xi_hat(self) -> np.ndarray:
@@ -302,7 +305,7 @@ class HybridController(ResolvedKernels):
         """Initialise: ESO ``z1 = s1 = y_dot(0)``, ``z2 = s2 = 0`` (spec §6); ``u_prev = 0``;
         ``v_prev = E(x0)`` (the virtual input of zero torque); MPC counter and warm start cleared."""
         arr = self._arrays(meas)
-        E, D, D_inv, ydot, u_p = fbl_terms(self.model.data, *arr)
+        E, D, D_inv, ydot, u_p = fbl_tracking_terms(self.model.data, *arr)
         st = self._state
         for a in st:
             a[:] = 0.0
@@ -315,7 +318,7 @@ class HybridController(ResolvedKernels):
     def _on_switch(self, arr) -> None:
         """Shadow-switch handling of spec §2.1 (module docstring)."""
         sigma_p = arr[0]
-        E_p, D_p, Dinv_p, ydot_p, _ = fbl_terms(self.model.data, *arr)
+        E_p, D_p, Dinv_p, ydot_p, _ = fbl_tracking_terms(self.model.data, *arr)
         s2 = float(sigma_p @ sigma_p)
         sigma_m = -sigma_p / s2
         st = self._state
@@ -340,7 +343,8 @@ class HybridController(ResolvedKernels):
         st = self._state
         data = self.model.data
         if self._count % self.ratio == 0:
-            v, rec = self.lmpc.step_at_state(t, data, *arr, st.v_hold.copy(), st.u_prev, st.eso, self.eso_on)
+            v, rec = self.lmpc.step_at_state(t, data, *arr[:5], st.v_hold.copy(), st.u_prev, st.eso, self.eso_on,
+                                             arr[5], arr[6])
             st.v_hold[:] = v
         self._count += 1
         return split_output(self._k_inner(data, self.eso, self.eso_on, st, *arr), self._nw, rec)

@@ -69,7 +69,7 @@ from flexsat.blas import single_threaded_blas
 from flexsat.control.allocation import WheelAllocation, box_saturate
 from flexsat.control.base import MPCRecord, ResolvedKernels, make_mpc_record, resolve_kernel
 from flexsat.control.eso import eso_estimate
-from flexsat.control.fbl import fbl_terms
+from flexsat.control.fbl import fbl_tracking_terms
 from flexsat.control.mpc_core import (
     CondensedMPC,
     ConstraintLayout,
@@ -288,15 +288,18 @@ def assemble_qp(qp, lyap, data, z, v_prev, u_prev, E_eff, D):
 
 
 @njit(cache=True)
-def assemble_qp_at_state(qp, lyap, data, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state, with_xi):
-    """FBL terms (:func:`~flexsat.control.fbl.fbl_terms` of the :class:`~flexsat.control.fbl.NominalModelData`
-    ``model``) and :func:`assemble_qp` in one compiled call.
+def assemble_qp_at_state(qp, lyap, data, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state, with_xi,
+                         omega_RN_B, domega_RN_B):
+    """FBL terms on the tracking error (:func:`~flexsat.control.fbl.fbl_tracking_terms` of the
+    :class:`~flexsat.control.fbl.NominalModelData` ``model``; ``sigma`` is ``sigma_BR``, ``omega`` the
+    body rate ``omega_BN_B``, ``omega_RN_B``, ``domega_RN_B`` the reference feed-forward, zero when
+    regulating) and :func:`assemble_qp` in one compiled call.
 
-    Writes ``lyap.z = [sigma; G(sigma) omega]``; ``E_eff = E + xi_hat`` with the prior ESO estimate
+    Writes ``lyap.z = [sigma; G(sigma) omega_BR]``; ``E_eff = E + xi_hat`` with the prior ESO estimate
     ``xi_hat`` of ``eso_state`` (:func:`~flexsat.control.eso.eso_estimate`) when ``with_xi`` (the ESO is
     on), else ``E``. Returns ``(rhs, V)`` of :func:`assemble_qp`.
     """
-    E, D, D_inv, ydot, u_p = fbl_terms(model, sigma, omega, eta, eta_dot, h_w)
+    E, D, D_inv, ydot, u_p = fbl_tracking_terms(model, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B)
     if with_xi:
         xi_hat = eso_estimate(eso_state)
         for k in range(3):
@@ -410,7 +413,7 @@ class LMPC(CondensedMPC, ResolvedKernels):
         return self._solve_step(t, z, v_prev, terms.v_aux_sat, terms.a, terms.rhs, terms.V)
 
     def step_at_state(self, t: float, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state,
-                      with_xi: bool) -> tuple[np.ndarray, MPCRecord]:
+                      with_xi: bool, omega_RN_B=None, domega_RN_B=None) -> tuple[np.ndarray, MPCRecord]:
         """:meth:`step` from a measured state: the FBL terms of ``model``
         (:class:`~flexsat.control.fbl.NominalModelData`) and the assembly in one compiled call
         (:func:`assemble_qp_at_state`), then the solve and the fallback chain.
@@ -420,10 +423,15 @@ class LMPC(CondensedMPC, ResolvedKernels):
         arrays, ``eso_state`` the (12,) ESO state and ``with_xi`` a bool, the same types on every call
         (the kernel is resolved once, :func:`~flexsat.control.base.resolve_kernel`); ``v_prev`` must be
         an array the caller will not modify (it goes into the record); the ESO estimate of
-        ``eso_state`` is added to ``E`` when ``with_xi``.
+        ``eso_state`` is added to ``E`` when ``with_xi``. When tracking, ``sigma`` is ``sigma_BR`` and
+        ``omega_RN_B``, ``domega_RN_B`` the reference feed-forward of the measurement
+        (:func:`~flexsat.control.base.tracking_arrays`; ``None``: zero, regulation).
         """
         lyap = self.lyap
-        args = (self.qp, lyap, self.data, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state, with_xi)
+        w = np.zeros(3) if omega_RN_B is None else omega_RN_B
+        dw = np.zeros(3) if domega_RN_B is None else domega_RN_B
+        args = (self.qp, lyap, self.data, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state, with_xi,
+                w, dw)
         if self._k_at_state is None:
             self._k_at_state = resolve_kernel(assemble_qp_at_state, *args)
         rhs, V = self._k_at_state(*args)
