@@ -90,6 +90,9 @@ def reference_simulate(scenario, controller=None):
     rec = {k: np.array(v) for k, v in rows.items()}
     rec["euler_deg"] = np.array([np.rad2deg(mrp_to_euler321(s)) for s in rec["sigma_BN"]])
     rec["att_error_deg"] = np.array([np.rad2deg(mrp_principal_angle(s)) for s in rec["sigma_BN"]])
+    # regulation (the built-in scenarios): R = N, the tracking error is the attitude itself
+    rec["sigma_RN"] = np.zeros_like(rec["sigma_BN"])
+    rec["sigma_BR"], rec["omega_BR_B"] = rec["sigma_BN"], rec["omega_BN_B"]
     return rec, _mpc_columns(mpc_rows), n_sw
 
 
