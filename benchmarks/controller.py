@@ -8,12 +8,17 @@ every ``update(t, meas)``. The controller is deterministic, so every repetition 
 and 95th percentile over the calls that ran an MPC step (FBL + QP assembly + QP solve + fallback
 chain + ESO) and over the inner-only calls (FBL + allocation + ESO). The QP solver's own time inside
 the MPC steps (``MPCRecord.solve_time``) is reported alongside.
+
+The same replay on ``S2_shaped`` (S2 tracking its planned, shaped slew: the measurements carry the
+reference and the tracking error, the controller runs the feed-forward terms) gives the step cost with
+guidance (``"tracking"``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from flexsat.config import load_builtin
 from flexsat.sim import build_controller, simulate
 
 from .common import MeasurementRecorder, clock, s2_variant, stats_us
@@ -48,9 +53,7 @@ def replay(scn, reset_args, calls, reps: int):
     return T, mpc, np.asarray(solve)
 
 
-def run(*, N: int = 10, t_final: float = 100.0, reps: int = 3, scn=None) -> dict:
-    """Benchmark 1b at horizon ``N``; returns a JSON-ready dict."""
-    scn = scn if scn is not None else s2_variant(actuator="ideal", t_final=t_final, N=N)
+def _measure(scn, reps: int) -> dict:
     reset_args, calls = record_measurements(scn)
     T, mpc, solve = replay(scn, reset_args, calls, reps)
     per_call = np.median(T, axis=0)
@@ -63,3 +66,13 @@ def run(*, N: int = 10, t_final: float = 100.0, reps: int = 3, scn=None) -> dict
         "qp_solve_in_mpc_step": stats_us(solve),
         "total_per_simulated_s_us": float(per_call.sum() / scn.sim.t_final * 1e6),
     }
+
+
+def run(*, N: int = 10, t_final: float = 100.0, reps: int = 3, scn=None, tracking: bool = True) -> dict:
+    """Benchmark 1b at horizon ``N`` (and, with ``tracking``, the same on ``S2_shaped``); a JSON-ready dict."""
+    scn = scn if scn is not None else s2_variant(actuator="ideal", t_final=t_final, N=N)
+    out = _measure(scn, reps)
+    if tracking:
+        trk = s2_variant(actuator="ideal", t_final=t_final, N=N, base=load_builtin("S2_shaped"))
+        out["tracking"] = dict(_measure(trk, reps), scenario="S2_shaped", reference=trk.reference.kind)
+    return out

@@ -45,6 +45,7 @@ TARGETS = {
     "qp_ratio_N10": 1.0,            # own median / DAQP native median at N = 10
     "qp_dx_N10": 1e-9,              # max |x_own - x_daqp|
     "mpc_step_median_us": 200.0,    # hybrid update() with an MPC step, N = 10
+    "tracking_step_median_us": 100.0,  # hybrid update() tracking a shaped slew (guidance), all calls
     "wall_dc_motor_s": 1.0,         # 100 s S2, dc_motor, RK4 at 1 ms
     "wall_ideal_s": 0.3,            # 100 s S2, ideal, RK4 at 10 ms
     "campaign_1000_min": 10.0,      # 1000 runs with --jobs 2
@@ -143,6 +144,12 @@ def format_table(results: dict) -> str:
             s = r[key]
             L.append(f"    {lab:<22} median {_f(s['median_us']):>8}  p95 {_f(s['p95_us']):>8}  (n = {s['n']})")
         L.append(f"    controller total per simulated second: {r['total_per_simulated_s_us'] / 1e3:.1f} ms")
+        tr = r.get("tracking")
+        if tr:
+            L.append(f"    tracking {tr['scenario']} ({tr['reference']} reference), {tr['n_calls']} calls:")
+            for key, lab in (("mpc_step", "with MPC step"), ("inner_only", "inner only"), ("all_calls", "all calls")):
+                s = tr[key]
+                L.append(f"    {lab:<22} median {_f(s['median_us']):>8}  p95 {_f(s['p95_us']):>8}  (n = {s['n']})")
 
     if "closed_loop" in b:
         r = b["closed_loop"]
@@ -260,6 +267,10 @@ def evaluate_targets(b: dict, *, full: bool = True) -> dict:
     v = c and c["mpc_step"]["median_us"]
     put("hybrid update() with MPC, median us", v, "<= 200", v is not None and v <= TARGETS["mpc_step_median_us"],
         "{:.1f}")
+    tr = c and c.get("tracking")
+    v = tr and tr["all_calls"]["median_us"]
+    put("hybrid update() tracking S2_shaped, median us", v, "<= 100",
+        v is not None and v <= TARGETS["tracking_step_median_us"], "{:.1f}")
     cl = b.get("closed_loop")
     cl_100 = cl is not None and cl["t_final"] == 100.0
     v = cl and cl_100 and cl["cases"]["dc_motor"]["median_s"]

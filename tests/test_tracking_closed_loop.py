@@ -173,3 +173,34 @@ def test_with_a_zero_reference_the_switch_flags_are_the_plants():
     fa, fb = np.array([x.switched for x in a.meas[1:]]), np.array([x.switched for x in b.meas[1:]])
     assert ra.n_switches >= 1 and fa.sum() == ra.n_switches
     np.testing.assert_array_equal(fa, fb)
+
+
+def test_nadir_pointing_acquires_and_holds_the_nadir_frame():
+    """Nadir pointing on a 500 km orbit (flexsat.guidance, kind "nadir") from 10 deg off the nadir frame,
+    turning at the orbit rate: sigma_BR goes to zero under the hybrid controller, and the reference rate
+    the controller is fed is the orbit rate n = sqrt(mu / a^3) about the orbit normal, constant in N."""
+    from flexsat.attitude import mrp_to_dcm
+    from flexsat.guidance import build_reference
+
+    scn = _case("S0", "hybrid", 200.0)
+    scn = replace(scn, reference=replace(scn.reference, kind="nadir", altitude=500e3, inclination=45.0),
+                  wheels=replace(scn.wheels, actuator="ideal"), sim=replace(scn.sim, dt=0.01, dt_log=0.1))
+    ref = build_reference(scn)
+    s0, w0, _ = ref.sample(np.zeros(1))
+    s_err = np.array([np.tan(np.deg2rad(10.0) / 4.0), 0.0, 0.0])  # 10 deg about body x
+    sigma_BN0 = mrp_add(s0[0], s_err)
+    scn = replace(scn, initial=replace(scn.initial, attitude_kind="mrp", attitude=sigma_BN0,
+                                       omega_BN_B=mrp_to_dcm(sigma_BN0) @ w0[0]))
+    validate_scenario(scn)
+    res = simulate(scn)
+    assert res.success
+    assert abs(res.att_error_deg[0] - 10.0) < 1e-9
+    n = np.sqrt(3.986004418e14 / (6378.137e3 + 500e3) ** 3)
+    _, w_rn, dw_rn = ref.sample(res.t)
+    assert_close_to_signal(np.linalg.norm(w_rn, axis=1), np.full(len(res.t), n), IDENTITY_RTOL, "|omega_RN|")
+    np.testing.assert_array_equal(dw_rn, 0.0)
+    late = res.t >= 100.0
+    assert float(np.max(res.att_error_deg[late])) < 1e-3
+    assert float(np.max(np.abs(res.omega_BR_B[late]))) < 1e-5
+    # the body turns at the orbit rate: |omega_BN| -> n
+    assert_close_to_signal(np.linalg.norm(res.omega_BN_B[late], axis=1), np.full(late.sum(), n), 1e-2, "|omega_BN|")

@@ -559,8 +559,15 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False, r
             controller = build_controller(scenario)
             if controller is not None and record_qps and hasattr(controller, "record_qps"):
                 controller.record_qps = True
-        ref = reference_grid(scenario, reference)
-        return _run(scenario, plant, controller, t_wall0, ref)
+        if reference is None:
+            from flexsat.guidance import build_reference
+
+            reference = build_reference(scenario)
+        res = _run(scenario, plant, controller, t_wall0, reference_grid(scenario, reference))
+        if reference.kind != "regulate":
+            res.provenance["reference"] = reference.describe() if hasattr(reference, "describe") else {
+                "kind": reference.kind}
+        return res
 
 
 def reference_grid(scenario: Scenario, reference=None) -> ReferenceGrid:
@@ -568,12 +575,12 @@ def reference_grid(scenario: Scenario, reference=None) -> ReferenceGrid:
     ``flexsat.guidance.build_reference(scenario)``) sampled at ``t_k = k dt_c``, ``k = 0 .. n_inner``
     (the times of the loop's updates, computed as the loop computes them). Kind ``"regulate"``: no
     samples, ``on`` false."""
-    if reference is None and getattr(scenario, "reference", None) is not None:  # TEMP until the guide merge
+    if reference is None:
         from flexsat.guidance import build_reference
 
         reference = build_reference(scenario)
     zeros = np.zeros((1, 3))
-    if reference is None or reference.kind == "regulate":
+    if reference.kind == "regulate":
         return ReferenceGrid(sigma_RN=zeros, omega_RN_N=zeros.copy(), domega_RN_N=zeros.copy(), on=False)
     dt_c = scenario.controller.dt_c
     n_inner = int(round(scenario.sim.t_final / dt_c))
