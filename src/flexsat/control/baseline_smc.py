@@ -56,6 +56,12 @@ chattering that ``|s|^a`` (infinite gain at ``s = 0``) causes at ``dt_c``;
 :mod:`flexsat.control.fbl` (same physics kernel as the plant); the piezo loop is
 the same as the hybrid controller's (spec §2.4).
 
+Tracking (docs/guidance.md): ``sigma`` above is the tracking error ``sigma_BR`` of the measurement and
+``omega_d`` the commanded rate of B relative to R; the inner loop commands the body rate
+``omega_d + omega_RN_B`` with ``s = omega_BR - omega_d`` and the feed-forward
+``omega_d_dot + domega_RN_B - omega x omega_RN_B`` (its B-frame derivative). The rate box
+``omega_max`` bounds the rate relative to the reference. With a zero reference this is the law above.
+
 Fields of :class:`~flexsat.control.base.ControlOutput` for this controller:
 ``v`` is the desired body rate ``omega_d`` applied at this update (rad/s),
 ``v_eff`` the nominal ``y_ddot = E + D u_c`` produced by the applied torque,

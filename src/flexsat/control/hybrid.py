@@ -13,12 +13,19 @@ the next MPC step. Every call runs the *inner update*, one compiled kernel
     v_eff        E + D u_c                   (fed to the ESO, spec §3.3)
     ESO          one forward-Euler step with (y_dot, v_eff)
 
+Tracking (docs/guidance.md): the controller regulates the tracking error of the measurement,
+``y = sigma_BR`` with ``y_dot = G(sigma_BR) omega_BR_B``; ``E`` carries the reference's feed-forward
+(:func:`~flexsat.control.fbl.fbl_tracking_terms`: ``G (omega_BN x omega_RN_B - domega_RN_B)``), so the
+LMPC and the ESO run on the same double-integrator error system as in regulation. With the regulation
+defaults of :class:`~flexsat.control.base.Measurement` every number is the regulation one.
+
 The piezo loop itself runs in the plant (an analog strain-rate loop); the
 controller evaluates the same ``u_p = clip(K_p eta_dot)`` with the nominal ``K_p``
 because ``N(x)`` contains it, and reports it (``ControllerConfig.piezo``).
 
-Shadow switch (spec §2.1), when ``meas.switched``: with ``x-`` the same physical
-state in the old MRP set (``sigma- = -sigma+ / |sigma+|^2``) the ESO is reset to
+Shadow switch (spec §2.1), when ``meas.switched`` (the set of ``sigma_BR`` switched; the plant's
+switch of ``sigma_BN`` when regulating): with ``x-`` the same physical
+state in the old MRP set (``sigma- = -sigma+ / |sigma+|^2``, ``sigma = sigma_BR``) the ESO is reset to
 ``z1 = s1 = y_dot+``, ``z2 = D(x+) D(x-)^-1 xi_hat-``, ``s2 = 0``; the MPC memory
 becomes ``v_prev = E(x+) + xi_hat+ + D(x+) u_prev`` (the last torque reproduced;
 the spec's formula plus ``xi_hat+``, which is what the inner law subtracts), and
