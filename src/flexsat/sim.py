@@ -7,6 +7,12 @@ Rates, all from the scenario:
 * the truth plant is integrated by RK4 at ``sim.dt`` with the wheel commands held (ZOH)
   over each inner period.
 
+Guidance (docs/guidance.md): the reference of the scenario's ``[reference]`` section
+(``flexsat.guidance.build_reference``, nominal data only) is sampled once per run on the update grid;
+each measurement carries it and the tracking error ``sigma_BR``, ``omega_BR_B``
+(:mod:`flexsat.guidance.tracking`), computed on the flight-software side inside the compiled step.
+Kind ``regulate`` (the default) skips that work: the error is the attitude itself.
+
 The controller is built from the *nominal* parameters (``scenario.spacecraft``,
 ``scenario.wheels``, ``scenario.piezo``, ``scenario.controller``); the plant from
 the truth model (``scenario.truth_spacecraft()``, faults, disturbance). The two
@@ -112,7 +118,9 @@ class SimResult:
     :data:`flexsat.signals.SIM_SIGNALS` (the plant block first, the same as ``propagate`` writes).
     Torques are body torques in N m unless named ``tau_`` (wheel axial, Basilisk sign).
     ``u_delivered`` is the torque the wheels actually exert on the body, ``-G tau_w``; ``u_c``
-    the saturated command of the controller.
+    the saturated command of the controller. ``sigma_RN`` is the reference, ``sigma_BR`` and
+    ``omega_BR_B`` the tracking error the controller was given (``0``, ``sigma_BN`` and
+    ``omega_BN_B`` when regulating) and ``att_error_deg`` the principal angle of ``sigma_BR``.
 
     Result contract: ``status`` is one of :data:`STATUSES` (``"ok"``, ``"nonfinite"``,
     ``"diverged"``), ``success`` is ``status == "ok"`` and ``message`` says what happened and when
