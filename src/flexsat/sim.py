@@ -37,9 +37,9 @@ import json
 import logging
 import time
 from collections import namedtuple
-from typing import NamedTuple
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -269,6 +269,9 @@ class SimResult:
         if "status" in mpc:
             mpc["status"] = np.asarray(mpc["status"], dtype=str)
         arrays = signals.stack_columns(cols, signals.SIM_SIGNALS, len(cols["t"]))
+        for name in ("sigma_RN", "sigma_BR", "omega_BR_B"):  # a result saved before tracking: regulation
+            if arrays[name].shape[1] == 0:
+                arrays[name] = None
         meta.pop("success", None)
         meta.pop("partial", None)
         return cls(
@@ -653,6 +656,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     asarray = np.ascontiguousarray
     empty = np.empty
     convert = None  # decided on the first output: pass its arrays as they are, or convert them every period
+    low_bits = (1 << _ERROR_SWITCH_BIT) - 1  # switch count and status of loop_step's return value
     j = 0
     n_switches = 0
     switched = False
@@ -683,7 +687,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
         if last:
             break
         switched = (nsw >> _ERROR_SWITCH_BIT) > 0
-        nsw &= (1 << _ERROR_SWITCH_BIT) - 1
+        nsw &= low_bits
         if nsw > _SWITCH_MASK:
             code, nsw = nsw >> 32, nsw & _SWITCH_MASK
             n_switches += nsw
