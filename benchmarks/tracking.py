@@ -7,7 +7,8 @@ eigen-axis slew to the origin; docs/guidance.md) with their default hybrid contr
 (modal energy within 2 % of its peak amplitude, :func:`flexsat.metrics.tracking_metrics`), the peak
 delivered wheel torque and the slew's timing, beside the minimum time of the whole manoeuvre on the faulted
 1.3x truth plant (17.8 s, a free-final-time optimal control solution that knows the faults; the issue's
-target is every axis within 1.5x it, 26.7 s). ``--out DIR`` also writes ``tracking.json``.
+target is every axis within 1.5x it, 26.7 s), and the same slew with a faster plan (:data:`FAST_PLAN`).
+``--out DIR`` also writes ``tracking.json``.
 """
 
 from __future__ import annotations
@@ -16,9 +17,10 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
-from flexsat.config import load_builtin
+from flexsat.config import load_builtin, validate_scenario
 from flexsat.guidance import build_reference
 from flexsat.metrics import tracking_metrics_of
 from flexsat.sim import simulate
@@ -33,11 +35,25 @@ TARGET_FINAL_DEG = 0.01
 __all__ = ["run", "format_table", "T_MIN_S2"]
 
 
-def run(names=("S2", "S2_shaped")) -> dict:
-    """Metrics of each built-in scenario in ``names`` (a JSON-ready dict)."""
+#: A faster plan for the same slew (row ``S2_fast``): 35 % of the nominal wheel box, 0.08 rad/s and the ZV
+#: shaper on the first nominal mode only (``[reference]`` fields; nominal data only, as ``S2_shaped``).
+FAST_PLAN = dict(authority_margin=0.35, rate_limit=0.08, shaper_modes=1)
+
+
+def _scenario(name: str):
+    if name == "S2_fast":
+        base = load_builtin("S2_shaped")
+        return replace(base, name="S2_fast", reference=replace(base.reference, **FAST_PLAN))
+    return load_builtin(name)
+
+
+def run(names=("S2", "S2_shaped", "S2_fast")) -> dict:
+    """Metrics of each scenario in ``names`` (built-in names, or ``S2_fast``: ``S2_shaped`` with
+    :data:`FAST_PLAN`); a JSON-ready dict."""
     out = {}
     for name in names:
-        scn = load_builtin(name)
+        scn = _scenario(name)
+        validate_scenario(scn)
         t0 = time.perf_counter()
         res = simulate(scn)
         wall = time.perf_counter() - t0
