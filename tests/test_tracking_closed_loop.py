@@ -71,7 +71,8 @@ def test_a_zero_reference_through_the_tracking_path_equals_regulation(kind):
 def test_tracking_a_constant_target_is_regulating_in_a_rotated_frame(kind):
     """sigma_BN(0) = s0 (+) r and the target r: sigma_BR(0) = s0, the regulated case's sigma_BN(0). The
     wheels, the modes and the Eq. 78 disturbance are body-fixed, so the body-frame motion is the same up
-    to the rounding of the MRP subtraction, fed back through the loop."""
+    to the rounding of the MRP subtraction, fed back through the loop (a different code path: the
+    closed-loop path tier)."""
     base = _case("S1", kind, 30.0)
     s0 = base.initial.sigma_BN
     r = np.array([0.3, -0.45, 0.2])
@@ -84,7 +85,7 @@ def test_tracking_a_constant_target_is_regulating_in_a_rotated_frame(kind):
     for name, a, b in (("sigma", trk.sigma_BR, reg.sigma_BN), ("omega", trk.omega_BR_B, reg.omega_BN_B),
                        ("att_error_deg", trk.att_error_deg, reg.att_error_deg), ("eta", trk.eta, reg.eta),
                        ("h_w", trk.h_w, reg.h_w), ("tau_cmd", trk.tau_cmd, reg.tau_cmd)):
-        assert_close_to_signal(a, b, 1e-7, name)
+        assert_close_to_signal(a, b, CLOSED_LOOP_PATH_RTOL, name)  # measured: at most 4e-11 (tau_cmd)
     # ... while the inertial attitude is the rotated one
     assert float(np.max(np.abs(trk.sigma_BN - reg.sigma_BN))) > 0.1
 
