@@ -92,15 +92,16 @@ def test_tracking_a_constant_target_is_regulating_in_a_rotated_frame(kind):
 
 @pytest.mark.parametrize("kind", ["hybrid", "baseline"])
 def test_a_spinning_reference_is_tracked(kind):
-    """R spins at 0.02 rad/s about a skew axis (the body must follow through 34 deg in 30 s): after the
+    """R spins at 0.02 rad/s about a skew axis (the body must follow through 69 deg in 60 s): after the
     acquisition the pointing error is a small fraction of a degree and the rate error near zero."""
     scn = _case("S1", kind, 60.0)
     w = 0.02
     res = simulate(scn, reference=spin([1.0, 2.0, 2.0], w))
     assert res.success
     late = res.t >= 40.0
-    assert float(np.max(res.att_error_deg[late])) < 0.05
-    assert float(np.max(np.abs(res.omega_BR_B[late]))) < 1e-3 * w / 0.02
+    # measured: 6e-8 deg (hybrid), 3e-3 deg (baseline); without the rate feed-forward about 1.9 deg
+    assert float(np.max(res.att_error_deg[late])) < 0.01
+    assert float(np.max(np.abs(res.omega_BR_B[late]))) < 1e-5
     # the body turns with the reference: its inertial rate is the reference rate
     e = np.array([1.0, 2.0, 2.0]) / 3.0
     err_N = tracking_errors(res.sigma_BN[late], res.omega_BN_B[late], res.sigma_RN[late], np.tile(w * e, (late.sum(), 1)))
