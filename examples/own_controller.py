@@ -21,7 +21,7 @@ from flexsat.control.base import ControlOutput
 
 # --- the controller of docs/controllers.md (kept identical: tests/test_examples.py checks it) ---------------
 class MrpPD:
-    """u = -K sigma - P omega + omega x (J omega + G I_w Omega), wheel torques tau = -G^+ u, clipped."""
+    """u = -K sigma_BR - P omega_BR + omega x H + J (domega_RN_B - omega x omega_RN_B), tau = -G^+ u, clipped."""
 
     def __init__(self, J, G, I_w, tau_max, omega_n=0.1, zeta=0.9):
         J = np.asarray(J, dtype=float)
@@ -40,9 +40,10 @@ class MrpPD:
         pass  # no internal state
 
     def update(self, t, meas):
-        sigma, omega = meas.sigma_BN, meas.omega_BN_B  # error = state when regulating to sigma_RN = 0
+        omega = meas.omega_BN_B  # tracking errors sigma_BR, omega_BR_B: = sigma_BN, omega_BN_B when regulating
         H = self.J @ omega + self.G @ (self.I_w * meas.Omega)  # total angular momentum, body frame
-        u = -self.K @ sigma - self.P @ omega + np.cross(omega, H)
+        ff = self.J @ (meas.domega_RN_B - np.cross(omega, meas.omega_RN_B))  # reference feed-forward
+        u = -self.K @ meas.sigma_BR - self.P @ meas.omega_BR_B + np.cross(omega, H) + ff
         tau = np.clip(-self.G_pinv @ u, -self.tau_max, self.tau_max)  # u_c = -G tau_cmd (Basilisk sign)
         return ControlOutput(tau_cmd=tau)
 # --- end of the controller of docs/controllers.md ---------------------------------------------------------
