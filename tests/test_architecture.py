@@ -23,6 +23,9 @@ FORBIDDEN = {
     "dynamics": ["control", "qp", "sim", "metrics", "campaign", "report", "cli", "config"],
     "qp": ["dynamics", "control", "sim", "metrics", "campaign", "report", "cli", "config"],
     "control": ["sim", "metrics", "campaign", "report", "cli", "config"],
+    # sensor models (truth side, fed the truth state by sim) and estimators (flight software, nominal
+    # parameters only): above dynamics, beside control, below sim
+    "navigation": ["control", "sim", "metrics", "campaign", "report", "cli", "config"],
     "sim": ["campaign", "report", "cli"],
     "kernels": ["campaign", "report", "cli"],
     "metrics": ["campaign", "report", "cli", "control"],

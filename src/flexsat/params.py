@@ -67,6 +67,12 @@ __all__ = [
     "ControllerConfig",
     "BaselineConfig",
     "SimConfig",
+    "StarTrackerSensor",
+    "GyroSensor",
+    "TachometerSensor",
+    "StrainSensor",
+    "Sensors",
+    "Navigation",
     "Scenario",
     "J_S_PAPER",
     "DELTA_BENCHMARK",
@@ -299,6 +305,7 @@ DIMENSIONS: dict[str, tuple[str | None, int, str]] = {
     "n_modes": ("spacecraft.modes.omega_f", 0, "one entry per mode"),
     "n_wheels": ("wheels.axes", 1, "one column per wheel"),
     "n_attitude": (None, 0, "3, or 4 for a quaternion"),
+    "n_outages": ("sensors.star_tracker.outage_start", 0, "one entry per star-tracker outage window"),
 }
 
 
@@ -634,6 +641,99 @@ class SimConfig(_Section):
 
 
 @dataclass(frozen=True)
+class StarTrackerSensor(_Section):
+    """Star tracker (truth side, flexsat.navigation.sensors): attitude of the sensor frame S with noise across
+    and about its boresight (S z axis), sampled at ``rate`` and delivered ``latency`` later."""
+
+    sigma_cross: float = param(5.0, "arcsec", "Noise across the boresight (1 sigma, each of the two axes).",
+                               "B docs/navigation.md", range=_GT0)
+    sigma_about: float = param(40.0, "arcsec", "Noise about the boresight (1 sigma).", "B docs/navigation.md",
+                               range=_GT0)
+    rate: float = param(4.0, "Hz", "Update rate; 1/rate an integer multiple of the gyro period.", "B", range=_GT0)
+    latency: float = param(0.0, "s", "Delay from the sample to its delivery; an integer multiple of "
+                           "controller.dt_c below 1/rate.", "C", range=_GE0)
+    mounting_euler321_deg: np.ndarray = param(
+        (0.0,) * 3, "deg", "Mounting of S in B as 3-2-1 Euler angles (phi, theta, psi) of C_SB; zero = boresight "
+        "along body z.", "C", shape=(3,))
+    outage_start: np.ndarray = param((), "s", "Start times of outage windows (no sample taken in [start, end)); "
+                                     "their number sets n_outages.", "C", shape=("n_outages",), range=_GE0)
+    outage_end: np.ndarray = param((), "s", "End times of the outage windows, each after its start.", "C",
+                                   shape=("n_outages",), range=_GE0)
+
+
+@dataclass(frozen=True)
+class GyroSensor(_Section):
+    """Rate gyro (integrating; truth side): angle and rate random walk, Gauss-Markov bias instability, constant
+    bias, scale factor, misalignment, quantisation (flexsat.navigation.sensors)."""
+
+    rate: float = param(100.0, "Hz", "Output rate; 1/rate an integer multiple of controller.dt_c.", "B",
+                        range=_GT0)
+    arw: float = param(0.005, "deg/sqrt(h)", "Angle random walk N (Allan deviation N / sqrt(tau)).",
+                       "B docs/navigation.md", range=_GT0)
+    rrw: float = param(0.0, "deg/h^(3/2)", "Rate random walk K (Allan deviation K sqrt(tau / 3)).", "C",
+                       range=_GE0)
+    bias_instability: float = param(0.01, "deg/h", "Bias instability: 1-sigma of a first-order Gauss-Markov "
+                                    "bias.", "B docs/navigation.md", range=_GE0)
+    correlation_time: float = param(300.0, "s", "Correlation time of the Gauss-Markov bias.", "C", range=_GT0)
+    bias: np.ndarray = param((0.0,) * 3, "deg/h", "Constant bias per axis.", "C", shape=(3,))
+    scale_factor: np.ndarray = param((0.0,) * 3, "-", "Scale-factor error per axis (fraction).", "C", shape=(3,))
+    misalignment: np.ndarray = param(((0.0,) * 3,) * 3, "rad", "Misalignment matrix added to I + diag(scale_factor) "
+                                     "(zero diagonal by convention).", "C", shape=(3, 3))
+    quantization: float = param(0.0, "arcsec", "Angle-increment quantum (0 = none).", "C", range=_GE0)
+
+
+@dataclass(frozen=True)
+class TachometerSensor(_Section):
+    """Wheel tachometers (truth side): wheel speed relative to the hub with noise and quantisation."""
+
+    sigma: float = param(0.01, "rad/s", "Speed noise (1 sigma).", "B", range=_GE0)
+    quantization: float = param(0.0, "rad/s", "Speed quantum (0 = none).", "C", range=_GE0)
+
+
+@dataclass(frozen=True)
+class StrainSensor(_Section):
+    """Piezo strain sensors (truth side): y = delta_p^T eta + noise, one per piezo patch."""
+
+    sigma: float = param(1e-3, "kg^1/2 m", "Noise on each delta_p^T eta (1 sigma; about 1 % of the S2 modal peak "
+                         "0.1).", "C", range=_GT0)
+
+
+@dataclass(frozen=True)
+class Sensors(_Section):
+    """Sensor suite: ideal (the controller's measurement is the truth state) or modelled (the sensors below are
+    sampled from the truth state; noise streams from seed, docs/navigation.md)."""
+
+    kind: Literal["ideal", "modelled"] = param("ideal", "-", "ideal = no sensor models (today's behaviour); "
+                                               "modelled = sample the sensors below.", "C")
+    seed: int = param(0, "-", "Seed of the sensor noise streams (one child SeedSequence per sensor).", "C",
+                      range=ge(0))
+    star_tracker: StarTrackerSensor = field(default_factory=StarTrackerSensor)
+    gyro: GyroSensor = field(default_factory=GyroSensor)
+    tachometer: TachometerSensor = field(default_factory=TachometerSensor)
+    strain: StrainSensor = field(default_factory=StrainSensor)
+
+
+@dataclass(frozen=True)
+class Navigation(_Section):
+    """Navigation (flight software): feed the controller the truth or the estimates of a multiplicative EKF
+    (attitude, rate, gyro bias) and a modal Kalman filter (eta, eta_dot) (docs/navigation.md)."""
+
+    mode: Literal["truth", "estimated"] = param("truth", "-", "truth = the controller sees the truth state "
+                                                "(today's behaviour); estimated = it sees the estimates (needs "
+                                                "sensors.kind = modelled).", "C")
+    bias_sigma0: float = param(1.0, "deg/h", "Initial 1-sigma of the MEKF gyro-bias estimate (initial estimate "
+                               "zero).", "C", range=_GT0)
+    torque_sigma: float = param(0.5, "N m", "Modal observer: 1-sigma of the white body-torque uncertainty per "
+                                "axis (covers faults and gyroscopic terms the linear model omits).", "C",
+                                range=_GE0)
+    modal_sigma: float = param(1e-3, "kg^1/2 m/s^(3/2)", "Modal observer: white acceleration noise on each "
+                               "eta_dot.", "C", range=_GT0)
+    eta_sigma0: float = param(0.05, "kg^1/2 m", "Modal observer: initial 1-sigma of eta and eta_dot (initial "
+                              "estimate zero).", "C", range=_GT0)
+    rpe_window: float = param(1.0, "s", "Window of the relative performance error (RPE).", "C", range=_GT0)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A complete, self-consistent simulation case.
 
@@ -653,6 +753,8 @@ class Scenario:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    sensors: Sensors = field(default_factory=Sensors)
+    navigation: Navigation = field(default_factory=Navigation)
 
     def truth_spacecraft(self) -> Spacecraft:
         """The plant's spacecraft: ``J_true = scale J_s + delta_J``, modes scaled by

@@ -1,0 +1,93 @@
+"""Pointing and estimation metrics: APE, RPE, knowledge error (ECSS-E-ST-60-10C vocabulary), NEES and NIS.
+
+* **APE** (absolute performance error): the pointing error against the target at each time, here the
+  principal angle of ``sigma_BR`` (or its per-axis small-angle vector ``4 sigma_BR``), arcsec.
+* **RPE** (relative performance error) over a window ``Delta``: the error minus its mean over the
+  window that contains the sample (consecutive windows of ``Delta``; ECSS-E-ST-60-10C §C.2.3),
+  arcsec.
+* **Knowledge error**: estimated minus true attitude, the rotation vector ``a`` with
+  ``C_BN,true C_hat^T = exp(-[a x])``, arcsec.
+* **NEES** ``e^T P^-1 e`` and **NIS** ``r^T S^-1 r``; averaged over ``M`` runs, ``M`` times the mean
+  is chi-square with ``M n`` degrees of freedom, so the two-sided ``1 - alpha`` band of the mean is
+  ``chi2.ppf(alpha / 2, M n) / M`` to ``chi2.ppf(1 - alpha / 2, M n) / M`` (Bar-Shalom, Li &
+  Kirubarajan, *Estimation with Applications to Tracking and Navigation*, 2001, §5.4.2).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from flexsat.attitude import mrp_principal_angle, mrp_to_dcm
+from flexsat.navigation.sensors import ARCSEC, rotation_vector
+
+__all__ = ["ape_arcsec", "rpe_arcsec", "knowledge_error_arcsec", "nees", "chi2_band", "percentile_stats",
+           "attitude_error_vectors"]
+
+
+@njit(cache=True)
+def _angles(sigma):
+    out = np.empty(sigma.shape[0])
+    for k in range(sigma.shape[0]):
+        out[k] = mrp_principal_angle(sigma[k])
+    return out
+
+
+def ape_arcsec(sigma_BR) -> np.ndarray:
+    """APE: principal angle of each row of ``sigma_BR`` (n, 3), arcsec."""
+    return _angles(np.ascontiguousarray(sigma_BR, dtype=float)) / ARCSEC
+
+
+def rpe_arcsec(t, err_axes_arcsec, window: float) -> np.ndarray:
+    """RPE per axis: ``e(t) - mean(e over the window of length window containing t)``.
+
+    ``t`` (n,) sample times, ``err_axes_arcsec`` (n, 3) per-axis pointing error (e.g. ``4 sigma_BR`` in
+    arcsec); windows are ``[t0 + i window, t0 + (i + 1) window)``. Returns (n, 3).
+    """
+    t = np.asarray(t, dtype=float)
+    e = np.asarray(err_axes_arcsec, dtype=float)
+    if window <= 0:
+        raise ValueError(f"RPE window must be > 0, got {window}")
+    idx = np.floor((t - t[0]) / window + 1e-9).astype(np.int64)
+    out = np.empty_like(e)
+    for w in np.unique(idx):
+        sel = idx == w
+        out[sel] = e[sel] - e[sel].mean(axis=0)
+    return out
+
+
+@njit(cache=True)
+def attitude_error_vectors(sigma_true, sigma_est):
+    """Rotation vector ``a`` of ``C(sigma_true) C(sigma_est)^T = exp(-[a x])`` per row (rad)."""
+    n = sigma_true.shape[0]
+    out = np.empty((n, 3))
+    for k in range(n):
+        E = mrp_to_dcm(sigma_true[k]) @ mrp_to_dcm(sigma_est[k]).T
+        out[k] = rotation_vector(E)
+    return out
+
+
+def knowledge_error_arcsec(sigma_true, sigma_est) -> np.ndarray:
+    """Knowledge error per axis (n, 3), arcsec: the rotation from the estimate to the truth (:func:`attitude_error_vectors`)."""
+    return attitude_error_vectors(np.ascontiguousarray(sigma_true, dtype=float),
+                                  np.ascontiguousarray(sigma_est, dtype=float)) / ARCSEC
+
+
+def nees(err, P) -> np.ndarray:
+    """``e_k^T P_k^-1 e_k`` for ``err`` (..., n) and ``P`` (..., n, n)."""
+    err = np.asarray(err, dtype=float)
+    sol = np.linalg.solve(np.asarray(P, dtype=float), err[..., None])[..., 0]
+    return np.einsum("...i,...i->...", err, sol)
+
+
+def chi2_band(dof: int, runs: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Two-sided band of the run-averaged NEES/NIS of a ``dof``-dimensional error over ``runs`` runs."""
+    from scipy.stats import chi2
+
+    a = 1.0 - confidence
+    return (float(chi2.ppf(a / 2, dof * runs) / runs), float(chi2.ppf(1 - a / 2, dof * runs) / runs))
+
+
+def percentile_stats(x, q: float = 95.0) -> float:
+    """The ``q``-th percentile of ``|x|`` over all entries (NaN ignored)."""
+    return float(np.nanpercentile(np.abs(np.asarray(x, dtype=float)), q))

@@ -1,0 +1,141 @@
+"""Modal-state observer: a discrete Kalman filter on the nominal modal model (flight-software side).
+
+The nominal plant linearised about rest (the gyroscopic term ``omega x H_B`` dropped), with the body
+torque ``u`` (the controller's command ``u_c``) and the nominal strain-rate piezo loop
+``u_p = K_p eta_dot`` folded in (``flexsat.dynamics.plant.piezo_gain_matrix``; docs/model.md)::
+
+    omega_dot = M^-1 [ delta^T (C eta_dot + K eta + delta_p u_p) + u ],   M = J_b - delta^T delta
+    eta_ddot  = -C eta_dot - K eta - delta omega_dot - delta_p u_p
+
+i.e. ``x_dot = A x + B u`` with ``x = [eta (N) | eta_dot (N)]``. Discretised with a zero-order hold
+on ``u`` over the filter period ``dt`` (``Phi = e^{A dt}``, ``Gamma = int_0^dt e^{A s} ds B``) and
+the process noise of a white torque uncertainty of ``torque_sigma`` N m (1 sigma, per axis, held
+over ``dt``: ``Q_d = Gamma Gamma^T torque_sigma^2`` plus ``modal_sigma^2 dt`` on ``eta_dot``).
+Measurements: the strain sensors ``y = delta_p^T eta + v``, ``R = strain_sigma^2 I``.
+Joseph-form update; the filter gives ``eta_hat`` and ``eta_dot_hat``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import scipy.linalg
+from numba import njit
+
+__all__ = ["ModalModel", "modal_model", "modal_step", "run_modal_observer", "ModalObserver"]
+
+
+class ModalModel(NamedTuple):
+    """The discrete modal model of :func:`modal_model`: ``Phi`` (2N, 2N), ``Gamma`` (2N, 3), ``Q`` (2N, 2N),
+    ``H`` (3, 2N), ``R`` (3, 3), ``dt`` (s)."""
+
+    Phi: np.ndarray
+    Gamma: np.ndarray
+    Q: np.ndarray
+    H: np.ndarray
+    R: np.ndarray
+    dt: float
+
+
+def continuous_modal_model(spacecraft, wheels, piezo) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, B)`` of the module docstring from the *nominal* spacecraft, wheels and piezo loop."""
+    from flexsat.dynamics.plant import piezo_gain_matrix
+
+    modes = spacecraft.modes
+    N = modes.n_modes
+    G = np.asarray(wheels.axes, dtype=float)
+    J_b = np.asarray(spacecraft.J_s, dtype=float) - G @ np.diag(np.asarray(wheels.I_w, dtype=float)) @ G.T
+    d = np.asarray(modes.delta, dtype=float)
+    dp = np.asarray(modes.delta_p, dtype=float)
+    C, K = modes.C, modes.K
+    Kp = np.reshape(np.asarray(piezo_gain_matrix(modes, piezo), dtype=float), (3, N))
+    Minv = np.linalg.inv(J_b - d.T @ d)
+    # omega_dot = Minv [d^T K eta + d^T (C + dp Kp) eta_dot + u]
+    W_eta = Minv @ d.T @ K
+    W_psi = Minv @ d.T @ (C + dp @ Kp)
+    A = np.zeros((2 * N, 2 * N))
+    A[:N, N:] = np.eye(N)
+    A[N:, :N] = -K - d @ W_eta
+    A[N:, N:] = -C - dp @ Kp - d @ W_psi
+    B = np.zeros((2 * N, 3))
+    B[N:, :] = -d @ Minv
+    return A, B
+
+
+def modal_model(spacecraft, wheels, piezo, dt: float, *, torque_sigma: float, modal_sigma: float,
+                strain_sigma: float) -> ModalModel:
+    """The :class:`ModalModel` at period ``dt`` (ZOH; process noise of the module docstring)."""
+    A, B = continuous_modal_model(spacecraft, wheels, piezo)
+    n = A.shape[0]
+    N = n // 2
+    Maug = np.zeros((n + 3, n + 3))
+    Maug[:n, :n] = A
+    Maug[:n, n:] = B
+    E = scipy.linalg.expm(Maug * dt)
+    Phi, Gamma = E[:n, :n], E[:n, n:]
+    Q = torque_sigma**2 * Gamma @ Gamma.T
+    Q[N:, N:] += modal_sigma**2 * dt * np.eye(N)
+    Q = 0.5 * (Q + Q.T)
+    dp = np.asarray(spacecraft.modes.delta_p, dtype=float)
+    H = np.zeros((3, n))
+    H[:, :N] = dp.T
+    R = strain_sigma**2 * np.eye(3)
+    c = np.ascontiguousarray
+    return ModalModel(c(Phi), c(Gamma), c(Q), c(H), c(R), float(dt))
+
+
+@njit(cache=True)
+def modal_step(x, P, u, y, m):
+    """One filter period in place on ``x`` (2N,), ``P`` (2N, 2N): predict with ``u`` (3,) held, then update
+    with the strain measurement ``y`` (3,) taken at the end of the period. Returns the NIS."""
+    xp = m.Phi @ x + m.Gamma @ u
+    Pp = m.Phi @ P @ m.Phi.T + m.Q
+    r = y - m.H @ xp
+    S = m.H @ Pp @ m.H.T + m.R
+    S_inv = np.linalg.inv(S)
+    K = Pp @ m.H.T @ S_inv
+    n = x.shape[0]
+    IKH = np.eye(n) - K @ m.H
+    Pn = IKH @ Pp @ IKH.T + K @ m.R @ K.T
+    xn = xp + K @ r
+    for i in range(n):
+        x[i] = xn[i]
+        for j in range(n):
+            P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
+    return r @ S_inv @ r
+
+
+@njit(cache=True)
+def run_modal_observer(x0, P0, U, Y, m):
+    """The filter over inputs ``U`` (n, 3) and measurements ``Y`` (n, 3); returns the estimates after each
+    period (n, 2N), the covariances (n, 2N, 2N) and the NIS (n,)."""
+    n = U.shape[0]
+    x = x0.copy()
+    P = P0.copy()
+    X = np.empty((n, x.shape[0]))
+    Ps = np.empty((n, x.shape[0], x.shape[0]))
+    nis = np.empty(n)
+    for k in range(n):
+        nis[k] = modal_step(x, P, U[k], Y[k], m)
+        X[k] = x
+        Ps[k] = P
+    return X, Ps, nis
+
+
+class ModalObserver:
+    """The filter as an object: :meth:`step` once per period; :attr:`eta_hat`, :attr:`eta_dot_hat` are views."""
+
+    def __init__(self, model: ModalModel, x0, P0):
+        self.model = model
+        self.x = np.array(x0, dtype=float)
+        self.P = np.array(P0, dtype=float)
+        N = self.x.shape[0] // 2
+        self.eta_hat = self.x[:N]
+        self.eta_dot_hat = self.x[N:]
+        self.nis = float("nan")
+
+    def step(self, u, y) -> float:
+        self.nis = modal_step(self.x, self.P, np.ascontiguousarray(u, dtype=float),
+                              np.ascontiguousarray(y, dtype=float), self.model)
+        return self.nis
