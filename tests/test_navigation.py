@@ -205,7 +205,7 @@ def _mekf_case(slewing: bool):
         nis.append(ni)
         bias_err0.append(np.abs(b_init))
         bias_err_end.append(np.abs(bias[-1] - bs[-1]))
-    return np.array(nees), np.array(nis), np.array(bias_err0), np.array(bias_err_end), Ps
+    return np.array(nees), np.array(nis), np.array(bias_err0), np.array(bias_err_end), Ps[-1]
 
 
 @pytest.mark.parametrize("slewing", [False, True], ids=["static", "slewing"])
@@ -258,20 +258,20 @@ def test_modal_observer_is_consistent_over_50_runs_on_the_nominal_plant():
     U = np.column_stack([2.0 * np.sign(np.sin(0.4 * t)), -1.5 * np.sign(np.sin(0.25 * t)), np.sin(0.7 * t)])
     P0 = np.eye(n2) * 0.05**2
     Lq = np.linalg.cholesky(m.Q + 1e-30 * np.eye(n2))
+    rng = np.random.default_rng(99)
+    x = rng.normal(size=(RUNS, n2)) * 0.05  # all runs at once (truth drawn from the filter's own model)
+    X, Y = np.empty((RUNS, n, n2)), np.empty((RUNS, n, 3))
+    for k in range(n):
+        x = x @ m.Phi.T + U[k] @ m.Gamma.T + rng.standard_normal((RUNS, n2)) @ Lq.T
+        X[:, k] = x
+        Y[:, k] = x @ m.H.T + 1e-3 * rng.standard_normal((RUNS, 3))
     nees, nis, rms_prior, rms_post = [], [], [], []
     for r in range(RUNS):
-        rng = np.random.default_rng([r, 99])
-        x = rng.normal(size=n2) * 0.05
-        X, Y = np.empty((n, n2)), np.empty((n, 3))
-        for k in range(n):
-            x = m.Phi @ x + m.Gamma @ U[k] + Lq @ rng.standard_normal(n2)
-            X[k] = x
-            Y[k] = m.H @ x + 1e-3 * rng.standard_normal(3)
-        Xh, Ps, ni = run_modal_observer(np.zeros(n2), P0, U, Y, m)
-        nees.append(metrics.nees(X - Xh, Ps))
+        Xh, Ps, ni = run_modal_observer(np.zeros(n2), P0, U, np.ascontiguousarray(Y[r]), m)
+        nees.append(metrics.nees(X[r] - Xh, Ps))
         nis.append(ni)
-        rms_prior.append(np.sqrt(np.mean(X[n // 2:] ** 2)))
-        rms_post.append(np.sqrt(np.mean((X - Xh)[n // 2:] ** 2)))
+        rms_prior.append(np.sqrt(np.mean(X[r, n // 2:] ** 2)))
+        rms_post.append(np.sqrt(np.mean((X[r] - Xh)[n // 2:] ** 2)))
     lo, hi = metrics.chi2_band(n2, RUNS)
     assert _fraction_in_band(np.mean(nees, axis=0), lo, hi) >= 0.90
     lo3, hi3 = metrics.chi2_band(3, RUNS)

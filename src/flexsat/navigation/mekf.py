@@ -104,9 +104,10 @@ def mekf_update(C, beta, P, C_SN_m, omega_hat, tun, out):
     else:
         Cc = C
     z = dcm_small_angle(C_BN_m @ Cc.T)
-    S = P[0:3, 0:3] + tun.R_B
+    PHt = np.ascontiguousarray(P[:, 0:3])  # P H^T
+    S = PHt[0:3, :] + tun.R_B
     S_inv = np.linalg.inv(S)
-    K = P[:, 0:3] @ S_inv  # (6, 3)
+    K = PHt @ S_inv  # (6, 3)
     dx = K @ z
     IKH = np.eye(6)
     for i in range(6):
