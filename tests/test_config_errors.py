@@ -96,6 +96,16 @@ RULE_CASES = [
     (["step_counts"], "[sim]\nt_final = 1e308\n" + OTHER, [("sim.t_final", "more than the 2^53"), OTHER_HIT]),
     (["memory_budget"], "[controller]\nN_p = 100000\nN_u = 100000\n" + OTHER,
      [("controller.N_p", "more than the budget"), OTHER_HIT]),
+    (["gyro_period", "star_tracker_timing"],
+     '[sensors]\nkind = "modelled"\n[sensors.gyro]\nrate = 30.0\n[sensors.star_tracker]\nrate = 7.0\n'
+     "latency = 0.015\n",
+     [("sensors.gyro.rate", "integer multiple of controller.dt_c"),
+      ("sensors.star_tracker.rate", "integer multiple of the gyro period"),
+      ("sensors.star_tracker.latency", "whole number of controller.dt_c")]),
+    (["outage_windows", "estimated_needs_sensors"],
+     '[navigation]\nmode = "estimated"\n[sensors.star_tracker]\noutage_start = [1.0, 5.0]\n'
+     "outage_end = [2.0, 4.0]\n",
+     [("sensors.star_tracker.outage_end", "window 1 ends"), ("navigation.mode", "needs sensors.kind")]),
 ]
 
 
@@ -117,7 +127,7 @@ def test_rule_reports_every_error_of_the_file(names, text, expected):
 
 
 def _default_shape(shape: tuple) -> tuple:
-    sizes = {"n_modes": 3, "n_wheels": 3, "n_attitude": 3}
+    sizes = {"n_modes": 3, "n_wheels": 3, "n_attitude": 3, "n_outages": 1}
     return tuple(sizes[s] if isinstance(s, str) else s for s in shape)
 
 

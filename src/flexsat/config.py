@@ -704,6 +704,8 @@ def _default_txt(leaf: _Leaf) -> str:
             return "identity"
         if a.ndim == 2 and not np.any(a):
             return "zeros"
+        if not a.size:
+            return "[] (none)"
         return json.dumps(np.vectorize(lambda x: float(f"{x:.12g}"))(a).tolist()).replace('"', "")
     if leaf.kind == "str":
         return json.dumps(v)
@@ -1195,6 +1197,53 @@ _multiple_rule("sim.dt_log", "controller.dt_c", when=lambda s: s.sim.dt_log >= s
                extra=" (the closed loop logs at inner steps)")
 _multiple_rule("baseline.t_s", "controller.dt_c",
                when=lambda s: s.controller.kind == "baseline")
+
+
+@_rule("sensors.kind", "sensors.gyro.rate", "controller.dt_c", block=False)
+def _gyro_period(scn, sizes):
+    """With `sensors.kind = "modelled"`, the gyro period `1 / sensors.gyro.rate` is an integer multiple of
+    `controller.dt_c` (the sensors are sampled at inner updates)."""
+    if scn.sensors.kind == "modelled":
+        p, dt_c = 1.0 / scn.sensors.gyro.rate, scn.controller.dt_c
+        if not (p / dt_c <= MAX_STEP_COUNT and _is_multiple(p, dt_c)):
+            yield "sensors.gyro.rate", (f"the period 1/rate = {p!r} s must be an integer multiple of controller.dt_c "
+                                        f"= {dt_c!r} s")
+
+
+@_rule("sensors.kind", "sensors.star_tracker.rate", "sensors.star_tracker.latency", "sensors.gyro.rate",
+       "controller.dt_c", block=False)
+def _star_tracker_timing(scn, sizes):
+    """With `sensors.kind = "modelled"`, the star-tracker period is an integer multiple of the gyro period and
+    its latency a whole number (0 included) of `controller.dt_c` below the period."""
+    if scn.sensors.kind != "modelled":
+        return
+    st = scn.sensors.star_tracker
+    p, pg, dt_c = 1.0 / st.rate, 1.0 / scn.sensors.gyro.rate, scn.controller.dt_c
+    if not (p / pg <= MAX_STEP_COUNT and _is_multiple(p, pg)):
+        yield "sensors.star_tracker.rate", (f"the period 1/rate = {p!r} s must be an integer multiple of the gyro "
+                                            f"period {pg!r} s")
+    if st.latency > 0 and not (st.latency / dt_c <= MAX_STEP_COUNT and _is_multiple(st.latency, dt_c)
+                               and st.latency < p):
+        yield "sensors.star_tracker.latency", (f"must be a whole number of controller.dt_c = {dt_c!r} s below the "
+                                               f"period {p!r} s, got {st.latency!r} s")
+
+
+@_rule("sensors.star_tracker.outage_start", "sensors.star_tracker.outage_end")
+def _outage_windows(scn, sizes):
+    """Each star-tracker outage window ends after it starts."""
+    st = scn.sensors.star_tracker
+    a, b = np.asarray(st.outage_start, dtype=float), np.asarray(st.outage_end, dtype=float)
+    bad = np.flatnonzero(b <= a)
+    if bad.size:
+        i = int(bad[0])
+        yield "sensors.star_tracker.outage_end", f"window {i} ends at {b[i]!r} s, not after its start {a[i]!r} s"
+
+
+@_rule("navigation.mode", "sensors.kind")
+def _estimated_needs_sensors(scn, sizes):
+    """`navigation.mode = "estimated"` needs `sensors.kind = "modelled"` (the estimators run on sensor data)."""
+    if scn.navigation.mode == "estimated" and scn.sensors.kind != "modelled":
+        yield "navigation.mode", "\"estimated\" needs sensors.kind = \"modelled\" (the filters run on sensor data)"
 
 
 @_rule("sim.t_final", "sim.dt_log", block=False)
