@@ -8,7 +8,7 @@ import pytest
 from flexsat import attitude as att
 from flexsat.campaign import build_case, loads_campaign
 from flexsat.campaign.cases import evaluate
-from flexsat.campaign.dispersions import APPLY_ORDER, Distribution
+from flexsat.campaign.dispersions import APPLY_ORDER, SENSOR_DISPERSIONS, Distribution
 from flexsat.campaign.fakes import fake_run
 from flexsat.campaign.seeding import dispersion_rng
 from flexsat.config import load_builtin, scenario_diff
@@ -39,10 +39,20 @@ CASES = {
     "disturbance_phase": ('dist = "uniform"\nlow = 0.0\nhigh = 6.283185307179586', ["disturbance.phase"]),
     "modal_frequency": ('dist = "uniform"\nlow = -10.0\nhigh = 10.0', ["uncertainty.omega_f_scale"]),
     "modal_damping": ('dist = "normal"\nmean = 0.0\nstd = 20.0', ["uncertainty.zeta_scale"]),
+    "star_tracker_noise": ('dist = "uniform"\nlow = 2.0\nhigh = 10.0', ["sensors.star_tracker.sigma_cross"]),
+    "gyro_arw": ('dist = "uniform"\nlow = 0.001\nhigh = 0.01', ["sensors.gyro.arw"]),
+    "gyro_bias_instability": ('dist = "uniform"\nlow = 0.005\nhigh = 0.05', ["sensors.gyro.bias_instability"]),
+    "gyro_bias": ('dist = "normal"\nmean = 0.0\nstd = 1.0', ["sensors.gyro.bias"]),
+    "strain_noise": ('dist = "uniform"\nlow = 1e-4\nhigh = 1e-2', ["sensors.strain.sigma"]),
+    "sensor_seed": ("", ["sensors.seed"]),
 }
+#: the sensor dispersions act on a base with modelled sensors
+SENSOR_HEAD = HEAD + '\n[overrides.sensors]\nkind = "modelled"\n'
 
 
-def _campaign(kind, body, head=HEAD):
+def _campaign(kind, body, head=None):
+    if head is None:
+        head = SENSOR_HEAD if kind in SENSOR_DISPERSIONS else HEAD
     return loads_campaign(head + f"\n[dispersion.{kind}]\n{body}\n")
 
 
@@ -55,7 +65,7 @@ def test_dispersion_changes_only_its_field(kind):
     body, expected = CASES[kind]
     c = _campaign(kind, body)
     base = load_builtin("S2")
-    assert scenario_diff(base, c.base) == []
+    assert scenario_diff(base, c.base) == ([] if kind not in SENSOR_DISPERSIONS else ["sensors.kind"])
     for i in range(3):
         case = build_case(c, i)
         assert case.error is None
@@ -225,3 +235,12 @@ def test_dispersions_that_would_do_nothing_are_rejected():
     # with the effectiveness dispersed too, the onset acts
     loads_campaign(s0 + '[dispersion.fault_onset]\ndist = "uniform"\nlow = 0.0\nhigh = 1.0\n'
                    '[dispersion.wheel_effectiveness]\ndist = "uniform"\nlow = 0.4\nhigh = 0.6')
+
+
+def test_sensor_dispersions_need_modelled_sensors_and_the_seed_differs_per_run():
+    with pytest.raises(ConfigError, match="sensors.kind"):
+        _campaign("gyro_arw", CASES["gyro_arw"][0], head=HEAD)
+    c = _campaign("sensor_seed", "")
+    seeds = {build_case(c, i).scenario.sensors.seed for i in range(8)}
+    assert len(seeds) == 8
+    assert build_case(c, 3).scenario.sensors.seed == build_case(c, 3).scenario.sensors.seed

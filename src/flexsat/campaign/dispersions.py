@@ -24,7 +24,16 @@ kind                        field                                  default op  c
 ``disturbance_phase``       ``disturbance.phase``, rad             set         ...
 ``modal_frequency``         ``uncertainty.omega_f_scale`` (truth)  percent     one per mode
 ``modal_damping``           ``uncertainty.zeta_scale`` (truth)     percent     one per mode
+``star_tracker_noise``      ``sensors.star_tracker.sigma_cross``   set         ...
+``gyro_arw``                ``sensors.gyro.arw``                   set         ...
+``gyro_bias_instability``   ``sensors.gyro.bias_instability``      set         ...
+``gyro_bias``               ``sensors.gyro.bias``, deg/h           add         ``x, y, z``
+``strain_noise``            ``sensors.strain.sigma``               set         ...
+``sensor_seed``             ``sensors.seed`` (integer draw)        --          ``sensor_seed``
 ==========================  =====================================  ==========  ===================
+
+Sensor dispersions act only with ``sensors.kind = "modelled"``; ``sensor_seed`` gives every run its own
+noise streams (one child SeedSequence per sensor, :mod:`flexsat.navigation.sensors`).
 
 Operations for a drawn number ``x`` and the nominal (base scenario) value ``v0``:
 ``set``: ``v = x``; ``add``: ``v = v0 + x``; ``scale``: ``v = v0 x``;
@@ -460,12 +469,17 @@ _SCALAR_TARGETS = {
     "fault_onset": (("faults", "onset"), "set"),
     "disturbance_amplitude": (("disturbance", "amplitude"), "set"),
     "disturbance_phase": (("disturbance", "phase"), "set"),
+    "star_tracker_noise": (("sensors", "star_tracker", "sigma_cross"), "set"),
+    "gyro_arw": (("sensors", "gyro", "arw"), "set"),
+    "gyro_bias_instability": (("sensors", "gyro", "bias_instability"), "set"),
+    "strain_noise": (("sensors", "strain", "sigma"), "set"),
 }
 _VECTOR_TARGETS = {
     "wheel_effectiveness": (("faults", "effectiveness"), "set"),
     "wheel_bias": (("faults", "bias"), "add"),
     "modal_frequency": (("uncertainty", "omega_f_scale"), "percent"),
     "modal_damping": (("uncertainty", "zeta_scale"), "percent"),
+    "gyro_bias": (("sensors", "gyro", "bias"), "add"),
 }
 
 #: Order in which dispersions are applied (independent of the order in the file):
@@ -482,9 +496,32 @@ APPLY_ORDER = (
     "fault_onset",
     "disturbance_amplitude",
     "disturbance_phase",
+    "star_tracker_noise",
+    "gyro_arw",
+    "gyro_bias_instability",
+    "gyro_bias",
+    "strain_noise",
+    "sensor_seed",
 )
 
 DISPERSION_KINDS = APPLY_ORDER
+
+#: Dispersions of the sensor suite: they act only with ``sensors.kind = "modelled"``.
+SENSOR_DISPERSIONS = frozenset({"star_tracker_noise", "gyro_arw", "gyro_bias_instability", "gyro_bias",
+                                "strain_noise", "sensor_seed"})
+
+
+@dataclass(frozen=True)
+class SensorSeedDispersion(Dispersion):
+    """``sensors.seed``: an integer drawn uniformly from ``[0, 2^53)`` (exact as a float column), so that every
+    run gets its own sensor noise streams (:func:`flexsat.navigation.sensors.sensor_rng`)."""
+
+    def apply(self, scn, rng):
+        seed = int(rng.integers(0, 2**53))
+        return set_field(scn, ("sensors", "seed"), seed), {"": float(seed)}
+
+    def describe(self):
+        return {"field": "sensors.seed", "dist": "integers", "low": 0, "high": 2**53}
 
 
 def _parse_scalar(kind, table, where):
@@ -540,12 +577,18 @@ def _parse_attitude(kind, table, where):
     return AttitudeDispersion(name=kind, mode=mode, angle=angle)
 
 
+def _parse_sensor_seed(kind, table, where):
+    _check_keys(table, (), where)
+    return SensorSeedDispersion(name=kind)
+
+
 _PARSERS: dict[str, Callable[[str, Mapping[str, Any], str], Dispersion]] = {
     **{k: _parse_scalar for k in _SCALAR_TARGETS},
     **{k: _parse_vector for k in _VECTOR_TARGETS},
     "body_rate": _parse_body_rate,
     "inertia_perturbation": _parse_inertia_perturbation,
     "attitude": _parse_attitude,
+    "sensor_seed": _parse_sensor_seed,
 }
 
 
@@ -566,6 +609,9 @@ def check_effective(disp: Dispersion, base: Scenario, others: set[str], where: s
     of them dispersed).
     """
     disp.check(base, where)
+    if disp.name in SENSOR_DISPERSIONS and base.sensors.kind != "modelled":
+        raise ConfigError(f"{where}: the base scenario's sensors.kind is {base.sensors.kind!r}; {disp.name} only "
+                          "acts with sensors.kind = 'modelled'")
     if disp.name in ("disturbance_amplitude", "disturbance_phase") and base.disturbance.kind != "eq78":
         raise ConfigError(f"{where}: the base scenario's disturbance.kind is {base.disturbance.kind!r}; "
                           f"{disp.name} only acts with kind = 'eq78'")

@@ -53,6 +53,10 @@ def fake_run(scn: Scenario) -> dict[str, float]:
         + 0.5 * scn.faults.onset + 0.1 * modes
     peak_torque = min(scn.wheels.tau_max, 0.02 * ang * s / max(eff, 0.1) + dist)
     final_err = 1e-3 * ang * s + 0.05 * dist + (0.02 if not ctrl.eso else 0.0) + 0.01 * bias
+    if scn.sensors.kind == "modelled":  # the sensor suite and its noise seed
+        sn = scn.sensors
+        final_err += 1e-6 * (sn.star_tracker.sigma_cross + 100.0 * sn.gyro.arw + 100.0 * sn.gyro.bias_instability
+                             + float(np.sum(np.abs(sn.gyro.bias))) + 1e3 * sn.strain.sigma + (sn.seed % 1000) / 1e3)
     return {
         "settle_time": settle,
         "settle_abs_phi": 0.9 * settle,
