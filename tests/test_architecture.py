@@ -22,6 +22,7 @@ FORBIDDEN = {
     "params": ["config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "report", "cli"],
     "dynamics": ["control", "qp", "sim", "metrics", "campaign", "report", "cli", "config"],
     "qp": ["dynamics", "control", "sim", "metrics", "campaign", "report", "cli", "config"],
+    "guidance": ["config", "dynamics", "qp", "control", "sim", "metrics", "campaign", "report", "cli"],
     "control": ["sim", "metrics", "campaign", "report", "cli", "config"],
     # sensor models (truth side, fed the truth state by sim) and estimators (flight software, nominal
     # parameters only): above dynamics, beside control, below sim
