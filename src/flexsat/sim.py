@@ -124,6 +124,9 @@ class SimResult:
     ``mpc`` holds one entry per MPC step (``t``, ``status`` as strings, ``iterations``,
     ``active_set_size``, ``branch`` 0/1/2, ``solve_time``, ``V``, ``lyapunov_active``); ``qps`` the
     QPs the MPC solved when ``simulate(..., record_qps=True)`` (``None`` otherwise; not saved).
+    ``navigation`` (``navigation.mode = "estimated"`` only, else ``None``; not saved) holds the estimates
+    at the log samples (:data:`flexsat.navigation.navigator.NAV_LOG_NAMES`) and the knowledge error
+    ``knowledge_error_arcsec`` (n, 3) of the attitude estimate.
     """
 
     scenario: Scenario
@@ -163,6 +166,7 @@ class SimResult:
     status: str = "ok"
     message: str = ""
     qps: list | None = None
+    navigation: dict | None = None
     n_switches: int = 0
     wall_time: float = 0.0
     provenance: dict = field(default_factory=dict)
@@ -622,6 +626,13 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     loop_step(0.0, x, tau, *ctl, -1, 0, dt, m, lay, R, buf, y_prev, y, ref, 0)
     step = _entry_point(loop_step, (0.0, x, tau, *ctl, -1, 0, dt, m, lay, R, buf, y_prev, y, ref, 0))
     k_last = ref.sigma_RN.shape[0] - 1 if ref.on else 0
+    nav = None
+    if scenario.navigation.mode == "estimated":  # the controller flies on estimates (flexsat.navigation)
+        from flexsat.navigation.navigator import Navigator
+
+        nav = Navigator(scenario, n_log)
+        y_est = np.empty(n_y)
+        nav.reset(y, ref, y_est)
 
     def measurement_of(yy, switched):
         # Measurement(...) with fresh arrays (views of this period's y), without the frozen __init__
@@ -633,7 +644,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
         return meas
 
     if controller is not None:
-        controller.reset(0.0, measurement_of(y, False))
+        controller.reset(0.0, measurement_of(y if nav is None else y_est, False))
         update = controller.update
     asarray = np.ascontiguousarray
     empty = np.empty
@@ -644,8 +655,12 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     status, message, bad_signal, t_stop = "ok", "", "", float("nan")
     for k in range(n_inner + 1):
         t = k * dt_c
+        if nav is not None and k > 0:  # sensors from the truth y, estimates from the sensors and last u_c
+            y_est_prev, y_est = y_est, empty(n_y)
+            switched = nav.step(k, y, ctl[0], ref, k if k < k_last else k_last, y_est_prev, y_est,
+                                j if k % log_every == 0 else -1)
         if controller is not None:
-            out = update(t, measurement_of(y, switched))
+            out = update(t, measurement_of(y if nav is None else y_est, switched))
             if out.mpc is not None:
                 mpc_rows.append(out.mpc)
             tau = out.tau_cmd
@@ -696,13 +711,19 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     else:
         euler, err = np.zeros((0, 3)), np.zeros(0)
     mpc = _mpc_columns(mpc_rows)
+    navigation = None
+    if nav is not None:
+        from flexsat.navigation.metrics import knowledge_error_arcsec
+
+        navigation = nav.columns(j)
+        navigation["knowledge_error_arcsec"] = knowledge_error_arcsec(sig, navigation["sigma_hat"])
     qps = getattr(controller, "recorded_qps", None) if controller is not None else None
     res = SimResult(
         scenario=scenario, euler_deg=euler, att_error_deg=err, mpc=mpc, status=status, message=message,
         qps=list(qps) if qps is not None else None, n_switches=n_switches,
         wall_time=time.perf_counter() - t_wall0, bad_signal=bad_signal, t_stop=t_stop,
         provenance=dict(flexsat_version=__version__, scenario_name=scenario.name, created_unix=time.time()),
-        **rec,
+        navigation=navigation, **rec,
     )
     log.info("simulated %s: %.1f s in %.2f s wall (%s)", scenario.name, simc.t_final, res.wall_time, status)
     return res

@@ -171,7 +171,8 @@ def sensor_models(scenario) -> SensorModels:
     s = scenario.sensors
     st, gy, ta, sg = s.star_tracker, s.gyro, s.tachometer, s.strain
     phi, th, psi = np.deg2rad(np.asarray(st.mounting_euler321_deg, dtype=float))
-    outages = np.ascontiguousarray(np.reshape(np.asarray(st.outages, dtype=float), (-1, 2)))
+    outages = np.ascontiguousarray(np.column_stack([np.asarray(st.outage_start, dtype=float),
+                                                    np.asarray(st.outage_end, dtype=float)]).reshape(-1, 2))
     stm = StarTrackerModel(float(st.sigma_cross) * ARCSEC, float(st.sigma_about) * ARCSEC, 1.0 / float(st.rate),
                            float(st.latency), np.ascontiguousarray(euler321_to_dcm(phi, th, psi)), outages)
     S = np.eye(3) + np.diag(np.asarray(gy.scale_factor, dtype=float)) + np.asarray(gy.misalignment, dtype=float)

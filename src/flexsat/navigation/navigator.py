@@ -1,0 +1,289 @@
+"""The navigation chain of the closed loop: sensors sampled from the truth, estimators fed only the sensors.
+
+Per inner update ``k`` (``t = k dt_c``), two compiled calls:
+
+1. **truth side**, :func:`sensors_step`: from the loop's truth measurement vector ``y``
+   (``[sigma_BN | omega_BN_B | eta | eta_dot | h_w | Omega | ...]``) it samples the gyro every
+   ``n_g = dt_g / dt_c`` updates (the true rotation since its previous sample, an integrating gyro;
+   at ``k = 0`` the instantaneous rate), the star tracker every ``n_st`` updates outside outages
+   (delivered ``n_lat`` updates later), the strain sensors and the tachometers every update, and
+   writes the sensor message ``msg = [gyro_new | omega_m (3) | st_new | C_SN,m (9, row-major) |
+   y_strain (3) | Omega_m (n)]``;
+2. **flight side**, :func:`nav_step`: from ``msg`` and the previous command ``u_c`` only, it
+   propagates the MEKF on a new gyro sample, updates it on a delivered star-tracker sample, steps
+   the modal observer (predict with ``u_c`` held over the last period, update with the strain
+   measurement) and writes the estimated measurement ``y_est`` in the loop's layout:
+   ``sigma_hat``, ``omega_hat = omega_m - beta_hat``, ``eta_hat``, ``eta_dot_hat``,
+   ``h_w,hat = I_w (G^T omega_hat + Omega_m)`` (nominal wheels), ``Omega_m`` and the tracking
+   block of the *estimated* attitude and rate (:func:`flexsat.guidance.tracking.tracking_error_into`).
+
+Initialisation (:meth:`Navigator.reset`): the MEKF starts from the star-tracker sample of ``t = 0``
+(``C_hat = C_BS C_SN,m``, ``P_att = R_B``; that sample is not used again), a zero bias estimate
+with ``navigation.bias_sigma0``, the modal observer from zero with ``navigation.eta_sigma0``.
+
+Noise: each sensor draws standard normals from its own stream (:func:`~flexsat.navigation.sensors.sensor_rng`)
+in blocks of :data:`CHUNK` samples, so a run's noise does not depend on its length.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numba
+from numba import njit
+
+from flexsat.guidance.tracking import mrp_set_switched, tracking_error_into
+from flexsat.attitude import dcm_to_mrp, mrp_switch, mrp_to_dcm
+from flexsat.navigation.mekf import MEKFTuning, measurement_covariance, mekf_propagate, mekf_update
+from flexsat.navigation.modal_observer import modal_model, modal_step
+from flexsat.navigation.sensors import (
+    ARCSEC,
+    DEG_PER_H,
+    gyro_sample,
+    rotation_vector,
+    sensor_models,
+    sensor_rng,
+    star_tracker_available,
+    star_tracker_sample,
+    strain_sample,
+    tachometer_sample,
+)
+
+__all__ = ["Navigator", "sensors_step", "nav_step", "CHUNK", "NAV_LOG_NAMES"]
+
+#: Samples per block of pre-drawn normals of each sensor.
+CHUNK = 4096
+
+_JIT = dict(cache=True, error_model="numpy")
+
+
+@njit(**_JIT)
+def sensors_step(k, y, nm, nw, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, cnt, n_g, n_st, n_lat, dt_c,
+                 models, msg):
+    """The truth side of update ``k`` (module docstring); returns 1 when a noise block is used up
+    (the caller refills it), else 0. ``ipend[0]`` is the update index of the pending star-tracker
+    sample (``-1``: none), ``cnt`` the next row of each block ``[gyro, star tracker, strain, tach]``."""
+    C_BN = mrp_to_dcm(y[0:3])
+    msg[0] = 0.0
+    msg[4] = 0.0
+    if k == 0 or k % n_g == 0:
+        if k == 0:
+            phi = y[3:6] * models.gyro.period  # the instantaneous rate at the first sample
+        else:
+            phi = rotation_vector(C_BN @ C_last.T)
+        w = gyro_sample(phi, gstate, models.gyro, Zg[cnt[0]])
+        cnt[0] += 1
+        C_last[:, :] = C_BN
+        msg[0] = 1.0
+        for i in range(3):
+            msg[1 + i] = w[i]
+    t = k * dt_c
+    if k % n_st == 0 and star_tracker_available(t, models.star_tracker):
+        st_pend[:, :] = star_tracker_sample(C_BN, models.star_tracker, Zst[cnt[1]])
+        cnt[1] += 1
+        ipend[0] = k
+    if ipend[0] >= 0 and k == ipend[0] + n_lat:
+        msg[4] = 1.0
+        for i in range(3):
+            for j in range(3):
+                msg[5 + 3 * i + j] = st_pend[i, j]
+        ipend[0] = -1
+    ys = strain_sample(y[6:6 + nm], models.strain, Zs[cnt[2]])
+    cnt[2] += 1
+    for i in range(3):
+        msg[14 + i] = ys[i]
+    om = tachometer_sample(y[6 + 2 * nm + nw:6 + 2 * nm + 2 * nw], models.tachometer, Zt[cnt[3]])
+    cnt[3] += 1
+    for j in range(nw):
+        msg[17 + j] = om[j]
+    full = 0
+    for i in range(4):
+        if cnt[i] >= Zg.shape[0]:
+            full = 1
+    return full
+
+
+@njit(**_JIT)
+def nav_step(k, msg, u_prev, C, beta, P, om_held, dt_g, tun, xm, Pm, mm, I_w, G, nm, nw, ref, k_ref, y_prev,
+             y, nis, log_row, R):
+    """The flight side of update ``k`` (module docstring); returns whether the MRP set of the regulated
+    error (``sigma_BR`` of the estimate; ``sigma_hat`` when regulating) switched against ``y_prev``.
+    ``nis`` (2,) receives the NIS of a star-tracker update and of the modal update (NaN when none).
+    If ``log_row >= 0`` the estimates are written into ``R[log_row]`` (:data:`NAV_LOG_NAMES` layout)."""
+    nis[0] = np.nan
+    nis[1] = np.nan
+    if msg[0] > 0.5:
+        if k > 0:
+            mekf_propagate(C, beta, P, msg[1:4].copy(), dt_g, tun)
+        for i in range(3):
+            om_held[i] = msg[1 + i]
+    w_hat = om_held - beta
+    if msg[4] > 0.5:
+        C_m = np.empty((3, 3))
+        for i in range(3):
+            for j in range(3):
+                C_m[i, j] = msg[5 + 3 * i + j]
+        z = np.empty(3)
+        nis[0] = mekf_update(C, beta, P, C_m, w_hat, tun, z)
+        w_hat = om_held - beta
+    if k > 0:
+        nis[1] = modal_step(xm, Pm, u_prev, msg[14:17].copy(), mm)
+    s, _ = mrp_switch(dcm_to_mrp(C))
+    for i in range(3):
+        y[i] = s[i]
+        y[3 + i] = w_hat[i]
+    for j in range(2 * nm):
+        y[6 + j] = xm[j]
+    o_h = 6 + 2 * nm
+    for j in range(nw):
+        gw = G[0, j] * w_hat[0] + G[1, j] * w_hat[1] + G[2, j] * w_hat[2]
+        y[o_h + j] = I_w[j] * (gw + msg[17 + j])
+        y[o_h + nw + j] = msg[17 + j]
+    o = o_h + 2 * nw
+    if ref.on:
+        tracking_error_into(y[0:3], y[3:6], ref.sigma_RN[k_ref], ref.omega_RN_N[k_ref], ref.domega_RN_N[k_ref],
+                            y[o:o + 12])
+        for i in range(3):
+            y[o + 12 + i] = ref.sigma_RN[k_ref, i]
+            y[o + 15 + i] = ref.omega_RN_N[k_ref, i]
+    else:
+        for i in range(3):
+            y[o + i] = y[i]
+            y[o + 3 + i] = y[3 + i]
+        for i in range(6, 18):
+            y[o + i] = 0.0
+    sw = mrp_set_switched(y_prev[o:o + 3], y[o:o + 3]) if k > 0 else False
+    if log_row >= 0:
+        row = R[log_row]
+        for i in range(3):
+            row[i] = y[i]
+            row[3 + i] = w_hat[i]
+            row[6 + i] = beta[i]
+        for i in range(6):
+            row[9 + i] = P[i, i]
+        for j in range(2 * nm):
+            row[15 + j] = xm[j]
+            row[15 + 2 * nm + j] = Pm[j, j]
+        row[15 + 4 * nm] = nis[0]
+        row[16 + 4 * nm] = nis[1]
+    return sw
+
+
+#: Column groups of the navigation log (``SimResult.navigation``), in order, with their widths.
+NAV_LOG_NAMES = ("sigma_hat", "omega_hat", "beta_hat", "P_att_beta_diag", "eta_hat", "eta_dot_hat",
+                 "P_modal_diag", "nis_star_tracker", "nis_modal")
+
+
+def _entry(dispatcher, args):
+    """The compiled entry of ``dispatcher`` for the types of ``args`` (skips per-call type resolution)."""
+    return dispatcher.compile(tuple(numba.typeof(a) for a in args))
+
+
+class Navigator:
+    """Sensors (truth side) and estimators (flight side) of one closed-loop run.
+
+    Parameters
+    ----------
+    scenario : the run's scenario; the sensors use its ``[sensors]`` section, the estimators the nominal
+        ``spacecraft``, ``wheels``, ``piezo``, ``sensors`` (noise levels) and ``navigation`` sections.
+    n_log : number of log rows.
+    """
+
+    def __init__(self, scenario, n_log: int):
+        self.scn = scenario
+        ctl, sn, nv = scenario.controller, scenario.sensors, scenario.navigation
+        self.dt_c = float(ctl.dt_c)
+        self.models = sensor_models(scenario)
+        g = self.models.gyro
+        self.n_g = max(1, int(round(g.period / self.dt_c)))
+        self.n_st = max(1, int(round(self.models.star_tracker.period / self.dt_c)))
+        self.n_lat = int(round(self.models.star_tracker.latency / self.dt_c))
+        self.dt_g = self.n_g * self.dt_c
+        self.nm = scenario.spacecraft.modes.n_modes
+        self.nw = scenario.wheels.n_wheels
+        self.G = np.ascontiguousarray(scenario.wheels.axes, dtype=float)
+        self.I_w = np.ascontiguousarray(scenario.wheels.I_w, dtype=float)
+        st = self.models.star_tracker
+        # filter noise: ARW; RRW plus the Gauss-Markov bias seen as a random walk (2 s_g^2 / tau_g)
+        su = float(np.sqrt(g.sigma_u**2 + 2.0 * g.sigma_g**2 / g.tau_g))
+        self.tuning = MEKFTuning(g.sigma_v, su, measurement_covariance(st.sigma_cross, st.sigma_about, st.C_SB),
+                                 np.ascontiguousarray(st.C_SB.T), self.n_lat * self.dt_c)
+        self.mm = modal_model(scenario.spacecraft, scenario.wheels, scenario.piezo if ctl.piezo else
+                              _piezo_off(scenario), self.dt_c, torque_sigma=nv.torque_sigma,
+                              modal_sigma=nv.modal_sigma, strain_sigma=sn.strain.sigma)
+        self.rngs = [sensor_rng(sn.seed, name) for name in ("gyro", "star_tracker", "strain", "tachometer")]
+        self.widths = (9, 3, 3, self.nw)
+        self.Z = [r.standard_normal((CHUNK, w)) for r, w in zip(self.rngs, self.widths)]
+        self.cnt = np.zeros(4, dtype=np.int64)
+        self.C_last = np.eye(3)
+        self.gstate = np.zeros(9)
+        self.st_pend = np.eye(3)
+        self.ipend = np.full(1, -1, dtype=np.int64)
+        self.msg = np.zeros(17 + self.nw)
+        self.C = np.eye(3)
+        self.beta = np.zeros(3)
+        self.P = np.zeros((6, 6))
+        self.om_held = np.zeros(3)
+        n2 = 2 * self.nm
+        self.xm = np.zeros(n2)
+        self.Pm = np.eye(n2) * nv.eta_sigma0**2
+        self.nis = np.zeros(2)
+        self.width = 17 + 4 * self.nm
+        self.R = np.full((n_log, self.width), np.nan)
+        self._bias_sigma0 = float(nv.bias_sigma0) * DEG_PER_H
+
+    def reset(self, y, ref, y_est) -> None:
+        """Sample the sensors at ``k = 0`` (truth ``y``), initialise the filters and write ``y_est``."""
+        args = (0, y, self.nm, self.nw, self.C_last, self.gstate, self.st_pend, self.ipend, *self.Z, self.cnt,
+                self.n_g, self.n_st, self.n_lat, self.dt_c, self.models, self.msg)
+        self._k_sensors = _entry(sensors_step, args)
+        self._k_sensors(*args)
+        if self.ipend[0] != 0 and self.msg[4] < 0.5:
+            raise ValueError("navigation: no star-tracker sample at t = 0 to initialise the MEKF (an outage at t = 0)")
+        C_SN = self.st_pend.copy()
+        self.C[:, :] = self.tuning.C_BS @ C_SN
+        self.ipend[0] = -1
+        self.msg[4] = 0.0  # the initial sample is not used again as an update
+        self.P[:, :] = 0.0
+        self.P[:3, :3] = self.tuning.R_B
+        self.P[3:, 3:] = np.eye(3) * self._bias_sigma0**2
+        u0 = np.zeros(3)
+        args = (0, self.msg, u0, self.C, self.beta, self.P, self.om_held, self.dt_g, self.tuning, self.xm, self.Pm,
+                self.mm, self.I_w, self.G, self.nm, self.nw, ref, 0, y_est, y_est, self.nis, 0, self.R)
+        self._k_nav = _entry(nav_step, args)
+        self._k_nav(*args)
+
+    def step(self, k: int, y, u_prev, ref, k_ref: int, y_prev, y_est, log_row: int) -> bool:
+        """Update ``k``: sensors from the truth ``y``, estimators from the sensors and ``u_prev``; writes
+        ``y_est`` and returns the switch flag of the estimated error."""
+        if self._k_sensors(k, y, self.nm, self.nw, self.C_last, self.gstate, self.st_pend, self.ipend, *self.Z,
+                           self.cnt, self.n_g, self.n_st, self.n_lat, self.dt_c, self.models, self.msg):
+            self._refill()
+        return self._k_nav(k, self.msg, u_prev, self.C, self.beta, self.P, self.om_held, self.dt_g, self.tuning,
+                           self.xm, self.Pm, self.mm, self.I_w, self.G, self.nm, self.nw, ref, k_ref, y_prev, y_est,
+                           self.nis, log_row, self.R)
+
+    def _refill(self) -> None:
+        for i, (r, w) in enumerate(zip(self.rngs, self.widths)):
+            if self.cnt[i] >= CHUNK:
+                self.Z[i][:, :] = r.standard_normal((CHUNK, w))
+                self.cnt[i] = 0
+
+    def columns(self, n_rows: int) -> dict[str, np.ndarray]:
+        """The navigation log as named arrays (first ``n_rows`` rows; :data:`NAV_LOG_NAMES`)."""
+        R, nm = self.R[:n_rows], self.nm
+        out, o = {}, 0
+        for name, w in zip(NAV_LOG_NAMES, (3, 3, 3, 6, nm, nm, 2 * nm, 1, 1)):
+            out[name] = R[:, o].copy() if w == 1 else np.ascontiguousarray(R[:, o:o + w])
+            o += w
+        return out
+
+
+def _piezo_off(scenario):
+    from flexsat.params import Piezo
+
+    return Piezo(mode="off")
+
+
+def arcsec(x):
+    """Radians to arcsec."""
+    return np.asarray(x) / ARCSEC
