@@ -19,7 +19,7 @@ from pathlib import Path
 
 from .common import blas_line, load_average, machine_info
 
-BENCHMARKS = ("qp", "controller", "closed_loop", "scaling", "campaign")
+BENCHMARKS = ("qp", "controller", "closed_loop", "scaling", "campaign", "navigation")
 
 #: Settings per mode: full (``make bench``) and ``--quick`` (smoke run).
 SETTINGS = {
@@ -30,6 +30,7 @@ SETTINGS = {
         "scaling": dict(horizons=(5, 10, 20, 30, 40), modes=(3, 5, 10, 15, 20), t_final=100.0, reps=3, qp_reps=3,
                         rk4_steps=20000),
         "campaign": dict(runs=10, t_final=None, blas_single=True),
+        "navigation": dict(t_final=100.0, reps=3),
     },
     "quick": {
         "qp": dict(horizons=(5, 10, 20), t_final=2.0, reps=2, osqp_reps=1),
@@ -37,6 +38,7 @@ SETTINGS = {
         "closed_loop": dict(t_final=2.0, reps=1, cold_compile=False),
         "scaling": dict(horizons=(5, 10), modes=(3, 5), t_final=1.0, reps=1, qp_reps=1, rk4_steps=1000),
         "campaign": dict(runs=2, t_final=0.5, blas_single=True),
+        "navigation": dict(t_final=2.0, reps=1),
     },
 }
 
@@ -49,6 +51,8 @@ TARGETS = {
     "wall_ideal_s": 0.3,            # 100 s S2, ideal, RK4 at 10 ms
     "campaign_1000_min": 10.0,      # 1000 runs with --jobs 2
     "campaign_efficiency": 0.8,     # 1 -> 2 workers
+    "wall_estimated_ideal_s": 0.5,  # 100 s S2 on estimates (sensors, MEKF, modal observer), ideal, RK4 at 10 ms
+    "nav_ctrl_step_median_us": 100.0,  # controller update + navigation step per inner update
 }
 
 
@@ -73,6 +77,10 @@ def _run_one(name: str, settings: dict) -> dict:
         from . import campaign
 
         return campaign.run(**settings)
+    if name == "navigation":
+        from . import navigation
+
+        return navigation.run(**settings)
     raise ValueError(name)
 
 
@@ -195,6 +203,12 @@ def format_table(results: dict) -> str:
         if results.get("plot"):
             L.append(f"    plot: {results['plot']}")
 
+    if "navigation" in b:
+        from . import navigation
+
+        L.append("")
+        L.extend(navigation.format_lines(b["navigation"]))
+
     if "campaign" in b:
         r = b["campaign"]
         L.append("")
@@ -273,6 +287,12 @@ def evaluate_targets(b: dict, *, full: bool = True) -> dict:
     v = cp and cp_100 and cp["scaling_efficiency"]
     put("campaign scaling efficiency 1 -> 2", v or None, ">= 0.8", v and v >= TARGETS["campaign_efficiency"],
         "{:.2f}")
+    nv = b.get("navigation")
+    nv_100 = nv is not None and nv["t_final"] == 100.0
+    v = nv and nv_100 and nv["cases"]["ideal"]["estimated"]["median_s"]
+    put("100 s S2 ideal on estimates wall, s", v or None, "<= 0.5", v and v <= TARGETS["wall_estimated_ideal_s"])
+    v = nv and nv_100 and nv["cases"]["ideal"]["controller_plus_nav_step"]["median_us"]
+    put("controller + navigation step, median us", v or None, "<= 100", v and v <= TARGETS["nav_ctrl_step_median_us"])
     return out
 
 

@@ -32,6 +32,7 @@ from numba import njit
 
 from flexsat.attitude import dcm_to_mrp, mrp_switch, mrp_to_dcm
 from flexsat.navigation.sensors import dcm_small_angle, rotation_dcm
+from flexsat.navigation.small import inv3, mm, mm_bt, mv, sym_into
 
 __all__ = ["MEKFTuning", "MEKF", "mekf_propagate", "mekf_update", "measurement_covariance", "run_mekf"]
 
@@ -60,7 +61,7 @@ def mekf_propagate(C, beta, P, omega_m, dt, tun):
     for i in range(3):
         w[i] = (omega_m[i] - beta[i]) * dt
     R = rotation_dcm(w)
-    Cn = R @ C
+    Cn = mm(R, C)
     C[:, :] = Cn
     Phi = np.eye(6)
     for i in range(3):
@@ -75,7 +76,7 @@ def mekf_propagate(C, beta, P, omega_m, dt, tun):
     Phi[1, 5] += -0.5 * w[0] * dt
     Phi[2, 3] += -0.5 * w[1] * dt
     Phi[2, 4] += 0.5 * w[0] * dt
-    Pn = Phi @ P @ Phi.T
+    Pn = mm_bt(mm(Phi, P), Phi)
     sv2, su2 = tun.sigma_v * tun.sigma_v, tun.sigma_u * tun.sigma_u
     q11 = sv2 * dt + su2 * dt * dt * dt / 3.0
     q12 = -0.5 * su2 * dt * dt
@@ -85,46 +86,43 @@ def mekf_propagate(C, beta, P, omega_m, dt, tun):
         Pn[i, 3 + i] += q12
         Pn[3 + i, i] += q12
         Pn[3 + i, 3 + i] += q22
-    for i in range(6):
-        for j in range(6):
-            P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
+    sym_into(Pn, P)
 
 
 @njit(cache=True)
 def mekf_update(C, beta, P, C_SN_m, omega_hat, tun, out):
     """Star-tracker update of ``C``, ``beta``, ``P`` in place (Joseph form); ``out`` (3,) receives the
     residual ``z``; returns the NIS ``z^T S^-1 z``."""
-    C_BN_m = tun.C_BS @ C_SN_m
+    C_BN_m = mm(tun.C_BS, C_SN_m)
     L = tun.latency
     if L > 0.0:
         back = np.empty(3)
         for i in range(3):
             back[i] = -omega_hat[i] * L
-        Cc = rotation_dcm(back) @ C
+        Cc = mm(rotation_dcm(back), C)
     else:
         Cc = C
-    z = dcm_small_angle(C_BN_m @ Cc.T)
+    z = dcm_small_angle(mm_bt(C_BN_m, Cc))
     PHt = np.ascontiguousarray(P[:, 0:3])  # P H^T
     S = PHt[0:3, :] + tun.R_B
-    S_inv = np.linalg.inv(S)
-    K = PHt @ S_inv  # (6, 3)
-    dx = K @ z
+    S_inv = inv3(S)
+    K = mm(PHt, S_inv)  # (6, 3)
+    dx = mv(K, z)
     IKH = np.eye(6)
     for i in range(6):
         for j in range(3):
             IKH[i, j] -= K[i, j]
-    Pn = IKH @ P @ IKH.T + K @ tun.R_B @ K.T
-    for i in range(6):
-        for j in range(6):
-            P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
-    Cn = rotation_dcm(dx[0:3]) @ C
+    Pn = mm_bt(mm(IKH, P), IKH) + mm_bt(mm(K, tun.R_B), K)
+    sym_into(Pn, P)
+    Cn = mm(rotation_dcm(dx[0:3]), C)
     # re-orthonormalise through the MRP (C_hat stays a rotation to rounding)
     s, _ = mrp_switch(dcm_to_mrp(Cn))
     C[:, :] = mrp_to_dcm(s)
     for i in range(3):
         beta[i] += dx[3 + i]
         out[i] = z[i]
-    return z @ S_inv @ z
+    v = mv(S_inv, z)
+    return z[0] * v[0] + z[1] * v[1] + z[2] * v[2]
 
 
 @njit(cache=True)

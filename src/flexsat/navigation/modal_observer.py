@@ -23,6 +23,8 @@ import numpy as np
 import scipy.linalg
 from numba import njit
 
+from flexsat.navigation.small import inv3, mm, mm_bt, mv, sym_into
+
 __all__ = ["ModalModel", "modal_model", "modal_step", "run_modal_observer", "ModalObserver"]
 
 
@@ -88,22 +90,23 @@ def modal_model(spacecraft, wheels, piezo, dt: float, *, torque_sigma: float, mo
 @njit(cache=True)
 def modal_step(x, P, u, y, m):
     """One filter period in place on ``x`` (2N,), ``P`` (2N, 2N): predict with ``u`` (3,) held, then update
-    with the strain measurement ``y`` (3,) taken at the end of the period. Returns the NIS."""
-    xp = m.Phi @ x + m.Gamma @ u
-    Pp = m.Phi @ P @ m.Phi.T + m.Q
-    r = y - m.H @ xp
-    S = m.H @ Pp @ m.H.T + m.R
-    S_inv = np.linalg.inv(S)
-    K = Pp @ m.H.T @ S_inv
+    with the strain measurement ``y`` (3,) taken at the end of the period (Joseph form). Returns the NIS."""
     n = x.shape[0]
-    IKH = np.eye(n) - K @ m.H
-    Pn = IKH @ Pp @ IKH.T + K @ m.R @ K.T
-    xn = xp + K @ r
+    xp = mv(m.Phi, x) + mv(m.Gamma, u)
+    Pp = mm_bt(mm(m.Phi, P), m.Phi) + m.Q
+    r = y - mv(m.H, xp)
+    PHt = mm_bt(Pp, m.H)  # (n, 3)
+    S = mm(m.H, PHt) + m.R
+    S_inv = inv3(S)
+    K = mm(PHt, S_inv)
+    IKH = np.eye(n) - mm(K, m.H)
+    Pn = mm_bt(mm(IKH, Pp), IKH) + mm_bt(mm(K, m.R), K)
+    xn = xp + mv(K, r)
     for i in range(n):
         x[i] = xn[i]
-        for j in range(n):
-            P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
-    return r @ S_inv @ r
+    sym_into(Pn, P)
+    v = mv(S_inv, r)
+    return r[0] * v[0] + r[1] * v[1] + r[2] * v[2]
 
 
 @njit(cache=True)

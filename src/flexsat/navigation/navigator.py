@@ -35,6 +35,7 @@ from flexsat.guidance.tracking import mrp_set_switched, tracking_error_into
 from flexsat.attitude import dcm_to_mrp, mrp_switch, mrp_to_dcm
 from flexsat.navigation.mekf import MEKFTuning, measurement_covariance, mekf_propagate, mekf_update
 from flexsat.navigation.modal_observer import modal_model, modal_step
+from flexsat.navigation.small import mm_bt
 from flexsat.navigation.sensors import (
     ARCSEC,
     DEG_PER_H,
@@ -69,7 +70,7 @@ def sensors_step(k, y, nm, nw, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, 
         if k == 0:
             phi = y[3:6] * models.gyro.period  # the instantaneous rate at the first sample
         else:
-            phi = rotation_vector(C_BN @ C_last.T)
+            phi = rotation_vector(mm_bt(C_BN, C_last))
         w = gyro_sample(phi, gstate, models.gyro, Zg[cnt[0]])
         cnt[0] += 1
         C_last[:, :] = C_BN

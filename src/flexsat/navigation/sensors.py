@@ -40,6 +40,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from flexsat.navigation.small import mm
+
 __all__ = [
     "ARCSEC",
     "ARW_UNIT",
@@ -259,7 +261,7 @@ def star_tracker_sample(C_BN, model, z):
     v[0] = model.sigma_cross * z[0]
     v[1] = model.sigma_cross * z[1]
     v[2] = model.sigma_about * z[2]
-    return rotation_dcm(v) @ (model.C_SB @ C_BN)
+    return mm(rotation_dcm(v), mm(model.C_SB, C_BN))
 
 
 @njit(cache=True)
