@@ -21,7 +21,7 @@ from numba import njit
 from flexsat.attitude import mrp_principal_angle, mrp_to_dcm
 from flexsat.navigation.sensors import ARCSEC, rotation_vector
 
-__all__ = ["ape_arcsec", "rpe_arcsec", "knowledge_error_arcsec", "nees", "chi2_band", "percentile_stats",
+__all__ = ["ape_arcsec", "rpe_arcsec", "knowledge_error_arcsec", "nees", "chi2_band", "percentile_stats", "pointing_summary",
            "attitude_error_vectors"]
 
 
@@ -91,3 +91,39 @@ def chi2_band(dof: int, runs: int, confidence: float = 0.95) -> tuple[float, flo
 def percentile_stats(x, q: float = 95.0) -> float:
     """The ``q``-th percentile of ``|x|`` over all entries (NaN ignored)."""
     return float(np.nanpercentile(np.abs(np.asarray(x, dtype=float)), q))
+
+
+def pointing_summary(result, *, t_from: float | None = None, window: float | None = None,
+                     q: float = 95.0) -> dict[str, float]:
+    """APE, RPE and knowledge error of a closed-loop result over the hold phase ``t >= t_from``, arcsec.
+
+    ``result`` is a :class:`flexsat.sim.SimResult` (``t``, ``sigma_BR`` truth error, and
+    ``navigation`` when the run flew on estimates). ``t_from`` defaults to the 0.1 deg settling time
+    of the principal error angle; ``window`` to ``navigation.rpe_window``. Returned: the settling time
+    (s), the ``q``-th percentiles of the APE (principal angle), of the per-axis RPE (small-angle error
+    ``4 sigma_BR``, :func:`rpe_arcsec`) and of the knowledge error norm (NaN on the truth), and their
+    RMS.
+    """
+    from flexsat.metrics import settling_time
+
+    t = np.asarray(result.t, dtype=float)
+    err_deg = np.asarray(result.att_error_deg, dtype=float)
+    t_settle = settling_time(t, err_deg, band=0.1)
+    t0 = t_settle if t_from is None else float(t_from)
+    win = float(result.scenario.navigation.rpe_window if window is None else window)
+    sel = t >= t0
+    out = {"settle_s": float(t_settle), "t_from_s": t0}
+    if not np.any(sel):
+        return out | {k: float("nan") for k in ("ape_p", "ape_rms", "rpe_p", "rpe_rms", "ke_p", "ke_rms")}
+    sBR = np.asarray(result.sigma_BR, dtype=float)[sel]
+    ape = ape_arcsec(sBR)
+    rpe = rpe_arcsec(t[sel], 4.0 * sBR / ARCSEC, win)
+    out.update(ape_p=percentile_stats(ape, q), ape_rms=float(np.sqrt(np.mean(ape**2))),
+               rpe_p=percentile_stats(rpe, q), rpe_rms=float(np.sqrt(np.mean(rpe**2))))
+    nav = getattr(result, "navigation", None)
+    if nav is not None:
+        ke = np.linalg.norm(nav["knowledge_error_arcsec"][sel], axis=1)
+        out.update(ke_p=percentile_stats(ke, q), ke_rms=float(np.sqrt(np.mean(ke**2))))
+    else:
+        out.update(ke_p=float("nan"), ke_rms=float("nan"))
+    return out
