@@ -114,9 +114,10 @@ RULE_CASES = [
       ("sensors.star_tracker.rate", "integer multiple of the gyro period"),
       ("sensors.star_tracker.latency", "whole number of controller.dt_c")]),
     (["outage_windows", "estimated_needs_sensors"],
-     '[navigation]\nmode = "estimated"\n[sensors.star_tracker]\noutage_start = [1.0, 5.0]\n'
+     '[navigation]\nmode = "estimated"\n[sensors.star_tracker]\noutage_start = [0.0, 5.0]\n'
      "outage_end = [2.0, 4.0]\n",
-     [("sensors.star_tracker.outage_end", "window 1 ends"), ("navigation.mode", "needs sensors.kind")]),
+     [("sensors.star_tracker.outage_end", "window 1 ends"), ("sensors.star_tracker.outage_start", "covers t = 0"),
+      ("navigation.mode", "needs sensors.kind")]),
 ]
 
 

@@ -1310,15 +1310,19 @@ def _star_tracker_timing(scn, sizes):
                                                f"period {p!r} s, got {st.latency!r} s")
 
 
-@_rule("sensors.star_tracker.outage_start", "sensors.star_tracker.outage_end")
+@_rule("sensors.star_tracker.outage_start", "sensors.star_tracker.outage_end", "navigation.mode")
 def _outage_windows(scn, sizes):
-    """Each star-tracker outage window ends after it starts."""
+    """Each star-tracker outage window ends after it starts; with `navigation.mode = "estimated"` none covers
+    t = 0 (the MEKF starts from the star-tracker sample of t = 0)."""
     st = scn.sensors.star_tracker
     a, b = np.asarray(st.outage_start, dtype=float), np.asarray(st.outage_end, dtype=float)
     bad = np.flatnonzero(b <= a)
     if bad.size:
         i = int(bad[0])
         yield "sensors.star_tracker.outage_end", f"window {i} ends at {b[i]!r} s, not after its start {a[i]!r} s"
+    if scn.navigation.mode == "estimated" and np.any((a <= 0.0) & (b > 0.0)):
+        yield "sensors.star_tracker.outage_start", ("an outage covers t = 0, where navigation.mode = \"estimated\" "
+                                                    "initialises the MEKF from the star tracker")
 
 
 @_rule("navigation.mode", "sensors.kind")

@@ -1,0 +1,95 @@
+"""The closed loop flown on estimates (navigation.mode = "estimated"): reproducible, close to the truth,
+and the default (truth) loop untouched."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from flexsat.config import load_builtin, validate_scenario
+from flexsat.navigation.metrics import pointing_summary
+from flexsat.sim import simulate
+
+T_FINAL = 4.0
+
+
+def _s2(**sensors):
+    s = load_builtin("S2")
+    s = replace(s, wheels=replace(s.wheels, actuator="ideal"), sim=replace(s.sim, dt=0.01, t_final=T_FINAL))
+    sn = replace(s.sensors, kind="modelled", **sensors)
+    s = replace(s, sensors=sn, navigation=replace(s.navigation, mode="estimated"))
+    validate_scenario(s)
+    return s
+
+
+@pytest.fixture(scope="module")
+def estimated_run():
+    return simulate(_s2())
+
+
+def test_modelled_sensors_with_truth_feedback_leave_the_loop_bit_identical():
+    est = _s2()
+    truth = replace(est, navigation=replace(est.navigation, mode="truth"))
+    plain = replace(truth, sensors=replace(truth.sensors, kind="ideal"))
+    a, b = simulate(truth), simulate(plain)
+    assert a.navigation is None and b.navigation is None
+    for name in ("sigma_BN", "omega_BN_B", "eta", "tau_cmd"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
+def test_estimates_track_the_truth(estimated_run):
+    r = estimated_run
+    assert r.status == "ok"
+    nv = r.navigation
+    n = len(r.t)
+    assert all(v.shape[0] == n for v in nv.values())
+    ke = nv["knowledge_error_arcsec"]
+    # boresight along body z: 5 arcsec across it (x, y) at 4 Hz with a 0.005 deg/sqrt(h) gyro, 40 about it
+    assert np.sqrt(np.mean(ke[:, :2] ** 2)) < 8.0
+    assert np.sqrt(np.mean(ke[:, 2] ** 2)) < 60.0
+    # the 3-sigma attitude bound of the filter covers the error most of the time
+    sig3 = 3.0 * np.sqrt(nv["P_att_beta_diag"][:, :3]) * 180 / np.pi * 3600
+    assert np.mean(np.abs(nv["knowledge_error_arcsec"]) <= sig3) > 0.95
+    # modal estimates: the error is a small part of the modal motion
+    err = nv["eta_hat"] - r.eta
+    assert np.sqrt(np.mean(err[n // 2:] ** 2)) < 0.05 * np.max(np.abs(r.eta))
+    # rate estimate within the gyro noise level
+    w_err = nv["omega_hat"] - r.omega_BN_B
+    assert np.sqrt(np.mean(w_err**2)) < 1e-4
+
+
+def test_a_run_on_estimates_is_reproducible_and_the_seed_moves_the_noise(estimated_run):
+    again = simulate(_s2())
+    assert np.array_equal(again.sigma_BN, estimated_run.sigma_BN)
+    assert np.array_equal(again.navigation["sigma_hat"], estimated_run.navigation["sigma_hat"])
+    other = simulate(replace(_s2(), sensors=replace(_s2().sensors, seed=1)))
+    assert not np.array_equal(other.navigation["sigma_hat"], estimated_run.navigation["sigma_hat"])
+
+
+def test_star_tracker_latency_and_outage_are_handled():
+    st = replace(load_builtin("S2").sensors.star_tracker, latency=0.05, outage_start=(1.0,), outage_end=(2.0,))
+    r = simulate(_s2(star_tracker=st))
+    assert r.status == "ok"
+    nis = r.navigation["nis_star_tracker"]
+    t = r.t
+    # no update delivered inside the outage (samples at 1.0 .. 1.75 s are not taken; 0.75 s + 50 ms arrives)
+    assert not np.any(np.isfinite(nis[(t > 0.85) & (t < 2.0)]))
+    assert np.any(np.isfinite(nis[(t >= 2.0) & (t < 2.2)]))
+    # the covariance grows during the outage and shrinks after it
+    P = r.navigation["P_att_beta_diag"][:, 0]
+    i1, i2, i3 = np.searchsorted(t, [1.0, 1.99, 2.5])
+    assert P[i2] > P[i1] and P[i3] < P[i2]
+
+
+def test_pointing_summary_of_truth_and_estimates(estimated_run):
+    m = pointing_summary(estimated_run, t_from=1.0)
+    assert np.isfinite(m["ape_p"]) and np.isfinite(m["rpe_p"]) and np.isfinite(m["ke_p"])
+    r = estimated_run
+    sel = r.t >= 1.0
+    ape = 4.0 * np.arctan(np.linalg.norm(r.sigma_BR[sel], axis=1)) * 180 / np.pi * 3600
+    assert m["ape_p"] == pytest.approx(np.percentile(ape, 95), rel=1e-9)
+    truth = replace(_s2(), navigation=replace(_s2().navigation, mode="truth"))
+    mt = pointing_summary(simulate(truth), t_from=1.0)
+    assert np.isnan(mt["ke_p"])
