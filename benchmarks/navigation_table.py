@@ -15,6 +15,7 @@ import sys
 from dataclasses import replace
 
 from flexsat.config import load_builtin, validate_scenario
+from flexsat.metrics import settling_time
 from flexsat.navigation.metrics import pointing_summary
 from flexsat.sim import simulate
 
@@ -38,9 +39,11 @@ def main(argv=None) -> int:
     rows, t_from = [], None
     for name, scn in cases(a.t_final).items():
         r = simulate(scn)
-        m = pointing_summary(r, t_from=t_from)
+        settle = settling_time(r.t, r.att_error_deg, band=0.1)
         if t_from is None:
-            t_from = m["t_from_s"]
+            t_from = settle
+        m = pointing_summary(r, t_from=t_from)
+        m["settle_s"] = settle
         rows.append((name, r.status, m))
     print(f"S2, {a.t_final:g} s; hold phase t >= {t_from:.2f} s (truth run's 0.1 deg settling time); arcsec")
     print(f"| case | status | settling 0.1 deg (s) | APE p95 | APE rms | RPE 1 s p95 | RPE rms | knowledge p95 "

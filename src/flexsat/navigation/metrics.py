@@ -93,26 +93,21 @@ def percentile_stats(x, q: float = 95.0) -> float:
     return float(np.nanpercentile(np.abs(np.asarray(x, dtype=float)), q))
 
 
-def pointing_summary(result, *, t_from: float | None = None, window: float | None = None,
+def pointing_summary(result, *, t_from: float = 0.0, window: float | None = None,
                      q: float = 95.0) -> dict[str, float]:
     """APE, RPE and knowledge error of a closed-loop result over the hold phase ``t >= t_from``, arcsec.
 
     ``result`` is a :class:`flexsat.sim.SimResult` (``t``, ``sigma_BR`` truth error, and
-    ``navigation`` when the run flew on estimates). ``t_from`` defaults to the 0.1 deg settling time
-    of the principal error angle; ``window`` to ``navigation.rpe_window``. Returned: the settling time
-    (s), the ``q``-th percentiles of the APE (principal angle), of the per-axis RPE (small-angle error
-    ``4 sigma_BR``, :func:`rpe_arcsec`) and of the knowledge error norm (NaN on the truth), and their
-    RMS.
+    ``navigation`` when the run flew on estimates); ``t_from`` is typically a settling time
+    (:func:`flexsat.metrics.settling_time`); ``window`` defaults to ``navigation.rpe_window``.
+    Returned: the ``q``-th percentiles of the APE (principal angle), of the per-axis RPE (small-angle
+    error ``4 sigma_BR``, :func:`rpe_arcsec`) and of the knowledge error norm (NaN on the truth),
+    and their RMS.
     """
-    from flexsat.metrics import settling_time
-
     t = np.asarray(result.t, dtype=float)
-    err_deg = np.asarray(result.att_error_deg, dtype=float)
-    t_settle = settling_time(t, err_deg, band=0.1)
-    t0 = t_settle if t_from is None else float(t_from)
     win = float(result.scenario.navigation.rpe_window if window is None else window)
-    sel = t >= t0
-    out = {"settle_s": float(t_settle), "t_from_s": t0}
+    sel = t >= float(t_from)
+    out = {"t_from_s": float(t_from)}
     if not np.any(sel):
         return out | {k: float("nan") for k in ("ape_p", "ape_rms", "rpe_p", "rpe_rms", "ke_p", "ke_rms")}
     sBR = np.asarray(result.sigma_BR, dtype=float)[sel]
