@@ -93,3 +93,17 @@ def test_pointing_summary_of_truth_and_estimates(estimated_run):
     truth = replace(_s2(), navigation=replace(_s2().navigation, mode="truth"))
     mt = pointing_summary(simulate(truth), t_from=1.0)
     assert np.isnan(mt["ke_p"])
+
+
+def test_navigation_figures(estimated_run):
+    from flexsat.report.figures import figure_to_png
+    from flexsat.report.navigation_figures import plot_estimation_errors, plot_pointing_spectrum
+
+    fig, axes = plot_estimation_errors(estimated_run, label="S2")
+    assert axes.shape == (4, 1) and len(axes[0, 0].lines) == 3
+    assert figure_to_png(fig)[:4] == b"\x89PNG"
+    fig, axes = plot_pointing_spectrum(estimated_run, t_from=1.0)
+    assert len(axes[0, 0].lines) == 3
+    truth = simulate(replace(_s2(), navigation=replace(_s2().navigation, mode="truth")))
+    with pytest.raises(ValueError, match="no estimates"):
+        plot_estimation_errors(truth)
