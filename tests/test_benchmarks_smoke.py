@@ -37,10 +37,10 @@ def test_quick_suite_writes_results_table_and_plot(quick_run):
     out, stdout = quick_run
     res = json.loads((out / "results.json").read_text())  # strict JSON (no NaN)
     assert res["mode"] == "quick"
-    assert set(res["benchmarks"]) == {"qp", "controller", "closed_loop", "scaling", "campaign"}
+    assert set(res["benchmarks"]) == {"qp", "controller", "closed_loop", "scaling", "campaign", "navigation"}
     m = res["machine"]
     assert m["cpu_model"] and m["blas"]["name"] and m["versions"]["numpy"]
-    for section in ("1a", "1b", "1c", "1d", "1e", "targets", "BLAS:"):
+    for section in ("1a", "1b", "1c", "1d", "1e", "1f", "targets", "BLAS:"):
         assert section in stdout
     assert (out / "table.txt").read_text().strip() == stdout.strip()
     assert (out / "scaling.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -70,6 +70,11 @@ def test_quick_suite_numbers_are_sane(quick_run):
     for k in ("jobs1", "jobs2", "blas1_jobs1", "blas1_jobs2"):
         assert sum(cp[k]["status_counts"].values()) == cp[k]["rows"] == cp["runs"] * cp["variants"]
         assert 1 <= cp[k]["workers_seen"] <= cp[k]["jobs"]
+    nv = b["navigation"]
+    assert set(nv["cases"]) == {"ideal", "dc_motor"}
+    for c in nv["cases"].values():
+        assert c["status"] == "ok" and c["controller_plus_nav_step"]["n"] > 0
+        assert c["knowledge_error_rms_arcsec"] < 100.0
 
 
 def test_with_modes_builds_valid_spacecraft():
