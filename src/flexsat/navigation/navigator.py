@@ -17,6 +17,9 @@ Per inner update ``k`` (``t = k dt_c``), two compiled calls:
    ``h_w,hat = I_w (G^T omega_hat + Omega_m)`` (nominal wheels), ``Omega_m`` and the tracking
    block of the *estimated* attitude and rate (:func:`flexsat.guidance.tracking.tracking_error_into`).
 
+The filters assume the configured sensor noise levels (no mismatch) and do not estimate the scale
+factor, misalignment or quantisation, which act as unmodelled errors.
+
 Initialisation (:meth:`Navigator.reset`): the MEKF starts from the star-tracker sample of ``t = 0``
 (``C_hat = C_BS C_SN,m``, ``P_att = R_B``; that sample is not used again), a zero bias estimate
 with ``navigation.bias_sigma0``, the modal observer from zero with ``navigation.eta_sigma0``.
@@ -27,17 +30,15 @@ in blocks of :data:`CHUNK` samples, so a run's noise does not depend on its leng
 
 from __future__ import annotations
 
-import numpy as np
 import numba
+import numpy as np
 from numba import njit
 
-from flexsat.guidance.tracking import mrp_set_switched, tracking_error_into
 from flexsat.attitude import dcm_to_mrp, mrp_switch, mrp_to_dcm
+from flexsat.guidance.tracking import mrp_set_switched, tracking_error_into
 from flexsat.navigation.mekf import MEKFTuning, measurement_covariance, mekf_propagate, mekf_update
 from flexsat.navigation.modal_observer import modal_model, modal_step
-from flexsat.navigation.small import mm_bt
 from flexsat.navigation.sensors import (
-    ARCSEC,
     DEG_PER_H,
     gyro_sample,
     rotation_vector,
@@ -48,6 +49,8 @@ from flexsat.navigation.sensors import (
     strain_sample,
     tachometer_sample,
 )
+from flexsat.navigation.small import mm_bt
+from flexsat.params import Piezo
 
 __all__ = ["Navigator", "sensors_step", "nav_step", "CHUNK", "NAV_LOG_NAMES"]
 
@@ -208,8 +211,9 @@ class Navigator:
         su = float(np.sqrt(g.sigma_u**2 + 2.0 * g.sigma_g**2 / g.tau_g))
         self.tuning = MEKFTuning(g.sigma_v, su, measurement_covariance(st.sigma_cross, st.sigma_about, st.C_SB),
                                  np.ascontiguousarray(st.C_SB.T), self.n_lat * self.dt_c)
-        self.mm = modal_model(scenario.spacecraft, scenario.wheels, scenario.piezo if ctl.piezo else
-                              _piezo_off(scenario), self.dt_c, torque_sigma=nv.torque_sigma,
+        # the nominal piezo loop: the scenario's when controller.piezo is on (the rule of the plant)
+        piezo = scenario.piezo if ctl.piezo else Piezo(mode="off")
+        self.mm = modal_model(scenario.spacecraft, scenario.wheels, piezo, self.dt_c, torque_sigma=nv.torque_sigma,
                               modal_sigma=nv.modal_sigma, strain_sigma=sn.strain.sigma)
         self.rngs = [sensor_rng(sn.seed, name) for name in ("gyro", "star_tracker", "strain", "tachometer")]
         self.widths = (9, 3, 3, self.nw)
@@ -278,13 +282,3 @@ class Navigator:
             o += w
         return out
 
-
-def _piezo_off(scenario):
-    from flexsat.params import Piezo
-
-    return Piezo(mode="off")
-
-
-def arcsec(x):
-    """Radians to arcsec."""
-    return np.asarray(x) / ARCSEC
