@@ -35,8 +35,10 @@ def cases(t_final: float):
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--t-final", type=float, default=100.0)
+    p.add_argument("--t-from", type=float, default=None, help="start of the hold phase, s (default: the truth "
+                   "run's 0.1 deg settling time)")
     a = p.parse_args(argv)
-    rows, t_from = [], None
+    rows, t_from = [], a.t_from
     for name, scn in cases(a.t_final).items():
         r = simulate(scn)
         settle = settling_time(r.t, r.att_error_deg, band=0.1)
@@ -45,13 +47,14 @@ def main(argv=None) -> int:
         m = pointing_summary(r, t_from=t_from)
         m["settle_s"] = settle
         rows.append((name, r.status, m))
-    print(f"S2, {a.t_final:g} s; hold phase t >= {t_from:.2f} s (truth run's 0.1 deg settling time); arcsec")
+    how = "given" if a.t_from is not None else "truth run's 0.1 deg settling time"
+    print(f"S2, {a.t_final:g} s; hold phase t >= {t_from:.2f} s ({how}); arcsec")
     print(f"| case | status | settling 0.1 deg (s) | APE p95 | APE rms | RPE 1 s p95 | RPE rms | knowledge p95 "
           f"| knowledge rms |")
     print("|---|---|---|---|---|---|---|---|---|")
     for name, st, m in rows:
-        print(f"| {name} | {st} | {m['settle_s']:.2f} | {m['ape_p']:.2f} | {m['ape_rms']:.2f} | {m['rpe_p']:.2f} | "
-              f"{m['rpe_rms']:.2f} | {m['ke_p']:.2f} | {m['ke_rms']:.2f} |")
+        print(f"| {name} | {st} | {m['settle_s']:.2f} | {m['ape_p']:.3g} | {m['ape_rms']:.3g} | {m['rpe_p']:.3g} | "
+              f"{m['rpe_rms']:.3g} | {m['ke_p']:.3g} | {m['ke_rms']:.3g} |")
     return 0
 
 
