@@ -39,6 +39,8 @@ CASES = {
     "disturbance_phase": ('dist = "uniform"\nlow = 0.0\nhigh = 6.283185307179586', ["disturbance.phase"]),
     "modal_frequency": ('dist = "uniform"\nlow = -10.0\nhigh = 10.0', ["uncertainty.omega_f_scale"]),
     "modal_damping": ('dist = "normal"\nmean = 0.0\nstd = 20.0', ["uncertainty.zeta_scale"]),
+    "reference_target": ('mode = "random_axis"\nangle_deg = { dist = "so3_angle", high = 90.0 }',
+                         ["reference.attitude_kind", "reference.target"]),
     "star_tracker_noise": ('dist = "uniform"\nlow = 2.0\nhigh = 10.0', ["sensors.star_tracker.sigma_cross"]),
     "gyro_arw": ('dist = "uniform"\nlow = 0.001\nhigh = 0.01', ["sensors.gyro.arw"]),
     "gyro_bias_instability": ('dist = "uniform"\nlow = 0.005\nhigh = 0.05', ["sensors.gyro.bias_instability"]),
@@ -46,6 +48,8 @@ CASES = {
     "strain_noise": ('dist = "uniform"\nlow = 1e-4\nhigh = 1e-2', ["sensors.strain.sigma"]),
     "sensor_seed": ("", ["sensors.seed"]),
 }
+#: base scenario of the kinds that need another than S2 (a dispersed target needs a reference with a target)
+BASES = {"reference_target": "S2_shaped"}
 #: the sensor dispersions act on a base with modelled sensors
 SENSOR_HEAD = HEAD + '\n[overrides.sensors]\nkind = "modelled"\n'
 
@@ -53,6 +57,7 @@ SENSOR_HEAD = HEAD + '\n[overrides.sensors]\nkind = "modelled"\n'
 def _campaign(kind, body, head=None):
     if head is None:
         head = SENSOR_HEAD if kind in SENSOR_DISPERSIONS else HEAD
+    head = head.replace('scenario = "S2"', f'scenario = "{BASES[kind]}"') if kind in BASES else head
     return loads_campaign(head + f"\n[dispersion.{kind}]\n{body}\n")
 
 
@@ -64,7 +69,7 @@ def test_every_kind_is_covered():
 def test_dispersion_changes_only_its_field(kind):
     body, expected = CASES[kind]
     c = _campaign(kind, body)
-    base = load_builtin("S2")
+    base = load_builtin(BASES.get(kind, "S2"))
     assert scenario_diff(base, c.base) == ([] if kind not in SENSOR_DISPERSIONS else ["sensors.kind"])
     for i in range(3):
         case = build_case(c, i)

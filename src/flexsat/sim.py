@@ -7,6 +7,12 @@ Rates, all from the scenario:
 * the truth plant is integrated by RK4 at ``sim.dt`` with the wheel commands held (ZOH)
   over each inner period.
 
+Guidance (docs/guidance.md): the reference of the scenario's ``[reference]`` section
+(``flexsat.guidance.build_reference``, nominal data only) is sampled once per run on the update grid;
+each measurement carries it and the tracking error ``sigma_BR``, ``omega_BR_B``
+(:mod:`flexsat.guidance.tracking`), computed on the flight-software side inside the compiled step.
+Kind ``regulate`` (the default) skips that work: the error is the attitude itself.
+
 The controller is built from the *nominal* parameters (``scenario.spacecraft``,
 ``scenario.wheels``, ``scenario.piezo``, ``scenario.controller``); the plant from
 the truth model (``scenario.truth_spacecraft()``, faults, disturbance). The two
@@ -31,9 +37,9 @@ import json
 import logging
 import time
 from collections import namedtuple
-from typing import NamedTuple
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -112,7 +118,9 @@ class SimResult:
     :data:`flexsat.signals.SIM_SIGNALS` (the plant block first, the same as ``propagate`` writes).
     Torques are body torques in N m unless named ``tau_`` (wheel axial, Basilisk sign).
     ``u_delivered`` is the torque the wheels actually exert on the body, ``-G tau_w``; ``u_c``
-    the saturated command of the controller.
+    the saturated command of the controller. ``sigma_RN`` is the reference, ``sigma_BR`` and
+    ``omega_BR_B`` the tracking error the controller was given (``0``, ``sigma_BN`` and
+    ``omega_BN_B`` when regulating) and ``att_error_deg`` the principal angle of ``sigma_BR``.
 
     Result contract: ``status`` is one of :data:`STATUSES` (``"ok"``, ``"nonfinite"``,
     ``"diverged"``), ``success`` is ``status == "ok"`` and ``message`` says what happened and when
@@ -265,6 +273,9 @@ class SimResult:
         if "status" in mpc:
             mpc["status"] = np.asarray(mpc["status"], dtype=str)
         arrays = signals.stack_columns(cols, signals.SIM_SIGNALS, len(cols["t"]))
+        for name in ("sigma_RN", "sigma_BR", "omega_BR_B"):  # a result saved before tracking: regulation
+            if arrays[name].shape[1] == 0:
+                arrays[name] = None
         meta.pop("success", None)
         meta.pop("partial", None)
         return cls(
@@ -563,8 +574,15 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False, r
             controller = build_controller(scenario)
             if controller is not None and record_qps and hasattr(controller, "record_qps"):
                 controller.record_qps = True
-        ref = reference_grid(scenario, reference)
-        return _run(scenario, plant, controller, t_wall0, ref)
+        if reference is None:
+            from flexsat.guidance import build_reference
+
+            reference = build_reference(scenario)
+        res = _run(scenario, plant, controller, t_wall0, reference_grid(scenario, reference))
+        if reference.kind != "regulate":
+            res.provenance["reference"] = reference.describe() if hasattr(reference, "describe") else {
+                "kind": reference.kind}
+        return res
 
 
 def reference_grid(scenario: Scenario, reference=None) -> ReferenceGrid:
@@ -572,12 +590,12 @@ def reference_grid(scenario: Scenario, reference=None) -> ReferenceGrid:
     ``flexsat.guidance.build_reference(scenario)``) sampled at ``t_k = k dt_c``, ``k = 0 .. n_inner``
     (the times of the loop's updates, computed as the loop computes them). Kind ``"regulate"``: no
     samples, ``on`` false."""
-    if reference is None and getattr(scenario, "reference", None) is not None:  # TEMP until the guide merge
+    if reference is None:
         from flexsat.guidance import build_reference
 
         reference = build_reference(scenario)
     zeros = np.zeros((1, 3))
-    if reference is None or reference.kind == "regulate":
+    if reference.kind == "regulate":
         return ReferenceGrid(sigma_RN=zeros, omega_RN_N=zeros.copy(), domega_RN_N=zeros.copy(), on=False)
     dt_c = scenario.controller.dt_c
     n_inner = int(round(scenario.sim.t_final / dt_c))
@@ -649,6 +667,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     asarray = np.ascontiguousarray
     empty = np.empty
     convert = None  # decided on the first output: pass its arrays as they are, or convert them every period
+    low_bits = (1 << _ERROR_SWITCH_BIT) - 1  # switch count and status of loop_step's return value
     j = 0
     n_switches = 0
     switched = False
@@ -683,7 +702,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
         if last:
             break
         switched = (nsw >> _ERROR_SWITCH_BIT) > 0
-        nsw &= (1 << _ERROR_SWITCH_BIT) - 1
+        nsw &= low_bits
         if nsw > _SWITCH_MASK:
             code, nsw = nsw >> 32, nsw & _SWITCH_MASK
             n_switches += nsw
