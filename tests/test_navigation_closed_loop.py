@@ -107,3 +107,16 @@ def test_navigation_figures(estimated_run):
     truth = simulate(replace(_s2(), navigation=replace(_s2().navigation, mode="truth")))
     with pytest.raises(ValueError, match="no estimates"):
         plot_estimation_errors(truth)
+
+
+def test_a_planned_slew_flown_on_estimates_reaches_its_target():
+    """The tracking error the controller sees is that of the estimated attitude (S2_shaped's slew)."""
+    s = load_builtin("S2_shaped")
+    s = replace(s, wheels=replace(s.wheels, actuator="ideal"), sim=replace(s.sim, dt=0.01, t_final=60.0),
+                sensors=replace(s.sensors, kind="modelled"), navigation=replace(s.navigation, mode="estimated"))
+    validate_scenario(s)
+    r = simulate(s)
+    assert r.status == "ok"
+    assert r.att_error_deg[-1] < 0.01  # the true error against the target, degrees
+    ke = r.navigation["knowledge_error_arcsec"]
+    assert np.sqrt(np.mean(ke[:, :2] ** 2)) < 8.0
