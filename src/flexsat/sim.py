@@ -676,7 +676,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
         t = k * dt_c
         if nav is not None and k > 0:  # sensors from the truth y, estimates from the sensors and last u_c
             y_est_prev, y_est = y_est, empty(n_y)
-            switched = nav.step(k, y, ctl[0], ref, k if k < k_last else k_last, y_est_prev, y_est,
+            switched = nav.step(k, y, ctl[0], k if k < k_last else k_last, y_est_prev, y_est,
                                 j if k % log_every == 0 else -1)
         if controller is not None:
             out = update(t, measurement_of(y if nav is None else y_est, switched))

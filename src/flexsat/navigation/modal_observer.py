@@ -12,7 +12,8 @@ on ``u`` over the filter period ``dt`` (``Phi = e^{A dt}``, ``Gamma = int_0^dt e
 the process noise of a white torque uncertainty of ``torque_sigma`` N m (1 sigma, per axis, held
 over ``dt``: ``Q_d = Gamma Gamma^T torque_sigma^2`` plus ``modal_sigma^2 dt`` on ``eta_dot``).
 Measurements: the strain sensors ``y = delta_p^T eta + v``, ``R = strain_sigma^2 I``.
-Joseph-form update; the filter gives ``eta_hat`` and ``eta_dot_hat``.
+Joseph-form update; the filter gives ``eta_hat`` and ``eta_dot_hat``. Once the covariance has reached the
+fixed point of the Riccati recursion the filter keeps its gain (:func:`modal_step`).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from numba import njit
 
 from flexsat.navigation.small import inv3, mm, mm_bt, mv, sym_into
 
-__all__ = ["ModalModel", "modal_model", "modal_step", "run_modal_observer", "ModalObserver"]
+__all__ = ["ModalModel", "modal_model", "modal_step", "run_modal_observer", "ModalObserver", "STEADY_RTOL"]
 
 
 class ModalModel(NamedTuple):
@@ -87,14 +88,33 @@ def modal_model(spacecraft, wheels, piezo, dt: float, *, torque_sigma: float, mo
     return ModalModel(c(Phi), c(Gamma), c(Q), c(H), c(R), float(dt))
 
 
+#: Relative change of ``P`` over one period below which the Riccati recursion has reached its fixed
+#: point (rounding level): the filter then keeps its gain and covariance (:func:`modal_step`).
+STEADY_RTOL = 1e-13
+
+
 @njit(cache=True)
-def modal_step(x, P, u, y, m):
+def modal_step(x, P, u, y, m, gain, steady):
     """One filter period in place on ``x`` (2N,), ``P`` (2N, 2N): predict with ``u`` (3,) held, then update
-    with the strain measurement ``y`` (3,) taken at the end of the period (Joseph form). Returns the NIS."""
+    with the strain measurement ``y`` (3,) taken at the end of the period (Joseph form). Returns the NIS.
+
+    The model is time invariant, so ``P`` converges to the fixed point of the Riccati recursion; once one
+    period changes it by less than :data:`STEADY_RTOL` of its size, ``steady[0]`` is set, the gain and
+    ``S^-1`` are kept in ``gain`` ((2N + 3, 3): ``K`` then ``S^-1``) and later periods skip the covariance
+    recursion (the same numbers to rounding, for a fraction of the work).
+    """
     n = x.shape[0]
     xp = mv(m.Phi, x) + mv(m.Gamma, u)
-    Pp = mm_bt(mm(m.Phi, P), m.Phi) + m.Q
     r = y - mv(m.H, xp)
+    if steady[0]:
+        K = gain[:n]
+        S_inv = gain[n:]
+        xn = xp + mv(K, r)
+        for i in range(n):
+            x[i] = xn[i]
+        v = mv(S_inv, r)
+        return r[0] * v[0] + r[1] * v[1] + r[2] * v[2]
+    Pp = mm_bt(mm(m.Phi, P), m.Phi) + m.Q
     PHt = mm_bt(Pp, m.H)  # (n, 3)
     S = mm(m.H, PHt) + m.R
     S_inv = inv3(S)
@@ -104,7 +124,21 @@ def modal_step(x, P, u, y, m):
     xn = xp + mv(K, r)
     for i in range(n):
         x[i] = xn[i]
-    sym_into(Pn, P)
+    dmax, pmax = 0.0, 0.0
+    for i in range(n):
+        for j in range(n):
+            pij = 0.5 * (Pn[i, j] + Pn[j, i])
+            dmax = max(dmax, abs(pij - P[i, j]))
+            pmax = max(pmax, abs(pij))
+            P[i, j] = pij
+    if dmax <= STEADY_RTOL * pmax:
+        steady[0] = 1
+        for i in range(n):
+            for j in range(3):
+                gain[i, j] = K[i, j]
+        for i in range(3):
+            for j in range(3):
+                gain[n + i, j] = S_inv[i, j]
     v = mv(S_inv, r)
     return r[0] * v[0] + r[1] * v[1] + r[2] * v[2]
 
@@ -119,8 +153,10 @@ def run_modal_observer(x0, P0, U, Y, m):
     X = np.empty((n, x.shape[0]))
     Ps = np.empty((n, x.shape[0], x.shape[0]))
     nis = np.empty(n)
+    gain = np.zeros((x.shape[0] + 3, 3))
+    steady = np.zeros(1, dtype=np.int64)
     for k in range(n):
-        nis[k] = modal_step(x, P, U[k], Y[k], m)
+        nis[k] = modal_step(x, P, U[k], Y[k], m, gain, steady)
         X[k] = x
         Ps[k] = P
     return X, Ps, nis
@@ -137,8 +173,10 @@ class ModalObserver:
         self.eta_hat = self.x[:N]
         self.eta_dot_hat = self.x[N:]
         self.nis = float("nan")
+        self.gain = np.zeros((self.x.shape[0] + 3, 3))
+        self.steady = np.zeros(1, dtype=np.int64)
 
     def step(self, u, y) -> float:
         self.nis = modal_step(self.x, self.P, np.ascontiguousarray(u, dtype=float),
-                              np.ascontiguousarray(y, dtype=float), self.model)
+                              np.ascontiguousarray(y, dtype=float), self.model, self.gain, self.steady)
         return self.nis

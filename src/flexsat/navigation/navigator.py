@@ -107,8 +107,8 @@ def sensors_step(k, y, nm, nw, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, 
 
 
 @njit(**_JIT)
-def nav_step(k, msg, u_prev, C, beta, P, om_held, dt_g, tun, xm, Pm, mm, I_w, G, nm, nw, ref, k_ref, y_prev,
-             y, nis, log_row, R):
+def nav_step(k, u_prev, k_ref, y_prev, y, log_row, msg, C, beta, P, om_held, dt_g, tun, xm, Pm, gain, steady, mm, I_w,
+             G, nm, nw, ref, nis, R):
     """The flight side of update ``k`` (module docstring); returns whether the MRP set of the regulated
     error (``sigma_BR`` of the estimate; ``sigma_hat`` when regulating) switched against ``y_prev``.
     ``nis`` (2,) receives the NIS of a star-tracker update and of the modal update (NaN when none).
@@ -130,7 +130,7 @@ def nav_step(k, msg, u_prev, C, beta, P, om_held, dt_g, tun, xm, Pm, mm, I_w, G,
         nis[0] = mekf_update(C, beta, P, C_m, w_hat, tun, z)
         w_hat = om_held - beta
     if k > 0:
-        nis[1] = modal_step(xm, Pm, u_prev, msg[14:17].copy(), mm)
+        nis[1] = modal_step(xm, Pm, u_prev, msg[14:17].copy(), mm, gain, steady)
     s, _ = mrp_switch(dcm_to_mrp(C))
     for i in range(3):
         y[i] = s[i]
@@ -231,6 +231,8 @@ class Navigator:
         n2 = 2 * self.nm
         self.xm = np.zeros(n2)
         self.Pm = np.eye(n2) * nv.eta_sigma0**2
+        self.gain = np.zeros((n2 + 3, 3))
+        self.steady = np.zeros(1, dtype=np.int64)
         self.nis = np.zeros(2)
         self.width = 17 + 4 * self.nm
         self.R = np.full((n_log, self.width), np.nan)
@@ -251,21 +253,22 @@ class Navigator:
         self.P[:, :] = 0.0
         self.P[:3, :3] = self.tuning.R_B
         self.P[3:, 3:] = np.eye(3) * self._bias_sigma0**2
-        u0 = np.zeros(3)
-        args = (0, self.msg, u0, self.C, self.beta, self.P, self.om_held, self.dt_g, self.tuning, self.xm, self.Pm,
-                self.mm, self.I_w, self.G, self.nm, self.nw, ref, 0, y_est, y_est, self.nis, 0, self.R)
+        # the arguments that stay the same objects for the whole run, after the per-update ones
+        self._s_args = (self.nm, self.nw, self.C_last, self.gstate, self.st_pend, self.ipend, *self.Z, self.cnt,
+                        self.n_g, self.n_st, self.n_lat, self.dt_c, self.models, self.msg)
+        self._n_args = (self.msg, self.C, self.beta, self.P, self.om_held, self.dt_g, self.tuning, self.xm, self.Pm,
+                        self.gain, self.steady, self.mm, self.I_w, self.G, self.nm, self.nw, ref, self.nis, self.R)
+        args = (0, np.zeros(3), 0, y_est, y_est, 0) + self._n_args
         self._k_nav = _entry(nav_step, args)
         self._k_nav(*args)
 
-    def step(self, k: int, y, u_prev, ref, k_ref: int, y_prev, y_est, log_row: int) -> bool:
-        """Update ``k``: sensors from the truth ``y``, estimators from the sensors and ``u_prev``; writes
-        ``y_est`` and returns the switch flag of the estimated error."""
-        if self._k_sensors(k, y, self.nm, self.nw, self.C_last, self.gstate, self.st_pend, self.ipend, *self.Z,
-                           self.cnt, self.n_g, self.n_st, self.n_lat, self.dt_c, self.models, self.msg):
+    def step(self, k: int, y, u_prev, k_ref: int, y_prev, y_est, log_row: int) -> bool:
+        """Update ``k``: sensors from the truth ``y``, estimators from the sensors and ``u_prev`` (the reference
+        is the one given to :meth:`reset`, sampled at ``k_ref``); writes ``y_est`` and returns the switch flag
+        of the estimated error."""
+        if self._k_sensors(k, y, *self._s_args):
             self._refill()
-        return self._k_nav(k, self.msg, u_prev, self.C, self.beta, self.P, self.om_held, self.dt_g, self.tuning,
-                           self.xm, self.Pm, self.mm, self.I_w, self.G, self.nm, self.nw, ref, k_ref, y_prev, y_est,
-                           self.nis, log_row, self.R)
+        return self._k_nav(k, u_prev, k_ref, y_prev, y_est, log_row, *self._n_args)
 
     def _refill(self) -> None:
         for i, (r, w) in enumerate(zip(self.rngs, self.widths)):
