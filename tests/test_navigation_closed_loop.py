@@ -120,3 +120,13 @@ def test_a_planned_slew_flown_on_estimates_reaches_its_target():
     assert r.att_error_deg[-1] < 0.01  # the true error against the target, degrees
     ke = r.navigation["knowledge_error_arcsec"]
     assert np.sqrt(np.mean(ke[:, :2] ** 2)) < 8.0
+
+
+def test_save_writes_the_estimates(estimated_run, tmp_path):
+    import pyarrow.parquet as pq
+
+    estimated_run.save(tmp_path)
+    tab = pq.read_table(tmp_path / "navigation.parquet").to_pydict()
+    assert np.array_equal(tab["sigma_hat1"], estimated_run.navigation["sigma_hat"][:, 0])
+    assert np.array_equal(tab["t"], estimated_run.t)
+    assert "knowledge_error_arcsec3" in tab and "nis_modal" in tab

@@ -132,7 +132,8 @@ class SimResult:
     ``mpc`` holds one entry per MPC step (``t``, ``status`` as strings, ``iterations``,
     ``active_set_size``, ``branch`` 0/1/2, ``solve_time``, ``V``, ``lyapunov_active``); ``qps`` the
     QPs the MPC solved when ``simulate(..., record_qps=True)`` (``None`` otherwise; not saved).
-    ``navigation`` (``navigation.mode = "estimated"`` only, else ``None``; not saved) holds the estimates
+    ``navigation`` (``navigation.mode = "estimated"`` only, else ``None``; :meth:`save` writes it to
+    ``navigation.parquet``, :meth:`load` does not read it) holds the estimates
     at the log samples (:data:`flexsat.navigation.navigator.NAV_LOG_NAMES`) and the knowledge error
     ``knowledge_error_arcsec`` (n, 3) of the attitude estimate.
     """
@@ -237,7 +238,8 @@ class SimResult:
         return pd.DataFrame(self.mpc)
 
     def save(self, directory) -> Path:
-        """Write ``trajectory.parquet`` (units in the field metadata), ``mpc.parquet`` and ``result.json``.
+        """Write ``trajectory.parquet`` (units in the field metadata), ``mpc.parquet``, ``result.json`` and, for a
+        run on estimates, ``navigation.parquet``.
 
         ``result.json`` holds the provenance, the status, success and message, and the scenario.
         """
@@ -250,6 +252,12 @@ class SimResult:
         d.mkdir(parents=True, exist_ok=True)
         self.to_parquet(d / "trajectory.parquet")
         pq.write_table(pa.table({k: np.asarray(v) for k, v in self.mpc.items()}), d / "mpc.parquet")
+        if self.navigation is not None:  # the estimates, one column per component (sigma_hat1, ...)
+            cols = {"t": np.asarray(self.t)}
+            for k, v in self.navigation.items():
+                v = np.asarray(v)
+                cols.update({k: v} if v.ndim == 1 else {f"{k}{i + 1}": v[:, i] for i in range(v.shape[1])})
+            pq.write_table(pa.table(cols), d / "navigation.parquet")
         meta = dict(self.provenance)
         meta.update(status=self.status, success=self.success, partial=self.partial, message=self.message)
         if not self.success:
