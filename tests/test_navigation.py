@@ -139,9 +139,11 @@ def test_gyro_quantisation_keeps_the_angle_and_scale_factor_misalignment_apply()
 
 def test_gyro_allan_deviation_reproduces_configured_arw_and_rrw():
     """The overlapping Allan deviation (allantools) of a still gyro follows N / sqrt(tau) and K sqrt(tau / 3):
-    a weighted fit of sigma^2 = N^2 / tau + K^2 tau / 3 over octave taus gives N and K within 10 %."""
+    a relative least-squares fit of sigma^2 = N^2 / tau + K^2 tau / 3 over octave taus gives N and K within
+    10 %. The taus stop at 1/100 of the record: beyond, one record holds too few independent averages and the
+    deviation is biased low (about -10 % at 1/30 over seeds 11 to 14; within 3 % at 1/100)."""
     allantools = pytest.importorskip("allantools")
-    N, K = 0.005 * ARW_UNIT, 0.05 * RRW_UNIT
+    N, K = 0.005 * ARW_UNIT, 0.5 * RRW_UNIT  # crossover sqrt(3) N / K = 62 s: a decade of each slope
     dt, n = 0.1, 4_000_000  # 10 Hz for 4e5 s
     m = GyroModel(dt, N, K, 0.0, 1.0, np.zeros(3), np.eye(3), 0.0)
     rng = sensors.sensor_rng(11, "gyro")
@@ -150,7 +152,7 @@ def test_gyro_allan_deviation_reproduces_configured_arw_and_rrw():
     Z[:, 3] = rng.standard_normal(n)
     out, _ = sensors.gyro_series(np.zeros((n, 3)), m, Z, np.zeros(9))
     taus = dt * 2.0 ** np.arange(0, 18)
-    taus = taus[taus <= n * dt / 10]
+    taus = taus[taus <= n * dt / 100]
     t2, ad, ade, _ = allantools.oadev(out[:, 0], rate=1.0 / dt, data_type="freq", taus=taus)
     A = np.column_stack([1.0 / t2, t2 / 3.0]) / ad[:, None] ** 2
     coef, *_ = np.linalg.lstsq(A, np.ones_like(ad), rcond=None)
