@@ -1,6 +1,6 @@
 """The navigation chain of the closed loop: sensors sampled from the truth, estimators fed only the sensors.
 
-Per inner update ``k`` (``t = k dt_c``), two compiled calls:
+Per inner update ``k`` (``t = k dt_c``), one compiled call (:func:`navigation_step`) of two parts:
 
 1. **truth side**, :func:`sensors_step`: from the loop's truth measurement vector ``y``
    (``[sigma_BN | omega_BN_B | eta | eta_dot | h_w | Omega | ...]``) it samples the gyro every
@@ -52,7 +52,7 @@ from flexsat.navigation.sensors import (
 from flexsat.navigation.small import mm_bt
 from flexsat.params import Piezo
 
-__all__ = ["Navigator", "sensors_step", "nav_step", "CHUNK", "NAV_LOG_NAMES"]
+__all__ = ["Navigator", "sensors_step", "nav_step", "navigation_step", "CHUNK", "NAV_LOG_NAMES"]
 
 #: Samples per block of pre-drawn normals of each sensor.
 CHUNK = 4096
@@ -172,6 +172,21 @@ def nav_step(k, u_prev, k_ref, y_prev, y, log_row, msg, C, beta, P, om_held, dt_
     return sw
 
 
+@njit(**_JIT)
+def navigation_step(k, y, u_prev, k_ref, y_prev, y_est, log_row, nm, nw, C_last, gstate, st_pend, ipend, Zg, Zst, Zs,
+                    Zt, cnt, n_g, n_st, n_lat, dt_c, models, msg, C, beta, P, om_held, dt_g, tun, xm, Pm, gain, steady,
+                    mm, I_w, G, ref, nis, R):
+    """:func:`sensors_step` then :func:`nav_step` in one compiled call (the loop's per-update entry).
+
+    Returns ``switched + 2 * refill``: the switch flag of :func:`nav_step` and whether a noise block is
+    used up (the caller refills it)."""
+    full = sensors_step(k, y, nm, nw, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, cnt, n_g, n_st, n_lat, dt_c,
+                        models, msg)
+    sw = nav_step(k, u_prev, k_ref, y_prev, y_est, log_row, msg, C, beta, P, om_held, dt_g, tun, xm, Pm, gain,
+                  steady, mm, I_w, G, nm, nw, ref, nis, R)
+    return (1 if sw else 0) + 2 * full
+
+
 #: Column groups of the navigation log (``SimResult.navigation``), in order, with their widths.
 NAV_LOG_NAMES = ("sigma_hat", "omega_hat", "beta_hat", "P_att_beta_diag", "eta_hat", "eta_dot_hat",
                  "P_modal_diag", "nis_star_tracker", "nis_modal")
@@ -259,16 +274,20 @@ class Navigator:
         self._n_args = (self.msg, self.C, self.beta, self.P, self.om_held, self.dt_g, self.tuning, self.xm, self.Pm,
                         self.gain, self.steady, self.mm, self.I_w, self.G, self.nm, self.nw, ref, self.nis, self.R)
         args = (0, np.zeros(3), 0, y_est, y_est, 0) + self._n_args
-        self._k_nav = _entry(nav_step, args)
-        self._k_nav(*args)
+        _entry(nav_step, args)(*args)
+        self._all_args = self._s_args + (self.C, self.beta, self.P, self.om_held, self.dt_g, self.tuning, self.xm,
+                                         self.Pm, self.gain, self.steady, self.mm, self.I_w, self.G, ref, self.nis,
+                                         self.R)
+        self._k_step = _entry(navigation_step, (1, y, np.zeros(3), 0, y_est, y_est, -1) + self._all_args)
 
     def step(self, k: int, y, u_prev, k_ref: int, y_prev, y_est, log_row: int) -> bool:
         """Update ``k``: sensors from the truth ``y``, estimators from the sensors and ``u_prev`` (the reference
         is the one given to :meth:`reset`, sampled at ``k_ref``); writes ``y_est`` and returns the switch flag
         of the estimated error."""
-        if self._k_sensors(k, y, *self._s_args):
+        code = self._k_step(k, y, u_prev, k_ref, y_prev, y_est, log_row, *self._all_args)
+        if code > 1:
             self._refill()
-        return self._k_nav(k, u_prev, k_ref, y_prev, y_est, log_row, *self._n_args)
+        return (code & 1) == 1
 
     def _refill(self) -> None:
         for i, (r, w) in enumerate(zip(self.rngs, self.widths)):
