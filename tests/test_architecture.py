@@ -24,6 +24,9 @@ FORBIDDEN = {
     "qp": ["dynamics", "control", "sim", "metrics", "campaign", "report", "cli", "config"],
     "guidance": ["config", "dynamics", "qp", "control", "sim", "metrics", "campaign", "report", "cli"],
     "control": ["sim", "metrics", "campaign", "report", "cli", "config"],
+    # sensor models (truth side, fed the truth state by sim) and estimators (flight software, nominal
+    # parameters only): above dynamics, beside control, below sim
+    "navigation": ["control", "sim", "metrics", "campaign", "report", "cli", "config"],
     "sim": ["campaign", "report", "cli"],
     "kernels": ["campaign", "report", "cli"],
     "metrics": ["campaign", "report", "cli", "control"],

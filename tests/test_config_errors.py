@@ -114,6 +114,17 @@ RULE_CASES = [
     (["schedule_slews_fit"], '[reference]\nkind = "schedule"\ntimes = [0.0, 5.0, 10.0]\n'
      "targets = [[0.0, 0.0, 0.0], [60.0, 0.0, 0.0], [0.0, 0.0, 0.0]]\n" + OTHER,
      [("reference.times", "after times[1] = 5.0 s"), ("reference.times", "after times[2] = 10.0 s"), OTHER_HIT]),
+    (["gyro_period", "star_tracker_timing"],
+     '[sensors]\nkind = "modelled"\n[sensors.gyro]\nrate = 30.0\n[sensors.star_tracker]\nrate = 7.0\n'
+     "latency = 0.015\n",
+     [("sensors.gyro.rate", "integer multiple of controller.dt_c"),
+      ("sensors.star_tracker.rate", "integer multiple of the gyro period"),
+      ("sensors.star_tracker.latency", "whole number of controller.dt_c")]),
+    (["outage_windows", "estimated_needs_sensors"],
+     '[navigation]\nmode = "estimated"\n[sensors.star_tracker]\noutage_start = [0.0, 5.0]\n'
+     "outage_end = [2.0, 4.0]\n",
+     [("sensors.star_tracker.outage_end", "window 1 ends"), ("sensors.star_tracker.outage_start", "covers t = 0"),
+      ("navigation.mode", "needs sensors.kind")]),
 ]
 
 
@@ -135,7 +146,7 @@ def test_rule_reports_every_error_of_the_file(names, text, expected):
 
 
 def _default_shape(shape: tuple) -> tuple:
-    sizes = {"n_modes": 3, "n_wheels": 3, "n_attitude": 3, "n_schedule": 1, "n_ref_attitude": 3}
+    sizes = {"n_modes": 3, "n_wheels": 3, "n_attitude": 3, "n_schedule": 1, "n_ref_attitude": 3, "n_outages": 1}
     return tuple(sizes[s] if isinstance(s, str) else s for s in shape)
 
 
