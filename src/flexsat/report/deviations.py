@@ -400,6 +400,82 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "name and absolute paths by default (--no-host-info or FLEXSAT_NO_HOST_INFO=1 leaves them out).",
        "After kill -9 the forkserver, the resource tracker and the workers stayed alive for minutes; a "
        "truncated provenance.json blocked --resume without naming the file."),
+    _d("I16", "Tracking error and its MRP set", "flexsat.guidance.tracking, control/fbl.py, control/baseline_smc.py",
+       "Regulates σ_BN to zero only.",
+       "Every controller regulates the tracking error of Basilisk's attTrackingError: σ_BR = σ_BN ⊖ σ_RN in the "
+       "set |σ_BR| ≤ 1, ω_BR = ω_BN − C_BN ω_RN, with the reference's feed-forward. The FBL output is y = σ_BR "
+       "and its second derivative uses the B-frame derivative of ω_RN_B (dω_RN_B − ω_BN × ω_RN_B). "
+       "Measurement.switched means that σ_BR changed set, detected by the sign of the quaternion product of "
+       "consecutive errors ((1−|a|²)(1−|b|²) + 4a·b < 0). The baseline's ω_max bounds the rate relative to the "
+       "reference. With the default reference (regulate) the guidance work is skipped and the arithmetic is "
+       "today's, bit for bit.",
+       "A user flies a commanded attitude, not only a return to the origin; Basilisk's convention is the one "
+       "GNC engineers know, and the reproduction is unchanged."),
+    _d("I17", "The minimum-time figure: a reference time and a true lower bound", "flexsat.metrics, docs/guidance.md",
+       "Quotes a per-axis time-optimal settling time.",
+       "The per-axis bang-bang time of earlier releases is kept under its honest name, a per-axis reference time "
+       "(the reproduction tables keep their old label and numbers). The lower bound of a rest-to-rest slew of "
+       "angle Θ is T ≥ 2 √(Θ J_min / (|u|_max + d_max)), with the truth J_min, the largest body torque the "
+       "faulted wheel box can produce and a bound on the disturbance; for S2 it is 13.1 s, below the 17.8 s "
+       "solved minimum time.",
+       "A per-axis time is no bound for a coupled three-axis slew: S1's θ settles at 0.74 times it."),
+    _d("I18", "Planned slews", "flexsat.guidance.slew, [reference]",
+       "—",
+       "A planned slew is a rest-to-rest eigen-axis profile sized from nominal data only: the torque box projected "
+       "on the axis with authority_margin = 0.25 of the nominal per-wheel box (with +30 % inertia and a wheel at "
+       "0.4 effectiveness about 20 % of the delivered box is left for feedback), a rate limit and an optional "
+       "wheel-momentum capacity reference.h_w_max (default inf: the wheels have no capacity parameter). A slew "
+       "starts from initial.attitude and assumes rest and zero system momentum. A schedule flies each change of "
+       "target as a planned slew (transition = \"step\" is available); a slew that overruns the next time is a "
+       "configuration error. Shaping (ZV, ZVD, multi-mode by convolution) is optional. Vibration counts as "
+       "settled when the modal energy stays below (2 %)² of its peak, the 2 % of eta_settle.",
+       "A step command saturates the wheels and excites the modes; the controller cannot know the faults, so the "
+       "plan keeps a margin instead."),
+    _d("I19", "Your own controller", "flexsat.control.plugin, docs/controllers.md",
+       "—",
+       "Only ControlOutput.tau_cmd is required. A missing u_c is logged as −G_nom τ_cmd with the nominal axes "
+       "(what the controller asked for; u_delivered is what it got); u_c_raw as u_c; v, v_eff and ξ̂ as NaN "
+       "(they do not apply). controller.kind = \"python\" imports entry = \"module:Name\" (or an entry point of "
+       "the group flexsat.controllers) and builds it with Name.from_scenario(scenario, **options) if present, "
+       "else Name(scenario, **options); a campaign builds it once in the parent to fail early, then each worker "
+       "imports it by name. The nominal-only rule is documented, not enforced: the controller receives the "
+       "scenario, as the built-ins do. Outputs of user controllers are checked every period; the built-ins "
+       "only on the first.",
+       "A GNC engineer's own law runs in the same loop, campaign and comparison as the built-ins, with a "
+       "one-line error when it is wrong."),
+    _d("I20", "Comparison and quick look", "flexsat compare, flexsat plot, SimResult.plot",
+       "—",
+       "Differences are each run minus the first; anything involving NaN or inf − inf is shown as n/a and a "
+       "settling time never reached as \"not settled\". Effort ∫|u|² dt and wheel energy ∫P dt are trapezoidal "
+       "integrals over the logged samples. --controller replaces controller.kind of scenario inputs only. "
+       "SimResult.plot and _repr_html_ import flexsat.report.quicklook lazily: the one sanctioned upward "
+       "import, checked by the architecture test.",
+       "Runs compared in one command, and a figure of a run from the run itself."),
+    _d("I21", "Navigation", "flexsat.navigation, [sensors], [navigation]",
+       "The controller sees the noise-free state, modal coordinates included.",
+       "With navigation.mode = \"estimated\" the controller sees only estimates: a multiplicative EKF "
+       "(attitude and gyro bias; Markley and Crassidis, Joseph update) and a Kalman filter on the nominal modal "
+       "model driven by the commanded torque and the strain sensors. The gyro integrates the true rotation "
+       "between its samples (the first sample is the instantaneous rate); bias instability is a first-order "
+       "Gauss-Markov process that the MEKF treats as extra rate random walk 2σ²/τ; the MEKF starts from the "
+       "first star-tracker sample with its noise as covariance (no outage at t = 0 when estimating); a "
+       "delayed star-tracker sample is compared with the estimate turned back by ω̂ × latency; the modal model "
+       "is linearised at rest with the nominal piezo loop; the filters do not estimate scale factor, "
+       "misalignment or quantisation; the wheel momentum handed to the controller comes from the tachometers, "
+       "ω̂ and the nominal wheel inertia. Each sensor's noise stream is "
+       "SeedSequence(sensors.seed, spawn_key=(crc32(\"sensor:\" + name),)). In the faulty S2 loop the modal "
+       "observer is not consistent (its input is the commanded torque, which faults change); its consistency "
+       "holds on the nominal plant.",
+       "Results without sensor noise, delay and estimation error are not credible; no spacecraft measures η."),
+    _d("I22", "Wheel layouts and config dump", "wheels.layout, flexsat config dump",
+       "—",
+       "wheels.layout = custom | pyramid | orthogonal | orthogonal_skew computes the axes at load time (unit norm "
+       "to 1e-15); the pyramid angle is the cant from body z (default 54.7356 deg, G Gᵀ = 4/3 I), the convention "
+       "of allocation.pyramid_axes; explicit axes that differ from the layout's are refused. config dump writes a "
+       "unit on every number (\"dimensionless\" included) and keeps the comments of the scenario file and its "
+       "base chain, with the project's own writer (lossless, and tomlkit would only add a dependency).",
+       "A 4-wheel pyramid no longer has to be typed as unit vectors to 1e-9; a dumped file says what its numbers "
+       "are."),
 )
 
 GROUPS = (
