@@ -21,6 +21,7 @@ FORBIDDEN = {
     "attitude": ["params", "config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "report", "cli"],
     "params": ["config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "report", "cli"],
     "dynamics": ["control", "qp", "sim", "metrics", "campaign", "report", "cli", "config"],
+    "environment": ["dynamics", "guidance", "control", "qp", "sim", "metrics", "campaign", "report", "cli", "config"],
     "qp": ["dynamics", "control", "sim", "metrics", "campaign", "report", "cli", "config"],
     "control": ["sim", "metrics", "campaign", "report", "cli", "config"],
     "sim": ["campaign", "report", "cli"],

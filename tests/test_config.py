@@ -343,7 +343,8 @@ def test_every_array_default_fits_its_declared_shape():
     assert arrays == set(cfg.ARRAY_SHAPES)
     assert set(cfg.AUTO_SIZED) <= arrays
     s = Scenario()
-    sizes = {"n_modes": s.spacecraft.modes.n_modes, "n_wheels": s.wheels.n_wheels, "n_attitude": 3}
+    sizes = {"n_modes": s.spacecraft.modes.n_modes, "n_wheels": s.wheels.n_wheels, "n_attitude": 3,
+             "n_rods": s.magnetorquers.axes.shape[1]}
     for path, shape in cfg.ARRAY_SHAPES.items():
         want = tuple(sizes[d] if isinstance(d, str) else d for d in shape)
         assert cfg._getattr_path(s, path).shape == want, path

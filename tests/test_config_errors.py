@@ -96,6 +96,17 @@ RULE_CASES = [
     (["step_counts"], "[sim]\nt_final = 1e308\n" + OTHER, [("sim.t_final", "more than the 2^53"), OTHER_HIT]),
     (["memory_budget"], "[controller]\nN_p = 100000\nN_u = 100000\n" + OTHER,
      [("controller.N_p", "more than the budget"), OTHER_HIT]),
+    (["stribeck_peak"], '[wheels]\nfriction = "stribeck"\nf_coulomb = 0.02\nf_static = 0.01\n' + OTHER,
+     [("wheels.f_static", "must be >= wheels.f_coulomb"), OTHER_HIT]),
+    (["speed_limit_rk4"], '[wheels]\nOmega_max = 600.0\n[sim]\nintegrator = "solve_ivp"\n' + OTHER,
+     [("wheels.Omega_max", "needs sim.integrator"), OTHER_HIT]),
+    (["rod_axes_unit"], '[magnetorquers]\nenabled = true\naxes = [[2.0, 0.0], [0.0, 1.0], [0.0, 0.0]]\n'
+     'm_max = [50.0, 50.0]\n' + OTHER, [("magnetorquers.axes", "column 1 is not a unit vector"), OTHER_HIT]),
+    (["dumping_needs_rods", "momentum_period"], '[momentum]\nenabled = true\ndt = 0.015\n',
+     [("momentum.enabled", "needs magnetorquers.enabled"), ("momentum.enabled", "needs environment.magnetic_field"),
+      ("momentum.dt", "integer multiple of controller.dt_c")]),
+    (["orbit_above_ground"], '[environment]\ngravity_gradient = true\n[environment.orbit]\nkind = "keplerian"\n'
+     'a = 7000000.0\ne = 0.2\n' + OTHER, [("environment.orbit.a", "is not above"), OTHER_HIT]),
 ]
 
 
@@ -117,7 +128,7 @@ def test_rule_reports_every_error_of_the_file(names, text, expected):
 
 
 def _default_shape(shape: tuple) -> tuple:
-    sizes = {"n_modes": 3, "n_wheels": 3, "n_attitude": 3}
+    sizes = {"n_modes": 3, "n_wheels": 3, "n_attitude": 3, "n_rods": 3}
     return tuple(sizes[s] if isinstance(s, str) else s for s in shape)
 
 

@@ -1217,6 +1217,68 @@ def _rk4_stable(scn, sizes):
             yield "sim.dt", (f"{s.dt!r} s exceeds the RK4 stability limit {_RK4_REAL_LIMIT / lam:.4g} s of the "
                              f"dc_motor current pole R_a/L_a + 1/tau_c = {lam:.4g} 1/s (use dt = 1e-3 with dc_motor)")
 
+@_rule("wheels.friction", "wheels.f_static", "wheels.f_coulomb", block=False)
+def _stribeck_peak(scn, sizes):
+    """With `wheels.friction = "stribeck"`, `wheels.f_static >= wheels.f_coulomb` (the breakaway peak is at least
+    the Coulomb level)."""
+    w = scn.wheels
+    if w.friction == "stribeck" and w.f_static < w.f_coulomb:
+        yield "wheels.f_static", (f"must be >= wheels.f_coulomb = {w.f_coulomb!r} N m for the stribeck model, "
+                                  f"got {w.f_static!r} N m")
+
+
+@_rule("wheels.Omega_max", "sim.integrator", block=False)
+def _speed_limit_rk4(scn, sizes):
+    """A finite `wheels.Omega_max` needs `sim.integrator = "rk4"` (the limit is decided at the start of each RK4
+    step, as Basilisk decides it once per update)."""
+    if math.isfinite(scn.wheels.Omega_max) and scn.sim.integrator != "rk4":
+        yield "wheels.Omega_max", "a finite speed limit needs sim.integrator = \"rk4\" (it is decided per RK4 step)"
+
+
+@_rule("magnetorquers.axes", "magnetorquers.enabled")
+def _rod_axes_unit(scn, sizes):
+    """The columns of `magnetorquers.axes` are unit vectors (to `flexsat.params.AXIS_NORM_TOL`) when the rods are
+    fitted."""
+    if scn.magnetorquers.enabled:
+        err = axes_norm_error(np.asarray(scn.magnetorquers.axes, dtype=float))
+        if np.any(err > AXIS_NORM_TOL):
+            j = int(np.argmax(err))
+            yield "magnetorquers.axes", f"column {j + 1} is not a unit vector (| |a| - 1 | = {err[j]:.3g})"
+
+
+@_rule("momentum.enabled", "magnetorquers.enabled", "environment.magnetic_field", block=False)
+def _dumping_needs_rods(scn, sizes):
+    """`momentum.enabled` needs `magnetorquers.enabled` and a magnetic field (`environment.magnetic_field` not
+    "none")."""
+    if scn.momentum.enabled:
+        if not scn.magnetorquers.enabled:
+            yield "momentum.enabled", "needs magnetorquers.enabled = true (the law commands the rods)"
+        if scn.environment.magnetic_field == "none":
+            yield "momentum.enabled", "needs environment.magnetic_field (the rods act against the field)"
+
+
+@_rule("momentum.dt", "controller.dt_c", "momentum.enabled", block=False)
+def _momentum_period(scn, sizes):
+    """`momentum.dt` is an integer multiple of `controller.dt_c` when `momentum.enabled` (within
+    `flexsat.params.MULTIPLE_RTOL`)."""
+    a, b = scn.momentum.dt, scn.controller.dt_c
+    if scn.momentum.enabled and a / b <= MAX_STEP_COUNT and not _is_multiple(a, b):
+        yield "momentum.dt", f"must be an integer multiple of controller.dt_c = {b!r} s, got {a!r} s"
+
+
+@_rule("environment.orbit.a", "environment.orbit.e", "environment.orbit.kind", "environment.R_ref",
+       "environment.gravity_gradient", "environment.magnetic_field", block=False)
+def _orbit_above_ground(scn, sizes):
+    """With an environment torque on, the periapsis `a (1 - e)` of `environment.orbit` lies above
+    `environment.R_ref`."""
+    env, o = scn.environment, scn.environment.orbit
+    if env.gravity_gradient or env.magnetic_field != "none":
+        e = 0.0 if o.kind == "circular" else o.e
+        if o.a * (1.0 - e) <= env.R_ref:
+            yield "environment.orbit.a", (f"periapsis a (1 - e) = {o.a * (1.0 - e):.6g} m is not above "
+                                          f"environment.R_ref = {env.R_ref:.6g} m")
+
+
 def _rk4_amplification(z):
     """``|R(z)|`` of RK4, ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24`` (stable where it is ``<= 1``)."""
     return np.abs(1.0 + z * (1.0 + z * (0.5 + z * (1.0 / 6.0 + z / 24.0))))

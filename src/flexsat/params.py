@@ -67,6 +67,10 @@ __all__ = [
     "ControllerConfig",
     "BaselineConfig",
     "SimConfig",
+    "OrbitParams",
+    "Environment",
+    "Magnetorquers",
+    "MomentumManagement",
     "Scenario",
     "J_S_PAPER",
     "DELTA_BENCHMARK",
@@ -299,6 +303,7 @@ DIMENSIONS: dict[str, tuple[str | None, int, str]] = {
     "n_modes": ("spacecraft.modes.omega_f", 0, "one entry per mode"),
     "n_wheels": ("wheels.axes", 1, "one column per wheel"),
     "n_attitude": (None, 0, "3, or 4 for a quaternion"),
+    "n_rods": ("magnetorquers.axes", 1, "one column per magnetorquer rod"),
 }
 
 
@@ -442,6 +447,23 @@ class Wheels(_Section):
     tau_c: float = param(0.01, "s", "Time constant of the motor current loop.", "C", range=_GT0)
     b_hat: float = param(1.21e-3, "N m s/rad", "Friction coefficient the current loop compensates (= b).", "C",
                          range=_GE0)
+    Omega_max: float = param(
+        math.inf, "rad/s", "Wheel speed limit (Basilisk RW Omega_max): at |Omega| >= Omega_max a motor command that "
+        "would spin the wheel further up is zeroed, decided at the start of each RK4 step; inf = no limit "
+        "(typical 300 to 700 rad/s).", "B Basilisk reactionWheelStateEffector", range=gt(0.0, allow_inf=True))
+    friction: Literal["none", "coulomb", "stribeck"] = param(
+        "none", "-", "Bearing friction of Basilisk's RW model: none; coulomb = f_coulomb sign(Omega) + b Omega; "
+        "stribeck = sqrt(2e) (f_static - f_coulomb) exp(-x^2/2) x/sqrt(2) + f_coulomb tanh(10 Omega/beta_static) + "
+        "b Omega with x = Omega/beta_static; both ramp linearly to 0 for |Omega| < omega_limit_cycle. With friction "
+        "the ideal actuator also feels the viscous b.", "B Basilisk reactionWheelStateEffector")
+    f_coulomb: float = param(0.0, "N m", "Coulomb friction torque (typical 0.005 to 0.05).", "B", range=_GE0)
+    f_static: float = param(0.0, "N m", "Static (breakaway) friction peak of the stribeck model, >= f_coulomb.",
+                            "B", range=_GE0)
+    beta_static: float = param(1.0, "rad/s", "Stribeck velocity (width of the static-friction peak).", "B",
+                               range=_GT0)
+    omega_limit_cycle: float = param(1e-4, "rad/s", "Half-width of the linear friction ramp through Omega = 0 "
+                                     "(Basilisk omegaLimitCycle; avoids a discontinuity at rest).", "B",
+                                     range=_GT0)
 
     @property
     def n_wheels(self) -> int:
@@ -634,6 +656,77 @@ class SimConfig(_Section):
 
 
 @dataclass(frozen=True)
+class OrbitParams(_Section):
+    """Two-body orbit from minimal elements (flexsat.environment.orbit; docs/momentum.md)."""
+
+    kind: Literal["circular", "keplerian"] = param(
+        "circular", "-", "circular (e forced to 0; argp_deg + f0_deg is the argument of latitude) or keplerian.",
+        "C")
+    mu: float = param(3.986004418e14, "m^3/s^2", "Gravitational parameter of the Earth.", "B", range=_GT0)
+    a: float = param(6878137.0, "m", "Semi-major axis (default: 500 km altitude, period 5677 s).", "B", range=_GT0)
+    e: float = param(0.0, "-", "Eccentricity (keplerian only).", "C", range=between(0.0, 1.0, hi_open=True),
+                     why="closed orbits only")
+    i_deg: float = param(97.4, "deg", "Inclination (97.4: sun-synchronous at 500 km).", "B")
+    raan_deg: float = param(0.0, "deg", "Right ascension of the ascending node.", "C")
+    argp_deg: float = param(0.0, "deg", "Argument of periapsis.", "C")
+    f0_deg: float = param(0.0, "deg", "True anomaly at t = 0.", "C")
+
+
+@dataclass(frozen=True)
+class Environment(_Section):
+    """Orbit environment torques of the truth plant: gravity gradient, geomagnetic field, residual dipole
+    (flexsat.environment; docs/momentum.md). All off by default; the disturbance section (Eq. 78) is independent."""
+
+    gravity_gradient: bool = param(False, "-", "Apply T = 3 mu/|r|^5 (r_B x J r_B) with the truth inertia.", "B")
+    magnetic_field: Literal["none", "centred_dipole", "tilted_dipole", "igrf"] = param(
+        "none", "-", "Geomagnetic field: none, centred_dipole (g10 only), tilted_dipole (g10, g11, h11; Basilisk "
+        "magneticFieldCenteredDipole) or igrf (ppigrf, extra flexsat[igrf]; tabulated every igrf_dt).", "B")
+    g10: float = param(-30926.00e-9, "T", "Gauss coefficient g10 (Basilisk's Earth value).", "B")
+    g11: float = param(-2318.00e-9, "T", "Gauss coefficient g11 (tilted_dipole).", "B")
+    h11: float = param(5817.00e-9, "T", "Gauss coefficient h11 (tilted_dipole).", "B")
+    R_ref: float = param(6371.2e3, "m", "Reference radius of the dipole coefficients.", "B", range=_GT0)
+    theta0: float = param(0.0, "rad", "Angle of the Earth-fixed x axis from N's x axis at t = 0 (Greenwich "
+                          "sidereal angle).", "C")
+    omega_E: float = param(7.2921159e-5, "rad/s", "Earth rotation rate about N's z axis (uniform rotation, no "
+                           "precession or nutation).", "B", range=_GE0)
+    igrf_epoch: str = param("2025-01-01", "-", "Date of the IGRF coefficients (ISO format).", "C")
+    igrf_dt: float = param(10.0, "s", "Time step of the IGRF table along the orbit (linear interpolation).", "C",
+                           range=_GT0)
+    residual_dipole: np.ndarray = param((0.0,) * 3, "A m^2", "Residual magnetic dipole of the spacecraft in B "
+                                        "(typical 0.1 to 1).", "B", shape=(3,))
+    orbit: OrbitParams = field(default_factory=OrbitParams)
+
+
+@dataclass(frozen=True)
+class Magnetorquers(_Section):
+    """Magnetic torque rods of the truth plant: body dipole m = A m_rods, torque m x B_B (Basilisk MtbEffector)."""
+
+    enabled: bool = param(False, "-", "Fit the rods (their commands come from the momentum section).", "C")
+    axes: np.ndarray = param(np.eye(3).tolist(), "-", "Unit rod axes as the columns of a (3, n_rods) matrix; "
+                             "their number sets n_rods.", "C", shape=(3, "n_rods"))
+    m_max: np.ndarray = param((50.0,) * 3, "A m^2", "Dipole limit of each rod (typical 10 to 100 for a few "
+                              "hundred kg).", "B", shape=("n_rods",), range=_GT0, why="rod dipole limits")
+
+
+@dataclass(frozen=True)
+class MomentumManagement(_Section):
+    """Flight-software wheel momentum dumping beside the attitude controller (flexsat.control.momentum):
+    cross-product law m = k (dh x B) / |B|^2, dh = G (I_w Omega) - h_target, mapped to the rods and clipped."""
+
+    enabled: bool = param(False, "-", "Run the dumping law (needs magnetorquers.enabled and a magnetic field).",
+                          "C")
+    gain: float = param(5e-4, "1/s", "Gain k: the dumping torque is -k dh_perp (the part of dh across B).", "C",
+                        range=_GT0)
+    h_target: np.ndarray = param((0.0,) * 3, "N m s", "Wheel momentum target in B.", "C", shape=(3,))
+    dt: float = param(1.0, "s", "Update period of the law; an integer multiple of controller.dt_c.", "C",
+                      range=_GT0)
+    field_model: Literal["tilted_dipole", "centred_dipole"] = param(
+        "tilted_dipole", "-", "The flight software's field model: a dipole with the environment section's "
+        "coefficients on the scenario's orbit (perfect orbit knowledge), rotated into B with the measured "
+        "attitude (a model error against the igrf truth).", "C")
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A complete, self-consistent simulation case.
 
@@ -653,6 +746,9 @@ class Scenario:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    environment: Environment = field(default_factory=Environment)
+    magnetorquers: Magnetorquers = field(default_factory=Magnetorquers)
+    momentum: MomentumManagement = field(default_factory=MomentumManagement)
 
     def truth_spacecraft(self) -> Spacecraft:
         """The plant's spacecraft: ``J_true = scale J_s + delta_J``, modes scaled by

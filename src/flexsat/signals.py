@@ -80,6 +80,10 @@ LOOP_SIGNALS: tuple[Signal, ...] = (
     Signal("v_eff", "veff", "rad/s^2", "3", "virtual input after the disturbance compensation"),
     Signal("xi_hat", "xihat", "rad/s^2", "3", "ESO estimate of the lumped disturbance"),
     Signal("d", "d", "N m", "3", "external disturbance torque d(t), in B"),
+    Signal("T_env", "Tenv", "N m", "3", "environment torque in B: gravity gradient + residual dipole"),
+    Signal("T_mtb", "Tmtb", "N m", "3", "magnetorquer torque in B, m_mtb x B_B"),
+    Signal("B_B", "BB", "T", "3", "geomagnetic field in B (truth)"),
+    Signal("m_mtb", "mmtb", "A m^2", "3", "magnetorquer dipole in B (after the rod limits)"),
     Signal("euler_deg", "euler", "deg", "3", "3-2-1 Euler angles (phi, theta, psi)"),
     Signal("att_error_deg", "att_error_deg", "deg", "1", "principal-angle attitude error"),
 )

@@ -42,13 +42,16 @@ from flexsat.attitude import mrp_principal_angle, mrp_to_euler321
 from flexsat.blas import single_threaded_blas
 from flexsat.dynamics.model import (
     N_DIAG_EXTRA,
+    N_ENV,
     RK4_BUFFER_ROWS,
     derivative_into,
     diagnostics_into,
     disturbance_torque,
+    environment_into,
     motor_voltage,
     piezo_input,
     rk4_advance,
+    speed_gate_into,
     wheel_speed,
 )
 from flexsat.dynamics.plant import Plant
@@ -84,6 +87,16 @@ def build_plant(scenario: Scenario) -> Plant:
     ``propagate`` integrates.
     """
     return Plant.from_scenario(scenario)
+
+
+def build_momentum_manager(scenario: Scenario):
+    """The flight software's momentum-dumping law (:class:`flexsat.control.momentum.MomentumManager`,
+    nominal data only), or ``None`` when ``momentum.enabled`` is false."""
+    if not scenario.momentum.enabled:
+        return None
+    from flexsat.control.momentum import MomentumManager
+
+    return MomentumManager.from_scenario(scenario)
 
 
 def build_controller(scenario: Scenario):
@@ -161,6 +174,10 @@ class SimResult:
     provenance: dict = field(default_factory=dict)
     bad_signal: str = ""
     t_stop: float = float("nan")
+    T_env: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    T_mtb: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    B_B: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    m_mtb: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @property
     def partial(self) -> bool:
@@ -300,7 +317,7 @@ def log_layout(n_modes: int, n_wheels: int, dc_motor: bool) -> LogLayout:
 
 
 @njit(**_JIT)
-def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, row, xd):
+def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, row, xd):
     """Write the logged signals of one sample into ``row`` (offsets ``lay``, a :class:`LogLayout`).
 
     At time ``t``, state ``x`` and held wheel command ``tau``: the state, the plant diagnostics
@@ -309,7 +326,9 @@ def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, row, xd):
     power ``sum_i e_i i_i`` (dc_motor, spec §2.3), the net wheel torque
     ``tau_w = h_w_dot`` (:func:`~flexsat.dynamics.model.derivative_into`, written into the scratch
     ``xd``), the body torque ``u_delivered = -G tau_w``, the piezo input ``u_p`` (spec §2.4),
-    ``d(t)`` (spec §2.6), and the controller signals passed in.
+    ``d(t)`` (spec §2.6), the environment torques and field (:func:`~flexsat.dynamics.model.environment_into`)
+    with the magnetorquer dipole ``mtb`` (in B), and the controller signals passed in. ``tau_w`` is
+    that of the speed-gated command (:func:`~flexsat.dynamics.model.speed_gate_into`) when ``Omega_max`` is finite.
     """
     nm = m.delta.shape[0]
     nw = m.G.shape[1]
@@ -318,7 +337,13 @@ def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, row, xd):
     zero3 = np.zeros(3)
     # the calls that take the model first, in one block (its reference counts then cancel)
     diagnostics_into(x, m, row[lay.Omega:lay.Omega + nw + N_DIAG_EXTRA])
-    derivative_into(t, x, tau, zero3, zero3, m, xd)
+    taug = tau
+    if m.Omega_max < np.inf:
+        taug = np.empty(nw)
+        speed_gate_into(x, tau, m, taug)
+    derivative_into(t, x, taug, zero3, zero3, mtb, m, xd)
+    env = np.empty(N_ENV)
+    environment_into(t, x, mtb, m, env)
     up = piezo_input(x[6 + nm:o_h], zero3, m.K_p, m.up_max)
     d = disturbance_torque(t, m)
     G = m.G
@@ -354,16 +379,21 @@ def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, row, xd):
         row[lay.v + i] = v[i]
         row[lay.v_eff + i] = v_eff[i]
         row[lay.xi_hat + i] = xi_hat[i]
+        row[lay.T_env + i] = env[i]
+        row[lay.T_mtb + i] = env[3 + i]
+        row[lay.B_B + i] = env[6 + i]
+        row[lay.m_mtb + i] = mtb[i]
 
 
 @njit(**_JIT)
-def loop_step(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, dt, m, lay, R, buf, y):
+def loop_step(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, dt, m, lay, R, buf, y):
     """One inner period of the closed loop after the controller update, in one compiled call.
 
     1. if ``log_row >= 0``: log the sample ``(t, x, tau)`` and the controller signals
        ``u_c, u_c_raw, v, v_eff, xi_hat`` into ``R[log_row]`` (:func:`log_sample`);
-    2. if ``n_sub > 0``: ``n_sub`` RK4 steps of ``dt`` in place on ``x`` with ``tau`` held
-       (:func:`~flexsat.dynamics.model.rk4_advance`; zero external piezo input and user torque);
+    2. if ``n_sub > 0``: ``n_sub`` RK4 steps of ``dt`` in place on ``x`` with ``tau`` and the
+       magnetorquer dipole ``mtb`` (in B) held (:func:`~flexsat.dynamics.model.rk4_advance`; zero
+       external piezo input and user torque);
     3. write the measurement of the (new) state into ``y``, ``[sigma | omega | eta | eta_dot | h_w | Omega]``.
 
     Returns ``n_sw + (status << 32)``: ``n_sw`` shadow-set switches of the RK4 steps and the status
@@ -376,11 +406,11 @@ def loop_step(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, dt, m, 
     nw = G.shape[1]
     n = x.shape[0]
     if log_row >= 0:
-        log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, R[log_row], buf[0])
+        log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, R[log_row], buf[0])
     nsw = 0
     if n_sub > 0:
         zero3 = np.zeros(3)
-        nsw = rk4_advance(t, x, dt, n_sub, tau, zero3, zero3, m, buf)
+        nsw = rk4_advance(t, x, dt, n_sub, tau, zero3, zero3, mtb, m, buf)
     status = 0
     for i in range(n):
         if not np.isfinite(x[i]):
@@ -514,8 +544,11 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float) -> SimRes
     ctl = (zero3, zero3, zero3, zero3, zero3)  # u_c, u_c_raw, v, v_eff, xi_hat
     n_y = L.h_w.stop + nw
     y = np.empty(n_y)
-    loop_step(0.0, x, tau, *ctl, -1, 0, dt, m, lay, R, buf, y)
-    step = _entry_point(loop_step, (0.0, x, tau, *ctl, -1, 0, dt, m, lay, R, buf, y))
+    mtb = np.zeros(3)  # magnetorquer dipole in B, held between momentum-management updates
+    manager = build_momentum_manager(scenario)
+    mm_every = _ratio(scenario.momentum.dt, dt_c, "momentum.dt") if manager is not None else 0
+    loop_step(0.0, x, tau, mtb, *ctl, -1, 0, dt, m, lay, R, buf, y)
+    step = _entry_point(loop_step, (0.0, x, tau, mtb, *ctl, -1, 0, dt, m, lay, R, buf, y))
     if controller is not None:
         controller.reset(0.0, Measurement(sigma_BN=y[s_sig], omega_BN_B=y[s_om], eta=y[s_eta], eta_dot=y[s_psi],
                                           h_w=y[s_hw], Omega=y[s_Om], switched=False))
@@ -547,13 +580,15 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float) -> SimRes
                 if tau.shape != (nw,):
                     raise ValueError(f"tau_cmd must have shape ({nw},), got {tau.shape}")
                 ctl = tuple(_as_vec3(a) for a in ctl)
+        if manager is not None and k % mm_every == 0:
+            mtb = manager.update(t, y[s_sig], y[s_Om])
         row = -1
         if k % log_every == 0:
             row = j
             j += 1
         last = k == n_inner
         y = empty(n_y)  # fresh: the controller may keep the arrays of its measurements
-        nsw = step(t, x, tau, *ctl, row, 0 if last else n_sub, dt, m, lay, R, buf, y)
+        nsw = step(t, x, tau, mtb, *ctl, row, 0 if last else n_sub, dt, m, lay, R, buf, y)
         if last:
             break
         if nsw > _SWITCH_MASK:

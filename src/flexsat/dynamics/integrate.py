@@ -259,6 +259,7 @@ def _run_ivp(plant, x0, inputs, t_out, changes, ivp_method, rtol, atol, t_final)
     from scipy.integrate import solve_ivp
 
     m = plant.model
+    zero3 = np.zeros(3)
     edges = np.concatenate([[0.0], changes, [t_final]])
     X = np.empty((len(t_out), x0.shape[0]))
     X[0] = x0
@@ -278,7 +279,7 @@ def _run_ivp(plant, x0, inputs, t_out, changes, ivp_method, rtol, atol, t_final)
         us, Le, up = inputs.at(0.5 * (a + b))
 
         def fun(t, y, us=us, Le=Le, up=up):
-            return K.derivative(t, np.ascontiguousarray(y), us, up, Le, m)
+            return K.derivative(t, np.ascontiguousarray(y), us, up, Le, zero3, m)
 
         while True:
             pending = t_out[row:]

@@ -57,6 +57,10 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from flexsat.environment.field import dipole_field_N, table_field_N
+from flexsat.environment.orbit import orbit_rv
+from flexsat.environment.torques import dcm_BN_apply, gravity_gradient_torque, magnetic_torque
+
 
 class PlantModel(NamedTuple):
     """Everything the compiled kernels know about the truth plant (built by :func:`flexsat.dynamics.plant.plant_model`).
@@ -77,6 +81,17 @@ class PlantModel(NamedTuple):
     s), ``b_hat`` (friction feed-forward, N m s/rad); ``up_max`` piezo input limit; ``t_fault``
     fault onset, s; ``d_kind`` (0 none, 1 constant, 2 eq78), ``d_amplitude`` (N m), ``d_omega0``
     (rad/s), ``d_phase`` (rad); ``tau_max`` motor torque command limit, N m (``inf``: none).
+
+    Wheel limits and friction (:func:`friction_torque`, :func:`speed_gate_into`): ``Omega_max``
+    (rad/s, ``inf``: none); ``fr_kind`` (0 none, 1 coulomb, 2 stribeck), ``f_coulomb``, ``f_static``
+    (N m), ``beta_static``, ``omega_lc`` (rad/s).
+
+    Environment (:func:`environment_terms`; all unused when ``env_on`` is false): ``gg_on``; the
+    orbit ``mu`` (m^3/s^2), ``orb_a`` (m), ``orb_e``, ``orb_n`` (rad/s), ``orb_M0`` (rad), ``orb_P``,
+    ``orb_Q`` (3,) perifocal axes in N; ``J_gg`` (3, 3) the gravity-gradient inertia (truth ``J_s``);
+    ``mag_kind`` (0 none, 1 dipole, 2 table), ``mag_X`` (3,) ``[g11, h11, g10]`` (T), ``R_ref`` (m),
+    ``theta0`` (rad), ``omega_E`` (rad/s); the field table ``B_tab`` (K, 3) in N (T) sampled at
+    ``B_t0 + k B_dt`` (s); ``m_res`` (3,) residual dipole in B, A m^2.
     """
 
     J_b: np.ndarray
@@ -107,13 +122,46 @@ class PlantModel(NamedTuple):
     d_omega0: float
     d_phase: float
     tau_max: float
+    Omega_max: float
+    fr_kind: int
+    f_coulomb: float
+    f_static: float
+    beta_static: float
+    omega_lc: float
+    env_on: bool
+    gg_on: bool
+    mu: float
+    orb_a: float
+    orb_e: float
+    orb_n: float
+    orb_M0: float
+    orb_P: np.ndarray
+    orb_Q: np.ndarray
+    J_gg: np.ndarray
+    mag_kind: int
+    mag_X: np.ndarray
+    R_ref: float
+    theta0: float
+    omega_E: float
+    B_t0: float
+    B_dt: float
+    B_tab: np.ndarray
+    m_res: np.ndarray
 
 
 #: ``PlantModel.d_kind`` of each ``Disturbance.kind``.
 DISTURBANCE_KINDS = {"none": 0, "constant": 1, "eq78": 2}
+#: ``PlantModel.fr_kind`` of each ``Wheels.friction``.
+FRICTION_KINDS = {"none": 0, "coulomb": 1, "stribeck": 2}
+#: ``PlantModel.mag_kind`` of each ``Environment.magnetic_field``.
+FIELD_KINDS = {"none": 0, "centred_dipole": 1, "tilted_dipole": 1, "igrf": 2}
 
-#: Number of state-sized rows of the RK4 work buffer of :func:`rk4_advance`.
-RK4_BUFFER_ROWS = 5
+#: Number of state-sized rows of the RK4 work buffer of :func:`rk4_advance` (the last holds the
+#: speed-gated wheel commands).
+RK4_BUFFER_ROWS = 6
+
+#: Width of the output of :func:`environment_into`: ``T_env`` (3) | ``T_mtb`` (3) | ``B_B`` (3).
+N_ENV = 9
 
 _JIT = dict(cache=True, error_model="numpy")
 
@@ -225,6 +273,116 @@ def _clip(v, lim):
 
 
 @njit(**_JIT)
+def _stribeck(w, f_c, f_s, beta):
+    """Stribeck curve of Basilisk's RW model without the viscous term:
+    ``sqrt(2e) (f_s - f_c) exp(-(w/beta)^2/2) w/(beta sqrt 2) + f_c tanh(10 w/beta)``."""
+    x = w / beta
+    return (np.sqrt(2.0 * np.e) * (f_s - f_c) * np.exp(-0.5 * x * x) * w / (beta * np.sqrt(2.0))
+            + f_c * np.tanh(10.0 * w / beta))
+
+
+@njit(**_JIT)
+def friction_torque(Om, kind, f_c, f_s, beta, w_lc):
+    """Non-viscous bearing friction of one wheel, N m, opposing ``Om`` (Basilisk ``reactionWheelStateEffector``).
+
+    ``kind`` 1 (coulomb): ``f_c sign(Om)``; 2 (stribeck): :func:`_stribeck` (Basilisk applies it while
+    the wheel speeds up from rest and the Coulomb law after its first slow-down; the two coincide to
+    rounding once ``|Om| >> beta``). Both are replaced by the ramp ``F(w_lc) Om / w_lc`` for
+    ``|Om| < w_lc``. The viscous part ``b Om`` is added by the caller (it is linear, so Basilisk's
+    ramp of the sum is the sum of the ramps). 0 for ``kind`` 0.
+    """
+    if kind == 0:
+        return 0.0
+    a = abs(Om)
+    if kind == 1:
+        if a < w_lc:
+            return f_c * Om / w_lc
+        return f_c if Om > 0.0 else -f_c
+    if a < w_lc:
+        return _stribeck(w_lc, f_c, f_s, beta) * Om / w_lc
+    return _stribeck(Om, f_c, f_s, beta)
+
+
+@njit(**_JIT)
+def speed_gate_into(x, tau_cmd, m, out):
+    """Wheel commands after the speed limit (Basilisk RW): ``0`` where ``|Omega| >= Omega_max`` and
+    ``Omega tau_cmd >= 0`` (the command would spin the wheel further up), else ``tau_cmd``; into ``out[:n]``."""
+    G = m.G
+    Iw = m.I_w
+    wmax = m.Omega_max
+    nm = m.delta.shape[0]
+    nw = G.shape[1]
+    o_h = 6 + 2 * nm
+    for j in range(nw):
+        Om = x[o_h + j] / Iw[j] - (G[0, j] * x[3] + G[1, j] * x[4] + G[2, j] * x[5])
+        u = tau_cmd[j]
+        if abs(Om) >= wmax and Om * u >= 0.0:
+            u = 0.0
+        out[j] = u
+
+
+@njit(**_JIT)
+def environment_terms(t, s0, s1, s2, mb0, mb1, mb2, gg_on, mu, a, e, n, M0, P, Q, J, mag_kind, X, R_ref, theta0,
+                      omega_E, B_t0, B_dt, B_tab, m_res):
+    """Environment torques in B at time ``t`` and attitude ``sigma_BN = (s0, s1, s2)``: a 9-tuple
+    ``T_env (gravity gradient + residual dipole) | T_mtb (rods, body dipole mb) | B_B``.
+
+    ``r_N`` from the orbit (:func:`flexsat.environment.orbit.orbit_rv`), ``r_B = C_BN r_N``,
+    ``T_gg = 3 mu/|r|^5 (r_B x J r_B)``; ``B_N`` from the dipole (``mag_kind`` 1,
+    :func:`flexsat.environment.field.dipole_field_N`) or the table (2), ``B_B = C_BN B_N``,
+    ``T = m x B_B`` for the residual dipole and for the rods (:mod:`flexsat.environment.torques`).
+    """
+    r = orbit_rv(t, mu, a, e, n, M0, P, Q)
+    t0 = 0.0
+    t1 = 0.0
+    t2 = 0.0
+    if gg_on:
+        rb = dcm_BN_apply(s0, s1, s2, r[0], r[1], r[2])
+        g = gravity_gradient_torque(mu, J, rb[0], rb[1], rb[2])
+        t0 = g[0]
+        t1 = g[1]
+        t2 = g[2]
+    b0 = 0.0
+    b1 = 0.0
+    b2 = 0.0
+    q0 = 0.0
+    q1 = 0.0
+    q2 = 0.0
+    if mag_kind != 0:
+        if mag_kind == 1:
+            bn = dipole_field_N(r[0], r[1], r[2], theta0 + omega_E * t, X, R_ref)
+        else:
+            bn = table_field_N(t, B_t0, B_dt, B_tab)
+        bb = dcm_BN_apply(s0, s1, s2, bn[0], bn[1], bn[2])
+        b0 = bb[0]
+        b1 = bb[1]
+        b2 = bb[2]
+        tr = magnetic_torque(m_res[0], m_res[1], m_res[2], b0, b1, b2)
+        t0 += tr[0]
+        t1 += tr[1]
+        t2 += tr[2]
+        tm = magnetic_torque(mb0, mb1, mb2, b0, b1, b2)
+        q0 = tm[0]
+        q1 = tm[1]
+        q2 = tm[2]
+    return t0, t1, t2, q0, q1, q2, b0, b1, b2
+
+
+@njit(**_JIT)
+def environment_into(t, x, mtb_B, m, out):
+    """:func:`environment_terms` of the model ``m`` at ``(t, x)`` into ``out[:N_ENV]`` (zeros when ``env_on`` is false)."""
+    if not m.env_on:
+        for i in range(N_ENV):
+            out[i] = 0.0
+        return
+    v = environment_terms(t, x[0], x[1], x[2], mtb_B[0], mtb_B[1], mtb_B[2], m.gg_on, m.mu, m.orb_a, m.orb_e,
+                          m.orb_n, m.orb_M0, m.orb_P, m.orb_Q, m.J_gg, m.mag_kind, m.mag_X, m.R_ref, m.theta0,
+                          m.omega_E, m.B_t0, m.B_dt, m.B_tab, m.m_res)
+    for i in range(N_ENV):
+        out[i] = v[i]
+
+
+@njit(**_JIT)
 def _voltage(Om, i_a, tau_cmd, R, L, Km, Kb, b_hat, tau_c, e_max):
     """Current-loop voltage of one wheel (spec §2.3); ``tau_cmd`` already clipped.
 
@@ -328,7 +486,7 @@ def diagnostics(X, m):
 
 
 @njit(**_JIT)
-def derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd):
+def derivative_into(t, x, tau_cmd, up_ext, L_ext, mtb_B, m, xd):
     """Write the state derivative ``x_dot`` into ``xd`` (module docstring); allocates nothing.
 
     Parameters
@@ -338,8 +496,14 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd):
     tau_cmd : (n,) commanded wheel motor torques (Basilisk sign: + spins the wheel up), N m.
     up_ext : (3,) external piezo inputs (added to the strain-rate feedback).
     L_ext : (3,) external body torque, N m, added to ``d(t)``.
+    mtb_B : (3,) magnetorquer dipole in B, A m^2 (torque ``mtb_B x B_B``; used only with a magnetic field).
     m : the plant (:class:`PlantModel`).
     xd : output, same length as ``x`` (must not alias ``x``).
+
+    The wheel command ``tau_cmd`` is used as given: the speed limit is applied by the callers at the
+    start of each step (:func:`speed_gate_into`, as Basilisk decides it once per update). The
+    external torque on the ledger is ``d(t) + L_ext`` plus the environment (gravity gradient,
+    residual dipole, rods; :func:`environment_terms`).
     """
     # Every field is read here, once, and ``m`` is not used below: numba then drops the reference
     # counts of ``m`` at entry and exit (a field used later keeps them alive, 24 atomic operations per call).
@@ -365,6 +529,10 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd):
     upm = m.up_max
     kind = m.d_kind
     w_d, ph_d, A_d = m.d_omega0, m.d_phase, m.d_amplitude
+    frk, f_c, f_s, f_beta, f_lc = m.fr_kind, m.f_coulomb, m.f_static, m.beta_static, m.omega_lc
+    env_on, gg_on, mu, o_a, o_e, o_n, o_M0 = m.env_on, m.gg_on, m.mu, m.orb_a, m.orb_e, m.orb_n, m.orb_M0
+    o_P, o_Q, J_gg, mag_kind, mag_X, R_ref = m.orb_P, m.orb_Q, m.J_gg, m.mag_kind, m.mag_X, m.R_ref
+    theta0, omega_E, B_t0, B_dt, B_tab, m_res = m.theta0, m.omega_E, m.B_t0, m.B_dt, m.B_tab, m.m_res
     o_eta = 6
     o_psi = 6 + Nm
     o_h = 6 + 2 * Nm
@@ -399,6 +567,11 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd):
             tw = eff[j] * tc - bias[j]
         else:
             tw = tc
+        if frk != 0:
+            Omf = h / Iw[j] - (g0 * w0 + g1 * w1 + g2 * w2)
+            tw -= friction_torque(Omf, frk, f_c, f_s, f_beta, f_lc)
+            if not dc:
+                tw -= bw * Omf
         xd[o_h + j] = tw
         Gt0 += g0 * tw
         Gt1 += g1 * tw
@@ -458,6 +631,12 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd):
         d0 += A * (ca + 1.0)
         d1 += A * (ca + sa)
         d2 += A * (sa + 1.0)
+    if env_on:
+        ev = environment_terms(t, s0, s1, s2, mtb_B[0], mtb_B[1], mtb_B[2], gg_on, mu, o_a, o_e, o_n, o_M0, o_P,
+                               o_Q, J_gg, mag_kind, mag_X, R_ref, theta0, omega_E, B_t0, B_dt, B_tab, m_res)
+        d0 += ev[0] + ev[3]
+        d1 += ev[1] + ev[4]
+        d2 += ev[2] + ev[5]
 
     # --- H_B, N(x), omega_dot = M^-1 (N - G tau_w + d)
     H0 = J_b[0, 0] * w0 + J_b[0, 1] * w1 + J_b[0, 2] * w2 + dp0 + Gh0
@@ -495,7 +674,7 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd):
 
 
 @njit(**_JIT)
-def derivative(t, x, tau_cmd, up_ext, L_ext, m):
+def derivative(t, x, tau_cmd, up_ext, L_ext, mtb_B, m):
     """State derivative ``x_dot`` of the plant (allocating wrapper of :func:`derivative_into`).
 
     Parameters
@@ -505,10 +684,11 @@ def derivative(t, x, tau_cmd, up_ext, L_ext, m):
     tau_cmd : (n,) commanded wheel motor torques (Basilisk sign: + spins the wheel up), N m.
     up_ext : (3,) external piezo inputs (added to the strain-rate feedback).
     L_ext : (3,) external body torque, N m, added to ``d(t)``.
+    mtb_B : (3,) magnetorquer dipole in B, A m^2.
     m : the plant (:class:`PlantModel`).
     """
     xd = np.empty(x.shape[0])
-    derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd)
+    derivative_into(t, x, tau_cmd, up_ext, L_ext, mtb_B, m, xd)
     return xd
 
 
@@ -525,16 +705,18 @@ def shadow_switch_state(x):
 
 
 @njit(**_JIT)
-def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, m, buf):
+def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf):
     """``n_steps`` classical RK4 steps **in place** on ``x``; allocates nothing.
 
     Inputs ``tau_cmd``, ``up_ext`` and ``L_ext`` are held (zero-order hold)
     over the whole call; ``d(t)`` and the fault onset are evaluated at each
     stage time ``t0 + k dt (+ dt/2, + dt)``. After every step ``sigma`` is
-    switched to its shadow set if ``|sigma| > 1`` (spec §2.1).
+    switched to its shadow set if ``|sigma| > 1`` (spec §2.1). With a finite ``Omega_max`` the
+    wheel commands are speed-gated at the start of each step (:func:`speed_gate_into`) and held over it.
 
     Parameters
     ----------
+    mtb_B : (3,) magnetorquer dipole in B, A m^2, held like the other inputs.
     buf : (RK4_BUFFER_ROWS, len(x)) scratch array owned by the caller.
 
     Returns
@@ -547,21 +729,28 @@ def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, m, buf):
     k3 = buf[2]
     k4 = buf[3]
     xt = buf[4]
+    nw = tau_cmd.shape[0]
+    gate = m.Omega_max < np.inf
+    tau = buf[5][:nw]
+    for j in range(nw):
+        tau[j] = tau_cmd[j]
     h2 = 0.5 * dt
     h6 = dt / 6.0
     nsw = 0
     for s in range(n_steps):
         t = t0 + s * dt
-        derivative_into(t, x, tau_cmd, up_ext, L_ext, m, k1)
+        if gate:
+            speed_gate_into(x, tau_cmd, m, tau)
+        derivative_into(t, x, tau, up_ext, L_ext, mtb_B, m, k1)
         for i in range(n):
             xt[i] = x[i] + h2 * k1[i]
-        derivative_into(t + h2, xt, tau_cmd, up_ext, L_ext, m, k2)
+        derivative_into(t + h2, xt, tau, up_ext, L_ext, mtb_B, m, k2)
         for i in range(n):
             xt[i] = x[i] + h2 * k2[i]
-        derivative_into(t + h2, xt, tau_cmd, up_ext, L_ext, m, k3)
+        derivative_into(t + h2, xt, tau, up_ext, L_ext, mtb_B, m, k3)
         for i in range(n):
             xt[i] = x[i] + dt * k3[i]
-        derivative_into(t + dt, xt, tau_cmd, up_ext, L_ext, m, k4)
+        derivative_into(t + dt, xt, tau, up_ext, L_ext, mtb_B, m, k4)
         for i in range(n):
             x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
         if shadow_switch_state(x):
@@ -570,7 +759,7 @@ def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, m, buf):
 
 
 @njit(**_JIT)
-def rk4_steps(t0, x0, dt, n_steps, tau_cmd, up_ext, L_ext, m):
+def rk4_steps(t0, x0, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m):
     """``n_steps`` classical RK4 steps with zero-order-hold inputs and shadow switching.
 
     Inputs ``tau_cmd``, ``up_ext`` and ``L_ext`` are held constant over the
@@ -581,7 +770,7 @@ def rk4_steps(t0, x0, dt, n_steps, tau_cmd, up_ext, L_ext, m):
     """
     x = x0.copy()
     buf = np.empty((RK4_BUFFER_ROWS, x.shape[0]))
-    nsw = rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, m, buf)
+    nsw = rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf)
     return x, nsw
 
 
@@ -600,6 +789,7 @@ def rk4_schedule(cuts, seg_row, is_out, dt, x, US, UP, LE, m, X, buf):
     steps taken, and ``False`` if the state became non-finite (the run stops there).
     """
     n = x.shape[0]
+    mtb0 = np.zeros(3)  # open-loop schedules carry no magnetorquer command
     for i in range(n):
         X[0, i] = x[i]
     row = 1
@@ -612,7 +802,7 @@ def rk4_schedule(cuts, seg_row, is_out, dt, x, US, UP, LE, m, X, buf):
         if ns < 1:
             ns = 1
         r = seg_row[c]
-        nsw += rk4_advance(a, x, (b - a) / ns, ns, US[r], UP[r], LE[r], m, buf)
+        nsw += rk4_advance(a, x, (b - a) / ns, ns, US[r], UP[r], LE[r], mtb0, m, buf)
         nst += ns
         if is_out[c + 1]:
             for i in range(n):

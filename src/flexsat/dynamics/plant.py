@@ -16,7 +16,9 @@ import numpy as np
 
 from flexsat.dynamics import model as K
 from flexsat import params, signals
-from flexsat.params import Disturbance, Faults, InitialState, ParameterError, Piezo, Spacecraft, Wheels
+from flexsat.environment.field import field_table
+from flexsat.environment.orbit import orbit_from_params
+from flexsat.params import Disturbance, Environment, Faults, InitialState, ParameterError, Piezo, Spacecraft, Wheels
 
 __all__ = ["StateLayout", "Plant", "plant_model", "truth_piezo", "piezo_gain_matrix"]
 
@@ -120,12 +122,16 @@ def plant_model(
     piezo: Piezo | None = None,
     faults: Faults | None = None,
     disturbance: Disturbance | None = None,
+    environment: Environment | None = None,
+    t_final: float | None = None,
 ) -> K.PlantModel:
     """The compiled kernels' view of a plant (:class:`flexsat.dynamics.model.PlantModel`), validated.
 
     ``J_b = J_s - G diag(I_w) G^T``, ``M = J_b - delta^T delta`` (must be positive definite),
     ``c = 2 zeta omega_f``, ``k = omega_f^2``, ``K_p`` from :func:`piezo_gain_matrix` (spec §2.2 to §2.6).
-    ``None`` means ``Piezo(mode="off")``, no fault, no disturbance.
+    ``None`` means ``Piezo(mode="off")``, no fault, no disturbance, no environment. The environment
+    (:mod:`flexsat.environment`) uses the orbit's elements, the truth ``J_s`` as the
+    gravity-gradient inertia, and for ``igrf`` a field table over ``[0, t_final]`` (``t_final`` required).
 
     Raises
     ------
@@ -172,6 +178,23 @@ def plant_model(
     M = J_b - delta.T @ delta
     if np.linalg.eigvalsh(0.5 * (M + M.T)).min() <= 0:
         raise ParameterError("spacecraft", "M = J_s - G I_w G^T - delta^T delta is not positive definite")
+    if wheels.friction not in K.FRICTION_KINDS:
+        raise ParameterError("wheels.friction", f"unknown friction {wheels.friction!r} (none, coulomb, stribeck)")
+    if not wheels.Omega_max > 0:
+        raise ParameterError("wheels.Omega_max", "must be > 0 (inf for no limit)")
+    env = environment if environment is not None else Environment()
+    if env.magnetic_field not in K.FIELD_KINDS:
+        raise ParameterError("environment.magnetic_field", f"unknown field {env.magnetic_field!r}")
+    orb = orbit_from_params(env.orbit)
+    mag_kind = K.FIELD_KINDS[env.magnetic_field]
+    X = np.array([env.g11, env.h11, env.g10]) if env.magnetic_field != "centred_dipole" else np.array([0.0, 0.0, env.g10])
+    B_t0, B_dt, B_tab = 0.0, 1.0, np.zeros((1, 3))
+    if mag_kind == 2:
+        if t_final is None:
+            raise ParameterError("environment.magnetic_field", "igrf needs the run's t_final to tabulate the field")
+        B_t0, B_dt, B_tab = field_table(orb, float(t_final), float(env.igrf_dt), env.igrf_epoch, float(env.theta0),
+                                        float(env.omega_E))
+    env_on = bool(env.gravity_gradient or mag_kind != 0)
     return K.PlantModel(
         J_b=J_b,
         M_inv=_c(np.linalg.inv(M)),
@@ -201,6 +224,31 @@ def plant_model(
         d_omega0=float(disturbance.omega0),
         d_phase=float(disturbance.phase),
         tau_max=float(wheels.tau_max),
+        Omega_max=float(wheels.Omega_max),
+        fr_kind=int(K.FRICTION_KINDS[wheels.friction]),
+        f_coulomb=float(wheels.f_coulomb),
+        f_static=float(wheels.f_static),
+        beta_static=float(wheels.beta_static),
+        omega_lc=float(wheels.omega_limit_cycle),
+        env_on=env_on,
+        gg_on=bool(env.gravity_gradient),
+        mu=float(orb.mu),
+        orb_a=float(orb.a),
+        orb_e=float(orb.e),
+        orb_n=float(orb.n),
+        orb_M0=float(orb.M0),
+        orb_P=_c(orb.P),
+        orb_Q=_c(orb.Q),
+        J_gg=_c(J_s),
+        mag_kind=int(mag_kind),
+        mag_X=_c(X),
+        R_ref=float(env.R_ref),
+        theta0=float(env.theta0),
+        omega_E=float(env.omega_E),
+        B_t0=float(B_t0),
+        B_dt=float(B_dt),
+        B_tab=_c(B_tab),
+        m_res=_c(env.residual_dipole, (3,)),
     )
 
 
@@ -247,9 +295,12 @@ class Plant:
         piezo: Piezo | None = None,
         faults: Faults | None = None,
         disturbance: Disturbance | None = None,
+        environment: Environment | None = None,
+        t_final: float | None = None,
     ):
         piezo = piezo if piezo is not None else Piezo(mode="off")
-        m = plant_model(spacecraft, wheels, piezo, faults, disturbance)
+        m = plant_model(spacecraft, wheels, piezo, faults, disturbance, environment, t_final)
+        self.environment = environment if environment is not None else Environment()
         nw = m.G.shape[1]
         self.spacecraft, self.wheels, self.piezo = spacecraft, wheels, piezo
         # ``disturbance`` is a method (d(t)); the parameters live in ``disturbance_params``
@@ -267,11 +318,12 @@ class Plant:
         """The truth plant of a scenario (spec §2.5 to §2.7): the one builder ``simulate`` and ``propagate`` use.
 
         Truth inertia ``Scenario.truth_spacecraft()``, the scenario's wheels,
-        faults and disturbance; the piezo loop of :func:`truth_piezo` (``piezo`` overrides it).
+        faults, disturbance and environment (tabulated to ``sim.t_final`` for IGRF); the piezo loop of :func:`truth_piezo` (``piezo`` overrides it).
         """
         if piezo is None:
             piezo = truth_piezo(scenario)
-        return cls(scenario.truth_spacecraft(), scenario.wheels, piezo, scenario.faults, scenario.disturbance)
+        return cls(scenario.truth_spacecraft(), scenario.wheels, piezo, scenario.faults, scenario.disturbance,
+                   scenario.environment, scenario.sim.t_final)
 
     # ------------------------------------------------------------------ state
     @property
@@ -301,30 +353,37 @@ class Plant:
             x[L.i_a] = _check_len("initial.i_a", initial.i_a, L.n_wheels, "one per wheel")
         return x
 
-    def _u(self, tau_cmd, up_ext, L_ext):
+    def _u(self, tau_cmd, up_ext, L_ext, mtb_B=None):
         tau = _vec(tau_cmd)
         if tau.shape != (self.layout.n_wheels,):
             raise ValueError(f"tau_cmd must have shape ({self.layout.n_wheels},), got {tau.shape}")
         up = self._zero3 if up_ext is None else _vec(up_ext)
         Le = self._zero3 if L_ext is None else _vec(L_ext)
-        return tau, up, Le
+        mb = self._zero3 if mtb_B is None else _vec(mtb_B)
+        return tau, up, Le, mb
 
-    def derivative(self, t, x, tau_cmd, up_ext=None, L_ext=None) -> np.ndarray:
-        """``x_dot`` (see :func:`flexsat.dynamics.model.derivative`)."""
-        tau, up, Le = self._u(tau_cmd, up_ext, L_ext)
-        return K.derivative(float(t), _vec(x), tau, up, Le, self.model)
+    def derivative(self, t, x, tau_cmd, up_ext=None, L_ext=None, mtb_B=None) -> np.ndarray:
+        """``x_dot`` (see :func:`flexsat.dynamics.model.derivative`; ``mtb_B`` the rods' body dipole, A m^2)."""
+        tau, up, Le, mb = self._u(tau_cmd, up_ext, L_ext, mtb_B)
+        return K.derivative(float(t), _vec(x), tau, up, Le, mb, self.model)
 
-    def step(self, t, x, dt, n_steps, tau_cmd, up_ext=None, L_ext=None):
+    def step(self, t, x, dt, n_steps, tau_cmd, up_ext=None, L_ext=None, mtb_B=None):
         """``n_steps`` RK4 steps with held inputs; returns ``(x_new, n_switches)`` (``x`` untouched)."""
-        tau, up, Le = self._u(tau_cmd, up_ext, L_ext)
+        tau, up, Le, mb = self._u(tau_cmd, up_ext, L_ext, mtb_B)
         xn = np.array(x, dtype=float, copy=True)
-        nsw = K.rk4_advance(float(t), xn, float(dt), int(n_steps), tau, up, Le, self.model, self._buf)
+        nsw = K.rk4_advance(float(t), xn, float(dt), int(n_steps), tau, up, Le, mb, self.model, self._buf)
         return xn, nsw
 
-    def advance(self, t, x, dt, n_steps, tau_cmd, up_ext=None, L_ext=None) -> int:
+    def advance(self, t, x, dt, n_steps, tau_cmd, up_ext=None, L_ext=None, mtb_B=None) -> int:
         """Like :meth:`step` but in place on ``x`` (float64, contiguous); returns ``n_switches``."""
-        tau, up, Le = self._u(tau_cmd, up_ext, L_ext)
-        return K.rk4_advance(float(t), x, float(dt), int(n_steps), tau, up, Le, self.model, self._buf)
+        tau, up, Le, mb = self._u(tau_cmd, up_ext, L_ext, mtb_B)
+        return K.rk4_advance(float(t), x, float(dt), int(n_steps), tau, up, Le, mb, self.model, self._buf)
+
+    def environment_torques(self, t, x, mtb_B=None) -> np.ndarray:
+        """``[T_env (3) | T_mtb (3) | B_B (3)]`` at ``(t, x)`` (:func:`~flexsat.dynamics.model.environment_into`)."""
+        out = np.empty(K.N_ENV)
+        K.environment_into(float(t), _vec(x), self._zero3 if mtb_B is None else _vec(mtb_B), self.model, out)
+        return out
 
     # ----------------------------------------------------------- diagnostics
     # (one implementation: the compiled functions of flexsat.dynamics.model, shared with the logs)
