@@ -145,7 +145,7 @@ def test_derivative_into_and_rk4_do_not_touch_inputs():
     x_copy = x.copy()
     tau = np.array([0.1, 0.2, -0.3])
     xd = np.full_like(x, np.nan)
-    K.derivative_into(0.3, x, tau, np.zeros(3), np.zeros(3), np.zeros(3), plant.model, xd)
+    K.derivative_into(0.3, x, tau, np.zeros(3), np.zeros(3), np.zeros(K.N_EXT), plant.model, xd)
     assert np.array_equal(xd, K.derivative(0.3, x, tau, np.zeros(3), np.zeros(3), np.zeros(3), plant.model))
     x1, nsw = K.rk4_steps(0.0, x, 1e-3, 10, tau, np.zeros(3), np.zeros(3), np.zeros(3), plant.model)
     assert np.array_equal(x, x_copy)

@@ -715,7 +715,7 @@ class MomentumManagement(_Section):
 
     enabled: bool = param(False, "-", "Run the dumping law (needs magnetorquers.enabled and a magnetic field).",
                           "C")
-    gain: float = param(5e-4, "1/s", "Gain k: the dumping torque is -k dh_perp (the part of dh across B).", "C",
+    gain: float = param(5e-3, "1/s", "Gain k: the dumping torque is -k dh_perp (the part of dh across B).", "C",
                         range=_GT0)
     h_target: np.ndarray = param((0.0,) * 3, "N m s", "Wheel momentum target in B.", "C", shape=(3,))
     dt: float = param(1.0, "s", "Update period of the law; an integer multiple of controller.dt_c.", "C",

@@ -43,10 +43,12 @@ from flexsat.blas import single_threaded_blas
 from flexsat.dynamics.model import (
     N_DIAG_EXTRA,
     N_ENV,
+    N_EXT,
     RK4_BUFFER_ROWS,
     derivative_into,
     diagnostics_into,
     disturbance_torque,
+    environment_inputs_into,
     environment_into,
     motor_voltage,
     piezo_input,
@@ -341,7 +343,9 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, m, lay, row, xd):
     if m.Omega_max < np.inf:
         taug = np.empty(nw)
         speed_gate_into(x, tau, m, taug)
-    derivative_into(t, x, taug, zero3, zero3, mtb, m, xd)
+    ext = np.empty(N_EXT)
+    environment_inputs_into(t, mtb, m, ext)
+    derivative_into(t, x, taug, zero3, zero3, ext, m, xd)
     env = np.empty(N_ENV)
     environment_into(t, x, mtb, m, env)
     up = piezo_input(x[6 + nm:o_h], zero3, m.K_p, m.up_max)

@@ -86,7 +86,7 @@ class PlantModel(NamedTuple):
     (rad/s, ``inf``: none); ``fr_kind`` (0 none, 1 coulomb, 2 stribeck), ``f_coulomb``, ``f_static``
     (N m), ``beta_static``, ``omega_lc`` (rad/s).
 
-    Environment (:func:`environment_terms`; all unused when ``env_on`` is false): ``gg_on``; the
+    Environment (:func:`orbit_and_field`, :func:`derivative_into`; all unused when ``env_on`` is false): ``gg_on``; the
     orbit ``mu`` (m^3/s^2), ``orb_a`` (m), ``orb_e``, ``orb_n`` (rad/s), ``orb_M0`` (rad), ``orb_P``,
     ``orb_Q`` (3,) perifocal axes in N; ``J_gg`` (3, 3) the gravity-gradient inertia (truth ``J_s``);
     ``mag_kind`` (0 none, 1 dipole, 2 table), ``mag_X`` (3,) ``[g11, h11, g10]`` (T), ``R_ref`` (m),
@@ -156,12 +156,18 @@ FRICTION_KINDS = {"none": 0, "coulomb": 1, "stribeck": 2}
 #: ``PlantModel.mag_kind`` of each ``Environment.magnetic_field``.
 FIELD_KINDS = {"none": 0, "centred_dipole": 1, "tilted_dipole": 1, "igrf": 2}
 
-#: Number of state-sized rows of the RK4 work buffer of :func:`rk4_advance` (the last holds the
-#: speed-gated wheel commands).
-RK4_BUFFER_ROWS = 6
+#: Number of state-sized rows of the RK4 work buffer of :func:`rk4_advance` (row 5 holds the
+#: speed-gated wheel commands and the environment inputs, row 6 the environment's interpolation nodes).
+RK4_BUFFER_ROWS = 7
+
+#: Spacing of the exact orbit / field evaluations of :func:`rk4_advance`, s (linear interpolation in
+#: between: relative error ``(n ENV_NODE_S)^2 / 8``, about 1.5e-7 in LEO).
+ENV_NODE_S = 1.0
 
 #: Width of the output of :func:`environment_into`: ``T_env`` (3) | ``T_mtb`` (3) | ``B_B`` (3).
 N_ENV = 9
+#: Width of the environment inputs of :func:`derivative_into`: ``m_B`` (3) | ``r_N`` (3) | ``B_N`` (3).
+N_EXT = 9
 
 _JIT = dict(cache=True, error_model="numpy")
 
@@ -322,64 +328,77 @@ def speed_gate_into(x, tau_cmd, m, out):
 
 
 @njit(**_JIT)
-def environment_terms(t, s0, s1, s2, mb0, mb1, mb2, gg_on, mu, a, e, n, M0, P, Q, J, mag_kind, X, R_ref, theta0,
-                      omega_E, B_t0, B_dt, B_tab, m_res):
-    """Environment torques in B at time ``t`` and attitude ``sigma_BN = (s0, s1, s2)``: a 9-tuple
-    ``T_env (gravity gradient + residual dipole) | T_mtb (rods, body dipole mb) | B_B``.
-
-    ``r_N`` from the orbit (:func:`flexsat.environment.orbit.orbit_rv`), ``r_B = C_BN r_N``,
-    ``T_gg = 3 mu/|r|^5 (r_B x J r_B)``; ``B_N`` from the dipole (``mag_kind`` 1,
-    :func:`flexsat.environment.field.dipole_field_N`) or the table (2), ``B_B = C_BN B_N``,
-    ``T = m x B_B`` for the residual dipole and for the rods (:mod:`flexsat.environment.torques`).
-    """
-    r = orbit_rv(t, mu, a, e, n, M0, P, Q)
-    t0 = 0.0
-    t1 = 0.0
-    t2 = 0.0
-    if gg_on:
-        rb = dcm_BN_apply(s0, s1, s2, r[0], r[1], r[2])
-        g = gravity_gradient_torque(mu, J, rb[0], rb[1], rb[2])
-        t0 = g[0]
-        t1 = g[1]
-        t2 = g[2]
+def orbit_and_field(t, m):
+    """``r_N`` (m) and ``B_N`` (T) at time ``t``: a 6-tuple (orbit of :func:`flexsat.environment.orbit.orbit_rv`;
+    field of :func:`flexsat.environment.field.dipole_field_N` for ``mag_kind`` 1, the table for 2, zero for 0)."""
+    r = orbit_rv(t, m.mu, m.orb_a, m.orb_e, m.orb_n, m.orb_M0, m.orb_P, m.orb_Q)
     b0 = 0.0
     b1 = 0.0
     b2 = 0.0
-    q0 = 0.0
-    q1 = 0.0
-    q2 = 0.0
-    if mag_kind != 0:
-        if mag_kind == 1:
-            bn = dipole_field_N(r[0], r[1], r[2], theta0 + omega_E * t, X, R_ref)
-        else:
-            bn = table_field_N(t, B_t0, B_dt, B_tab)
-        bb = dcm_BN_apply(s0, s1, s2, bn[0], bn[1], bn[2])
-        b0 = bb[0]
-        b1 = bb[1]
-        b2 = bb[2]
-        tr = magnetic_torque(m_res[0], m_res[1], m_res[2], b0, b1, b2)
-        t0 += tr[0]
-        t1 += tr[1]
-        t2 += tr[2]
-        tm = magnetic_torque(mb0, mb1, mb2, b0, b1, b2)
-        q0 = tm[0]
-        q1 = tm[1]
-        q2 = tm[2]
-    return t0, t1, t2, q0, q1, q2, b0, b1, b2
+    if m.mag_kind == 1:
+        bn = dipole_field_N(r[0], r[1], r[2], m.theta0 + m.omega_E * t, m.mag_X, m.R_ref)
+        b0, b1, b2 = bn[0], bn[1], bn[2]
+    elif m.mag_kind == 2:
+        bn = table_field_N(t, m.B_t0, m.B_dt, m.B_tab)
+        b0, b1, b2 = bn[0], bn[1], bn[2]
+    return r[0], r[1], r[2], b0, b1, b2
+
+
+@njit(**_JIT)
+def environment_inputs_into(t, mtb_B, m, ext):
+    """The environment inputs of :func:`derivative_into` at time ``t`` into ``ext[:N_EXT]``:
+    ``[mtb_B + m_res (3) | r_N (3) | B_N (3)]`` (:func:`orbit_and_field`); zeros when ``env_on`` is false.
+
+    :func:`rk4_advance` holds them over each step (the spacecraft moves about 8 m per 1 ms step;
+    Basilisk likewise holds its field message over a task step), with ``r_N`` and ``B_N`` interpolated
+    linearly between exact evaluations every ``ENV_NODE_S``; the attitude-dependent parts are
+    evaluated at every stage.
+    """
+    if not m.env_on:
+        for i in range(N_EXT):
+            ext[i] = 0.0
+        return
+    v = orbit_and_field(t, m)
+    for i in range(3):
+        ext[i] = mtb_B[i] + m.m_res[i]
+    for i in range(6):
+        ext[3 + i] = v[i]
+
+
+@njit(**_JIT)
+def _env_node(t, m, out, o):
+    """:func:`orbit_and_field` at ``t`` into ``out[o:o + 6]``."""
+    v = orbit_and_field(t, m)
+    for i in range(6):
+        out[o + i] = v[i]
 
 
 @njit(**_JIT)
 def environment_into(t, x, mtb_B, m, out):
-    """:func:`environment_terms` of the model ``m`` at ``(t, x)`` into ``out[:N_ENV]`` (zeros when ``env_on`` is false)."""
-    if not m.env_on:
-        for i in range(N_ENV):
-            out[i] = 0.0
-        return
-    v = environment_terms(t, x[0], x[1], x[2], mtb_B[0], mtb_B[1], mtb_B[2], m.gg_on, m.mu, m.orb_a, m.orb_e,
-                          m.orb_n, m.orb_M0, m.orb_P, m.orb_Q, m.J_gg, m.mag_kind, m.mag_X, m.R_ref, m.theta0,
-                          m.omega_E, m.B_t0, m.B_dt, m.B_tab, m.m_res)
+    """The environment torques and field in B at ``(t, x)`` into ``out[:N_ENV]``:
+    ``T_env`` (gravity gradient + residual dipole) | ``T_mtb`` (``mtb_B x B_B``) | ``B_B``; zeros when ``env_on`` is false.
+
+    The same terms as :func:`derivative_into` adds to the external torque (for the logs and :meth:`Plant.environment_torques`).
+    """
     for i in range(N_ENV):
-        out[i] = v[i]
+        out[i] = 0.0
+    if not m.env_on:
+        return
+    v = orbit_and_field(t, m)
+    s0, s1, s2 = x[0], x[1], x[2]
+    if m.gg_on:
+        rb = dcm_BN_apply(s0, s1, s2, v[0], v[1], v[2])
+        g = gravity_gradient_torque(m.mu, m.J_gg, rb[0], rb[1], rb[2])
+        out[0], out[1], out[2] = g[0], g[1], g[2]
+    if m.mag_kind != 0:
+        bb = dcm_BN_apply(s0, s1, s2, v[3], v[4], v[5])
+        q = magnetic_torque(m.m_res[0], m.m_res[1], m.m_res[2], bb[0], bb[1], bb[2])
+        out[0] += q[0]
+        out[1] += q[1]
+        out[2] += q[2]
+        q = magnetic_torque(mtb_B[0], mtb_B[1], mtb_B[2], bb[0], bb[1], bb[2])
+        out[3], out[4], out[5] = q[0], q[1], q[2]
+        out[6], out[7], out[8] = bb[0], bb[1], bb[2]
 
 
 @njit(**_JIT)
@@ -486,7 +505,7 @@ def diagnostics(X, m):
 
 
 @njit(**_JIT)
-def derivative_into(t, x, tau_cmd, up_ext, L_ext, mtb_B, m, xd):
+def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     """Write the state derivative ``x_dot`` into ``xd`` (module docstring); allocates nothing.
 
     Parameters
@@ -496,14 +515,16 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, mtb_B, m, xd):
     tau_cmd : (n,) commanded wheel motor torques (Basilisk sign: + spins the wheel up), N m.
     up_ext : (3,) external piezo inputs (added to the strain-rate feedback).
     L_ext : (3,) external body torque, N m, added to ``d(t)``.
-    mtb_B : (3,) magnetorquer dipole in B, A m^2 (torque ``mtb_B x B_B``; used only with a magnetic field).
+    ext : (N_EXT,) environment inputs ``[m_B (3) | r_N (3) | B_N (3)]`` of :func:`environment_inputs_into`
+        (total magnetic dipole in B, A m^2; orbit position, m; field in N, T); unused unless ``env_on``.
     m : the plant (:class:`PlantModel`).
     xd : output, same length as ``x`` (must not alias ``x``).
 
     The wheel command ``tau_cmd`` is used as given: the speed limit is applied by the callers at the
     start of each step (:func:`speed_gate_into`, as Basilisk decides it once per update). The
-    external torque on the ledger is ``d(t) + L_ext`` plus the environment (gravity gradient,
-    residual dipole, rods; :func:`environment_terms`).
+    external torque on the ledger is ``d(t) + L_ext`` plus the environment:
+    ``3 mu/|r|^5 (r_B x J r_B) + m_B x B_B`` with ``r_B = C_BN r_N``, ``B_B = C_BN B_N`` at this
+    stage's attitude (:mod:`flexsat.environment.torques`).
     """
     # Every field is read here, once, and ``m`` is not used below: numba then drops the reference
     # counts of ``m`` at entry and exit (a field used later keeps them alive, 24 atomic operations per call).
@@ -530,9 +551,9 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, mtb_B, m, xd):
     kind = m.d_kind
     w_d, ph_d, A_d = m.d_omega0, m.d_phase, m.d_amplitude
     frk, f_c, f_s, f_beta, f_lc = m.fr_kind, m.f_coulomb, m.f_static, m.beta_static, m.omega_lc
-    env_on, gg_on, mu, o_a, o_e, o_n, o_M0 = m.env_on, m.gg_on, m.mu, m.orb_a, m.orb_e, m.orb_n, m.orb_M0
-    o_P, o_Q, J_gg, mag_kind, mag_X, R_ref = m.orb_P, m.orb_Q, m.J_gg, m.mag_kind, m.mag_X, m.R_ref
-    theta0, omega_E, B_t0, B_dt, B_tab, m_res = m.theta0, m.omega_E, m.B_t0, m.B_dt, m.B_tab, m.m_res
+    env_on, gg_on, mag_on, mu, J_gg = m.env_on, m.gg_on, m.mag_kind != 0, m.mu, m.J_gg
+    # the fields used only by environment_inputs_into, read here too (see the note above)
+    o_P, o_Q, mag_X, B_tab, m_res = m.orb_P, m.orb_Q, m.mag_X, m.B_tab, m.m_res  # noqa: F841
     o_eta = 6
     o_psi = 6 + Nm
     o_h = 6 + 2 * Nm
@@ -632,11 +653,18 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, mtb_B, m, xd):
         d1 += A * (ca + sa)
         d2 += A * (sa + 1.0)
     if env_on:
-        ev = environment_terms(t, s0, s1, s2, mtb_B[0], mtb_B[1], mtb_B[2], gg_on, mu, o_a, o_e, o_n, o_M0, o_P,
-                               o_Q, J_gg, mag_kind, mag_X, R_ref, theta0, omega_E, B_t0, B_dt, B_tab, m_res)
-        d0 += ev[0] + ev[3]
-        d1 += ev[1] + ev[4]
-        d2 += ev[2] + ev[5]
+        if gg_on:
+            rb = dcm_BN_apply(s0, s1, s2, ext[3], ext[4], ext[5])
+            g = gravity_gradient_torque(mu, J_gg, rb[0], rb[1], rb[2])
+            d0 += g[0]
+            d1 += g[1]
+            d2 += g[2]
+        if mag_on:
+            bb = dcm_BN_apply(s0, s1, s2, ext[6], ext[7], ext[8])
+            q = magnetic_torque(ext[0], ext[1], ext[2], bb[0], bb[1], bb[2])
+            d0 += q[0]
+            d1 += q[1]
+            d2 += q[2]
 
     # --- H_B, N(x), omega_dot = M^-1 (N - G tau_w + d)
     H0 = J_b[0, 0] * w0 + J_b[0, 1] * w1 + J_b[0, 2] * w2 + dp0 + Gh0
@@ -684,11 +712,13 @@ def derivative(t, x, tau_cmd, up_ext, L_ext, mtb_B, m):
     tau_cmd : (n,) commanded wheel motor torques (Basilisk sign: + spins the wheel up), N m.
     up_ext : (3,) external piezo inputs (added to the strain-rate feedback).
     L_ext : (3,) external body torque, N m, added to ``d(t)``.
-    mtb_B : (3,) magnetorquer dipole in B, A m^2.
+    mtb_B : (3,) magnetorquer dipole in B, A m^2 (the environment inputs are evaluated at ``t``).
     m : the plant (:class:`PlantModel`).
     """
     xd = np.empty(x.shape[0])
-    derivative_into(t, x, tau_cmd, up_ext, L_ext, mtb_B, m, xd)
+    ext = np.empty(N_EXT)
+    environment_inputs_into(t, mtb_B, m, ext)
+    derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd)
     return xd
 
 
@@ -712,7 +742,10 @@ def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf):
     over the whole call; ``d(t)`` and the fault onset are evaluated at each
     stage time ``t0 + k dt (+ dt/2, + dt)``. After every step ``sigma`` is
     switched to its shadow set if ``|sigma| > 1`` (spec §2.1). With a finite ``Omega_max`` the
-    wheel commands are speed-gated at the start of each step (:func:`speed_gate_into`) and held over it.
+    wheel commands are speed-gated at the start of each step (:func:`speed_gate_into`) and held over it;
+    with an environment its inputs (total dipole, orbit position, field) likewise
+    (:func:`environment_inputs_into`; position and field interpolated between exact nodes every
+    ``ENV_NODE_S`` and at the end of the call).
 
     Parameters
     ----------
@@ -731,9 +764,22 @@ def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf):
     xt = buf[4]
     nw = tau_cmd.shape[0]
     gate = m.Omega_max < np.inf
+    env = m.env_on
     tau = buf[5][:nw]
+    ext = buf[5][nw:nw + N_EXT]
+    nodes = buf[6]
     for j in range(nw):
         tau[j] = tau_cmd[j]
+    for i in range(N_EXT):
+        ext[i] = 0.0
+    seg = 1
+    t_a = t0
+    t_b = t0
+    if env:
+        seg = max(1, int(ENV_NODE_S / dt))
+        m_res = m.m_res
+        for i in range(3):
+            ext[i] = mtb_B[i] + m_res[i]
     h2 = 0.5 * dt
     h6 = dt / 6.0
     nsw = 0
@@ -741,16 +787,29 @@ def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf):
         t = t0 + s * dt
         if gate:
             speed_gate_into(x, tau_cmd, m, tau)
-        derivative_into(t, x, tau, up_ext, L_ext, mtb_B, m, k1)
+        if env:
+            if s % seg == 0:  # exact orbit and field at this node and the next, linear in between
+                t_a = t
+                t_b = t0 + min(s + seg, n_steps) * dt
+                if s == 0:
+                    _env_node(t_a, m, nodes, 0)
+                else:
+                    for i in range(6):
+                        nodes[i] = nodes[6 + i]
+                _env_node(t_b, m, nodes, 6)
+            w = (t - t_a) / (t_b - t_a)
+            for i in range(6):
+                ext[3 + i] = nodes[i] + w * (nodes[6 + i] - nodes[i])
+        derivative_into(t, x, tau, up_ext, L_ext, ext, m, k1)
         for i in range(n):
             xt[i] = x[i] + h2 * k1[i]
-        derivative_into(t + h2, xt, tau, up_ext, L_ext, mtb_B, m, k2)
+        derivative_into(t + h2, xt, tau, up_ext, L_ext, ext, m, k2)
         for i in range(n):
             xt[i] = x[i] + h2 * k2[i]
-        derivative_into(t + h2, xt, tau, up_ext, L_ext, mtb_B, m, k3)
+        derivative_into(t + h2, xt, tau, up_ext, L_ext, ext, m, k3)
         for i in range(n):
             xt[i] = x[i] + dt * k3[i]
-        derivative_into(t + dt, xt, tau, up_ext, L_ext, mtb_B, m, k4)
+        derivative_into(t + dt, xt, tau, up_ext, L_ext, ext, m, k4)
         for i in range(n):
             x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
         if shadow_switch_state(x):
