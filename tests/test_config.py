@@ -20,7 +20,7 @@ from flexsat import config as cfg
 from flexsat.errors import ConfigError
 from flexsat.params import ParameterError, Scenario, ScenarioErrors
 
-BUILTINS = ["S0", "S1", "S2", "S3a", "S3b", "S4"]
+BUILTINS = ["S0", "S1", "S2", "S2_Ad2_rods", "S2_dump", "S2_nodump", "S3a", "S3b", "S4"]
 
 
 def load(text: str):
@@ -143,7 +143,7 @@ def test_base_file_relative_and_cycle(tmp_path):
 
 def test_base_errors():
     e = cerr('base = "S9"\n')
-    assert "base" in str(e) and "S0, S1, S2, S3a, S3b, S4" in str(e)
+    assert "base" in str(e) and "S0, S1, S2, S2_Ad2_rods, S2_dump, S2_nodump, S3a, S3b, S4" in str(e)
     assert "base: expected a string" in str(cerr("base = 2\n"))
 
 
@@ -239,7 +239,7 @@ def test_list_builtin():
 def test_load_builtin_unknown_lists_names():
     with pytest.raises(ConfigError) as ei:
         cfg.load_builtin("S5")
-    assert "S0, S1, S2, S3a, S3b, S4" in str(ei.value)
+    assert "S0, S1, S2, S2_Ad2_rods, S2_dump, S2_nodump, S3a, S3b, S4" in str(ei.value)
 
 
 @pytest.mark.parametrize("name", BUILTINS)
@@ -269,7 +269,7 @@ SPEC9 = {
 }
 
 
-@pytest.mark.parametrize("name", BUILTINS)
+@pytest.mark.parametrize("name", list(SPEC9))
 def test_builtin_matches_spec9(name):
     s = cfg.load_builtin(name)
     E_f, A_d, scale, eso = SPEC9[name]
