@@ -14,6 +14,10 @@ single axis, ``t_min = 2 sqrt(theta J_ii / u_i)`` with the *truth* inertia and t
 controller can settle faster on the same case, so ``settle / t_min >= 1`` is a
 physical sanity check of every run.
 
+Saturation diagnostics (:func:`limit_fractions`): the fraction of the logged samples at which a wheel
+is at its torque, voltage or speed limit (``frac_torque_limit``, ``frac_voltage_limit``,
+``frac_speed_limit``), and the peak wheel momentum norm ``peak_hw_norm``.
+
 A run that did not succeed (``SimResult.success`` false: non-finite or diverged) or whose log
 stops before ``sim.t_final`` has no metrics: every metric computed from the trajectory is NaN
 (never a finite-looking number from truncated data), ``has_nan`` is 1, and only the bounds
@@ -29,7 +33,7 @@ import numpy as np
 from flexsat.attitude import mrp_principal_angle, mrp_to_dcm
 from flexsat.params import Scenario
 
-__all__ = ["Metrics", "compute_metrics", "settling_time", "time_optimal_bound", "AXES"]
+__all__ = ["Metrics", "compute_metrics", "settling_time", "time_optimal_bound", "limit_fractions", "AXES"]
 
 AXES = ("phi", "theta", "psi")
 
@@ -119,6 +123,10 @@ class Metrics:
     final_hw: tuple
     mpc_branch_fraction: tuple = field(metadata={"first_index": 0})  # index = the MPC branch number
     qp_iterations_median: float
+    frac_torque_limit: float
+    frac_voltage_limit: float
+    frac_speed_limit: float
+    peak_hw_norm: float
 
     def as_dict(self) -> dict[str, float]:
         """Flat ``name -> float`` mapping; tuple fields become ``name_1``, ``name_2``, ... (per mode, per wheel).
@@ -136,6 +144,33 @@ class Metrics:
             else:
                 out[f.name] = float(v)
         return out
+
+
+#: A signal is "at its limit" when within this relative margin of it (:func:`limit_fractions`).
+LIMIT_RTOL = 1e-9
+
+
+def limit_fractions(result, scenario: Scenario | None = None) -> dict[str, float]:
+    """Fractions of the logged samples at which any wheel is at a limit (the saturation diagnostics).
+
+    ``frac_torque_limit``: ``|tau_cmd| >= tau_max`` (the command is clipped); ``frac_voltage_limit``:
+    ``|e| >= e_max`` (dc_motor; the back-EMF or the current loop saturates the driver, the torque falls
+    short); ``frac_speed_limit``: ``|Omega| >= Omega_max`` (the wheel refuses to spin further up).
+    Each is ``0`` when its limit is ``inf`` or absent; margins ``LIMIT_RTOL``.
+    """
+    scn = scenario if scenario is not None else result.scenario
+    w = scn.wheels
+    n = max(int(np.shape(result.t)[0]), 1)
+
+    def frac(a, lim):
+        a = np.asarray(a, dtype=float)
+        if not np.isfinite(lim) or a.size == 0:
+            return 0.0
+        return float(np.count_nonzero(np.any(np.abs(a) >= lim * (1.0 - LIMIT_RTOL), axis=1)) / n)
+
+    volt = result.voltage if w.actuator == "dc_motor" else np.zeros((0, 0))
+    return {"frac_torque_limit": frac(result.tau_cmd, w.tau_max), "frac_voltage_limit": frac(volt, w.e_max),
+            "frac_speed_limit": frac(result.Omega, w.Omega_max)}
 
 
 def _failed_metrics(scn: Scenario, result) -> Metrics:
@@ -177,6 +212,8 @@ def compute_metrics(result, scenario: Scenario | None = None) -> Metrics:
     tau_w = result.tau_w
     # the delivered wheel torque may exceed tau_max only by the bias fault and friction of the motor model
     allow = lim + float(np.max(np.abs(scn.faults.bias))) + 1e-6 * lim
+    if scn.wheels.friction != "none":  # bearing friction adds to the net wheel torque
+        allow += max(scn.wheels.f_coulomb, scn.wheels.f_static)
     breach = float(np.any(np.abs(tau_w) > allow + scn.wheels.b * np.max(np.abs(result.Omega), initial=0.0)))
     breach = max(breach, float(np.any(np.abs(result.tau_cmd) > lim * (1 + 1e-9))))
     bound = time_optimal_bound(scn)
@@ -220,5 +257,7 @@ def compute_metrics(result, scenario: Scenario | None = None) -> Metrics:
         peak_eta_modes=peak_eta_modes, eta_settle_modes=eta_settle_modes,
         final_hw=tuple(float(v) for v in result.h_w[-1]) if t.size else (),
         mpc_branch_fraction=frac, qp_iterations_median=itmed,
+        peak_hw_norm=float(np.max(np.linalg.norm(result.h_w, axis=1))) if t.size else float("nan"),
+        **limit_fractions(result, scn),
         **bound,
     )

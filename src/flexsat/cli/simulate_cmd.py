@@ -33,7 +33,7 @@ def format_metrics_table(metrics: dict[str, float]) -> str:
         "settle_2pct_phi", "settle_2pct_theta", "settle_2pct_psi", "settle_abs_phi", "settle_abs_theta",
         "settle_abs_psi", "t_min_phi", "t_min_theta", "t_min_psi", "peak_torque", "peak_eta", "eta_settle",
         "final_error_deg", "final_hw_norm", "ledger_residual", "mpc_branch_fraction_0", "mpc_branch_fraction_1",
-        "mpc_branch_fraction_2",
+        "mpc_branch_fraction_2", "peak_hw_norm", "frac_torque_limit", "frac_voltage_limit", "frac_speed_limit",
     ]
     lines = []
     for k in keys:
@@ -42,6 +42,17 @@ def format_metrics_table(metrics: dict[str, float]) -> str:
             s = "not settled" if math.isinf(v) else f"{v:.6g}"
             lines.append(f"  {k:<24s} {s}")
     return "\n".join(lines)
+
+
+def saturation_warning(metrics: dict[str, float]) -> str:
+    """``"the wheels were at their voltage limit 12.5 % of the time, ..."`` for the voltage and speed limits
+    (authority lost; flexsat.metrics.limit_fractions), with the torque limit beside them; ``""`` when neither."""
+    what = {"frac_voltage_limit": "voltage", "frac_speed_limit": "speed", "frac_torque_limit": "torque"}
+    if not any(metrics.get(k, 0.0) > 0.0 for k in ("frac_voltage_limit", "frac_speed_limit")):
+        return ""
+    parts = [f"{name} limit {100.0 * metrics[k]:.3g} %" for k, name in what.items() if metrics.get(k, 0.0) > 0.0]
+    return ("the wheels were at their " + ", ".join(parts) + " of the time: the commanded torque was not delivered "
+            "(see frac_*_limit in metrics.json)")
 
 
 def run(args) -> int:
@@ -65,6 +76,9 @@ def run(args) -> int:
     if res.success:
         print(format_metrics_table(m))
         print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json, metrics.json")
+        sat = saturation_warning(m)
+        if sat:
+            print(f"flexsat: warning: {sat}", file=sys.stderr)
         return 0
     print(f"  no metrics: the run stopped at t = {res.t_stop:.6g} s ({res.status}, {res.bad_signal})")
     print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json (partial output up to t = "

@@ -16,7 +16,8 @@ with the first three Gauss coefficients (T). ``centred_dipole`` keeps only the a
 (``g11 = h11 = 0``); ``tilted_dipole`` all three (Basilisk's ``centeredDipoleMagField(.., "earth")``
 values by default). IGRF: :func:`field_table` evaluates ``ppigrf.igrf_gc`` (geocentric
 spherical components) on a uniform time grid along the orbit; the plant interpolates the table
-linearly in time (error ``(n dt)^2 / 8`` relative, about 2e-6 at 10 s on a LEO orbit).
+linearly in time (relative error about 1.3e-4 at the default 10 s on a 500 km orbit, measured in
+``tests/test_environment.py``; it falls as the square of the step).
 """
 
 from __future__ import annotations
