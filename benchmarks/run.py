@@ -19,7 +19,7 @@ from pathlib import Path
 
 from .common import blas_line, load_average, machine_info
 
-BENCHMARKS = ("qp", "controller", "closed_loop", "scaling", "campaign")
+BENCHMARKS = ("qp", "controller", "closed_loop", "scaling", "campaign", "orbit")
 
 #: Settings per mode: full (``make bench``) and ``--quick`` (smoke run).
 SETTINGS = {
@@ -30,6 +30,7 @@ SETTINGS = {
         "scaling": dict(horizons=(5, 10, 20, 30, 40), modes=(3, 5, 10, 15, 20), t_final=100.0, reps=3, qp_reps=3,
                         rk4_steps=20000),
         "campaign": dict(runs=10, t_final=None, blas_single=True),
+        "orbit": dict(t_final=5700.0, reps=3),
     },
     "quick": {
         "qp": dict(horizons=(5, 10, 20), t_final=2.0, reps=2, osqp_reps=1),
@@ -37,6 +38,7 @@ SETTINGS = {
         "closed_loop": dict(t_final=2.0, reps=1, cold_compile=False),
         "scaling": dict(horizons=(5, 10), modes=(3, 5), t_final=1.0, reps=1, qp_reps=1, rk4_steps=1000),
         "campaign": dict(runs=2, t_final=0.5, blas_single=True),
+        "orbit": dict(t_final=20.0, reps=1),
     },
 }
 
@@ -49,6 +51,7 @@ TARGETS = {
     "wall_ideal_s": 0.3,            # 100 s S2, ideal, RK4 at 10 ms
     "campaign_1000_min": 10.0,      # 1000 runs with --jobs 2
     "campaign_efficiency": 0.8,     # 1 -> 2 workers
+    "wall_orbit_s": 15.0,           # one orbit (5700 s) of S2_dump: environment, dumping, dc_motor at 1 ms
 }
 
 
@@ -73,6 +76,10 @@ def _run_one(name: str, settings: dict) -> dict:
         from . import campaign
 
         return campaign.run(**settings)
+    if name == "orbit":
+        from . import orbit
+
+        return orbit.run(**settings)
     raise ValueError(name)
 
 
@@ -215,6 +222,18 @@ def format_table(results: dict) -> str:
             L.append(f"    with 1-thread BLAS workers: efficiency {100 * r['blas1_scaling_efficiency']:.0f} %, "
                      f"1000 runs {r['blas1_extrapolated_1000_runs_jobs2_min']:.1f} min")
 
+    if "orbit" in b:
+        r = b["orbit"]
+        sp = r["split"]
+        L.append("")
+        L.append(f"1f  S2_dump for {r['t_final']:g} s (environment, dumping, dc_motor dt = {r['dt']:g}, dt_c = "
+                 f"{r['dt_c']:g}), {r['reps']} reps (compilation excluded)")
+        L.append(f"    median {r['median_s']:.2f} s  min {r['min_s']:.2f} s  ({r['rk4_steps']} RK4 steps, "
+                 f"{r['controller_updates']} controller updates; controller {sp['controller_s']:.2f} s + simulator "
+                 f"{sp['simulator_s']:.2f} s)")
+        L.append(f"    result: {r['samples']} samples (dt_log = {r['dt_log']:g} s), {r['result_bytes'] / 2**20:.2f} MiB; "
+                 f"|h_w| peak {r['peak_hw_norm']:.3g}, final {r['final_hw_norm']:.3g} N m s ({r['status']})")
+
     t = results.get("targets", {})
     if t:
         L.append("")
@@ -273,6 +292,9 @@ def evaluate_targets(b: dict, *, full: bool = True) -> dict:
     v = cp and cp_100 and cp["scaling_efficiency"]
     put("campaign scaling efficiency 1 -> 2", v or None, ">= 0.8", v and v >= TARGETS["campaign_efficiency"],
         "{:.2f}")
+    ob = b.get("orbit")
+    v = ob and ob["t_final"] == 5700.0 and ob["median_s"]
+    put("one orbit S2_dump dc_motor (1 ms) wall, s", v or None, "<= 15", v and v <= TARGETS["wall_orbit_s"])
     return out
 
 

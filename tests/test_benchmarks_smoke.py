@@ -37,10 +37,10 @@ def test_quick_suite_writes_results_table_and_plot(quick_run):
     out, stdout = quick_run
     res = json.loads((out / "results.json").read_text())  # strict JSON (no NaN)
     assert res["mode"] == "quick"
-    assert set(res["benchmarks"]) == {"qp", "controller", "closed_loop", "scaling", "campaign"}
+    assert set(res["benchmarks"]) == {"qp", "controller", "closed_loop", "scaling", "campaign", "orbit"}
     m = res["machine"]
     assert m["cpu_model"] and m["blas"]["name"] and m["versions"]["numpy"]
-    for section in ("1a", "1b", "1c", "1d", "1e", "targets", "BLAS:"):
+    for section in ("1a", "1b", "1c", "1d", "1e", "1f", "targets", "BLAS:"):
         assert section in stdout
     assert (out / "table.txt").read_text().strip() == stdout.strip()
     assert (out / "scaling.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -66,6 +66,8 @@ def test_quick_suite_numbers_are_sane(quick_run):
     assert "import_s" in cl["first_call"]["warm_cache"]
     sc = b["scaling"]
     assert [h["N"] for h in sc["horizon"]] == [5, 10] and [d["n_modes"] for d in sc["modes"]] == [3, 5]
+    ob = b["orbit"]
+    assert ob["status"] == "ok" and ob["samples"] == 3 and ob["result_bytes"] > 0 and ob["rk4_steps"] == 20000
     cp = b["campaign"]
     for k in ("jobs1", "jobs2", "blas1_jobs1", "blas1_jobs2"):
         assert sum(cp[k]["status_counts"].values()) == cp[k]["rows"] == cp["runs"] * cp["variants"]
