@@ -232,3 +232,18 @@ def test_dumping_bounds_the_wheel_momentum_over_five_orbits_and_without_it_it_gr
     body = np.array([mrp_to_dcm(sg) @ H for sg, H in zip(off.sigma_BN, off.H_N)])
     assert_close_to_signal(body, pred, INVARIANT_RTOL, "H_B vs ledger")
     assert_close_to_signal((G @ off.h_w.T).T, pred, 1e-3, "G h_w vs ledger", floor=1.0)
+
+
+def test_simulate_warns_when_the_wheels_sat_at_their_speed_limit(tmp_path, capsys):
+    from flexsat.cli import main
+
+    f = tmp_path / "sat.toml"
+    f.write_text('base = "S2"\nname = "sat"\n[wheels]\nOmega_max = 1.0\n[sim]\nt_final = 10.0\ndt_log = 0.1\n')
+    assert main(["simulate", str(f), "--out", str(tmp_path / "out")]) == 0
+    cap = capsys.readouterr()
+    assert "flexsat: warning: the wheels were at their" in cap.err and "speed limit" in cap.err
+    assert "frac_speed_limit" in cap.out
+    f2 = tmp_path / "free.toml"
+    f2.write_text('base = "S2"\nname = "free"\n[sim]\nt_final = 2.0\n')
+    assert main(["simulate", str(f2), "--out", str(tmp_path / "out2")]) == 0
+    assert "warning" not in capsys.readouterr().err

@@ -44,11 +44,17 @@ def format_metrics_table(metrics: dict[str, float]) -> str:
     return "\n".join(lines)
 
 
+#: ``flexsat simulate`` warns when the wheels spent at least this fraction of the run at their voltage or speed
+#: limit (a current-loop transient at a step command touches the voltage limit for a few samples: S2 0.5 %).
+SATURATION_WARN_FRACTION = 0.01
+
+
 def saturation_warning(metrics: dict[str, float]) -> str:
-    """``"the wheels were at their voltage limit 12.5 % of the time, ..."`` for the voltage and speed limits
-    (authority lost; flexsat.metrics.limit_fractions), with the torque limit beside them; ``""`` when neither."""
+    """``"the wheels were at their voltage limit 12.5 % of the time, ..."`` when the voltage or speed limit held for
+    at least ``SATURATION_WARN_FRACTION`` of the run (authority lost; flexsat.metrics.limit_fractions), with the
+    torque limit beside them; ``""`` otherwise."""
     what = {"frac_voltage_limit": "voltage", "frac_speed_limit": "speed", "frac_torque_limit": "torque"}
-    if not any(metrics.get(k, 0.0) > 0.0 for k in ("frac_voltage_limit", "frac_speed_limit")):
+    if not any(metrics.get(k, 0.0) >= SATURATION_WARN_FRACTION for k in ("frac_voltage_limit", "frac_speed_limit")):
         return ""
     parts = [f"{name} limit {100.0 * metrics[k]:.3g} %" for k, name in what.items() if metrics.get(k, 0.0) > 0.0]
     return ("the wheels were at their " + ", ".join(parts) + " of the time: the commanded torque was not delivered "
