@@ -205,16 +205,16 @@ def _five_orbits(dump: bool):
     s = cfg.load_builtin("S2_dump")
     s = replace(s, initial=replace(s.initial, attitude=np.zeros(3)),
                 wheels=replace(s.wheels, actuator="ideal"),
-                controller=replace(s.controller, t_s=1.0),
                 momentum=replace(s.momentum, enabled=dump),
                 sim=replace(s.sim, dt=0.01, dt_log=10.0))
     cfg.validate_scenario(s)
     return s, simulate(s)
 
 
-#: The bound the dumping keeps over five orbits, N m s: the environment's secular torque (~1e-4 N m) over
-#: the law's time constant 1/k = 200 s, with the part along the field waiting for it to turn.
-DUMPED_BOUND = 0.5
+#: The bound the dumping keeps over five orbits, N m s: the secular torque (~1e-4 N m) over the law's time
+#: constant 1/k = 200 s, with the part along the field waiting for it to turn (measured 0.086; without
+#: dumping 2.69 after five orbits and growing).
+DUMPED_BOUND = 0.2
 
 
 @pytest.mark.slow
@@ -225,7 +225,11 @@ def test_dumping_bounds_the_wheel_momentum_over_five_orbits_and_without_it_it_gr
     h_on = np.linalg.norm(on.h_w, axis=1)
     h_off = np.linalg.norm(off.h_w, axis=1)
     assert np.max(h_on) < DUMPED_BOUND
-    assert h_off[-1] > 3 * h_on[-1] and h_off[-1] > DUMPED_BOUND
+    assert h_off[-1] > 10 * DUMPED_BOUND and np.all(np.diff(h_off[::284]) > 0)  # grows every half orbit
+    # when the wheels would reach their capacity, extrapolated from the secular growth: a few months of orbits
+    m_off, m_on = compute_metrics(off).as_dict(), compute_metrics(on).as_dict()
+    assert m_off["t_speed_limit"] == math.inf and 20 * 5677.0 < m_off["t_saturation_est"] < 1e4 * 5677.0
+    assert m_on["t_saturation_est"] == math.inf or m_on["t_saturation_est"] > 10 * m_off["t_saturation_est"]
     # without dumping, the body holds still, so G h_w = H_B = C_BN (H_N(0) + ledger): the ledger predicts it
     G = np.asarray(s.wheels.axes)
     pred = np.array([mrp_to_dcm(sg) @ (off.H_N[0] + L - off.ledger_N[0]) for sg, L in zip(off.sigma_BN, off.ledger_N)])

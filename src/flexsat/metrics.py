@@ -16,7 +16,8 @@ physical sanity check of every run.
 
 Saturation diagnostics (:func:`limit_fractions`): the fraction of the logged samples at which a wheel
 is at its torque, voltage or speed limit (``frac_torque_limit``, ``frac_voltage_limit``,
-``frac_speed_limit``), and the peak wheel momentum norm ``peak_hw_norm``.
+``frac_speed_limit``), the peak wheel momentum norm ``peak_hw_norm`` and when the wheels reach their speed
+limit (:func:`saturation_times`: ``t_speed_limit`` observed, ``t_saturation_est`` extrapolated).
 
 A run that did not succeed (``SimResult.success`` false: non-finite or diverged) or whose log
 stops before ``sim.t_final`` has no metrics: every metric computed from the trajectory is NaN
@@ -33,7 +34,7 @@ import numpy as np
 from flexsat.attitude import mrp_principal_angle, mrp_to_dcm
 from flexsat.params import Scenario
 
-__all__ = ["Metrics", "compute_metrics", "settling_time", "time_optimal_bound", "limit_fractions", "AXES"]
+__all__ = ["Metrics", "compute_metrics", "settling_time", "time_optimal_bound", "limit_fractions", "saturation_times", "AXES"]
 
 AXES = ("phi", "theta", "psi")
 
@@ -127,6 +128,8 @@ class Metrics:
     frac_voltage_limit: float
     frac_speed_limit: float
     peak_hw_norm: float
+    t_speed_limit: float
+    t_saturation_est: float
 
     def as_dict(self) -> dict[str, float]:
         """Flat ``name -> float`` mapping; tuple fields become ``name_1``, ``name_2``, ... (per mode, per wheel).
@@ -171,6 +174,36 @@ def limit_fractions(result, scenario: Scenario | None = None) -> dict[str, float
     volt = result.voltage if w.actuator == "dc_motor" else np.zeros((0, 0))
     return {"frac_torque_limit": frac(result.tau_cmd, w.tau_max), "frac_voltage_limit": frac(volt, w.e_max),
             "frac_speed_limit": frac(result.Omega, w.Omega_max)}
+
+
+def saturation_times(result, scenario: Scenario | None = None) -> dict[str, float]:
+    """When the wheels reach their speed limit: observed and extrapolated, s.
+
+    ``t_speed_limit``: the first logged time at which a wheel is at ``Omega_max`` (``inf`` if never).
+    ``t_saturation_est``: for each wheel, the straight line fitted to ``Omega`` over the second half of the run
+    extrapolated to ``|Omega| = Omega_max`` (the secular growth of a wheel that absorbs a secular external
+    torque, as the momentum ledger predicts); the earliest wheel, ``t_speed_limit`` if already reached, ``inf``
+    when no wheel grows towards its limit or ``Omega_max`` is ``inf``.
+    """
+    scn = scenario if scenario is not None else result.scenario
+    wmax = scn.wheels.Omega_max
+    t = np.asarray(result.t, dtype=float)
+    Om = np.asarray(result.Omega, dtype=float)
+    inf = float("inf")
+    if not np.isfinite(wmax) or t.size < 4:
+        return {"t_speed_limit": inf, "t_saturation_est": inf}
+    hit = np.flatnonzero(np.any(np.abs(Om) >= wmax * (1.0 - LIMIT_RTOL), axis=1))
+    t_hit = float(t[hit[0]]) if hit.size else inf
+    if hit.size:
+        return {"t_speed_limit": t_hit, "t_saturation_est": t_hit}
+    half = t >= 0.5 * (t[0] + t[-1])
+    est = inf
+    for j in range(Om.shape[1]):
+        slope, icpt = np.polyfit(t[half], Om[half, j], 1)
+        end = slope * t[-1] + icpt
+        if slope != 0.0 and np.sign(slope) == np.sign(end):
+            est = min(est, float(t[-1] + (wmax - abs(end)) / abs(slope)))
+    return {"t_speed_limit": t_hit, "t_saturation_est": est}
 
 
 def _failed_metrics(scn: Scenario, result) -> Metrics:
@@ -259,5 +292,6 @@ def compute_metrics(result, scenario: Scenario | None = None) -> Metrics:
         mpc_branch_fraction=frac, qp_iterations_median=itmed,
         peak_hw_norm=float(np.max(np.linalg.norm(result.h_w, axis=1))) if t.size else float("nan"),
         **limit_fractions(result, scn),
+        **saturation_times(result, scn),
         **bound,
     )

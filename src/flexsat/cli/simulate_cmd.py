@@ -27,6 +27,9 @@ def load_any(spec: str):
     return config.load_builtin(spec)
 
 
+_NEVER = ("t_speed_limit", "t_saturation_est")  # inf: the wheels never reach (or approach) their speed limit
+
+
 def format_metrics_table(metrics: dict[str, float]) -> str:
     """A two-column text table of the main metrics."""
     keys = [
@@ -34,12 +37,13 @@ def format_metrics_table(metrics: dict[str, float]) -> str:
         "settle_abs_psi", "t_min_phi", "t_min_theta", "t_min_psi", "peak_torque", "peak_eta", "eta_settle",
         "final_error_deg", "final_hw_norm", "ledger_residual", "mpc_branch_fraction_0", "mpc_branch_fraction_1",
         "mpc_branch_fraction_2", "peak_hw_norm", "frac_torque_limit", "frac_voltage_limit", "frac_speed_limit",
+        "t_speed_limit", "t_saturation_est",
     ]
     lines = []
     for k in keys:
         if k in metrics:
             v = metrics[k]
-            s = "not settled" if math.isinf(v) else f"{v:.6g}"
+            s = ("never" if k in _NEVER else "not settled") if math.isinf(v) else f"{v:.6g}"
             lines.append(f"  {k:<24s} {s}")
     return "\n".join(lines)
 
