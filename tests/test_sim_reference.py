@@ -44,7 +44,8 @@ def reference_simulate(scenario, controller=None):
     nw = L.n_wheels
     rows = {k: [] for k in ("t", "sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "Omega", "i_a", "voltage",
                             "tau_cmd", "tau_w", "u_c", "u_c_raw", "u_delivered", "u_p", "v", "v_eff", "xi_hat", "d",
-                            "H_N", "ledger_N", "H_norm", "E_kin", "E_pot", "E_mag", "P_elec")}
+                            "H_N", "ledger_N", "H_norm", "E_kin", "E_pot", "E_mag", "P_elec", "T_env", "T_mtb",
+                            "B_B", "m_mtb")}
 
     def measure(x, switched):
         return Measurement(x[L.sigma].copy(), x[L.omega].copy(), x[L.eta].copy(), x[L.eta_dot].copy(),
@@ -66,7 +67,8 @@ def reference_simulate(scenario, controller=None):
             xd = plant.derivative(t, x, tau)
             tw = xd[L.h_w]
             zero = np.zeros(3)
-            vals = dict(t=t, sigma_BN=x[L.sigma], omega_BN_B=x[L.omega], eta=x[L.eta], eta_dot=x[L.eta_dot],
+            env = plant.environment_torques(t, x)  # no rods in this reference (momentum management off)
+            vals = dict(T_env=env[0:3], T_mtb=env[3:6], B_B=env[6:9], m_mtb=zero,t=t, sigma_BN=x[L.sigma], omega_BN_B=x[L.omega], eta=x[L.eta], eta_dot=x[L.eta_dot],
                         h_w=x[L.h_w], Omega=plant.wheel_speed(x),
                         i_a=x[L.i_a] if L.dc_motor else np.zeros(0),
                         voltage=plant.motor_voltage(x, tau) if L.dc_motor else np.zeros(0),
