@@ -342,6 +342,9 @@ def integrate(
     for name, v in (("t_final", t_final), ("dt", dt), ("dt_out", dt_out), ("rtol", rtol), ("atol", atol)):
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise ParameterError(name, f"must be a finite number > 0, got {v!r}")
+    if method == "solve_ivp" and math.isfinite(plant.model.Omega_max):
+        raise ParameterError("wheels.Omega_max", "a finite speed limit needs the rk4 integrator (it is decided per "
+                             "RK4 step)")
     if inputs.n_wheels != plant.n_wheels:
         raise ParameterError(
             "inputs.us", f"has {inputs.n_wheels} wheel columns, the plant has {plant.n_wheels} wheels"
