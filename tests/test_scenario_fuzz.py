@@ -104,7 +104,9 @@ def _mutated(seed: int) -> dict:
         elif op < 0.9:  # an unknown key, possibly a deep table
             path = rng.choice(_SECTIONS + [""])
             extra = {"x": 1} if rng.random() < 0.5 else {"y": _deep_list(50)}
-            (_get(d, path) if path else d).update({rng.choice(["tau_mx", "zeta2", "foo", "N_P"]): extra})
+            target = _get(d, path) if path else d
+            if isinstance(target, dict):  # (a section removed by an earlier mutation has no table to add to)
+                target.update({rng.choice(["tau_mx", "zeta2", "foo", "N_P"]): extra})
         else:  # a whole section replaced
             _set(d, rng.choice(_SECTIONS), _scalar_values(rng))
     return d
