@@ -19,7 +19,7 @@ from pathlib import Path
 
 from .common import blas_line, load_average, machine_info
 
-BENCHMARKS = ("qp", "controller", "closed_loop", "scaling", "campaign", "orbit")
+BENCHMARKS = ("qp", "controller", "closed_loop", "scaling", "campaign", "navigation", "orbit")
 
 #: Settings per mode: full (``make bench``) and ``--quick`` (smoke run).
 SETTINGS = {
@@ -31,6 +31,7 @@ SETTINGS = {
                         rk4_steps=20000),
         "campaign": dict(runs=10, t_final=None, blas_single=True),
         "orbit": dict(t_final=5700.0, reps=3),
+        "navigation": dict(t_final=100.0, reps=3),
     },
     "quick": {
         "qp": dict(horizons=(5, 10, 20), t_final=2.0, reps=2, osqp_reps=1),
@@ -39,6 +40,7 @@ SETTINGS = {
         "scaling": dict(horizons=(5, 10), modes=(3, 5), t_final=1.0, reps=1, qp_reps=1, rk4_steps=1000),
         "campaign": dict(runs=2, t_final=0.5, blas_single=True),
         "orbit": dict(t_final=20.0, reps=1),
+        "navigation": dict(t_final=2.0, reps=1),
     },
 }
 
@@ -47,11 +49,14 @@ TARGETS = {
     "qp_ratio_N10": 1.0,            # own median / DAQP native median at N = 10
     "qp_dx_N10": 1e-9,              # max |x_own - x_daqp|
     "mpc_step_median_us": 200.0,    # hybrid update() with an MPC step, N = 10
+    "tracking_step_median_us": 100.0,  # hybrid update() tracking a shaped slew (guidance), all calls
     "wall_dc_motor_s": 1.0,         # 100 s S2, dc_motor, RK4 at 1 ms
     "wall_ideal_s": 0.3,            # 100 s S2, ideal, RK4 at 10 ms
     "campaign_1000_min": 10.0,      # 1000 runs with --jobs 2
     "campaign_efficiency": 0.8,     # 1 -> 2 workers
     "wall_orbit_s": 15.0,           # one orbit (5700 s) of S2_dump: environment, dumping, dc_motor at 1 ms
+    "wall_estimated_ideal_s": 0.5,  # 100 s S2 on estimates (sensors, MEKF, modal observer), ideal, RK4 at 10 ms
+    "nav_ctrl_step_median_us": 100.0,  # controller update + navigation step per inner update
 }
 
 
@@ -80,6 +85,10 @@ def _run_one(name: str, settings: dict) -> dict:
         from . import orbit
 
         return orbit.run(**settings)
+    if name == "navigation":
+        from . import navigation
+
+        return navigation.run(**settings)
     raise ValueError(name)
 
 
@@ -150,6 +159,12 @@ def format_table(results: dict) -> str:
             s = r[key]
             L.append(f"    {lab:<22} median {_f(s['median_us']):>8}  p95 {_f(s['p95_us']):>8}  (n = {s['n']})")
         L.append(f"    controller total per simulated second: {r['total_per_simulated_s_us'] / 1e3:.1f} ms")
+        tr = r.get("tracking")
+        if tr:
+            L.append(f"    tracking {tr['scenario']} ({tr['reference']} reference), {tr['n_calls']} calls:")
+            for key, lab in (("mpc_step", "with MPC step"), ("inner_only", "inner only"), ("all_calls", "all calls")):
+                s = tr[key]
+                L.append(f"    {lab:<22} median {_f(s['median_us']):>8}  p95 {_f(s['p95_us']):>8}  (n = {s['n']})")
 
     if "closed_loop" in b:
         r = b["closed_loop"]
@@ -201,6 +216,12 @@ def format_table(results: dict) -> str:
         L.append("    log-log slopes: " + ", ".join(f"{k} {_f(v, '{:.2f}')}" for k, v in r["slopes_modes"].items()))
         if results.get("plot"):
             L.append(f"    plot: {results['plot']}")
+
+    if "navigation" in b:
+        from . import navigation
+
+        L.append("")
+        L.extend(navigation.format_lines(b["navigation"]))
 
     if "campaign" in b:
         r = b["campaign"]
@@ -279,6 +300,10 @@ def evaluate_targets(b: dict, *, full: bool = True) -> dict:
     v = c and c["mpc_step"]["median_us"]
     put("hybrid update() with MPC, median us", v, "<= 200", v is not None and v <= TARGETS["mpc_step_median_us"],
         "{:.1f}")
+    tr = c and c.get("tracking")
+    v = tr and tr["all_calls"]["median_us"]
+    put("hybrid update() tracking S2_shaped, median us", v, "<= 100",
+        v is not None and v <= TARGETS["tracking_step_median_us"], "{:.1f}")
     cl = b.get("closed_loop")
     cl_100 = cl is not None and cl["t_final"] == 100.0
     v = cl and cl_100 and cl["cases"]["dc_motor"]["median_s"]
@@ -295,6 +320,12 @@ def evaluate_targets(b: dict, *, full: bool = True) -> dict:
     ob = b.get("orbit")
     v = ob and ob["t_final"] == 5700.0 and ob["median_s"]
     put("one orbit S2_dump dc_motor (1 ms) wall, s", v or None, "<= 15", v and v <= TARGETS["wall_orbit_s"])
+    nv = b.get("navigation")
+    nv_100 = nv is not None and nv["t_final"] == 100.0
+    v = nv and nv_100 and nv["cases"]["ideal"]["estimated"]["median_s"]
+    put("100 s S2 ideal on estimates wall, s", v or None, "<= 0.5", v and v <= TARGETS["wall_estimated_ideal_s"])
+    v = nv and nv_100 and nv["cases"]["ideal"]["controller_plus_nav_step"]["median_us"]
+    put("controller + navigation step, median us", v or None, "<= 100", v and v <= TARGETS["nav_ctrl_step_median_us"])
     return out
 
 

@@ -56,6 +56,8 @@ RULE_CASES = [
      [("wheels.axes", "at least 3 wheels"), ("wheels.I_w", "expected shape (2,)"), OTHER_HIT]),
     (["axes_unit"], "[wheels]\naxes = [[2.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.5]]\n" + OTHER,
      [("wheels.axes", "column 0"), ("wheels.axes", "column 2"), OTHER_HIT]),
+    (["layout_axes"], '[wheels]\nlayout = "pyramid"\naxes = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]\n'
+     + OTHER, [("wheels.axes", "differ from the axes of wheels.layout = 'pyramid'"), OTHER_HIT]),
     (["axes_span"], "[wheels]\naxes = [[1.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]\n" + OTHER,
      [("wheels.axes", "do not span 3-D"), OTHER_HIT]),
     (["inertia_spd", "delta_J_symmetric"],
@@ -107,6 +109,33 @@ RULE_CASES = [
       ("momentum.dt", "integer multiple of controller.dt_c")]),
     (["orbit_above_ground"], '[environment]\ngravity_gradient = true\n[environment.orbit]\nkind = "keplerian"\n'
      'a = 7000000.0\ne = 0.2\n' + OTHER, [("environment.orbit.a", "is not above"), OTHER_HIT]),
+    (["python_controller_entry"], '[controller]\nentry = "pkg.mod:PD"\n[controller.options]\ngain = 1.0\n' + OTHER,
+     [("controller.entry", 'set kind = "python"'), ("controller.options", 'for kind = "python" only'), OTHER_HIT]),
+    (["python_controller_entry"], '[controller]\nkind = "python"\nentry = "pkg mod:PD"\n' + OTHER,
+     [("controller.entry", "is neither"), OTHER_HIT]),
+    (["python_controller_entry"], '[controller]\nkind = "python"\n' + OTHER, [("controller.entry", "is empty"), OTHER_HIT]),
+    (["reference_quaternion_unit"], '[reference]\nattitude_kind = "quaternion"\ntarget = [1.0, 0.2, 0.0, 0.0]\n'
+     "times = [0.0, 50.0]\ntargets = [[1.0, 0.0, 0.0, 0.0], [0.9, 0.0, 0.0, 0.0]]\n" + OTHER,
+     [("reference.target", "unit norm"), ("reference.targets", "row 1"), OTHER_HIT]),
+    (["schedule_increasing"], "[reference]\ntimes = [0.0, 50.0, 50.0]\n"
+     "targets = [[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [0.0, 10.0, 0.0]]\n" + OTHER,
+     [("reference.times", "strictly increasing"), OTHER_HIT]),
+    (["planned_needs_box"], '[controller]\nkind = "none"\n[wheels]\ntau_max = inf\n[reference]\nkind = "slew"\n'
+     + OTHER, [("wheels.tau_max", "need a finite box"), OTHER_HIT]),
+    (["schedule_slews_fit"], '[reference]\nkind = "schedule"\ntimes = [0.0, 5.0, 10.0]\n'
+     "targets = [[0.0, 0.0, 0.0], [60.0, 0.0, 0.0], [0.0, 0.0, 0.0]]\n" + OTHER,
+     [("reference.times", "after times[1] = 5.0 s"), ("reference.times", "after times[2] = 10.0 s"), OTHER_HIT]),
+    (["gyro_period", "star_tracker_timing"],
+     '[sensors]\nkind = "modelled"\n[sensors.gyro]\nrate = 30.0\n[sensors.star_tracker]\nrate = 7.0\n'
+     "latency = 0.015\n",
+     [("sensors.gyro.rate", "integer multiple of controller.dt_c"),
+      ("sensors.star_tracker.rate", "integer multiple of the gyro period"),
+      ("sensors.star_tracker.latency", "whole number of controller.dt_c")]),
+    (["outage_windows", "estimated_needs_sensors"],
+     '[navigation]\nmode = "estimated"\n[sensors.star_tracker]\noutage_start = [0.0, 5.0]\n'
+     "outage_end = [2.0, 4.0]\n",
+     [("sensors.star_tracker.outage_end", "window 1 ends"), ("sensors.star_tracker.outage_start", "covers t = 0"),
+      ("navigation.mode", "needs sensors.kind")]),
 ]
 
 
@@ -128,7 +157,8 @@ def test_rule_reports_every_error_of_the_file(names, text, expected):
 
 
 def _default_shape(shape: tuple) -> tuple:
-    sizes = {"n_modes": 3, "n_wheels": 3, "n_attitude": 3, "n_rods": 3}
+    sizes = {"n_modes": 3, "n_wheels": 3, "n_attitude": 3, "n_schedule": 1, "n_ref_attitude": 3, "n_outages": 1,
+             "n_rods": 3}
     return tuple(sizes[s] if isinstance(s, str) else s for s in shape)
 
 
@@ -189,7 +219,7 @@ def test_every_bad_enum_is_reported_at_once():
 def test_every_wrong_toml_type_and_unknown_key_is_reported_at_once():
     d: dict = {"nmae": "x", "wheels": {"tau_mx": 1.0}}
     for leaf in cfg._LEAVES.values():
-        _override(d, leaf.path, {"float": "x", "int": 1.5, "bool": 1, "str": 3, "array": "x"}[leaf.kind])
+        _override(d, leaf.path, {"float": "x", "int": 1.5, "bool": 1, "str": 3, "array": "x", "table": "x"}[leaf.kind])
     with pytest.raises(cfg.ConfigErrors) as ei:
         cfg.scenario_from_dict(d, "t.toml")
     lines = ei.value.errors

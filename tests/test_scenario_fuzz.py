@@ -105,7 +105,7 @@ def _mutated(seed: int) -> dict:
             path = rng.choice(_SECTIONS + [""])
             extra = {"x": 1} if rng.random() < 0.5 else {"y": _deep_list(50)}
             target = _get(d, path) if path else d
-            if isinstance(target, dict):  # (a section removed by an earlier mutation has no table to add to)
+            if isinstance(target, dict):  # a section an earlier mutation replaced by a scalar takes no key
                 target.update({rng.choice(["tau_mx", "zeta2", "foo", "N_P"]): extra})
         else:  # a whole section replaced
             _set(d, rng.choice(_SECTIONS), _scalar_values(rng))

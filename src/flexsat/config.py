@@ -83,6 +83,8 @@ import numpy as np
 from flexsat.errors import ConfigError
 from flexsat.params import (
     AXIS_NORM_TOL,
+    CONTROLLER_ENTRY_POINT_GROUP,
+    CONTROLLER_ENTRY_RE,
     DIMENSIONS,
     MAX_STEP_COUNT,
     MEMORY_BUDGET_ENV,
@@ -102,6 +104,7 @@ from flexsat.params import (
     memory_budget,
     physical_memory,
     spans_3d,
+    wheel_layout_axes,
 )
 
 __all__ = [
@@ -110,6 +113,7 @@ __all__ = [
     "scenario_from_dict",
     "scenario_to_dict",
     "dumps_scenario",
+    "scenario_notes",
     "validate_scenario",
     "scenario_errors",
     "scenario_diff",
@@ -151,7 +155,7 @@ class _Leaf:
     """One scalar or array field of the scenario tree, with its declaration."""
 
     path: str
-    kind: str  # "float" | "int" | "bool" | "str" | "array"
+    kind: str  # "float" | "int" | "bool" | "str" | "array" | "table"
     spec: ParamSpec
     default: Any
     choices: tuple[str, ...] | None = None
@@ -189,6 +193,8 @@ def _build_schema(cls, prefix: str = "", sections: dict | None = None) -> dict[s
             kind = "float"
         elif isinstance(val, str):
             kind = "str"
+        elif isinstance(val, Mapping):
+            kind = "table"  # free keys and TOML values (controller.options)
         else:  # pragma: no cover - a new field type in params.py
             raise TypeError(f"config: no TOML mapping for field {path} of type {type(val).__name__}")
         out[f.name] = _Leaf(path, kind, spec, val, choices)
@@ -313,8 +319,45 @@ def _convert_array(value, leaf: _Leaf, source: str) -> list:
     return out
 
 
+def _convert_table(value, leaf: _Leaf, source: str, where: str = "", depth: int = 0) -> dict:
+    """A table leaf (``controller.options``): a mapping of string keys to TOML values (strings, booleans,
+    integers, floats, arrays and tables of them) -> plain nested Python values."""
+    path = leaf.path + where
+    if not isinstance(value, Mapping):
+        raise _cfg_err(source, path, f"expected a table, got {_type_name(value)} {_short(value)}")
+    if depth > MAX_ARRAY_DEPTH:
+        raise _cfg_err(source, path, f"tables nested more than {MAX_ARRAY_DEPTH} levels deep")
+
+    def item(v, at: str, d: int):
+        if d > MAX_ARRAY_DEPTH:
+            raise _cfg_err(source, leaf.path + at, f"nested more than {MAX_ARRAY_DEPTH} levels deep")
+        if isinstance(v, (bool, np.bool_)):
+            return bool(v)
+        if _is_int(v):
+            return int(v)
+        if _is_real(v):
+            return _to_float(v, leaf, source)
+        if isinstance(v, str):
+            return v
+        if isinstance(v, Mapping):
+            return _convert_table(v, leaf, source, at, d + 1)
+        if isinstance(v, (list, tuple, np.ndarray)):
+            return [item(x, f"{at}[{i}]", d + 1) for i, x in enumerate(list(v))]
+        raise _cfg_err(source, leaf.path + at, f"expected a string, number, boolean, array or table, got "
+                       f"{_type_name(v)} {_short(v)}")
+
+    out = {}
+    for k, v in value.items():
+        if not isinstance(k, str):
+            raise _cfg_err(source, path, f"keys must be strings, got {_type_name(k)} {_short(k)}")
+        out[k] = item(v, f"{where}.{k}", depth)
+    return out
+
+
 def _convert_leaf(value, leaf: _Leaf, source: str):
     """TOML value -> plain Python value of the leaf's kind (type errors are ConfigError)."""
+    if leaf.kind == "table":
+        return _convert_table(value, leaf, source)
     if isinstance(value, Mapping):
         want = {"float": "a number", "int": "an integer", "bool": "true or false", "str": "a string", "array": "an array"}
         raise _cfg_err(source, leaf.path, f"expected {want[leaf.kind]}, got a table")
@@ -415,6 +458,25 @@ def _autosize(merged: dict, explicit: set) -> None:
             _set(merged, path, [fill] * want)
 
 
+def _reference_neutral(merged: dict, explicit: set) -> None:
+    """An inherited all-zero ``reference.target`` / ``targets`` (no rotation) follows a change of
+    ``reference.attitude_kind``: three zeros become the identity quaternion ``[1, 0, 0, 0]`` and back."""
+    ref = merged["reference"]
+    want = _ATTITUDE_LEN.get(ref["attitude_kind"]) if isinstance(ref["attitude_kind"], str) else None
+    if want is None:
+        return
+    neutral = [1.0, 0.0, 0.0, 0.0] if want == 4 else [0.0, 0.0, 0.0]
+    for key, rows in (("target", False), ("targets", True)):
+        if f"reference.{key}" in explicit:
+            continue
+        a = np.asarray(ref[key], dtype=float)
+        if a.shape[-1:] == (want,) or a.ndim != (2 if rows else 1):
+            continue
+        is_neutral = np.all(a == 0.0) if a.shape[-1] == 3 else np.all(a == np.array([1.0, 0.0, 0.0, 0.0]))
+        if is_neutral:
+            ref[key] = [list(neutral) for _ in range(a.shape[0])] if rows else list(neutral)
+
+
 def _from_plain(d: Mapping, schema: dict = _SCHEMA, cls=Scenario, prefix: str = ""):
     """Plain nested dict (as from :func:`scenario_to_dict`) -> dataclass tree with float arrays."""
     kwargs = {}
@@ -459,6 +521,8 @@ def scenario_to_dict(scn: Scenario) -> dict:
                 out[name] = int(v)
             elif sub.kind == "bool":
                 out[name] = bool(v)
+            elif sub.kind == "table":
+                out[name] = _convert_table(v, sub, "scenario")
             else:
                 out[name] = str(v)
         return out
@@ -508,7 +572,9 @@ def _from_dict(d: Mapping, source: str, base_dir: Path, chain: tuple) -> Scenari
                 f"but initial.attitude is not given (the inherited one is {start.initial.attitude_kind!r})",
             ))
             bad.add("initial.attitude")
+    _layout_fill(merged, explicit)
     _autosize(merged, explicit)
+    _reference_neutral(merged, explicit)
     scn = _from_plain(merged)
     errors += scenario_errors(scn, _bad=frozenset(bad))
     if errors:
@@ -516,6 +582,20 @@ def _from_dict(d: Mapping, source: str, base_dir: Path, chain: tuple) -> Scenari
         err.source = source
         raise err
     return scn
+
+def _layout_fill(merged: dict, explicit: set) -> None:
+    """``wheels.axes`` from ``wheels.layout`` unless the file gives them (rule ``layout_axes`` compares them).
+
+    An invalid layout or angle leaves the axes as they are: the field checks report it.
+    """
+    w = merged["wheels"]
+    layout, angle = w.get("layout"), w.get("pyramid_angle")
+    if "wheels.axes" in explicit or layout not in _LEAVES["wheels.layout"].choices or layout == "custom":
+        return
+    if not (_is_real(angle) and _LEAVES["wheels.pyramid_angle"].spec.range.contains(float(angle))):
+        return
+    w["axes"] = wheel_layout_axes(layout, float(angle)).tolist()
+
 
 def _resolve_base(base, source: str, base_dir: Path, chain: tuple) -> Scenario:
     if not isinstance(base, str):
@@ -588,7 +668,15 @@ def _fmt_scalar(v) -> str:
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
 
 
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
 def _fmt_value(v) -> str:
+    if isinstance(v, Mapping):  # an inline table (controller.options)
+        items = ", ".join(f"{k if _BARE_KEY.match(k) else json.dumps(k)} = {_fmt_value(x)}" for k, x in v.items())
+        return "{" + (" " + items + " " if items else "") + "}"
+    if isinstance(v, list) and any(isinstance(x, Mapping) for x in v):
+        return "[" + ", ".join(_fmt_value(x) for x in v) + "]"
     if isinstance(v, list):
         if v and isinstance(v[0], list):
             rows = "".join(f"    {_fmt_value(r)},\n" for r in v)
@@ -609,6 +697,8 @@ def _allowed(leaf: _Leaf) -> str:
         return " | ".join(json.dumps(c) for c in leaf.choices)
     if leaf.kind == "bool":
         return "true | false"
+    if leaf.kind == "table":
+        return "table"
     if leaf.spec.range is not None:
         return str(leaf.spec.range)
     if leaf.kind in ("float", "array"):
@@ -619,7 +709,9 @@ def _allowed(leaf: _Leaf) -> str:
 def _facts(leaf: _Leaf) -> str:
     """``unit; shape; allowed values`` of a leaf, the part of its comment that is not prose."""
     parts = []
-    if leaf.spec.unit != "-":
+    if leaf.kind in ("float", "int", "array"):
+        parts.append("dimensionless" if leaf.spec.unit == "-" else leaf.spec.unit)  # every number states its unit
+    elif leaf.spec.unit != "-":
         parts.append(leaf.spec.unit)
     if leaf.spec.shape:
         parts.append(f"shape {_shape_txt(leaf.spec.shape)}")
@@ -643,12 +735,113 @@ def _comment(text: str, width: int = 100) -> list[str]:
     return [ln.replace("\xa0", " ") for ln in lines]
 
 
-def dumps_scenario(scn: Scenario, *, comments: bool = False) -> str:
+def _parses(value_text: str) -> bool:
+    try:
+        tomllib.loads("x = " + value_text)
+    except tomllib.TOMLDecodeError:
+        return False
+    return True
+
+
+def _file_comments(text: str) -> dict[str, str]:
+    """``{dotted.key: comment}``: the comment a scenario file writes on a key's line or in the lines right above
+    it (inside a table), e.g. ``effectiveness = [0.6, 0.5, 0.4] # E_f [P Eq. 27]`` -> ``"E_f [P Eq. 27]"``."""
+    notes: dict[str, str] = {}
+    table, block, pending = "", [], None  # pending: (path, parts, value text) of a multi-line value
+    for raw in text.splitlines():
+        ln = raw.strip()
+        if pending is not None:
+            path, parts, acc = pending
+            acc += "\n" + raw
+            if not _parses(acc):
+                pending = (path, parts, acc)
+                continue
+            pending = None
+            if parts:
+                notes[path] = " ".join(parts)
+            continue
+        if not ln:
+            block = []
+            continue
+        if ln.startswith("#"):
+            block.append(ln.lstrip("#").strip())
+            continue
+        m = re.match(r"\[\s*([A-Za-z0-9_.-]+)\s*\]\s*(#.*)?$", ln)
+        if m:
+            table, block = m.group(1) + ".", []
+            continue
+        m = re.match(r"([A-Za-z0-9_-]+)\s*=(.*)$", ln)
+        if m:
+            path, rest = table + m.group(1), m.group(2)
+            parts = list(block) if table else []  # the header comment of a file is not a key's note
+            cut = next((i for i, c in enumerate(rest) if c == "#" and _parses(rest[:i])), None)
+            if cut is None and "#" in rest and rest.split("#", 1)[0].strip() in ("[", "[["):
+                cut = rest.index("#")  # `J_s = [  # comment`: a multi-line array opened on the key's line
+            if cut is not None:
+                parts.append(rest[cut + 1:].strip())
+            if cut is None and not _parses(rest):
+                pending = (path, parts, rest)
+            elif parts:
+                notes[path] = " ".join(parts)
+        block = []
+    return notes
+
+
+def _leaf_paths(d: Mapping, prefix: str = "") -> set[str]:
+    out: set[str] = set()
+    for k, v in d.items():
+        if isinstance(v, Mapping):
+            out |= _leaf_paths(v, f"{prefix}{k}.")
+        else:
+            out.add(prefix + k)
+    return out
+
+
+def scenario_notes(spec: str) -> dict[str, str]:
+    """``{dotted.key: "FILE: comment"}``: the comments of a scenario file and of its ``base`` chain on the keys
+    they set (a key a file sets replaces the note of its base), for ``dumps_scenario(..., notes=...)``.
+
+    ``spec`` is a built-in name or a path, as for :func:`resolve_scenario` (which must have accepted it).
+    """
+    notes: dict[str, str] = {}
+    seen: set[str] = set()
+
+    def visit(name: str, text: str, base_dir: Path) -> None:
+        if name in seen:  # a circular chain is the loader's error; never loop here
+            return
+        seen.add(name)
+        d = tomllib.loads(text)
+        base = d.get("base")
+        if isinstance(base, str):
+            if base in builtin_names():
+                visit(f"{base}.toml", _builtin_files()[base].read_text(encoding="utf-8"), Path("."))
+            elif (base_dir / base).is_file():
+                bp = (base_dir / base).resolve()
+                visit(str(bp), bp.read_text(encoding="utf-8"), bp.parent)
+        own = _file_comments(text)
+        label = Path(name).name
+        for path in _leaf_paths({k: v for k, v in d.items() if k not in _TOP_EXTRA}):
+            notes.pop(path, None)
+            if path in own and path in _LEAVES:
+                notes[path] = f"{label}: {own[path]}"
+
+    if spec in builtin_names():
+        visit(f"{spec}.toml", _builtin_files()[spec].read_text(encoding="utf-8"), Path("."))
+    else:
+        p = Path(spec).resolve()
+        visit(str(p), p.read_text(encoding="utf-8"), p.parent)
+    return notes
+
+
+def dumps_scenario(scn: Scenario, *, comments: bool = False, notes: Mapping[str, str] | None = None) -> str:
     """Full TOML text of ``scn``: every field, lossless (``loads_scenario`` gives it back exactly).
 
     With ``comments``, each section header is preceded by the section's summary and each key by a
-    comment with its unit, shape, allowed values, description and provenance (``flexsat config dump``).
+    comment with its unit (``dimensionless`` for a pure number), shape, allowed values, description and
+    provenance (``flexsat config dump``); ``notes`` (:func:`scenario_notes`) adds the comment the scenario's
+    own file gave a key, e.g. ``# S2.toml: E_f [P Eq. 27]``.
     """
+    notes = notes or {}
     d = scenario_to_dict(scn)
     if comments:
         lines = _comment("flexsat scenario: every parameter, each with its unit, shape, allowed values, description "
@@ -662,6 +855,8 @@ def dumps_scenario(scn: Scenario, *, comments: bool = False) -> str:
             leaf = _LEAVES[path]
             facts = _facts(leaf)
             lines.extend(_comment(f"{facts + '. ' if facts else ''}{leaf.spec.description} [{leaf.spec.source}]"))
+            if path in notes:
+                lines.extend(_comment(notes[path]))
         lines.append(f"{name} = {_fmt_value(v)}")
 
     def table(path: str, sec: dict):
@@ -671,7 +866,7 @@ def dumps_scenario(scn: Scenario, *, comments: bool = False) -> str:
         lines.append(f"[{path}]")
         subs = []
         for k, v in sec.items():
-            if isinstance(v, dict):
+            if isinstance(v, dict) and f"{path}.{k}" not in _LEAVES:
                 subs.append((k, v))
             else:
                 key(f"{path}.{k}", k, v)
@@ -704,9 +899,13 @@ def _default_txt(leaf: _Leaf) -> str:
             return "identity"
         if a.ndim == 2 and not np.any(a):
             return "zeros"
+        if not a.size:
+            return "[] (none)"
         return json.dumps(np.vectorize(lambda x: float(f"{x:.12g}"))(a).tolist()).replace('"', "")
     if leaf.kind == "str":
         return json.dumps(v)
+    if leaf.kind == "table":
+        return _fmt_value(dict(v))
     if leaf.kind == "bool":
         return "true" if v else "false"
     return f"{v:g}" if leaf.kind == "float" else str(v)
@@ -751,7 +950,7 @@ def parameters_markdown() -> str:
 
 
 def _md_row(leaf: _Leaf, name: str) -> str:
-    shape = _shape_txt(leaf.spec.shape) if leaf.spec.shape else "scalar"
+    shape = _shape_txt(leaf.spec.shape) if leaf.spec.shape else ("table" if leaf.kind == "table" else "scalar")
     unit = leaf.spec.unit
     cells = [f"`{name}`", shape, _md(unit), _md(_allowed(leaf)), _md(_default_txt(leaf)),
              _md(f"{leaf.spec.description} [{leaf.spec.source}]")]
@@ -799,6 +998,7 @@ class _Checks:
         self.bad: set[str] = set(bad)
         self.sizes: dict[str, int | None] = {}
         self.attitude_kind: str | None = None
+        self.ref_attitude_kind: str | None = None
 
     def add(self, order: tuple, field: str, reason: str, *, block: bool = True) -> None:
         self.found.append((order, ParameterError(field, reason)))
@@ -862,6 +1062,12 @@ def _check_leaf(scn, leaf: _Leaf, ck: _Checks, order: tuple) -> None:
     """Type, enum, finiteness, range and shape of one field, from its declaration."""
     path, spec = leaf.path, leaf.spec
     v = _getattr_path(scn, path)
+    if leaf.kind == "table":
+        try:
+            _convert_table(v, leaf, "scenario")
+        except ConfigError as exc:
+            ck.add(order, path, str(exc).split(f"{path}", 1)[-1].lstrip(".: ") or "not a table of TOML values")
+        return
     if leaf.kind == "str":
         if not isinstance(v, str):
             ck.add(order, path, f"expected a string, got {_type_name(v)} {_short(v)}")
@@ -923,6 +1129,8 @@ def _check_shape(leaf: _Leaf, a: np.ndarray, ck: _Checks, order: tuple) -> None:
     syms = [s for s in shape if isinstance(s, str)]
     if syms == ["n_attitude"]:
         note = f" for attitude_kind {ck.attitude_kind!r}"
+    elif "n_ref_attitude" in syms:
+        note = f" for reference.attitude_kind {ck.ref_attitude_kind!r}"
     elif syms:
         parts = []
         for s in dict.fromkeys(syms):
@@ -930,7 +1138,7 @@ def _check_shape(leaf: _Leaf, a: np.ndarray, ck: _Checks, order: tuple) -> None:
         note = f" ({'; '.join(parts)})"
     else:
         note = ""
-    hint = f"; give {leaf.path} explicitly" if syms and syms != ["n_attitude"] else ""
+    hint = f"; give {leaf.path} explicitly" if syms and syms not in (["n_attitude"], ["n_ref_attitude"]) else ""
     ck.add(order, leaf.path, f"expected shape {_shape_txt(want)}{note}, got {_shape_txt(a.shape)}{hint}")
 
 
@@ -953,6 +1161,9 @@ def _sizes(scn, ck: _Checks) -> None:
     kind = scn.initial.attitude_kind if ck.ok("initial.attitude_kind") else None
     ck.attitude_kind = kind
     ck.sizes["n_attitude"] = _ATTITUDE_LEN.get(kind) if isinstance(kind, str) else None
+    rkind = scn.reference.attitude_kind if ck.ok("reference.attitude_kind") else None
+    ck.ref_attitude_kind = rkind
+    ck.sizes["n_ref_attitude"] = _ATTITUDE_LEN.get(rkind) if isinstance(rkind, str) else None
 
 
 def scenario_errors(scn: Scenario, *, memory_budget_bytes: float | None = None,
@@ -1075,6 +1286,20 @@ def _axes_unit(scn, sizes):
                               f"(tolerance {AXIS_NORM_TOL:g})")
 
 
+@_rule("wheels.layout", "wheels.pyramid_angle", "wheels.axes")
+def _layout_axes(scn, sizes):
+    """With `wheels.layout` other than `custom`, `wheels.axes` are the layout's (`flexsat.params.wheel_layout_axes`,
+    to `flexsat.params.AXIS_NORM_TOL`): give axes only with `layout = "custom"`."""
+    w = scn.wheels
+    if w.layout == "custom":
+        return
+    want = wheel_layout_axes(w.layout, w.pyramid_angle)
+    G = np.asarray(w.axes, dtype=float)
+    if G.shape != want.shape or float(np.max(np.abs(G - want))) > AXIS_NORM_TOL:
+        yield "wheels.axes", (f"differ from the axes of wheels.layout = {w.layout!r} (flexsat.params.wheel_layout_axes"
+                              f"); omit wheels.axes (they are computed) or set wheels.layout = \"custom\"")
+
+
 @_rule("wheels.axes")
 def _axes_span(scn, sizes):
     """The spin axes span 3-D (smallest singular value of `G` at least `flexsat.params.SPAN_SV_MIN`)."""
@@ -1149,6 +1374,63 @@ def _quaternion_unit(scn, sizes):
             yield "initial.attitude", f"quaternion must have unit norm (|q| = {qn:.9g})"
 
 
+@_rule("reference.attitude_kind", "reference.target", "reference.targets")
+def _reference_quaternion_unit(scn, sizes):
+    """A quaternion `reference.target` and each row of `reference.targets` have unit norm within
+    `flexsat.params.QUATERNION_NORM_TOL`."""
+    r = scn.reference
+    if r.attitude_kind != "quaternion":
+        return
+    qn = float(np.linalg.norm(r.target))
+    if abs(qn - 1.0) > QUATERNION_NORM_TOL:
+        yield "reference.target", f"quaternion must have unit norm (|q| = {qn:.9g})"
+    rows = np.linalg.norm(np.asarray(r.targets, dtype=float), axis=1)
+    for i in np.flatnonzero(np.abs(rows - 1.0) > QUATERNION_NORM_TOL):
+        yield "reference.targets", f"row {i}: quaternion must have unit norm (|q| = {rows[i]:.9g})"
+
+
+@_rule("reference.times")
+def _schedule_increasing(scn, sizes):
+    """`reference.times` is strictly increasing."""
+    t = np.asarray(scn.reference.times, dtype=float)
+    bad = np.flatnonzero(np.diff(t) <= 0.0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        yield "reference.times", (f"must be strictly increasing, got times[{i}] = {float(t[i])!r} s after "
+                                  f"{float(t[i - 1])!r} s")
+
+
+@_rule("reference.kind", "reference.transition", "wheels.tau_max")
+def _planned_needs_box(scn, sizes):
+    """A planned slew (`reference.kind = "slew"`, or `"schedule"` with `transition = "slew"`) needs a finite
+    `wheels.tau_max`: the planner sizes it inside the nominal torque box."""
+    r = scn.reference
+    planned = r.kind == "slew" or (r.kind == "schedule" and r.transition == "slew")
+    if planned and not np.isfinite(scn.wheels.tau_max):
+        yield "wheels.tau_max", f"inf (no limit): the planned slews of reference.kind = {r.kind!r} need a finite box"
+
+
+@_rule("reference.kind", "reference.transition", "reference.times", "reference.targets", "reference.attitude_kind",
+       "reference.profile", "reference.ramp_fraction", "reference.shaper", "reference.shaper_modes",
+       "reference.authority_margin", "reference.rate_limit", "reference.h_w_max", "reference.momentum_margin",
+       "initial.attitude_kind", "initial.attitude", "spacecraft.J_s", "spacecraft.modes.omega_f",
+       "spacecraft.modes.zeta", "wheels.axes", "wheels.tau_max", block=False)
+def _schedule_slews_fit(scn, sizes):
+    """With `reference.kind = "schedule"` and `transition = "slew"`, each planned slew (from the previous target,
+    the first from the initial attitude) ends before the next of `reference.times` (docs/guidance.md)."""
+    r = scn.reference
+    if r.kind != "schedule" or r.transition != "slew" or not np.isfinite(scn.wheels.tau_max):
+        return
+    from flexsat.guidance import build_reference
+
+    legs = build_reference(scn).legs
+    for i in range(len(legs) - 1):
+        end = legs[i].plan.t_end
+        if end > r.times[i + 1]:
+            yield "reference.times", (f"the planned slew to target {i} lasts {legs[i].plan.duration:.4g} s and ends "
+                                      f"at {end:.4g} s, after times[{i + 1}] = {float(r.times[i + 1])!r} s")
+
+
 @_rule("controller.N_p", "controller.N_u")
 def _controller_horizons(scn, sizes):
     """`controller.N_u <= controller.N_p`."""
@@ -1197,6 +1479,57 @@ _multiple_rule("baseline.t_s", "controller.dt_c",
                when=lambda s: s.controller.kind == "baseline")
 
 
+@_rule("sensors.kind", "sensors.gyro.rate", "controller.dt_c", block=False)
+def _gyro_period(scn, sizes):
+    """With `sensors.kind = "modelled"`, the gyro period `1 / sensors.gyro.rate` is an integer multiple of
+    `controller.dt_c` (the sensors are sampled at inner updates)."""
+    if scn.sensors.kind == "modelled":
+        p, dt_c = 1.0 / scn.sensors.gyro.rate, scn.controller.dt_c
+        if not (p / dt_c <= MAX_STEP_COUNT and _is_multiple(p, dt_c)):
+            yield "sensors.gyro.rate", (f"the period 1/rate = {p!r} s must be an integer multiple of controller.dt_c "
+                                        f"= {dt_c!r} s")
+
+
+@_rule("sensors.kind", "sensors.star_tracker.rate", "sensors.star_tracker.latency", "sensors.gyro.rate",
+       "controller.dt_c", block=False)
+def _star_tracker_timing(scn, sizes):
+    """With `sensors.kind = "modelled"`, the star-tracker period is an integer multiple of the gyro period and
+    its latency a whole number (0 included) of `controller.dt_c` below the period."""
+    if scn.sensors.kind != "modelled":
+        return
+    st = scn.sensors.star_tracker
+    p, pg, dt_c = 1.0 / st.rate, 1.0 / scn.sensors.gyro.rate, scn.controller.dt_c
+    if not (p / pg <= MAX_STEP_COUNT and _is_multiple(p, pg)):
+        yield "sensors.star_tracker.rate", (f"the period 1/rate = {p!r} s must be an integer multiple of the gyro "
+                                            f"period {pg!r} s")
+    if st.latency > 0 and not (st.latency / dt_c <= MAX_STEP_COUNT and _is_multiple(st.latency, dt_c)
+                               and st.latency < p):
+        yield "sensors.star_tracker.latency", (f"must be a whole number of controller.dt_c = {dt_c!r} s below the "
+                                               f"period {p!r} s, got {st.latency!r} s")
+
+
+@_rule("sensors.star_tracker.outage_start", "sensors.star_tracker.outage_end", "navigation.mode")
+def _outage_windows(scn, sizes):
+    """Each star-tracker outage window ends after it starts; with `navigation.mode = "estimated"` none covers
+    t = 0 (the MEKF starts from the star-tracker sample of t = 0)."""
+    st = scn.sensors.star_tracker
+    a, b = np.asarray(st.outage_start, dtype=float), np.asarray(st.outage_end, dtype=float)
+    bad = np.flatnonzero(b <= a)
+    if bad.size:
+        i = int(bad[0])
+        yield "sensors.star_tracker.outage_end", f"window {i} ends at {b[i]!r} s, not after its start {a[i]!r} s"
+    if scn.navigation.mode == "estimated" and np.any((a <= 0.0) & (b > 0.0)):
+        yield "sensors.star_tracker.outage_start", ("an outage covers t = 0, where navigation.mode = \"estimated\" "
+                                                    "initialises the MEKF from the star tracker")
+
+
+@_rule("navigation.mode", "sensors.kind")
+def _estimated_needs_sensors(scn, sizes):
+    """`navigation.mode = "estimated"` needs `sensors.kind = "modelled"` (the estimators run on sensor data)."""
+    if scn.navigation.mode == "estimated" and scn.sensors.kind != "modelled":
+        yield "navigation.mode", "\"estimated\" needs sensors.kind = \"modelled\" (the filters run on sensor data)"
+
+
 @_rule("sim.t_final", "sim.dt_log", block=False)
 def _last_sample_logged(scn, sizes):
     """`sim.dt_log` divides `sim.t_final` (the last sample is logged)."""
@@ -1204,6 +1537,28 @@ def _last_sample_logged(scn, sizes):
     if s.t_final / s.dt_log <= MAX_STEP_COUNT and not _is_multiple(s.t_final, s.dt_log):
         yield "sim.dt_log", (f"must divide sim.t_final = {s.t_final!r} s so that the last sample is logged, "
                              f"got {s.dt_log!r} s")
+
+
+@_rule("controller.kind", "controller.entry", "controller.options", block=False)
+def _python_controller_entry(scn, sizes):
+    """`controller.entry` is given exactly when `controller.kind = "python"`, as `package.module:Name` or the name
+    of an entry point of the group `flexsat.controllers`; `controller.options` only with `kind = "python"`
+    (docs/controllers.md)."""
+    c = scn.controller
+    if c.kind == "python":
+        if not c.entry:
+            yield "controller.entry", ('is empty; kind "python" needs the controller to build, as '
+                                       f'"package.module:Name" or an entry point of {CONTROLLER_ENTRY_POINT_GROUP}')
+        elif not CONTROLLER_ENTRY_RE.match(c.entry):
+            yield "controller.entry", (f'{_short(c.entry)} is neither "package.module:Name" nor an entry-point name '
+                                       f"(letters, digits, _ . -)")
+        return
+    if c.entry:
+        yield "controller.entry", (f'{_short(c.entry)} is given but controller.kind is {c.kind!r}; set kind = '
+                                   '"python" or remove the entry')
+    if len(c.options):
+        yield "controller.options", (f"{len(c.options)} option(s) given but controller.kind is {c.kind!r}; options "
+                                     'are for kind = "python" only')
 
 
 @_rule("wheels.actuator", "sim.integrator", "wheels.R_a", "wheels.L_a", "wheels.tau_c", "sim.dt", block=False)

@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import math
 import os
+import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from typing import Literal
 
@@ -60,6 +62,9 @@ __all__ = [
     "Spacecraft",
     "Piezo",
     "Wheels",
+    "WheelLayout",
+    "wheel_layout_axes",
+    "PYRAMID_ISOTROPIC_DEG",
     "Faults",
     "Disturbance",
     "Uncertainty",
@@ -71,7 +76,17 @@ __all__ = [
     "Environment",
     "Magnetorquers",
     "MomentumManagement",
+    "ReferenceConfig",
+    "StarTrackerSensor",
+    "GyroSensor",
+    "TachometerSensor",
+    "StrainSensor",
+    "Sensors",
+    "Navigation",
     "Scenario",
+    "OptionsTable",
+    "CONTROLLER_ENTRY_RE",
+    "CONTROLLER_ENTRY_POINT_GROUP",
     "J_S_PAPER",
     "DELTA_BENCHMARK",
     "DELTA_P_PAPER",
@@ -304,6 +319,9 @@ DIMENSIONS: dict[str, tuple[str | None, int, str]] = {
     "n_wheels": ("wheels.axes", 1, "one column per wheel"),
     "n_attitude": (None, 0, "3, or 4 for a quaternion"),
     "n_rods": ("magnetorquers.axes", 1, "one column per magnetorquer rod"),
+    "n_schedule": ("reference.times", 0, "one entry per schedule target"),
+    "n_ref_attitude": (None, 0, "3, or 4 for a quaternion (reference.attitude_kind)"),
+    "n_outages": ("sensors.star_tracker.outage_start", 0, "one entry per star-tracker outage window"),
 }
 
 
@@ -313,6 +331,9 @@ def param(default, unit: str, description: str, source: str, *, shape: tuple = (
     spec = ParamSpec(unit=unit, description=description, source=source, shape=tuple(shape), range=range, why=why,
                      fill=fill)
     md = {"flexsat": spec}
+    if isinstance(default, Mapping):  # a table field (controller.options): a fresh read-only copy each
+        table = dict(default)
+        return field(default_factory=lambda: OptionsTable(table), metadata=md)
     if shape:
         value = tuple(default)
         return field(default_factory=lambda: np.array(value, dtype=float), metadata=md)
@@ -341,6 +362,41 @@ class _Section:
             spec = f.metadata.get("flexsat")
             if spec is not None and spec.shape:
                 object.__setattr__(self, f.name, _arr(getattr(self, f.name)))
+            elif spec is not None and isinstance(getattr(self, f.name), Mapping):
+                object.__setattr__(self, f.name, OptionsTable(getattr(self, f.name)))
+
+
+#: The entry-point group a ``controller.entry`` without a colon names (``importlib.metadata``).
+CONTROLLER_ENTRY_POINT_GROUP = "flexsat.controllers"
+#: A ``controller.entry``: ``package.module:Name`` (``Name`` may be dotted, ``module:Class.build``) or the
+#: name of an entry point of :data:`CONTROLLER_ENTRY_POINT_GROUP` (no colon).
+CONTROLLER_ENTRY_RE = re.compile(r"^(?:[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*"
+                                 r"|[A-Za-z0-9_][\w.\-]*)$")
+
+
+class OptionsTable(Mapping):
+    """A read-only mapping of TOML values: the keyword arguments of a ``controller.kind = "python"``
+    controller (``controller.options``). Compares equal to a ``dict`` with the same items; pickles."""
+
+    __slots__ = ("_d",)
+
+    def __init__(self, data=()):
+        self._d = dict(data)
+
+    def __getitem__(self, key):
+        return self._d[key]
+
+    def __iter__(self):
+        return iter(self._d)
+
+    def __len__(self) -> int:
+        return len(self._d)
+
+    def __repr__(self) -> str:
+        return f"OptionsTable({self._d!r})"
+
+    def __reduce__(self):
+        return (OptionsTable, (self._d,))
 
 
 # --- reference data ------------------------------------------------------------------------------
@@ -419,10 +475,45 @@ class Piezo(_Section):
                          "k_p).", "C", range=_GT0)
 
 
+WheelLayout = Literal["custom", "pyramid", "orthogonal", "orthogonal_skew"]
+#: Pyramid cant angle ``acos(1/sqrt 3)`` in degrees: four wheels with ``G G^T = (4/3) I`` (isotropic).
+PYRAMID_ISOTROPIC_DEG = math.degrees(math.acos(1.0 / math.sqrt(3.0)))
+
+
+def wheel_layout_axes(layout: str, pyramid_angle: float = PYRAMID_ISOTROPIC_DEG) -> np.ndarray:
+    """Spin axes ``G`` (3 x n, unit columns to rounding) of a standard wheel layout.
+
+    ``"orthogonal"``: ``I_3``. ``"orthogonal_skew"``: ``[I_3, (1, 1, 1)/sqrt 3]`` (the 4th wheel at
+    54.74 deg from each axis). ``"pyramid"``: ``g_i = [sin b cos a_i, sin b sin a_i, cos b]`` with
+    azimuths ``a_i = 0, 90, 180, 270`` deg about body z and cant angle ``b = pyramid_angle`` (deg) from
+    body z (the convention of :func:`flexsat.control.allocation.pyramid_axes`).
+    """
+    if layout == "orthogonal":
+        return np.eye(3)
+    if layout == "orthogonal_skew":
+        return np.hstack([np.eye(3), np.full((3, 1), 1.0 / math.sqrt(3.0))])
+    if layout == "pyramid":
+        s, c = math.sin(math.radians(pyramid_angle)), math.cos(math.radians(pyramid_angle))
+        return np.array([[s, 0.0, -s, 0.0], [0.0, s, 0.0, -s], [c, c, c, c]])
+    raise ValueError(f"no standard axes for wheel layout {layout!r} (custom gives them explicitly)")
+
+
 @dataclass(frozen=True)
 class Wheels(_Section):
-    """Reaction wheels and their DC motors; columns of ``axes`` are the spin axes ``g_i`` (matrix ``G``)."""
+    """Reaction wheels and their DC motors; columns of ``axes`` are the spin axes ``g_i`` (matrix ``G``).
 
+    ``layout`` other than ``"custom"`` computes ``axes`` (:func:`wheel_layout_axes`): the TOML loaders fill
+    them in; in Python write ``Wheels(layout="pyramid", axes=wheel_layout_axes("pyramid"))``.
+    """
+
+    layout: WheelLayout = param(
+        "custom", "-", "Spin-axis layout: custom (axes as given), pyramid (4 wheels at azimuths 0, 90, 180, 270 "
+        "deg about body z, cant pyramid_angle from z), orthogonal (3 wheels on x, y, z) or orthogonal_skew (x, y, "
+        "z and a 4th along (1, 1, 1)/sqrt 3); anything but custom computes axes (docs/spacecraft.md).", "C")
+    pyramid_angle: float = param(
+        PYRAMID_ISOTROPIC_DEG, "deg", "Cant angle of each pyramid spin axis from the body z axis (layout = "
+        "pyramid); the default acos(1/sqrt 3) gives G G^T = (4/3) I.", "C", range=between(0.0, 90.0, lo_open=True,
+                                                                                         hi_open=True))
     axes: np.ndarray = param(
         np.eye(3).tolist(), "-", "Unit spin axes g_i as the columns of a (3, n_wheels) matrix (rows are the body "
         "x, y, z components); at least 3 wheels, spanning 3-D; their number sets n_wheels.",
@@ -559,8 +650,9 @@ _HURWITZ = "the error dynamics e'' + K_edot e' + K_e e must be Hurwitz"
 class ControllerConfig(_Section):
     """Hybrid FBL + Lyapunov MPC + cascade ESO settings (docs/deviations.md §12 #8 to #17, I6, I7)."""
 
-    kind: Literal["hybrid", "baseline", "none"] = param(
-        "hybrid", "-", "Controller: hybrid (FBL + LMPC + ESO), baseline (the ref[17]-style reconstruction, "
+    kind: Literal["hybrid", "baseline", "none", "python"] = param(
+        "hybrid", "-", "Controller: hybrid (FBL + LMPC + ESO), python (your own: controller.entry, "
+        "docs/controllers.md), baseline (the ref[17]-style reconstruction, "
         "[baseline]) or none (zero command).", "C")
     t_s: float = param(0.1, "s", "MPC sample time; an integer multiple of dt_c.", "C", range=_GT0)
     dt_c: float = param(0.01, "s", "Inner FBL/ESO period; an integer multiple of sim.dt.", "C", range=_GT0)
@@ -597,6 +689,12 @@ class ControllerConfig(_Section):
         range=between(0.0, 0.0),
         why="y = sigma + alpha h_w has relative degree 1 for alpha != 0 (h_w_dot = -u) with unstable zero "
         "dynamics, so the feedback linearisation does not apply; not supported")
+    entry: str = param(
+        "", "-", "The controller of kind python: \"package.module:Name\" (imported) or the name of an entry point of "
+        "the group flexsat.controllers; Name.from_scenario(scenario, **options) builds it if Name has that "
+        "method, else Name(scenario, **options) (docs/controllers.md). Empty for the other kinds.", "C")
+    options: dict = param({}, "-", "Keyword arguments of the kind-python controller (a table of TOML values, "
+                          "[controller.options]); empty for the other kinds.", "C")
 
 
 @dataclass(frozen=True)
@@ -653,6 +751,158 @@ class SimConfig(_Section):
         "rk4", "-", "Plant integrator: rk4 (fixed step) or solve_ivp (LSODA with held inputs).", "C")
     dt_log: float = param(0.01, "s", "Logging period; an integer multiple of dt (and of controller.dt_c when "
                           "longer) that divides t_final.", "C", range=_GT0)
+
+
+_REF_ATT = "by attitude_kind"
+
+
+@dataclass(frozen=True)
+class ReferenceConfig(_Section):
+    """Commanded attitude ``sigma_RN(t)``, ``omega_RN``, ``omega_RN_dot`` the controller tracks (docs/guidance.md);
+    ``regulate`` is ``sigma_RN = 0``, the paper's regulation to the origin."""
+
+    kind: Literal["regulate", "inertial", "schedule", "spin", "nadir", "hill", "slew"] = param(
+        "regulate", "-", "Reference: regulate (sigma_RN = 0), inertial (fixed target), schedule (targets at times), "
+        "spin (constant omega_RN_N from target), nadir or hill (circular orbit), slew (planned rest-to-rest "
+        "eigen-axis slew from the initial attitude to target).", "C")
+    attitude_kind: AttitudeKind = param(
+        "euler321_deg", "-", "How target and targets are given: mrp (3), quaternion (4, scalar first, unit norm) or "
+        "euler321_deg ((phi, theta, psi) in degrees) of R relative to N.", "C")
+    target: np.ndarray = param(
+        (0.0, 0.0, 0.0), _REF_ATT, "Target attitude of R relative to N (inertial, slew; the attitude at t = 0 of "
+        "spin).", "C", shape=("n_ref_attitude",))
+    times: np.ndarray = param(
+        (0.0,), "s", "Schedule: the time each target is commanded from (strictly increasing); their number sets "
+        "n_schedule.", "C", shape=("n_schedule",), range=_GE0)
+    targets: np.ndarray = param(
+        ((0.0, 0.0, 0.0),), _REF_ATT, "Schedule: one target attitude per row, commanded from times[i].", "C",
+        shape=("n_schedule", "n_ref_attitude"))
+    transition: Literal["slew", "step"] = param(
+        "slew", "-", "Schedule: fly each change of target as a planned rest-to-rest slew starting at times[i] "
+        "(it must end before times[i+1]), or as a step of sigma_RN.", "C")
+    omega_RN_N: np.ndarray = param((0.0,) * 3, "rad/s", "Spin: constant angular velocity of R relative to N, in N.",
+                                   "C", shape=(3,))
+    altitude: float = param(500e3, "m", "Nadir/hill: altitude of the circular orbit above R_E = 6378.137 km "
+                            "(semi-major axis a = R_E + altitude; 500 km gives n = 1.107e-3 rad/s).", "C",
+                            range=_GT0)
+    inclination: float = param(45.0, "deg", "Nadir/hill: orbit inclination.", "C", range=between(0.0, 180.0))
+    raan: float = param(0.0, "deg", "Nadir/hill: right ascension of the ascending node.", "C")
+    arg_latitude: float = param(0.0, "deg", "Nadir/hill: argument of latitude at t = 0.", "C")
+    t_start: float = param(0.0, "s", "Slew: time the planned slew starts (the initial attitude is held before).",
+                           "C", range=_GE0)
+    profile: Literal["versine", "jerk_limited"] = param(
+        "jerk_limited", "-", "Slew acceleration pulse: versine (alpha_max sin^2, smooth jerk) or jerk_limited "
+        "(trapezoidal acceleration with linear ramps of ramp_fraction of each pulse).", "C")
+    ramp_fraction: float = param(0.25, "-", "jerk_limited: fraction of each acceleration pulse spent on each "
+                                 "ramp (0.5 = triangle).", "C", range=between(0.0, 0.5, lo_open=True))
+    shaper: Literal["none", "zv", "zvd"] = param(
+        "none", "-", "Input shaper convolved with the slew acceleration for the nominal flexible modes: none, zv "
+        "or zvd (robust to modal-frequency error).", "C")
+    shaper_modes: int = param(0, "-", "Number of lowest nominal modes the shaper cancels (0 = all).", "C",
+                              range=ge(0))
+    authority_margin: float = param(
+        0.25, "-", "Fraction of the nominal per-wheel torque box the planned feed-forward may use; 0.25 leaves "
+        "the feedback 20 % of the delivered box with effectiveness 0.4 and +30 % inertia, unknown to the planner.",
+        "C", range=between(0.0, 1.0, lo_open=True))
+    rate_limit: float = param(0.05, "rad/s", "Slew: largest planned body rate about the eigen-axis.", "C",
+                              range=gt(0.0, allow_inf=True))
+    h_w_max: float = param(math.inf, "N m s", "Slew: per-wheel momentum capacity the planner assumes (inf = no "
+                           "limit).", "C", range=gt(0.0, allow_inf=True))
+    momentum_margin: float = param(0.7, "-", "Slew: fraction of h_w_max the planned momentum may use (0.7 covers "
+                                   "+30 % inertia).", "C", range=between(0.0, 1.0, lo_open=True))
+
+
+@dataclass(frozen=True)
+class StarTrackerSensor(_Section):
+    """Star tracker (truth side, flexsat.navigation.sensors): attitude of the sensor frame S with noise across
+    and about its boresight (S z axis), sampled at ``rate`` and delivered ``latency`` later."""
+
+    sigma_cross: float = param(5.0, "arcsec", "Noise across the boresight (1 sigma, each of the two axes).",
+                               "B docs/navigation.md", range=_GT0)
+    sigma_about: float = param(40.0, "arcsec", "Noise about the boresight (1 sigma).", "B docs/navigation.md",
+                               range=_GT0)
+    rate: float = param(4.0, "Hz", "Update rate; 1/rate an integer multiple of the gyro period.", "B", range=_GT0)
+    latency: float = param(0.0, "s", "Delay from the sample to its delivery; an integer multiple of "
+                           "controller.dt_c below 1/rate.", "C", range=_GE0)
+    mounting_euler321_deg: np.ndarray = param(
+        (0.0,) * 3, "deg", "Mounting of S in B as 3-2-1 Euler angles (phi, theta, psi) of C_SB; zero = boresight "
+        "along body z.", "C", shape=(3,))
+    outage_start: np.ndarray = param((), "s", "Start times of outage windows (no sample taken in [start, end)); "
+                                     "their number sets n_outages.", "C", shape=("n_outages",), range=_GE0)
+    outage_end: np.ndarray = param((), "s", "End times of the outage windows, each after its start.", "C",
+                                   shape=("n_outages",), range=_GE0)
+
+
+@dataclass(frozen=True)
+class GyroSensor(_Section):
+    """Rate gyro (integrating; truth side): angle and rate random walk, Gauss-Markov bias instability, constant
+    bias, scale factor, misalignment, quantisation (flexsat.navigation.sensors)."""
+
+    rate: float = param(100.0, "Hz", "Output rate; 1/rate an integer multiple of controller.dt_c.", "B",
+                        range=_GT0)
+    arw: float = param(0.005, "deg/sqrt(h)", "Angle random walk N (Allan deviation N / sqrt(tau)).",
+                       "B docs/navigation.md", range=_GT0)
+    rrw: float = param(0.0, "deg/h^(3/2)", "Rate random walk K (Allan deviation K sqrt(tau / 3)).", "C",
+                       range=_GE0)
+    bias_instability: float = param(0.01, "deg/h", "Bias instability: 1-sigma of a first-order Gauss-Markov "
+                                    "bias.", "B docs/navigation.md", range=_GE0)
+    correlation_time: float = param(300.0, "s", "Correlation time of the Gauss-Markov bias.", "C", range=_GT0)
+    bias: np.ndarray = param((0.0,) * 3, "deg/h", "Constant bias per axis.", "C", shape=(3,))
+    scale_factor: np.ndarray = param((0.0,) * 3, "-", "Scale-factor error per axis (fraction).", "C", shape=(3,))
+    misalignment: np.ndarray = param(((0.0,) * 3,) * 3, "rad", "Misalignment matrix added to I + diag(scale_factor) "
+                                     "(zero diagonal by convention).", "C", shape=(3, 3))
+    quantization: float = param(0.0, "arcsec", "Angle-increment quantum (0 = none).", "C", range=_GE0)
+
+
+@dataclass(frozen=True)
+class TachometerSensor(_Section):
+    """Wheel tachometers (truth side): wheel speed relative to the hub with noise and quantisation."""
+
+    sigma: float = param(0.01, "rad/s", "Speed noise (1 sigma).", "B", range=_GE0)
+    quantization: float = param(0.0, "rad/s", "Speed quantum (0 = none).", "C", range=_GE0)
+
+
+@dataclass(frozen=True)
+class StrainSensor(_Section):
+    """Piezo strain sensors (truth side): y = delta_p^T eta + noise, one per piezo patch."""
+
+    sigma: float = param(1e-3, "kg^1/2 m", "Noise on each delta_p^T eta (1 sigma; about 1 % of the S2 modal peak "
+                         "0.1).", "C", range=_GT0)
+
+
+@dataclass(frozen=True)
+class Sensors(_Section):
+    """Sensor suite: ideal (the controller's measurement is the truth state) or modelled (the sensors below are
+    sampled from the truth state; noise streams from seed, docs/navigation.md)."""
+
+    kind: Literal["ideal", "modelled"] = param("ideal", "-", "ideal = no sensor models (today's behaviour); "
+                                               "modelled = sample the sensors below.", "C")
+    seed: int = param(0, "-", "Seed of the sensor noise streams (one child SeedSequence per sensor).", "C",
+                      range=ge(0))
+    star_tracker: StarTrackerSensor = field(default_factory=StarTrackerSensor)
+    gyro: GyroSensor = field(default_factory=GyroSensor)
+    tachometer: TachometerSensor = field(default_factory=TachometerSensor)
+    strain: StrainSensor = field(default_factory=StrainSensor)
+
+
+@dataclass(frozen=True)
+class Navigation(_Section):
+    """Navigation (flight software): feed the controller the truth or the estimates of a multiplicative EKF
+    (attitude, rate, gyro bias) and a modal Kalman filter (eta, eta_dot) (docs/navigation.md)."""
+
+    mode: Literal["truth", "estimated"] = param("truth", "-", "truth = the controller sees the truth state "
+                                                "(today's behaviour); estimated = it sees the estimates (needs "
+                                                "sensors.kind = modelled).", "C")
+    bias_sigma0: float = param(1.0, "deg/h", "Initial 1-sigma of the MEKF gyro-bias estimate (initial estimate "
+                               "zero).", "C", range=_GT0)
+    torque_sigma: float = param(0.5, "N m", "Modal observer: 1-sigma of the white body-torque uncertainty per "
+                                "axis (covers faults and gyroscopic terms the linear model omits).", "C",
+                                range=_GE0)
+    modal_sigma: float = param(1e-3, "kg^1/2 m/s^(3/2)", "Modal observer: white acceleration noise on each "
+                               "eta_dot.", "C", range=_GT0)
+    eta_sigma0: float = param(0.05, "kg^1/2 m", "Modal observer: initial 1-sigma of eta and eta_dot (initial "
+                              "estimate zero).", "C", range=_GT0)
+    rpe_window: float = param(1.0, "s", "Window of the relative performance error (RPE).", "C", range=_GT0)
 
 
 @dataclass(frozen=True)
@@ -749,6 +999,9 @@ class Scenario:
     environment: Environment = field(default_factory=Environment)
     magnetorquers: Magnetorquers = field(default_factory=Magnetorquers)
     momentum: MomentumManagement = field(default_factory=MomentumManagement)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    sensors: Sensors = field(default_factory=Sensors)
+    navigation: Navigation = field(default_factory=Navigation)
 
     def truth_spacecraft(self) -> Spacecraft:
         """The plant's spacecraft: ``J_true = scale J_s + delta_J``, modes scaled by

@@ -21,6 +21,10 @@ A campaign file::
     [[variant]]
     name = "baseline"
     kind = "baseline"               # shorthand for controller = { kind = "baseline" }
+    [[variant]]                     # your own controller (docs/controllers.md); its module must be
+    name = "my_pd"                  # importable here and on every worker (installed, or on PYTHONPATH)
+    kind = "python"
+    controller = { entry = "my_package.control:PD", options = { omega_n = 0.1 } }
 
     [success]                       # all must hold (and the run must be ok); NaN fails every test
     settle_time = { le = 60.0 }
@@ -225,15 +229,17 @@ class Campaign:
 
 
 def known_metric_names() -> set[str] | None:
-    """Metric names the default run function returns (:class:`flexsat.metrics.Metrics`).
+    """Metric names the default run function returns (:class:`flexsat.metrics.Metrics`, and for a scenario
+    with a reference other than ``regulate`` the :class:`flexsat.metrics.TrackingMetrics` as ``track_<name>``).
 
     Tuple-valued fields appear as ``name_1``, ``name_2``, ...: any ``name_<k>`` is accepted.
     """
     try:
-        from flexsat.metrics import Metrics
+        from flexsat.metrics import Metrics, TrackingMetrics
     except ImportError:  # pragma: no cover - metrics is part of the package
         return None
-    return {f.name for f in dataclasses.fields(Metrics)}
+    track = {f"track_{f.name}" for f in dataclasses.fields(TrackingMetrics)}
+    return {f.name for f in dataclasses.fields(Metrics)} | track
 
 
 def _metric_known(name: str, known: set[str] | None) -> bool:
@@ -289,6 +295,18 @@ def _resolve_ref(ref: str, base_dir: Path, source: str) -> str:
         return str(p)
     raise ConfigError(f"{source}: campaign.scenario: {ref!r} is neither a built-in scenario "
                       f"({', '.join(builtin_names())}) nor a .toml path")
+
+
+def _check_user_controller(scn: Scenario, where: str) -> None:
+    """A ``controller.kind = "python"`` variant: its entry imports and builds with its options, once
+    (:func:`flexsat.control.plugin.check_python_controller`); the workers import it again by name."""
+    from flexsat.control.plugin import check_python_controller
+    from flexsat.params import ParameterError
+
+    try:
+        check_python_controller(scn)
+    except ParameterError as exc:
+        raise ParameterError(exc.field, f"{exc.reason} (in {where})") from None
 
 
 def loads_campaign(text: str, source: str = "<string>", *, base_dir: str | Path = ".",
@@ -364,6 +382,8 @@ def loads_campaign(text: str, source: str = "<string>", *, base_dir: str | Path 
             ov["controller"] = {**ov.get("controller", {}), "kind": kind}
         vscn = scenario_from_dict({"base": resolved, **_deep_merge(overrides, ov)},
                                   f"{source} [variant {vname}]")
+        if vscn.controller.kind == "python":  # a user controller: its entry must resolve before any run
+            _check_user_controller(vscn, f"{source} [variant {vname}]")
         variants.append(Variant(name=vname, description=_typed(v, "description", str, where, source, default=""),
                                 overrides=ov, scenario=vscn))
 

@@ -36,6 +36,8 @@ COMMANDS = [
     "config_cmd",
     "scenarios_cmd",
     "simulate_cmd",
+    "plot_cmd",
+    "compare_cmd",
     "propagate_cmd",
     "reproduce_cmd",
     "campaign_cmd",
@@ -46,7 +48,7 @@ COMMANDS = [
 NOTICE = "compiling flexsat kernels, first run only"
 
 #: Sub-commands that run numba kernels (and compile them on a cold cache).
-COMPILING = frozenset({"simulate", "propagate", "reproduce", "campaign", "warmup"})
+COMPILING = frozenset({"simulate", "propagate", "reproduce", "campaign", "warmup", "compare"})
 
 #: Exit code of a user error (bad argument, bad input file) and of an internal error (a bug).
 EXIT_USER_ERROR, EXIT_INTERNAL_ERROR = 2, 3
@@ -117,6 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     level = logging.WARNING - 10 * min(args.verbose, 2)
     # force: a second main() in one process (tests, notebooks) must not log to the first call's stderr
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr, force=True)
+    from flexsat.cli.progress import configure_phase_log
+
+    configure_phase_log()  # one line per phase of long work (campaign, reproduce) at the default verbosity
     try:
         announce_compilation(args.command)
         if (args.command in ("reproduce", "campaign") and (getattr(args, "jobs", None) or 1) > 1

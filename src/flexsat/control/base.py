@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["Measurement", "MPCRecord", "ControlOutput", "Controller", "make_control_output", "make_mpc_record",
-           "measurement_arrays", "pack_output", "split_output", "resolve_kernel", "ResolvedKernels"]
+           "measurement_arrays", "tracking_arrays", "pack_output", "split_output", "resolve_kernel", "ResolvedKernels"]
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,24 @@ class Measurement:
     eta_dot : (N,) modal velocities, kg^1/2 m/s.
     h_w : (n,) *absolute* axial wheel momenta ``I_w,i (g_i . omega + Omega_i)``, N m s.
     Omega : (n,) wheel speeds relative to the hub, rad/s.
-    switched : a shadow-set switch of ``sigma_BN`` happened since the previous update (spec §2.1).
+    switched : the MRP set of the regulated error ``sigma_BR`` switched since the previous update
+        (with a zero reference: the plant's shadow switch of ``sigma_BN``, spec §2.1;
+        :func:`flexsat.guidance.tracking.mrp_set_switched`).
+    sigma_RN : (3,) reference attitude, MRP of R relative to N (default 0).
+    omega_RN_N : (3,) reference rate in N, rad/s (default 0).
+    sigma_BR : (3,) tracking error ``sigma_BN (-) sigma_RN``, ``|sigma_BR| <= 1`` (default ``sigma_BN``).
+    omega_BR_B : (3,) rate error ``omega_BN_B - omega_RN_B``, rad/s (default ``omega_BN_B``).
+    omega_RN_B : (3,) reference rate in B, ``C_BN omega_RN_N``, rad/s (default 0).
+    domega_RN_B : (3,) reference acceleration in B, ``C_BN domega_RN_N``, rad/s^2 (default 0).
+
+    Tracking protocol (docs/guidance.md): a controller regulates ``sigma_BR`` and ``omega_BR_B`` to
+    zero and uses ``omega_RN_B``, ``domega_RN_B`` as the reference's feed-forward; the error's
+    kinematics are ``sigma_BR_dot = G(sigma_BR) omega_BR_B`` and
+    ``d/dt_B omega_BR_B = omega_BN_dot - domega_RN_B + omega_BN_B x omega_RN_B``
+    (:mod:`flexsat.guidance.tracking`). The defaults are regulation (``sigma_RN = 0``): then the
+    error is the attitude itself, as for every controller before tracking existed. The reference is
+    sampled from nominal data only (``flexsat.guidance.build_reference``); it tells the controller
+    nothing about the truth plant.
     """
 
     sigma_BN: np.ndarray
@@ -49,6 +66,23 @@ class Measurement:
     h_w: np.ndarray
     Omega: np.ndarray
     switched: bool = False
+    sigma_RN: np.ndarray | None = None
+    omega_RN_N: np.ndarray | None = None
+    sigma_BR: np.ndarray | None = None
+    omega_BR_B: np.ndarray | None = None
+    omega_RN_B: np.ndarray | None = None
+    domega_RN_B: np.ndarray | None = None
+
+    def __post_init__(self):
+        # regulation defaults: the error is the attitude itself, the reference at rest at N
+        put = object.__setattr__
+        for name in ("sigma_RN", "omega_RN_N", "omega_RN_B", "domega_RN_B"):
+            if getattr(self, name) is None:
+                put(self, name, np.zeros(3))
+        if self.sigma_BR is None:
+            put(self, "sigma_BR", self.sigma_BN)
+        if self.omega_BR_B is None:
+            put(self, "omega_BR_B", self.omega_BN_B)
 
 
 @dataclass(frozen=True)
@@ -86,6 +120,15 @@ class MPCRecord:
 class ControlOutput:
     """Commands and internal signals of one inner update.
 
+    Only ``tau_cmd`` is required; every other field is optional (``None``: not computed by this
+    controller) and :func:`flexsat.sim.simulate` logs in its place (docs/controllers.md):
+
+    * ``u_c``: ``-G_nom tau_cmd`` with the *nominal* spin axes ``G_nom = scenario.wheels.axes`` (the
+      controller's own model; the torque the truth wheels deliver is logged as ``u_delivered``);
+    * ``u_c_raw``: ``u_c`` (no saturation stage);
+    * ``v``, ``v_eff``, ``xi_hat``: NaN (the feedback-linearisation signals do not apply);
+    * ``u_p``, ``mpc``: not logged from here (the plant logs the piezo input it applies).
+
     Attributes
     ----------
     tau_cmd : (n,) wheel motor torque commands (Basilisk sign: + spins the wheel up), N m.
@@ -99,19 +142,20 @@ class ControlOutput:
     """
 
     tau_cmd: np.ndarray
-    u_c: np.ndarray
-    u_c_raw: np.ndarray
-    v: np.ndarray
-    v_eff: np.ndarray
-    xi_hat: np.ndarray
-    u_p: np.ndarray
+    u_c: np.ndarray | None = None
+    u_c_raw: np.ndarray | None = None
+    v: np.ndarray | None = None
+    v_eff: np.ndarray | None = None
+    xi_hat: np.ndarray | None = None
+    u_p: np.ndarray | None = None
     mpc: MPCRecord | None = None
 
 
 _object_new = object.__new__
 
 
-def make_control_output(tau_cmd, u_c, u_c_raw, v, v_eff, xi_hat, u_p, mpc=None) -> ControlOutput:
+def make_control_output(tau_cmd, u_c=None, u_c_raw=None, v=None, v_eff=None, xi_hat=None, u_p=None,
+                        mpc=None) -> ControlOutput:
     """A :class:`ControlOutput` equal to ``ControlOutput(...)``, built without the frozen ``__init__``.
 
     The inner loop runs 10^4 times per simulated 100 s; the frozen-dataclass
@@ -165,6 +209,20 @@ def measurement_arrays(meas: Measurement) -> tuple:
     return out
 
 
+def tracking_arrays(meas: Measurement) -> tuple:
+    """``(sigma_BR, omega_BN_B, eta, eta_dot, h_w, omega_RN_B, domega_RN_B)`` as C-contiguous 1-D
+    float64 arrays: the error system a tracking controller's kernels take (the body rate itself, for
+    the nominal dynamics, and the reference feed-forward; :class:`Measurement`). With the regulation
+    defaults the first five are :func:`measurement_arrays`. Other shapes raise ``ValueError``."""
+    base = measurement_arrays(meas)
+    sig = np.ascontiguousarray(meas.sigma_BR, dtype=float)
+    w = np.ascontiguousarray(meas.omega_RN_B, dtype=float)
+    dw = np.ascontiguousarray(meas.domega_RN_B, dtype=float)
+    if sig.shape != (3,) or w.shape != (3,) or dw.shape != (3,):
+        raise ValueError("Measurement: sigma_BR, omega_RN_B and domega_RN_B must have shape (3,)")
+    return (sig, base[1], base[2], base[3], base[4], w, dw)
+
+
 def resolve_kernel(dispatcher, *args):
     """The entry point of a numba ``dispatcher`` for the numba types of ``args``, compiled now (or
     loaded from the cache).
@@ -208,6 +266,10 @@ class Controller(Protocol):
       with the first call after ``reset`` (never a float modulo on ``t``).
     * A controller sees only nominal parameters (the scenario's ``spacecraft``,
       ``wheels``, ``piezo`` and its own configuration), never the truth plant.
+    * ``update`` returns a :class:`ControlOutput`; only ``tau_cmd`` is required.
+
+    A user controller (``controller.kind = "python"``, :mod:`flexsat.control.plugin`) follows the
+    same contract; docs/controllers.md has a worked example.
     """
 
     def reset(self, t0: float, meas: Measurement) -> None: ...
