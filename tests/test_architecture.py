@@ -21,6 +21,7 @@ FORBIDDEN = {
     "attitude": ["params", "config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "report", "cli"],
     "params": ["config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "report", "cli"],
     "dynamics": ["control", "qp", "sim", "metrics", "campaign", "report", "cli", "config"],
+    "environment": ["dynamics", "guidance", "control", "qp", "sim", "metrics", "campaign", "report", "cli", "config"],
     "qp": ["dynamics", "control", "sim", "metrics", "campaign", "report", "cli", "config"],
     "guidance": ["config", "dynamics", "qp", "control", "sim", "metrics", "campaign", "report", "cli"],
     "control": ["sim", "metrics", "campaign", "report", "cli", "config"],

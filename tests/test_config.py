@@ -20,7 +20,8 @@ from flexsat import config as cfg
 from flexsat.errors import ConfigError
 from flexsat.params import ParameterError, Scenario, ScenarioErrors
 
-BUILTINS = ["S0", "S1", "S2", "S2_planned", "S2_shaped", "S3a", "S3b", "S4", "nadir_orbit", "slew_sequence"]
+BUILTINS = ["S0", "S1", "S2", "S2_Ad2_rods", "S2_dump", "S2_nodump", "S2_planned", "S2_shaped", "S3a", "S3b", "S4",
+            "nadir_orbit", "slew_sequence"]
 
 
 def load(text: str):
@@ -344,7 +345,7 @@ def test_every_array_default_fits_its_declared_shape():
     assert set(cfg.AUTO_SIZED) <= arrays
     s = Scenario()
     sizes = {"n_modes": s.spacecraft.modes.n_modes, "n_wheels": s.wheels.n_wheels, "n_attitude": 3,
-             "n_schedule": 1, "n_ref_attitude": 3, "n_outages": 0}
+             "n_schedule": 1, "n_ref_attitude": 3, "n_outages": 0, "n_rods": s.magnetorquers.axes.shape[1]}
     for path, shape in cfg.ARRAY_SHAPES.items():
         want = tuple(sizes[d] if isinstance(d, str) else d for d in shape)
         assert cfg._getattr_path(s, path).shape == want, path

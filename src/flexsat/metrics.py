@@ -20,6 +20,11 @@ Tracking metrics (:func:`tracking_metrics`, docs/guidance.md) are computed on ar
 ``sigma_BR`` against the reference, the error against the final target per axis, the modal energy after a
 slew ends and the peak torque.
 
+Saturation diagnostics (:func:`limit_fractions`): the fraction of the logged samples at which a wheel
+is at its torque, voltage or speed limit (``frac_torque_limit``, ``frac_voltage_limit``,
+``frac_speed_limit``), the peak wheel momentum norm ``peak_hw_norm`` and when the wheels reach their speed
+limit (:func:`saturation_times`: ``t_speed_limit`` observed, ``t_saturation_est`` extrapolated).
+
 A run that did not succeed (``SimResult.success`` false: non-finite or diverged) or whose log
 stops before ``sim.t_final`` has no metrics: every metric computed from the trajectory is NaN
 (never a finite-looking number from truncated data), ``has_nan`` is 1, and only the bounds
@@ -37,7 +42,7 @@ from flexsat.params import Scenario
 
 __all__ = ["Metrics", "compute_metrics", "settling_time", "time_optimal_bound", "per_axis_reference_time",
            "slew_lower_bound", "disturbance_bound", "TrackingMetrics", "tracking_metrics", "tracking_metrics_of",
-           "AXES"]
+           "limit_fractions", "saturation_times", "AXES"]
 
 AXES = ("phi", "theta", "psi")
 
@@ -273,6 +278,12 @@ class Metrics:
     final_hw: tuple
     mpc_branch_fraction: tuple = field(metadata={"first_index": 0})  # index = the MPC branch number
     qp_iterations_median: float
+    frac_torque_limit: float
+    frac_voltage_limit: float
+    frac_speed_limit: float
+    peak_hw_norm: float
+    t_speed_limit: float
+    t_saturation_est: float
 
     def as_dict(self) -> dict[str, float]:
         """Flat ``name -> float`` mapping; tuple fields become ``name_1``, ``name_2``, ... (per mode, per wheel).
@@ -290,6 +301,63 @@ class Metrics:
             else:
                 out[f.name] = float(v)
         return out
+
+
+#: A signal is "at its limit" when within this relative margin of it (:func:`limit_fractions`).
+LIMIT_RTOL = 1e-9
+
+
+def limit_fractions(result, scenario: Scenario | None = None) -> dict[str, float]:
+    """Fractions of the logged samples at which any wheel is at a limit (the saturation diagnostics).
+
+    ``frac_torque_limit``: ``|tau_cmd| >= tau_max`` (the command is clipped); ``frac_voltage_limit``:
+    ``|e| >= e_max`` (dc_motor; the back-EMF or the current loop saturates the driver, the torque falls
+    short); ``frac_speed_limit``: ``|Omega| >= Omega_max`` (the wheel refuses to spin further up).
+    Each is ``0`` when its limit is ``inf`` or absent; margins ``LIMIT_RTOL``.
+    """
+    scn = scenario if scenario is not None else result.scenario
+    w = scn.wheels
+    n = max(int(np.shape(result.t)[0]), 1)
+
+    def frac(a, lim):
+        a = np.asarray(a, dtype=float)
+        if not np.isfinite(lim) or a.size == 0:
+            return 0.0
+        return float(np.count_nonzero(np.any(np.abs(a) >= lim * (1.0 - LIMIT_RTOL), axis=1)) / n)
+
+    volt = result.voltage if w.actuator == "dc_motor" else np.zeros((0, 0))
+    return {"frac_torque_limit": frac(result.tau_cmd, w.tau_max), "frac_voltage_limit": frac(volt, w.e_max),
+            "frac_speed_limit": frac(result.Omega, w.Omega_max)}
+
+
+def saturation_times(result, scenario: Scenario | None = None) -> dict[str, float]:
+    """When the wheels reach their speed limit: observed and extrapolated, s.
+
+    ``t_speed_limit``: the first logged time at which a wheel is at ``Omega_max`` (``inf`` if never).
+    ``t_saturation_est``: for each wheel, the straight line fitted to ``Omega`` over the second half of the run
+    extrapolated to ``|Omega| = Omega_max`` (the secular growth of a wheel that absorbs a secular external
+    torque, as the momentum ledger predicts); the earliest wheel, ``t_speed_limit`` if already reached, ``inf``
+    when no wheel grows towards its limit or ``Omega_max`` is ``inf``.
+    """
+    scn = scenario if scenario is not None else result.scenario
+    wmax = scn.wheels.Omega_max
+    t = np.asarray(result.t, dtype=float)
+    Om = np.asarray(result.Omega, dtype=float)
+    inf = float("inf")
+    if not np.isfinite(wmax) or t.size < 4:
+        return {"t_speed_limit": inf, "t_saturation_est": inf}
+    hit = np.flatnonzero(np.any(np.abs(Om) >= wmax * (1.0 - LIMIT_RTOL), axis=1))
+    t_hit = float(t[hit[0]]) if hit.size else inf
+    if hit.size:
+        return {"t_speed_limit": t_hit, "t_saturation_est": t_hit}
+    half = t >= 0.5 * (t[0] + t[-1])
+    est = inf
+    for j in range(Om.shape[1]):
+        slope, icpt = np.polyfit(t[half], Om[half, j], 1)
+        end = slope * t[-1] + icpt
+        if slope != 0.0 and np.sign(slope) == np.sign(end):
+            est = min(est, float(t[-1] + (wmax - abs(end)) / abs(slope)))
+    return {"t_speed_limit": t_hit, "t_saturation_est": est}
 
 
 def _failed_metrics(scn: Scenario, result) -> Metrics:
@@ -352,6 +420,8 @@ def compute_metrics(result, scenario: Scenario | None = None) -> Metrics:
     tau_w = result.tau_w
     # the delivered wheel torque may exceed tau_max only by the bias fault and friction of the motor model
     allow = lim + float(np.max(np.abs(scn.faults.bias))) + 1e-6 * lim
+    if scn.wheels.friction != "none":  # bearing friction adds to the net wheel torque
+        allow += max(scn.wheels.f_coulomb, scn.wheels.f_static)
     breach = float(np.any(np.abs(tau_w) > allow + scn.wheels.b * np.max(np.abs(result.Omega), initial=0.0)))
     breach = max(breach, float(np.any(np.abs(result.tau_cmd) > lim * (1 + 1e-9))))
     bound = time_optimal_bound(scn)
@@ -395,5 +465,8 @@ def compute_metrics(result, scenario: Scenario | None = None) -> Metrics:
         peak_eta_modes=peak_eta_modes, eta_settle_modes=eta_settle_modes,
         final_hw=tuple(float(v) for v in result.h_w[-1]) if t.size else (),
         mpc_branch_fraction=frac, qp_iterations_median=itmed,
+        peak_hw_norm=float(np.max(np.linalg.norm(result.h_w, axis=1))) if t.size else float("nan"),
+        **limit_fractions(result, scn),
+        **saturation_times(result, scn),
         **bound,
     )

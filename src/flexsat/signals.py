@@ -85,6 +85,10 @@ LOOP_SIGNALS: tuple[Signal, ...] = (
     Signal("xi_hat", "xihat", "rad/s^2", "3", "ESO estimate of the lumped disturbance "
            "(NaN: not given by a user controller)"),
     Signal("d", "d", "N m", "3", "external disturbance torque d(t), in B"),
+    Signal("T_env", "Tenv", "N m", "3", "environment torque in B: gravity gradient + residual dipole"),
+    Signal("T_mtb", "Tmtb", "N m", "3", "magnetorquer torque in B, m_mtb x B_B"),
+    Signal("B_B", "BB", "T", "3", "geomagnetic field in B (truth)"),
+    Signal("m_mtb", "mmtb", "A m^2", "3", "magnetorquer dipole in B (after the rod limits)"),
     Signal("sigma_RN", "sigmaRN", "-", "3", "reference attitude, MRP of R relative to N (0 when regulating)"),
     Signal("sigma_BR", "sigmaBR", "-", "3", "tracking error, MRP of B relative to R, |sigma_BR| <= 1"),
     Signal("omega_BR_B", "omegaBR", "rad/s", "3", "rate error omega_BN_B - C_BN omega_RN_N, in B"),

@@ -49,13 +49,18 @@ from flexsat.attitude import mrp_principal_angle, mrp_to_euler321
 from flexsat.blas import single_threaded_blas
 from flexsat.dynamics.model import (
     N_DIAG_EXTRA,
+    N_ENV,
+    N_EXT,
     RK4_BUFFER_ROWS,
     derivative_into,
     diagnostics_into,
     disturbance_torque,
+    environment_inputs_into,
+    environment_into,
     motor_voltage,
     piezo_input,
     rk4_advance,
+    speed_gate_into,
     wheel_speed,
 )
 from flexsat.dynamics.plant import Plant
@@ -94,6 +99,16 @@ def build_plant(scenario: Scenario) -> Plant:
     ``propagate`` integrates.
     """
     return Plant.from_scenario(scenario)
+
+
+def build_momentum_manager(scenario: Scenario):
+    """The flight software's momentum-dumping law (:class:`flexsat.control.momentum.MomentumManager`,
+    nominal data only), or ``None`` when ``momentum.enabled`` is false."""
+    if not scenario.momentum.enabled:
+        return None
+    from flexsat.control.momentum import MomentumManager
+
+    return MomentumManager.from_scenario(scenario)
 
 
 def build_controller(scenario: Scenario):
@@ -185,6 +200,10 @@ class SimResult:
     provenance: dict = field(default_factory=dict)
     bad_signal: str = ""
     t_stop: float = float("nan")
+    T_env: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    T_mtb: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    B_B: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    m_mtb: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @property
     def partial(self) -> bool:
@@ -398,7 +417,7 @@ def measure_error(x, ref, k, y_prev, y, o):
 
 
 @njit(**_JIT)
-def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row, xd):
+def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row, xd):
     """Write the logged signals of one sample into ``row`` (offsets ``lay``, a :class:`LogLayout`).
 
     At time ``t``, state ``x`` and held wheel command ``tau``: the state, the plant diagnostics
@@ -407,8 +426,11 @@ def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row, xd):
     power ``sum_i e_i i_i`` (dc_motor, spec §2.3), the net wheel torque
     ``tau_w = h_w_dot`` (:func:`~flexsat.dynamics.model.derivative_into`, written into the scratch
     ``xd``), the body torque ``u_delivered = -G tau_w``, the piezo input ``u_p`` (spec §2.4),
-    ``d(t)`` (spec §2.6), the controller signals passed in and the tracking block ``trk`` of the
-    sample's measurement (:func:`measure_error`: ``sigma_BR``, ``omega_BR_B``, ``sigma_RN``).
+    ``d(t)`` (spec §2.6), the environment torques and field (:func:`~flexsat.dynamics.model.environment_into`)
+    with the magnetorquer dipole ``mtb`` (in B), the controller signals passed in and the tracking block ``trk``
+    of the sample's measurement (:func:`measure_error`: ``sigma_BR``, ``omega_BR_B``, ``sigma_RN``). ``tau_w``
+    is that of the speed-gated command (:func:`~flexsat.dynamics.model.speed_gate_into`) when ``Omega_max`` is
+    finite.
     """
     nm = m.delta.shape[0]
     nw = m.G.shape[1]
@@ -417,7 +439,15 @@ def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row, xd):
     zero3 = np.zeros(3)
     # the calls that take the model first, in one block (its reference counts then cancel)
     diagnostics_into(x, m, row[lay.Omega:lay.Omega + nw + N_DIAG_EXTRA])
-    derivative_into(t, x, tau, zero3, zero3, m, xd)
+    taug = tau
+    if m.Omega_max < np.inf:
+        taug = np.empty(nw)
+        speed_gate_into(x, tau, m, taug)
+    ext = np.empty(N_EXT)
+    environment_inputs_into(t, mtb, m, ext)
+    derivative_into(t, x, taug, zero3, zero3, ext, m, xd)
+    env = np.empty(N_ENV)
+    environment_into(t, x, mtb, m, env)
     up = piezo_input(x[6 + nm:o_h], zero3, m.K_p, m.up_max)
     d = disturbance_torque(t, m)
     G = m.G
@@ -456,6 +486,10 @@ def log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row, xd):
         row[lay.sigma_BR + i] = trk[i]
         row[lay.omega_BR_B + i] = trk[3 + i]
         row[lay.sigma_RN + i] = trk[12 + i]
+        row[lay.T_env + i] = env[i]
+        row[lay.T_mtb + i] = env[3 + i]
+        row[lay.B_B + i] = env[6 + i]
+        row[lay.m_mtb + i] = mtb[i]
 
 
 #: Length of the flight-software block of the measurement vector (:func:`measure_error`).
@@ -463,14 +497,16 @@ ERROR_BLOCK = TRACKING_SIZE + 6
 
 
 @njit(**_JIT)
-def loop_step(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, dt, m, lay, R, buf, y_prev, y, ref, k_ref):
+def loop_step(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, dt, m, lay, R, buf, y_prev, y, ref,
+              k_ref):
     """One inner period of the closed loop after the controller update, in one compiled call.
 
     1. if ``log_row >= 0``: log the sample ``(t, x, tau)``, the controller signals
        ``u_c, u_c_raw, v, v_eff, xi_hat`` and the tracking block of ``x``'s measurement ``y_prev``
        into ``R[log_row]`` (:func:`log_sample`);
-    2. if ``n_sub > 0``: ``n_sub`` RK4 steps of ``dt`` in place on ``x`` with ``tau`` held
-       (:func:`~flexsat.dynamics.model.rk4_advance`; zero external piezo input and user torque);
+    2. if ``n_sub > 0``: ``n_sub`` RK4 steps of ``dt`` in place on ``x`` with ``tau`` and the magnetorquer
+       dipole ``mtb`` (in B) held (:func:`~flexsat.dynamics.model.rk4_advance`; zero external piezo input and
+       user torque);
     3. write the measurement of the (new) state into ``y``, ``[sigma | omega | eta | eta_dot | h_w | Omega |
        tracking block]``, the tracking block against the reference at grid index ``k_ref``
        (:func:`measure_error`, the flight software's side).
@@ -488,11 +524,12 @@ def loop_step(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, dt, m, 
     n = x.shape[0]
     o_e = 6 + 2 * nm + 2 * nw
     if log_row >= 0:
-        log_sample(t, x, tau, u_c, u_c_raw, v, v_eff, xi_hat, y_prev[o_e:o_e + ERROR_BLOCK], m, lay, R[log_row], buf[0])
+        log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, y_prev[o_e:o_e + ERROR_BLOCK], m, lay, R[log_row],
+                   buf[0])
     nsw = 0
     if n_sub > 0:
         zero3 = np.zeros(3)
-        nsw = rk4_advance(t, x, dt, n_sub, tau, zero3, zero3, m, buf)
+        nsw = rk4_advance(t, x, dt, n_sub, tau, zero3, zero3, mtb, m, buf)
     status = 0
     for i in range(n):
         if not np.isfinite(x[i]):
@@ -709,8 +746,11 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     n_y = o_e + ERROR_BLOCK
     y = np.empty(n_y)
     y_prev = np.zeros(n_y)
-    loop_step(0.0, x, tau, *ctl, -1, 0, dt, m, lay, R, buf, y_prev, y, ref, 0)
-    step = _entry_point(loop_step, (0.0, x, tau, *ctl, -1, 0, dt, m, lay, R, buf, y_prev, y, ref, 0))
+    mtb = np.zeros(3)  # magnetorquer dipole in B, held between momentum-management updates
+    manager = build_momentum_manager(scenario)
+    mm_every = _ratio(scenario.momentum.dt, dt_c, "momentum.dt") if manager is not None else 0
+    loop_step(0.0, x, tau, mtb, *ctl, -1, 0, dt, m, lay, R, buf, y_prev, y, ref, 0)
+    step = _entry_point(loop_step, (0.0, x, tau, mtb, *ctl, -1, 0, dt, m, lay, R, buf, y_prev, y, ref, 0))
     k_last = ref.sigma_RN.shape[0] - 1 if ref.on else 0
     nav = None
     if scenario.navigation.mode == "estimated":  # the controller flies on estimates (flexsat.navigation)
@@ -757,13 +797,16 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
                 tau, ctl, convert = _controller_signals(out, nw, G_nom, nan3, convert is None and builtin)
             if out.mpc is not None:
                 mpc_rows.append(out.mpc)
+        if manager is not None and k % mm_every == 0:  # the flight software's data, as the controller's
+            yy = y if nav is None else y_est
+            mtb = manager.update(t, yy[s_sig], yy[s_Om])
         row = -1
         if k % log_every == 0:
             row = j
             j += 1
         last = k == n_inner
         y_prev, y = y, empty(n_y)  # fresh: the controller may keep the arrays of its measurements
-        nsw = step(t, x, tau, *ctl, row, 0 if last else n_sub, dt, m, lay, R, buf, y_prev, y, ref,
+        nsw = step(t, x, tau, mtb, *ctl, row, 0 if last else n_sub, dt, m, lay, R, buf, y_prev, y, ref,
                    k + 1 if k < k_last else k_last)
         if last:
             break

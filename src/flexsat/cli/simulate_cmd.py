@@ -29,21 +29,42 @@ def load_any(spec: str):
     return config.load_builtin(spec)
 
 
+_NEVER = ("t_speed_limit", "t_saturation_est")  # inf: the wheels never reach (or approach) their speed limit
+
+
 def format_metrics_table(metrics: dict[str, float]) -> str:
     """A two-column text table of the main metrics."""
     keys = [
         "settle_2pct_phi", "settle_2pct_theta", "settle_2pct_psi", "settle_abs_phi", "settle_abs_theta",
         "settle_abs_psi", "t_min_phi", "t_min_theta", "t_min_psi", "peak_torque", "peak_eta", "eta_settle",
         "final_error_deg", "final_hw_norm", "ledger_residual", "mpc_branch_fraction_0", "mpc_branch_fraction_1",
-        "mpc_branch_fraction_2",
+        "mpc_branch_fraction_2", "peak_hw_norm", "frac_torque_limit", "frac_voltage_limit", "frac_speed_limit",
+        "t_speed_limit", "t_saturation_est",
     ]
     lines = []
     for k in keys:
         if k in metrics:
             v = metrics[k]
-            s = "not settled" if math.isinf(v) else f"{v:.6g}"
+            s = ("never" if k in _NEVER else "not settled") if math.isinf(v) else f"{v:.6g}"
             lines.append(f"  {k:<24s} {s}")
     return "\n".join(lines)
+
+
+#: ``flexsat simulate`` warns when the wheels spent at least this fraction of the run at their voltage or speed
+#: limit (a current-loop transient at a step command touches the voltage limit for a few samples: S2 0.5 %).
+SATURATION_WARN_FRACTION = 0.01
+
+
+def saturation_warning(metrics: dict[str, float]) -> str:
+    """``"the wheels were at their voltage limit 12.5 % of the time, ..."`` when the voltage or speed limit held for
+    at least ``SATURATION_WARN_FRACTION`` of the run (authority lost; flexsat.metrics.limit_fractions), with the
+    torque limit beside them; ``""`` otherwise."""
+    what = {"frac_voltage_limit": "voltage", "frac_speed_limit": "speed", "frac_torque_limit": "torque"}
+    if not any(metrics.get(k, 0.0) >= SATURATION_WARN_FRACTION for k in ("frac_voltage_limit", "frac_speed_limit")):
+        return ""
+    parts = [f"{name} limit {100.0 * metrics[k]:.3g} %" for k, name in what.items() if metrics.get(k, 0.0) > 0.0]
+    return ("the wheels were at their " + ", ".join(parts) + " of the time: the commanded torque was not delivered "
+            "(see frac_*_limit in metrics.json)")
 
 
 def run(args) -> int:
@@ -72,6 +93,9 @@ def run(args) -> int:
     if res.success:
         print(format_metrics_table(m))
         print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json, metrics.json")
+        sat = saturation_warning(m)
+        if sat:
+            print(f"flexsat: warning: {sat}", file=sys.stderr)
         return 0
     print(f"  no metrics: the run stopped at t = {res.t_stop:.6g} s ({res.status}, {res.bad_signal})")
     print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json (partial output up to t = "

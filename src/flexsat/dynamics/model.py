@@ -57,6 +57,10 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from flexsat.environment.field import dipole_field_N, table_field_N
+from flexsat.environment.orbit import orbit_rv
+from flexsat.environment.torques import dcm_BN_apply, gravity_gradient_torque, magnetic_torque
+
 
 class PlantModel(NamedTuple):
     """Everything the compiled kernels know about the truth plant (built by :func:`flexsat.dynamics.plant.plant_model`).
@@ -77,6 +81,17 @@ class PlantModel(NamedTuple):
     s), ``b_hat`` (friction feed-forward, N m s/rad); ``up_max`` piezo input limit; ``t_fault``
     fault onset, s; ``d_kind`` (0 none, 1 constant, 2 eq78), ``d_amplitude`` (N m), ``d_omega0``
     (rad/s), ``d_phase`` (rad); ``tau_max`` motor torque command limit, N m (``inf``: none).
+
+    Wheel limits and friction (:func:`friction_torque`, :func:`speed_gate_into`): ``Omega_max``
+    (rad/s, ``inf``: none); ``fr_kind`` (0 none, 1 coulomb, 2 stribeck), ``f_coulomb``, ``f_static``
+    (N m), ``beta_static``, ``omega_lc`` (rad/s).
+
+    Environment (:func:`orbit_and_field`, :func:`derivative_into`; all unused when ``env_on`` is false): ``gg_on``; the
+    orbit ``mu`` (m^3/s^2), ``orb_a`` (m), ``orb_e``, ``orb_n`` (rad/s), ``orb_M0`` (rad), ``orb_P``,
+    ``orb_Q`` (3,) perifocal axes in N; ``J_gg`` (3, 3) the gravity-gradient inertia (truth ``J_s``);
+    ``mag_kind`` (0 none, 1 dipole, 2 table), ``mag_X`` (3,) ``[g11, h11, g10]`` (T), ``R_ref`` (m),
+    ``theta0`` (rad), ``omega_E`` (rad/s); the field table ``B_tab`` (K, 3) in N (T) sampled at
+    ``B_t0 + k B_dt`` (s); ``m_res`` (3,) residual dipole in B, A m^2.
     """
 
     J_b: np.ndarray
@@ -107,13 +122,52 @@ class PlantModel(NamedTuple):
     d_omega0: float
     d_phase: float
     tau_max: float
+    Omega_max: float
+    fr_kind: int
+    f_coulomb: float
+    f_static: float
+    beta_static: float
+    omega_lc: float
+    env_on: bool
+    gg_on: bool
+    mu: float
+    orb_a: float
+    orb_e: float
+    orb_n: float
+    orb_M0: float
+    orb_P: np.ndarray
+    orb_Q: np.ndarray
+    J_gg: np.ndarray
+    mag_kind: int
+    mag_X: np.ndarray
+    R_ref: float
+    theta0: float
+    omega_E: float
+    B_t0: float
+    B_dt: float
+    B_tab: np.ndarray
+    m_res: np.ndarray
 
 
 #: ``PlantModel.d_kind`` of each ``Disturbance.kind``.
 DISTURBANCE_KINDS = {"none": 0, "constant": 1, "eq78": 2}
+#: ``PlantModel.fr_kind`` of each ``Wheels.friction``.
+FRICTION_KINDS = {"none": 0, "coulomb": 1, "stribeck": 2}
+#: ``PlantModel.mag_kind`` of each ``Environment.magnetic_field``.
+FIELD_KINDS = {"none": 0, "centred_dipole": 1, "tilted_dipole": 1, "igrf": 2}
 
-#: Number of state-sized rows of the RK4 work buffer of :func:`rk4_advance`.
-RK4_BUFFER_ROWS = 5
+#: Number of state-sized rows of the RK4 work buffer of :func:`rk4_advance` (row 5 holds the
+#: speed-gated wheel commands and the environment inputs, row 6 the environment's interpolation nodes).
+RK4_BUFFER_ROWS = 7
+
+#: Spacing of the exact orbit / field evaluations of :func:`rk4_advance`, s (linear interpolation in
+#: between: relative error ``(n ENV_NODE_S)^2 / 8``, about 1.5e-7 in LEO).
+ENV_NODE_S = 1.0
+
+#: Width of the output of :func:`environment_into`: ``T_env`` (3) | ``T_mtb`` (3) | ``B_B`` (3).
+N_ENV = 9
+#: Width of the environment inputs of :func:`derivative_into`: ``m_B`` (3) | ``r_N`` (3) | ``B_N`` (3).
+N_EXT = 9
 
 _JIT = dict(cache=True, error_model="numpy")
 
@@ -225,6 +279,129 @@ def _clip(v, lim):
 
 
 @njit(**_JIT)
+def _stribeck(w, f_c, f_s, beta):
+    """Stribeck curve of Basilisk's RW model without the viscous term:
+    ``sqrt(2e) (f_s - f_c) exp(-(w/beta)^2/2) w/(beta sqrt 2) + f_c tanh(10 w/beta)``."""
+    x = w / beta
+    return (np.sqrt(2.0 * np.e) * (f_s - f_c) * np.exp(-0.5 * x * x) * w / (beta * np.sqrt(2.0))
+            + f_c * np.tanh(10.0 * w / beta))
+
+
+@njit(**_JIT)
+def friction_torque(Om, kind, f_c, f_s, beta, w_lc):
+    """Non-viscous bearing friction of one wheel, N m, opposing ``Om`` (Basilisk ``reactionWheelStateEffector``).
+
+    ``kind`` 1 (coulomb): ``f_c sign(Om)``; 2 (stribeck): :func:`_stribeck` (Basilisk applies it while
+    the wheel speeds up from rest and the Coulomb law after its first slow-down; the two coincide to
+    rounding once ``|Om| >> beta``). Both are replaced by the ramp ``F(w_lc) Om / w_lc`` for
+    ``|Om| < w_lc``. The viscous part ``b Om`` is added by the caller (it is linear, so Basilisk's
+    ramp of the sum is the sum of the ramps). 0 for ``kind`` 0.
+    """
+    if kind == 0:
+        return 0.0
+    a = abs(Om)
+    if kind == 1:
+        if a < w_lc:
+            return f_c * Om / w_lc
+        return f_c if Om > 0.0 else -f_c
+    if a < w_lc:
+        return _stribeck(w_lc, f_c, f_s, beta) * Om / w_lc
+    return _stribeck(Om, f_c, f_s, beta)
+
+
+@njit(**_JIT)
+def speed_gate_into(x, tau_cmd, m, out):
+    """Wheel commands after the speed limit (Basilisk RW): ``0`` where ``|Omega| >= Omega_max`` and
+    ``Omega tau_cmd >= 0`` (the command would spin the wheel further up), else ``tau_cmd``; into ``out[:n]``."""
+    G = m.G
+    Iw = m.I_w
+    wmax = m.Omega_max
+    nm = m.delta.shape[0]
+    nw = G.shape[1]
+    o_h = 6 + 2 * nm
+    for j in range(nw):
+        Om = x[o_h + j] / Iw[j] - (G[0, j] * x[3] + G[1, j] * x[4] + G[2, j] * x[5])
+        u = tau_cmd[j]
+        if abs(Om) >= wmax and Om * u >= 0.0:
+            u = 0.0
+        out[j] = u
+
+
+@njit(**_JIT)
+def orbit_and_field(t, m):
+    """``r_N`` (m) and ``B_N`` (T) at time ``t``: a 6-tuple (orbit of :func:`flexsat.environment.orbit.orbit_rv`;
+    field of :func:`flexsat.environment.field.dipole_field_N` for ``mag_kind`` 1, the table for 2, zero for 0)."""
+    r = orbit_rv(t, m.mu, m.orb_a, m.orb_e, m.orb_n, m.orb_M0, m.orb_P, m.orb_Q)
+    b0 = 0.0
+    b1 = 0.0
+    b2 = 0.0
+    if m.mag_kind == 1:
+        bn = dipole_field_N(r[0], r[1], r[2], m.theta0 + m.omega_E * t, m.mag_X, m.R_ref)
+        b0, b1, b2 = bn[0], bn[1], bn[2]
+    elif m.mag_kind == 2:
+        bn = table_field_N(t, m.B_t0, m.B_dt, m.B_tab)
+        b0, b1, b2 = bn[0], bn[1], bn[2]
+    return r[0], r[1], r[2], b0, b1, b2
+
+
+@njit(**_JIT)
+def environment_inputs_into(t, mtb_B, m, ext):
+    """The environment inputs of :func:`derivative_into` at time ``t`` into ``ext[:N_EXT]``:
+    ``[mtb_B + m_res (3) | r_N (3) | B_N (3)]`` (:func:`orbit_and_field`); zeros when ``env_on`` is false.
+
+    :func:`rk4_advance` holds them over each step (the spacecraft moves about 8 m per 1 ms step;
+    Basilisk likewise holds its field message over a task step), with ``r_N`` and ``B_N`` interpolated
+    linearly between exact evaluations every ``ENV_NODE_S``; the attitude-dependent parts are
+    evaluated at every stage.
+    """
+    if not m.env_on:
+        for i in range(N_EXT):
+            ext[i] = 0.0
+        return
+    v = orbit_and_field(t, m)
+    for i in range(3):
+        ext[i] = mtb_B[i] + m.m_res[i]
+    for i in range(6):
+        ext[3 + i] = v[i]
+
+
+@njit(**_JIT)
+def _env_node(t, m, out, o):
+    """:func:`orbit_and_field` at ``t`` into ``out[o:o + 6]``."""
+    v = orbit_and_field(t, m)
+    for i in range(6):
+        out[o + i] = v[i]
+
+
+@njit(**_JIT)
+def environment_into(t, x, mtb_B, m, out):
+    """The environment torques and field in B at ``(t, x)`` into ``out[:N_ENV]``:
+    ``T_env`` (gravity gradient + residual dipole) | ``T_mtb`` (``mtb_B x B_B``) | ``B_B``; zeros when ``env_on`` is false.
+
+    The same terms as :func:`derivative_into` adds to the external torque (for the logs and :meth:`Plant.environment_torques`).
+    """
+    for i in range(N_ENV):
+        out[i] = 0.0
+    if not m.env_on:
+        return
+    v = orbit_and_field(t, m)
+    s0, s1, s2 = x[0], x[1], x[2]
+    if m.gg_on:
+        rb = dcm_BN_apply(s0, s1, s2, v[0], v[1], v[2])
+        g = gravity_gradient_torque(m.mu, m.J_gg, rb[0], rb[1], rb[2])
+        out[0], out[1], out[2] = g[0], g[1], g[2]
+    if m.mag_kind != 0:
+        bb = dcm_BN_apply(s0, s1, s2, v[3], v[4], v[5])
+        q = magnetic_torque(m.m_res[0], m.m_res[1], m.m_res[2], bb[0], bb[1], bb[2])
+        out[0] += q[0]
+        out[1] += q[1]
+        out[2] += q[2]
+        q = magnetic_torque(mtb_B[0], mtb_B[1], mtb_B[2], bb[0], bb[1], bb[2])
+        out[3], out[4], out[5] = q[0], q[1], q[2]
+        out[6], out[7], out[8] = bb[0], bb[1], bb[2]
+
+
+@njit(**_JIT)
 def _voltage(Om, i_a, tau_cmd, R, L, Km, Kb, b_hat, tau_c, e_max):
     """Current-loop voltage of one wheel (spec §2.3); ``tau_cmd`` already clipped.
 
@@ -328,7 +505,7 @@ def diagnostics(X, m):
 
 
 @njit(**_JIT)
-def derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd):
+def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     """Write the state derivative ``x_dot`` into ``xd`` (module docstring); allocates nothing.
 
     Parameters
@@ -338,8 +515,16 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd):
     tau_cmd : (n,) commanded wheel motor torques (Basilisk sign: + spins the wheel up), N m.
     up_ext : (3,) external piezo inputs (added to the strain-rate feedback).
     L_ext : (3,) external body torque, N m, added to ``d(t)``.
+    ext : (N_EXT,) environment inputs ``[m_B (3) | r_N (3) | B_N (3)]`` of :func:`environment_inputs_into`
+        (total magnetic dipole in B, A m^2; orbit position, m; field in N, T); unused unless ``env_on``.
     m : the plant (:class:`PlantModel`).
     xd : output, same length as ``x`` (must not alias ``x``).
+
+    The wheel command ``tau_cmd`` is used as given: the speed limit is applied by the callers at the
+    start of each step (:func:`speed_gate_into`, as Basilisk decides it once per update). The
+    external torque on the ledger is ``d(t) + L_ext`` plus the environment:
+    ``3 mu/|r|^5 (r_B x J r_B) + m_B x B_B`` with ``r_B = C_BN r_N``, ``B_B = C_BN B_N`` at this
+    stage's attitude (:mod:`flexsat.environment.torques`).
     """
     # Every field is read here, once, and ``m`` is not used below: numba then drops the reference
     # counts of ``m`` at entry and exit (a field used later keeps them alive, 24 atomic operations per call).
@@ -365,6 +550,10 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd):
     upm = m.up_max
     kind = m.d_kind
     w_d, ph_d, A_d = m.d_omega0, m.d_phase, m.d_amplitude
+    frk, f_c, f_s, f_beta, f_lc = m.fr_kind, m.f_coulomb, m.f_static, m.beta_static, m.omega_lc
+    env_on, gg_on, mag_on, mu, J_gg = m.env_on, m.gg_on, m.mag_kind != 0, m.mu, m.J_gg
+    # the fields used only by environment_inputs_into, read here too (see the note above)
+    o_P, o_Q, mag_X, B_tab, m_res = m.orb_P, m.orb_Q, m.mag_X, m.B_tab, m.m_res  # noqa: F841
     o_eta = 6
     o_psi = 6 + Nm
     o_h = 6 + 2 * Nm
@@ -399,6 +588,11 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd):
             tw = eff[j] * tc - bias[j]
         else:
             tw = tc
+        if frk != 0:
+            Omf = h / Iw[j] - (g0 * w0 + g1 * w1 + g2 * w2)
+            tw -= friction_torque(Omf, frk, f_c, f_s, f_beta, f_lc)
+            if not dc:
+                tw -= bw * Omf
         xd[o_h + j] = tw
         Gt0 += g0 * tw
         Gt1 += g1 * tw
@@ -458,6 +652,19 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd):
         d0 += A * (ca + 1.0)
         d1 += A * (ca + sa)
         d2 += A * (sa + 1.0)
+    if env_on:
+        if gg_on:
+            rb = dcm_BN_apply(s0, s1, s2, ext[3], ext[4], ext[5])
+            g = gravity_gradient_torque(mu, J_gg, rb[0], rb[1], rb[2])
+            d0 += g[0]
+            d1 += g[1]
+            d2 += g[2]
+        if mag_on:
+            bb = dcm_BN_apply(s0, s1, s2, ext[6], ext[7], ext[8])
+            q = magnetic_torque(ext[0], ext[1], ext[2], bb[0], bb[1], bb[2])
+            d0 += q[0]
+            d1 += q[1]
+            d2 += q[2]
 
     # --- H_B, N(x), omega_dot = M^-1 (N - G tau_w + d)
     H0 = J_b[0, 0] * w0 + J_b[0, 1] * w1 + J_b[0, 2] * w2 + dp0 + Gh0
@@ -495,7 +702,7 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd):
 
 
 @njit(**_JIT)
-def derivative(t, x, tau_cmd, up_ext, L_ext, m):
+def derivative(t, x, tau_cmd, up_ext, L_ext, mtb_B, m):
     """State derivative ``x_dot`` of the plant (allocating wrapper of :func:`derivative_into`).
 
     Parameters
@@ -505,10 +712,13 @@ def derivative(t, x, tau_cmd, up_ext, L_ext, m):
     tau_cmd : (n,) commanded wheel motor torques (Basilisk sign: + spins the wheel up), N m.
     up_ext : (3,) external piezo inputs (added to the strain-rate feedback).
     L_ext : (3,) external body torque, N m, added to ``d(t)``.
+    mtb_B : (3,) magnetorquer dipole in B, A m^2 (the environment inputs are evaluated at ``t``).
     m : the plant (:class:`PlantModel`).
     """
     xd = np.empty(x.shape[0])
-    derivative_into(t, x, tau_cmd, up_ext, L_ext, m, xd)
+    ext = np.empty(N_EXT)
+    environment_inputs_into(t, mtb_B, m, ext)
+    derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd)
     return xd
 
 
@@ -525,16 +735,21 @@ def shadow_switch_state(x):
 
 
 @njit(**_JIT)
-def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, m, buf):
+def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf):
     """``n_steps`` classical RK4 steps **in place** on ``x``; allocates nothing.
 
     Inputs ``tau_cmd``, ``up_ext`` and ``L_ext`` are held (zero-order hold)
     over the whole call; ``d(t)`` and the fault onset are evaluated at each
     stage time ``t0 + k dt (+ dt/2, + dt)``. After every step ``sigma`` is
-    switched to its shadow set if ``|sigma| > 1`` (spec §2.1).
+    switched to its shadow set if ``|sigma| > 1`` (spec §2.1). With a finite ``Omega_max`` the
+    wheel commands are speed-gated at the start of each step (:func:`speed_gate_into`) and held over it;
+    with an environment its inputs (total dipole, orbit position, field) likewise
+    (:func:`environment_inputs_into`; position and field interpolated between exact nodes every
+    ``ENV_NODE_S`` and at the end of the call).
 
     Parameters
     ----------
+    mtb_B : (3,) magnetorquer dipole in B, A m^2, held like the other inputs.
     buf : (RK4_BUFFER_ROWS, len(x)) scratch array owned by the caller.
 
     Returns
@@ -547,21 +762,54 @@ def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, m, buf):
     k3 = buf[2]
     k4 = buf[3]
     xt = buf[4]
+    nw = tau_cmd.shape[0]
+    gate = m.Omega_max < np.inf
+    env = m.env_on
+    tau = buf[5][:nw]
+    ext = buf[5][nw:nw + N_EXT]
+    nodes = buf[6]
+    for j in range(nw):
+        tau[j] = tau_cmd[j]
+    for i in range(N_EXT):
+        ext[i] = 0.0
+    seg = 1
+    t_a = t0
+    t_b = t0
+    if env:
+        seg = max(1, int(ENV_NODE_S / dt))
+        m_res = m.m_res
+        for i in range(3):
+            ext[i] = mtb_B[i] + m_res[i]
     h2 = 0.5 * dt
     h6 = dt / 6.0
     nsw = 0
     for s in range(n_steps):
         t = t0 + s * dt
-        derivative_into(t, x, tau_cmd, up_ext, L_ext, m, k1)
+        if gate:
+            speed_gate_into(x, tau_cmd, m, tau)
+        if env:
+            if s % seg == 0:  # exact orbit and field at this node and the next, linear in between
+                t_a = t
+                t_b = t0 + min(s + seg, n_steps) * dt
+                if s == 0:
+                    _env_node(t_a, m, nodes, 0)
+                else:
+                    for i in range(6):
+                        nodes[i] = nodes[6 + i]
+                _env_node(t_b, m, nodes, 6)
+            w = (t - t_a) / (t_b - t_a)
+            for i in range(6):
+                ext[3 + i] = nodes[i] + w * (nodes[6 + i] - nodes[i])
+        derivative_into(t, x, tau, up_ext, L_ext, ext, m, k1)
         for i in range(n):
             xt[i] = x[i] + h2 * k1[i]
-        derivative_into(t + h2, xt, tau_cmd, up_ext, L_ext, m, k2)
+        derivative_into(t + h2, xt, tau, up_ext, L_ext, ext, m, k2)
         for i in range(n):
             xt[i] = x[i] + h2 * k2[i]
-        derivative_into(t + h2, xt, tau_cmd, up_ext, L_ext, m, k3)
+        derivative_into(t + h2, xt, tau, up_ext, L_ext, ext, m, k3)
         for i in range(n):
             xt[i] = x[i] + dt * k3[i]
-        derivative_into(t + dt, xt, tau_cmd, up_ext, L_ext, m, k4)
+        derivative_into(t + dt, xt, tau, up_ext, L_ext, ext, m, k4)
         for i in range(n):
             x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
         if shadow_switch_state(x):
@@ -570,7 +818,7 @@ def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, m, buf):
 
 
 @njit(**_JIT)
-def rk4_steps(t0, x0, dt, n_steps, tau_cmd, up_ext, L_ext, m):
+def rk4_steps(t0, x0, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m):
     """``n_steps`` classical RK4 steps with zero-order-hold inputs and shadow switching.
 
     Inputs ``tau_cmd``, ``up_ext`` and ``L_ext`` are held constant over the
@@ -581,7 +829,7 @@ def rk4_steps(t0, x0, dt, n_steps, tau_cmd, up_ext, L_ext, m):
     """
     x = x0.copy()
     buf = np.empty((RK4_BUFFER_ROWS, x.shape[0]))
-    nsw = rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, m, buf)
+    nsw = rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf)
     return x, nsw
 
 
@@ -600,6 +848,7 @@ def rk4_schedule(cuts, seg_row, is_out, dt, x, US, UP, LE, m, X, buf):
     steps taken, and ``False`` if the state became non-finite (the run stops there).
     """
     n = x.shape[0]
+    mtb0 = np.zeros(3)  # open-loop schedules carry no magnetorquer command
     for i in range(n):
         X[0, i] = x[i]
     row = 1
@@ -612,7 +861,7 @@ def rk4_schedule(cuts, seg_row, is_out, dt, x, US, UP, LE, m, X, buf):
         if ns < 1:
             ns = 1
         r = seg_row[c]
-        nsw += rk4_advance(a, x, (b - a) / ns, ns, US[r], UP[r], LE[r], m, buf)
+        nsw += rk4_advance(a, x, (b - a) / ns, ns, US[r], UP[r], LE[r], mtb0, m, buf)
         nst += ns
         if is_out[c + 1]:
             for i in range(n):
