@@ -476,6 +476,25 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "base chain, with the project's own writer (lossless, and tomlkit would only add a dependency).",
        "A 4-wheel pyramid no longer has to be typed as unit vectors to 1e-9; a dumped file says what its numbers "
        "are."),
+    _d("I23", "Wheel limits, environment and momentum dumping", "flexsat.environment, control/momentum.py, docs/momentum.md",
+       "Claims the wheel momentum is brought back to zero; the wheels have no speed limit and no external torque "
+       "can remove momentum.",
+       "Wheels: a speed limit with Basilisk's gate (a torque that would spin a wheel past Omega_max is zeroed), "
+       "decided once per RK4 step as Basilisk decides it per update (solve_ivp refuses a finite Omega_max); "
+       "Coulomb, Stribeck and viscous friction as a function of speed alone (Basilisk latches to the Coulomb "
+       "law after the first slow-down; the two agree once |Ω| is well above beta_static); wheel imbalance "
+       "(jitter) is not modelled. Environment: circular or Keplerian orbit, gravity gradient with the "
+       "undeformed truth J_s, centred or tilted dipole or IGRF (ppigrf) with a uniform Earth rotation; orbit "
+       "position and field are evaluated every 1 s, interpolated linearly and held over each RK4 step, the "
+       "attitude-dependent parts at every stage. Dumping: m = k (Δh × B)/|B|² with Δh = G I_w Ω − h_target, so the "
+       "torque m × B = −k Δh⊥ removes momentum (B × Δh with k > 0 would pump it up); the flight field model is "
+       "the environment's dipole on a known orbit, rotated with the measured attitude. The momentum ledger "
+       "counts every external torque. Eq. 78 stays the default disturbance; the long scenarios replace it with "
+       "the environment plus a constant 8.8e-5 N m standing for solar pressure and use dt_c = t_s = 0.1 s "
+       "with ESO bandwidths 1 and 3 rad/s. simulate warns when the voltage or speed limit held for 1 % of a "
+       "run (plain S2 touches the voltage limit in 0.5 % of its samples).",
+       "Eq. 78 at A_d = 2 (about 2.8 N m) is three orders of magnitude above what 50 A m² rods can produce "
+       "(about 2e-3 N m): that case cannot be dumped, and S2_Ad2_rods shows it."),
 )
 
 GROUPS = (
