@@ -154,9 +154,11 @@ def test_shipped_paper_campaign_conditions():
     c = load_campaign(builtin_campaign_path("paper_faults"))
     assert c.base.faults.effectiveness.tolist() == [0.6, 0.5, 0.4]
     assert c.base.disturbance.kind == "eq78" and c.base.disturbance.amplitude == 0.1
-    assert set(c.variant_names) == {"hybrid", "hybrid_no_eso", "baseline"}
-    kinds = {v.name: (v.scenario.controller.kind, v.scenario.controller.eso) for v in c.variants}
-    assert kinds == {"hybrid": ("hybrid", True), "hybrid_no_eso": ("hybrid", False), "baseline": ("baseline", True)}
+    assert set(c.variant_names) == {"hybrid", "hybrid_no_eso", "hybrid_paper", "baseline"}
+    kinds = {v.name: (v.scenario.controller.kind, v.scenario.controller.eso, v.scenario.controller.variant)
+             for v in c.variants}
+    assert kinds == {"hybrid": ("hybrid", True, "robust"), "hybrid_no_eso": ("hybrid", False, "robust"),
+                     "hybrid_paper": ("hybrid", True, "paper"), "baseline": ("baseline", True, "paper")}
     d = {x.name: x for x in c.dispersions}
     assert (d["inertia_scale"].dist.low, d["inertia_scale"].dist.high) == (0.7, 1.3)
     assert d["attitude"].angle.high == 90.0

@@ -540,6 +540,15 @@ class ControllerConfig(_Section):
     kind: Literal["hybrid", "baseline", "none"] = param(
         "hybrid", "-", "Controller: hybrid (FBL + LMPC + ESO), baseline (the ref[17]-style reconstruction, "
         "[baseline]) or none (zero command).", "C")
+    variant: Literal["robust", "paper"] = param(
+        "robust", "-", "Hybrid design: robust (authority-aware: the MPC regulates a braking-distance-shaped error "
+        "and plans from the realised virtual input, docs/deviations.md) or paper (the paper-literal LMPC; the "
+        "shipped paper scenarios S0..S4 select it).", "C")
+    authority_margin: float = param(
+        0.25, "-", "robust variant: fraction of the nominal torque authority the braking profile assumes "
+        "(|e_dot_i| <= sqrt(2 alpha_i |e_i|), alpha_i = margin tau_i (M^-1)_ii / 4); 0.25 covers an "
+        "effectiveness down to 0.4 with +30 % inertia with a 20 % reserve.", "C",
+        range=between(0.0, 1.0, lo_open=True), why="fraction of the nominal wheel torque")
     t_s: float = param(0.1, "s", "MPC sample time; an integer multiple of dt_c.", "C", range=_GT0)
     dt_c: float = param(0.01, "s", "Inner FBL/ESO period; an integer multiple of sim.dt.", "C", range=_GT0)
     N_p: int = param(10, "-", "Prediction horizon (paper N_p = N_u).", "P, C", range=ge(1))

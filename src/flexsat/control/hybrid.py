@@ -24,6 +24,14 @@ becomes ``v_prev = E(x+) + xi_hat+ + D(x+) u_prev`` (the last torque reproduced;
 the spec's formula plus ``xi_hat+``, which is what the inner law subtracts), and
 the MPC warm start is dropped.
 
+Variants (``ControllerConfig.variant``): ``"paper"`` is the above exactly. ``"robust"`` (the default;
+docs/deviations.md) adds two authority-aware changes, still from nominal data only: the LMPC regulates the
+braking-distance-shaped error (control/lmpc.py, with ``alpha_i`` from
+:func:`~flexsat.control.lmpc.braking_authority` and ``controller.authority_margin``), and the MPC plans its
+increment from the *realised* virtual input ``v_real = E + xi_hat + D u_c = v_eff + xi_hat`` of the last
+inner update instead of the held ``v`` (anti-windup: while the inner loop saturates, the held ``v`` is not
+what the plant got; without saturation the two are equal).
+
 The controller is built from nominal parameters only (the scenario's
 ``spacecraft``, ``wheels``, ``piezo`` and ``controller`` sections).
 
@@ -57,7 +65,7 @@ from flexsat.control.base import (
 )
 from flexsat.control.eso import ESO_STATE_SIZE, eso_estimate, eso_parameters, eso_reset, eso_step
 from flexsat.control.fbl import NominalModel, fbl_terms, matvec
-from flexsat.control.lmpc import LMPC, discretize
+from flexsat.control.lmpc import LMPC, braking_authority, discretize
 from flexsat.control.mpc_core import cost_matrices, prediction_matrices
 from flexsat.params import ControllerConfig, ParameterError, Piezo, Spacecraft, Wheels, integer_multiple
 
@@ -238,7 +246,13 @@ class HybridController(ResolvedKernels):
         self.config = config
         with single_threaded_blas():
             self.model = NominalModel.from_parameters(spacecraft, wheels, piezo, piezo_on=bool(config.piezo))
-            self.lmpc = LMPC(config, self.model.allocation, record_qps=record_qps)
+            self._robust = config.variant == "robust"
+            alpha = None
+            if self._robust:
+                al = self.model.allocation
+                alpha = braking_authority(self.model.M, al.G_pinv, al.tau_max, float(config.authority_margin))
+            self.lmpc = LMPC(config, self.model.allocation, record_qps=record_qps, brake_alpha=alpha)
+        self._v_real = np.zeros(3)  # robust variant: realised virtual input of the last inner update
         self.eso_on = bool(config.eso)
         self.eso = eso_parameters(config)
         self.ratio = mpc_ratio(float(config.t_s), float(config.dt_c))
@@ -308,6 +322,7 @@ class HybridController(ResolvedKernels):
             a[:] = 0.0
         eso_reset(st.eso, ydot, np.zeros(3))
         st.v_hold[:] = E
+        self._v_real[:] = E
         self._count = 0
         self.lmpc.reset()
         self._ready = True
@@ -327,6 +342,7 @@ class HybridController(ResolvedKernels):
             xi_p = np.zeros(3)
         eso_reset(st.eso, ydot_p, xi_p)
         st.v_hold[:] = E_p + xi_p + D_p @ st.u_prev
+        self._v_real[:] = st.v_hold
         self.lmpc.invalidate_warm_start()
 
     def update(self, t: float, meas: Measurement) -> ControlOutput:
@@ -340,7 +356,11 @@ class HybridController(ResolvedKernels):
         st = self._state
         data = self.model.data
         if self._count % self.ratio == 0:
-            v, rec = self.lmpc.step_at_state(t, data, *arr, st.v_hold.copy(), st.u_prev, st.eso, self.eso_on)
+            v_prev = self._v_real.copy() if self._robust else st.v_hold.copy()
+            v, rec = self.lmpc.step_at_state(t, data, *arr, v_prev, st.u_prev, st.eso, self.eso_on)
             st.v_hold[:] = v
         self._count += 1
-        return split_output(self._k_inner(data, self.eso, self.eso_on, st, *arr), self._nw, rec)
+        out = split_output(self._k_inner(data, self.eso, self.eso_on, st, *arr), self._nw, rec)
+        if self._robust:
+            np.add(out.v_eff, out.xi_hat, out=self._v_real)
+        return out

@@ -33,6 +33,16 @@ applies ``u = D^-1 (v - xi_hat - E)``, so the torque of a planned ``v`` is
    ``v_aux,sat = E_eff + D box_sat(D^-1 (v_aux - E_eff))``. The row is divided by
    ``|a|`` (same half-space, better conditioned) and relaxed by :data:`LYAP_ROW_SLACK`.
 
+Braking-distance shaping (the robust variant, ``brake_alpha`` given; docs/deviations.md): the cost and
+the Lyapunov row see ``z_s = [e_s; e_dot]`` with, per axis,
+``e_s,i = sign(e_i) min(|e_i|, sqrt(2 alpha_i |e_i|) / kappa)``, ``kappa = k_e / k_edot`` of the
+unconstrained first move (:func:`unconstrained_move_ratio`). The unconstrained MPC holds ``v`` (no
+acceleration) where ``k_e e_s + k_edot e_dot = 0``, i.e. at ``|e_dot_i| = kappa |e_s,i| = sqrt(2 alpha_i |e_i|)``:
+the rate from which a deceleration ``alpha_i`` stops the axis exactly at ``e_i = 0``. With ``alpha_i`` a
+conservative fraction of the nominal authority (:func:`braking_authority`) the braking arc stays inside what
+the faulty, heavier truth can deliver, which a 1 s horizon on the nominal model cannot see. Inside
+``|e_i| <= 2 alpha_i / kappa^2`` (about 2 deg for S2) ``e_s = e``: the paper's loop near the target.
+
 Row order: ``[box+ | box- | rate+ | rate- | lyapunov]``, each box/rate block move-major
 (row ``i n + j`` for move ``i``, wheel ``j``); 3 N_u variables and ``4 n N_u + 1`` rows
 (30 x 121 by default). Prediction, cost, layout, the box/rate row writers and the warm-start
@@ -86,6 +96,9 @@ __all__ = [
     "continuous_error_model",
     "discretize",
     "lyapunov_matrix",
+    "braking_authority",
+    "unconstrained_move_ratio",
+    "shape_error",
     "LMPCData",
     "LyapunovBuffers",
     "LyapunovTerms",
@@ -139,6 +152,43 @@ def lyapunov_matrix(K_e: float, K_edot: float) -> np.ndarray:
     return 0.5 * (P + P.T)
 
 
+def braking_authority(M: np.ndarray, G_pinv: np.ndarray, tau_max: float, margin: float) -> np.ndarray:
+    """Per-axis deceleration ``alpha_i`` of the MRP error the braking profile assumes, MRP/s^2.
+
+    ``alpha_i = margin tau_i (M^-1)_ii / 4``: ``tau_i = tau_max / max_j |G^+_ji|`` is the largest body torque
+    about axis ``i`` that the minimum-norm allocation delivers inside the per-wheel box, ``(M^-1)_ii`` the
+    nominal angular acceleration per unit torque, and ``1/4`` the smallest MRP rate per body rate
+    (``G(sigma) = I/4`` at ``sigma = 0``, larger elsewhere). ``margin`` (``controller.authority_margin``)
+    is the fraction of that authority the truth is assumed to keep (faults, inertia error, disturbance).
+    """
+    M_inv = np.linalg.inv(np.asarray(M, dtype=float))
+    G_pinv = np.asarray(G_pinv, dtype=float)
+    tau_axis = float(tau_max) / np.max(np.abs(G_pinv), axis=0)
+    return np.ascontiguousarray(0.25 * float(margin) * tau_axis * np.diag(M_inv))
+
+
+def unconstrained_move_ratio(H: np.ndarray, K_z: np.ndarray, K_v: np.ndarray, axis: int = 0) -> float:
+    """``kappa = k_e / k_edot`` of the unconstrained first move ``dv_0 = -H^-1 (K_z z + K_v v_prev)`` on ``axis``:
+    the unconstrained MPC stops accelerating where ``e_dot = -kappa e`` (0.6485 for the paper's weights)."""
+    K = -np.linalg.solve(H, np.hstack([K_z, K_v]))[axis]
+    return float(K[axis] / K[3 + axis])
+
+
+@njit(cache=True)
+def shape_error(z, brake_alpha, kappa):
+    """``z_s = [e_s; e_dot]`` of the braking-distance shaping (module docstring); a fresh array."""
+    zs = np.empty(6)
+    for k in range(6):
+        zs[k] = z[k]
+    for k in range(3):
+        e = z[k]
+        ae = abs(e)
+        lim = np.sqrt(2.0 * brake_alpha[k] * ae) / kappa
+        if ae > lim:
+            zs[k] = lim if e > 0.0 else -lim
+    return zs
+
+
 #: Relative slack added to the normalised Lyapunov row. When ``v_aux,sat`` is the vertex of the
 #: mapped torque box that minimises ``a^T v``, the feasible set of the first move is a single point;
 #: the slack gives it an interior so that every backend finds it (the guarantee changes by 1e-10).
@@ -151,6 +201,8 @@ class LMPCData(NamedTuple):
     G (3, n), G_pinv (n, 3) : wheel axes and ``W = G^+``.   box_limit, rate_limit (n,) : ``tau_max``, ``du_max``.
     N_u : control horizon.   rate_rows, lyapunov : which row blocks exist.
     tau_max : per-wheel limit, N m.   K_e, K_edot : auxiliary law.   eps_L : Lyapunov margin.
+    shape : braking-distance shaping on (robust variant).   brake_alpha (3,) : its ``alpha_i``, MRP/s^2.
+    kappa : its ``k_e / k_edot``.
     """
 
     K_z: np.ndarray
@@ -167,6 +219,9 @@ class LMPCData(NamedTuple):
     K_e: float
     K_edot: float
     eps_L: float
+    shape: bool
+    brake_alpha: np.ndarray
+    kappa: float
 
 
 class LyapunovBuffers(NamedTuple):
@@ -199,8 +254,11 @@ def assemble_qp(qp, lyap, data, z, v_prev, u_prev, E_eff, D):
 
     Returns ``(rhs, V)``: ``rhs = a^T (v_aux,sat - v_prev) - eps_L z^T z`` (before the row's
     normalisation) and ``V = z^T P_L z``. Only the structurally nonzero entries of ``A`` are written
-    (``A`` is zeroed once by the caller).
+    (``A`` is zeroed once by the caller). With ``data.shape`` every use of ``z`` (cost, ``v_aux``,
+    ``a``, ``V``) is the shaped ``z_s`` (:func:`shape_error`).
     """
+    if data.shape:
+        z = shape_error(z, data.brake_alpha, data.kappa)
     A, b, f = qp.A, qp.b, qp.f
     N_u = data.N_u
     G, G_pinv = data.G, data.G_pinv
@@ -318,13 +376,16 @@ class LMPC(CondensedMPC, ResolvedKernels):
         ``rate_rows`` and ``qp_backend``.
     allocation : wheel set whose per-wheel limit ``tau_max`` defines the torque box.
     record_qps : keep every QP attempted in :attr:`records` (:class:`QPRecord`).
+    brake_alpha : (3,) per-axis braking authority (:func:`braking_authority`) of the braking-distance
+        shaping (module docstring), the robust variant; ``None``: no shaping (the paper's LMPC).
 
     The set-up (prediction, cost, Lyapunov matrix, the solver's factor of ``H``) runs inside
     :func:`~flexsat.blas.single_threaded_blas`. The compiled assembly reads :attr:`data`
     (:class:`LMPCData`) and fills :attr:`qp`.
     """
 
-    def __init__(self, config: ControllerConfig, allocation: WheelAllocation, *, record_qps: bool = False):
+    def __init__(self, config: ControllerConfig, allocation: WheelAllocation, *, record_qps: bool = False,
+                 brake_alpha: np.ndarray | None = None):
         self.config = config
         self.allocation = allocation
         N_p, N_u = int(config.N_p), int(config.N_u)
@@ -353,7 +414,9 @@ class LMPC(CondensedMPC, ResolvedKernels):
             box_limit=np.full(nw, float(allocation.tau_max)), rate_limit=np.full(nw, float(config.du_max)),
             N_u=N_u, rate_rows=bool(config.rate_rows), lyapunov=bool(config.lyapunov),
             tau_max=float(allocation.tau_max), K_e=float(config.K_e), K_edot=float(config.K_edot),
-            eps_L=float(config.eps_L))
+            eps_L=float(config.eps_L), shape=brake_alpha is not None,
+            brake_alpha=np.ascontiguousarray(np.zeros(3) if brake_alpha is None else brake_alpha, dtype=float),
+            kappa=unconstrained_move_ratio(H, K_z, K_v) if brake_alpha is not None else 1.0)
         self._keep1 = layout.keep_branch1
         self._rs1 = np.ascontiguousarray(self._row_support[self._keep1])
         full_to_1 = np.full(layout.n_rows, -1, dtype=np.int64)
