@@ -72,7 +72,9 @@ def register(subparsers) -> None:
         description="Rebuild the dispersed scenario of one (index, variant) and simulate it.",
     )
     q.add_argument("campaign", metavar="CAMPAIGN", help="campaign TOML file or shipped name")
-    q.add_argument("--index", type=int, required=True, metavar="I", help="run index")
+    q.add_argument("--index", type=int, required=True, metavar="I",
+                   help="run index, >= 0; a run depends on the seed and its index only, so an index beyond the "
+                        "file's runs (a campaign run with --runs N) is reproduced too")
     q.add_argument("--variant", default=None, metavar="NAME", help="variant (default: the first)")
     q.add_argument("--out", default=None, metavar="FILE", help="write the trajectory as Parquet")
     q.add_argument("--scenario-out", default=None, metavar="FILE", help="write the run's full scenario as TOML")
@@ -319,10 +321,10 @@ def _rerun(args: argparse.Namespace) -> int:
     path = _resolve_campaign_path(args.campaign)
     campaign = load_campaign(path)
     variant = args.variant or campaign.variant_names[0]
-    if not 0 <= args.index < campaign.runs:
+    if args.index < 0:  # no upper bound: `flexsat campaign --runs N` runs indices beyond the file's `runs`
         from flexsat.errors import ConfigError
 
-        raise ConfigError(f"--index {args.index}: campaign {campaign.name!r} has runs 0..{campaign.runs - 1}")
+        raise ConfigError(f"--index {args.index}: a run index is >= 0")
     scn = case_scenario(campaign, args.index, variant)
     if args.scenario_out:
         from flexsat.config import dumps_scenario
