@@ -291,7 +291,8 @@ def test_builtin_matches_spec9(name):
 
 
 def test_S0_is_the_default_except_eso():
-    assert cfg.scenario_diff(cfg.load_builtin("S0"), Scenario()) == ["description", "controller.eso"]
+    assert cfg.scenario_diff(cfg.load_builtin("S0"), Scenario()) == ["description", "controller.variant",
+                                                                     "controller.eso"]
 
 
 def test_S0_M_eigenvalues():

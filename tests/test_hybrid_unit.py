@@ -293,12 +293,13 @@ def _closed_loop(scn, t_final, dt=0.01):
 
 @pytest.mark.parametrize("nw", [3, 4])
 def test_nominal_slew_converges(nw):
+    paper = ControllerConfig(variant="paper")  # the paper's T3 (the robust variant brakes earlier: slower)
     if nw == 3:
-        scn = Scenario(wheels=Wheels(actuator="ideal"))
+        scn = Scenario(wheels=Wheels(actuator="ideal"), controller=paper)
     else:
         scn = Scenario(wheels=Wheels(axes=pyramid_axes(), I_w=np.full(4, 10.0), actuator="ideal"),
                        faults=Faults(effectiveness=np.ones(4), bias=np.zeros(4)),
-                       initial=InitialState(Omega=np.zeros(4), i_a=np.zeros(4)))
+                       initial=InitialState(Omega=np.zeros(4), i_a=np.zeros(4)), controller=paper)
     plant, x, log = _closed_loop(scn, 40.0)
     assert log["angle"][0] > 40
     assert log["angle"][-1] < 1e-3
@@ -439,8 +440,8 @@ def test_small_signal_stability_ranges():
 def test_rate_rows_use_the_last_applied_torque():
     """Spec §4.4 row 2: the i = 0 rate row bounds u_k - u_{k-1} with u_{k-1} the torque applied over the
     last inner period (saturated), and u_k = D_k^-1 (v - xi_hat - E_k) is exactly the torque the inner law
-    then applies at t_k (same E, D, prior xi_hat)."""
-    ctl = HybridController.from_scenario(Scenario())
+    then applies at t_k (same E, D, prior xi_hat). The paper variant (its memory is the held v)."""
+    ctl = HybridController.from_scenario(Scenario(controller=ControllerConfig(variant="paper")))
     ctl.record_qps = True
     rng = np.random.default_rng(8)
     a, b = _random_meas(rng), _random_meas(rng)  # a smooth path between two random states
