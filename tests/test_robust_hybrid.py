@@ -49,7 +49,7 @@ def test_braking_authority_is_the_margin_of_the_nominal_box():
 def test_shape_error_follows_the_braking_curve():
     alpha = np.array([1e-3, 2e-3, 5e-4])
     kappa = 0.65
-    lin = 2.0 * alpha / kappa**2  # the linear zone |e| <= 2 alpha / kappa^2
+    lin = 2.0 * alpha / kappa**2  # inside the linear zone |e| <= 2 alpha / kappa^2
     rng = np.random.default_rng(3)
     for _ in range(200):
         z = np.concatenate([rng.uniform(-0.8, 0.8, 3) * rng.choice([1e-3, 1e-2, 1.0], 3), rng.normal(0, 0.01, 3)])
@@ -59,9 +59,12 @@ def test_shape_error_follows_the_braking_curve():
         assert np.all(np.sign(es) == np.sign(e)) and np.all(np.abs(es) <= np.abs(e))
         inside = np.abs(e) <= lin
         assert np.array_equal(es[inside], e[inside])
-        # outside: the unconstrained MPC's cruise rate kappa |e_s| is the braking rate sqrt(2 alpha |e|)
-        out = ~inside
-        assert_close_to_signal(kappa * np.abs(es[out]), np.sqrt(2.0 * alpha[out] * np.abs(e[out])), IDENTITY_RTOL)
+        # the unconstrained MPC's cruise rate kappa |e_s| is the MRP image of the body braking rate
+        # theta_dot = sqrt(2 a theta), a = 4 alpha, theta = 4 atan|e|: |e|_dot = (1 + |e|^2) theta_dot / 4
+        w = (1.0 + e @ e) / 4.0 * np.sqrt(2.0 * 4.0 * alpha * 4.0 * np.arctan(np.abs(e)))
+        clamped = np.abs(e) > w / kappa
+        assert np.array_equal(es[~clamped], e[~clamped])
+        assert_close_to_signal(kappa * np.abs(es[clamped]), w[clamped], IDENTITY_RTOL)
 
 
 def test_robust_equals_paper_near_the_target():
@@ -127,8 +130,8 @@ def _truth_V(res, data, shaped: bool):
 
 
 #: Bound on the rise of the robust LMPC's Lyapunov function along the truth trajectory, relative to V(0):
-#: ``V(t_k) - min_{j <= k} V(t_j) <= LYAP_TRUTH_RISE V(0)`` (measured 2.4e-15 on paper_faults #162, 4e-17
-#: on paper_faults_s4 #84, 7.7e-6 on robustness_wide #294: a rise only at the noise floor of the
+#: ``V(t_k) - min_{j <= k} V(t_j) <= LYAP_TRUTH_RISE V(0)`` (measured 1.9e-15 on paper_faults #162, 1.5e-17
+#: on paper_faults_s4 #84, 8.5e-6 on robustness_wide #294: a rise only at the noise floor of the
 #: disturbance and the modes, 0.01 deg; the paper variant rises 0.25 to 1.3 V(0) on the same runs).
 LYAP_TRUTH_RISE = 1e-5
 

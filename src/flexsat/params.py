@@ -546,7 +546,7 @@ class ControllerConfig(_Section):
         "shipped paper scenarios S0..S4 select it).", "C")
     authority_margin: float = param(
         0.25, "-", "robust variant: fraction of the nominal torque authority the braking profile assumes "
-        "(|e_dot_i| <= sqrt(2 alpha_i |e_i|), alpha_i = margin tau_i (M^-1)_ii / 4); 0.25 covers an "
+        "(braking from the rate sqrt(2 a_i theta_i), a_i = margin tau_i (M^-1)_ii); 0.25 covers an "
         "effectiveness down to 0.4 with +30 % inertia with a 20 % reserve.", "C",
         range=between(0.0, 1.0, lo_open=True), why="fraction of the nominal wheel torque")
     t_s: float = param(0.1, "s", "MPC sample time; an integer multiple of dt_c.", "C", range=_GT0)

@@ -35,13 +35,15 @@ applies ``u = D^-1 (v - xi_hat - E)``, so the torque of a planned ``v`` is
 
 Braking-distance shaping (the robust variant, ``brake_alpha`` given; docs/deviations.md): the cost and
 the Lyapunov row see ``z_s = [e_s; e_dot]`` with, per axis,
-``e_s,i = sign(e_i) min(|e_i|, sqrt(2 alpha_i |e_i|) / kappa)``, ``kappa = k_e / k_edot`` of the
-unconstrained first move (:func:`unconstrained_move_ratio`). The unconstrained MPC holds ``v`` (no
-acceleration) where ``k_e e_s + k_edot e_dot = 0``, i.e. at ``|e_dot_i| = kappa |e_s,i| = sqrt(2 alpha_i |e_i|)``:
-the rate from which a deceleration ``alpha_i`` stops the axis exactly at ``e_i = 0``. With ``alpha_i`` a
-conservative fraction of the nominal authority (:func:`braking_authority`) the braking arc stays inside what
-the faulty, heavier truth can deliver, which a 1 s horizon on the nominal model cannot see. Inside
-``|e_i| <= 2 alpha_i / kappa^2`` (about 2 deg for S2) ``e_s = e``: the paper's loop near the target.
+``e_s,i = sign(e_i) min(|e_i|, w_i / kappa)``, ``w_i = (1 + |e|^2) sqrt(2 alpha_i atan|e_i|)``, with
+``kappa = k_e / k_edot`` of the unconstrained first move (:func:`unconstrained_move_ratio`). The
+unconstrained MPC holds ``v`` (no acceleration) where ``k_e e_s + k_edot e_dot = 0``, i.e. at
+``|e_dot_i| = kappa |e_s,i| = w_i``: the MRP image of the braking curve ``theta_dot = sqrt(2 a_i theta)`` of an
+eigenaxis rotation (``theta = 4 atan|sigma|``, ``|sigma|_dot = (1 + |sigma|^2) theta_dot / 4``, body
+deceleration ``a_i = 4 alpha_i``), the rate from which ``a_i`` stops the axis exactly at ``e_i = 0``. With
+``alpha_i`` a conservative fraction of the nominal authority (:func:`braking_authority`) the braking arc stays
+inside what the faulty, heavier truth can deliver, which a 1 s horizon on the nominal model cannot see.
+Near the target (``|e_i| <~ 2 alpha_i / kappa^2``, about 2 deg for S2) ``e_s = e``: the paper's loop.
 
 Row order: ``[box+ | box- | rate+ | rate- | lyapunov]``, each box/rate block move-major
 (row ``i n + j`` for move ``i``, wheel ``j``); 3 N_u variables and ``4 n N_u + 1`` rows
@@ -180,10 +182,11 @@ def shape_error(z, brake_alpha, kappa):
     zs = np.empty(6)
     for k in range(6):
         zs[k] = z[k]
+    g = 1.0 + z[0] * z[0] + z[1] * z[1] + z[2] * z[2]
     for k in range(3):
         e = z[k]
         ae = abs(e)
-        lim = np.sqrt(2.0 * brake_alpha[k] * ae) / kappa
+        lim = g * np.sqrt(2.0 * brake_alpha[k] * np.arctan(ae)) / kappa
         if ae > lim:
             zs[k] = lim if e > 0.0 else -lim
     return zs
