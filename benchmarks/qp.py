@@ -36,7 +36,7 @@ solution ``x`` and working set, sequence order). Each solver gets what of it its
 
 Data conversion into each native format (transposes, negations, int32 senses, CSC values) is done
 outside the timed region; a QP sequence has two row counts (branch 0 and branch 1 of the fallback,
-spec §4.6), so every solver object is held per row count. Per repetition, the QPs are visited in
+docs/model.md §4.6), so every solver object is held per row count. Per repetition, the QPs are visited in
 sequence order and, for each QP, every solver is timed once, in an order drawn at random per
 (repetition, QP) from a fixed seed (the solvers share the machine's noise, and none always follows
 the same neighbour, whose cache footprint it would inherit). A QP's time is the median over

@@ -3,7 +3,7 @@
 ``python -m benchmarks.scenario_table``: one 100 s run per row with each built-in's own settings
 (DC-motor wheels, RK4 at 1 ms), printing settling (2 % and 0.1 deg bands), the per-axis bound, peak
 torque and vibration, final error, final wheel momentum, the fraction of MPC steps per fallback branch
-(spec §4.6) and the median QP iterations.
+(docs/model.md §4.6) and the median QP iterations.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Body torque -> wheel allocation and saturation (control/allocation.py; spec §2.3, §4.4, §16)."""
+"""Body torque -> wheel allocation and saturation (control/allocation.py; docs/model.md §2.3, §4.4, §16)."""
 
 import numpy as np
 import pytest

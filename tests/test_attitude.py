@@ -1,6 +1,6 @@
-"""Property tests of flexsat.attitude (spec §2.1, §8): conversions, identities, shadow set, composition.
+"""Property tests of flexsat.attitude (docs/model.md §2.1, §8): conversions, identities, shadow set, composition.
 
-Reference values: spec §8 / §14 (sigma(0) of the Euler 3-2-1 angles (30, -20, 25) deg).
+Reference values: docs/model.md §8 / §14 (sigma(0) of the Euler 3-2-1 angles (30, -20, 25) deg).
 Tolerances are tight (1e-12 .. 1e-9): every identity here is exact in real arithmetic.
 """
 
@@ -60,13 +60,13 @@ def _assert_rotation(C, tol=1e-12):
     assert abs(np.linalg.det(C) - 1.0) < tol
 
 
-# ---------------------------------------------------------------------------- reference values (spec §8)
+# ---------------------------------------------------------------------------- reference values (docs/model.md §8)
 
 
 def test_spec_initial_attitude():
     sigma = att.euler321_to_mrp(math.radians(30.0), math.radians(-20.0), math.radians(25.0))
     np.testing.assert_allclose(sigma, [0.148594, -0.056586, 0.130156], atol=1e-6, rtol=0)
-    # spec §8 quotes the eigen-angle as 46.4 deg (46.4465 deg; independently from the DCM trace)
+    # docs/model.md §8 quotes the eigen-angle as 46.4 deg (46.4465 deg; independently from the DCM trace)
     phi_deg = math.degrees(att.mrp_principal_angle(sigma))
     assert abs(phi_deg - 46.4) < 0.05
     C = att.euler321_to_dcm(math.radians(30.0), math.radians(-20.0), math.radians(25.0))
@@ -187,7 +187,7 @@ def test_euler_to_mrp_equals_the_compiled_chain(phi, theta, psi):
 
 
 def test_euler_elementary_rotations():
-    """C_BN = R1(phi) R2(theta) R3(psi) (spec §2.1)."""
+    """C_BN = R1(phi) R2(theta) R3(psi) (docs/model.md §2.1)."""
     a, b, c = 0.3, -0.4, 1.1
 
     def R1(x):

@@ -1,4 +1,4 @@
-"""ref[17]-style baseline, reconstructed (control/baseline_smc.py; spec §7)."""
+"""ref[17]-style baseline, reconstructed (control/baseline_smc.py; docs/model.md §7)."""
 
 import itertools
 import logging
@@ -44,7 +44,7 @@ def _meas(rng):
 
 def _baseline_scenario(name, *, actuator="ideal", t_final=100.0, baseline=None):
     """A builtin scenario run by the baseline with the flexsat defaults of BaselineConfig (the builtin
-    S0.toml lists only the spec §7 fields of [baseline]), ideal actuator at dt = 10 ms by default."""
+    S0.toml lists only the docs/model.md §7 fields of [baseline]), ideal actuator at dt = 10 ms by default."""
     scn = load_builtin(name)
     scn = replace(scn, controller=replace(scn.controller, kind="baseline"),
                   baseline=BaselineConfig() if baseline is None else baseline,
@@ -91,7 +91,7 @@ def test_spec_literal_helper():
     lit = spec_literal_baseline()
     for k, v in SPEC_LITERAL.items():
         np.testing.assert_array_equal(getattr(lit, k), v)
-    # spec §7 / §14 values
+    # docs/model.md §7 / §14 values
     assert (lit.t_s, lit.N_p, lit.N_u, lit.omega_max) == (0.1, 10, 10, 0.05)
     assert (lit.accel_margin, lit.phi_bl, lit.rate_hold) == (0.0, 0.0, "zoh_filter")
     np.testing.assert_array_equal(lit.R_o, [0.1, 0.1, 0.1])
@@ -287,7 +287,7 @@ def test_settles_in_faulted_scenarios(name, settle_max):
     sa = (met.settle_abs_phi, met.settle_abs_theta, met.settle_abs_psi)
     s2 = (met.settle_2pct_phi, met.settle_2pct_theta, met.settle_2pct_psi)
     assert max(sa) < settle_max and max(s2) < settle_max
-    assert min(sa) > met.t_min_bound * 0.9  # and never faster than physics allows (anchors §2.1)
+    assert min(sa) > met.t_min_bound * 0.9  # and never faster than physics allows (docs/deviations.md R4)
     assert met.final_error_deg < 0.02 and met.max_error_late_deg < 0.02
     assert met.torque_limit_breach == 0.0 and met.has_nan == 0.0
     assert _chatter(res, 50.0) < 1e-4
@@ -295,7 +295,7 @@ def test_settles_in_faulted_scenarios(name, settle_max):
 
 
 def test_spec_literal_limit_cycles_in_S4():
-    """The spec §7 literal design never settles on the faulted J17 plant (why the defaults differ)."""
+    """The docs/model.md §7 literal design never settles on the faulted J17 plant (why the defaults differ)."""
     res = simulate(_baseline_scenario("S4", t_final=100.0, baseline=spec_literal_baseline()))
     met = compute_metrics(res)
     assert met.settle_abs_phi == np.inf and met.max_error_late_deg > 5.0

@@ -1,4 +1,4 @@
-"""Cross-check of the rigid hub + reaction-wheel plant against Basilisk (spec §16).
+"""Cross-check of the rigid hub + reaction-wheel plant against Basilisk (docs/model.md §16).
 
 Both codes integrate the same ODE with classical RK4 at the same fixed step, with the
 wheel motor torques held over each step, and switch sigma_BN to its shadow set after

@@ -1,8 +1,8 @@
-"""Closed-loop behaviour of the hybrid controller on the truth plant (issue 3, spec §9, §11).
+"""Closed-loop behaviour of the hybrid controller on the truth plant (issue 3, docs/model.md §9, §11).
 
 Each case is a full multi-rate simulation (MPC at t_s, FBL/ESO at dt_c, RK4 at dt).
-Tolerances are physical: the 0.1 deg absolute band of spec §8, the torque limit of
-spec §2.5, and the momentum ledger of spec §2.8.
+Tolerances are physical: the 0.1 deg absolute band of docs/model.md §8, the torque limit of
+docs/model.md §2.5, and the momentum ledger of docs/model.md §2.8.
 """
 
 from dataclasses import replace
@@ -58,7 +58,7 @@ def test_delivered_torque_within_limit(s0_run):
 
 
 def test_wheel_momentum_returns_to_zero(s0_run):
-    """d = 0 and H_N(0) = 0: at rest the wheels hold no momentum (spec §2.8 T3, §13 #1)."""
+    """d = 0 and H_N(0) = 0: at rest the wheels hold no momentum (docs/model.md §2.8 T3, §13 #1)."""
     scn, res, m = s0_run
     peak = np.max(np.linalg.norm(res.h_w, axis=1))
     assert peak > 10.0  # the slew did exchange momentum
@@ -77,7 +77,7 @@ def s2_pair():
 
 
 def test_faults_uncertainty_disturbance_settles(s2_pair):
-    """E_f = diag(0.6, 0.5, 0.4), J_true = 1.3 J, A_d = 0.1: the attitude settles (spec §9 S2)."""
+    """E_f = diag(0.6, 0.5, 0.4), J_true = 1.3 J, A_d = 0.1: the attitude settles (docs/model.md §9 S2)."""
     scn, res, m = s2_pair[True]
     assert m.has_nan == 0 and m.torque_limit_breach == 0
     assert np.isfinite(m.settle_time) and m.settle_time < 75.0
@@ -87,7 +87,7 @@ def test_faults_uncertainty_disturbance_settles(s2_pair):
 
 
 def test_eso_removes_steady_offset(s2_pair):
-    """Nominal MPC + FBL leaves an offset under the mean disturbance; the ESO removes it (spec §12 #25)."""
+    """Nominal MPC + FBL leaves an offset under the mean disturbance; the ESO removes it (docs/deviations.md §12 #25)."""
     _, res_off, _ = s2_pair[False]
     _, res_on, _ = s2_pair[True]
     late = res_on.t >= 60.0
@@ -100,7 +100,7 @@ def test_eso_removes_steady_offset(s2_pair):
 
 
 def test_paper_literal_disturbance_cannot_be_held():
-    """S3a: |d_1| = 4 N m > E_1 u_max = 3 N m from t = 0, so no controller holds the attitude (spec §13 #2)."""
+    """S3a: |d_1| = 4 N m > E_1 u_max = 3 N m from t = 0, so no controller holds the attitude (docs/deviations.md §13 #2)."""
     scn = _variant("S3a", actuator="ideal", t_final=60.0)
     res = simulate(scn)
     authority = scn.faults.effectiveness * scn.wheels.tau_max
@@ -113,7 +113,7 @@ def test_paper_literal_disturbance_cannot_be_held():
 
 
 def test_rotation_through_180_deg_with_shadow_switch():
-    """Start at 179 deg, rotating away at 0.05 rad/s: sigma crosses |sigma| = 1 and switches (spec §2.1, T7)."""
+    """Start at 179 deg, rotating away at 0.05 rad/s: sigma crosses |sigma| = 1 and switches (docs/model.md §2.1, T7)."""
     from flexsat.params import InitialState
 
     axis = np.array([1.0, 2.0, -1.5])

@@ -1,4 +1,4 @@
-"""TOML scenario files: round trips, built-in scenarios (spec §9, §14), strict validation.
+"""TOML scenario files: round trips, built-in scenarios (docs/model.md §9, §14), strict validation.
 
 Every validation rule of :func:`flexsat.config.validate_scenario` and every
 loader error has a case here that checks the message names the dotted field.
@@ -228,7 +228,7 @@ def test_attitude_kinds():
     assert e.field == "initial.attitude" and "(4,)" in e.reason and "quaternion" in e.reason
 
 
-# ============================================================================ built-in scenarios (spec §9, §14)
+# ============================================================================ built-in scenarios (docs/model.md §9, §14)
 
 
 def test_list_builtin():
@@ -259,7 +259,7 @@ def test_builtin_files_have_provenance(name):
         assert tag.search(where), f"{name}.toml: {ln!r} has no provenance tag"
 
 
-# (faults E_f, A_d (None: d = 0), J_true/J, ESO) per spec §9
+# (faults E_f, A_d (None: d = 0), J_true/J, ESO) per docs/model.md §9
 SPEC9 = {
     "S0": (None, None, 1.0, False),
     "S1": (None, 0.1, 1.3, True),
@@ -286,7 +286,7 @@ def test_builtin_matches_spec9(name):
     np.testing.assert_array_equal(s.uncertainty.delta_J, np.zeros((3, 3)))
     assert s.controller.eso is eso
     assert s.controller.kind == "hybrid"
-    # spec §8 defaults
+    # docs/model.md §8 defaults
     assert (s.wheels.actuator, s.sim.dt, s.sim.t_final, s.sim.integrator) == ("dc_motor", 1e-3, 100.0, "rk4")
     np.testing.assert_allclose(s.initial.sigma_BN, [0.148594, -0.056586, 0.130156], atol=1e-6)
 
@@ -297,7 +297,7 @@ def test_S0_is_the_default_except_eso():
 
 
 def test_S0_M_eigenvalues():
-    """spec §2.2 / §14 [D]: eig M = 169.6, 251.3, 297.8."""
+    """docs/model.md §2.2 / §14 [D]: eig M = 169.6, 251.3, 297.8."""
     s = cfg.load_builtin("S0")
     M = s.spacecraft.J_s - np.diag(s.wheels.I_w) - s.spacecraft.modes.delta.T @ s.spacecraft.modes.delta
     np.testing.assert_allclose(np.linalg.eigvalsh(M), [169.6, 251.3, 297.8], atol=0.05)
@@ -313,7 +313,7 @@ def test_S4_plant():
         np.testing.assert_array_equal(getattr(s.spacecraft.modes, f), getattr(s0.spacecraft.modes, f))
     d = s.spacecraft.modes.delta
     M17 = s.spacecraft.J_s - np.diag(s.wheels.I_w) - d.T @ d
-    np.testing.assert_allclose(np.linalg.eigvalsh(M17), [166, 394, 476], atol=0.5)  # spec §7
+    np.testing.assert_allclose(np.linalg.eigvalsh(M17), [166, 394, 476], atol=0.5)  # docs/model.md §7
 
 
 def test_load_builtin_is_cached_and_immutable():
@@ -531,7 +531,7 @@ def test_parameter_errors(text, field, fragment):
 
 
 def test_ideal_actuator_allows_10ms():
-    """The RK4 current-pole limit only applies to dc_motor (spec §8: dt = 10 ms with ideal)."""
+    """The RK4 current-pole limit only applies to dc_motor (docs/model.md §8: dt = 10 ms with ideal)."""
     s = load('[wheels]\nactuator = "ideal"\n[sim]\ndt = 0.01\n')
     assert s.sim.dt == 0.01
     load('[sim]\ndt = 0.01\nintegrator = "solve_ivp"\n')

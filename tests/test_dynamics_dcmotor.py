@@ -1,4 +1,4 @@
-"""DC-motor actuator (spec §2.3), faults at the motor-torque level (spec §2.5), command limit."""
+"""DC-motor actuator (docs/model.md §2.3), faults at the motor-torque level (docs/model.md §2.5), command limit."""
 
 from __future__ import annotations
 
@@ -103,7 +103,7 @@ def test_current_loop_tracks_torque_command():
 
 
 def test_small_inductance_limit_is_ideal():
-    """L_a, tau_c -> 0 without saturation: the dc_motor trajectory tends to the ideal one (spec §2.3)."""
+    """L_a, tau_c -> 0 without saturation: the dc_motor trajectory tends to the ideal one (docs/model.md §2.3)."""
     init = InitialState(omega_BN_B=np.array([0.01, 0.02, -0.01]), Omega=np.array([3.0, 1.0, -2.0]))
     inp = InputSchedule.from_arrays([0.0, 2.0], [[0.5, -0.3, 0.2], [-0.2, 0.4, 0.1]])
     ideal_p = Plant(Spacecraft(), Wheels(actuator="ideal"), Piezo(mode="off"))
@@ -135,7 +135,7 @@ def test_voltage_saturation_limits_torque():
 
 @pytest.mark.parametrize("actuator", ["ideal", "dc_motor"])
 def test_faults_at_motor_torque_level(actuator):
-    """u = E_f u_c + u_bar on the body after the onset, none before (spec §2.5, aligned wheels).
+    """u = E_f u_c + u_bar on the body after the onset, none before (docs/model.md §2.5, aligned wheels).
 
     dc_motor: tau_m = e_f K_m i - u_bar with i -> (tau_c + b_hat Omega)/K_m, so the body gets
     E_f u_c + u_bar + (1 - e_f) b Omega (the spec's "approximately")."""

@@ -1,4 +1,4 @@
-"""Physical invariants of the truth plant (spec §2.8 T1, T2; §2.1 shadow set; §11 T7).
+"""Physical invariants of the truth plant (docs/model.md §2.8 T1, T2; §2.1 shadow set; §11 T7).
 
 Tolerances: momentum drift is RK4 truncation error (observed 1e-14 to 3e-12);
 the limit 1e-9 is the brief's. Energy drift observed ~1e-12 relative.

@@ -1,9 +1,9 @@
-"""The compiled plant right-hand side against an independent NumPy transcription of spec §2.
+"""The compiled plant right-hand side against an independent NumPy transcription of docs/model.md §2.
 
 The reference below solves the *coupled* hub/modal equations (2.2a)-(2.2b) as one
 linear system instead of using the kernel's ``M = J_b - delta^T delta``
 elimination, takes ``G(sigma)`` and ``C_BN`` from :mod:`flexsat.attitude`, and
-implements the actuators of spec §2.3 / §2.5 literally.
+implements the actuators of docs/model.md §2.3 / §2.5 literally.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ def pyramid_axes(beta_deg: float = 54.7356) -> np.ndarray:
 
 
 def reference_rhs(plant: Plant, t, x, tau_cmd, up_ext, L_ext):
-    """Literal spec §2.2-§2.6 right-hand side (coupled solve, no elimination)."""
+    """Literal docs/model.md §2.2-§2.6 right-hand side (coupled solve, no elimination)."""
     sc, wh, fl, dist = plant.spacecraft, plant.wheels, plant.faults, plant.disturbance_params
     L = plant.layout
     N, n = L.n_modes, L.n_wheels
@@ -185,7 +185,7 @@ def test_helpers_agree_with_kernel():
     tau = np.array([0.2, -0.5, 0.1])
     xd = plant.derivative(0.0, x, tau)
     Om = plant.wheel_speed(x)
-    # dc_motor after the fault onset (spec §2.3, §2.5): tau_w = e_f K_m i_a - u_bar - b Omega, independent of the kernel
+    # dc_motor after the fault onset (docs/model.md §2.3, §2.5): tau_w = e_f K_m i_a - u_bar - b Omega, independent of the kernel
     w, fl = plant.wheels, plant.faults
     expected = fl.effectiveness * w.K_m * x[L.i_a] - fl.bias - w.b * (x[L.h_w] / plant.I_w - plant.G.T @ x[L.omega])
     # the kernel's loops vs NumPy/BLAS products: identity tier, relative to the signal (at least 1 N m, 1 rad/s)

@@ -1,4 +1,4 @@
-"""Cascade ESO on the y_dot channel (control/eso.py; spec §6)."""
+"""Cascade ESO on the y_dot channel (control/eso.py; docs/model.md §6)."""
 
 from dataclasses import replace
 
@@ -48,7 +48,7 @@ def _linearised_step_matrix(eprm):
 
 
 def test_linear_region_poles_match_spec():
-    """Spec §6 (paper gains): beta2 / delta^0.9 = 397; poles -5 +- 19.3j (layer 1), -9.9 and -40.1 (layer 2)."""
+    """docs/model.md §6 (paper gains): beta2 / delta^0.9 = 397; poles -5 +- 19.3j (layer 1), -9.9 and -40.1 (layer 2)."""
     eprm = eso_parameters(PAPER)
     dt = PAPER.dt_c
     Ac = (_linearised_step_matrix(eprm) - np.eye(4)) / dt  # forward Euler: A_d = I + dt A_c
@@ -57,7 +57,7 @@ def test_linear_region_poles_match_spec():
     np.testing.assert_allclose(poles, expect, rtol=1e-6)
     np.testing.assert_allclose(np.sort(np.abs(expect.imag))[-1], 19.3, atol=0.05)
     np.testing.assert_allclose(np.sort(expect.real)[:2], [-40.1, -9.9], atol=0.05)
-    # forward Euler at dt_c is stable, at t_s it is not (spec §6)
+    # forward Euler at dt_c is stable, at t_s it is not (docs/model.md §6)
     assert np.max(np.abs(np.linalg.eigvals(np.eye(4) + dt * Ac))) < 1.0
     assert np.max(np.abs(np.linalg.eigvals(np.eye(4) + PAPER.t_s * Ac))) > 1.0
 

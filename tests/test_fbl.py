@@ -1,4 +1,4 @@
-"""Nominal feedback linearisation on y = sigma (control/fbl.py; spec §3, test T4)."""
+"""Nominal feedback linearisation on y = sigma (control/fbl.py; docs/model.md §3, test T4)."""
 
 
 import numpy as np
@@ -36,7 +36,7 @@ def _terms(model, plant, x):
 
 
 def test_nominal_model_matrices():
-    """M = J_b - delta^T delta with J_b = J_s - G diag(I_w) G^T; eig(M) of spec §2.2."""
+    """M = J_b - delta^T delta with J_b = J_s - G diag(I_w) G^T; eig(M) of docs/model.md §2.2."""
     sc = Spacecraft()
     m = NominalModel.from_parameters(sc, Wheels(), Piezo())
     J_b = sc.J_s - 10.0 * np.eye(3)

@@ -1,4 +1,4 @@
-"""HybridController unit tests (control/hybrid.py; spec §0, §2.1, §3 to §6)."""
+"""HybridController unit tests (control/hybrid.py; docs/model.md §0, §2.1, §3 to §6)."""
 
 from dataclasses import replace
 from types import SimpleNamespace
@@ -221,7 +221,7 @@ def test_record_qps_attribute():
 
 # ----------------------------------------------------------------------------- shadow switch
 def test_shadow_switch_mapping():
-    """Spec §2.1: z1 = s1 = y_dot+, z2 = D(x+) D(x-)^-1 xi-, s2 = 0; the last torque is reproduced."""
+    """docs/model.md §2.1: z1 = s1 = y_dot+, z2 = D(x+) D(x-)^-1 xi-, s2 = 0; the last torque is reproduced."""
     scn = Scenario(wheels=Wheels(tau_max=1e4))  # large authority: the torque is not clipped
     ctl = HybridController.from_scenario(scn)
     e = np.array([0.6, -0.5, 0.55])
@@ -438,7 +438,7 @@ def test_small_signal_stability_ranges():
 
 
 def test_rate_rows_use_the_last_applied_torque():
-    """Spec §4.4 row 2: the i = 0 rate row bounds u_k - u_{k-1} with u_{k-1} the torque applied over the
+    """docs/model.md §4.4 row 2: the i = 0 rate row bounds u_k - u_{k-1} with u_{k-1} the torque applied over the
     last inner period (saturated), and u_k = D_k^-1 (v - xi_hat - E_k) is exactly the torque the inner law
     then applies at t_k (same E, D, prior xi_hat). The paper variant (its memory is the held v)."""
     ctl = HybridController.from_scenario(Scenario(controller=ControllerConfig(variant="paper")))

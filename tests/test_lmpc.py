@@ -1,4 +1,4 @@
-"""Condensed Lyapunov MPC (control/lmpc.py; spec §4, tests T5, T6)."""
+"""Condensed Lyapunov MPC (control/lmpc.py; docs/model.md §4, tests T5, T6)."""
 
 from dataclasses import replace
 
@@ -111,7 +111,7 @@ def test_lyapunov_matrix_against_scipy_and_spec():
     np.testing.assert_allclose(P, sla.solve_continuous_lyapunov(Acl.T, -np.eye(6)), atol=1e-13)
     per_axis = np.array([[51 / 14, 0.5], [0.5, 1 / 7]])  # exact solution for (K_e, K_edot) = (1, 7)
     np.testing.assert_allclose(P, np.kron(per_axis, np.eye(3)), atol=1e-13)
-    printed = np.array([[3.642857, 0.5], [0.5, 0.142857]])  # spec §4.5 / §14
+    printed = np.array([[3.642857, 0.5], [0.5, 0.142857]])  # docs/model.md §4.5 / §14
     np.testing.assert_allclose(P[np.ix_([0, 3], [0, 3])], printed, atol=5e-7)
     assert np.all(np.linalg.eigvalsh(P) > 0)
     with pytest.raises(ValueError):
@@ -318,7 +318,7 @@ def test_recorded_qps_agree_with_reference_solver(backend):
             np.testing.assert_allclose(r.x, s.x, rtol=0, atol=1e-7)
 
 
-# ----------------------------------------------------------------------------- closed-loop QP sequence (spec §5 Q3)
+# ----------------------------------------------------------------------------- closed-loop QP sequence (docs/model.md §5 Q3)
 @pytest.fixture(scope="module")
 def s2_qp_sequence():
     """The QPs of the S2 closed loop (ideal actuator, default controller), as recorded by the LMPC."""
@@ -333,10 +333,10 @@ def s2_qp_sequence():
 
 
 def test_closed_loop_warm_start_never_worse_than_cold(s2_qp_sequence):
-    """spec §5 Q3 on the S2 closed loop: re-solving every recorded QP cold and with the warm start the LMPC
+    """docs/model.md §5 Q3 on the S2 closed loop: re-solving every recorded QP cold and with the warm start the LMPC
     passed (shifted solution and active set), warm never takes more iterations than cold; median warm <= 3.
     The fallback branch 1 is taken only at the slew start (u_prev = 0 against the saturated Lyapunov
-    target, spec §4.6), not in a limit cycle. The re-solves read A dense, the closed loop read it through
+    target, docs/model.md §4.6), not in a limit cycle. The re-solves read A dense, the closed loop read it through
     the row supports: two code paths, so iteration counts agree within ITERATION_SLACK, the solutions to
     PATH_RTOL of their scale, and warm vs cold is "never worse" up to that slack (a rounding tie-break)."""
     scn, res = s2_qp_sequence

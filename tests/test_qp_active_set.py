@@ -1,4 +1,4 @@
-"""flexsat's own active-set QP solver (spec §5): Q1 (500 random QPs vs DAQP and quadprog),
+"""flexsat's own active-set QP solver (docs/model.md §5): Q1 (500 random QPs vs DAQP and quadprog),
 Q4 (infeasibility), degenerate cases, warm starts, the compiled interface."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from test_qp_cases import random_feasible_qp, random_infeasible_qp, random_spd
 from flexsat.qp import QPProblem, QPSolution, WarmStart, make_solver
 from flexsat.qp.active_set import INFO_SIZE, ActiveSetSolver, active_set_kernel, make_workspace, stack_hessian
 
-X_TOL = 1e-7  # spec §5 Q1
-KKT_TOL = 1e-8  # spec §5 Q1
+X_TOL = 1e-7  # docs/model.md §5 Q1
+KKT_TOL = 1e-8  # docs/model.md §5 Q1
 
 FULL = np.zeros((0, 2), dtype=np.int64)  # kernel row supports: every row full
 
@@ -38,7 +38,7 @@ def _check_kkt(H, f, A, b, sol, tol=KKT_TOL):
 
 
 def test_q1_500_random_qps_match_daqp_and_quadprog():
-    """spec §5 Q1: ||x - x_ref||_inf <= 1e-7 and KKT residuals <= 1e-8 on 500 QPs.
+    """docs/model.md §5 Q1: ||x - x_ref||_inf <= 1e-7 and KKT residuals <= 1e-8 on 500 QPs.
 
     References: DAQP on every QP; quadprog wherever it claims optimality (it
     fails on a few degenerate ones, see the count below).
@@ -84,7 +84,7 @@ def test_q1_500_random_qps_match_daqp_and_quadprog():
 
 
 def test_q4_infeasible_returns_promptly():
-    """spec §5 Q4: infeasible instances return "infeasible", never raise or loop."""
+    """docs/model.md §5 Q4: infeasible instances return "infeasible", never raise or loop."""
     rng = np.random.default_rng(7)
     for trial in range(200):
         kind = ("pair", "box", "zero_row", "triangle")[trial % 4]

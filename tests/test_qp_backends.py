@@ -1,5 +1,5 @@
 """QP backends selectable by name (active_set, daqp, quadprog, osqp): selection, sign
-conventions, mutual agreement, infeasibility, warm starts (spec §5)."""
+conventions, mutual agreement, infeasibility, warm starts (docs/model.md §5)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Random and hand-made QP cases shared by the QP-layer tests (spec §5 Q1, Q4).
+"""Random and hand-made QP cases shared by the QP-layer tests (docs/model.md §5 Q1, Q4).
 
 All problems are ``min 1/2 x'Hx + f'x  s.t.  A x <= b`` with ``H`` SPD. The other
 ``tests/test_qp_*.py`` files import the generators from here (pytest puts the
@@ -19,7 +19,7 @@ def random_spd(rng, n, log10_cond):
 
 
 def random_feasible_qp(rng, n=None, m=None):
-    """Random strictly convex QP with a guaranteed feasible point (spec §5 Q1).
+    """Random strictly convex QP with a guaranteed feasible point (docs/model.md §5 Q1).
 
     ``n <= 60``, ``m <= 200``. Rows are dense or sparse Gaussian; ``b = A x_f + s``
     with slack ``s >= 0`` (about 10 % exactly zero, so ``x_f`` is a degenerate
@@ -48,7 +48,7 @@ def random_feasible_qp(rng, n=None, m=None):
 
 
 def random_infeasible_qp(rng, kind):
-    """Random QP whose feasible set is empty (spec §5 Q4).
+    """Random QP whose feasible set is empty (docs/model.md §5 Q4).
 
     ``kind``: ``"pair"`` (``a'x <= beta`` and ``-a'x <= -beta - delta`` among
     random feasible rows), ``"box"`` (``x >= 1`` and ``sum x <= n - 1``),

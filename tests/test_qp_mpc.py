@@ -1,21 +1,21 @@
-"""MPC-like condensed QPs (spec §4) for the QP-layer tests, and the warm-start tests (spec §5 Q3).
+"""MPC-like condensed QPs (docs/model.md §4) for the QP-layer tests, and the warm-start tests (docs/model.md §5 Q3).
 
-The generator builds the condensed double-integrator LNMPC QP of spec §4 by
+The generator builds the condensed double-integrator LNMPC QP of docs/model.md §4 by
 itself (it does not use flexsat.control): z = [e; edot] in R^6, exact ZOH
 ``A_d = [[I, ts I], [0, I]]``, ``B_d = [[ts^2/2 I], [ts I]]``, ``N_p = N_u = N``,
 ``H = 2 (Theta' Qbar Theta + Rbar)``, ``f = 2 Theta' Qbar F`` with Q = 1500 I6,
-R = 10 I3 (spec §4.3), and rows (spec §4.4–4.5): torque box on the mapped torques
+R = 10 I3 (docs/model.md §4.3), and rows (docs/model.md §4.4–4.5): torque box on the mapped torques
 ``u = D^-1 (v - E)``, torque-rate rows, one Lyapunov row. ``D = G(sigma) M^-1``
-with ``M = J_s - delta' delta`` (spec §3.2, §14), ``E`` a small smooth term.
+with ``M = J_s - delta' delta`` (docs/model.md §3.2, §14), ``E`` a small smooth term.
 For the closed loop the Lyapunov right-hand side compares against the auxiliary
 law clipped to 99 % of the box *and* rate limits, so every QP in the sequence is
 strictly feasible by construction (the spec's §4.6 fallback is the controller's
 business, not the QP layer's).
 
-Two sequences for the warm-start tests (spec §5 Q3):
+Two sequences for the warm-start tests (docs/model.md §5 Q3):
 
 * receding horizon: one QP per sample t_s, warm start = previous solution
-  shifted by one stage (:func:`shift_warm`), as the LNMPC will use it (spec §4.6);
+  shifted by one stage (:func:`shift_warm`), as the LNMPC will use it (docs/model.md §4.6);
 * slowly varying: the same MPC QPs with their parameters (z, v_prev, u_prev)
   moved along the closed-loop trajectory in steps of t_s/10, warm start = the
   previous solution (a parametric QP family, the premise of warm starting).
@@ -57,7 +57,7 @@ def _mrp_G(sig):
 
 
 class MpcQP:
-    """Fixed part of the condensed QP for horizon ``N`` (spec §4.2–4.3)."""
+    """Fixed part of the condensed QP for horizon ``N`` (docs/model.md §4.2–4.3)."""
 
     def __init__(self, N, ts=TS):
         self.N = N
@@ -103,7 +103,7 @@ class MpcQP:
         o[:3] = Dinv @ (v_prev - E) - u_prev
         rows += [BigDinv, -BigDinv]
         rhs += [DU_MAX - o, DU_MAX + o]
-        # Lyapunov row (spec §4.5) against the box- and rate-clipped auxiliary law
+        # Lyapunov row (docs/model.md §4.5) against the box- and rate-clipped auxiliary law
         e, ed = z[:3], z[3:]
         v_aux = -e - 7.0 * ed
         lo = np.maximum(-MARGIN * U_MAX, u_prev - MARGIN * DU_MAX)
@@ -125,7 +125,7 @@ def _D_E(z, e_gain=2e-3):
 
 
 def mpc_sequence(N, steps, solver=None, seed=None):
-    """Receding-horizon closed loop (nominal plant, spec §4.6): the QPs and their solutions.
+    """Receding-horizon closed loop (nominal plant, docs/model.md §4.6): the QPs and their solutions.
 
     Parameters
     ----------
@@ -136,7 +136,7 @@ def mpc_sequence(N, steps, solver=None, seed=None):
     solver : object or None
         Solver that closes the loop (default: DAQP backend).
     seed : int or None
-        ``None``: start at ``[sigma0; 0]`` (spec §14); otherwise a random start
+        ``None``: start at ``[sigma0; 0]`` (docs/parameters.md); otherwise a random start
         (|e_i| <= 0.3, |edot_i| <= 0.02).
 
     Returns
@@ -185,7 +185,7 @@ def slowly_varying_qps(mpc, params, sub=10):
 
 
 def shift_warm(sol, N):
-    """Receding-horizon warm start (spec §4.6): shift ``Delta V*`` and the working set one stage.
+    """Receding-horizon warm start (docs/model.md §4.6): shift ``Delta V*`` and the working set one stage.
 
     Row layout of :meth:`MpcQP.data`: four blocks of ``3N`` rows (box+, box-,
     rate+, rate-, stage-major, 3 axes each) then the Lyapunov row. Stage-0 rows
@@ -234,7 +234,7 @@ def test_mpc_qps_match_daqp_to_1e9(N):
 
 
 def test_q3_warm_start_on_slowly_varying_mpc_qps():
-    """spec §5 Q3 (slowly varying MPC QPs): warm never more iterations than cold; median warm <= 3.
+    """docs/model.md §5 Q3 (slowly varying MPC QPs): warm never more iterations than cold; median warm <= 3.
 
     Warm and cold are two code paths: "never more" holds up to ITERATION_SLACK (a rounding tie-break
     between two rows, which another CPU or BLAS may flip), and the excess is rare, not a pattern."""
@@ -266,7 +266,7 @@ def test_q3_warm_start_on_slowly_varying_mpc_qps():
 
 
 def test_q3_warm_start_on_receding_horizon_sequence():
-    """spec §5 Q3 on the receding-horizon closed loop with shifted warm starts.
+    """docs/model.md §5 Q3 on the receding-horizon closed loop with shifted warm starts.
 
     The shift changes the horizon tail each sample, so the working set changes by
     several rows per step while saturated. Median warm <= 3 holds over the

@@ -109,7 +109,7 @@ def test_reproducible_flexsat_cells_are_finite(out):
 def test_paper_literal_row_is_labelled_and_shows_loss_of_attitude(out):
     rows = [r for r in _rows(out, "table2") if r["run"] == "S3a" and r["source"] == "flexsat"]
     assert len(rows) == 1 and rows[0]["reproducible"] == "0"
-    assert _f(rows[0]["final_error_deg"]) > 5.0  # attitude lost (spec §13 #2, T8)
+    assert _f(rows[0]["final_error_deg"]) > 5.0  # attitude lost (docs/deviations.md §13 #2, T8)
     assert any(rows[0][k] == "inf" for k in SETTLE)
     md = (out / "tables" / "table2.md").read_text(encoding="utf-8")
     t_final = float(rows[0]["t_final"])
@@ -125,12 +125,12 @@ def test_physical_bounds_hold_in_every_reproduced_row(out):
             settle = [_f(r[k]) for k in SETTLE]
             bound = [_f(r[k]) for k in BOUND]
             assert all(b > 0 for b in bound)
-            # the manoeuvre is not over before the slowest axis' bang-bang time (anchors §2.1)
+            # the manoeuvre is not over before the slowest axis' bang-bang time (docs/deviations.md R4)
             assert max(settle) >= max(bound), (t, r["case"], settle, bound)
             assert _f(r["torque_limit_breach"]) == 0.0, (t, r["case"])
             assert _f(r["max_torque"]) <= 5.0 * (1 + 1e-9)
             assert _f(r["max_torque_delivered"]) <= 5.0 + 0.05  # + friction of the motor model at most
-            # the delivered torque follows the fault model u = E_f u_c (spec §2.5): not a logging artefact
+            # the delivered torque follows the fault model u = E_f u_c (docs/model.md §2.5): not a logging artefact
             e_min = {"S1": 1.0}.get(r["run"], 0.4)
             assert _f(r["max_torque_delivered"]) >= 0.9 * e_min * _f(r["max_torque"]), (t, r["case"])
 
@@ -236,7 +236,7 @@ def test_report_html_is_well_formed_and_self_contained(out):
         arr = mpimg.imread(io.BytesIO(raw), format="png")
         assert arr.ndim == 3 and arr.shape[0] > 100 and arr.shape[1] > 100
         assert img.get("alt")
-    # every table, and the deviations section with every spec §12 / §13 item
+    # every table, and the deviations section with every docs/deviations.md §12 / §13 item
     for t in TABLES:
         assert f'id="{t}"' in text
     assert "Deviations from the paper" in text

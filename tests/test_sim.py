@@ -67,7 +67,7 @@ def test_same_scenario_same_result_bit_for_bit(short_run):
 
 
 def test_controller_sees_nominal_model_only(short_run):
-    """Scenario uncertainty must act on the plant only (spec §2.7): changing it changes the plant, not the controller."""
+    """Scenario uncertainty must act on the plant only (docs/model.md §2.7): changing it changes the plant, not the controller."""
     from flexsat.sim import build_controller, build_plant
 
     scn, _ = short_run

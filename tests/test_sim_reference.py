@@ -30,7 +30,7 @@ from flexsat.sim import (
 )
 
 def reference_simulate(scenario, controller=None):
-    """The closed loop written plainly (spec §8): dict of logged arrays, MPC columns and switch count."""
+    """The closed loop written plainly (docs/model.md §8): dict of logged arrays, MPC columns and switch count."""
     with single_threaded_blas():  # simulate builds both so (LAPACK results depend on the thread count)
         plant = build_plant(scenario)
         if controller is None:

@@ -3,7 +3,7 @@
 Ground floor of flexsat: pure functions on arrays, compiled with numba so that
 the plant and the controllers can call them from their own compiled kernels.
 
-Conventions (spec §2.1, shared with Basilisk, spec §16):
+Conventions (docs/model.md §2.1, shared with Basilisk, docs/model.md §16):
 
 * ``sigma_BN`` is the modified Rodrigues parameter (MRP) of the body frame B
   relative to the inertial frame N, ``sigma = e tan(Phi/4)``.
@@ -16,7 +16,7 @@ Conventions (spec §2.1, shared with Basilisk, spec §16):
   the order ``(phi, theta, psi)`` as the paper's tables do.
 
 References: Schaub & Junkins, *Analytical Mechanics of Space Systems*, 4th ed.,
-§3.5 (MRP); spec §2.1.
+§3.5 (MRP); docs/model.md §2.1.
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ def skew(a):
 
 @njit(cache=True)
 def mrp_G(sigma):
-    """MRP kinematic matrix, ``sigma_dot = G(sigma) omega_BN_B`` (spec §2.1).
+    """MRP kinematic matrix, ``sigma_dot = G(sigma) omega_BN_B`` (docs/model.md §2.1).
 
     ``G(sigma) = 1/4 [ (1 - sigma.sigma) I + 2 sigma× + 2 sigma sigma^T ]``
     """
@@ -102,7 +102,7 @@ def mrp_G_inv(sigma):
 
 @njit(cache=True)
 def mrp_G_dot(sigma, sigma_dot):
-    """Time derivative of ``G`` along ``sigma_dot`` (spec §2.1).
+    """Time derivative of ``G`` along ``sigma_dot`` (docs/model.md §2.1).
 
     ``G_dot = 1/4 [ -2 (sigma.sigma_dot) I + 2 sigma_dot× + 2 (sigma_dot sigma^T + sigma sigma_dot^T) ]``
     """
@@ -247,7 +247,7 @@ def euler321_to_dcm(phi, theta, psi):
 
 @njit(cache=True)
 def dcm_to_euler321(C):
-    """3-2-1 Euler angles ``(phi, theta, psi)`` in radians from ``C_BN`` (spec §2.1).
+    """3-2-1 Euler angles ``(phi, theta, psi)`` in radians from ``C_BN`` (docs/model.md §2.1).
 
     ``phi = atan2(C23, C33)``, ``theta = -asin(C13)``, ``psi = atan2(C12, C11)``.
     """
@@ -286,7 +286,7 @@ def mrp_shadow(sigma):
 
 @njit(cache=True)
 def mrp_switch(sigma):
-    """Return ``(sigma', switched)`` with ``|sigma'| <= 1`` (spec §2.1 shadow-set rule)."""
+    """Return ``(sigma', switched)`` with ``|sigma'| <= 1`` (docs/model.md §2.1 shadow-set rule)."""
     s2 = sigma[0] ** 2 + sigma[1] ** 2 + sigma[2] ** 2
     if s2 > 1.0:
         return -sigma / s2, True

@@ -1,6 +1,6 @@
-"""Run metrics and the physical time-optimal bound (spec §8, anchors §2.1).
+"""Run metrics and the physical time-optimal bound (docs/model.md §8, docs/deviations.md R4).
 
-Settling-time definitions (spec §8, [C]; the paper never defines settling):
+Settling-time definitions (docs/model.md §8, [C]; the paper never defines settling):
 
 * ``settle_2pct_<axis>``: the last time ``|angle(t)| > 0.02 max_t |angle|`` (relative band);
 * ``settle_abs_<axis>``: the last time ``|angle(t)| > 0.1 deg`` (absolute band, robust to small
@@ -11,7 +11,7 @@ Settling-time definitions (spec §8, [C]; the paper never defines settling):
 The per-axis reference time (:func:`per_axis_reference_time`, formerly called the time-optimal bound; the
 reproduction tables keep that label and its numbers) is the bang-bang rest-to-rest time of a rigid single
 axis, ``t_min = 2 sqrt(theta J_ii / u_i)`` with the *truth* inertia and the *delivered* (faulted) authority
-``u_i = e_i tau_max`` (anchors §2.1). It is a yardstick, **not a bound**: a coupled 3-axis slew can beat it
+``u_i = e_i tau_max`` (docs/deviations.md R4). It is a yardstick, **not a bound**: a coupled 3-axis slew can beat it
 (S1's theta settles at 0.74x it). The true lower bound on a rest-to-rest slew is :func:`slew_lower_bound`
 (docs/guidance.md): ``T >= 2 sqrt(Theta J_min / u_max)`` from the momentum the torque norm can build, valid
 for any path.
@@ -74,7 +74,7 @@ def _authority(scenario: Scenario) -> np.ndarray:
 
 
 def per_axis_reference_time(scenario: Scenario) -> dict[str, float]:
-    """Rigid bang-bang rest-to-rest times per axis for the scenario's IC (anchors §2.1): reference times, no bound.
+    """Rigid bang-bang rest-to-rest times per axis for the scenario's IC (docs/deviations.md R4): reference times, no bound.
 
     Returns ``t_min_phi``, ``t_min_theta``, ``t_min_psi`` (per axis, Euler angle of
     the IC on that axis) and ``t_min_eigen`` (eigen-axis slew with the per-axis box).
@@ -388,7 +388,7 @@ def target_error_euler_deg(scenario: Scenario, t, sigma_BN) -> np.ndarray:
 
 
 def compute_metrics(result, scenario: Scenario | None = None) -> Metrics:
-    """Metrics of a :class:`flexsat.sim.SimResult` (spec §8); all NaN but the bounds for a failed run.
+    """Metrics of a :class:`flexsat.sim.SimResult` (docs/model.md §8); all NaN but the bounds for a failed run.
 
     With a reference other than ``regulate`` the settling times use :func:`target_error_euler_deg` (the error
     to the target) instead of the Euler angles of ``sigma_BN``."""

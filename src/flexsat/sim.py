@@ -1,4 +1,4 @@
-"""The multi-rate closed loop (spec §0, §8) and its result object.
+"""The multi-rate closed loop (docs/model.md §0, §8) and its result object.
 
 Rates, all from the scenario:
 
@@ -94,7 +94,7 @@ _ERROR_SWITCH_BIT = 34
 def build_plant(scenario: Scenario) -> Plant:
     """The truth plant of a scenario: :meth:`flexsat.dynamics.plant.Plant.from_scenario` (the one builder).
 
-    Truth inertia, faults, disturbance (spec §2.5 to §2.7); the piezo loop runs when
+    Truth inertia, faults, disturbance (docs/model.md §2.5 to §2.7); the piezo loop runs when
     ``controller.piezo`` is true (:func:`flexsat.dynamics.plant.truth_piezo`), the same plant
     ``propagate`` integrates.
     """
@@ -423,10 +423,10 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row,
     At time ``t``, state ``x`` and held wheel command ``tau``: the state, the plant diagnostics
     (:func:`~flexsat.dynamics.model.diagnostics_into`: wheel speeds, ``H_N``, ``|H_N|``, energies),
     the current-loop voltage (:func:`~flexsat.dynamics.model.motor_voltage`) and the electrical
-    power ``sum_i e_i i_i`` (dc_motor, spec §2.3), the net wheel torque
+    power ``sum_i e_i i_i`` (dc_motor, docs/model.md §2.3), the net wheel torque
     ``tau_w = h_w_dot`` (:func:`~flexsat.dynamics.model.derivative_into`, written into the scratch
-    ``xd``), the body torque ``u_delivered = -G tau_w``, the piezo input ``u_p`` (spec §2.4),
-    ``d(t)`` (spec §2.6), the environment torques and field (:func:`~flexsat.dynamics.model.environment_into`)
+    ``xd``), the body torque ``u_delivered = -G tau_w``, the piezo input ``u_p`` (docs/model.md §2.4),
+    ``d(t)`` (docs/model.md §2.6), the environment torques and field (:func:`~flexsat.dynamics.model.environment_into`)
     with the magnetorquer dipole ``mtb`` (in B), the controller signals passed in and the tracking block ``trk``
     of the sample's measurement (:func:`measure_error`: ``sigma_BR``, ``omega_BR_B``, ``sigma_RN``). ``tau_w``
     is that of the speed-gated command (:func:`~flexsat.dynamics.model.speed_gate_into`) when ``Omega_max`` is
@@ -664,7 +664,7 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False, r
     Per inner period ``k`` (``t = k dt_c``): the controller gets the measurement of ``x_k``
     (``switched`` if the previous period switched the MRP set) and returns ``tau_cmd``; the sample
     ``k`` is logged if ``k`` is a multiple of ``dt_log / dt_c``; then the plant advances ``dt_c / dt``
-    RK4 steps with ``tau_cmd`` held (spec §8). A non-finite or diverged state stops the run: the
+    RK4 steps with ``tau_cmd`` held (docs/model.md §8). A non-finite or diverged state stops the run: the
     log keeps the samples before it and ``status`` / ``message`` say why (:data:`STATUSES`). The logging, the RK4 steps and the next measurement are one compiled call
     (:func:`loop_step`) writing into one preallocated log matrix; the Python side only builds the
     :class:`~flexsat.control.base.Measurement` and calls the controller. The reference is sampled

@@ -1,4 +1,4 @@
-"""Monte Carlo robustness campaigns (spec §2.5 to §2.7, §8, §9).
+"""Monte Carlo robustness campaigns (docs/model.md §2.5 to §2.7, §8, §9).
 
 Modules, one concept each:
 

@@ -41,7 +41,7 @@ Operations for a drawn number ``x`` and the nominal (base scenario) value ``v0``
 ``percent``: ``v = v0 (1 + x / 100)``. Columns hold the resulting value ``v``.
 
 The inertia perturbation is a congruence that keeps the tensor symmetric
-positive definite (spec §2.7 form ``J_true = s J_s + delta_J``)::
+positive definite (docs/model.md §2.7 form ``J_true = s J_s + delta_J``)::
 
     J_true' = (I + E) J_true (I + E)^T,   delta_J' = J_true' - s J_s,
 
@@ -379,7 +379,7 @@ _E_NAMES = (("E_xx", 0, 0), ("E_yy", 1, 1), ("E_zz", 2, 2), ("E_xy", 0, 1), ("E_
 
 @dataclass(frozen=True)
 class InertiaPerturbation(Dispersion):
-    """Random SPD-preserving perturbation of the truth inertia (spec §2.7).
+    """Random SPD-preserving perturbation of the truth inertia (docs/model.md §2.7).
 
     ``J' = (I + E) J_true (I + E)^T`` with ``J_true = s J_s + delta_J`` of the (already
     dispersed) scenario and ``E`` symmetric, its entries ``E_xx .. E_yz ~ dist`` i.i.d.;

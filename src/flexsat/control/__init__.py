@@ -1,4 +1,4 @@
-"""Flight controllers (spec §0, §3 to §7). They see nominal parameters only.
+"""Flight controllers (docs/model.md §0, §3 to §7). They see nominal parameters only.
 
 Public API::
 

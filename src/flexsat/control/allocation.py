@@ -1,8 +1,8 @@
-"""Body-torque to reaction-wheel allocation and saturation (spec §2.3, §3.3, §4.4, §16).
+"""Body-torque to reaction-wheel allocation and saturation (docs/model.md §2.3, §3.3, §4.4, §16).
 
 The controllers compute a 3-axis body torque ``u_c``; the ``n >= 3`` wheels with
 unit spin axes ``G = [g_1 .. g_n]`` (3 x n) realise it. With the Basilisk sign
-(spec §16) a wheel motor torque ``tau_i > 0`` spins wheel ``i`` up and pushes the
+(docs/model.md §16) a wheel motor torque ``tau_i > 0`` spins wheel ``i`` up and pushes the
 hub by ``-tau_i g_i``, so the body receives ``u = -G tau``. The allocation is the
 minimum-norm one::
 
@@ -12,8 +12,8 @@ minimum-norm one::
 
 In the MPC the per-wheel limit is a constraint on ``w := G^+ u = -tau``
 (:func:`wheel_space_map`): ``|G^+ D^-1 (v - E)| <= tau_max`` row by row. With
-three orthogonal wheels, ``G = I``, this is exactly the spec's element-wise box
-``|u_c,i| <= u_max`` (spec §4.4) and the saturation above is ``clip(u_c)``.
+three orthogonal wheels, ``G = I``, this is exactly the element-wise box
+``|u_c,i| <= u_max`` (docs/model.md §4.4) and the saturation above is ``clip(u_c)``.
 
 With ``n > 3`` wheels the box ``{u : |G^+ u| <= tau_max}`` is the set of torques
 whose *minimum-norm* allocation respects the limits; it is a subset of what the
@@ -92,7 +92,7 @@ def allocate_saturate(u_raw, G, G_pinv, tau_max):
 def box_saturate(u, G, G_pinv, tau_max):
     """Project a body torque into the QP's torque box ``{u : |G^+ u|_inf <= tau_max}``.
 
-    Used for the saturated auxiliary law of spec §4.5 so that it is feasible for
+    Used for the saturated auxiliary law of docs/model.md §4.5 so that it is feasible for
     the mapped torque box by construction. For ``n = 3`` wheels (``G^+ = G^-1``)
     this clips ``G^-1 u`` element-wise and maps back (``clip(u)`` when ``G = I``,
     identical to :func:`allocate_saturate`); for ``n > 3`` it scales ``u``

@@ -1,4 +1,4 @@
-"""The controller contract: measurements in, commands out (spec §0, §10).
+"""The controller contract: measurements in, commands out (docs/model.md §0, §10).
 
 Every flexsat controller (:class:`~flexsat.control.hybrid.HybridController`,
 :class:`~flexsat.control.baseline_smc.BaselineController`, ...) satisfies the
@@ -8,7 +8,7 @@ exchange only the two frozen records below: the controller keeps its own
 its faults, its disturbance or its inertia uncertainty (Basilisk-style
 separation of plant and flight software, STYLE.md).
 
-Sign convention (Basilisk, spec §16): a positive wheel motor torque spins the
+Sign convention (Basilisk, docs/model.md §16): a positive wheel motor torque spins the
 wheel up and pushes the hub by ``-tau g``; the body torque of the controller is
 ``u_c`` and the wheel commands are ``tau_cmd = -G^+ u_c``
 (:mod:`flexsat.control.allocation`).
@@ -29,7 +29,7 @@ __all__ = ["Measurement", "MPCRecord", "ControlOutput", "Controller", "make_cont
 
 @dataclass(frozen=True)
 class Measurement:
-    """Full-state measurement handed to a controller at every inner update (spec §0).
+    """Full-state measurement handed to a controller at every inner update (docs/model.md §0).
 
     Attributes
     ----------
@@ -40,7 +40,7 @@ class Measurement:
     h_w : (n,) *absolute* axial wheel momenta ``I_w,i (g_i . omega + Omega_i)``, N m s.
     Omega : (n,) wheel speeds relative to the hub, rad/s.
     switched : the MRP set of the regulated error ``sigma_BR`` switched since the previous update
-        (with a zero reference: the plant's shadow switch of ``sigma_BN``, spec §2.1;
+        (with a zero reference: the plant's shadow switch of ``sigma_BN``, docs/model.md §2.1;
         :func:`flexsat.guidance.tracking.mrp_set_switched`).
     sigma_RN : (3,) reference attitude, MRP of R relative to N (default 0).
     omega_RN_N : (3,) reference rate in N, rad/s (default 0).
@@ -87,7 +87,7 @@ class Measurement:
 
 @dataclass(frozen=True)
 class MPCRecord:
-    """What one outer (MPC) step did (spec §4.6: log the branch taken).
+    """What one outer (MPC) step did (docs/model.md §4.6: log the branch taken).
 
     Attributes
     ----------
@@ -98,7 +98,7 @@ class MPCRecord:
     active_set_size : number of active rows at the applied solution (0 on branch 2).
     branch : 0 = full QP, 1 = the i = 0 rate rows dropped, 2 = bounded fallback ``v_aux,sat``.
     solve_time : wall time spent in the QP solver(s), s (``time.perf_counter``).
-    V : Lyapunov function ``z^T P_L z`` at the step (spec §4.5); for the baseline see its docstring.
+    V : Lyapunov function ``z^T P_L z`` at the step (docs/model.md §4.5); for the baseline see its docstring.
     lyapunov_active : the Lyapunov row holds with equality (slack <= tolerance) at the applied move.
     v : (3,) virtual input applied until the next step.
     z : (6,) error state ``[e; e_dot]`` at the step.
@@ -135,9 +135,9 @@ class ControlOutput:
     u_c : (3,) saturated body torque command ``-G tau_cmd``, N m.
     u_c_raw : (3,) body torque before saturation, N m.
     v : (3,) virtual input held from the last MPC step (before the ESO correction).
-    v_eff : (3,) realised virtual input ``E + D u_c`` (spec §3.3; what the ESO is fed).
+    v_eff : (3,) realised virtual input ``E + D u_c`` (docs/model.md §3.3; what the ESO is fed).
     xi_hat : (3,) disturbance estimate subtracted in the FBL law (zero when the ESO is off).
-    u_p : (3,) piezo inputs the controller assumes in ``N(x)`` (spec §2.4).
+    u_p : (3,) piezo inputs the controller assumes in ``N(x)`` (docs/model.md §2.4).
     mpc : the record of the MPC step run at this update, ``None`` between MPC samples.
     """
 
@@ -254,7 +254,7 @@ class ResolvedKernels:
 
 @runtime_checkable
 class Controller(Protocol):
-    """A discrete-time attitude controller (spec §0).
+    """A discrete-time attitude controller (docs/model.md §0).
 
     Contract
     --------

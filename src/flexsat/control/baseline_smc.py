@@ -1,10 +1,10 @@
-"""ref[17]-style baseline (reconstructed): kinematic MPC outer loop + fixed-time SMC inner loop (spec §7).
+"""ref[17]-style baseline (reconstructed): kinematic MPC outer loop + fixed-time SMC inner loop (docs/model.md §7).
 
 **This is a reconstruction, not a reproduction.** Ref. [17] (Khodaverdian &
 Malekzadeh 2023) was not accessible; its structure is taken from the paper's
-description and every detail is a [C] choice of spec §7, made here into a *fair,
+description and every detail is a [C] choice of docs/model.md §7, made here into a *fair,
 competent* competitor (docs/deviations.md). Label every plot and table
-"ref[17]-style baseline (reconstructed)". The spec §7 literal design is kept as
+"ref[17]-style baseline (reconstructed)". The docs/model.md §7 literal design is kept as
 :func:`spec_literal_baseline`.
 
 Outer loop, every ``t_s = baseline.t_s`` (a condensed QP solved with the same QP
@@ -54,7 +54,7 @@ so the loop is practically fixed-time stable and free of the discrete-time
 chattering that ``|s|^a`` (infinite gain at ``s = 0``) causes at ``dt_c``;
 ``phi_bl = 0`` restores the pure law). ``N(x)`` and ``M`` are the nominal ones of
 :mod:`flexsat.control.fbl` (same physics kernel as the plant); the piezo loop is
-the same as the hybrid controller's (spec §2.4).
+the same as the hybrid controller's (docs/model.md §2.4).
 
 Tracking (docs/guidance.md): ``sigma`` above is the tracking error ``sigma_BR`` of the measurement and
 ``omega_d`` the commanded rate of B relative to R; the inner loop commands the body rate
@@ -123,8 +123,8 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: The spec §7 literal design (every value as printed there; ``t_s``, ``N_p``, ``N_u`` are the
-#: spec's shared ``controller`` values). It limit-cycles on the faulted J17 plant (S4) and chatters
+#: The docs/model.md §7 literal design (every value as printed there; ``t_s``, ``N_p``, ``N_u`` are the
+#: shared ``controller`` values). It limit-cycles on the faulted J17 plant (S4) and chatters
 #: at rest; kept for comparison (docs/deviations.md).
 SPEC_LITERAL = dict(
     Q_o=(1.0, 1.0, 1.0), R_o=(0.1, 0.1, 0.1), omega_max=0.05, k1=0.5, k2=0.5, a=0.5, b_exp=1.5, k3=0.5,
@@ -133,7 +133,7 @@ SPEC_LITERAL = dict(
 
 
 def spec_literal_baseline(**overrides) -> BaselineConfig:
-    """:class:`~flexsat.params.BaselineConfig` of the spec §7 literal design (:data:`SPEC_LITERAL`),
+    """:class:`~flexsat.params.BaselineConfig` of the docs/model.md §7 literal design (:data:`SPEC_LITERAL`),
     with ``overrides`` applied (unknown names raise ``TypeError``)."""
     kw = dict(SPEC_LITERAL)
     kw["Q_o"], kw["R_o"] = np.array(kw["Q_o"]), np.array(kw["R_o"])
@@ -404,7 +404,7 @@ class KinematicMPC(CondensedMPC, ResolvedKernels):
 
 
 class BaselineController(ResolvedKernels):
-    """ref[17]-style baseline (reconstructed, spec §7): kinematic MPC + fixed-time SMC.
+    """ref[17]-style baseline (reconstructed, docs/model.md §7): kinematic MPC + fixed-time SMC.
 
     Parameters
     ----------

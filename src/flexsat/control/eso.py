@@ -1,8 +1,8 @@
-"""Cascade extended state observer on the ``y_dot`` channel (spec §6).
+"""Cascade extended state observer on the ``y_dot`` channel (docs/model.md §6).
 
 Per axis ``i`` the measured channel is ``x_E = y_dot_i = (G(sigma) omega)_i`` with
 the model ``x_E_dot = b0 v_eff,i + xi_i`` (``b0 = 1`` [C]; paper Eqs. 56-58 with
-the channel fixed, spec §6). Two cascaded fal-ESO layers (Lakomy & Madonski 2020;
+the channel fixed, docs/model.md §6). Two cascaded fal-ESO layers (Lakomy & Madonski 2020;
 Yan et al. 2024 [R])::
 
     layer 1:  e1 = z1 - y_dot;   z1_dot = z2 - beta1 e1 + b0 v_eff;        z2_dot = -beta2 fal(e1, alpha1, delta1)
@@ -11,7 +11,7 @@ Yan et al. 2024 [R])::
     fal(e, a, d) = e / d^(1-a) if |e| < d else |e|^a sign(e)
 
 The observer is integrated with forward Euler at the inner period ``dt_c``
-(stable there; spec §6 notes forward Euler at ``t_s`` is not). The estimate used
+(stable there; docs/model.md §6 notes forward Euler at ``t_s`` is not). The estimate used
 at update ``k`` is the prior ``xi_hat_k``; the update then propagates the state to
 ``k + 1`` with the held realised input ``v_eff,k`` and the error ``e_k``, i.e. exact
 forward Euler of the continuous observer with sampled inputs.
@@ -51,7 +51,7 @@ swapping the two bandwidths gives the same loop. The paper's values stay availab
 State layout (flat, 12): ``[z1 (3) | z2 (3) | s1 (3) | s2 (3)]``. Parameters: the named
 :class:`ESOParameters` (built by :func:`eso_parameters`).
 
-Shadow switch (spec §2.1): :func:`eso_reset` sets ``z1 = s1 = y_dot+``,
+Shadow switch (docs/model.md §2.1): :func:`eso_reset` sets ``z1 = s1 = y_dot+``,
 ``z2 = xi_hat+``, ``s2 = 0`` with ``xi_hat+ = D(x+) D(x-)^-1 xi_hat-`` computed by the caller.
 """
 
@@ -80,7 +80,7 @@ __all__ = [
 
 ESO_STATE_SIZE = 12
 
-#: The paper's gains ``beta1..beta4`` [P] (spec §6, §14); unstable with the FBL + MPC loop for
+#: The paper's gains ``beta1..beta4`` [P] (docs/model.md §6, §14); unstable with the FBL + MPC loop for
 #: ``b/b0 < 0.55`` (module docstring). Use ``ControllerConfig(beta=np.array(PAPER_BETA))``.
 PAPER_BETA = (10.0, 50.0, 50.0, 50.0)
 
@@ -208,7 +208,7 @@ def eso_reset(x, ydot, xi):
 
 
 class CascadeESO:
-    """Stand-alone cascade ESO (spec §6, §10: ``CascadeESO.update(ydot, v_eff) -> xi_hat``).
+    """Stand-alone cascade ESO (docs/model.md §6, §10: ``CascadeESO.update(ydot, v_eff) -> xi_hat``).
 
     The hybrid controller runs the same kernels inside its compiled inner update;
     this class is the reference object for tests and analysis.
@@ -233,7 +233,7 @@ class CascadeESO:
         return eso_estimate(self.state)
 
     def reset(self, ydot0, xi0=None) -> None:
-        """Initial values ``z1 = s1 = y_dot(0)``, ``z2 = xi0`` (default 0), ``s2 = 0`` (spec §6)."""
+        """Initial values ``z1 = s1 = y_dot(0)``, ``z2 = xi0`` (default 0), ``s2 = 0`` (docs/model.md §6)."""
         xi = np.zeros(3) if xi0 is None else np.asarray(xi0, dtype=float)
         eso_reset(self.state, np.asarray(ydot0, dtype=float), xi)
 

@@ -1,6 +1,6 @@
-"""Nominal input-output feedback linearisation on ``y = sigma_BN`` (spec §3).
+"""Nominal input-output feedback linearisation on ``y = sigma_BN`` (docs/model.md §3).
 
-For the nominal design model (ideal wheels, ``d = 0``, spec §3.2)::
+For the nominal design model (ideal wheels, ``d = 0``, docs/model.md §3.2)::
 
     y_dot  = G(sigma) omega
     y_ddot = E(x) + D(x) u
@@ -11,15 +11,15 @@ For the nominal design model (ideal wheels, ``d = 0``, spec §3.2)::
 ``N(x)`` is :func:`flexsat.dynamics.model.nonlinear_term`, the same compiled
 function the plant integrates (one implementation of the physics), evaluated
 with the *nominal* parameters and the piezo input ``u_p = clip(K_p eta_dot)``
-that the controller assumes (spec §2.4; zero when the controller's piezo switch
-is off). The control law of spec §3.3 is::
+that the controller assumes (docs/model.md §2.4; zero when the controller's piezo switch
+is off). The control law of docs/model.md §3.3 is::
 
     u_c,raw = D^-1 (v - xi_hat - E)
     tau_cmd = clip(-G^+ u_c,raw, +-tau_max),   u_c = -G tau_cmd        (allocation.py)
     v_eff   = E + D u_c                                               (realised virtual input)
 
 With the exact nominal model, no saturation and ``xi_hat = 0``, ``y_ddot = v``
-exactly (spec §3.3, test T4).
+exactly (docs/model.md §3.3, test T4).
 
 The parameters of the nominal model travel to the compiled kernels as one named structure,
 :class:`NominalModelData` (a NamedTuple of arrays and scalars, built only by :func:`nominal_model`).
@@ -45,7 +45,7 @@ __all__ = ["NominalModel", "NominalModelData", "nominal_model", "FBLTerms", "FBL
 
 
 class NominalModelData(NamedTuple):
-    """The nominal design model as the compiled kernels see it (spec §2.2, §3); built by :func:`nominal_model`.
+    """The nominal design model as the compiled kernels see it (docs/model.md §2.2, §3); built by :func:`nominal_model`.
 
     Arrays are fresh, writable, C-contiguous float64 copies (treat them as constants), the plant's
     convention: every model has the same numba type and the kernels both call (``piezo_input``,
@@ -82,7 +82,7 @@ def _c(a) -> np.ndarray:
 
 def nominal_model(spacecraft: Spacecraft, wheels: Wheels, piezo: Piezo, piezo_on: bool = True,
                   allocation: WheelAllocation | None = None) -> NominalModelData:
-    """The one builder of :class:`NominalModelData` (spec §2.2) from *nominal* parameters.
+    """The one builder of :class:`NominalModelData` (docs/model.md §2.2) from *nominal* parameters.
 
     ``piezo_on`` is ``ControllerConfig.piezo``; ``allocation`` defaults to
     ``WheelAllocation.from_wheels(wheels)``. Computed inside :func:`~flexsat.blas.single_threaded_blas`.
@@ -142,7 +142,7 @@ def matmul(A, B):
 @njit(cache=True)
 def fbl_terms(model, sigma, omega, eta, eta_dot, h_w):
     """``(E, D, D_inv, y_dot, u_p)`` of the nominal model (:class:`NominalModelData`) at the measured state
-    (spec §3.2); ``u_p = clip(K_p eta_dot, +-u_p,max)`` when the piezo switch is on, else 0."""
+    (docs/model.md §3.2); ``u_p = clip(K_p eta_dot, +-u_p,max)`` when the piezo switch is on, else 0."""
     if model.piezo_on:
         u_p = piezo_input(eta_dot, np.zeros(3), model.K_p, model.up_max)
     else:
@@ -210,7 +210,7 @@ def fbl_tracking_terms(model, sigma_BR, omega_BN, eta, eta_dot, h_w, omega_RN_B,
 
 @njit(cache=True)
 def fbl_control(model, E, D, D_inv, v, xi_hat):
-    """Control law of spec §3.3 with per-wheel saturation.
+    """Control law of docs/model.md §3.3 with per-wheel saturation.
 
     Returns ``(tau_cmd, u_c, u_c_raw, v_eff)``: wheel commands (n,), saturated body
     torque (3,), raw body torque ``D^-1 (v - xi_hat - E)`` (3,) and ``v_eff = E + D u_c`` (3,).
@@ -223,7 +223,7 @@ def fbl_control(model, E, D, D_inv, v, xi_hat):
 
 @dataclass(frozen=True)
 class FBLTerms:
-    """``E(x)``, ``D(x)``, ``D(x)^-1``, ``y_dot`` and the assumed ``u_p`` (spec §3.2)."""
+    """``E(x)``, ``D(x)``, ``D(x)^-1``, ``y_dot`` and the assumed ``u_p`` (docs/model.md §3.2)."""
 
     E: np.ndarray
     D: np.ndarray
@@ -234,7 +234,7 @@ class FBLTerms:
 
 @dataclass(frozen=True)
 class FBLResult:
-    """Output of the FBL law (spec §3.3); see :func:`fbl_control`."""
+    """Output of the FBL law (docs/model.md §3.3); see :func:`fbl_control`."""
 
     tau_cmd: np.ndarray
     u_c: np.ndarray
@@ -244,7 +244,7 @@ class FBLResult:
 
 @dataclass(frozen=True, eq=False)
 class NominalModel:
-    """The controller's nominal design model (spec §2.2, §3; never the truth plant).
+    """The controller's nominal design model (docs/model.md §2.2, §3; never the truth plant).
 
     Build it with :meth:`from_parameters` from the *nominal* spacecraft (a
     scenario's ``spacecraft``, not ``truth_spacecraft()``), the wheels and the
@@ -263,7 +263,7 @@ class NominalModel:
 
     @classmethod
     def from_parameters(cls, spacecraft: Spacecraft, wheels: Wheels, piezo: Piezo, piezo_on: bool = True) -> "NominalModel":
-        """Nominal model of spec §2.2 for the controller (``piezo_on``: ControllerConfig.piezo)."""
+        """Nominal model of docs/model.md §2.2 for the controller (``piezo_on``: ControllerConfig.piezo)."""
         alloc = WheelAllocation.from_wheels(wheels)
         return cls(data=nominal_model(spacecraft, wheels, piezo, piezo_on, allocation=alloc), allocation=alloc)
 

@@ -1,6 +1,6 @@
-"""The hybrid fault-tolerant controller: LMPC + nominal FBL + cascade ESO + piezo (spec §0, §3 to §6).
+"""The hybrid fault-tolerant controller: LMPC + nominal FBL + cascade ESO + piezo (docs/model.md §0, §3 to §6).
 
-Rates (spec §0): :meth:`HybridController.update` is called every ``dt_c``; every
+Rates (docs/model.md §0): :meth:`HybridController.update` is called every ``dt_c``; every
 ``t_s / dt_c``-th call (an integer counter, the first call included) runs the
 LMPC (:mod:`flexsat.control.lmpc`), which sets the virtual input ``v`` held until
 the next MPC step. Every call runs the *inner update*, one compiled kernel
@@ -10,7 +10,7 @@ the next MPC step. Every call runs the *inner update*, one compiled kernel
     xi_hat       prior ESO estimate (0 when the ESO is off)
     u_c,raw      D^-1 (v - xi_hat - E)
     tau_cmd      clip(-G^+ u_c,raw, +-tau_max);  u_c = -G tau_cmd
-    v_eff        E + D u_c                   (fed to the ESO, spec §3.3)
+    v_eff        E + D u_c                   (fed to the ESO, docs/model.md §3.3)
     ESO          one forward-Euler step with (y_dot, v_eff)
 
 Tracking (docs/guidance.md): the controller regulates the tracking error of the measurement,
@@ -23,12 +23,12 @@ The piezo loop itself runs in the plant (an analog strain-rate loop); the
 controller evaluates the same ``u_p = clip(K_p eta_dot)`` with the nominal ``K_p``
 because ``N(x)`` contains it, and reports it (``ControllerConfig.piezo``).
 
-Shadow switch (spec §2.1), when ``meas.switched`` (the set of ``sigma_BR`` switched; the plant's
+Shadow switch (docs/model.md §2.1), when ``meas.switched`` (the set of ``sigma_BR`` switched; the plant's
 switch of ``sigma_BN`` when regulating): with ``x-`` the same physical
 state in the old MRP set (``sigma- = -sigma+ / |sigma+|^2``, ``sigma = sigma_BR``) the ESO is reset to
 ``z1 = s1 = y_dot+``, ``z2 = D(x+) D(x-)^-1 xi_hat-``, ``s2 = 0``; the MPC memory
 becomes ``v_prev = E(x+) + xi_hat+ + D(x+) u_prev`` (the last torque reproduced;
-the spec's formula plus ``xi_hat+``, which is what the inner law subtracts), and
+the formula of docs/model.md §2.1 plus ``xi_hat+``, which is what the inner law subtracts), and
 the MPC warm start is dropped.
 
 Variants (``ControllerConfig.variant``): ``"paper"`` is the above exactly. ``"robust"`` (the default;
@@ -105,7 +105,7 @@ def mpc_ratio(t_s: float, dt_c: float) -> int:
 def unconstrained_mpc_gain(config: ControllerConfig, axis: int = 0) -> np.ndarray:
     """``(k_e, k_edot, k_v)`` of the unconstrained first move ``dv_0 = k_e e + k_edot e_dot + k_v v_prev`` on ``axis``.
 
-    From the condensed cost of spec §4.3: ``dV* = -H^-1 (K_z z + K_v v_prev)``; the error model and the
+    From the condensed cost of docs/model.md §4.3: ``dV* = -H^-1 (K_z z + K_v v_prev)``; the error model and the
     diagonal weights decouple the axes, so the first move of one axis depends on that axis only.
     For the paper's weights (``Q = 1500``, ``R = 10``, ``t_s = 0.1``, ``N = 10``, ZOH): ``(-3.753, -5.787, -0.8174)``.
     """
@@ -236,7 +236,7 @@ class HybridController(ResolvedKernels):
     Parameters
     ----------
     spacecraft : *nominal* mass properties (a scenario's ``spacecraft``; never ``truth_spacecraft()``).
-    wheels : wheel set (axes, ``I_w``, ``tau_max``); the design model is the ideal actuator (spec §2.3).
+    wheels : wheel set (axes, ``I_w``, ``tau_max``); the design model is the ideal actuator (docs/model.md §2.3).
     piezo : piezo description; its ``K_p`` and ``u_max`` give the ``u_p`` assumed in ``N(x)``.
     config : :class:`~flexsat.params.ControllerConfig` (switches ``eso``, ``piezo``, ``lyapunov``,
         ``rate_rows``, ``qp_backend``; horizons, weights, ``t_s``, ``dt_c``).
@@ -244,14 +244,14 @@ class HybridController(ResolvedKernels):
 
     Raises
     ------
-    NotImplementedError : ``config.alpha_output != 0`` (spec §3.1: relative degree 1).
+    NotImplementedError : ``config.alpha_output != 0`` (docs/model.md §3.1: relative degree 1).
     ParameterError : inconsistent settings (``t_s`` not a multiple of ``dt_c``, ...).
     """
 
     def __init__(self, spacecraft: Spacecraft, wheels: Wheels, piezo: Piezo, config: ControllerConfig,
                  *, record_qps: bool = False):
         if config.alpha_output != 0.0:
-            raise NotImplementedError("output y = sigma + alpha h_w with alpha != 0 has relative degree 1 (spec §3.1)")
+            raise NotImplementedError("output y = sigma + alpha h_w with alpha != 0 has relative degree 1 (docs/model.md §3.1)")
         self.config = config
         with single_threaded_blas():
             self.model = NominalModel.from_parameters(spacecraft, wheels, piezo, piezo_on=bool(config.piezo))
@@ -323,7 +323,7 @@ class HybridController(ResolvedKernels):
 
     # --------------------------------------------------------------- protocol
     def reset(self, t0: float, meas: Measurement) -> None:
-        """Initialise: ESO ``z1 = s1 = y_dot(0)``, ``z2 = s2 = 0`` (spec §6); ``u_prev = 0``;
+        """Initialise: ESO ``z1 = s1 = y_dot(0)``, ``z2 = s2 = 0`` (docs/model.md §6); ``u_prev = 0``;
         ``v_prev = E(x0)`` (the virtual input of zero torque); MPC counter and warm start cleared."""
         arr = self._arrays(meas)
         E, D, D_inv, ydot, u_p = fbl_tracking_terms(self.model.data, *arr)
@@ -338,7 +338,7 @@ class HybridController(ResolvedKernels):
         self._ready = True
 
     def _on_switch(self, arr) -> None:
-        """Shadow-switch handling of spec §2.1 (module docstring)."""
+        """Shadow-switch handling of docs/model.md §2.1 (module docstring)."""
         sigma_p = arr[0]
         E_p, D_p, Dinv_p, ydot_p, _ = fbl_tracking_terms(self.model.data, *arr)
         s2 = float(sigma_p @ sigma_p)

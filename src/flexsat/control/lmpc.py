@@ -1,33 +1,33 @@
-"""Condensed Lyapunov MPC on the feedback-linearised error dynamics (spec §4).
+"""Condensed Lyapunov MPC on the feedback-linearised error dynamics (docs/model.md §4).
 
-Error dynamics (spec §3.4): ``z = [e; e_dot]``, ``z_dot = A z + B v`` with
+Error dynamics (docs/model.md §3.4): ``z = [e; e_dot]``, ``z_dot = A z + B v`` with
 ``A = [[0, I], [0, 0]]``, ``B = [[0], [I]]`` (three double integrators).
 
-Discretisation (spec §4.1): exact zero-order hold ``A_d = I + t_s A``,
+Discretisation (docs/model.md §4.1): exact zero-order hold ``A_d = I + t_s A``,
 ``B_d = [t_s^2/2 I; t_s I]`` (``A`` is nilpotent), or the paper's Euler
 ``B_d = t_s B`` as an option.
 
-Incremental prediction (spec §4.2), decision ``dV = [dv_k; ...; dv_{k+N_u-1}]``::
+Incremental prediction (docs/model.md §4.2), decision ``dV = [dv_k; ...; dv_{k+N_u-1}]``::
 
     Z = Psi z_k + Gamma v_{k-1} + Theta dV = F + Theta dV
     Psi = [A_d; ...; A_d^N_p],  Gamma = [S_1; ...; S_N_p],  S_j = sum_{i<j} A_d^i B_d
     Theta_{j,l} = S_{j-l} for l < min(j, N_u) (block lower-Toeplitz)
 
-Cost (spec §4.3): ``1/2 dV^T H dV + f^T dV`` with ``H = 2 (Theta^T Qbar Theta + Rbar)``
+Cost (docs/model.md §4.3): ``1/2 dV^T H dV + f^T dV`` with ``H = 2 (Theta^T Qbar Theta + Rbar)``
 (constant: the solver factors it once) and ``f = 2 Theta^T Qbar F = K_z z_k + K_v v_{k-1}``.
 
-Constraints ``A_in dV <= b_in`` (spec §4.4, §4.5), with ``D_k, E_k`` frozen at the
+Constraints ``A_in dV <= b_in`` (docs/model.md §4.4, §4.5), with ``D_k, E_k`` frozen at the
 step. ``E_k`` here is the *effective* drift ``E(x_k) + xi_hat_k``: the inner law
 applies ``u = D^-1 (v - xi_hat - E)``, so the torque of a planned ``v`` is
-``D^-1 (v - E_eff)``; with the ESO off this is the spec's mapping exactly
-(deviation: the spec's §4.4 writes ``E_k`` only). With ``W = G^+``
+``D^-1 (v - E_eff)``; with the ESO off this is the mapping of docs/model.md §4.4 exactly
+(the paper writes ``E_k`` only). With ``W = G^+``
 (allocation.py; ``W = I`` for three orthogonal wheels) and
 ``c = W D^-1 (v_{k-1} - E_eff)``, ``w_{k-1} = W u_{k-1}``:
 
 1. torque box, every move ``i``: ``+-W D^-1 L_i dV <= tau_max -+ c``;
 2. torque rate: ``i = 0``: ``+-W D^-1 dv_0 <= du_max -+ (c - w_{k-1})``; ``i >= 1``:
    ``+-W D^-1 dv_i <= du_max``;
-3. Lyapunov row (spec §4.5): with ``a = 2 B^T P_L z_k``,
+3. Lyapunov row (docs/model.md §4.5): with ``a = 2 B^T P_L z_k``,
    ``a^T dv_0 <= a^T (v_aux,sat - v_{k-1}) - eps_L z^T z``, where
    ``v_aux = -K_e e - K_edot e_dot`` and
    ``v_aux,sat = E_eff + D box_sat(D^-1 (v_aux - E_eff))``. The row is divided by
@@ -51,7 +51,7 @@ Row order: ``[box+ | box- | rate+ | rate- | lyapunov]``, each box/rate block mov
 shift are the shared core of :mod:`flexsat.control.mpc_core` (with ``M = W D^-1``,
 ``box_offset = c``, ``rate_offset_0 = c - w_{k-1}``); the Lyapunov row is written here.
 
-Fallback (spec §4.6): 0 = full QP; 1 = the ``i = 0`` rate rows dropped; 2 =
+Fallback (docs/model.md §4.6): 0 = full QP; 1 = the ``i = 0`` rate rows dropped; 2 =
 ``v = v_aux,sat``. Branch 1 is a property of the design, not a fault: at a slew
 start ``u_prev = 0`` while the Lyapunov row asks for the saturated auxiliary law's
 contraction (about ``u_max`` at once) and the rate row allows ``du_max``; it is taken
@@ -112,7 +112,7 @@ __all__ = [
 
 
 def continuous_error_model() -> tuple[np.ndarray, np.ndarray]:
-    """``(A, B)`` of spec §3.4 (Eq. 65)."""
+    """``(A, B)`` of docs/model.md §3.4 (Eq. 65)."""
     A = np.zeros((6, 6))
     A[0:3, 3:6] = np.eye(3)
     B = np.zeros((6, 3))
@@ -121,7 +121,7 @@ def continuous_error_model() -> tuple[np.ndarray, np.ndarray]:
 
 
 def discretize(t_s: float, method: str = "zoh") -> tuple[np.ndarray, np.ndarray]:
-    """``(A_d, B_d)`` of the error dynamics at sample time ``t_s`` (spec §4.1).
+    """``(A_d, B_d)`` of the error dynamics at sample time ``t_s`` (docs/model.md §4.1).
 
     ``"zoh"``: ``A_d = I + t_s A``, ``B_d = [t_s^2/2 I; t_s I]`` (exact; ``A^2 = 0``).
     ``"euler"``: ``A_d = I + t_s A``, ``B_d = t_s B`` (paper Eq. 67, corrected dimensions).
@@ -140,7 +140,7 @@ def discretize(t_s: float, method: str = "zoh") -> tuple[np.ndarray, np.ndarray]
 
 
 def lyapunov_matrix(K_e: float, K_edot: float) -> np.ndarray:
-    """``P_L`` with ``A_cl^T P_L + P_L A_cl = -I_6``, ``A_cl = A - B [K_e I, K_edot I]`` (spec §4.5).
+    """``P_L`` with ``A_cl^T P_L + P_L A_cl = -I_6``, ``A_cl = A - B [K_e I, K_edot I]`` (docs/model.md §4.5).
 
     Solved with :func:`scipy.linalg.solve_continuous_lyapunov`. Per axis, for the
     paper's gains (1, 7): ``[[51/14, 1/2], [1/2, 1/7]] = [[3.642857, 0.5], [0.5, 0.142857]]``.
@@ -305,7 +305,7 @@ def assemble_qp(qp, lyap, data, z, v_prev, u_prev, E_eff, D):
         f[r] = s
     fill_move_rows(A, WDinv, N_u, data.rate_rows)
     fill_move_bounds(b, data.box_limit, c, data.rate_limit, c_rate, N_u, data.rate_rows)
-    # saturated auxiliary law (spec §4.5): v_aux,sat = E + D box_sat(D^-1 (v_aux - E))
+    # saturated auxiliary law (docs/model.md §4.5): v_aux,sat = E + D box_sat(D^-1 (v_aux - E))
     r3 = np.empty(3)
     for k in range(3):
         r3[k] = -data.K_e * z[k] - data.K_edot * z[3 + k] - E_eff[k]
@@ -373,7 +373,7 @@ def assemble_qp_at_state(qp, lyap, data, model, sigma, omega, eta, eta_dot, h_w,
 
 
 class LMPC(CondensedMPC, ResolvedKernels):
-    """Condensed Lyapunov MPC of spec §4 (interface of spec §10: ``step(z, v_prev, u_prev, E, D)``).
+    """Condensed Lyapunov MPC of docs/model.md §4 (interface of docs/model.md §10: ``step(z, v_prev, u_prev, E, D)``).
 
     Parameters
     ----------
@@ -459,13 +459,13 @@ class LMPC(CondensedMPC, ResolvedKernels):
         return self.qp.f, self.qp.A, self.qp.b, terms
 
     def step(self, z, v_prev, u_prev, E, D, xi_hat=None, t: float = 0.0) -> tuple[np.ndarray, MPCRecord]:
-        """One receding-horizon step (spec §4.6).
+        """One receding-horizon step (docs/model.md §4.6).
 
         Parameters
         ----------
         z : (6,) error state ``[e; e_dot]``.   v_prev : (3,) virtual input applied since the last step.
         u_prev : (3,) last applied (saturated) body torque, N m (rate rows).
-        E, D : FBL terms at the current state (spec §3.2).   xi_hat : (3,) ESO estimate (``None``: 0).
+        E, D : FBL terms at the current state (docs/model.md §3.2).   xi_hat : (3,) ESO estimate (``None``: 0).
         t : time stamp for the record, s.
 
         Returns
@@ -505,7 +505,7 @@ class LMPC(CondensedMPC, ResolvedKernels):
 
     def _solve_step(self, t: float, z: np.ndarray, v_prev: np.ndarray, v_aux_sat: np.ndarray, a: np.ndarray,
                     rhs: float, V: float):
-        """Solve the QP in :attr:`qp`, run the fallback chain (spec §4.6), update the warm start."""
+        """Solve the QP in :attr:`qp`, run the fallback chain (docs/model.md §4.6), update the warm start."""
         f, A, b = self.qp.f, self.qp.A, self.qp.b
         warm = self._warm
         sol, solve_time = self._solve(t, 0, f, A, b, warm, self._row_support)

@@ -1,11 +1,11 @@
-"""The condensed-MPC core shared by the hybrid LMPC and the baseline's kinematic MPC (spec §4, §7).
+"""The condensed-MPC core shared by the hybrid LMPC and the baseline's kinematic MPC (docs/model.md §4, §7).
 
 Both outer loops are condensed incremental MPCs over ``N_u`` moves of a 3-vector input
 (:mod:`flexsat.control.lmpc`: the virtual input ``v`` of the FBL error dynamics;
 :mod:`flexsat.control.baseline_smc`: the MRP rate ``w``). What they share lives here, once:
 
-* prediction (spec §4.2): ``Z = Psi z_k + Gamma v_{k-1} + Theta dV`` (:func:`prediction_matrices`);
-* cost (spec §4.3): ``1/2 dV^T H dV + f^T dV``, ``H = 2 (Theta^T Qbar Theta + Rbar)``,
+* prediction (docs/model.md §4.2): ``Z = Psi z_k + Gamma v_{k-1} + Theta dV`` (:func:`prediction_matrices`);
+* cost (docs/model.md §4.3): ``1/2 dV^T H dV + f^T dV``, ``H = 2 (Theta^T Qbar Theta + Rbar)``,
   ``f = K_z z_k + K_v v_{k-1}`` (:func:`cost_matrices`);
 * constraint layout ``A dV <= b`` (:class:`ConstraintLayout`): for a map ``M`` (``n_r x 3``) of one
   move to the ``n_r`` limited quantities, the rows ``[box+ | box- | rate+ | rate- | lyapunov]``,
@@ -20,7 +20,7 @@ Both outer loops are condensed incremental MPCs over ``N_u`` moves of a 3-vector
 * the warm start of the next step (:func:`shift_warm_start`) and the solve-and-record bookkeeping
   (:class:`CondensedMPC`, :class:`QPRecord`).
 
-The LMPC's Lyapunov row (spec §4.5) is the last row of its layout and is written by the LMPC.
+The LMPC's Lyapunov row (docs/model.md §4.5) is the last row of its layout and is written by the LMPC.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ __all__ = [
 
 
 def prediction_matrices(A_d: np.ndarray, B_d: np.ndarray, N_p: int, N_u: int):
-    """``(Psi, Gamma, Theta)`` of spec §4.2 for any ``(A_d, B_d)``.
+    """``(Psi, Gamma, Theta)`` of docs/model.md §4.2 for any ``(A_d, B_d)``.
 
     Shapes ``(nz N_p, nz)``, ``(nz N_p, nv)``, ``(nz N_p, nv N_u)``; ``Theta`` is block
     lower-Toeplitz with block ``(j, l) = S_{j-l}`` (1-based ``j``) for ``l < min(j, N_u)``,
@@ -74,7 +74,7 @@ def prediction_matrices(A_d: np.ndarray, B_d: np.ndarray, N_p: int, N_u: int):
 
 
 def cost_matrices(Psi, Gamma, Theta, Q, R, N_p: int, N_u: int):
-    """``(H, K_z, K_v)``: ``H = 2 (Theta^T Qbar Theta + Rbar)``, ``f = K_z z + K_v v_prev`` (spec §4.3).
+    """``(H, K_z, K_v)``: ``H = 2 (Theta^T Qbar Theta + Rbar)``, ``f = K_z z + K_v v_prev`` (docs/model.md §4.3).
 
     ``Qbar = I_Np (x) diag(Q)``, ``Rbar = I_Nu (x) diag(R)``; ``H`` is symmetrised.
     """
@@ -254,7 +254,7 @@ def shift_warm_start(x, active, shift):
 
 @dataclass(frozen=True)
 class QPRecord:
-    """One QP attempted by an MPC (kept when ``record_qps=True``; spec §5 Q2 cross-checks).
+    """One QP attempted by an MPC (kept when ``record_qps=True``; docs/model.md §5 Q2 cross-checks).
 
     ``minimize 1/2 x^T H x + f^T x  s.t.  A x <= b``; ``branch`` is the fallback try
     (0 or 1) this problem belongs to; ``x``, ``lam``, ``active`` and ``status`` are the

@@ -6,7 +6,7 @@ run (the run's end is the propagator's business, see
 :func:`flexsat.dynamics.integrate.propagate`). The first row must be at
 ``t = 0``.
 
-Signals (spec §2.2, §2.4, §16):
+Signals (docs/model.md §2.2, §2.4, §16):
 
 * ``us`` (n per row): wheel **motor** torque commands, N m, Basilisk sign: ``+u``
   spins wheel ``i`` up and pushes the hub by ``-u g_i``. They pass through the

@@ -1,11 +1,11 @@
-"""Open-loop propagation of the truth plant under piecewise-constant inputs (spec §8, §16).
+"""Open-loop propagation of the truth plant under piecewise-constant inputs (docs/model.md §8, §16).
 
 Two integrators, both with the inputs held (zero-order hold) on each row of the
 :class:`~flexsat.dynamics.inputs.InputSchedule`:
 
 * ``"rk4"``: the compiled fixed-step classical RK4 of
   :func:`flexsat.dynamics.model.rk4_advance`, with the shadow-set switch of
-  ``sigma_BN`` after every step (spec §2.1). The time axis is cut at every
+  ``sigma_BN`` after every step (docs/model.md §2.1). The time axis is cut at every
   output time, every input change and the fault onset; each piece is covered
   by ``ceil(len / dt)`` equal steps, so no step is longer than ``dt`` and the
   steps are exactly ``dt`` when the cuts lie on the ``dt`` grid.
@@ -384,12 +384,12 @@ def propagate(
     rtol: float = 1e-10,
     atol: float = 1e-12,
 ) -> Trajectory:
-    """Open-loop propagation of a scenario's truth plant (spec §2, §8, §16).
+    """Open-loop propagation of a scenario's truth plant (docs/model.md §2, §8, §16).
 
     The plant is :meth:`Plant.from_scenario`: truth inertia
-    (``Scenario.truth_spacecraft()``, spec §2.7), the scenario's wheels and
+    (``Scenario.truth_spacecraft()``, docs/model.md §2.7), the scenario's wheels and
     actuator model (``wheels.actuator``: ``ideal`` or ``dc_motor``), faults
-    (spec §2.5) and disturbance (spec §2.6, added to the inputs' ``L``), the same
+    (docs/model.md §2.5) and disturbance (docs/model.md §2.6, added to the inputs' ``L``), the same
     plant ``simulate`` runs. The piezo strain-rate loop runs inside the plant
     only if ``scenario.controller.piezo`` is true, whatever ``controller.kind``
     (:func:`~flexsat.dynamics.plant.truth_piezo`); for pure torque comparisons set

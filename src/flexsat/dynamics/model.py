@@ -1,4 +1,4 @@
-"""Compiled equations of motion of the flexible spacecraft (spec §2).
+"""Compiled equations of motion of the flexible spacecraft (docs/model.md §2).
 
 This is the single implementation of the plant right-hand side, used by the
 open-loop propagator, the closed-loop simulator and (through
@@ -10,11 +10,11 @@ State layout (``x``, length ``6 + 2N + n (+ n) + 3``)::
 
 ``h_w`` are the *absolute* axial wheel momenta ``h_i = I_w,i (g_i . omega + Omega_i)``;
 ``ledger`` is the quadrature ``int_0^t C_BN^T d dt`` (inertial frame), integrated
-with the same RK4 stages so that the momentum ledger of spec §2.8 (T2) can be
+with the same RK4 stages so that the momentum ledger of docs/model.md §2.8 (T2) can be
 checked to integration accuracy. ``N = 0`` modes (a rigid hub) is supported:
 the modal blocks are then empty (``delta`` of shape ``(0, 3)``).
 
-Equations (spec §2.2, generalised to n wheels with spin axes ``G = [g_1..g_n]``)::
+Equations (docs/model.md §2.2, generalised to n wheels with spin axes ``G = [g_1..g_n]``)::
 
     H_B    = J_b omega + delta^T eta_dot + G h_w,          J_b = J_s - G diag(I_w) G^T
     N(x)   = -omega x H_B + delta^T (C eta_dot + K eta + delta_p u_p)
@@ -22,8 +22,8 @@ Equations (spec §2.2, generalised to n wheels with spin axes ``G = [g_1..g_n]``
     eta_ddot  = -C eta_dot - K eta - delta omega_dot - delta_p u_p
     h_w_dot   = tau_w                                       (net axial torque on each wheel)
 
-so the body torque of the wheels is ``u = -G tau_w`` (Basilisk convention, spec §16).
-Actuators (spec §2.3, §2.5), with the motor torque command ``tau_c`` clipped to
+so the body torque of the wheels is ``u = -G tau_w`` (Basilisk convention, docs/model.md §16).
+Actuators (docs/model.md §2.3, §2.5), with the motor torque command ``tau_c`` clipped to
 ``+-tau_max`` (the driver's command limit, :attr:`flexsat.params.Wheels.tau_max`;
 ``inf`` disables it, in these kernels and so in ``propagate`` and the plant of ``simulate``):
 
@@ -33,8 +33,8 @@ Actuators (spec §2.3, §2.5), with the motor torque command ``tau_c`` clipped t
   ``e = sat_{e_max}(R_a i_c + K_b Omega + (L_a/tau_c)(i_c - i))``, ``i_c = (tau_c + b_hat Omega)/K_m``.
 
 The piezo inputs are ``u_p = sat(u_p,ext + K_p eta_dot)`` with ``K_p`` the
-strain-rate feedback matrix (spec §2.4; zero when the loop is off). The
-external torque is ``d(t) + L_ext`` (spec §2.6 plus a user torque).
+strain-rate feedback matrix (docs/model.md §2.4; zero when the loop is off). The
+external torque is ``d(t) + L_ext`` (docs/model.md §2.6 plus a user torque).
 
 Every kernel takes the plant as one named argument, a :class:`PlantModel` built by
 :func:`flexsat.dynamics.plant.plant_model`. The diagnostics (:func:`wheel_speed`,
@@ -189,7 +189,7 @@ def state_size(n_modes: int, n_wheels: int, dc_motor: bool) -> int:
 
 @njit(**_JIT)
 def piezo_input(psi, up_ext, Kp, up_max):
-    """``u_p = clip(u_p,ext + K_p eta_dot, +-u_p,max)`` (spec §2.4); allocates the result."""
+    """``u_p = clip(u_p,ext + K_p eta_dot, +-u_p,max)`` (docs/model.md §2.4); allocates the result."""
     m = up_ext.shape[0]
     up = np.empty(m)
     for i in range(m):
@@ -206,7 +206,7 @@ def piezo_input(psi, up_ext, Kp, up_max):
 
 @njit(**_JIT)
 def total_momentum_B(omega, psi, h_w, J_b, delta, G):
-    """``H_B = J_b omega + delta^T eta_dot + G h_w`` (spec §2.2), N m s."""
+    """``H_B = J_b omega + delta^T eta_dot + G h_w`` (docs/model.md §2.2), N m s."""
     H = np.empty(3)
     for r in range(3):
         v = J_b[r, 0] * omega[0] + J_b[r, 1] * omega[1] + J_b[r, 2] * omega[2]
@@ -220,7 +220,7 @@ def total_momentum_B(omega, psi, h_w, J_b, delta, G):
 
 @njit(**_JIT)
 def nonlinear_term(omega, eta, psi, h_w, u_p, J_b, delta, delta_p, c_diag, k_diag, G):
-    """``N(x) = -omega x H_B + delta^T (C eta_dot + K eta + delta_p u_p)`` (spec §2.2, §3.2)."""
+    """``N(x) = -omega x H_B + delta^T (C eta_dot + K eta + delta_p u_p)`` (docs/model.md §2.2, §3.2)."""
     H = total_momentum_B(omega, psi, h_w, J_b, delta, G)
     out = np.empty(3)
     out[0] = -(omega[1] * H[2] - omega[2] * H[1])
@@ -238,7 +238,7 @@ def nonlinear_term(omega, eta, psi, h_w, u_p, J_b, delta, delta_p, c_diag, k_dia
 
 @njit(**_JIT)
 def disturbance_torque(t, m):
-    """External torque ``d(t)`` in B of the model ``m`` (spec §2.6, paper Eq. 78); allocates the result.
+    """External torque ``d(t)`` in B of the model ``m`` (docs/model.md §2.6, paper Eq. 78); allocates the result.
 
     ``eq78``: ``d = A_d [cos a + 1; cos a + sin a; sin a + 1]``, ``a = omega_0 t + phase``.
     """
@@ -403,7 +403,7 @@ def environment_into(t, x, mtb_B, m, out):
 
 @njit(**_JIT)
 def _voltage(Om, i_a, tau_cmd, R, L, Km, Kb, b_hat, tau_c, e_max):
-    """Current-loop voltage of one wheel (spec §2.3); ``tau_cmd`` already clipped.
+    """Current-loop voltage of one wheel (docs/model.md §2.3); ``tau_cmd`` already clipped.
 
     Scalars, not the model: a call passes no arrays, so it costs no reference counting.
     """
@@ -414,7 +414,7 @@ def _voltage(Om, i_a, tau_cmd, R, L, Km, Kb, b_hat, tau_c, e_max):
 
 @njit(**_JIT)
 def motor_voltage(Omega, i_a, tau_cmd, m):
-    """Current-loop voltage (spec §2.3): ``e = sat(R i_c + K_b Omega + (L/tau_c)(i_c - i))``.
+    """Current-loop voltage (docs/model.md §2.3): ``e = sat(R i_c + K_b Omega + (L/tau_c)(i_c - i))``.
 
     ``i_c = (sat_{tau_max}(tau_cmd) + b_hat Omega) / K_m``; allocates the result.
     """
@@ -436,7 +436,7 @@ def diagnostics_into(x, m, out):
     """Plant diagnostics of the state ``x`` into ``out``: ``[Omega (n) | H_N (3) | |H_N| | E_kin | E_pot | E_mag]``.
 
     The one implementation of the diagnostics, shared by ``Plant``, the open-loop trajectory and
-    the closed-loop log (spec §2.2, §2.3, §2.8):
+    the closed-loop log (docs/model.md §2.2, §2.3, §2.8):
 
     * ``Omega = h_w / I_w - G^T omega`` (:func:`wheel_speed`), rad/s;
     * ``H_N = C_BN^T H_B = H + [8 s x (s x H) + 4 (1 - s.s) s x H] / (1 + s.s)^2`` with ``H = H_B``
@@ -682,7 +682,7 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     for k in range(Nm):
         xd[o_psi + k] -= delta[k, 0] * a0 + delta[k, 1] * a1 + delta[k, 2] * a2
 
-    # --- MRP kinematics sigma_dot = 1/4 [(1 - s.s) w + 2 s x w + 2 s (s.w)]  (spec §2.1)
+    # --- MRP kinematics sigma_dot = 1/4 [(1 - s.s) w + 2 s x w + 2 s (s.w)]  (docs/model.md §2.1)
     ss = s0 * s0 + s1 * s1 + s2 * s2
     sw = s0 * w0 + s1 * w1 + s2 * w2
     c1 = 1.0 - ss
@@ -741,7 +741,7 @@ def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf):
     Inputs ``tau_cmd``, ``up_ext`` and ``L_ext`` are held (zero-order hold)
     over the whole call; ``d(t)`` and the fault onset are evaluated at each
     stage time ``t0 + k dt (+ dt/2, + dt)``. After every step ``sigma`` is
-    switched to its shadow set if ``|sigma| > 1`` (spec §2.1). With a finite ``Omega_max`` the
+    switched to its shadow set if ``|sigma| > 1`` (docs/model.md §2.1). With a finite ``Omega_max`` the
     wheel commands are speed-gated at the start of each step (:func:`speed_gate_into`) and held over it;
     with an environment its inputs (total dipole, orbit position, field) likewise
     (:func:`environment_inputs_into`; position and field interpolated between exact nodes every
@@ -824,7 +824,7 @@ def rk4_steps(t0, x0, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m):
     Inputs ``tau_cmd``, ``up_ext`` and ``L_ext`` are held constant over the
     whole call; the disturbance ``d(t)`` and fault onset are evaluated at each
     stage time. After every step ``sigma`` is switched to its shadow set if
-    ``|sigma| > 1`` (spec §2.1). Returns ``(x, n_switches)`` with a new ``x``
+    ``|sigma| > 1`` (docs/model.md §2.1). Returns ``(x, n_switches)`` with a new ``x``
     (``x0`` is not modified). See :func:`rk4_advance` for the in-place form.
     """
     x = x0.copy()

@@ -1,4 +1,4 @@
-"""The truth plant: parameter packing, state layout and diagnostics (spec §1, §2).
+"""The truth plant: parameter packing, state layout and diagnostics (docs/model.md §1, §2).
 
 :func:`plant_model` turns the frozen parameter dataclasses into the named
 :class:`~flexsat.dynamics.model.PlantModel` that every compiled kernel of
@@ -78,7 +78,7 @@ STATE_SIGNALS = tuple(s for s in signals.PLANT_SIGNALS if s.name in
 
 
 def piezo_gain_matrix(modes, piezo: Piezo) -> np.ndarray:
-    """Strain-rate feedback matrix ``K_p`` (3 x N) with ``u_p = K_p eta_dot`` (spec §2.4).
+    """Strain-rate feedback matrix ``K_p`` (3 x N) with ``u_p = K_p eta_dot`` (docs/model.md §2.4).
 
     ``strain_rate``: ``K_p = k_p delta_p^T``; ``paper_literal``: ``K_p = P delta^T``
     (paper Eqs. 18-19, non-collocated); ``off``: zero.
@@ -128,7 +128,7 @@ def plant_model(
     """The compiled kernels' view of a plant (:class:`flexsat.dynamics.model.PlantModel`), validated.
 
     ``J_b = J_s - G diag(I_w) G^T``, ``M = J_b - delta^T delta`` (must be positive definite),
-    ``c = 2 zeta omega_f``, ``k = omega_f^2``, ``K_p`` from :func:`piezo_gain_matrix` (spec §2.2 to §2.6).
+    ``c = 2 zeta omega_f``, ``k = omega_f^2``, ``K_p`` from :func:`piezo_gain_matrix` (docs/model.md §2.2 to §2.6).
     ``None`` means ``Piezo(mode="off")``, no fault, no disturbance, no environment. The environment
     (:mod:`flexsat.environment`) uses the orbit's elements, the truth ``J_s`` as the
     gravity-gradient inertia, and for ``igrf`` a field table over ``[0, t_final]`` (``t_final`` required).
@@ -255,7 +255,7 @@ def plant_model(
 def truth_piezo(scenario) -> Piezo:
     """The piezo loop of a scenario's truth plant: ``scenario.piezo`` if ``controller.piezo``, else off.
 
-    The strain-rate loop is an analog loop of its own (spec §1: independent of the flight
+    The strain-rate loop is an analog loop of its own (docs/model.md §1: independent of the flight
     controller), so it runs whatever ``controller.kind`` is, ``"none"`` included. The one rule,
     used by ``simulate`` and ``propagate`` alike (:meth:`Plant.from_scenario`).
     """
@@ -263,7 +263,7 @@ def truth_piezo(scenario) -> Piezo:
 
 
 class Plant:
-    """Flexible spacecraft with reaction wheels (truth model, spec §2).
+    """Flexible spacecraft with reaction wheels (truth model, docs/model.md §2).
 
     Parameters
     ----------
@@ -273,7 +273,7 @@ class Plant:
         ``wheels.actuator`` selects ``ideal`` / ``dc_motor``.
     piezo : piezo loop; its feedback runs inside the plant as an analog loop.
         ``None`` means ``Piezo(mode="off")`` (pure open-loop inputs).
-    faults, disturbance : spec §2.5, §2.6 (``None``: no fault, no disturbance). They are kept as
+    faults, disturbance : docs/model.md §2.5, §2.6 (``None``: no fault, no disturbance). They are kept as
         the attributes ``faults`` and ``disturbance_params`` (``disturbance(t)`` is the torque).
 
     Attributes
@@ -315,7 +315,7 @@ class Plant:
 
     @classmethod
     def from_scenario(cls, scenario, *, piezo: Piezo | None = None) -> "Plant":
-        """The truth plant of a scenario (spec §2.5 to §2.7): the one builder ``simulate`` and ``propagate`` use.
+        """The truth plant of a scenario (docs/model.md §2.5 to §2.7): the one builder ``simulate`` and ``propagate`` use.
 
         Truth inertia ``Scenario.truth_spacecraft()``, the scenario's wheels,
         faults, disturbance and environment (tabulated to ``sim.t_final`` for IGRF); the piezo loop of :func:`truth_piezo` (``piezo`` overrides it).
@@ -400,7 +400,7 @@ class Plant:
         return out
 
     def momentum_B(self, x) -> np.ndarray:
-        """Total angular momentum in B, ``H_B = J_b omega + delta^T eta_dot + G h_w`` (spec §2.2)."""
+        """Total angular momentum in B, ``H_B = J_b omega + delta^T eta_dot + G h_w`` (docs/model.md §2.2)."""
         L = self.layout
         x = _vec(x)
         return K.total_momentum_B(x[L.omega], x[L.eta_dot], x[L.h_w], self.J_b, self.model.delta, self.G)
@@ -423,13 +423,13 @@ class Plant:
         return float(self.diagnostics(x)[self.layout.n_wheels + 6])
 
     def piezo_input(self, x, up_ext=None) -> np.ndarray:
-        """Delivered piezo inputs ``u_p = sat(u_p,ext + K_p eta_dot)`` (spec §2.4)."""
+        """Delivered piezo inputs ``u_p = sat(u_p,ext + K_p eta_dot)`` (docs/model.md §2.4)."""
         up = self._zero3 if up_ext is None else _vec(up_ext)
         psi = _vec(np.array(x[self.layout.eta_dot], dtype=float))
         return K.piezo_input(psi, up, self.K_p, self.model.up_max)
 
     def disturbance(self, t) -> np.ndarray:
-        """External disturbance ``d(t)`` in B (spec §2.6), without any user torque."""
+        """External disturbance ``d(t)`` in B (docs/model.md §2.6), without any user torque."""
         return K.disturbance_torque(float(t), self.model)
 
     def wheel_torque(self, t, x, tau_cmd) -> np.ndarray:

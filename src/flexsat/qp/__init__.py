@@ -1,4 +1,4 @@
-"""Quadratic programming for the LNMPC (spec §5).
+"""Quadratic programming for the LNMPC (docs/model.md §5).
 
 Public API::
 

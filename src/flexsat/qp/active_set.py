@@ -1,4 +1,4 @@
-r"""flexsat's own active-set QP solver with warm start (spec §5).
+r"""flexsat's own active-set QP solver with warm start (docs/model.md §5).
 
 Problem and sign convention: :mod:`flexsat.qp.problem`,
 ``min 1/2 x'Hx + f'x  s.t.  A x <= b``, ``H = L L' > 0``, multipliers
@@ -7,11 +7,11 @@ Problem and sign convention: :mod:`flexsat.qp.problem`,
 Algorithm
 ---------
 The solver is the primal active-set method of Nocedal & Wright, *Numerical
-Optimization*, 2nd ed., Alg. 16.3, with the corrections of spec §5. When the
+Optimization*, 2nd ed., Alg. 16.3, with the corrections of docs/model.md §5. When the
 warm start gives no feasible point, a dual Goldfarb–Idnani phase provides the
 feasible start first.
 
-*Fixed data.* ``H`` is constant for a given horizon (spec §4.3). The solver
+*Fixed data.* ``H`` is constant for a given horizon (docs/model.md §4.3). The solver
 factors it once, ``H = L L'``, and stores ``L^{-1}`` and ``L^{-T}`` explicitly,
 so that ``H^{-1} g`` is two mat-vecs.
 
@@ -30,12 +30,12 @@ iterations. With ``u = -H^{-1} f`` the unconstrained minimiser and
 
     \lambda_W = R^{-1} R^{-T} c_W, \qquad x_W = u - L^{-T} Q (R^{-T} c_W),
 
-i.e. the spec's ``lambda = -(A_W H^{-1} A_W')^{-1}(...)``, evaluated over the
+i.e. the textbook ``lambda = -(A_W H^{-1} A_W')^{-1}(...)``, evaluated over the
 working set only and stably. The rank check of an addition is
 ``||(I - Q Q') L^{-1} a_j|| <= tol_rank ||L^{-1} a_j||``: such rows are linearly
 dependent on ``W`` and are not added.
 
-*Start (spec §5 step 0).* Given the warm start ``(x0, W0)``, either part
+*Start (docs/model.md §5 step 0).* Given the warm start ``(x0, W0)``, either part
 optional, the rows of ``W0`` are first factored: valid indices, duplicates
 skipped, in the given order, each passing the rank check. Then:
 
@@ -74,7 +74,7 @@ when ``||u|| >> ||x||``. It uses residuals computed in the original variables.
 
 *Tolerances.* Row ``i`` counts as satisfied when
 ``a_i'x - b_i <= tol_i = tol_feas min(1, ||a_i||) max(1, |b_i|)``. This bound is
-absolute for unit rows, a distance for short rows (the Lyapunov row of spec
+absolute for unit rows, a distance for short rows (the Lyapunov row of docs/model.md
 §4.5 shrinks near the origin), and relative for large ``|b_i|``. A multiplier
 counts as negative when ``lam_i ||a_i|| < -tol_opt``. The defaults are
 ``tol_feas = tol_opt = 1e-12``, tighter than the spec pseudo-code's 1e-9: with
@@ -97,7 +97,7 @@ then break the other way and cost an iteration more or less; ``x`` agrees to
 
 *Iterations* are counted as passes: one per working-set change (an addition or
 a removal, in either phase) plus the final verifying pass. ``max_iter``
-defaults to ``10 (n + m)`` (spec §5); on reaching it the status is
+defaults to ``10 (n + m)`` (docs/model.md §5); on reaching it the status is
 ``"max_iterations"``.
 
 *Memory safety.* The working set holds at most ``n`` rows (the arrays ``Q'``, ``R'``,
@@ -705,7 +705,7 @@ KERNEL_SIGNATURE = (
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=_FASTMATH)
 def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw):
-    """Solve ``min 1/2 x'Hx + f'x  s.t.  A x <= b`` (module docstring; spec §5).
+    """Solve ``min 1/2 x'Hx + f'x  s.t.  A x <= b`` (module docstring; docs/model.md §5).
 
     Compiled entry point: callable from other numba kernels; it allocates nothing. "optimal" and
     "infeasible" come with checked certificates (module docstring, "Certified verdicts"), which do
@@ -1210,7 +1210,7 @@ def _c_index(name, value):
 
 
 class ActiveSetSolver:
-    """flexsat's primal active-set QP solver for a fixed Hessian (spec §5).
+    """flexsat's primal active-set QP solver for a fixed Hessian (docs/model.md §5).
 
     Parameters
     ----------
@@ -1229,12 +1229,12 @@ class ActiveSetSolver:
         are returned (module docstring, "Certified verdicts"); a verdict that fails
         its check comes back as "inaccurate".
     max_iter : int or None
-        Iteration cap; default ``10 (n + m)`` per solve (spec §5).
+        Iteration cap; default ``10 (n + m)`` per solve (docs/model.md §5).
 
     Notes
     -----
-    The spec's pseudo-code lists ``tol_feas = tol_opt = 1e-9``; with those the
-    MPC QPs of spec §4 (ill-conditioned along the active face; the Lyapunov row
+    The pseudo-code of docs/model.md §5 lists ``tol_feas = tol_opt = 1e-9``; with those the
+    MPC QPs of docs/model.md §4 (ill-conditioned along the active face; the Lyapunov row
     becomes short near the origin) agree with DAQP and quadprog only to ~1e-7 in
     ``x``, so the defaults are 1e-12 (scaled per row as above).
 

@@ -3,7 +3,7 @@
 ``make_solver(backend, H)`` returns an object with ``solve(f, A, b, warm=None,
 row_support=None) -> QPSolution`` for the fixed Hessian ``H`` (``row_support``: known
 column ranges of the rows of ``A``, entries outside them taken as zero by every backend;
-only the own solver uses it to skip work) (spec §4.3: ``H`` is constant for a
+only the own solver uses it to skip work) (docs/model.md §4.3: ``H`` is constant for a
 given horizon, so every backend factors or sets it up once):
 
 ``"active_set"``

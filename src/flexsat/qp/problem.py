@@ -1,4 +1,4 @@
-"""Quadratic-program data, solution record and KKT residuals (spec §5).
+"""Quadratic-program data, solution record and KKT residuals (docs/model.md §5).
 
 The problem class used throughout flexsat is the strictly convex inequality QP
 
@@ -7,7 +7,7 @@ The problem class used throughout flexsat is the strictly convex inequality QP
     \\min_x \\; \\tfrac12 x^T H x + f^T x \\quad \\text{s.t.} \\quad A x \\le b ,
     \\qquad H = H^T \\succ 0 ,
 
-with ``n`` variables and ``m`` rows (the condensed LNMPC QP of spec §4 has
+with ``n`` variables and ``m`` rows (the condensed LNMPC QP of docs/model.md §4 has
 ``n = 3 N_u`` and ``m = 12 N_u + 1``).
 
 Sign convention of the multipliers (every backend is mapped onto it)
@@ -93,7 +93,7 @@ def kkt_residuals(H, f, A, b, x, lam):
     -------
     primal, dual, complementarity : float
         ``max(0, max(Ax - b))``; ``max(||Hx + f + A'lam||_inf, max(0, -min lam))``;
-        ``max |lam_i (a_i'x - b_i)|`` (module docstring, spec §5 Q1).
+        ``max |lam_i (a_i'x - b_i)|`` (module docstring, docs/model.md §5 Q1).
     """
     viol = A @ x - b
     primal = float(max(0.0, viol.max())) if viol.size else 0.0
@@ -114,7 +114,7 @@ def duality_gap(H, f, b, x, lam):
 
 @dataclass(frozen=True, eq=False)
 class QPProblem:
-    """Strictly convex QP ``min 1/2 x'Hx + f'x  s.t.  A x <= b`` (spec §5).
+    """Strictly convex QP ``min 1/2 x'Hx + f'x  s.t.  A x <= b`` (docs/model.md §5).
 
     Parameters
     ----------
@@ -194,7 +194,7 @@ class WarmStart:
     Parameters
     ----------
     x : (n,) array_like or None
-        Primal guess (e.g. the shifted previous ``Delta V*``, spec §4.6).
+        Primal guess (e.g. the shifted previous ``Delta V*``, docs/model.md §4.6).
     active : sequence of int or None
         Row indices of the guessed working set (e.g. the shifted previous
         ``QPSolution.active``). Indices refer to the rows of the *new* ``A``
@@ -216,7 +216,7 @@ class WarmStart:
 
 @dataclass(frozen=True, eq=False)
 class QPSolution:
-    """Result of one QP solve (spec §5).
+    """Result of one QP solve (docs/model.md §5).
 
     Attributes
     ----------

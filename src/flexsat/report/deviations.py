@@ -3,8 +3,8 @@
 Each entry is written for a reader with the paper open: *where* in the paper,
 what the paper *says*, what flexsat *does* instead, and *why*. Three groups:
 
-* :data:`INCONSISTENCIES`: the paper's internal inconsistencies (spec §12, items 1-28);
-* :data:`IMPOSSIBLE_CLAIMS`: claims that are physically impossible or unsupported (spec §13, items 1-5);
+* :data:`INCONSISTENCIES`: the paper's internal inconsistencies (docs/deviations.md §12, items 1-28);
+* :data:`IMPOSSIBLE_CLAIMS`: claims that are physically impossible or unsupported (docs/deviations.md §13, items 1-5);
 * :data:`REPRODUCTION_CHOICES`: what the paper leaves open and the reproduction had to choose.
 
 :func:`to_markdown` renders ``docs/deviations.md`` (a test checks the file matches);
@@ -218,7 +218,7 @@ REPRODUCTION_CHOICES: tuple[Deviation, ...] = (
        "No controller can finish the slew faster. The bound does not hold angle by angle: θ̇ = ω₂ cos φ − ω₃ sin φ, "
        "so while φ ≠ 0 the axis-3 torque also drives θ, and θ can settle before its own single-axis time (in S1, "
        "11° of θ's 20° come from ω₃ in the first 8 s). The per-axis figure is itself a few per cent above the "
-       "true three-axis optimum (anchors §2.1b: 13.8 s vs 13.4 s for S1), well below every reproduced settling."),
+       "true three-axis optimum (docs/deviations.md R4: 13.8 s vs 13.4 s for S1), well below every reproduced settling."),
     _d("R5", "Initial conditions", "§5", "None given.",
        "3-2-1 Euler angles (30°, −20°, 25°) from rest: ω = 0, η = η̇ = 0, h_w = 0, i_a = 0; hence H_N(0) = 0.",
        "A 46° eigen-axis slew that saturates the wheels, as every printed row does (max torque 5)."),
@@ -302,11 +302,11 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "the practical floor. Results: S2 settles in 28.5/24.9/25.3 s (0.1° band) with 2e-9° final error, against "
        "0.027° left without the ESO; a 20-case sweep (inertia 0.7–1.3, attitudes to 90°) passes 20/20, the paper's "
        "gains 8/20. Reproduce any margin with `flexsat.control.hybrid.small_signal_radius(config, b, "
-       "actuator_tau=1/300)`. The spec's prototype ESO-off S2 row (anchors §3) is reproduced to the digit with rate "
+       "actuator_tau=1/300)`. The ESO-off S2 row of the design prototype is reproduced to the digit with rate "
        "rows off (35.5/21.4/28.7 s, 0.015/0.010/0.020°); its ESO-on row is reproduced by none of the variants tried "
        "(E vs E + ξ̂ mapping, exact-ZOH ESO, ESO fed v, b₀ = 0.5, b₀ = 0.001)."),
     _d("I8", "The ref[17]-style baseline, made a competent competitor", "paper §5-3, Table 4; flexsat.control.baseline_smc",
-       "Spec §7 reconstruction: kinematic MPC (t_s = 0.1 s, N = 10, |ω_d| ≤ 0.05 rad/s) + fixed-time SMC "
+       "docs/model.md §7 reconstruction: kinematic MPC (t_s = 0.1 s, N = 10, |ω_d| ≤ 0.05 rad/s) + fixed-time SMC "
        "(k₁ = k₂ = 0.5, a = 0.5, b = 1.5, k₃ = 0.5, ε = 0.01).",
        "Same structure and gains, plus: (1) an acceleration box in the kinematic MPC, each move changes the rate "
        "command by at most α_j t_s with α sized so that any acceleration in the box needs at most 25 % of the "
@@ -495,6 +495,26 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "run (plain S2 touches the voltage limit in 0.5 % of its samples).",
        "Eq. 78 at A_d = 2 (about 2.8 N m) is three orders of magnitude above what 50 A m² rods can produce "
        "(about 2e-3 N m): that case cannot be dumped, and S2_Ad2_rods shows it."),
+    _d("I24", "The authority-aware hybrid (controller.variant = \"robust\", the default)", "control/lmpc.py, control/hybrid.py",
+       "The LMPC predicts with the nominal model over a 1 s horizon and plans from the held virtual input.",
+       "The MPC regulates a braking-shaped error z_s = [e_s; ė] with e_s,i = sign(e_i) min(|e_i|, w_i / κ), "
+       "w_i = (1 + |e|²) √(2 α_i atan|e_i|), κ = k_e / k_ė of the unconstrained first move (0.6485 for the "
+       "paper's weights). The unconstrained MPC stops accelerating where ė = −κ e_s, so its cruise rate is the MRP "
+       "image of the eigen-axis braking curve θ̇ = √(2 a_i θ) and it starts braking where a deceleration a_i = 4 α_i "
+       "stops the slew at the target. α_i = margin τ_i (M⁻¹)_ii / 4 from nominal data only, τ_i the largest body "
+       "torque about axis i inside the wheel box, authority_margin = 0.25 (the worst paper_faults axis keeps "
+       "0.4/1.3 of the nominal authority, so braking needs at most about 81 % of the delivered box and the ESO "
+       "covers the rest). Near the target e_s = e and the loop is the paper's. The cost, the Lyapunov row and V "
+       "see z_s; horizon, box rows and QP size are unchanged. Anti-windup: the MPC plans from the realised "
+       "v_eff + ξ̂ of the last inner update instead of the held v. The stated and tested Lyapunov property is "
+       "on the truth trajectory: V_s(t_k) − min_{j≤k} V_s(t_j) ≤ 1e-5 V_s(0). An online estimate of the "
+       "effective gain, a worst-case box and a longer horizon were not needed. The paper-literal LMPC stays "
+       "as variant = \"paper\", which the shipped paper scenarios S0..S4 (and the scenarios based on them) "
+       "select, so the reproduction is unchanged.",
+       "With the nominal model the paper-literal MPC credits itself with about twice the real deceleration "
+       "under 0.6 faults and +30 % inertia and brakes too late; its 1 s horizon cannot see a 20 s braking arc. "
+       "It succeeded in 96.0 % of paper_faults, 62 % of paper_faults_s4 and 77 % of robustness_wide; the "
+       "robust variant in 100 %, 99.7 % and 100 %."),
 )
 
 GROUPS = (

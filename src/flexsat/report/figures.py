@@ -46,7 +46,7 @@ __all__ = [
     "figure_to_png",
 ]
 
-#: Legend text of every baseline curve (spec §7: never present it as a reproduction of [17]).
+#: Legend text of every baseline curve (docs/model.md §7: never present it as a reproduction of [17]).
 BASELINE_LABEL = "ref[17]-style baseline (reconstructed)"
 
 #: Shared rc parameters (applied with ``matplotlib.rc_context`` while a figure is built).
@@ -197,7 +197,7 @@ def _truth_J_b(scenario) -> np.ndarray:
 
 
 def _momentum_parts(result) -> tuple[np.ndarray, np.ndarray]:
-    """Body-frame momentum of the wheels ``G h_w`` and of the rest ``J_b omega + delta^T eta_dot`` (spec §2.2)."""
+    """Body-frame momentum of the wheels ``G h_w`` and of the rest ``J_b omega + delta^T eta_dot`` (docs/model.md §2.2)."""
     scn = result.scenario
     G = np.asarray(scn.wheels.axes, float)
     wheels = result.h_w @ G.T
@@ -214,7 +214,7 @@ def plot_euler_angles(result, ax=None, *, zoom: bool = True, band_deg: float = 0
     """3-2-1 Euler angles (deg) against time (paper Figs. 4, 12, 16).
 
     Left column: full scale. Right column (``zoom``): ``±10 band_deg`` with the
-    ``±band_deg`` settling band shaded (spec §8's absolute band). A dotted
+    ``±band_deg`` settling band shaded (docs/model.md §8's absolute band). A dotted
     vertical line marks the per-axis reference time
     (:func:`flexsat.metrics.per_axis_reference_time`, a yardstick, not a bound) of the run's scenario.
 
@@ -305,7 +305,7 @@ def plot_momentum(result, ax=None, *, hub: bool = True, **style):
     The paper's "flexible satellite angular momentum" does not say which momentum;
     flexsat plots the wheels' ``G h_w`` (case line style) and, with ``hub``, the rest
     of the spacecraft ``J_b ω + δᵀ η̇`` (dotted); their sum is the total body
-    momentum ``H_B = C_BN H_N`` (spec §2.2). ``ax``: ``None`` or 3 axes.
+    momentum ``H_B = C_BN H_N`` (docs/model.md §2.2). ``ax``: ``None`` or 3 axes.
     """
     st = _style(style)
     fig, axes, new = _axes(ax, 3)
@@ -322,7 +322,7 @@ def plot_momentum(result, ax=None, *, hub: bool = True, **style):
 
 @_styled
 def plot_piezo_inputs(result, ax=None, **style):
-    """Piezoelectric inputs ``u_p = k_p δ_pᵀ η̇`` (paper Figs. 8, 15, 20; spec §2.4).
+    """Piezoelectric inputs ``u_p = k_p δ_pᵀ η̇`` (paper Figs. 8, 15, 20; docs/model.md §2.4).
 
     The paper calls them voltages but gives no unit; they are in the paper's units.
     ``ax``: ``None`` or 3 axes.
@@ -362,7 +362,7 @@ def plot_wheel_speeds(result, ax=None, **style):
 # ---------------------------------------------------------------------------- extra figures
 @_styled
 def plot_momentum_ledger(result, ax=None, **style):
-    """Wheel momentum against the disturbance-momentum ledger, body axes (N m s) (spec §13.1, anchors §2.5).
+    """Wheel momentum against the disturbance-momentum ledger, body axes (N m s) (docs/deviations.md §13 #1, docs/deviations.md §13 #1).
 
     Conservation: ``H_N(t) = H_N(0) + ∫ C_BNᵀ d dτ`` (the plant's ledger). At rest
     the whole of ``H_B = C_BN H_N`` sits in the wheels, so ``G h_w`` must end on
@@ -408,7 +408,7 @@ def plot_momentum_decay(result, ax=None, **style):
 
 @_styled
 def plot_qp_stats(result, ax=None, **style):
-    """Per-MPC-step solver record: iterations, active-set size, fallback branch, solve time (spec §4.6, §5).
+    """Per-MPC-step solver record: iterations, active-set size, fallback branch, solve time (docs/model.md §4.6, §5).
 
     Branch 0 = full QP, 1 = the i = 0 rate rows dropped, 2 = bounded fallback
     ``v_aux,sat``. ``ax``: ``None`` or 4 axes.
@@ -438,7 +438,7 @@ def plot_qp_stats(result, ax=None, **style):
 
 @_styled
 def plot_delivered_vs_commanded(result, ax=None, **style):
-    """Commanded ``u_c`` vs delivered body torque ``u`` under faults (N m) (spec §2.5).
+    """Commanded ``u_c`` vs delivered body torque ``u`` under faults (N m) (docs/model.md §2.5).
 
     The black dashed line is the fault model's prediction ``E_f u_c + ū`` (aligned
     wheels), which the delivered torque follows up to the motor dynamics.
@@ -466,7 +466,7 @@ def plot_delivered_vs_commanded(result, ax=None, **style):
 
 @_styled
 def plot_lyapunov(result, ax=None, **style):
-    """Lyapunov function ``V(z) = zᵀ P_L z`` at each MPC step (spec §4.5), log scale.
+    """Lyapunov function ``V(z) = zᵀ P_L z`` at each MPC step (docs/model.md §4.5), log scale.
 
     Red dots mark the steps where the Lyapunov contraction row was active
     (held with equality at the applied move). ``ax``: ``None`` or one axes.
@@ -504,7 +504,7 @@ def plot_attitude_error(result, ax=None, **style):
 
 @_styled
 def plot_disturbance_authority(result, ax=None, **style):
-    """External torque d_i(t) against the delivered authority ``±E_f u_max`` per axis (N m) (spec §13.2).
+    """External torque d_i(t) against the delivered authority ``±E_f u_max`` per axis (N m) (docs/deviations.md §13 #2).
 
     Where ``|d_i|`` exceeds the authority no controller can hold attitude on that axis.
     ``ax``: ``None`` or 3 axes.

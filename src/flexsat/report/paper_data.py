@@ -2,11 +2,11 @@
 
 Source: Salehipour, Malekzadeh and Mortazavi, "Hybrid Fault-Tolerant Controller
 Based Nonlinear Model Predictive Control For a Flexible Satellite", §5
-(seed text ``shared/seed/000_85de40efb470bdba.txt``; also ``anchors.md`` §1).
+(seed text ``shared/seed/000_85de40efb470bdba.txt``; also docs/deviations.md §12 #26).
 
 The numbers are copied digit for digit. The paper never defines its settling
 rule, the units of eta, its initial conditions or its simulation length, and its
-tables contradict one another (spec §12 #26, anchors §1), so they are shown
+tables contradict one another (docs/deviations.md §12 #26, docs/deviations.md §12 #26), so they are shown
 *beside* flexsat's numbers, never used as acceptance targets.
 
 Each row maps the column keys of :data:`COLUMNS` to a value; ``max_torque`` is

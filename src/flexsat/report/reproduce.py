@@ -58,7 +58,7 @@ log = logging.getLogger(__name__)
 #: One INFO line per phase (simulations, tables, figures); the CLI shows it at the default verbosity.
 phase_log = logging.getLogger("flexsat.phase")
 
-#: Simulated duration of ``--quick`` runs, s. The same window as the full runs (spec §8): quick mode
+#: Simulated duration of ``--quick`` runs, s. The same window as the full runs (docs/model.md §8): quick mode
 #: lowers the fidelity (ideal actuator, 10 ms steps), not the window, so that the 2 %-of-peak settling
 #: times stay comparable with the full run and finite for every reproducible row (each run costs ~1 s).
 QUICK_T_FINAL = 100.0
@@ -117,7 +117,7 @@ class Reproduction:
 
 # ------------------------------------------------------------------------------------ plan
 def _quick(scn: Scenario, t_final: float) -> Scenario:
-    """The ``--quick`` variant: ideal actuator, RK4 at 10 ms (spec §8), ``t_final`` (default the full 100 s)."""
+    """The ``--quick`` variant: ideal actuator, RK4 at 10 ms (docs/model.md §8), ``t_final`` (default the full 100 s)."""
     return replace(
         scn,
         wheels=replace(scn.wheels, actuator="ideal"),
@@ -130,7 +130,7 @@ def _ctrl(scn: Scenario, **changes) -> Scenario:
 
 
 def plan_runs(*, quick: bool = False, t_final: float | None = None) -> dict[str, RunSpec]:
-    """The runs of the reproduction, built from the built-in scenarios (spec §9).
+    """The runs of the reproduction, built from the built-in scenarios (docs/model.md §9).
 
     Parameters
     ----------
@@ -257,7 +257,7 @@ def build_tables(runs: Mapping[str, RunSpec], results: Mapping, metrics: Mapping
 
 
 def momentum_summary(runs: Mapping[str, RunSpec], results: Mapping) -> list[dict]:
-    """Wheel momentum at the end of S0 and S3b against conservation (spec §13 #1, anchors §2.5).
+    """Wheel momentum at the end of S0 and S3b against conservation (docs/deviations.md §13 #1, docs/deviations.md §13 #1).
 
     ``expected = C_BN(T) (H_N(0) + ledger_N(T))`` is the total body momentum; at rest
     it is all in the wheels, so ``G h_w(T)`` must equal it up to the (small)

@@ -7,7 +7,7 @@ the paper appears as up to three rows:
 
 * ``flexsat``: flexsat's metrics of the scenario that feeds the case
   (:func:`flexsat.metrics.compute_metrics`; settling = last exit from the 2 %-of-peak
-  band, spec §8; max torque = peak commanded ``|u_c,i|``);
+  band, docs/model.md §8; max torque = peak commanded ``|u_c,i|``);
 * ``paper``: the printed numbers (:mod:`flexsat.report.paper_data`, tag (paper));
 * ``bound``: the rigid bang-bang time-optimal bound per axis
   (:func:`flexsat.metrics.time_optimal_bound`, truth inertia, delivered authority).
@@ -113,7 +113,7 @@ class ReproTable:
 def flexsat_row(
     case: str, label: str, run: str, metrics, *, t_final: float, reproducible: bool = True, note: str = ""
 ) -> TableRow:
-    """A flexsat row from a :class:`flexsat.metrics.Metrics` (spec §8 definitions).
+    """A flexsat row from a :class:`flexsat.metrics.Metrics` (docs/model.md §8 definitions).
 
     Settling columns use the 2 %-of-peak rule (``settle_2pct_*``); the 0.1 deg band
     (``settle_abs_*``) and the time-optimal bound go to the extra columns.
