@@ -82,10 +82,10 @@ def test_dump_keeps_the_comments_of_the_shipped_file_and_its_base(capsys, name):
         for path in cfg._leaf_paths({k: v for k, v in d.items() if k != "base"}):
             expected.pop(path, None)
             if path in inline:
-                expected[path] = f"{n}.toml: {inline[path]}"
+                expected[path] = (f"{n}.toml:", inline[path])
     assert expected, f"{name}: the shipped file comments none of its keys"
-    for path, note in expected.items():
-        assert note in comments[path], (path, comments[path])
+    for path, (source, note) in expected.items():  # a block comment above the key may come first in the note
+        assert source in comments[path] and note in comments[path].split(source, 1)[1], (path, comments[path])
 
 
 def test_inline_and_block_comments_of_a_user_file_are_notes(tmp_path):

@@ -243,7 +243,7 @@ def test_modal_model_is_the_plant_linearised_at_rest():
         x[L.eta] = rng.normal(size=N) * 0.05
         x[L.eta_dot] = rng.normal(size=N) * 0.05
         tau = rng.normal(size=3)
-        xd = derivative(0.0, x, tau, np.zeros(3), np.zeros(3), plant.model)
+        xd = derivative(0.0, x, tau, np.zeros(3), np.zeros(3), np.zeros(3), plant.model)
         u = -np.asarray(scn.wheels.axes) @ tau
         want = A @ np.concatenate([x[L.eta], x[L.eta_dot]]) + B @ u
         assert_close_to_signal(np.concatenate([xd[L.eta], xd[L.eta_dot]]), want, INVARIANT_RTOL)
