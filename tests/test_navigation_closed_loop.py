@@ -130,3 +130,13 @@ def test_save_writes_the_estimates(estimated_run, tmp_path):
     assert np.array_equal(tab["sigma_hat1"], estimated_run.navigation["sigma_hat"][:, 0])
     assert np.array_equal(tab["t"], estimated_run.t)
     assert "knowledge_error_arcsec3" in tab and "nis_modal" in tab
+
+
+def test_load_reads_the_estimates_back(estimated_run, tmp_path):
+    from flexsat.sim import SimResult
+
+    estimated_run.save(tmp_path)
+    back = SimResult.load(tmp_path)
+    assert back.navigation.keys() == estimated_run.navigation.keys()
+    for k, v in estimated_run.navigation.items():  # the same numbers through Parquet: bit equality
+        assert np.array_equal(back.navigation[k], np.asarray(v, dtype=float), equal_nan=True), k

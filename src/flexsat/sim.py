@@ -152,7 +152,7 @@ class SimResult:
     ``active_set_size``, ``branch`` 0/1/2, ``solve_time``, ``V``, ``lyapunov_active``); ``qps`` the
     QPs the MPC solved when ``simulate(..., record_qps=True)`` (``None`` otherwise; not saved).
     ``navigation`` (``navigation.mode = "estimated"`` only, else ``None``; :meth:`save` writes it to
-    ``navigation.parquet``, :meth:`load` does not read it) holds the estimates
+    ``navigation.parquet``, :meth:`load` reads it back) holds the estimates
     at the log samples (:data:`flexsat.navigation.navigator.NAV_LOG_NAMES`) and the knowledge error
     ``knowledge_error_arcsec`` (n, 3) of the attitude estimate.
     """
@@ -295,11 +295,13 @@ class SimResult:
         self.to_parquet(d / "trajectory.parquet")
         pq.write_table(pa.table({k: np.asarray(v) for k, v in self.mpc.items()}), d / "mpc.parquet")
         if self.navigation is not None:  # the estimates, one column per component (sigma_hat1, ...)
-            cols = {"t": np.asarray(self.t)}
+            cols, widths = {"t": np.asarray(self.t)}, {}
             for k, v in self.navigation.items():
                 v = np.asarray(v)
+                widths[k] = 0 if v.ndim == 1 else int(v.shape[1])  # 0: one column named k
                 cols.update({k: v} if v.ndim == 1 else {f"{k}{i + 1}": v[:, i] for i in range(v.shape[1])})
-            pq.write_table(pa.table(cols), d / "navigation.parquet")
+            tab = pa.table(cols).replace_schema_metadata({b"flexsat.navigation": json.dumps(widths).encode()})
+            pq.write_table(tab, d / "navigation.parquet")
         meta = dict(self.provenance)
         meta.update(status=self.status, success=self.success, partial=self.partial, message=self.message)
         if not self.success:
@@ -326,9 +328,18 @@ class SimResult:
         for name in ("sigma_RN", "sigma_BR", "omega_BR_B"):  # a result saved before tracking: regulation
             if arrays[name].shape[1] == 0:
                 arrays[name] = None
+        navigation = None
+        if (d / "navigation.parquet").exists():  # a run on estimates: the columns regrouped as save wrote them
+            tab = pq.read_table(d / "navigation.parquet")
+            widths = json.loads((tab.schema.metadata or {}).get(b"flexsat.navigation", b"{}"))
+            ncols = tab.to_pydict()
+            navigation = {k: np.asarray(ncols[k], dtype=float) if w == 0 else
+                          np.column_stack([np.asarray(ncols[f"{k}{i + 1}"], dtype=float) for i in range(w)])
+                          for k, w in widths.items()}
         meta.pop("success", None)
         meta.pop("partial", None)
         return cls(
+            navigation=navigation,
             bad_signal=str(meta.pop("bad_signal", "")), t_stop=float(meta.pop("t_stop", float("nan"))),
             scenario=scn, mpc=mpc, status=str(meta.pop("status", "ok")), message=str(meta.pop("message", "")),
             n_switches=int(meta.pop("n_switches", 0)), wall_time=float(meta.pop("wall_time", 0.0)), provenance=meta,
