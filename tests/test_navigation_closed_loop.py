@@ -140,3 +140,21 @@ def test_load_reads_the_estimates_back(estimated_run, tmp_path):
     assert back.navigation.keys() == estimated_run.navigation.keys()
     for k, v in estimated_run.navigation.items():  # the same numbers through Parquet: bit equality
         assert np.array_equal(back.navigation[k], np.asarray(v, dtype=float), equal_nan=True), k
+
+
+def test_simulate_cli_reports_pointing_metrics_of_a_run_on_estimates(tmp_path, capsys):
+    import json
+
+    from flexsat.cli import main
+
+    scn = tmp_path / "nav.toml"
+    scn.write_text('base = "S2"\nname = "S2_nav"\n[sensors]\nkind = "modelled"\n[navigation]\nmode = "estimated"\n',
+                   encoding="utf-8")
+    assert main(["simulate", str(scn), "--out", str(tmp_path / "out"), "--t-final", "45"]) == 0
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert 25.0 < m["hold_from_s"] < 45.0  # the slowest axis settles near 29 s
+    # a few arcsec of knowledge error with the default suite; the hold phase starts when every axis is inside its
+    # 0.1 deg band, so its APE stays below 0.1 deg = 360 arcsec
+    assert 0.5 < m["knowledge_p95_arcsec"] < 30.0 and 0.5 < m["ape_p95_arcsec"] <= 360.0
+    assert m["rpe_p95_arcsec"] < m["ape_p95_arcsec"]
+    assert "ape_p95_arcsec" in capsys.readouterr().out

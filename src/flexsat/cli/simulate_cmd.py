@@ -39,7 +39,8 @@ def format_metrics_table(metrics: dict[str, float]) -> str:
         "settle_abs_psi", "t_min_phi", "t_min_theta", "t_min_psi", "peak_torque", "peak_eta", "eta_settle",
         "final_error_deg", "final_hw_norm", "ledger_residual", "mpc_branch_fraction_0", "mpc_branch_fraction_1",
         "mpc_branch_fraction_2", "peak_hw_norm", "frac_torque_limit", "frac_voltage_limit", "frac_speed_limit",
-        "t_speed_limit", "t_saturation_est",
+        "t_speed_limit", "t_saturation_est", "hold_from_s", "ape_p95_arcsec", "rpe_p95_arcsec",
+        "knowledge_p95_arcsec", "knowledge_rms_arcsec",
     ]
     lines = []
     for k in keys:
@@ -48,6 +49,20 @@ def format_metrics_table(metrics: dict[str, float]) -> str:
             s = ("never" if k in _NEVER else "not settled") if math.isinf(v) else f"{v:.6g}"
             lines.append(f"  {k:<24s} {s}")
     return "\n".join(lines)
+
+
+def pointing_metrics(res, metrics: dict[str, float]) -> dict[str, float]:
+    """APE, RPE (over ``navigation.rpe_window``) and knowledge error, 95th percentiles in arcsec, over the hold
+    phase from the slowest 0.1 deg settling time to the end (flexsat.navigation.metrics.pointing_summary)."""
+    from flexsat.navigation.metrics import pointing_summary
+
+    settle = [metrics.get(f"settle_abs_{a}", math.nan) for a in ("phi", "theta", "psi")]
+    t_from = max(settle) if all(math.isfinite(v) for v in settle) else math.inf
+    if not math.isfinite(t_from) or t_from >= float(res.t[-1]):
+        return {}
+    ps = pointing_summary(res, t_from=t_from, q=95.0)
+    return {"hold_from_s": t_from, "ape_p95_arcsec": ps["ape_p"], "rpe_p95_arcsec": ps["rpe_p"],
+            "knowledge_p95_arcsec": ps.get("ke_p", math.nan), "knowledge_rms_arcsec": ps.get("ke_rms", math.nan)}
 
 
 #: ``flexsat simulate`` warns when the wheels spent at least this fraction of the run at their voltage or speed
@@ -83,6 +98,8 @@ def run(args) -> int:
     res = simulate(scn)
     res.save(out)
     m = compute_metrics(res).as_dict()  # all NaN but the bounds when the run did not succeed
+    if res.success and res.navigation is not None:  # flown on estimates: pointing metrics of the hold phase
+        m.update(pointing_metrics(res, m))
     (out / "metrics.json").write_text(json.dumps(m, indent=2, default=float, allow_nan=True))
     print(f"scenario {scn.name}: {scn.sim.t_final:g} s simulated in {res.wall_time:.2f} s wall ({res.status})")
     if getattr(args, "plots", False):
