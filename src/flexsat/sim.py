@@ -717,7 +717,7 @@ def reference_grid(scenario: Scenario, reference=None) -> ReferenceGrid:
 
 def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: ReferenceGrid) -> SimResult:
     """The closed loop of :func:`simulate` (inside its BLAS context)."""
-    from flexsat.control.base import Measurement
+    from flexsat.control.base import CHECKED_ARRAYS, Measurement
 
     L = plant.layout
     cfg, simc = scenario.controller, scenario.sim
@@ -739,6 +739,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     s_Om = slice(L.h_w.stop, L.h_w.stop + nw)
     o_e = L.h_w.stop + nw  # the flight-software block (measure_error)
     s_sBR, s_wBR, s_wRB, s_dwRB, s_sRN, s_wRN = (slice(o_e + 3 * i, o_e + 3 * i + 3) for i in range(6))
+    tracking, checked = ref.on, {CHECKED_ARRAYS: True}
 
     tau = np.zeros(nw)
     zero3 = np.zeros(3)
@@ -761,12 +762,21 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
         nav.reset(y, ref, y_est)
 
     def measurement_of(yy, switched):
-        # Measurement(...) with fresh arrays (views of this period's y), without the frozen __init__
+        # Measurement(...) with fresh arrays (views of this period's y), without the frozen __init__; the
+        # views are C-contiguous float64 of the documented shapes, marked so that the controllers' array
+        # helpers skip their conversions (flexsat.control.base.CHECKED_ARRAYS)
         meas = _object_new(Measurement)
-        meas.__dict__.update(sigma_BN=yy[s_sig], omega_BN_B=yy[s_om], eta=yy[s_eta], eta_dot=yy[s_psi],
-                             h_w=yy[s_hw], Omega=yy[s_Om], switched=switched, sigma_RN=yy[s_sRN],
-                             omega_RN_N=yy[s_wRN], sigma_BR=yy[s_sBR], omega_BR_B=yy[s_wBR],
-                             omega_RN_B=yy[s_wRB], domega_RN_B=yy[s_dwRB])
+        sig, om = yy[s_sig], yy[s_om]
+        if tracking:
+            meas.__dict__.update(sigma_BN=sig, omega_BN_B=om, eta=yy[s_eta], eta_dot=yy[s_psi], h_w=yy[s_hw],
+                                 Omega=yy[s_Om], switched=switched, sigma_RN=yy[s_sRN], omega_RN_N=yy[s_wRN],
+                                 sigma_BR=yy[s_sBR], omega_BR_B=yy[s_wBR], omega_RN_B=yy[s_wRB],
+                                 domega_RN_B=yy[s_dwRB], **checked)
+        else:  # regulation: sigma_BR, omega_BR_B equal sigma_BN, omega_BN_B and the reference block is zero
+            z = yy[s_sRN]  # (measure_error), one view for the four zero vectors
+            meas.__dict__.update(sigma_BN=sig, omega_BN_B=om, eta=yy[s_eta], eta_dot=yy[s_psi], h_w=yy[s_hw],
+                                 Omega=yy[s_Om], switched=switched, sigma_RN=z, omega_RN_N=z, sigma_BR=sig,
+                                 omega_BR_B=om, omega_RN_B=z, domega_RN_B=z, **checked)
         return meas
 
     if controller is not None:

@@ -198,9 +198,19 @@ def make_mpc_record(t, status, iterations, active_set_size, branch, solve_time, 
     return o
 
 
+#: Key of a :class:`Measurement`'s ``__dict__`` (not a field) set by the closed loop
+#: (:func:`flexsat.sim.simulate`) on the measurements it builds: their arrays are already C-contiguous float64
+#: of the documented shapes, so :func:`measurement_arrays` and :func:`tracking_arrays` return them unconverted
+#: (about 2 us per update). ``Measurement(...)`` and ``dataclasses.replace`` never set it.
+CHECKED_ARRAYS = "_arrays_checked"
+
+
 def measurement_arrays(meas: Measurement) -> tuple:
     """``(sigma_BN, omega_BN_B, eta, eta_dot, h_w)`` as C-contiguous 1-D float64 arrays (the types the
     controllers' kernels are resolved for, :func:`resolve_kernel`); other shapes raise ``ValueError``."""
+    d = meas.__dict__
+    if CHECKED_ARRAYS in d:
+        return (d["sigma_BN"], d["omega_BN_B"], d["eta"], d["eta_dot"], d["h_w"])
     out = (np.ascontiguousarray(meas.sigma_BN, dtype=float), np.ascontiguousarray(meas.omega_BN_B, dtype=float),
            np.ascontiguousarray(meas.eta, dtype=float), np.ascontiguousarray(meas.eta_dot, dtype=float),
            np.ascontiguousarray(meas.h_w, dtype=float))
@@ -214,6 +224,9 @@ def tracking_arrays(meas: Measurement) -> tuple:
     float64 arrays: the error system a tracking controller's kernels take (the body rate itself, for
     the nominal dynamics, and the reference feed-forward; :class:`Measurement`). With the regulation
     defaults the first five are :func:`measurement_arrays`. Other shapes raise ``ValueError``."""
+    d = meas.__dict__
+    if CHECKED_ARRAYS in d:
+        return (d["sigma_BR"], d["omega_BN_B"], d["eta"], d["eta_dot"], d["h_w"], d["omega_RN_B"], d["domega_RN_B"])
     base = measurement_arrays(meas)
     sig = np.ascontiguousarray(meas.sigma_BR, dtype=float)
     w = np.ascontiguousarray(meas.omega_RN_B, dtype=float)
