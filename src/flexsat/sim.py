@@ -443,11 +443,16 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row,
     if m.Omega_max < np.inf:
         taug = np.empty(nw)
         speed_gate_into(x, tau, m, taug)
-    ext = np.empty(N_EXT)
-    environment_inputs_into(t, mtb, m, ext)
+    env_on = m.env_on
+    ext = zero3  # unused by derivative_into without an environment (its torques and field are logged as zeros)
+    env = zero3
+    if env_on:
+        ext = np.empty(N_EXT)
+        environment_inputs_into(t, mtb, m, ext)
     derivative_into(t, x, taug, zero3, zero3, ext, m, xd)
-    env = np.empty(N_ENV)
-    environment_into(t, x, mtb, m, env)
+    if env_on:
+        env = np.empty(N_ENV)
+        environment_into(t, x, mtb, m, env)
     up = piezo_input(x[6 + nm:o_h], zero3, m.K_p, m.up_max)
     d = disturbance_torque(t, m)
     G = m.G
@@ -486,10 +491,16 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row,
         row[lay.sigma_BR + i] = trk[i]
         row[lay.omega_BR_B + i] = trk[3 + i]
         row[lay.sigma_RN + i] = trk[12 + i]
-        row[lay.T_env + i] = env[i]
-        row[lay.T_mtb + i] = env[3 + i]
-        row[lay.B_B + i] = env[6 + i]
         row[lay.m_mtb + i] = mtb[i]
+    for i in range(3):
+        if env_on:
+            row[lay.T_env + i] = env[i]
+            row[lay.T_mtb + i] = env[3 + i]
+            row[lay.B_B + i] = env[6 + i]
+        else:
+            row[lay.T_env + i] = 0.0
+            row[lay.T_mtb + i] = 0.0
+            row[lay.B_B + i] = 0.0
 
 
 #: Length of the flight-software block of the measurement vector (:func:`measure_error`).

@@ -569,6 +569,10 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     Gh0 = 0.0
     Gh1 = 0.0
     Gh2 = 0.0
+    if frk != 0:  # the friction torques first, into xd (overwritten below): no call in the wheel loop
+        for j in range(nw):
+            Omf = x[o_h + j] / Iw[j] - (G[0, j] * w0 + G[1, j] * w1 + G[2, j] * w2)
+            xd[o_h + j] = friction_torque(Omf, frk, f_c, f_s, f_beta, f_lc)
     for j in range(nw):
         g0 = G[0, j]
         g1 = G[1, j]
@@ -589,10 +593,9 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
         else:
             tw = tc
         if frk != 0:
-            Omf = h / Iw[j] - (g0 * w0 + g1 * w1 + g2 * w2)
-            tw -= friction_torque(Omf, frk, f_c, f_s, f_beta, f_lc)
+            tw -= xd[o_h + j]
             if not dc:
-                tw -= bw * Omf
+                tw -= bw * (h / Iw[j] - (g0 * w0 + g1 * w1 + g2 * w2))
         xd[o_h + j] = tw
         Gt0 += g0 * tw
         Gt1 += g1 * tw
