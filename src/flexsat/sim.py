@@ -454,11 +454,16 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row,
     if m.Omega_max < np.inf:
         taug = np.empty(nw)
         speed_gate_into(x, tau, m, taug)
-    ext = np.empty(N_EXT)
-    environment_inputs_into(t, mtb, m, ext)
+    env_on = m.env_on
+    ext = zero3  # unused by derivative_into without an environment (its torques and field are logged as zeros)
+    env = zero3
+    if env_on:
+        ext = np.empty(N_EXT)
+        environment_inputs_into(t, mtb, m, ext)
     derivative_into(t, x, taug, zero3, zero3, ext, m, xd)
-    env = np.empty(N_ENV)
-    environment_into(t, x, mtb, m, env)
+    if env_on:
+        env = np.empty(N_ENV)
+        environment_into(t, x, mtb, m, env)
     up = piezo_input(x[6 + nm:o_h], zero3, m.K_p, m.up_max)
     d = disturbance_torque(t, m)
     G = m.G
@@ -497,10 +502,16 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row,
         row[lay.sigma_BR + i] = trk[i]
         row[lay.omega_BR_B + i] = trk[3 + i]
         row[lay.sigma_RN + i] = trk[12 + i]
-        row[lay.T_env + i] = env[i]
-        row[lay.T_mtb + i] = env[3 + i]
-        row[lay.B_B + i] = env[6 + i]
         row[lay.m_mtb + i] = mtb[i]
+    for i in range(3):
+        if env_on:
+            row[lay.T_env + i] = env[i]
+            row[lay.T_mtb + i] = env[3 + i]
+            row[lay.B_B + i] = env[6 + i]
+        else:
+            row[lay.T_env + i] = 0.0
+            row[lay.T_mtb + i] = 0.0
+            row[lay.B_B + i] = 0.0
 
 
 #: Length of the flight-software block of the measurement vector (:func:`measure_error`).
@@ -728,7 +739,7 @@ def reference_grid(scenario: Scenario, reference=None) -> ReferenceGrid:
 
 def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: ReferenceGrid) -> SimResult:
     """The closed loop of :func:`simulate` (inside its BLAS context)."""
-    from flexsat.control.base import Measurement
+    from flexsat.control.base import CHECKED_ARRAYS, Measurement
 
     L = plant.layout
     cfg, simc = scenario.controller, scenario.sim
@@ -750,6 +761,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     s_Om = slice(L.h_w.stop, L.h_w.stop + nw)
     o_e = L.h_w.stop + nw  # the flight-software block (measure_error)
     s_sBR, s_wBR, s_wRB, s_dwRB, s_sRN, s_wRN = (slice(o_e + 3 * i, o_e + 3 * i + 3) for i in range(6))
+    tracking, checked = ref.on, {CHECKED_ARRAYS: True}
 
     tau = np.zeros(nw)
     zero3 = np.zeros(3)
@@ -772,12 +784,21 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
         nav.reset(y, ref, y_est)
 
     def measurement_of(yy, switched):
-        # Measurement(...) with fresh arrays (views of this period's y), without the frozen __init__
+        # Measurement(...) with fresh arrays (views of this period's y), without the frozen __init__; the
+        # views are C-contiguous float64 of the documented shapes, marked so that the controllers' array
+        # helpers skip their conversions (flexsat.control.base.CHECKED_ARRAYS)
         meas = _object_new(Measurement)
-        meas.__dict__.update(sigma_BN=yy[s_sig], omega_BN_B=yy[s_om], eta=yy[s_eta], eta_dot=yy[s_psi],
-                             h_w=yy[s_hw], Omega=yy[s_Om], switched=switched, sigma_RN=yy[s_sRN],
-                             omega_RN_N=yy[s_wRN], sigma_BR=yy[s_sBR], omega_BR_B=yy[s_wBR],
-                             omega_RN_B=yy[s_wRB], domega_RN_B=yy[s_dwRB])
+        sig, om = yy[s_sig], yy[s_om]
+        if tracking:
+            meas.__dict__.update(sigma_BN=sig, omega_BN_B=om, eta=yy[s_eta], eta_dot=yy[s_psi], h_w=yy[s_hw],
+                                 Omega=yy[s_Om], switched=switched, sigma_RN=yy[s_sRN], omega_RN_N=yy[s_wRN],
+                                 sigma_BR=yy[s_sBR], omega_BR_B=yy[s_wBR], omega_RN_B=yy[s_wRB],
+                                 domega_RN_B=yy[s_dwRB], **checked)
+        else:  # regulation: sigma_BR, omega_BR_B equal sigma_BN, omega_BN_B and the reference block is zero
+            z = yy[s_sRN]  # (measure_error), one view for the four zero vectors
+            meas.__dict__.update(sigma_BN=sig, omega_BN_B=om, eta=yy[s_eta], eta_dot=yy[s_psi], h_w=yy[s_hw],
+                                 Omega=yy[s_Om], switched=switched, sigma_RN=z, omega_RN_N=z, sigma_BR=sig,
+                                 omega_BR_B=om, omega_RN_B=z, domega_RN_B=z, **checked)
         return meas
 
     if controller is not None:
