@@ -43,10 +43,11 @@ KEY_KERNELS = (
 )
 
 #: Seconds of the cold compilation of :func:`warm_up` (every kernel of ``flexsat reproduce``): its
-#: CPU time on an empty ``NUMBA_CACHE_DIR`` on the project's 2-core x86-64 machine (about 42 s with
-#: ``/usr/bin/time flexsat warmup``; ``python -m benchmarks.compile_profile`` splits it by kernel).
+#: CPU time on an empty ``NUMBA_CACHE_DIR`` on the project's 2-core x86-64 machine (54 s user, 59 s wall with
+#: ``/usr/bin/time flexsat warmup`` since the guidance, navigation and environment kernels joined the loop;
+#: ``python -m benchmarks.compile_profile`` splits it by kernel).
 #: The wall time is about this on an idle machine and grows when other work shares the cores.
-COLD_COMPILE_S = 40
+COLD_COMPILE_S = 60
 
 
 def _kernel_lineno(path: Path, name: str) -> int | None:
