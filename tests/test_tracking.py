@@ -66,19 +66,6 @@ def _model(name="S2"):
     return scn, NominalModel.from_parameters(scn.spacecraft, scn.wheels, scn.piezo, piezo_on=bool(scn.controller.piezo))
 
 
-def test_fbl_on_a_zero_reference_is_the_regulation_fbl_exactly():
-    scn, model = _model()
-    rng = np.random.default_rng(6)
-    N, n = model.n_modes, model.n_wheels
-    for _ in range(20):
-        args = (_random_mrp(rng), 0.05 * rng.normal(size=3), 0.01 * rng.normal(size=N), 0.01 * rng.normal(size=N),
-                rng.normal(size=n))
-        a = fbl_terms(model.data, *args)
-        b = fbl_tracking_terms(model.data, *args, np.zeros(3), np.zeros(3))
-        for x, y in zip(a, b):
-            np.testing.assert_array_equal(x, y)
-
-
 def _rk4_mrp(sigma, rate, t0, t1, steps=400):
     """Integrate ``sigma_dot = G(sigma) rate(t)`` from t0 to t1 (classic RK4, no set switch)."""
     if t1 == t0:

@@ -142,23 +142,10 @@ def matmul(A, B):
 @njit(cache=True)
 def fbl_terms(model, sigma, omega, eta, eta_dot, h_w):
     """``(E, D, D_inv, y_dot, u_p)`` of the nominal model (:class:`NominalModelData`) at the measured state
-    (docs/model.md §3.2); ``u_p = clip(K_p eta_dot, +-u_p,max)`` when the piezo switch is on, else 0."""
-    if model.piezo_on:
-        u_p = piezo_input(eta_dot, np.zeros(3), model.K_p, model.up_max)
-    else:
-        u_p = np.zeros(3)
-    Gs = mrp_G(sigma)
-    ydot = matvec(Gs, omega)
-    Gd = mrp_G_dot(sigma, ydot)
-    Nx = nonlinear_term(omega, eta, eta_dot, h_w, u_p, model.J_b, model.delta, model.delta_p, model.c_diag,
-                        model.k_diag, model.G)
-    D = matmul(Gs, model.M_inv)
-    E = np.empty(3)
-    for i in range(3):
-        E[i] = (Gd[i, 0] * omega[0] + Gd[i, 1] * omega[1] + Gd[i, 2] * omega[2]
-                + D[i, 0] * Nx[0] + D[i, 1] * Nx[1] + D[i, 2] * Nx[2])
-    D_inv = matmul(model.M, mrp_G_inv(sigma))
-    return E, D, D_inv, ydot, u_p
+    (docs/model.md §3.2); ``u_p = clip(K_p eta_dot, +-u_p,max)`` when the piezo switch is on, else 0.
+    Regulation: :func:`fbl_tracking_terms` with a zero reference (``y = sigma``)."""
+    zero3 = np.zeros(3)
+    return fbl_tracking_terms(model, sigma, omega, eta, eta_dot, h_w, zero3, zero3)
 
 
 @njit(cache=True)
