@@ -14,7 +14,7 @@ from conftest import IDENTITY_RTOL, assert_close_to_signal
 from flexsat.attitude import mrp_add, mrp_G, mrp_shadow, mrp_subtract, mrp_to_dcm, mrp_to_quat
 from flexsat.config import load_builtin
 from flexsat.control.base import Measurement, tracking_arrays
-from flexsat.control.fbl import NominalModel, fbl_terms, fbl_tracking_terms
+from flexsat.control.fbl import NominalModel, fbl_tracking_terms
 from flexsat.guidance.tracking import mrp_set_switched, tracking_error, tracking_errors
 
 
