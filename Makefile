@@ -11,6 +11,8 @@ BIN := $(VENV)/bin
 CORE := $(VENV)/.flexsat-core
 TEST := $(VENV)/.flexsat-test
 BENCH := $(VENV)/.flexsat-bench
+# pytest-xdist workers of `make test` (the suite is about 12 min of CPU: 6 min on 2 cores with 2 workers)
+TEST_WORKERS ?= 2
 
 .PHONY: run test bench setup clean
 
@@ -35,7 +37,7 @@ run: setup
 	$(BIN)/flexsat reproduce --out out/reproduce
 
 test: $(TEST)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 
 bench: $(BENCH)
 	$(BIN)/python -m benchmarks.run --out out/bench
