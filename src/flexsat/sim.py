@@ -65,6 +65,7 @@ from flexsat.dynamics.model import (
 )
 from flexsat.dynamics.plant import Plant
 from flexsat.guidance.tracking import TRACKING_SIZE, mrp_set_switched, tracking_error_into
+from flexsat.handles import make_handle
 from flexsat.params import Scenario
 
 __all__ = ["SimResult", "simulate", "build_plant", "build_controller", "single_threaded_blas", "STATUSES",
@@ -518,10 +519,31 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row,
 ERROR_BLOCK = TRACKING_SIZE + 6
 
 
+class LoopRun(NamedTuple):
+    """The per-run data of :func:`loop_step`, passed as one :class:`~flexsat.handles.RunHandle`.
+
+    model : the truth :class:`~flexsat.dynamics.model.PlantModel`.   layout : the :class:`LogLayout`.
+    log : (n_log, layout.width) the log matrix, written in place.   rk4_buffer : (``RK4_BUFFER_ROWS``, n)
+    RK4 scratch.   reference : the :class:`ReferenceGrid`.   x : (n,) the plant state, advanced in
+    place.   dt : the RK4 step, s.
+    """
+
+    model: object
+    layout: object
+    log: np.ndarray
+    rk4_buffer: np.ndarray
+    reference: object
+    x: np.ndarray
+    dt: float
+
+
 @njit(**_JIT)
-def loop_step(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, dt, m, lay, R, buf, y_prev, y, ref,
-              k_ref):
+def loop_step(t, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, y_prev, y, k_ref, run):
     """One inner period of the closed loop after the controller update, in one compiled call.
+
+    ``run`` is the :class:`~flexsat.handles.RunHandle` of the run's :class:`LoopRun` (the state ``x``,
+    the model ``m``, the log ``R``, the RK4 scratch ``buf``, the reference ``ref`` and the step ``dt``
+    below): one pointer to unbox per call instead of every array of the model.
 
     1. if ``log_row >= 0``: log the sample ``(t, x, tau)``, the controller signals
        ``u_c, u_c_raw, v, v_eff, xi_hat`` and the tracking block of ``x``'s measurement ``y_prev``
@@ -540,6 +562,8 @@ def loop_step(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, dt
     a tuple would cost a boxing per call). ``buf`` is the RK4 scratch
     (``RK4_BUFFER_ROWS`` rows); its first row doubles as the scratch of :func:`log_sample`.
     """
+    p = run.payload
+    m, lay, R, buf, ref, x, dt = p.model, p.layout, p.log, p.rk4_buffer, p.reference, p.x, p.dt
     G = m.G
     nm = m.delta.shape[0]
     nw = G.shape[1]
@@ -772,8 +796,9 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     mtb = np.zeros(3)  # magnetorquer dipole in B, held between momentum-management updates
     manager = build_momentum_manager(scenario)
     mm_every = _ratio(scenario.momentum.dt, dt_c, "momentum.dt") if manager is not None else 0
-    loop_step(0.0, x, tau, mtb, *ctl, -1, 0, dt, m, lay, R, buf, y_prev, y, ref, 0)
-    step = _entry_point(loop_step, (0.0, x, tau, mtb, *ctl, -1, 0, dt, m, lay, R, buf, y_prev, y, ref, 0))
+    run = make_handle(LoopRun(model=m, layout=lay, log=R, rk4_buffer=buf, reference=ref, x=x, dt=dt))
+    loop_step(0.0, tau, mtb, *ctl, -1, 0, y_prev, y, 0, run)
+    step = _entry_point(loop_step, (0.0, tau, mtb, *ctl, -1, 0, y_prev, y, 0, run))
     k_last = ref.sigma_RN.shape[0] - 1 if ref.on else 0
     nav = None
     if scenario.navigation.mode == "estimated":  # the controller flies on estimates (flexsat.navigation)
@@ -838,8 +863,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
             j += 1
         last = k == n_inner
         y_prev, y = y, empty(n_y)  # fresh: the controller may keep the arrays of its measurements
-        nsw = step(t, x, tau, mtb, *ctl, row, 0 if last else n_sub, dt, m, lay, R, buf, y_prev, y, ref,
-                   k + 1 if k < k_last else k_last)
+        nsw = step(t, tau, mtb, *ctl, row, 0 if last else n_sub, y_prev, y, k + 1 if k < k_last else k_last, run)
         if last:
             break
         switched = (nsw >> _ERROR_SWITCH_BIT) > 0

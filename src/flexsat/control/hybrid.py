@@ -73,10 +73,11 @@ from flexsat.control.base import (
 from flexsat.control.eso import ESO_STATE_SIZE, eso_estimate, eso_parameters, eso_reset, eso_step
 from flexsat.control.fbl import NominalModel, fbl_tracking_terms, matvec
 from flexsat.control.lmpc import LMPC, braking_authority, discretize
+from flexsat.handles import make_handle
 from flexsat.control.mpc_core import cost_matrices, prediction_matrices
 from flexsat.params import ControllerConfig, ParameterError, Piezo, Spacecraft, Wheels, integer_multiple
 
-__all__ = ["HybridController", "HybridState", "inner_update", "mpc_ratio", "small_signal_loop",
+__all__ = ["HybridController", "HybridRun", "HybridState", "inner_update", "mpc_ratio", "small_signal_loop",
            "small_signal_radius", "unconstrained_mpc_gain"]
 
 
@@ -197,18 +198,35 @@ def small_signal_radius(config: ControllerConfig, b: float, *, axis: int = 0, ac
     return float(np.max(np.abs(np.linalg.eigvals(small_signal_loop(config, b, axis=axis, actuator_tau=actuator_tau)))))
 
 
+class HybridRun(NamedTuple):
+    """The constant data and the memory of :func:`inner_update`, passed as one
+    :class:`~flexsat.handles.RunHandle` (built by the controller; the arrays are its own).
+
+    model : :class:`~flexsat.control.fbl.NominalModelData`.   eso : the
+    :class:`~flexsat.control.eso.ESOParameters`.   eso_on : whether the ESO runs.   state : the
+    :class:`HybridState`, updated in place.
+    """
+
+    model: object
+    eso: object
+    eso_on: bool
+    state: HybridState
+
+
 @njit(cache=True)
-def inner_update(model, eso, eso_on, state, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B):
+def inner_update(run, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B):
     """The inner update (module docstring) as one compiled call, on the tracking error: ``sigma`` is
     ``sigma_BR``, ``omega`` the body rate, ``omega_RN_B``, ``domega_RN_B`` the reference
     feed-forward (:func:`~flexsat.control.fbl.fbl_tracking_terms`; zero when regulating).
 
-    ``model`` is :class:`~flexsat.control.fbl.NominalModelData`, ``eso`` the
-    :class:`~flexsat.control.eso.ESOParameters`, ``state`` the :class:`HybridState`, updated in
+    ``run`` is the :class:`~flexsat.handles.RunHandle` of the controller's :class:`HybridRun`: the
+    model ``model``, the ESO gains ``eso`` and switch ``eso_on``, the state ``state``, updated in
     place (ESO propagated, ``u_prev <- u_c``). Returns one fresh array
     ``[tau_cmd (n) | u_c | u_c_raw | v | v_eff | xi_hat | u_p]`` (one array: boxing seven would cost
     about 4 us per call), split into :class:`~flexsat.control.base.ControlOutput` by :func:`~flexsat.control.base.split_output`.
     """
+    p = run.payload
+    model, eso, eso_on, state = p.model, p.eso, p.eso_on, p.state
     E, D, D_inv, ydot, u_p = fbl_tracking_terms(model, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B)
     if eso_on:
         xi = eso_estimate(state.eso)
@@ -296,11 +314,12 @@ class HybridController(ResolvedKernels):
 
     # ---------------------------------------------------------------- helpers
     def _resolve_kernels(self) -> None:
-        """The inner update's entry point (:func:`~flexsat.control.base.resolve_kernel`)."""
+        """The inner update's entry point (:func:`~flexsat.control.base.resolve_kernel`) and its run handle
+        (:class:`HybridRun`; a handle does not pickle, so it is rebuilt here as the entry points are)."""
         N, n = self.model.n_modes, self.model.n_wheels
-        self._k_inner = resolve_kernel(inner_update, self.model.data, self.eso, self.eso_on, self._state,
-                                       np.zeros(3), np.zeros(3), np.zeros(N), np.zeros(N), np.zeros(n),
-                                       np.zeros(3), np.zeros(3))
+        self._k_run = make_handle(HybridRun(self.model.data, self.eso, self.eso_on, self._state))
+        self._k_inner = resolve_kernel(inner_update, self._k_run, np.zeros(3), np.zeros(3), np.zeros(N),
+                                       np.zeros(N), np.zeros(n), np.zeros(3), np.zeros(3))
 
     _arrays = staticmethod(tracking_arrays)
 
@@ -371,7 +390,7 @@ class HybridController(ResolvedKernels):
                                              arr[5], arr[6])
             st.v_hold[:] = v
         self._count += 1
-        out = split_output(self._k_inner(data, self.eso, self.eso_on, st, *arr), self._nw, rec)
+        out = split_output(self._k_inner(self._k_run, *arr), self._nw, rec)
         if self._robust:
             np.add(out.v_eff, out.xi_hat, out=self._v_real)
         return out

@@ -30,12 +30,15 @@ in blocks of :data:`CHUNK` samples, so a run's noise does not depend on its leng
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba
 import numpy as np
 from numba import njit
 
 from flexsat.attitude import dcm_to_mrp, mrp_switch, mrp_to_dcm
 from flexsat.guidance.tracking import mrp_set_switched, tracking_error_into
+from flexsat.handles import make_handle
 from flexsat.navigation.mekf import MEKFTuning, measurement_covariance, mekf_propagate, mekf_update
 from flexsat.navigation.modal_observer import modal_model, modal_step
 from flexsat.navigation.sensors import (
@@ -52,7 +55,7 @@ from flexsat.navigation.sensors import (
 from flexsat.navigation.small import mm_bt
 from flexsat.params import Piezo
 
-__all__ = ["Navigator", "sensors_step", "nav_step", "navigation_step", "CHUNK", "NAV_LOG_NAMES"]
+__all__ = ["Navigator", "NavigationRun", "sensors_step", "nav_step", "navigation_step", "CHUNK", "NAV_LOG_NAMES"]
 
 #: Samples per block of pre-drawn normals of each sensor.
 CHUNK = 4096
@@ -172,18 +175,67 @@ def nav_step(k, u_prev, k_ref, y_prev, y, log_row, msg, C, beta, P, om_held, dt_
     return sw
 
 
+class NavigationRun(NamedTuple):
+    """The per-run data of :func:`navigation_step` (built in :meth:`Navigator.reset`), passed as one
+    :class:`~flexsat.handles.RunHandle`; the arrays are the :class:`Navigator`'s own, updated in place.
+
+    Truth side (:func:`sensors_step`): ``nm``, ``nw`` mode and wheel counts; ``C_last`` (3, 3) attitude at
+    the previous gyro sample; ``gstate`` (9,) gyro model state; ``st_pend`` (3, 3) pending star-tracker
+    sample and ``ipend`` (1,) its update index; ``Zg``, ``Zst``, ``Zs``, ``Zt`` pre-drawn normals of
+    each sensor and ``cnt`` (4,) their next rows; ``n_g``, ``n_st``, ``n_lat`` gyro and star-tracker
+    periods and latency in updates; ``dt_c`` (s); ``models`` the sensor models; ``msg`` the sensor message.
+    Flight side (:func:`nav_step`): MEKF ``C``, ``beta``, ``P``, held rate ``om_held``, gyro period
+    ``dt_g`` (s), tuning ``tun``; modal observer ``xm``, ``Pm``, ``gain``, ``steady``, model ``mm``;
+    nominal ``I_w``, ``G``; the reference grid ``ref``; ``nis`` (2,); the navigation log ``R``.
+    """
+
+    nm: int
+    nw: int
+    C_last: np.ndarray
+    gstate: np.ndarray
+    st_pend: np.ndarray
+    ipend: np.ndarray
+    Zg: np.ndarray
+    Zst: np.ndarray
+    Zs: np.ndarray
+    Zt: np.ndarray
+    cnt: np.ndarray
+    n_g: int
+    n_st: int
+    n_lat: int
+    dt_c: float
+    models: object
+    msg: np.ndarray
+    C: np.ndarray
+    beta: np.ndarray
+    P: np.ndarray
+    om_held: np.ndarray
+    dt_g: float
+    tun: object
+    xm: np.ndarray
+    Pm: np.ndarray
+    gain: np.ndarray
+    steady: np.ndarray
+    mm: object
+    I_w: np.ndarray
+    G: np.ndarray
+    ref: object
+    nis: np.ndarray
+    R: np.ndarray
+
+
 @njit(**_JIT)
-def navigation_step(k, y, u_prev, k_ref, y_prev, y_est, log_row, nm, nw, C_last, gstate, st_pend, ipend, Zg, Zst, Zs,
-                    Zt, cnt, n_g, n_st, n_lat, dt_c, models, msg, C, beta, P, om_held, dt_g, tun, xm, Pm, gain, steady,
-                    mm, I_w, G, ref, nis, R):
-    """:func:`sensors_step` then :func:`nav_step` in one compiled call (the loop's per-update entry).
+def navigation_step(k, y, u_prev, k_ref, y_prev, y_est, log_row, run):
+    """:func:`sensors_step` then :func:`nav_step` in one compiled call (the loop's per-update entry);
+    ``run`` is the :class:`~flexsat.handles.RunHandle` of the run's :class:`NavigationRun`.
 
     Returns ``switched + 2 * refill``: the switch flag of :func:`nav_step` and whether a noise block is
     used up (the caller refills it)."""
-    full = sensors_step(k, y, nm, nw, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, cnt, n_g, n_st, n_lat, dt_c,
-                        models, msg)
-    sw = nav_step(k, u_prev, k_ref, y_prev, y_est, log_row, msg, C, beta, P, om_held, dt_g, tun, xm, Pm, gain,
-                  steady, mm, I_w, G, nm, nw, ref, nis, R)
+    p = run.payload
+    full = sensors_step(k, y, p.nm, p.nw, p.C_last, p.gstate, p.st_pend, p.ipend, p.Zg, p.Zst, p.Zs, p.Zt, p.cnt,
+                        p.n_g, p.n_st, p.n_lat, p.dt_c, p.models, p.msg)
+    sw = nav_step(k, u_prev, k_ref, y_prev, y_est, log_row, p.msg, p.C, p.beta, p.P, p.om_held, p.dt_g, p.tun, p.xm,
+                  p.Pm, p.gain, p.steady, p.mm, p.I_w, p.G, p.nm, p.nw, p.ref, p.nis, p.R)
     return (1 if sw else 0) + 2 * full
 
 
@@ -275,16 +327,16 @@ class Navigator:
                         self.gain, self.steady, self.mm, self.I_w, self.G, self.nm, self.nw, ref, self.nis, self.R)
         args = (0, np.zeros(3), 0, y_est, y_est, 0) + self._n_args
         _entry(nav_step, args)(*args)
-        self._all_args = self._s_args + (self.C, self.beta, self.P, self.om_held, self.dt_g, self.tuning, self.xm,
-                                         self.Pm, self.gain, self.steady, self.mm, self.I_w, self.G, ref, self.nis,
-                                         self.R)
-        self._k_step = _entry(navigation_step, (1, y, np.zeros(3), 0, y_est, y_est, -1) + self._all_args)
+        self._run = make_handle(NavigationRun(*self._s_args, self.C, self.beta, self.P, self.om_held, self.dt_g,
+                                              self.tuning, self.xm, self.Pm, self.gain, self.steady, self.mm,
+                                              self.I_w, self.G, ref, self.nis, self.R))
+        self._k_step = _entry(navigation_step, (1, y, np.zeros(3), 0, y_est, y_est, -1, self._run))
 
     def step(self, k: int, y, u_prev, k_ref: int, y_prev, y_est, log_row: int) -> bool:
         """Update ``k``: sensors from the truth ``y``, estimators from the sensors and ``u_prev`` (the reference
         is the one given to :meth:`reset`, sampled at ``k_ref``); writes ``y_est`` and returns the switch flag
         of the estimated error."""
-        code = self._k_step(k, y, u_prev, k_ref, y_prev, y_est, log_row, *self._all_args)
+        code = self._k_step(k, y, u_prev, k_ref, y_prev, y_est, log_row, self._run)
         if code > 1:
             self._refill()
         return (code & 1) == 1
