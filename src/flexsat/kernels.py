@@ -170,7 +170,8 @@ def warmup_scenarios(t_final: float = 0.05) -> dict:
     """The closed loops :func:`warm_up` runs: every built-in scenario with the hybrid controller,
     S2 with the ESO off and S4 with the ref[17]-style baseline (the runs of ``flexsat reproduce``),
     each for ``t_final`` seconds with its own actuator and step, plus S2 with the ideal actuator at
-    10 ms (``reproduce --quick``). Name -> :class:`~flexsat.params.Scenario`."""
+    10 ms (``reproduce --quick``) and that case on estimates (modelled sensors, ``navigation.mode =
+    "estimated"``). Name -> :class:`~flexsat.params.Scenario`."""
     from flexsat.config import builtin_names, load_builtin
 
     def short(scn, **ctrl):
@@ -184,6 +185,9 @@ def warmup_scenarios(t_final: float = 0.05) -> dict:
     out["S2_ideal"] = replace(short(s2, kind="hybrid"), wheels=replace(s2.wheels, actuator="ideal"),
                               sim=replace(s2.sim, t_final=t_final, dt=0.01))
     out["S4_baseline"] = short(s4, kind="baseline")
+    # the controller on estimates (docs/navigation.md): sensors, MEKF, modal observer, compiled periods
+    out["S2_estimated"] = replace(out["S2_ideal"], sensors=replace(s2.sensors, kind="modelled"),
+                                  navigation=replace(s2.navigation, mode="estimated"))
     return out
 
 

@@ -23,7 +23,15 @@ Performance: per inner period the Python side builds the measurement and calls
 the controller; everything else (logging every signal of :class:`SimResult`
 into one preallocated matrix whose columns are the table :data:`LOGGED_SIGNALS`
 with offsets :class:`LogLayout`, the RK4 steps in place, the finiteness and
-divergence checks and the next measurement) is one compiled call, :func:`loop_step`.
+divergence checks and the next measurement) is one compiled call, :func:`loop_step`,
+which takes the run's constant data as one handle (:class:`LoopRun`,
+:mod:`flexsat.handles`). With the built-in hybrid controller the periods between two
+MPC steps (and magnetorquer updates) need no Python at all: :func:`fused_periods`
+(:func:`fused_periods_nav` on estimates) runs them in one compiled call, the
+controller's inner update, the navigation step and :func:`loop_step` in the order of
+the Python loop, so the result is bit-identical to it (``simulate(..., fused=False)``,
+``tests/test_sim_fused.py``); the loop returns to Python for an MPC step, a switch of
+the MRP set, a used-up noise block, the last sample or a stopped run.
 The plant equations and diagnostics are those of :mod:`flexsat.dynamics.model`
 (the same kernels ``Plant.step`` and the ``Plant`` diagnostics run), so the
 trajectory is bit-identical to the plain loop over ``Plant`` methods; what is
@@ -65,7 +73,9 @@ from flexsat.dynamics.model import (
 )
 from flexsat.dynamics.plant import Plant
 from flexsat.guidance.tracking import TRACKING_SIZE, mrp_set_switched, tracking_error_into
+from flexsat.control.hybrid import HybridController, inner_update
 from flexsat.handles import make_handle
+from flexsat.navigation.navigator import navigation_step
 from flexsat.params import Scenario
 
 __all__ = ["SimResult", "simulate", "build_plant", "build_controller", "single_threaded_blas", "STATUSES",
@@ -597,6 +607,103 @@ def loop_step(t, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, y_pre
 
 
 @njit(**_JIT)
+def _hybrid_period(t, y_ctl, y, n_sub, k_ref, log_row, mtb, run, ctrl, v_real, robust):
+    """Period ``t = k dt_c`` of the hybrid controller without an MPC step, compiled (:func:`fused_periods`):
+    the controller's inner update on its measurement ``y_ctl`` (the truth ``y``, or the estimate) with
+    :func:`flexsat.control.hybrid.inner_update` on the arrays :func:`flexsat.control.base.tracking_arrays`
+    hands it, taken from the tracking block (with regulation it holds the same values as the attitude
+    and zeros), the robust variant's ``v_real = v_eff + xi_hat``, then :func:`loop_step` with the truth
+    ``y`` as the previous measurement. Returns ``(packed output, next truth measurement, code)``."""
+    m = run.payload.model
+    nw = m.G.shape[1]
+    nm = m.delta.shape[0]
+    o_h = 6 + 2 * nm
+    o_e = o_h + 2 * nw
+    out = inner_update(ctrl, y_ctl[o_e:o_e + 3], y_ctl[3:6], y_ctl[6:6 + nm], y_ctl[6 + nm:o_h], y_ctl[o_h:o_h + nw],
+                       y_ctl[o_e + 6:o_e + 9], y_ctl[o_e + 9:o_e + 12])
+    if robust:
+        for i in range(3):
+            v_real[i] = out[nw + 9 + i] + out[nw + 12 + i]
+    y_next = np.empty(y.shape[0])
+    code = loop_step(t, out[0:nw], mtb, out[nw:nw + 3], out[nw + 3:nw + 6], out[nw + 6:nw + 9], out[nw + 9:nw + 12],
+                     out[nw + 12:nw + 15], log_row, n_sub, y, y_next, k_ref, run)
+    return out, y_next, code
+
+
+@njit(**_JIT)
+def fused_periods(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, ctrl, v_real, robust):
+    """Periods ``k0 .. k_stop - 1`` of the closed loop with the built-in hybrid controller and truth
+    feedback, in one compiled call: exactly what :func:`simulate`'s Python loop does in those periods
+    when none of them has an MPC step, a magnetorquer update or the final sample (the caller chooses
+    ``k_stop`` so), and the measurement ``y`` of ``x_k0`` did not switch its MRP set (same kernels, same
+    order, same arithmetic: bit-identical; ``tests/test_sim_fused.py``).
+
+    ``j`` is the next log row (logged when ``k % log_every == 0``). Stops early after a period whose
+    new state switched the regulated error's MRP set (the controller handles a switch in Python) or
+    is not finite / diverged. Returns ``(periods done, next log row, shadow switches, last code of
+    loop_step, last packed controller output, measurement of the new state)``."""
+    n_sw = 0
+    code = 0
+    out = np.empty(0)
+    k = k0
+    while k < k_stop:
+        row = -1
+        if k % log_every == 0:
+            row = j
+            j += 1
+        out, y, code = _hybrid_period(k * dt_c, y, y, n_sub, k + 1 if k < k_last else k_last, row, mtb, run, ctrl,
+                                      v_real, robust)
+        k += 1
+        low = code & ((1 << 34) - 1)
+        n_sw += low & ((1 << 32) - 1)
+        if (low >> 32) != 0 or (code >> 34) != 0:
+            break
+    return k - k0, j, n_sw, code, out, y
+
+
+@njit(**_JIT)
+def fused_periods_nav(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, u_c, mtb, run, ctrl, v_real, robust,
+                      nav):
+    """:func:`fused_periods` with the controller on estimates: each period starts with the navigation
+    step (:func:`flexsat.navigation.navigator.navigation_step` on the truth ``y`` and the previous
+    command ``u_c``, writing a fresh estimate) and the controller runs on the estimate. Also stops
+    after a period whose navigation step used up a noise block (the caller refills it), and *before*
+    the controller's update when the estimate switched its MRP set: then the returned ``nav_done`` is
+    true and the caller goes on with that period's update. Returns ``(periods done, next log row,
+    shadow switches, last code of loop_step, last packed output, truth measurement, estimate,
+    nav_done, refill)``."""
+    n_sw = 0
+    code = 0
+    out = np.empty(0)
+    nw = ctrl.payload.model.G.shape[1]
+    k = k0
+    nav_done = False
+    refill = False
+    while k < k_stop:
+        row = -1
+        if k % log_every == 0:
+            row = j
+        y_new = np.empty(y_est.shape[0])
+        c = navigation_step(k, y, u_c, k if k < k_last else k_last, y_est, y_new, row, nav)
+        y_est = y_new
+        refill = c > 1
+        if (c & 1) == 1:
+            nav_done = True
+            break
+        if row >= 0:
+            j += 1
+        out, y, code = _hybrid_period(k * dt_c, y_est, y, n_sub, k + 1 if k < k_last else k_last, row, mtb, run,
+                                      ctrl, v_real, robust)
+        u_c = out[nw:nw + 3]
+        k += 1
+        low = code & ((1 << 34) - 1)
+        n_sw += low & ((1 << 32) - 1)
+        if (low >> 32) != 0 or refill:
+            break
+    return k - k0, j, n_sw, code, out, y, y_est, nav_done, refill
+
+
+@njit(**_JIT)
 def attitude_columns(sigma, sigma_err):
     """3-2-1 Euler angles of each row of ``sigma`` (``(n, 3)``) and the principal angle (radians) of each
     row of ``sigma_err`` (``(n,)``; the tracking error ``sigma_BR``, ``sigma_BN`` when regulating)."""
@@ -641,6 +748,19 @@ def _first_bad_signal(code: int, x: np.ndarray, tau: np.ndarray, layout) -> str:
         return names[int(bad[0])] if bad.size else "?"
     om = layout.omega
     return names[om.start + int(np.argmax(np.abs(x[om])))]
+
+
+def _stopped(scenario, code: int, t: float, dt_c: float, j: int, log_every: int, x, tau, layout):
+    """``(message, bad signal, t_stop)`` of a run whose period at ``t`` ended with the loop status ``code``
+    (logged as a warning)."""
+    t_stop = t + dt_c
+    bad_signal = _first_bad_signal(code, x, tau, layout)
+    what = f"became non-finite (first: {bad_signal})" if code == _LOOP_NONFINITE else (
+        f"diverged (|omega| dt > {DIVERGED_TURN_PER_STEP} rad per RK4 step; fastest: {bad_signal})")
+    t_log = (j - 1) * log_every * dt_c
+    message = f"the plant state {what} at t = {t_stop:.6g} s; the log stops at t = {t_log:.6g} s (partial output)"
+    log.warning("%s: %s", scenario.name, message)
+    return message, bad_signal, t_stop
 
 
 def _is_vec(a, n: int) -> bool:
@@ -690,7 +810,8 @@ def _controller_signals(out, nw: int, G_nom: np.ndarray, nan3: np.ndarray, first
     return tau, (u_c, u_c_raw) + rest, True
 
 
-def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False, reference=None) -> SimResult:
+def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False, reference=None,
+             fused: bool = True) -> SimResult:
     """Run the closed loop of ``scenario`` and return a :class:`SimResult`.
 
     Parameters
@@ -704,6 +825,9 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False, r
         omega_RN_N, domega_RN_N)`` (:class:`flexsat.guidance.Reference`); default
         ``flexsat.guidance.build_reference(scenario)`` (nominal data only). Kind ``"regulate"``
         skips the tracking work: ``sigma_BR = sigma_BN``, the arithmetic of regulation.
+    fused : let the built-in hybrid controller's periods without an MPC step run compiled, several
+        per call (:func:`fused_periods`; the result is bit-identical either way, false is the reference
+        path of the tests).
 
     Notes
     -----
@@ -729,7 +853,7 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False, r
             from flexsat.guidance import build_reference
 
             reference = build_reference(scenario)
-        res = _run(scenario, plant, controller, t_wall0, reference_grid(scenario, reference))
+        res = _run(scenario, plant, controller, t_wall0, reference_grid(scenario, reference), fused)
         if reference.kind != "regulate":
             res.provenance["reference"] = reference.describe() if hasattr(reference, "describe") else {
                 "kind": reference.kind}
@@ -761,7 +885,8 @@ def reference_grid(scenario: Scenario, reference=None) -> ReferenceGrid:
     return ReferenceGrid(sigma_RN=arrs[0], omega_RN_N=arrs[1], domega_RN_N=arrs[2], on=True)
 
 
-def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: ReferenceGrid) -> SimResult:
+def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: ReferenceGrid,
+         fused_ok: bool = True) -> SimResult:
     """The closed loop of :func:`simulate` (inside its BLAS context)."""
     from flexsat.control.base import CHECKED_ARRAYS, Measurement
 
@@ -839,12 +964,54 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     n_switches = 0
     switched = False
     status, message, bad_signal, t_stop = "ok", "", "", float("nan")
-    for k in range(n_inner + 1):
+    # the built-in hybrid controller's periods without an MPC step run compiled, several per call
+    # (fused_periods: the same kernels in the same order, bit-identical to this loop's own path)
+    fused = None
+    if fused_ok and type(controller) is HybridController:
+        ctrl_run, v_real, robust, ratio = controller.compiled_inner()
+        fused = True
+    nav_done = False  # the navigation step of period k already ran inside fused_periods_nav
+    k = -1
+    while k < n_inner:
+        k += 1
+        if fused and not switched and not nav_done and k % ratio != 0 and k < n_inner:
+            k_stop = min(n_inner, k + ratio - k % ratio)
+            if manager is not None:
+                k_stop = min(k_stop, k + mm_every - k % mm_every)
+            if nav is None:
+                done, j, nsw, code, out_pack, y = fused_periods(k, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb,
+                                                                run, ctrl_run, v_real, robust)
+            else:
+                done, j, nsw, code, out_pack, y, y_est, nav_done, refill = fused_periods_nav(
+                    k, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, ctl[0], mtb, run, ctrl_run, v_real,
+                    robust, nav.run)
+                if refill:
+                    nav.refill()
+            if done:
+                controller.advance_inner(done)
+                tau, ctl = out_pack[0:nw], (out_pack[nw:nw + 3], out_pack[nw + 3:nw + 6], out_pack[nw + 6:nw + 9],
+                                            out_pack[nw + 9:nw + 12], out_pack[nw + 12:nw + 15])
+                n_switches += nsw
+                switched = (code >> _ERROR_SWITCH_BIT) > 0
+                status_code = (code & low_bits) >> 32
+                if status_code:
+                    k += done - 1
+                    t = k * dt_c
+                    status = _LOOP_STATUS[status_code]
+                    message, bad_signal, t_stop = _stopped(scenario, status_code, t, dt_c, j, log_every, x, tau, L)
+                    break
+            k += done
+            if nav_done:
+                switched = True
+            else:
+                k -= 1
+                continue
         t = k * dt_c
-        if nav is not None and k > 0:  # sensors from the truth y, estimates from the sensors and last u_c
-            y_est_prev, y_est = y_est, empty(n_y)
+        if nav is not None and k > 0 and not nav_done:  # sensors from the truth y, estimates from the sensors
+            y_est_prev, y_est = y_est, empty(n_y)  # and the last u_c
             switched = nav.step(k, y, ctl[0], k if k < k_last else k_last, y_est_prev, y_est,
                                 j if k % log_every == 0 else -1)
+        nav_done = False
         if controller is not None:
             out = update(t, measurement_of(y if nav is None else y_est, switched))
             if convert is False:  # the built-ins: float64 vectors of the right shapes (checked on the first)
@@ -872,14 +1039,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
             code, nsw = nsw >> 32, nsw & _SWITCH_MASK
             n_switches += nsw
             status = _LOOP_STATUS[code]
-            t_stop = t + dt_c
-            bad_signal = _first_bad_signal(code, x, tau, L)
-            what = f"became non-finite (first: {bad_signal})" if code == _LOOP_NONFINITE else (
-                f"diverged (|omega| dt > {DIVERGED_TURN_PER_STEP} rad per RK4 step; fastest: {bad_signal})")
-            t_log = (j - 1) * log_every * dt_c
-            message = (f"the plant state {what} at t = {t_stop:.6g} s; the log stops at t = {t_log:.6g} s "
-                       "(partial output)")
-            log.warning("%s: %s", scenario.name, message)
+            message, bad_signal, t_stop = _stopped(scenario, code, t, dt_c, j, log_every, x, tau, L)
             break
         n_switches += nsw
     R = R[:j]

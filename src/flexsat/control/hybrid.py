@@ -323,6 +323,24 @@ class HybridController(ResolvedKernels):
 
     _arrays = staticmethod(tracking_arrays)
 
+    def compiled_inner(self):
+        """``(run handle, v_real, robust, ratio)``: what the closed loop's compiled periods
+        (:func:`flexsat.sim.fused_periods`) need to do this controller's inner updates without an MPC
+        step themselves: the :class:`HybridRun` handle, the robust variant's realised virtual input
+        (written in place), whether the variant is robust, and the inner updates per MPC step. The
+        loop then calls :meth:`advance_inner` with the number of updates it did."""
+        return self._k_run, self._v_real, self._robust, self.ratio
+
+    def advance_inner(self, n: int) -> None:
+        """Count ``n`` inner updates done by the compiled loop (:meth:`compiled_inner`); none of them
+        may have been due an MPC step."""
+        if not self._ready:
+            raise RuntimeError("HybridController.advance_inner called before reset")
+        c = self._count
+        if (c % self.ratio) == 0 or (c % self.ratio) + n > self.ratio:
+            raise RuntimeError(f"advance_inner({n}) at update {c} would skip an MPC step (every {self.ratio})")
+        self._count = c + n
+
     @property
     def xi_hat(self) -> np.ndarray:
         """Current (prior) ESO estimate, zero when the ESO is off."""

@@ -327,21 +327,22 @@ class Navigator:
                         self.gain, self.steady, self.mm, self.I_w, self.G, self.nm, self.nw, ref, self.nis, self.R)
         args = (0, np.zeros(3), 0, y_est, y_est, 0) + self._n_args
         _entry(nav_step, args)(*args)
-        self._run = make_handle(NavigationRun(*self._s_args, self.C, self.beta, self.P, self.om_held, self.dt_g,
+        self.run = make_handle(NavigationRun(*self._s_args, self.C, self.beta, self.P, self.om_held, self.dt_g,
                                               self.tuning, self.xm, self.Pm, self.gain, self.steady, self.mm,
                                               self.I_w, self.G, ref, self.nis, self.R))
-        self._k_step = _entry(navigation_step, (1, y, np.zeros(3), 0, y_est, y_est, -1, self._run))
+        self._k_step = _entry(navigation_step, (1, y, np.zeros(3), 0, y_est, y_est, -1, self.run))
 
     def step(self, k: int, y, u_prev, k_ref: int, y_prev, y_est, log_row: int) -> bool:
         """Update ``k``: sensors from the truth ``y``, estimators from the sensors and ``u_prev`` (the reference
         is the one given to :meth:`reset`, sampled at ``k_ref``); writes ``y_est`` and returns the switch flag
         of the estimated error."""
-        code = self._k_step(k, y, u_prev, k_ref, y_prev, y_est, log_row, self._run)
+        code = self._k_step(k, y, u_prev, k_ref, y_prev, y_est, log_row, self.run)
         if code > 1:
-            self._refill()
+            self.refill()
         return (code & 1) == 1
 
-    def _refill(self) -> None:
+    def refill(self) -> None:
+        """Draw a new block of normals for every sensor whose block is used up."""
         for i, (r, w) in enumerate(zip(self.rngs, self.widths)):
             if self.cnt[i] >= CHUNK:
                 self.Z[i][:, :] = r.standard_normal((CHUNK, w))

@@ -1,0 +1,103 @@
+"""The compiled periods of the closed loop (flexsat.sim.fused_periods) against the loop's Python path.
+
+``simulate(..., fused=True)`` (the default) runs the built-in hybrid controller's periods without an MPC
+step inside one compiled call; ``fused=False`` runs every period through ``HybridController.update``.
+The two run the same kernels in the same order, so every logged signal, the MPC log, the navigation
+log, the switch count and the status must be *identical* (bit for bit), not merely close.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from flexsat.config import load_builtin, validate_scenario
+from flexsat.control.hybrid import HybridController
+from flexsat.sim import simulate
+
+
+def _case(name, t_final, **changes):
+    scn = load_builtin(name)
+    scn = replace(scn, sim=replace(scn.sim, t_final=t_final), **changes)
+    validate_scenario(scn)
+    return scn
+
+
+def _estimated(scn, latency=0.0):
+    st = replace(scn.sensors.star_tracker, latency=latency)
+    return replace(scn, sensors=replace(scn.sensors, kind="modelled", star_tracker=st),
+                   navigation=replace(scn.navigation, mode="estimated"))
+
+
+def _assert_identical(a, b):
+    assert (a.status, a.message, a.n_switches, a.bad_signal) == (b.status, b.message, b.n_switches, b.bad_signal)
+    np.testing.assert_equal(a.t_stop, b.t_stop)
+    cols_a, cols_b = a.columns(), b.columns()
+    assert list(cols_a) == list(cols_b)
+    for name in cols_a:
+        np.testing.assert_array_equal(cols_a[name], cols_b[name], err_msg=name)
+    for name in a.mpc:
+        np.testing.assert_array_equal(a.mpc[name][:0] if name == "solve_time" else a.mpc[name],
+                                      b.mpc[name][:0] if name == "solve_time" else b.mpc[name], err_msg=name)
+    assert (a.navigation is None) == (b.navigation is None)
+    if a.navigation is not None:
+        for name in a.navigation:
+            np.testing.assert_array_equal(a.navigation[name], b.navigation[name], err_msg=name)
+
+
+CASES = {
+    # regulation, paper variant, ideal wheels, eq78 disturbance and faults
+    "S2": lambda: _case("S2", 12.0),
+    # robust variant tracking a planned slew
+    "S2_planned": lambda: _case("S2_planned", 12.0),
+    # DC-motor wheels (ten RK4 steps per period), environment and magnetorquer updates between blocks
+    "S2_dump": lambda: _case("S2_dump", 20.0),
+    # the controller on estimates: sensors, MEKF and modal observer inside the compiled periods, with
+    # star-tracker latency and a log every 5 periods (rows and noise blocks counted across blocks)
+    "S2_estimated": lambda: _estimated(_case("S2", 12.0), latency=0.05),
+    # a spin reference: the plant's MRP switches its shadow set inside compiled blocks
+    "spin": lambda: _case("S2_planned", 30.0),
+}
+
+
+def _spin(scn):
+    ref = replace(scn.reference, kind="spin", omega_RN_N=np.array([0.0, 0.0, 0.3]))
+    return replace(scn, reference=ref)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_compiled_periods_are_bit_identical_to_the_python_loop(name):
+    scn = CASES[name]()
+    if name == "spin":
+        scn = _spin(scn)
+        validate_scenario(scn)
+    if name == "S2_estimated":
+        scn = replace(scn, sim=replace(scn.sim, dt_log=0.05))
+        validate_scenario(scn)
+    a, b = simulate(scn), simulate(scn, fused=False)
+    assert a.status == "ok"
+    if name == "spin":
+        assert a.n_switches > 0  # the shadow switches counted inside the compiled periods
+    _assert_identical(a, b)
+
+
+def test_a_divergence_inside_the_compiled_periods_is_reported_as_the_python_loop_reports_it():
+    scn = _case("S2", 3.0)
+    scn = replace(scn, disturbance=replace(scn.disturbance, kind="constant", constant=np.array([0.0, 0.0, 1e7])))
+    validate_scenario(scn)
+    a, b = simulate(scn), simulate(scn, fused=False)
+    assert a.status == "diverged" and "diverged" in a.message
+    _assert_identical(a, b)
+
+
+def test_an_update_due_an_mpc_step_cannot_be_skipped():
+    scn = _case("S2", 1.0)
+    ctl = HybridController.from_scenario(scn)
+    res = simulate(scn, controller=ctl)  # the loop leaves the controller after its last update
+    assert res.status == "ok"
+    n = ctl._count
+    with pytest.raises(RuntimeError, match="skip an MPC step"):
+        ctl.advance_inner(ctl.ratio)
+    assert ctl._count == n
