@@ -905,8 +905,14 @@ class Navigation(_Section):
     bias_sigma0: float = param(1.0, "deg/h", "Initial 1-sigma of the MEKF gyro-bias estimate (initial estimate "
                                "zero).", "C", range=_GT0)
     torque_sigma: float = param(0.5, "N m", "Modal observer: 1-sigma of the white body-torque uncertainty per "
-                                "axis (covers faults and gyroscopic terms the linear model omits).", "C",
-                                range=_GE0)
+                                "axis, held over a period (the fast part: gyroscopic terms the linear model omits, "
+                                "torque steps).", "C", range=_GE0)
+    torque_mismatch_sigma: float = param(
+        1.0, "N m", "Modal observer: stationary 1-sigma per axis of the first-order Gauss-Markov body-torque "
+        "mismatch d (effective minus commanded torque: faults, inertia error, disturbances) the filter estimates "
+        "as 3 more states; 0 = no mismatch state (docs/navigation.md).", "C", range=_GE0)
+    torque_mismatch_tau: float = param(1.0, "s", "Modal observer: correlation time of the torque mismatch d.",
+                                       "C", range=_GT0)
     modal_sigma: float = param(1e-3, "kg^1/2 m/s^(3/2)", "Modal observer: white acceleration noise on each "
                                "eta_dot.", "C", range=_GT0)
     eta_sigma0: float = param(0.05, "kg^1/2 m", "Modal observer: initial 1-sigma of eta and eta_dot (initial "

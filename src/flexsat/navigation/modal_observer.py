@@ -12,8 +12,23 @@ on ``u`` over the filter period ``dt`` (``Phi = e^{A dt}``, ``Gamma = int_0^dt e
 the process noise of a white torque uncertainty of ``torque_sigma`` N m (1 sigma, per axis, held
 over ``dt``: ``Q_d = Gamma Gamma^T torque_sigma^2`` plus ``modal_sigma^2 dt`` on ``eta_dot``).
 Measurements: the strain sensors ``y = delta_p^T eta + v``, ``R = strain_sigma^2 I``.
-Joseph-form update; the filter gives ``eta_hat`` and ``eta_dot_hat``. Once the covariance has reached the
-fixed point of the Riccati recursion the filter keeps its gain (:func:`modal_step`).
+
+Torque mismatch (``mismatch_sigma > 0``): the torque that excites the modes is ``u_c + d``, with
+``d`` (3, N m) the mismatch between the effective and the commanded torque (effectiveness loss and
+bias of the actuators, the truth inertia, disturbances, all seen through the nominal model), a
+first-order Gauss-Markov process estimated as three more states (an input-disturbance observer;
+Simon, *Optimal State Estimation*, 2006, §7.1; Gelb, *Applied Optimal Estimation*, 1974, §4.6)::
+
+    d_dot = -d / tau_d + w_d,   E[w_d w_d^T] = (2 sigma_d^2 / tau_d) I       (stationary 1-sigma sigma_d)
+    x_a = [eta | eta_dot | d],  A_a = [[A, B], [0, -I / tau_d]],  B_a = [B; 0]
+
+``Phi_a``, ``Gamma_a`` by the same zero-order hold, the Gauss-Markov part of ``Q`` by Van Loan's
+method (``expm([[-A_a, G q G^T], [0, A_a^T]] dt)``, ``G = [0; I]``), the white-torque and modal parts
+as above; ``H_a = [delta_p^T | 0 | 0]``. ``d`` is observable from the strain: a constant ``d`` gives
+a static deflection ``eta = -A^-1 B d`` seen by full-rank ``delta_p^T``.
+
+Joseph-form update; the filter gives ``eta_hat``, ``eta_dot_hat`` (and ``d_hat``). Once the covariance
+has reached the fixed point of the Riccati recursion the filter keeps its gain (:func:`modal_step`).
 """
 
 from __future__ import annotations
@@ -30,8 +45,9 @@ __all__ = ["ModalModel", "modal_model", "modal_step", "run_modal_observer", "Mod
 
 
 class ModalModel(NamedTuple):
-    """The discrete modal model of :func:`modal_model`: ``Phi`` (2N, 2N), ``Gamma`` (2N, 3), ``Q`` (2N, 2N),
-    ``H`` (3, 2N), ``R`` (3, 3), ``dt`` (s)."""
+    """The discrete modal model of :func:`modal_model` with ``n = 2N + n_d`` states: ``Phi`` (n, n),
+    ``Gamma`` (n, 3), ``Q`` (n, n), ``H`` (3, n), ``R`` (3, 3), ``dt`` (s), ``n_d`` the number of
+    torque-mismatch states (0 or 3, last in the state)."""
 
     Phi: np.ndarray
     Gamma: np.ndarray
@@ -39,6 +55,7 @@ class ModalModel(NamedTuple):
     H: np.ndarray
     R: np.ndarray
     dt: float
+    n_d: int
 
 
 def continuous_modal_model(spacecraft, wheels, piezo) -> tuple[np.ndarray, np.ndarray]:
@@ -67,25 +84,42 @@ def continuous_modal_model(spacecraft, wheels, piezo) -> tuple[np.ndarray, np.nd
 
 
 def modal_model(spacecraft, wheels, piezo, dt: float, *, torque_sigma: float, modal_sigma: float,
-                strain_sigma: float) -> ModalModel:
-    """The :class:`ModalModel` at period ``dt`` (ZOH; process noise of the module docstring)."""
+                strain_sigma: float, mismatch_sigma: float = 0.0, mismatch_tau: float = 1.0) -> ModalModel:
+    """The :class:`ModalModel` at period ``dt`` (ZOH; process noise of the module docstring); with
+    ``mismatch_sigma > 0`` (N m) augmented by the Gauss-Markov torque mismatch of correlation time
+    ``mismatch_tau`` (s)."""
     A, B = continuous_modal_model(spacecraft, wheels, piezo)
     n = A.shape[0]
     N = n // 2
-    Maug = np.zeros((n + 3, n + 3))
-    Maug[:n, :n] = A
-    Maug[:n, n:] = B
+    nd = 3 if mismatch_sigma > 0.0 else 0
+    if nd:
+        Aa = np.zeros((n + nd, n + nd))
+        Aa[:n, :n] = A
+        Aa[:n, n:] = B
+        Aa[n:, n:] = -np.eye(nd) / mismatch_tau
+        A, B = Aa, np.vstack([B, np.zeros((nd, 3))])
+    na = n + nd
+    Maug = np.zeros((na + 3, na + 3))
+    Maug[:na, :na] = A
+    Maug[:na, na:] = B
     E = scipy.linalg.expm(Maug * dt)
-    Phi, Gamma = E[:n, :n], E[:n, n:]
+    Phi, Gamma = E[:na, :na], E[:na, na:]
     Q = torque_sigma**2 * Gamma @ Gamma.T
-    Q[N:, N:] += modal_sigma**2 * dt * np.eye(N)
+    Q[N:n, N:n] += modal_sigma**2 * dt * np.eye(N)
+    if nd:  # Van Loan: Q_gm = int_0^dt e^{A s} G q G^T e^{A^T s} ds
+        F = np.zeros((2 * na, 2 * na))
+        F[:na, :na] = -A
+        F[n:na, na + n:] = 2.0 * mismatch_sigma**2 / mismatch_tau * np.eye(nd)
+        F[na:, na:] = A.T
+        EF = scipy.linalg.expm(F * dt)
+        Q += EF[na:, na:].T @ EF[:na, na:]
     Q = 0.5 * (Q + Q.T)
     dp = np.asarray(spacecraft.modes.delta_p, dtype=float)
-    H = np.zeros((3, n))
+    H = np.zeros((3, na))
     H[:, :N] = dp.T
     R = strain_sigma**2 * np.eye(3)
     c = np.ascontiguousarray
-    return ModalModel(c(Phi), c(Gamma), c(Q), c(H), c(R), float(dt))
+    return ModalModel(c(Phi), c(Gamma), c(Q), c(H), c(R), float(dt), nd)
 
 
 #: Relative change of ``P`` over one period below which the Riccati recursion has reached its fixed
@@ -95,12 +129,12 @@ STEADY_RTOL = 1e-13
 
 @njit(cache=True)
 def modal_step(x, P, u, y, m, gain, steady):
-    """One filter period in place on ``x`` (2N,), ``P`` (2N, 2N): predict with ``u`` (3,) held, then update
+    """One filter period in place on ``x`` (n,), ``P`` (n, n): predict with ``u`` (3,) held, then update
     with the strain measurement ``y`` (3,) taken at the end of the period (Joseph form). Returns the NIS.
 
     The model is time invariant, so ``P`` converges to the fixed point of the Riccati recursion; once one
     period changes it by less than :data:`STEADY_RTOL` of its size, ``steady[0]`` is set, the gain and
-    ``S^-1`` are kept in ``gain`` ((2N + 3, 3): ``K`` then ``S^-1``) and later periods skip the covariance
+    ``S^-1`` are kept in ``gain`` ((n + 3, 3): ``K`` then ``S^-1``) and later periods skip the covariance
     recursion (the same numbers to rounding, for a fraction of the work).
     """
     n = x.shape[0]
@@ -146,7 +180,7 @@ def modal_step(x, P, u, y, m, gain, steady):
 @njit(cache=True)
 def run_modal_observer(x0, P0, U, Y, m):
     """The filter over inputs ``U`` (n, 3) and measurements ``Y`` (n, 3); returns the estimates after each
-    period (n, 2N), the covariances (n, 2N, 2N) and the NIS (n,)."""
+    period (n, n_x), the covariances (n, n_x, n_x) and the NIS (n,)."""
     n = U.shape[0]
     x = x0.copy()
     P = P0.copy()
@@ -163,15 +197,17 @@ def run_modal_observer(x0, P0, U, Y, m):
 
 
 class ModalObserver:
-    """The filter as an object: :meth:`step` once per period; :attr:`eta_hat`, :attr:`eta_dot_hat` are views."""
+    """The filter as an object: :meth:`step` once per period; :attr:`eta_hat`, :attr:`eta_dot_hat`,
+    :attr:`d_hat` (empty without the mismatch state) are views."""
 
     def __init__(self, model: ModalModel, x0, P0):
         self.model = model
         self.x = np.array(x0, dtype=float)
         self.P = np.array(P0, dtype=float)
-        N = self.x.shape[0] // 2
+        N = (self.x.shape[0] - model.n_d) // 2
         self.eta_hat = self.x[:N]
-        self.eta_dot_hat = self.x[N:]
+        self.eta_dot_hat = self.x[N:2 * N]
+        self.d_hat = self.x[2 * N:]
         self.nis = float("nan")
         self.gain = np.zeros((self.x.shape[0] + 3, 3))
         self.steady = np.zeros(1, dtype=np.int64)

@@ -22,7 +22,8 @@ factor, misalignment or quantisation, which act as unmodelled errors.
 
 Initialisation (:meth:`Navigator.reset`): the MEKF starts from the star-tracker sample of ``t = 0``
 (``C_hat = C_BS C_SN,m``, ``P_att = R_B``; that sample is not used again), a zero bias estimate
-with ``navigation.bias_sigma0``, the modal observer from zero with ``navigation.eta_sigma0``.
+with ``navigation.bias_sigma0``, the modal observer from zero with ``navigation.eta_sigma0``, its torque-mismatch state (``navigation.torque_mismatch_sigma > 0``)
+from zero with that stationary 1-sigma.
 
 Noise: each sensor draws standard normals from its own stream (:func:`~flexsat.navigation.sensors.sensor_rng`)
 in blocks of :data:`CHUNK` samples, so a run's noise does not depend on its length.
@@ -55,7 +56,8 @@ from flexsat.navigation.sensors import (
 from flexsat.navigation.small import mm_bt
 from flexsat.params import Piezo
 
-__all__ = ["Navigator", "NavigationRun", "sensors_step", "nav_step", "navigation_step", "CHUNK", "NAV_LOG_NAMES"]
+__all__ = ["Navigator", "NavigationRun", "sensors_step", "nav_step", "navigation_step", "CHUNK", "NAV_LOG_NAMES",
+           "nav_log_widths"]
 
 #: Samples per block of pre-drawn normals of each sensor.
 CHUNK = 4096
@@ -172,6 +174,9 @@ def nav_step(k, u_prev, k_ref, y_prev, y, log_row, msg, C, beta, P, om_held, dt_
             row[15 + 2 * nm + j] = Pm[j, j]
         row[15 + 4 * nm] = nis[0]
         row[16 + 4 * nm] = nis[1]
+        for j in range(xm.shape[0] - 2 * nm):  # the torque-mismatch estimate (none: the log keeps NaN)
+            row[17 + 4 * nm + j] = xm[2 * nm + j]
+            row[20 + 4 * nm + j] = Pm[2 * nm + j, 2 * nm + j]
     return sw
 
 
@@ -185,7 +190,8 @@ class NavigationRun(NamedTuple):
     each sensor and ``cnt`` (4,) their next rows; ``n_g``, ``n_st``, ``n_lat`` gyro and star-tracker
     periods and latency in updates; ``dt_c`` (s); ``models`` the sensor models; ``msg`` the sensor message.
     Flight side (:func:`nav_step`): MEKF ``C``, ``beta``, ``P``, held rate ``om_held``, gyro period
-    ``dt_g`` (s), tuning ``tun``; modal observer ``xm``, ``Pm``, ``gain``, ``steady``, model ``mm``;
+    ``dt_g`` (s), tuning ``tun``; modal observer ``xm`` (``2 nm + mm.n_d``: ``eta``, ``eta_dot`` and the
+    torque mismatch), ``Pm``, ``gain``, ``steady``, model ``mm``;
     nominal ``I_w``, ``G``; the reference grid ``ref``; ``nis`` (2,); the navigation log ``R``.
     """
 
@@ -241,7 +247,13 @@ def navigation_step(k, y, u_prev, k_ref, y_prev, y_est, log_row, run):
 
 #: Column groups of the navigation log (``SimResult.navigation``), in order, with their widths.
 NAV_LOG_NAMES = ("sigma_hat", "omega_hat", "beta_hat", "P_att_beta_diag", "eta_hat", "eta_dot_hat",
-                 "P_modal_diag", "nis_star_tracker", "nis_modal")
+                 "P_modal_diag", "nis_star_tracker", "nis_modal", "torque_mismatch_hat", "P_mismatch_diag")
+
+
+def nav_log_widths(nm: int) -> tuple[int, ...]:
+    """Widths of the groups of :data:`NAV_LOG_NAMES` for ``nm`` modes; the torque-mismatch groups
+    (estimate and variance, N m and N^2 m^2) stay NaN without that state."""
+    return (3, 3, 3, 6, nm, nm, 2 * nm, 1, 1, 3, 3)
 
 
 def _entry(dispatcher, args):
@@ -281,7 +293,8 @@ class Navigator:
         # the nominal piezo loop: the scenario's when controller.piezo is on (the rule of the plant)
         piezo = scenario.piezo if ctl.piezo else Piezo(mode="off")
         self.mm = modal_model(scenario.spacecraft, scenario.wheels, piezo, self.dt_c, torque_sigma=nv.torque_sigma,
-                              modal_sigma=nv.modal_sigma, strain_sigma=sn.strain.sigma)
+                              modal_sigma=nv.modal_sigma, strain_sigma=sn.strain.sigma,
+                              mismatch_sigma=nv.torque_mismatch_sigma, mismatch_tau=nv.torque_mismatch_tau)
         self.rngs = [sensor_rng(sn.seed, name) for name in ("gyro", "star_tracker", "strain", "tachometer")]
         self.widths = (9, 3, 3, self.nw)
         self.Z = [r.standard_normal((CHUNK, w)) for r, w in zip(self.rngs, self.widths)]
@@ -296,12 +309,14 @@ class Navigator:
         self.P = np.zeros((6, 6))
         self.om_held = np.zeros(3)
         n2 = 2 * self.nm
-        self.xm = np.zeros(n2)
-        self.Pm = np.eye(n2) * nv.eta_sigma0**2
-        self.gain = np.zeros((n2 + 3, 3))
+        nx = n2 + self.mm.n_d
+        self.xm = np.zeros(nx)
+        self.Pm = np.eye(nx) * nv.eta_sigma0**2
+        self.Pm[n2:, n2:] = np.eye(self.mm.n_d) * nv.torque_mismatch_sigma**2
+        self.gain = np.zeros((nx + 3, 3))
         self.steady = np.zeros(1, dtype=np.int64)
         self.nis = np.zeros(2)
-        self.width = 17 + 4 * self.nm
+        self.width = sum(nav_log_widths(self.nm))
         self.R = np.full((n_log, self.width), np.nan)
         self._bias_sigma0 = float(nv.bias_sigma0) * DEG_PER_H
 
@@ -352,7 +367,7 @@ class Navigator:
         """The navigation log as named arrays (first ``n_rows`` rows; :data:`NAV_LOG_NAMES`)."""
         R, nm = self.R[:n_rows], self.nm
         out, o = {}, 0
-        for name, w in zip(NAV_LOG_NAMES, (3, 3, 3, 6, nm, nm, 2 * nm, 1, 1)):
+        for name, w in zip(NAV_LOG_NAMES, nav_log_widths(nm)):
             out[name] = R[:, o].copy() if w == 1 else np.ascontiguousarray(R[:, o:o + w])
             o += w
         return out
