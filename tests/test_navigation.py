@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numba import njit
 
-from conftest import IDENTITY_RTOL, INVARIANT_RTOL, assert_close_to_signal
+from conftest import IDENTITY_RTOL, INVARIANT_RTOL, PATH_RTOL, assert_close_to_signal
 from flexsat.attitude import dcm_to_mrp, mrp_G, mrp_switch, mrp_to_dcm
 from flexsat.config import load_builtin
 from flexsat.navigation import metrics, sensors
@@ -249,36 +249,117 @@ def test_modal_model_is_the_plant_linearised_at_rest():
         assert_close_to_signal(np.concatenate([xd[L.eta], xd[L.eta_dot]]), want, INVARIANT_RTOL)
 
 
-def test_modal_observer_is_consistent_over_50_runs_on_the_nominal_plant():
-    scn = load_builtin("S2")
-    dt = 0.01
-    m = modal_model(scn.spacecraft, scn.wheels, scn.piezo, dt, torque_sigma=0.2, modal_sigma=1e-3,
-                    strain_sigma=1e-3)
-    n2 = m.Phi.shape[0]
+def _modal_mc(filt, truth, *, sigma_d0=0.0, u_offset=None, seed=99):
+    """50 runs of ``filt`` on data drawn from the model ``truth`` (its own process and strain noise, initial
+    state from the filter's prior) driven by the square-wave torque ``U`` (plus ``u_offset``, N m, on the truth
+    only). Returns the truth and estimates (runs, n, .), the covariances of the last run, the NIS (runs, n)."""
+    dt = filt.dt
     n = 3000
     t = np.arange(n) * dt
     U = np.column_stack([2.0 * np.sign(np.sin(0.4 * t)), -1.5 * np.sign(np.sin(0.25 * t)), np.sin(0.7 * t)])
-    P0 = np.eye(n2) * 0.05**2
-    Lq = np.linalg.cholesky(m.Q + 1e-30 * np.eye(n2))
-    rng = np.random.default_rng(99)
-    x = rng.normal(size=(RUNS, n2)) * 0.05  # all runs at once (truth drawn from the filter's own model)
-    X, Y = np.empty((RUNS, n, n2)), np.empty((RUNS, n, 3))
+    U_true = U if u_offset is None else U + np.asarray(u_offset)
+    nf, nt = filt.Phi.shape[0], truth.Phi.shape[0]
+    s0 = np.full(max(nf, nt), 0.05)
+    s0[nf - filt.n_d:] = sigma_d0
+    P0 = np.diag(s0[:nf] ** 2)
+    Lq = np.linalg.cholesky(truth.Q + 1e-30 * np.eye(nt))
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(RUNS, nt)) * s0[:nt]  # all runs at once
+    X, Y = np.empty((RUNS, n, nt)), np.empty((RUNS, n, 3))
     for k in range(n):
-        x = x @ m.Phi.T + U[k] @ m.Gamma.T + rng.standard_normal((RUNS, n2)) @ Lq.T
+        x = x @ truth.Phi.T + U_true[k] @ truth.Gamma.T + rng.standard_normal((RUNS, nt)) @ Lq.T
         X[:, k] = x
-        Y[:, k] = x @ m.H.T + 1e-3 * rng.standard_normal((RUNS, 3))
-    nees, nis, rms_prior, rms_post = [], [], [], []
+        Y[:, k] = x @ truth.H.T + 1e-3 * rng.standard_normal((RUNS, 3))
+    Xh, nis = np.empty((RUNS, n, nf)), np.empty((RUNS, n))
+    nees_modal, nees = np.empty((RUNS, n)), np.empty((RUNS, n))
+    N2 = nf - filt.n_d
     for r in range(RUNS):
-        Xh, Ps, ni = run_modal_observer(np.zeros(n2), P0, U, np.ascontiguousarray(Y[r]), m)
-        nees.append(metrics.nees(X[r] - Xh, Ps))
-        nis.append(ni)
-        rms_prior.append(np.sqrt(np.mean(X[r, n // 2:] ** 2)))
-        rms_post.append(np.sqrt(np.mean((X[r] - Xh)[n // 2:] ** 2)))
+        Xh[r], Ps, nis[r] = run_modal_observer(np.zeros(nf), P0, U, np.ascontiguousarray(Y[r]), filt)
+        nees_modal[r] = metrics.nees(X[r, :, :N2] - Xh[r, :, :N2], Ps[:, :N2, :N2])
+        nees[r] = metrics.nees(X[r] - Xh[r], Ps) if nt == nf else np.nan
+    return X, Xh, Ps, nis, nees_modal, nees
+
+
+def _s2_modal(**kw):
+    scn = load_builtin("S2")
+    return modal_model(scn.spacecraft, scn.wheels, scn.piezo, 0.01, torque_sigma=0.2, modal_sigma=1e-3,
+                       strain_sigma=1e-3, **kw)
+
+
+def test_modal_observer_is_consistent_over_50_runs_on_the_nominal_plant():
+    m = _s2_modal()
+    n2 = m.Phi.shape[0]
+    X, Xh, _, nis, nees, _ = _modal_mc(m, m)
+    n = X.shape[1]
     lo, hi = metrics.chi2_band(n2, RUNS)
-    assert _fraction_in_band(np.mean(nees, axis=0), lo, hi) >= 0.90
+    assert _fraction_in_band(nees.mean(axis=0), lo, hi) >= 0.90
     lo3, hi3 = metrics.chi2_band(3, RUNS)
-    assert _fraction_in_band(np.mean(nis, axis=0), lo3, hi3) >= 0.90
+    assert _fraction_in_band(nis.mean(axis=0), lo3, hi3) >= 0.90
+    rms_prior = np.sqrt(np.mean(X[:, n // 2:] ** 2, axis=(1, 2)))
+    rms_post = np.sqrt(np.mean((X - Xh)[:, n // 2:] ** 2, axis=(1, 2)))
     assert np.mean(rms_post) < 0.1 * np.mean(rms_prior)
+
+
+SIGMA_D, TAU_D = 1.0, 10.0  # the defaults navigation.torque_mismatch_sigma, torque_mismatch_tau
+
+
+def test_torque_mismatch_state_is_a_discretised_gauss_markov_process():
+    m0, m = _s2_modal(), _s2_modal(mismatch_sigma=SIGMA_D, mismatch_tau=TAU_D)
+    assert m0.n_d == 0 and m.n_d == 3 and m.Phi.shape == (9, 9) and m.H.shape == (3, 9)
+    dt, e = m.dt, np.exp(-m.dt / TAU_D)
+    assert_close_to_signal(m.Phi[6:, 6:], e * np.eye(3), IDENTITY_RTOL)
+    assert_close_to_signal(m.Q[6:, 6:], SIGMA_D**2 * (1 - e**2) * np.eye(3), PATH_RTOL)  # Van Loan = exact GM
+    assert np.array_equal(m.Gamma[6:], np.zeros((3, 3))) and np.array_equal(m.H[:, 6:], np.zeros((3, 3)))
+    assert_close_to_signal(m.Phi[:6, :6], m0.Phi, PATH_RTOL)  # the modal block: the model without the state
+    assert np.all(np.linalg.eigvalsh(m.Q) > -1e-18)
+    # observable: the observability matrix of (Phi, H) has full rank (d shows as a static deflection)
+    O = np.vstack([m.H @ np.linalg.matrix_power(m.Phi, k) for k in range(9)])
+    assert np.linalg.matrix_rank(O / np.abs(O).max(axis=0), tol=1e-9) == 9
+
+
+def test_modal_observer_with_torque_mismatch_is_consistent_over_50_runs_on_its_own_model():
+    m = _s2_modal(mismatch_sigma=SIGMA_D, mismatch_tau=TAU_D)
+    _, _, _, nis, _, nees = _modal_mc(m, m, sigma_d0=SIGMA_D)
+    lo, hi = metrics.chi2_band(9, RUNS)
+    assert _fraction_in_band(nees.mean(axis=0), lo, hi) >= 0.90
+    lo3, hi3 = metrics.chi2_band(3, RUNS)
+    assert _fraction_in_band(nis.mean(axis=0), lo3, hi3) >= 0.90
+
+
+def test_torque_mismatch_state_on_the_nominal_plant_is_conservative_and_costs_little():
+    """On a plant without mismatch (d = 0) the NIS stays in its band and the modal NEES below its upper bound
+    (a little conservative: the filter expects a mismatch that is not there); the estimation error grows
+    by at most 15 %."""
+    m0, m = _s2_modal(), _s2_modal(mismatch_sigma=SIGMA_D, mismatch_tau=TAU_D)
+    X, Xh0, _, _, _, _ = _modal_mc(m0, m0)
+    _, Xh, _, nis, nees_modal, _ = _modal_mc(m, m0, sigma_d0=SIGMA_D)
+    lo3, hi3 = metrics.chi2_band(3, RUNS)
+    assert _fraction_in_band(nis.mean(axis=0), lo3, hi3) >= 0.90
+    lo, hi = metrics.chi2_band(6, RUNS)
+    avg = nees_modal.mean(axis=0)
+    assert np.mean(avg <= hi) >= 0.975 and 0.8 * 6 < avg.mean() < 6.0
+    n = X.shape[1]
+    e0 = np.sqrt(np.mean((X - Xh0)[:, n // 2:] ** 2))
+    e1 = np.sqrt(np.mean((X - Xh[..., :6])[:, n // 2:] ** 2))
+    assert e1 < 1.15 * e0
+
+
+def test_torque_mismatch_state_estimates_a_constant_torque_offset():
+    """A constant offset of the torque that drives the modes (a bias the command does not contain): the filter
+    without the mismatch state is inconsistent (NIS far above 3), the one with it estimates the offset."""
+    d0 = np.array([0.8, -0.5, 0.3])
+    m0, m = _s2_modal(), _s2_modal(mismatch_sigma=SIGMA_D, mismatch_tau=TAU_D)
+    _, _, _, nis0, _, _ = _modal_mc(m0, m0, u_offset=d0)
+    _, Xh, Ps, nis, _, _ = _modal_mc(m, m0, u_offset=d0, sigma_d0=SIGMA_D)
+    n = nis.shape[1]
+    lo3, hi3 = metrics.chi2_band(3, RUNS)
+    assert nis0[:, n // 2:].mean() > 2 * 3 and _fraction_in_band(nis0[:, n // 2:].mean(axis=0), lo3, hi3) < 0.05
+    assert _fraction_in_band(nis[:, n // 2:].mean(axis=0), lo3, hi3) >= 0.90
+    err = Xh[:, -1, 6:] - d0
+    assert np.mean(np.abs(err) <= 3 * np.sqrt(np.diag(Ps[-1])[6:])) >= 0.95
+    # the time-and-run average over the second half: the offset within 5 % (each sample also carries the
+    # estimate of the white torque noise of the truth, 0.2 N m per period)
+    assert_close_to_signal(Xh[:, n // 2:, 6:].mean(axis=(0, 1)), d0, 0.05)
 
 
 # --------------------------------------------------------------------------------------------- metrics

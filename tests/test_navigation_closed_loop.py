@@ -158,3 +158,33 @@ def test_simulate_cli_reports_pointing_metrics_of_a_run_on_estimates(tmp_path, c
     assert 0.5 < m["knowledge_p95_arcsec"] < 30.0 and 0.5 < m["ape_p95_arcsec"] <= 360.0
     assert m["rpe_p95_arcsec"] < m["ape_p95_arcsec"]
     assert "ape_p95_arcsec" in capsys.readouterr().out
+
+
+def test_modal_observer_is_consistent_in_the_faulted_slew_and_estimates_the_torque_mismatch():
+    """S2's first 20 s: the torque saturates at 5 N m while the actuators deliver 60/50/40 % of it to a spacecraft
+    30 % heavier than the nominal model. With the torque-mismatch state the modal NIS is that of a consistent
+    filter (mean within 20 % of 3, 95 % band per sample); without it (torque_mismatch_sigma = 0, white torque
+    noise only) the mean NIS is above 10. The estimated mismatch at saturation is the rigid-body
+    estimate -(1 - E_i / s) u_c (E_i the effectiveness, s = 1.3 the inertia scale) within 0.15 u_c."""
+    from flexsat.navigation import metrics
+
+    def run(**nav):
+        s = replace(_s2(), sim=replace(_s2().sim, t_final=20.0))
+        s = replace(s, navigation=replace(s.navigation, **nav))
+        validate_scenario(s)
+        return simulate(s)
+
+    r = run()
+    nis = r.navigation["nis_modal"][1:]
+    lo, hi = metrics.chi2_band(3, 1)
+    assert 0.8 * 3 < nis.mean() < 1.2 * 3
+    assert np.mean((nis >= lo) & (nis <= hi)) >= 0.93
+    E, s = np.asarray(r.scenario.faults.effectiveness), r.scenario.uncertainty.inertia_scale
+    d_hat, u_c = r.navigation["torque_mismatch_hat"], r.u_c
+    for i in range(3):
+        sat = (np.abs(u_c[:, i]) > 0.999 * r.scenario.wheels.tau_max) & (r.t > 2.0)
+        assert np.sum(sat) > 500
+        assert abs(np.mean(d_hat[sat, i] / u_c[sat, i]) + (1 - E[i] / s)) < 0.15, i
+    old = run(torque_mismatch_sigma=0.0)
+    assert np.nanmean(old.navigation["nis_modal"][1:]) > 10.0
+    assert np.all(np.isnan(old.navigation["torque_mismatch_hat"]))

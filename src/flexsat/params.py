@@ -911,7 +911,8 @@ class Navigation(_Section):
         1.0, "N m", "Modal observer: stationary 1-sigma per axis of the first-order Gauss-Markov body-torque "
         "mismatch d (effective minus commanded torque: faults, inertia error, disturbances) the filter estimates "
         "as 3 more states; 0 = no mismatch state (docs/navigation.md).", "C", range=_GE0)
-    torque_mismatch_tau: float = param(1.0, "s", "Modal observer: correlation time of the torque mismatch d.",
+    torque_mismatch_tau: float = param(10.0, "s", "Modal observer: correlation time of the torque mismatch d "
+                                       "(its rate of change q = 2 sigma^2 / tau; defaults: docs/navigation.md).",
                                        "C", range=_GT0)
     modal_sigma: float = param(1e-3, "kg^1/2 m/s^(3/2)", "Modal observer: white acceleration noise on each "
                                "eta_dot.", "C", range=_GT0)
