@@ -17,14 +17,14 @@ Torque mismatch (``mismatch_sigma > 0``): the torque that excites the modes is `
 ``d`` (3, N m) the mismatch between the effective and the commanded torque (effectiveness loss and
 bias of the actuators, the truth inertia, disturbances, all seen through the nominal model), a
 first-order Gauss-Markov process estimated as three more states (an input-disturbance observer;
-Simon, *Optimal State Estimation*, 2006, §7.1; Gelb, *Applied Optimal Estimation*, 1974, §4.6)::
+colored process noise by state augmentation: Simon, *Optimal State Estimation*, 2006, §7.2)::
 
     d_dot = -d / tau_d + w_d,   E[w_d w_d^T] = (2 sigma_d^2 / tau_d) I       (stationary 1-sigma sigma_d)
     x_a = [eta | eta_dot | d],  A_a = [[A, B], [0, -I / tau_d]],  B_a = [B; 0]
 
-``Phi_a``, ``Gamma_a`` by the same zero-order hold, the Gauss-Markov part of ``Q`` by Van Loan's
-method (``expm([[-A_a, G q G^T], [0, A_a^T]] dt)``, ``G = [0; I]``), the white-torque and modal parts
-as above; ``H_a = [delta_p^T | 0 | 0]``. ``d`` is observable from the strain: a constant ``d`` gives
+``Phi_a``, ``Gamma_a`` by the same zero-order hold, the Gauss-Markov part of ``Q`` by Van Loan's method
+(IEEE TAC 23(3), 1978: ``expm([[-A_a, G q G^T], [0, A_a^T]] dt)``, ``G = [0; I]``), the white-torque
+and modal parts as above; ``H_a = [delta_p^T | 0 | 0]``. ``d`` is observable from the strain: a constant ``d`` gives
 a static deflection ``eta = -A^-1 B d`` seen by full-rank ``delta_p^T``.
 
 Joseph-form update; the filter gives ``eta_hat``, ``eta_dot_hat`` (and ``d_hat``). Once the covariance

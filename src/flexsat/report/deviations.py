@@ -463,9 +463,11 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "is linearised at rest with the nominal piezo loop; the filters do not estimate scale factor, "
        "misalignment or quantisation; the wheel momentum handed to the controller comes from the tachometers, "
        "ω̂ and the nominal wheel inertia. Each sensor's noise stream is "
-       "SeedSequence(sensors.seed, spawn_key=(crc32(\"sensor:\" + name),)). In the faulty S2 loop the modal "
-       "observer is not consistent (its input is the commanded torque, which faults change); its consistency "
-       "holds on the nominal plant.",
+       "SeedSequence(sensors.seed, spawn_key=(crc32(\"sensor:\" + name),)). The modal observer also estimates "
+       "the mismatch between the torque that excites the modes and the commanded one (faults, inertia error, "
+       "disturbances) as a first-order Gauss-Markov state (navigation.torque_mismatch_sigma 1 N m, "
+       "torque_mismatch_tau 10 s): in the faulty S2 loop its mean NIS is 2.9 (15 without it, 55 during the "
+       "saturated slew); on a plant without mismatch it is slightly conservative (modal NEES 5.6 for 6).",
        "Results without sensor noise, delay and estimation error are not credible; no spacecraft measures η."),
     _d("I22", "Wheel layouts and config dump", "wheels.layout, flexsat config dump",
        "—",
