@@ -13,6 +13,10 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "flexsat"
 
 # floor -> modules (dotted, relative to flexsat) it must never import
 FORBIDDEN = {
+    # the StructRef wrapper of the compiled boundary: the bottom floor, imports nothing of flexsat
+    "handles": ["workers", "signals", "blas", "attitude", "params", "config", "dynamics", "environment", "qp",
+                "guidance", "control", "navigation", "sim", "fused", "kernels", "metrics", "campaign", "report",
+                "cli"],
     "workers": ["blas", "signals", "attitude", "params", "config", "dynamics", "control", "qp", "sim", "metrics",
                 "campaign", "report", "cli"],
     "signals": ["blas", "attitude", "params", "config", "dynamics", "control", "qp", "sim", "metrics", "campaign",
@@ -29,6 +33,7 @@ FORBIDDEN = {
     # parameters only): above dynamics, beside control, below sim
     "navigation": ["control", "sim", "metrics", "campaign", "report", "cli", "config"],
     "sim": ["campaign", "report", "cli"],
+    "fused": ["campaign", "report", "cli"],
     "kernels": ["campaign", "report", "cli"],
     "metrics": ["campaign", "report", "cli", "control"],
     "campaign": ["report", "cli"],

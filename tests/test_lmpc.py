@@ -410,8 +410,11 @@ def test_row_support_covers_the_assembled_rows_and_changes_nothing(s2_qp_sequenc
         sparse = solver.solve(q.f, q.A, q.b, warm, q.row_support)
         assert dense.status == sparse.status == q.status
         assert_iterations_close(sparse.iterations, dense.iterations, "supports vs dense")
-        assert sparse.iterations == q.iterations  # the recorded path (with supports), run again
-        if sparse.iterations == dense.iterations:
-            np.testing.assert_array_equal(dense.active, sparse.active)
+        # the recorded solve read the supports too, but in the closed loop's solver workspace and BLAS
+        # context: another path, so the counts agree within the slack (exact on an AVX-512 Intel core,
+        # one more iteration on an AMD EPYC: a rounding tie-break between two equally good rows)
+        assert_iterations_close(sparse.iterations, q.iterations, "re-solve with supports vs recorded")
+        # (the active sets are not compared: at a degenerate vertex the two paths may end on different
+        # but equally optimal sets of rows, as they do on an AMD EPYC; the solution is what must agree)
         assert_close_to_signal(sparse.x, dense.x, PATH_RTOL, "supports vs dense", floor=1.0)
     assert 0.25 < np.mean(covered) < 0.4

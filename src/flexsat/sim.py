@@ -26,8 +26,8 @@ with offsets :class:`LogLayout`, the RK4 steps in place, the finiteness and
 divergence checks and the next measurement) is one compiled call, :func:`loop_step`,
 which takes the run's constant data as one handle (:class:`LoopRun`,
 :mod:`flexsat.handles`). With the built-in hybrid controller the periods between two
-MPC steps (and magnetorquer updates) need no Python at all: :func:`fused_periods`
-(:func:`fused_periods_nav` on estimates) runs them in one compiled call, the
+MPC steps (and magnetorquer updates) need no Python at all: :func:`flexsat.fused.fused_periods`
+(:func:`~flexsat.fused.fused_periods_nav` on estimates) runs them in one compiled call, the
 controller's inner update, the navigation step and :func:`loop_step` in the order of
 the Python loop, so the result is bit-identical to it (``simulate(..., fused=False)``,
 ``tests/test_sim_fused.py``); the loop returns to Python for an MPC step, a switch of
@@ -73,9 +73,7 @@ from flexsat.dynamics.model import (
 )
 from flexsat.dynamics.plant import Plant
 from flexsat.guidance.tracking import TRACKING_SIZE, mrp_set_switched, tracking_error_into
-from flexsat.control.hybrid import HybridController, inner_update
 from flexsat.handles import make_handle
-from flexsat.navigation.navigator import navigation_step
 from flexsat.params import Scenario
 
 __all__ = ["SimResult", "simulate", "build_plant", "build_controller", "single_threaded_blas", "STATUSES",
@@ -607,103 +605,6 @@ def loop_step(t, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, y_pre
 
 
 @njit(**_JIT)
-def _hybrid_period(t, y_ctl, y, n_sub, k_ref, log_row, mtb, run, ctrl, v_real, robust):
-    """Period ``t = k dt_c`` of the hybrid controller without an MPC step, compiled (:func:`fused_periods`):
-    the controller's inner update on its measurement ``y_ctl`` (the truth ``y``, or the estimate) with
-    :func:`flexsat.control.hybrid.inner_update` on the arrays :func:`flexsat.control.base.tracking_arrays`
-    hands it, taken from the tracking block (with regulation it holds the same values as the attitude
-    and zeros), the robust variant's ``v_real = v_eff + xi_hat``, then :func:`loop_step` with the truth
-    ``y`` as the previous measurement. Returns ``(packed output, next truth measurement, code)``."""
-    m = run.payload.model
-    nw = m.G.shape[1]
-    nm = m.delta.shape[0]
-    o_h = 6 + 2 * nm
-    o_e = o_h + 2 * nw
-    out = inner_update(ctrl, y_ctl[o_e:o_e + 3], y_ctl[3:6], y_ctl[6:6 + nm], y_ctl[6 + nm:o_h], y_ctl[o_h:o_h + nw],
-                       y_ctl[o_e + 6:o_e + 9], y_ctl[o_e + 9:o_e + 12])
-    if robust:
-        for i in range(3):
-            v_real[i] = out[nw + 9 + i] + out[nw + 12 + i]
-    y_next = np.empty(y.shape[0])
-    code = loop_step(t, out[0:nw], mtb, out[nw:nw + 3], out[nw + 3:nw + 6], out[nw + 6:nw + 9], out[nw + 9:nw + 12],
-                     out[nw + 12:nw + 15], log_row, n_sub, y, y_next, k_ref, run)
-    return out, y_next, code
-
-
-@njit(**_JIT)
-def fused_periods(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, ctrl, v_real, robust):
-    """Periods ``k0 .. k_stop - 1`` of the closed loop with the built-in hybrid controller and truth
-    feedback, in one compiled call: exactly what :func:`simulate`'s Python loop does in those periods
-    when none of them has an MPC step, a magnetorquer update or the final sample (the caller chooses
-    ``k_stop`` so), and the measurement ``y`` of ``x_k0`` did not switch its MRP set (same kernels, same
-    order, same arithmetic: bit-identical; ``tests/test_sim_fused.py``).
-
-    ``j`` is the next log row (logged when ``k % log_every == 0``). Stops early after a period whose
-    new state switched the regulated error's MRP set (the controller handles a switch in Python) or
-    is not finite / diverged. Returns ``(periods done, next log row, shadow switches, last code of
-    loop_step, last packed controller output, measurement of the new state)``."""
-    n_sw = 0
-    code = 0
-    out = np.empty(0)
-    k = k0
-    while k < k_stop:
-        row = -1
-        if k % log_every == 0:
-            row = j
-            j += 1
-        out, y, code = _hybrid_period(k * dt_c, y, y, n_sub, k + 1 if k < k_last else k_last, row, mtb, run, ctrl,
-                                      v_real, robust)
-        k += 1
-        low = code & ((1 << 34) - 1)
-        n_sw += low & ((1 << 32) - 1)
-        if (low >> 32) != 0 or (code >> 34) != 0:
-            break
-    return k - k0, j, n_sw, code, out, y
-
-
-@njit(**_JIT)
-def fused_periods_nav(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, u_c, mtb, run, ctrl, v_real, robust,
-                      nav):
-    """:func:`fused_periods` with the controller on estimates: each period starts with the navigation
-    step (:func:`flexsat.navigation.navigator.navigation_step` on the truth ``y`` and the previous
-    command ``u_c``, writing a fresh estimate) and the controller runs on the estimate. Also stops
-    after a period whose navigation step used up a noise block (the caller refills it), and *before*
-    the controller's update when the estimate switched its MRP set: then the returned ``nav_done`` is
-    true and the caller goes on with that period's update. Returns ``(periods done, next log row,
-    shadow switches, last code of loop_step, last packed output, truth measurement, estimate,
-    nav_done, refill)``."""
-    n_sw = 0
-    code = 0
-    out = np.empty(0)
-    nw = ctrl.payload.model.G.shape[1]
-    k = k0
-    nav_done = False
-    refill = False
-    while k < k_stop:
-        row = -1
-        if k % log_every == 0:
-            row = j
-        y_new = np.empty(y_est.shape[0])
-        c = navigation_step(k, y, u_c, k if k < k_last else k_last, y_est, y_new, row, nav)
-        y_est = y_new
-        refill = c > 1
-        if (c & 1) == 1:
-            nav_done = True
-            break
-        if row >= 0:
-            j += 1
-        out, y, code = _hybrid_period(k * dt_c, y_est, y, n_sub, k + 1 if k < k_last else k_last, row, mtb, run,
-                                      ctrl, v_real, robust)
-        u_c = out[nw:nw + 3]
-        k += 1
-        low = code & ((1 << 34) - 1)
-        n_sw += low & ((1 << 32) - 1)
-        if (low >> 32) != 0 or refill:
-            break
-    return k - k0, j, n_sw, code, out, y, y_est, nav_done, refill
-
-
-@njit(**_JIT)
 def attitude_columns(sigma, sigma_err):
     """3-2-1 Euler angles of each row of ``sigma`` (``(n, 3)``) and the principal angle (radians) of each
     row of ``sigma_err`` (``(n,)``; the tracking error ``sigma_BR``, ``sigma_BN`` when regulating)."""
@@ -826,7 +727,7 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False, r
         ``flexsat.guidance.build_reference(scenario)`` (nominal data only). Kind ``"regulate"``
         skips the tracking work: ``sigma_BR = sigma_BN``, the arithmetic of regulation.
     fused : let the built-in hybrid controller's periods without an MPC step run compiled, several
-        per call (:func:`fused_periods`; the result is bit-identical either way, false is the reference
+        per call (:func:`flexsat.fused.fused_periods`; the result is bit-identical either way, false is the reference
         path of the tests).
 
     Notes
@@ -965,9 +866,13 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     switched = False
     status, message, bad_signal, t_stop = "ok", "", "", float("nan")
     # the built-in hybrid controller's periods without an MPC step run compiled, several per call
-    # (fused_periods: the same kernels in the same order, bit-identical to this loop's own path)
+    # (flexsat.fused: the same kernels in the same order, bit-identical to this loop's own path)
     fused = None
+    from flexsat.control.hybrid import HybridController  # (the controllers' floor; at import it compiles the QP)
+
     if fused_ok and type(controller) is HybridController:
+        from flexsat.fused import fused_periods, fused_periods_nav
+
         ctrl_run, v_real, robust, ratio = controller.compiled_inner()
         fused = True
     nav_done = False  # the navigation step of period k already ran inside fused_periods_nav

@@ -72,6 +72,9 @@ def run(args) -> int:
         if isinstance(item, CompareRun):
             it = item
         else:
+            # a few periods first (two MPC steps), so that the wall time reported is the run's own and
+            # not numba loading or compiling the kernels on the process's first run of this kind
+            simulate(replace(item, sim=replace(item.sim, t_final=min(item.sim.t_final, 2 * item.controller.t_s))))
             res = simulate(item)
             it = CompareRun(label=run_label(res), result=res, source=f"scenario {spec}")
             ran.append(len(items))

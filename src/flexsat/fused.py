@@ -1,0 +1,123 @@
+"""Compiled periods of the closed loop: the built-in hybrid controller's periods between two MPC
+steps, run in one compiled call instead of one Python iteration each (:func:`flexsat.sim.simulate`).
+
+In such a period the Python loop only builds the measurement, calls
+:meth:`flexsat.control.hybrid.HybridController.update` (which runs the compiled
+:func:`~flexsat.control.hybrid.inner_update`), and calls the compiled :func:`~flexsat.sim.loop_step`
+(and, on estimates, the compiled :func:`~flexsat.navigation.navigator.navigation_step` first).
+:func:`fused_periods` and :func:`fused_periods_nav` call the same kernels on the same arrays in the
+same order, so a run is bit-identical either way (``simulate(..., fused=False)`` is the reference,
+``tests/test_sim_fused.py``); the loop leaves them for whatever needs Python: an MPC step, a
+magnetorquer update, a switch of the MRP set (the controller's shadow-set handling), a used-up noise
+block, the final sample or a stopped run.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from flexsat.control.hybrid import inner_update
+from flexsat.navigation.navigator import navigation_step
+from flexsat.sim import loop_step
+
+__all__ = ["fused_periods", "fused_periods_nav"]
+
+_JIT = dict(cache=True, error_model="numpy")
+
+
+@njit(**_JIT)
+def _hybrid_period(t, y_ctl, y, n_sub, k_ref, log_row, mtb, run, ctrl, v_real, robust):
+    """Period ``t = k dt_c`` of the hybrid controller without an MPC step, compiled (:func:`fused_periods`):
+    the controller's inner update on its measurement ``y_ctl`` (the truth ``y``, or the estimate) with
+    :func:`flexsat.control.hybrid.inner_update` on the arrays :func:`flexsat.control.base.tracking_arrays`
+    hands it, taken from the tracking block (with regulation it holds the same values as the attitude
+    and zeros), the robust variant's ``v_real = v_eff + xi_hat``, then :func:`~flexsat.sim.loop_step` with the truth
+    ``y`` as the previous measurement. Returns ``(packed output, next truth measurement, code)``."""
+    m = run.payload.model
+    nw = m.G.shape[1]
+    nm = m.delta.shape[0]
+    o_h = 6 + 2 * nm
+    o_e = o_h + 2 * nw
+    out = inner_update(ctrl, y_ctl[o_e:o_e + 3], y_ctl[3:6], y_ctl[6:6 + nm], y_ctl[6 + nm:o_h], y_ctl[o_h:o_h + nw],
+                       y_ctl[o_e + 6:o_e + 9], y_ctl[o_e + 9:o_e + 12])
+    if robust:
+        for i in range(3):
+            v_real[i] = out[nw + 9 + i] + out[nw + 12 + i]
+    y_next = np.empty(y.shape[0])
+    code = loop_step(t, out[0:nw], mtb, out[nw:nw + 3], out[nw + 3:nw + 6], out[nw + 6:nw + 9], out[nw + 9:nw + 12],
+                     out[nw + 12:nw + 15], log_row, n_sub, y, y_next, k_ref, run)
+    return out, y_next, code
+
+
+@njit(**_JIT)
+def fused_periods(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, ctrl, v_real, robust):
+    """Periods ``k0 .. k_stop - 1`` of the closed loop with the built-in hybrid controller and truth
+    feedback, in one compiled call: exactly what :func:`simulate`'s Python loop of :func:`~flexsat.sim.simulate` does in those periods
+    when none of them has an MPC step, a magnetorquer update or the final sample (the caller chooses
+    ``k_stop`` so), and the measurement ``y`` of ``x_k0`` did not switch its MRP set (same kernels, same
+    order, same arithmetic: bit-identical; ``tests/test_sim_fused.py``).
+
+    ``j`` is the next log row (logged when ``k % log_every == 0``). Stops early after a period whose
+    new state switched the regulated error's MRP set (the controller handles a switch in Python) or
+    is not finite / diverged. Returns ``(periods done, next log row, shadow switches, last code of
+    loop_step, last packed controller output, measurement of the new state)``."""
+    n_sw = 0
+    code = 0
+    out = np.empty(0)
+    k = k0
+    while k < k_stop:
+        row = -1
+        if k % log_every == 0:
+            row = j
+            j += 1
+        out, y, code = _hybrid_period(k * dt_c, y, y, n_sub, k + 1 if k < k_last else k_last, row, mtb, run, ctrl,
+                                      v_real, robust)
+        k += 1
+        low = code & ((1 << 34) - 1)
+        n_sw += low & ((1 << 32) - 1)
+        if (low >> 32) != 0 or (code >> 34) != 0:
+            break
+    return k - k0, j, n_sw, code, out, y
+
+
+@njit(**_JIT)
+def fused_periods_nav(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, u_c, mtb, run, ctrl, v_real, robust,
+                      nav):
+    """:func:`fused_periods` with the controller on estimates: each period starts with the navigation
+    step (:func:`flexsat.navigation.navigator.navigation_step` on the truth ``y`` and the previous
+    command ``u_c``, writing a fresh estimate) and the controller runs on the estimate. Also stops
+    after a period whose navigation step used up a noise block (the caller refills it), and *before*
+    the controller's update when the estimate switched its MRP set: then the returned ``nav_done`` is
+    true and the caller goes on with that period's update. Returns ``(periods done, next log row,
+    shadow switches, last code of loop_step, last packed output, truth measurement, estimate,
+    nav_done, refill)``."""
+    n_sw = 0
+    code = 0
+    out = np.empty(0)
+    nw = ctrl.payload.model.G.shape[1]
+    k = k0
+    nav_done = False
+    refill = False
+    while k < k_stop:
+        row = -1
+        if k % log_every == 0:
+            row = j
+        y_new = np.empty(y_est.shape[0])
+        c = navigation_step(k, y, u_c, k if k < k_last else k_last, y_est, y_new, row, nav)
+        y_est = y_new
+        refill = c > 1
+        if (c & 1) == 1:
+            nav_done = True
+            break
+        if row >= 0:
+            j += 1
+        out, y, code = _hybrid_period(k * dt_c, y_est, y, n_sub, k + 1 if k < k_last else k_last, row, mtb, run,
+                                      ctrl, v_real, robust)
+        u_c = out[nw:nw + 3]
+        k += 1
+        low = code & ((1 << 34) - 1)
+        n_sw += low & ((1 << 32) - 1)
+        if (low >> 32) != 0 or refill:
+            break
+    return k - k0, j, n_sw, code, out, y, y_est, nav_done, refill
