@@ -450,12 +450,13 @@ def _autosize(merged: dict, explicit: set) -> None:
     for path, fill in AUTO_SIZED.items():
         if path in explicit:
             continue
-        want = sizes.get(ARRAY_SHAPES[path][0])
+        shape = ARRAY_SHAPES[path]
+        want = sizes.get(shape[0])
         cur = np.asarray(_get(merged, path), dtype=float)
-        if want is None or cur.shape == (want,):
+        if want is None or cur.shape == (want,) + shape[1:]:
             continue
-        if cur.ndim == 1 and np.all(cur == fill):
-            _set(merged, path, [fill] * want)
+        if cur.ndim == len(shape) and np.all(cur == fill):  # one entry (or one row) per mode / wheel
+            _set(merged, path, np.full((want,) + shape[1:], fill).tolist())
 
 
 def _reference_neutral(merged: dict, explicit: set) -> None:
@@ -1582,6 +1583,38 @@ def _stribeck_peak(scn, sizes):
                                   f"got {w.f_static!r} N m")
 
 
+@_rule("wheels.w2Hat0_B", "wheels.axes")
+def _imbalance_axes(scn, sizes):
+    """Each non-zero row of `wheels.w2Hat0_B` is a unit vector perpendicular to its wheel's spin axis (column of
+    `wheels.axes`), both to `flexsat.params.AXIS_NORM_TOL` (an all-zero row: Basilisk's default axis)."""
+    W = np.asarray(scn.wheels.w2Hat0_B, dtype=float)
+    G = np.asarray(scn.wheels.axes, dtype=float)
+    for i in range(W.shape[0]):
+        w = W[i]
+        if not np.any(w):
+            continue
+        if abs(float(np.linalg.norm(w)) - 1.0) > AXIS_NORM_TOL:
+            yield "wheels.w2Hat0_B", (f"row {i} (wheel {i}) has norm {float(np.linalg.norm(w)):.12g}, must be a unit "
+                                      f"vector (tolerance {AXIS_NORM_TOL:g}) or all zero for the default axis")
+        elif abs(float(w @ G[:, i])) > AXIS_NORM_TOL:
+            yield "wheels.w2Hat0_B", (f"row {i} (wheel {i}) is not perpendicular to its spin axis (w2 . g = "
+                                      f"{float(w @ G[:, i]):.3g}, tolerance {AXIS_NORM_TOL:g})")
+
+
+@_rule("wheels.imbalance", "wheels.U_s", "wheels.U_d", "wheels.r_WB_B", "wheels.w2Hat0_B", "initial.theta_w",
+       block=False)
+def _imbalance_off(scn, sizes):
+    """Non-zero `wheels.U_s`, `U_d`, `r_WB_B`, `w2Hat0_B` or `initial.theta_w` need `wheels.imbalance =
+    "jitter_simple"` (they would be silently ignored)."""
+    if scn.wheels.imbalance != "none":
+        return
+    for path, v in (("wheels.U_s", scn.wheels.U_s), ("wheels.U_d", scn.wheels.U_d), ("wheels.r_WB_B",
+                    scn.wheels.r_WB_B), ("wheels.w2Hat0_B", scn.wheels.w2Hat0_B), ("initial.theta_w",
+                    scn.initial.theta_w)):
+        if np.any(np.asarray(v, dtype=float)):
+            yield path, 'is non-zero but wheels.imbalance is "none"; set imbalance = "jitter_simple" or remove it'
+
+
 @_rule("wheels.Omega_max", "sim.integrator", block=False)
 def _speed_limit_rk4(scn, sizes):
     """A finite `wheels.Omega_max` needs `sim.integrator = "rk4"` (the limit is decided at the start of each RK4
@@ -1763,8 +1796,10 @@ def memory_estimate(scn: Scenario) -> dict[str, float]:
     nm = float(np.asarray(scn.spacecraft.modes.omega_f).shape[0])
     nw = float(np.asarray(scn.wheels.axes).shape[-1])
     dc = scn.wheels.actuator == "dc_motor"
+    jit = scn.wheels.imbalance != "none"
     cols = float(sum(signals.width(sg, 1, 1, dc) if sg.width in ("1", "3") else
-                     {"modes": nm, "wheels": nw, "motor": nw if dc else 0.0}[sg.width] for sg in signals.SIM_SIGNALS))
+                     {"modes": nm, "wheels": nw, "motor": nw if dc else 0.0, "jitter": nw if jit else 0.0,
+                      "jitter3": 3.0 if jit else 0.0}[sg.width] for sg in signals.SIM_SIGNALS))
     t_final = float(scn.sim.t_final)
     out = {"log": LOG_COPIES * 8.0 * (t_final / float(scn.sim.dt_log) + 1.0) * cols, "mpc": 0.0, "qp": 0.0}
     kind = scn.controller.kind

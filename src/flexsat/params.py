@@ -555,6 +555,29 @@ class Wheels(_Section):
     omega_limit_cycle: float = param(1e-4, "rad/s", "Half-width of the linear friction ramp through Omega = 0 "
                                      "(Basilisk omegaLimitCycle; avoids a discontinuity at rest).", "B",
                                      range=_GT0)
+    imbalance: Literal["none", "jitter_simple"] = param(
+        "none", "-", "Wheel imbalance (jitter) of Basilisk's RWModel JitterSimple: none, or jitter_simple = the "
+        "static imbalance force F = U_s Omega^2 w2 and the torque r_WB_B x F + U_d Omega^2 w2 on the hub (an "
+        "external torque, counted by the ledger; hub translation is not modelled), w2 = cos(theta) w2Hat0_B + "
+        "sin(theta) g x w2Hat0_B turning with the wheel angle theta (theta_dot = Omega, one more state per "
+        "wheel; docs/momentum.md).", "B Basilisk reactionWheelStateEffector")
+    U_s: np.ndarray = param(
+        (0.0,) * 3, "kg m", "Static imbalance of each wheel (imbalance = jitter_simple; typical 1e-6 to 1e-4, "
+        "Basilisk's Honeywell HR16: 4.8e-6).", "B Basilisk reactionWheelStateEffector", shape=("n_wheels",),
+        range=_GE0, why="an imbalance magnitude", fill=0.0)
+    U_d: np.ndarray = param(
+        (0.0,) * 3, "kg m^2", "Dynamic imbalance of each wheel (imbalance = jitter_simple; typical 1e-7 to 1e-5, "
+        "Basilisk's Honeywell HR16: 1.54e-6).", "B Basilisk reactionWheelStateEffector", shape=("n_wheels",),
+        range=_GE0, why="an imbalance magnitude", fill=0.0)
+    r_WB_B: np.ndarray = param(
+        ((0.0,) * 3,) * 3, "m", "Position of each wheel's centre relative to the body origin B, one row (x, y, z "
+        "in B) per wheel; it arms the static-imbalance force (imbalance = jitter_simple).",
+        "B Basilisk reactionWheelStateEffector", shape=("n_wheels", 3), fill=0.0)
+    w2Hat0_B: np.ndarray = param(
+        ((0.0,) * 3,) * 3, "-", "Wheel-frame axis w2 at theta = 0 of each wheel, one row per wheel: a unit vector "
+        "perpendicular to the wheel's spin axis g; an all-zero row takes Basilisk's rwFactory choice "
+        "w2 = g x e_x / |g x e_x| (g x e_y if |g x e_x| < 0.01).", "B Basilisk simIncludeRW",
+        shape=("n_wheels", 3), fill=0.0)
 
     @property
     def n_wheels(self) -> int:
@@ -627,6 +650,8 @@ class InitialState(_Section):
                               shape=("n_wheels",), fill=0.0)
     i_a: np.ndarray = param((0.0,) * 3, "A", "Initial armature currents (dc_motor).", "C", shape=("n_wheels",),
                             fill=0.0)
+    theta_w: np.ndarray = param((0.0,) * 3, "rad", "Initial wheel angles theta (wheels.imbalance = jitter_simple; "
+                                "Basilisk starts them at 0).", "B", shape=("n_wheels",), fill=0.0)
 
     @property
     def sigma_BN(self) -> np.ndarray:

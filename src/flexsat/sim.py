@@ -57,6 +57,7 @@ from flexsat.dynamics.model import (
     disturbance_torque,
     environment_inputs_into,
     environment_into,
+    jitter_torque,
     motor_voltage,
     piezo_input,
     rk4_advance,
@@ -204,6 +205,8 @@ class SimResult:
     T_mtb: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     B_B: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     m_mtb: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    theta_w: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    T_jit: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     @property
     def partial(self) -> bool:
@@ -373,19 +376,19 @@ _LOGGED_NAMES = tuple(sg.name for sg in LOGGED_SIGNALS)
 LogLayout = namedtuple("LogLayout", _LOGGED_NAMES + ("width",))
 
 # the kernel copies the state into the row in one block and lets diagnostics_into write its block
-_STATE_BLOCK = ("sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "i_a", "ledger_N")  # the order of x
+_STATE_BLOCK = ("sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "i_a", "ledger_N", "theta_w")  # the order of x
 _DIAG_BLOCK = ("Omega", "H_N", "H_norm", "E_kin", "E_pot", "E_mag")  # the order of diagnostics_into
 for _blk in (_STATE_BLOCK, _DIAG_BLOCK):
     _i = _LOGGED_NAMES.index(_blk[0])
     assert _LOGGED_NAMES[_i:_i + len(_blk)] == _blk, "signals table and the compiled log disagree"
 
 
-def log_layout(n_modes: int, n_wheels: int, dc_motor: bool) -> LogLayout:
+def log_layout(n_modes: int, n_wheels: int, dc_motor: bool, jitter: bool = False) -> LogLayout:
     """Offsets of :data:`LOGGED_SIGNALS` in a log row (widths from :func:`flexsat.signals.width`)."""
     off, o = [], 0
     for sg in LOGGED_SIGNALS:
         off.append(o)
-        o += signals.width(sg, n_modes, n_wheels, dc_motor)
+        o += signals.width(sg, n_modes, n_wheels, dc_motor, jitter)
     return LogLayout(*off, o)
 
 
@@ -441,7 +444,8 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row,
     with the magnetorquer dipole ``mtb`` (in B), the controller signals passed in and the tracking block ``trk``
     of the sample's measurement (:func:`measure_error`: ``sigma_BR``, ``omega_BR_B``, ``sigma_RN``). ``tau_w``
     is that of the speed-gated command (:func:`~flexsat.dynamics.model.speed_gate_into`) when ``Omega_max`` is
-    finite.
+    finite. With the wheel imbalance the wheel angles (in the state block) and its torque ``T_jit``
+    (:func:`~flexsat.dynamics.model.jitter_torque`).
     """
     nm = m.delta.shape[0]
     nw = m.G.shape[1]
@@ -512,6 +516,10 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row,
             row[lay.T_env + i] = 0.0
             row[lay.T_mtb + i] = 0.0
             row[lay.B_B + i] = 0.0
+    if m.jit_on:
+        T = jitter_torque(x, G, m.I_w, m.jit_A, m.jit_B, o_h, n - nw)
+        for i in range(3):
+            row[lay.T_jit + i] = T[i]
 
 
 #: Length of the flight-software block of the measurement vector (:func:`measure_error`).
@@ -749,7 +757,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     log_every = _ratio(simc.dt_log, dt_c, "sim.dt_log") if simc.dt_log > dt_c else 1
     n_log = n_inner // log_every + 1
     nw, nm = L.n_wheels, L.n_modes
-    lay = log_layout(nm, nw, L.dc_motor)
+    lay = log_layout(nm, nw, L.dc_motor, L.jitter)
     R = np.zeros((n_log, lay.width))
     m, buf = plant.model, np.empty((RK4_BUFFER_ROWS, L.size))
     dt = float(simc.dt)
@@ -861,7 +869,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     R = R[:j]
     rec = {}
     for sg, o in zip(LOGGED_SIGNALS, lay):
-        w = signals.width(sg, nm, nw, L.dc_motor)
+        w = signals.width(sg, nm, nw, L.dc_motor, L.jitter)
         rec[sg.name] = R[:, o].copy() if sg.width == "1" else np.ascontiguousarray(R[:, o:o + w])
 
     sig = rec["sigma_BN"]

@@ -26,7 +26,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -69,6 +69,7 @@ class Trajectory:
     E_pot : (K,) modal strain energy ``1/2 eta^T K eta``, J.
     E_mag : (K,) magnetic energy ``1/2 L_a |i|^2``, J (0 for ideal).
     ledger_N : (K, 3) ``int_0^t C_BN^T d`` (external torque impulse in N), N m s.
+    theta_w : (K, n) wheel angles, rad (``(K, 0)`` without the wheel imbalance).
     x : (K, size) the raw states (layout :attr:`layout`).
     layout : the state layout.
     method : ``"rk4"`` or ``"solve_ivp/<method>"``.
@@ -100,11 +101,12 @@ class Trajectory:
     n_switches: int = 0
     nfev: int = 0
     wall_time: float = 0.0
+    theta_w: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     def __post_init__(self):
         for name in (
             "t", "sigma_BN", "omega_BN_B", "Omega", "h_w", "eta", "eta_dot", "i_a",
-            "H_N", "H_norm", "E_kin", "E_pot", "E_mag", "ledger_N", "x",
+            "H_N", "H_norm", "E_kin", "E_pot", "E_mag", "ledger_N", "x", "theta_w",
         ):
             object.__setattr__(self, name, _ro(getattr(self, name)))
 
@@ -162,10 +164,11 @@ def _trajectory(plant: Plant, t, X, **info) -> Trajectory:
     X = np.ascontiguousarray(X, dtype=float)
     D = K.diagnostics(X, plant.model)  # [Omega | H_N | |H_N| | E_kin | E_pot | E_mag], one implementation
     i_a = X[:, L.i_a] if L.dc_motor else np.zeros((X.shape[0], 0))
+    theta_w = X[:, L.theta_w] if L.jitter else np.zeros((X.shape[0], 0))
     return Trajectory(
         t=t, sigma_BN=X[:, L.sigma], omega_BN_B=X[:, L.omega], Omega=D[:, :nw], h_w=X[:, L.h_w], eta=X[:, L.eta],
         eta_dot=X[:, L.eta_dot], i_a=i_a, H_N=D[:, nw:nw + 3], H_norm=D[:, nw + 3], E_kin=D[:, nw + 4],
-        E_pot=D[:, nw + 5], E_mag=D[:, nw + 6], ledger_N=X[:, L.ledger], x=X, layout=L, **info,
+        E_pot=D[:, nw + 5], E_mag=D[:, nw + 6], ledger_N=X[:, L.ledger], x=X, layout=L, theta_w=theta_w, **info,
     )
 
 
@@ -186,7 +189,7 @@ def check_resources(plant: Plant, t_final: float, dt: float, dt_out: float) -> N
             raise ParameterError("t_final", f"{t_final!r} s is {n:.3g} steps of {name} = {step!r} s, more than "
                                  "the 2^53 a step count can hold")
     L = plant.layout
-    cols = sum(signals.width(sg, L.n_modes, L.n_wheels, L.dc_motor) for sg in signals.PLANT_SIGNALS)
+    cols = sum(signals.width(sg, L.n_modes, L.n_wheels, L.dc_motor, L.jitter) for sg in signals.PLANT_SIGNALS)
     need = OUTPUT_COPIES * 8.0 * (t_final / dt_out + 1.0) * cols
     budget = memory_budget()
     if need > budget:

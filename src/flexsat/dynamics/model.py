@@ -4,15 +4,18 @@ This is the single implementation of the plant right-hand side, used by the
 open-loop propagator, the closed-loop simulator and (through
 :func:`nonlinear_term`) by the nominal feedback linearisation.
 
-State layout (``x``, length ``6 + 2N + n (+ n) + 3``)::
+State layout (``x``, length ``6 + 2N + n (+ n) + 3 (+ n)``)::
 
-    x = [ sigma_BN (3) | omega_BN_B (3) | eta (N) | eta_dot (N) | h_w (n) | i_a (n, dc_motor only) | ledger (3) ]
+    x = [ sigma_BN (3) | omega_BN_B (3) | eta (N) | eta_dot (N) | h_w (n) | i_a (n, dc_motor only) | ledger (3)
+          | theta_w (n, wheel imbalance only) ]
 
 ``h_w`` are the *absolute* axial wheel momenta ``h_i = I_w,i (g_i . omega + Omega_i)``;
 ``ledger`` is the quadrature ``int_0^t C_BN^T d dt`` (inertial frame), integrated
 with the same RK4 stages so that the momentum ledger of docs/model.md §2.8 (T2) can be
 checked to integration accuracy. ``N = 0`` modes (a rigid hub) is supported:
-the modal blocks are then empty (``delta`` of shape ``(0, 3)``).
+the modal blocks are then empty (``delta`` of shape ``(0, 3)``). ``theta_w`` are the wheel angles,
+``theta_dot = Omega``, present only with the wheel imbalance (``jit_on``, :func:`jitter_torque`): they
+come last, so that no other offset depends on it.
 
 Equations (docs/model.md §2.2, generalised to n wheels with spin axes ``G = [g_1..g_n]``)::
 
@@ -92,6 +95,11 @@ class PlantModel(NamedTuple):
     ``mag_kind`` (0 none, 1 dipole, 2 table), ``mag_X`` (3,) ``[g11, h11, g10]`` (T), ``R_ref`` (m),
     ``theta0`` (rad), ``omega_E`` (rad/s); the field table ``B_tab`` (K, 3) in N (T) sampled at
     ``B_t0 + k B_dt`` (s); ``m_res`` (3,) residual dipole in B, A m^2.
+
+    Wheel imbalance (:func:`jitter_torque`; unused when ``jit_on`` is false): ``jit_A``, ``jit_B`` (n, 3),
+    N m s^2, the hub torque per Omega^2 of each wheel at ``theta = 0`` and ``pi/2``:
+    ``A_i = U_s,i r_i x w2_i + U_d,i w2_i``, ``B_i = U_s,i r_i x w3_i + U_d,i w3_i`` (``w2_i = w2Hat0_B``,
+    ``w3_i = g_i x w2_i``, ``r_i = r_WB_B``).
     """
 
     J_b: np.ndarray
@@ -147,6 +155,9 @@ class PlantModel(NamedTuple):
     B_dt: float
     B_tab: np.ndarray
     m_res: np.ndarray
+    jit_on: bool
+    jit_A: np.ndarray
+    jit_B: np.ndarray
 
 
 #: ``PlantModel.d_kind`` of each ``Disturbance.kind``.
@@ -182,9 +193,9 @@ def cross(a, b):
     return out
 
 
-def state_size(n_modes: int, n_wheels: int, dc_motor: bool) -> int:
-    """Length of the state vector, ``6 + 2N + n (+ n) + 3``."""
-    return 6 + 2 * n_modes + n_wheels * (2 if dc_motor else 1) + 3
+def state_size(n_modes: int, n_wheels: int, dc_motor: bool, jitter: bool = False) -> int:
+    """Length of the state vector, ``6 + 2N + n (+ n) + 3 (+ n)`` (the last ``n``: wheel angles, ``jitter`` only)."""
+    return 6 + 2 * n_modes + n_wheels * (2 if dc_motor else 1) + 3 + (n_wheels if jitter else 0)
 
 
 @njit(**_JIT)
@@ -267,6 +278,37 @@ def wheel_speed(omega, h_w, G, Iw):
     for j in range(nw):
         Om[j] = h_w[j] / Iw[j] - (G[0, j] * omega[0] + G[1, j] * omega[1] + G[2, j] * omega[2])
     return Om
+
+
+@njit(**_JIT)
+def jitter_torque(x, G, Iw, jA, jB, o_h, o_t):
+    """Wheel-imbalance torque on the hub in B, N m, a 3-tuple (Basilisk ``reactionWheelStateEffector``, RWModel
+    ``JitterSimple``, ``updateContributions``: ``vecRot += r_WB_B x F_s + U_d Omega^2 w2Hat_B``, ``F_s = U_s
+    Omega^2 w2Hat_B``; ``updateEffectorMassProps``: ``w2Hat_B = cos(theta) w2Hat0_B + sin(theta) w3Hat0_B``, the
+    second column of ``[g w2Hat0 w3Hat0] M1(theta)^T``)::
+
+        T = sum_i Omega_i^2 (cos(theta_i) A_i + sin(theta_i) B_i)
+
+    with ``A_i``, ``B_i`` of :class:`PlantModel` (``jit_A``, ``jit_B``), ``Omega_i = h_i / I_w,i - g_i . omega``,
+    ``theta_i = x[o_t + i]``, ``h_i = x[o_h + i]``. Basilisk also pushes the hub's centre of mass with ``F_s``;
+    this plant has no translation, so only the moment ``r_WB_B x F_s`` about B is kept. The torque does not come
+    from a momentum exchange inside the spacecraft (Basilisk's simple model applies it as an outside torque): it
+    changes the total angular momentum, and the ledger counts it like any external torque.
+    """
+    T0 = 0.0
+    T1 = 0.0
+    T2 = 0.0
+    w0, w1, w2 = x[3], x[4], x[5]
+    for j in range(G.shape[1]):
+        Om = x[o_h + j] / Iw[j] - (G[0, j] * w0 + G[1, j] * w1 + G[2, j] * w2)
+        th = x[o_t + j]
+        q = Om * Om
+        c = q * np.cos(th)
+        s = q * np.sin(th)
+        T0 += c * jA[j, 0] + s * jB[j, 0]
+        T1 += c * jA[j, 1] + s * jB[j, 1]
+        T2 += c * jA[j, 2] + s * jB[j, 2]
+    return T0, T1, T2
 
 
 @njit(**_JIT)
@@ -524,7 +566,8 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     start of each step (:func:`speed_gate_into`, as Basilisk decides it once per update). The
     external torque on the ledger is ``d(t) + L_ext`` plus the environment:
     ``3 mu/|r|^5 (r_B x J r_B) + m_B x B_B`` with ``r_B = C_BN r_N``, ``B_B = C_BN B_N`` at this
-    stage's attitude (:mod:`flexsat.environment.torques`).
+    stage's attitude (:mod:`flexsat.environment.torques`), plus the wheel imbalance torque
+    (:func:`jitter_torque`, with ``theta_dot = Omega``) when ``jit_on``.
     """
     # Every field is read here, once, and ``m`` is not used below: numba then drops the reference
     # counts of ``m`` at entry and exit (a field used later keeps them alive, 24 atomic operations per call).
@@ -543,7 +586,6 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     R, La, Km, Kb, bw, bh, tcl, emax = m.R_a, m.L_a, m.K_m, m.K_b, m.b, m.b_hat, m.tau_c, m.e_max
     Nm = delta.shape[0]
     nw = G.shape[1]
-    n = x.shape[0]
     dc = m.dc_motor
     faulted = t >= m.t_fault
     tmax = m.tau_max
@@ -554,10 +596,13 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     env_on, gg_on, mag_on, mu, J_gg = m.env_on, m.gg_on, m.mag_kind != 0, m.mu, m.J_gg
     # the fields used only by environment_inputs_into, read here too (see the note above)
     o_P, o_Q, mag_X, B_tab, m_res = m.orb_P, m.orb_Q, m.mag_X, m.B_tab, m.m_res  # noqa: F841
+    jit_on, jA, jB = m.jit_on, m.jit_A, m.jit_B
     o_eta = 6
     o_psi = 6 + Nm
     o_h = 6 + 2 * Nm
     o_i = o_h + nw
+    o_l = o_i + nw if dc else o_i  # the ledger (3), then the wheel angles (jitter only)
+    o_t = o_l + 3
 
     s0, s1, s2 = x[0], x[1], x[2]
     w0, w1, w2 = x[3], x[4], x[5]
@@ -668,6 +713,13 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
             d0 += q[0]
             d1 += q[1]
             d2 += q[2]
+    if jit_on:  # wheel imbalance: theta_dot = Omega, and the imbalance torque is external (jitter_torque)
+        for j in range(nw):
+            xd[o_t + j] = x[o_h + j] / Iw[j] - (G[0, j] * w0 + G[1, j] * w1 + G[2, j] * w2)
+        T = jitter_torque(x, G, Iw, jA, jB, o_h, o_t)
+        d0 += T[0]
+        d1 += T[1]
+        d2 += T[2]
 
     # --- H_B, N(x), omega_dot = M^-1 (N - G tau_w + d)
     H0 = J_b[0, 0] * w0 + J_b[0, 1] * w1 + J_b[0, 2] * w2 + dp0 + Gh0
@@ -699,9 +751,9 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     x2 = s0 * d1 - s1 * d0
     sd = s0 * d0 + s1 * d1 + s2 * d2
     q = 1.0 / ((1.0 + ss) * (1.0 + ss))
-    xd[n - 3] = d0 + q * (8.0 * (s0 * sd - ss * d0) + 4.0 * c1 * x0)
-    xd[n - 2] = d1 + q * (8.0 * (s1 * sd - ss * d1) + 4.0 * c1 * x1)
-    xd[n - 1] = d2 + q * (8.0 * (s2 * sd - ss * d2) + 4.0 * c1 * x2)
+    xd[o_l] = d0 + q * (8.0 * (s0 * sd - ss * d0) + 4.0 * c1 * x0)
+    xd[o_l + 1] = d1 + q * (8.0 * (s1 * sd - ss * d1) + 4.0 * c1 * x1)
+    xd[o_l + 2] = d2 + q * (8.0 * (s2 * sd - ss * d2) + 4.0 * c1 * x2)
 
 
 @njit(**_JIT)

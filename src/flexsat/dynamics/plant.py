@@ -20,7 +20,7 @@ from flexsat.environment.field import field_table
 from flexsat.environment.orbit import orbit_from_params
 from flexsat.params import Disturbance, Environment, Faults, InitialState, ParameterError, Piezo, Spacecraft, Wheels
 
-__all__ = ["StateLayout", "Plant", "plant_model", "truth_piezo", "piezo_gain_matrix"]
+__all__ = ["StateLayout", "Plant", "plant_model", "truth_piezo", "piezo_gain_matrix", "wheel_frame_axes"]
 
 
 @dataclass(frozen=True)
@@ -30,10 +30,11 @@ class StateLayout:
     n_modes: int
     n_wheels: int
     dc_motor: bool
+    jitter: bool = False
 
     @property
     def size(self) -> int:
-        return K.state_size(self.n_modes, self.n_wheels, self.dc_motor)
+        return K.state_size(self.n_modes, self.n_wheels, self.dc_motor, self.jitter)
 
     @property
     def sigma(self) -> slice:
@@ -65,16 +66,45 @@ class StateLayout:
 
     @property
     def ledger(self) -> slice:
-        return slice(self.size - 3, self.size)
+        s = 6 + 2 * self.n_modes + self.n_wheels * (2 if self.dc_motor else 1)
+        return slice(s, s + 3)
+
+    @property
+    def theta_w(self) -> slice:
+        """The wheel angles (last ``n`` entries; only with the wheel imbalance, ``jitter``)."""
+        if not self.jitter:
+            raise AttributeError("no wheel-angle state without the wheel imbalance (wheels.imbalance = \"none\")")
+        return slice(self.size - self.n_wheels, self.size)
 
     def names(self) -> list[str]:
         """Names of the state components, in order: the column names of :data:`STATE_SIGNALS`."""
-        return signals.column_names(STATE_SIGNALS, self.n_modes, self.n_wheels, self.dc_motor)
+        return signals.column_names(STATE_SIGNALS, self.n_modes, self.n_wheels, self.dc_motor, self.jitter)
 
 
 #: The signals of :data:`flexsat.signals.PLANT_SIGNALS` that make up the state vector, in its order.
 STATE_SIGNALS = tuple(s for s in signals.PLANT_SIGNALS if s.name in
-                      ("sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "i_a", "ledger_N"))
+                      ("sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "i_a", "ledger_N", "theta_w"))
+
+
+def wheel_frame_axes(G, w2Hat0_B) -> tuple[np.ndarray, np.ndarray]:
+    """Wheel-frame axes ``(W2, W3)``, each ``(n, 3)`` (one row per wheel), at ``theta = 0``.
+
+    ``W2[i]`` is row ``i`` of ``w2Hat0_B``, or for an all-zero row Basilisk's ``rwFactory`` choice
+    (``simIncludeRW.setGsHat``): ``g_i x e_x`` normalised, or ``g_i x e_y`` normalised if
+    ``|g_i x e_x| < 0.01``; ``W3[i] = g_i x W2[i]`` (right-handed ``[g w2 w3]``).
+    """
+    G = np.asarray(G, dtype=float)
+    W = np.array(w2Hat0_B, dtype=float).reshape(G.shape[1], 3)
+    W3 = np.empty_like(W)
+    for i in range(G.shape[1]):
+        g = G[:, i]
+        if not np.any(W[i]):
+            w = np.cross(g, [1.0, 0.0, 0.0])
+            if np.linalg.norm(w) < 0.01:
+                w = np.cross(g, [0.0, 1.0, 0.0])
+            W[i] = w / np.linalg.norm(w)
+        W3[i] = np.cross(g, W[i])
+    return W, W3
 
 
 def piezo_gain_matrix(modes, piezo: Piezo) -> np.ndarray:
@@ -195,6 +225,7 @@ def plant_model(
         B_t0, B_dt, B_tab = field_table(orb, float(t_final), float(env.igrf_dt), env.igrf_epoch, float(env.theta0),
                                         float(env.omega_E))
     env_on = bool(env.gravity_gradient or mag_kind != 0)
+    jit_A, jit_B = _imbalance_arrays(wheels, G)
     return K.PlantModel(
         J_b=J_b,
         M_inv=_c(np.linalg.inv(M)),
@@ -249,7 +280,35 @@ def plant_model(
         B_dt=float(B_dt),
         B_tab=_c(B_tab),
         m_res=_c(env.residual_dipole, (3,)),
+        jit_on=wheels.imbalance != "none",
+        jit_A=jit_A,
+        jit_B=jit_B,
     )
+
+
+def _imbalance_arrays(wheels: Wheels, G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``PlantModel.jit_A``, ``jit_B`` (n, 3): ``U_s r_i x w_i + U_d w_i`` for ``w_i`` = W2, W3 of
+    :func:`wheel_frame_axes` (zeros with ``imbalance = "none"``), validated."""
+    nw = G.shape[1]
+    if wheels.imbalance not in ("none", "jitter_simple"):
+        raise ParameterError("wheels.imbalance", f"unknown imbalance {wheels.imbalance!r} (none, jitter_simple)")
+    if wheels.imbalance == "none":
+        return np.zeros((nw, 3)), np.zeros((nw, 3))
+    U_s = _check_len("wheels.U_s", wheels.U_s, nw, "one per wheel")
+    U_d = _check_len("wheels.U_d", wheels.U_d, nw, "one per wheel")
+    if np.any(U_s < 0) or np.any(U_d < 0):
+        raise ParameterError("wheels.U_s" if np.any(U_s < 0) else "wheels.U_d", "must be >= 0")
+    r = _check_len("wheels.r_WB_B", wheels.r_WB_B, 3 * nw, "one row (x, y, z) per wheel").reshape(nw, 3)
+    W = _check_len("wheels.w2Hat0_B", wheels.w2Hat0_B, 3 * nw, "one row (x, y, z) per wheel").reshape(nw, 3)
+    for i in range(nw):
+        if np.any(W[i]) and (abs(np.linalg.norm(W[i]) - 1.0) > params.AXIS_NORM_TOL
+                             or abs(W[i] @ G[:, i]) > params.AXIS_NORM_TOL):
+            raise ParameterError("wheels.w2Hat0_B", f"row {i} must be a unit vector perpendicular to spin axis {i} "
+                                 f"(to {params.AXIS_NORM_TOL:g}), or all zero for the default")
+    W2, W3 = wheel_frame_axes(G, W)
+    A = U_s[:, None] * np.cross(r, W2) + U_d[:, None] * W2
+    B = U_s[:, None] * np.cross(r, W3) + U_d[:, None] * W3
+    return _c(A), _c(B)
 
 
 def truth_piezo(scenario) -> Piezo:
@@ -307,7 +366,7 @@ class Plant:
         self.faults = faults if faults is not None else Faults(np.ones(nw), np.zeros(nw), 0.0)
         self.disturbance_params = disturbance if disturbance is not None else Disturbance(kind="none")
         self.model = m
-        self.layout = StateLayout(spacecraft.modes.n_modes, nw, m.dc_motor)
+        self.layout = StateLayout(spacecraft.modes.n_modes, nw, m.dc_motor, m.jit_on)
         self.G, self.I_w, self.J_b, self.M_inv, self.K_p = m.G, m.I_w, m.J_b, m.M_inv, m.K_p
         self.M = m.J_b - m.delta.T @ m.delta
         self._buf = np.empty((K.RK4_BUFFER_ROWS, self.layout.size))
@@ -351,6 +410,8 @@ class Plant:
         x[L.h_w] = self.I_w * (self.G.T @ w + Om)
         if L.dc_motor:
             x[L.i_a] = _check_len("initial.i_a", initial.i_a, L.n_wheels, "one per wheel")
+        if L.jitter:
+            x[L.theta_w] = _check_len("initial.theta_w", initial.theta_w, L.n_wheels, "one per wheel")
         return x
 
     def _u(self, tau_cmd, up_ext, L_ext, mtb_B=None):
@@ -427,6 +488,15 @@ class Plant:
         up = self._zero3 if up_ext is None else _vec(up_ext)
         psi = _vec(np.array(x[self.layout.eta_dot], dtype=float))
         return K.piezo_input(psi, up, self.K_p, self.model.up_max)
+
+    def jitter_torque(self, x) -> np.ndarray:
+        """Wheel-imbalance torque on the hub in B, N m (:func:`~flexsat.dynamics.model.jitter_torque`; zeros
+        without the imbalance)."""
+        if not self.layout.jitter:
+            return np.zeros(3)
+        L, m = self.layout, self.model
+        x = _vec(x)
+        return np.array(K.jitter_torque(x, m.G, m.I_w, m.jit_A, m.jit_B, L.h_w.start, L.theta_w.start))
 
     def disturbance(self, t) -> np.ndarray:
         """External disturbance ``d(t)`` in B (docs/model.md §2.6), without any user torque."""
