@@ -205,7 +205,7 @@ def test_validate_never_resizes():
     w = dataclasses.replace(s.wheels, axes=load(PYRAMID).wheels.axes, I_w=np.full(4, 10.0))
     with pytest.raises(ParameterError) as ei:
         cfg.validate_scenario(s.replace(wheels=w))
-    assert ei.value.field == "faults.effectiveness"
+    assert "faults.effectiveness" in {e.field for e in ei.value.errors}  # (after the wheels' own arrays)
 
 
 def test_rigid_spacecraft_no_modes():

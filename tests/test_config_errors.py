@@ -102,6 +102,12 @@ RULE_CASES = [
      [("wheels.f_static", "must be >= wheels.f_coulomb"), OTHER_HIT]),
     (["speed_limit_rk4"], '[wheels]\nOmega_max = 600.0\n[sim]\nintegrator = "solve_ivp"\n' + OTHER,
      [("wheels.Omega_max", "needs sim.integrator"), OTHER_HIT]),
+    (["imbalance_axes"], '[wheels]\nimbalance = "jitter_simple"\n'
+     "w2Hat0_B = [[1.0, 0.0, 0.0], [0.0, 0.0, 2.0], [0.0, 0.0, 0.0]]\n" + OTHER,
+     [("wheels.w2Hat0_B", "row 0 (wheel 0) is not perpendicular"), ("wheels.w2Hat0_B", "row 1 (wheel 1) has norm 2"),
+      OTHER_HIT]),
+    (["imbalance_off"], "[wheels]\nU_s = [1e-5, 0.0, 0.0]\n[initial]\ntheta_w = [0.1, 0.0, 0.0]\n",
+     [("wheels.U_s", 'wheels.imbalance is "none"'), ("initial.theta_w", 'wheels.imbalance is "none"')]),
     (["rod_axes_unit"], '[magnetorquers]\nenabled = true\naxes = [[2.0, 0.0], [0.0, 1.0], [0.0, 0.0]]\n'
      'm_max = [50.0, 50.0]\n' + OTHER, [("magnetorquers.axes", "column 1 is not a unit vector"), OTHER_HIT]),
     (["dumping_needs_rods", "momentum_period"], '[momentum]\nenabled = true\ndt = 0.015\n',
