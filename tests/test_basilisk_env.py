@@ -7,7 +7,9 @@ integrations (Basilisk's field and rod-torque messages of row k + 1 are computed
 (``magneticFieldCenteredDipole``, planet frame from a ``SpicePlanetStateMsg``) and the rods' torque
 (``MtbEffector``), each within 1e-9 relative to the signal's peak. The wheel speed limit and
 friction: one ``BalancedWheels`` wheel on a rigid hub spun up to its limit by a constant command,
-against flexsat's plant (ideal actuator, the same RK4 step), within 1e-8 rad/s relative.
+against flexsat's plant (ideal actuator, the same RK4 step), within 1e-8 rad/s relative. The wheel
+imbalance: three ``JitterSimple`` wheels coasting on a rigid hub, the rate, attitude, wheel speeds and angles
+within 1e-12 relative.
 """
 
 from __future__ import annotations
@@ -249,3 +251,93 @@ def test_wheel_spin_up_to_the_speed_limit_matches_basilisk(friction, fS, beta):
     assert Om_b[n - 1] > 0.99 * Om_max and np.max(Om_b) < Om_max + u / Js * dt  # at the limit, not beyond
     assert np.mean(Om_b > 0.999 * Om_max) > 0.2  # a good part of the run at the limit
     assert _rel(Om_f[:n], Om_b[:n]) < 1e-8
+
+
+# ------------------------------------------------------------------ wheel imbalance (JitterSimple)
+
+#: Three wheels of the imbalance cross-check: spin axes (columns), speeds, imbalances, positions, and one
+#: explicit w2Hat0_B (wheel 2; the others take the rwFactory default, as flexsat's all-zero rows do).
+JIT_G = np.array([[0.6, 0.0, 0.8], [0.0, 1.0, 0.0], [-0.8, 0.0, 0.6]]).T.copy()
+JIT_OMEGA = np.array([300.0, -200.0, 150.0])
+JIT_US = np.array([2e-5, 5e-5, 1e-5])
+JIT_UD = np.array([4e-6, 1e-6, 8e-6])
+JIT_R = np.array([[0.5, -0.2, 0.3], [0.1, 0.4, -0.3], [-0.3, 0.2, 0.6]])
+JIT_W2 = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.6, 0.0, 0.8]])
+
+
+def _bsk_jitter(Js, omega0, t_final, dt):
+    """Basilisk rigid hub with three JitterSimple wheels coasting (zero command, no friction)."""
+    from Basilisk.architecture import messaging
+    from Basilisk.simulation import reactionWheelStateEffector, spacecraft
+    from Basilisk.utilities import SimulationBaseClass, macros, simIncludeRW
+
+    sim = SimulationBaseClass.SimBaseClass()
+    proc = sim.CreateNewProcess("dyn")
+    proc.addTask(sim.CreateNewTask("task", macros.sec2nano(dt)))
+    sc = spacecraft.Spacecraft()
+    sc.hub.mHub = 500.0
+    sc.hub.r_BcB_B = [[0.0], [0.0], [0.0]]  # the hub's centre of mass at B: its translation does not turn it
+    sc.hub.IHubPntBc_B = J_S.tolist()
+    sc.hub.omega_BN_BInit = [[v] for v in omega0]
+    factory = simIncludeRW.rwFactory()
+    for i in range(3):
+        RW = factory.create("custom", JIT_G[:, i].tolist(), Js=Js, Omega=0.0, useMaxTorque=False,
+                            RWModel=messaging.JitterSimple, rWB_B=JIT_R[i].tolist())
+        RW.Omega = float(JIT_OMEGA[i])  # rad/s (the factory's Omega is in RPM)
+        RW.U_s, RW.U_d = float(JIT_US[i]), float(JIT_UD[i])
+        RW.fCoulomb, RW.cViscous, RW.betaStatic = 0.0, 0.0, -1.0
+        if np.any(JIT_W2[i]):
+            RW.w2Hat0_B = [[v] for v in JIT_W2[i]]
+            RW.w3Hat0_B = [[v] for v in np.cross(JIT_G[:, i], JIT_W2[i])]
+    rw = reactionWheelStateEffector.ReactionWheelStateEffector()
+    factory.addToSpacecraft("rw", rw, sc)
+    p = messaging.ArrayMotorTorqueMsgPayload()
+    p.motorTorque = [0.0, 0.0, 0.0]
+    cmd = messaging.ArrayMotorTorqueMsg().write(p)
+    rw.rwMotorCmdInMsg.subscribeTo(cmd)
+    sim.AddModelToTask("task", rw, 2)
+    sim.AddModelToTask("task", sc, 1)
+    rec_w, rec_s = rw.rwSpeedOutMsg.recorder(), sc.scStateOutMsg.recorder()
+    sim.AddModelToTask("task", rec_w)
+    sim.AddModelToTask("task", rec_s)
+    sim.InitializeSimulation()
+    sim.ConfigureStopTime(macros.sec2nano(t_final))
+    sim.ExecuteSimulation()
+    return (rec_s.times() * 1e-9, np.array(rec_s.omega_BN_B), np.array(rec_s.sigma_BN),
+            np.array(rec_w.wheelSpeeds)[:, :3], np.array(rec_w.wheelThetas)[:, :3])
+
+
+def _flexsat_jitter(Js, omega0, t_final, dt, imbalance="jitter_simple"):
+    from flexsat.dynamics.inputs import InputSchedule
+    from flexsat.dynamics.integrate import integrate
+    from flexsat.dynamics.plant import Plant
+    from flexsat.params import InitialState
+
+    wh = Wheels(axes=JIT_G, I_w=np.full(3, Js), actuator="ideal", tau_max=math.inf, b=0.0,
+                imbalance=imbalance, U_s=JIT_US, U_d=JIT_UD, r_WB_B=JIT_R, w2Hat0_B=JIT_W2)
+    plant = Plant(Spacecraft(J_s=J_S, modes=RIGID), wh)  # Basilisk's IHubPntBc_B is flexsat's J_s
+    ini = InitialState(attitude_kind="mrp", attitude=np.zeros(3), omega_BN_B=np.asarray(omega0), eta=np.zeros(0),
+                       eta_dot=np.zeros(0), Omega=JIT_OMEGA, i_a=np.zeros(3))
+    tr = integrate(plant, plant.initial_state(ini), InputSchedule.constant(3, np.zeros(3)), t_final, dt=dt, dt_out=dt)
+    return tr, plant
+
+
+def test_wheel_imbalance_jitter_simple_matches_basilisk():
+    """Three JitterSimple wheels (static and dynamic imbalance, wheels off the origin, one explicit w2Hat0_B)
+    coasting on a rigid hub: the body rate, attitude, wheel speeds and angles of flexsat's plant against
+    Basilisk's, the same RK4 step; within 1e-12 relative to each signal's peak (measured: 4e-15). Both integrate
+    the same equations with the same RK4 (flexsat's absolute wheel momenta are a linear change of Basilisk's
+    relative speeds, which RK4 preserves), so only rounding separates them. Basilisk also pushes the hub with the
+    static-imbalance force; with the hub's centre of mass at B and this Basilisk's massless simple wheels
+    the translation does not couple into the rotation, so the wheels can sit off the origin (r_WB_B x F counted)."""
+    pytest.importorskip("Basilisk")
+    Js, omega0, t_final, dt = 0.05, [0.01, -0.005, 0.002], 2.0, 0.001
+    t_b, w_b, s_b, Om_b, th_b = _bsk_jitter(Js, omega0, t_final, dt)
+    tr, plant = _flexsat_jitter(Js, omega0, t_final, dt)
+    n = min(len(t_b), tr.n_samples)
+    assert n > 1500 and np.allclose(t_b[:n], tr.t[:n], atol=1e-9)
+    # the imbalance moves the hub: without it the rate departs from Basilisk's by 1e4 times the tolerance
+    free, _ = _flexsat_jitter(Js, omega0, t_final, dt, imbalance="none")
+    assert _rel(free.omega_BN_B[:n], w_b[:n]) > 1e-5
+    for mine, theirs in ((tr.omega_BN_B, w_b), (tr.sigma_BN, s_b), (tr.Omega, Om_b), (tr.theta_w, th_b)):
+        assert _rel(mine[:n], theirs[:n]) < 1e-12
