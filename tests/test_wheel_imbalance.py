@@ -205,3 +205,25 @@ def test_four_wheel_layout_resizes_the_neutral_imbalance_rows():
     L = Plant.from_scenario(scn).layout
     assert L.theta_w == slice(L.ledger.stop, L.ledger.stop + 4) and L.size == L.ledger.stop + 4
     assert Scenario().wheels.imbalance == "none"
+
+
+def test_hold_jitter_measures_the_fast_rate_and_the_pointing_error():
+    """A 10 Hz rate of amplitude A on a slow drift: rate_jitter_rms = A / sqrt(2) per axis (the drift removed by
+    the centred 1 s moving mean); the pointing error of a known MRP in arcsec; the torque norm's peak."""
+    from types import SimpleNamespace
+
+    from flexsat.metrics import hold_jitter
+
+    t = np.arange(0.0, 20.0 + 1e-9, 0.01)
+    A = 3e-6
+    w = np.column_stack([A * np.sin(2 * np.pi * 10.0 * t) + 1e-4 * t, np.zeros_like(t), np.full_like(t, 2e-3)])
+    ang = np.radians(np.where(t >= 5.0, 1.0, 10.0) / 3600.0)  # 1 arcsec in the hold, 10 before it
+    sigma = np.column_stack([np.tan(ang / 4), np.zeros_like(t), np.zeros_like(t)])
+    T = np.column_stack([np.zeros_like(t), 0.2 * np.cos(t), 0.2 * np.sin(t)])
+    out = hold_jitter(SimpleNamespace(t=t, sigma_BR=sigma, omega_BN_B=w, T_jit=T), t_from=5.0)
+    # one axis of three; the 101-sample mean keeps 1/101 of the tone (its leakage), the drift is removed exactly
+    assert out["rate_jitter_rms"] == pytest.approx(A / math.sqrt(2) / math.sqrt(3) * (1.0 - 1.0 / 101.0), rel=1e-3)
+    assert out["err_max_arcsec"] == pytest.approx(1.0, rel=1e-12) and out["err_p95_arcsec"] == pytest.approx(1.0)
+    assert out["T_jit_max"] == pytest.approx(0.2, rel=1e-12)
+    with pytest.raises(ValueError, match="no hold samples"):
+        hold_jitter(SimpleNamespace(t=t, sigma_BR=sigma, omega_BN_B=w, T_jit=T), t_from=30.0)

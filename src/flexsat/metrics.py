@@ -42,7 +42,7 @@ from flexsat.params import Scenario
 
 __all__ = ["Metrics", "compute_metrics", "settling_time", "time_optimal_bound", "per_axis_reference_time",
            "slew_lower_bound", "disturbance_bound", "TrackingMetrics", "tracking_metrics", "tracking_metrics_of",
-           "limit_fractions", "saturation_times", "AXES"]
+           "limit_fractions", "saturation_times", "hold_jitter", "AXES"]
 
 AXES = ("phi", "theta", "psi")
 
@@ -328,6 +328,31 @@ def limit_fractions(result, scenario: Scenario | None = None) -> dict[str, float
     volt = result.voltage if w.actuator == "dc_motor" else np.zeros((0, 0))
     return {"frac_torque_limit": frac(result.tau_cmd, w.tau_max), "frac_voltage_limit": frac(volt, w.e_max),
             "frac_speed_limit": frac(result.Omega, w.Omega_max)}
+
+
+def hold_jitter(result, t_from: float, window: float = 1.0) -> dict[str, float]:
+    """Pointing stability during a hold from ``t_from`` to the end (docs/momentum.md, "Wheel imbalance (jitter)").
+
+    ``err_max_arcsec``, ``err_p95_arcsec``: maximum and 95th percentile of the principal angle of ``sigma_BR``;
+    ``rate_jitter_rms``: RMS over the axes and samples of ``omega_BN_B`` minus its centred moving mean over
+    ``window`` s (the part faster than ``1 / window``; the ends, half a window each, left out), rad/s;
+    ``T_jit_max``: peak norm of the logged wheel-imbalance torque (0 without it), N m.
+    """
+    t = np.asarray(result.t, dtype=float)
+    k = t >= t_from
+    if np.count_nonzero(k) < 3:
+        raise ValueError(f"no hold samples after t_from = {t_from!r} s")
+    err = np.degrees([mrp_principal_angle(s) for s in np.asarray(result.sigma_BR, float)[k]]) * 3600.0
+    w = np.asarray(result.omega_BN_B, dtype=float)[k]
+    n = max(1, int(round(window / float(t[1] - t[0])))) | 1  # odd: centred on each sample
+    if w.shape[0] <= 2 * n:
+        raise ValueError(f"the hold ({w.shape[0]} samples) is shorter than two windows of {window!r} s")
+    mean = np.column_stack([np.convolve(w[:, i], np.ones(n) / n, mode="same") for i in range(3)])
+    hf = (w - mean)[n:-n]
+    T = np.asarray(result.T_jit, dtype=float)
+    return {"err_max_arcsec": float(np.max(err)), "err_p95_arcsec": float(np.percentile(err, 95.0)),
+            "rate_jitter_rms": float(np.sqrt(np.mean(hf**2))),
+            "T_jit_max": float(np.max(np.linalg.norm(T, axis=1))) if T.size else 0.0}
 
 
 def saturation_times(result, scenario: Scenario | None = None) -> dict[str, float]:
