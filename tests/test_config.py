@@ -20,8 +20,8 @@ from flexsat import config as cfg
 from flexsat.errors import ConfigError
 from flexsat.params import ParameterError, Scenario, ScenarioErrors
 
-BUILTINS = ["S0", "S1", "S2", "S2_Ad2_rods", "S2_dump", "S2_nodump", "S2_planned", "S2_shaped", "S3a", "S3b", "S4",
-            "nadir_orbit", "slew_sequence"]
+BUILTINS = ["S0", "S1", "S2", "S2_Ad2_rods", "S2_dump", "S2_jitter", "S2_nodump", "S2_planned", "S2_shaped", "S3a", "S3b",
+            "S4", "nadir_orbit", "slew_sequence"]
 
 
 def load(text: str):
@@ -205,7 +205,7 @@ def test_validate_never_resizes():
     w = dataclasses.replace(s.wheels, axes=load(PYRAMID).wheels.axes, I_w=np.full(4, 10.0))
     with pytest.raises(ParameterError) as ei:
         cfg.validate_scenario(s.replace(wheels=w))
-    assert ei.value.field == "faults.effectiveness"
+    assert "faults.effectiveness" in {e.field for e in ei.value.errors}  # (after the wheels' own arrays)
 
 
 def test_rigid_spacecraft_no_modes():
