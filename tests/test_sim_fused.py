@@ -57,6 +57,8 @@ CASES = {
     # the controller on estimates: sensors, MEKF and modal observer inside the compiled periods, with
     # star-tracker latency and a log every 5 periods (rows and noise blocks counted across blocks)
     "S2_estimated": lambda: _estimated(_case("S2", 12.0), latency=0.05),
+    # wheel imbalance: the wheel angles appended to the state, the imbalance torque on the hub
+    "S2_jitter": lambda: _case("S2_jitter", 12.0),
     # a spin reference: the plant's MRP switches its shadow set inside compiled blocks
     "spin": lambda: _case("S2_planned", 30.0),
 }
