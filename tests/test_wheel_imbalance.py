@@ -227,3 +227,25 @@ def test_hold_jitter_measures_the_fast_rate_and_the_pointing_error():
     assert out["T_jit_max"] == pytest.approx(0.2, rel=1e-12)
     with pytest.raises(ValueError, match="no hold samples"):
         hold_jitter(SimpleNamespace(t=t, sigma_BR=sigma, omega_BN_B=w, T_jit=T), t_from=30.0)
+
+
+def test_simulate_cli_reports_the_hold_jitter_with_the_imbalance_on(tmp_path, capsys):
+    import json
+
+    from flexsat.cli import main
+
+    assert main(["simulate", "S2_jitter", "--t-final", "40", "--out", str(tmp_path / "on")]) == 0
+    m = json.loads((tmp_path / "on" / "metrics.json").read_text())
+    assert 0.0 < m["hold_from_s"] < 40.0
+    assert m["hold_rate_jitter_rms"] > 0.0 and m["hold_error_p95_arcsec"] > 0.0
+    # the numbers are flexsat.metrics.hold_jitter of the saved run over the hold from the 0.1 deg settling
+    from flexsat.metrics import hold_jitter
+    from flexsat.sim import SimResult
+
+    hj = hold_jitter(SimResult.load(tmp_path / "on"), t_from=m["hold_from_s"])
+    assert (m["hold_error_p95_arcsec"], m["hold_rate_jitter_rms"], m["T_jit_max"]) == pytest.approx(
+        (hj["err_p95_arcsec"], hj["rate_jitter_rms"], hj["T_jit_max"]), rel=1e-12)
+    assert m["T_jit_max"] > 0.0
+    assert "hold_rate_jitter_rms" in capsys.readouterr().out
+    assert main(["simulate", "S2", "--t-final", "1", "--out", str(tmp_path / "off")]) == 0
+    assert "hold_rate_jitter_rms" not in json.loads((tmp_path / "off" / "metrics.json").read_text())

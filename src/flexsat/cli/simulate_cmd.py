@@ -40,7 +40,8 @@ def format_metrics_table(metrics: dict[str, float]) -> str:
         "final_error_deg", "final_hw_norm", "ledger_residual", "mpc_branch_fraction_0", "mpc_branch_fraction_1",
         "mpc_branch_fraction_2", "peak_hw_norm", "frac_torque_limit", "frac_voltage_limit", "frac_speed_limit",
         "t_speed_limit", "t_saturation_est", "hold_from_s", "ape_p95_arcsec", "rpe_p95_arcsec",
-        "knowledge_p95_arcsec", "knowledge_rms_arcsec",
+        "knowledge_p95_arcsec", "knowledge_rms_arcsec", "hold_error_p95_arcsec", "hold_rate_jitter_rms",
+        "T_jit_max",
     ]
     lines = []
     for k in keys:
@@ -63,6 +64,25 @@ def pointing_metrics(res, metrics: dict[str, float]) -> dict[str, float]:
     ps = pointing_summary(res, t_from=t_from, q=95.0)
     return {"hold_from_s": t_from, "ape_p95_arcsec": ps["ape_p"], "rpe_p95_arcsec": ps["rpe_p"],
             "knowledge_p95_arcsec": ps.get("ke_p", math.nan), "knowledge_rms_arcsec": ps.get("ke_rms", math.nan)}
+
+
+def jitter_metrics(res, metrics: dict[str, float]) -> dict[str, float]:
+    """With the wheel imbalance on: the hold phase's pointing stability (docs/momentum.md, "Wheel imbalance
+    (jitter)"; flexsat.metrics.hold_jitter) from the slowest 0.1 deg settling time to the end: the 95th
+    percentile of the error (arcsec), the RMS rate jitter faster than 1 Hz (rad/s) and the peak imbalance
+    torque (N m). Empty when the run did not settle or the hold is shorter than a few seconds."""
+    from flexsat.metrics import hold_jitter
+
+    settle = [metrics.get(f"settle_abs_{a}", math.nan) for a in ("phi", "theta", "psi")]
+    t_from = max(settle) if all(math.isfinite(v) for v in settle) else math.inf
+    if not math.isfinite(t_from):
+        return {}
+    try:
+        hj = hold_jitter(res, t_from=t_from)
+    except ValueError:  # too short a hold
+        return {}
+    return {"hold_from_s": t_from, "hold_error_p95_arcsec": hj["err_p95_arcsec"],
+            "hold_rate_jitter_rms": hj["rate_jitter_rms"], "T_jit_max": hj["T_jit_max"]}
 
 
 #: ``flexsat simulate`` warns when the wheels spent at least this fraction of the run at their voltage or speed
@@ -100,6 +120,8 @@ def run(args) -> int:
     m = compute_metrics(res).as_dict()  # all NaN but the bounds when the run did not succeed
     if res.success and res.navigation is not None:  # flown on estimates: pointing metrics of the hold phase
         m.update(pointing_metrics(res, m))
+    if res.success and scn.wheels.imbalance != "none":  # wheel imbalance: the hold phase's jitter
+        m.update(jitter_metrics(res, m))
     (out / "metrics.json").write_text(json.dumps(m, indent=2, default=float, allow_nan=True))
     print(f"scenario {scn.name}: {scn.sim.t_final:g} s simulated in {res.wall_time:.2f} s wall ({res.status})")
     if getattr(args, "plots", False):
