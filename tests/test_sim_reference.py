@@ -45,7 +45,7 @@ def reference_simulate(scenario, controller=None):
     rows = {k: [] for k in ("t", "sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "Omega", "i_a", "voltage",
                             "tau_cmd", "tau_w", "u_c", "u_c_raw", "u_delivered", "u_p", "v", "v_eff", "xi_hat", "d",
                             "H_N", "ledger_N", "H_norm", "E_kin", "E_pot", "E_mag", "P_elec", "T_env", "T_mtb",
-                            "B_B", "m_mtb")}
+                            "B_B", "m_mtb", "theta_w", "T_jit")}
 
     def measure(x, switched):
         return Measurement(x[L.sigma].copy(), x[L.omega].copy(), x[L.eta].copy(), x[L.eta_dot].copy(),
@@ -79,7 +79,9 @@ def reference_simulate(scenario, controller=None):
                         P_elec=plant.electrical_power(x, tau),
                         u_c=out.u_c if out is not None else zero, u_c_raw=out.u_c_raw if out is not None else zero,
                         v=out.v if out is not None else zero, v_eff=out.v_eff if out is not None else zero,
-                        xi_hat=out.xi_hat if out is not None else zero)
+                        xi_hat=out.xi_hat if out is not None else zero,
+                        theta_w=x[L.theta_w] if L.jitter else np.zeros(0),
+                        T_jit=plant.jitter_torque(x) if L.jitter else np.zeros(0))
             for key, val in vals.items():
                 rows[key].append(np.array(val, dtype=float, copy=True))
         if k == n_inner:
@@ -147,7 +149,8 @@ def _compare(res: SimResult, ref, mpc, n_sw):
     dict(name="S2", actuator="ideal", t_final=0.99, dt_log=0.03),
     dict(name="S0", actuator="ideal", t_final=1.0, kind="none"),
     dict(name="S0", actuator="ideal", t_final=1.5, kind="baseline"),
-], ids=["S2-ideal", "S2-dc_motor", "S2-dt_log", "no-controller", "baseline"])
+    dict(name="S2_jitter", actuator="ideal", t_final=2.0),
+], ids=["S2-ideal", "S2-dc_motor", "S2-dt_log", "no-controller", "baseline", "S2_jitter"])
 def test_simulate_matches_reference_loop(case):
     scn = _case(**case)
     res = simulate(scn)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import re
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from flexsat.cli import output_path
@@ -82,8 +83,6 @@ def run(args) -> int:
         print(f"{'ran' if len(ran) and ran[-1] == len(items) - 1 else 'loaded'} {it.label} from {spec} "
               f"({it.result.status}, {it.result.wall_time:.2f} s wall)", flush=True)
     if args.label:
-        from dataclasses import replace
-
         items = [replace(it, label=lab) for it, lab in zip(items, args.label)]
     comp = compare_runs(items)
     for k in ran:
