@@ -26,8 +26,8 @@ with offsets :class:`LogLayout`, the RK4 steps in place, the finiteness and
 divergence checks and the next measurement) is one compiled call, :func:`loop_step`,
 which takes the run's constant data as one handle (:class:`LoopRun`,
 :mod:`flexsat.handles`). With the built-in hybrid controller the periods between two
-MPC steps (and magnetorquer updates) need no Python at all: :func:`fused_periods`
-(:func:`fused_periods_nav` on estimates) runs them in one compiled call, the
+MPC steps (and magnetorquer updates) need no Python at all: :func:`flexsat.fused.fused_periods`
+(:func:`~flexsat.fused.fused_periods_nav` on estimates) runs them in one compiled call, the
 controller's inner update, the navigation step and :func:`loop_step` in the order of
 the Python loop, so the result is bit-identical to it (``simulate(..., fused=False)``,
 ``tests/test_sim_fused.py``); the loop returns to Python for an MPC step, a switch of
@@ -65,6 +65,7 @@ from flexsat.dynamics.model import (
     disturbance_torque,
     environment_inputs_into,
     environment_into,
+    jitter_torque,
     motor_voltage,
     piezo_input,
     rk4_advance,
@@ -73,9 +74,7 @@ from flexsat.dynamics.model import (
 )
 from flexsat.dynamics.plant import Plant
 from flexsat.guidance.tracking import TRACKING_SIZE, mrp_set_switched, tracking_error_into
-from flexsat.control.hybrid import HybridController, inner_update
 from flexsat.handles import make_handle
-from flexsat.navigation.navigator import navigation_step
 from flexsat.params import Scenario
 
 __all__ = ["SimResult", "simulate", "build_plant", "build_controller", "single_threaded_blas", "STATUSES",
@@ -215,6 +214,8 @@ class SimResult:
     T_mtb: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     B_B: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     m_mtb: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    theta_w: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    T_jit: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     @property
     def partial(self) -> bool:
@@ -384,19 +385,19 @@ _LOGGED_NAMES = tuple(sg.name for sg in LOGGED_SIGNALS)
 LogLayout = namedtuple("LogLayout", _LOGGED_NAMES + ("width",))
 
 # the kernel copies the state into the row in one block and lets diagnostics_into write its block
-_STATE_BLOCK = ("sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "i_a", "ledger_N")  # the order of x
+_STATE_BLOCK = ("sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "i_a", "ledger_N", "theta_w")  # the order of x
 _DIAG_BLOCK = ("Omega", "H_N", "H_norm", "E_kin", "E_pot", "E_mag")  # the order of diagnostics_into
 for _blk in (_STATE_BLOCK, _DIAG_BLOCK):
     _i = _LOGGED_NAMES.index(_blk[0])
     assert _LOGGED_NAMES[_i:_i + len(_blk)] == _blk, "signals table and the compiled log disagree"
 
 
-def log_layout(n_modes: int, n_wheels: int, dc_motor: bool) -> LogLayout:
+def log_layout(n_modes: int, n_wheels: int, dc_motor: bool, jitter: bool = False) -> LogLayout:
     """Offsets of :data:`LOGGED_SIGNALS` in a log row (widths from :func:`flexsat.signals.width`)."""
     off, o = [], 0
     for sg in LOGGED_SIGNALS:
         off.append(o)
-        o += signals.width(sg, n_modes, n_wheels, dc_motor)
+        o += signals.width(sg, n_modes, n_wheels, dc_motor, jitter)
     return LogLayout(*off, o)
 
 
@@ -452,7 +453,8 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row,
     with the magnetorquer dipole ``mtb`` (in B), the controller signals passed in and the tracking block ``trk``
     of the sample's measurement (:func:`measure_error`: ``sigma_BR``, ``omega_BR_B``, ``sigma_RN``). ``tau_w``
     is that of the speed-gated command (:func:`~flexsat.dynamics.model.speed_gate_into`) when ``Omega_max`` is
-    finite.
+    finite. With the wheel imbalance the wheel angles (in the state block) and its torque ``T_jit``
+    (:func:`~flexsat.dynamics.model.jitter_torque`).
     """
     nm = m.delta.shape[0]
     nw = m.G.shape[1]
@@ -523,6 +525,10 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row,
             row[lay.T_env + i] = 0.0
             row[lay.T_mtb + i] = 0.0
             row[lay.B_B + i] = 0.0
+    if m.jit_on:
+        T = jitter_torque(x, G, m.I_w, m.jit_A, m.jit_B, o_h, n - nw)
+        for i in range(3):
+            row[lay.T_jit + i] = T[i]
 
 
 #: Length of the flight-software block of the measurement vector (:func:`measure_error`).
@@ -604,103 +610,6 @@ def loop_step(t, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, y_pre
     if not ref.on:
         sw = nsw > 0
     return nsw + (status << 32) + ((1 if sw else 0) << 34)
-
-
-@njit(**_JIT)
-def _hybrid_period(t, y_ctl, y, n_sub, k_ref, log_row, mtb, run, ctrl, v_real, robust):
-    """Period ``t = k dt_c`` of the hybrid controller without an MPC step, compiled (:func:`fused_periods`):
-    the controller's inner update on its measurement ``y_ctl`` (the truth ``y``, or the estimate) with
-    :func:`flexsat.control.hybrid.inner_update` on the arrays :func:`flexsat.control.base.tracking_arrays`
-    hands it, taken from the tracking block (with regulation it holds the same values as the attitude
-    and zeros), the robust variant's ``v_real = v_eff + xi_hat``, then :func:`loop_step` with the truth
-    ``y`` as the previous measurement. Returns ``(packed output, next truth measurement, code)``."""
-    m = run.payload.model
-    nw = m.G.shape[1]
-    nm = m.delta.shape[0]
-    o_h = 6 + 2 * nm
-    o_e = o_h + 2 * nw
-    out = inner_update(ctrl, y_ctl[o_e:o_e + 3], y_ctl[3:6], y_ctl[6:6 + nm], y_ctl[6 + nm:o_h], y_ctl[o_h:o_h + nw],
-                       y_ctl[o_e + 6:o_e + 9], y_ctl[o_e + 9:o_e + 12])
-    if robust:
-        for i in range(3):
-            v_real[i] = out[nw + 9 + i] + out[nw + 12 + i]
-    y_next = np.empty(y.shape[0])
-    code = loop_step(t, out[0:nw], mtb, out[nw:nw + 3], out[nw + 3:nw + 6], out[nw + 6:nw + 9], out[nw + 9:nw + 12],
-                     out[nw + 12:nw + 15], log_row, n_sub, y, y_next, k_ref, run)
-    return out, y_next, code
-
-
-@njit(**_JIT)
-def fused_periods(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, ctrl, v_real, robust):
-    """Periods ``k0 .. k_stop - 1`` of the closed loop with the built-in hybrid controller and truth
-    feedback, in one compiled call: exactly what :func:`simulate`'s Python loop does in those periods
-    when none of them has an MPC step, a magnetorquer update or the final sample (the caller chooses
-    ``k_stop`` so), and the measurement ``y`` of ``x_k0`` did not switch its MRP set (same kernels, same
-    order, same arithmetic: bit-identical; ``tests/test_sim_fused.py``).
-
-    ``j`` is the next log row (logged when ``k % log_every == 0``). Stops early after a period whose
-    new state switched the regulated error's MRP set (the controller handles a switch in Python) or
-    is not finite / diverged. Returns ``(periods done, next log row, shadow switches, last code of
-    loop_step, last packed controller output, measurement of the new state)``."""
-    n_sw = 0
-    code = 0
-    out = np.empty(0)
-    k = k0
-    while k < k_stop:
-        row = -1
-        if k % log_every == 0:
-            row = j
-            j += 1
-        out, y, code = _hybrid_period(k * dt_c, y, y, n_sub, k + 1 if k < k_last else k_last, row, mtb, run, ctrl,
-                                      v_real, robust)
-        k += 1
-        low = code & ((1 << 34) - 1)
-        n_sw += low & ((1 << 32) - 1)
-        if (low >> 32) != 0 or (code >> 34) != 0:
-            break
-    return k - k0, j, n_sw, code, out, y
-
-
-@njit(**_JIT)
-def fused_periods_nav(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, u_c, mtb, run, ctrl, v_real, robust,
-                      nav):
-    """:func:`fused_periods` with the controller on estimates: each period starts with the navigation
-    step (:func:`flexsat.navigation.navigator.navigation_step` on the truth ``y`` and the previous
-    command ``u_c``, writing a fresh estimate) and the controller runs on the estimate. Also stops
-    after a period whose navigation step used up a noise block (the caller refills it), and *before*
-    the controller's update when the estimate switched its MRP set: then the returned ``nav_done`` is
-    true and the caller goes on with that period's update. Returns ``(periods done, next log row,
-    shadow switches, last code of loop_step, last packed output, truth measurement, estimate,
-    nav_done, refill)``."""
-    n_sw = 0
-    code = 0
-    out = np.empty(0)
-    nw = ctrl.payload.model.G.shape[1]
-    k = k0
-    nav_done = False
-    refill = False
-    while k < k_stop:
-        row = -1
-        if k % log_every == 0:
-            row = j
-        y_new = np.empty(y_est.shape[0])
-        c = navigation_step(k, y, u_c, k if k < k_last else k_last, y_est, y_new, row, nav)
-        y_est = y_new
-        refill = c > 1
-        if (c & 1) == 1:
-            nav_done = True
-            break
-        if row >= 0:
-            j += 1
-        out, y, code = _hybrid_period(k * dt_c, y_est, y, n_sub, k + 1 if k < k_last else k_last, row, mtb, run,
-                                      ctrl, v_real, robust)
-        u_c = out[nw:nw + 3]
-        k += 1
-        low = code & ((1 << 34) - 1)
-        n_sw += low & ((1 << 32) - 1)
-        if (low >> 32) != 0 or refill:
-            break
-    return k - k0, j, n_sw, code, out, y, y_est, nav_done, refill
 
 
 @njit(**_JIT)
@@ -826,7 +735,7 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False, r
         ``flexsat.guidance.build_reference(scenario)`` (nominal data only). Kind ``"regulate"``
         skips the tracking work: ``sigma_BR = sigma_BN``, the arithmetic of regulation.
     fused : let the built-in hybrid controller's periods without an MPC step run compiled, several
-        per call (:func:`fused_periods`; the result is bit-identical either way, false is the reference
+        per call (:func:`flexsat.fused.fused_periods`; the result is bit-identical either way, false is the reference
         path of the tests).
 
     Notes
@@ -898,7 +807,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     log_every = _ratio(simc.dt_log, dt_c, "sim.dt_log") if simc.dt_log > dt_c else 1
     n_log = n_inner // log_every + 1
     nw, nm = L.n_wheels, L.n_modes
-    lay = log_layout(nm, nw, L.dc_motor)
+    lay = log_layout(nm, nw, L.dc_motor, L.jitter)
     R = np.zeros((n_log, lay.width))
     m, buf = plant.model, np.empty((RK4_BUFFER_ROWS, L.size))
     dt = float(simc.dt)
@@ -965,9 +874,13 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     switched = False
     status, message, bad_signal, t_stop = "ok", "", "", float("nan")
     # the built-in hybrid controller's periods without an MPC step run compiled, several per call
-    # (fused_periods: the same kernels in the same order, bit-identical to this loop's own path)
+    # (flexsat.fused: the same kernels in the same order, bit-identical to this loop's own path)
     fused = None
+    from flexsat.control.hybrid import HybridController  # (the controllers' floor; at import it compiles the QP)
+
     if fused_ok and type(controller) is HybridController:
+        from flexsat.fused import fused_periods, fused_periods_nav
+
         ctrl_run, v_real, robust, ratio = controller.compiled_inner()
         fused = True
     nav_done = False  # the navigation step of period k already ran inside fused_periods_nav
@@ -1045,7 +958,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     R = R[:j]
     rec = {}
     for sg, o in zip(LOGGED_SIGNALS, lay):
-        w = signals.width(sg, nm, nw, L.dc_motor)
+        w = signals.width(sg, nm, nw, L.dc_motor, L.jitter)
         rec[sg.name] = R[:, o].copy() if sg.width == "1" else np.ascontiguousarray(R[:, o:o + w])
 
     sig = rec["sigma_BN"]

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import re
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from flexsat.cli import output_path
@@ -72,6 +73,9 @@ def run(args) -> int:
         if isinstance(item, CompareRun):
             it = item
         else:
+            # a few periods first (two MPC steps), so that the wall time reported is the run's own and
+            # not numba loading or compiling the kernels on the process's first run of this kind
+            simulate(replace(item, sim=replace(item.sim, t_final=min(item.sim.t_final, 2 * item.controller.t_s))))
             res = simulate(item)
             it = CompareRun(label=run_label(res), result=res, source=f"scenario {spec}")
             ran.append(len(items))
@@ -79,8 +83,6 @@ def run(args) -> int:
         print(f"{'ran' if len(ran) and ran[-1] == len(items) - 1 else 'loaded'} {it.label} from {spec} "
               f"({it.result.status}, {it.result.wall_time:.2f} s wall)", flush=True)
     if args.label:
-        from dataclasses import replace
-
         items = [replace(it, label=lab) for it, lab in zip(items, args.label)]
     comp = compare_runs(items)
     for k in ran:
