@@ -42,12 +42,12 @@ KEY_KERNELS = (
     ("qp/active_set.py", "active_set_kernel"),
 )
 
-#: Seconds of the cold compilation of :func:`warm_up` (every kernel of ``flexsat reproduce``): its
-#: CPU time on an empty ``NUMBA_CACHE_DIR`` on the project's 2-core x86-64 machine (54 s user, 59 s wall with
-#: ``/usr/bin/time flexsat warmup`` since the guidance, navigation and environment kernels joined the loop;
-#: ``python -m benchmarks.compile_profile`` splits it by kernel).
-#: The wall time is about this on an idle machine and grows when other work shares the cores.
-COLD_COMPILE_S = 60
+#: Seconds of a cold compilation, as the first-run notice announces it: the first closed loop of a fresh
+#: install on the project's 2-core x86-64 machines compiles the hybrid loop's kernels in about 60 s on an
+#: Intel Xeon 2.6 GHz and 105 s on an AMD EPYC (``warm_up``'s first scenario); ``flexsat warmup`` compiles
+#: every kernel of ``flexsat reproduce`` and the loop on estimates too, 174 s wall on the AMD EPYC
+#: (``python -m benchmarks.compile_profile`` splits it by kernel). More when other work shares the cores.
+COLD_COMPILE_S = 120
 
 
 def _kernel_lineno(path: Path, name: str) -> int | None:
