@@ -39,8 +39,8 @@ def _assert_identical(a, b):
     for name in cols_a:
         np.testing.assert_array_equal(cols_a[name], cols_b[name], err_msg=name)
     for name in a.mpc:
-        np.testing.assert_array_equal(a.mpc[name][:0] if name == "solve_time" else a.mpc[name],
-                                      b.mpc[name][:0] if name == "solve_time" else b.mpc[name], err_msg=name)
+        if name != "solve_time":  # a wall-clock time, not a result
+            np.testing.assert_array_equal(a.mpc[name], b.mpc[name], err_msg=name)
     assert (a.navigation is None) == (b.navigation is None)
     if a.navigation is not None:
         for name in a.navigation:

@@ -875,14 +875,13 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     status, message, bad_signal, t_stop = "ok", "", "", float("nan")
     # the built-in hybrid controller's periods without an MPC step run compiled, several per call
     # (flexsat.fused: the same kernels in the same order, bit-identical to this loop's own path)
-    fused = None
     from flexsat.control.hybrid import HybridController  # (the controllers' floor; at import it compiles the QP)
 
-    if fused_ok and type(controller) is HybridController:
+    fused = fused_ok and type(controller) is HybridController
+    if fused:
         from flexsat.fused import fused_periods, fused_periods_nav
 
         ctrl_run, v_real, robust, ratio = controller.compiled_inner()
-        fused = True
     nav_done = False  # the navigation step of period k already ran inside fused_periods_nav
     k = -1
     while k < n_inner:
