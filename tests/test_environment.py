@@ -200,6 +200,26 @@ def test_momentum_manager_clips_each_rod_and_sees_only_nominal_data():
                           mm.update(100.0, np.zeros(3), np.ones(3)))
 
 
+def test_compiled_dumping_law_equals_the_law_written_in_numpy():
+    """MomentumManager.update (one compiled call) against the module docstring's law in NumPy, on random states."""
+    s = cfg.load_builtin("S2_dump")
+    mm = MomentumManager.from_scenario(s)
+    rng = np.random.default_rng(5)
+    n_clipped = 0
+    for _ in range(200):
+        t = float(rng.uniform(0.0, 3e4))
+        sigma = rng.uniform(-0.5, 0.5, 3)
+        Omega = rng.normal(size=3) * rng.choice([1e-3, 1e-2, 0.1, 3.0])
+        m_B = mm.update(t, sigma, Omega)
+        dh = mm.wheel_momentum_B(Omega) - mm.h_target
+        ideal = np.linalg.pinv(mm.A) @ cross_product_dipole(dh, mm.field_B(t, sigma), mm.gain)
+        rods = np.clip(ideal, -mm.m_max, mm.m_max)
+        n_clipped += int(np.any(rods != ideal))
+        assert_close_to_signal(mm.last_rods, rods, IDENTITY_RTOL, "rod dipoles")
+        assert_close_to_signal(m_B, mm.A @ rods, IDENTITY_RTOL, "body dipole")
+    assert 10 < n_clipped < 190  # both the linear and the saturated regime were exercised
+
+
 def _five_orbits(dump: bool):
     """S2_dump held at its target for five orbits (no slew: the long part of the scenario), ideal wheels."""
     s = cfg.load_builtin("S2_dump")

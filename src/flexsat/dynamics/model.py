@@ -181,6 +181,14 @@ N_ENV = 9
 N_EXT = 9
 
 _JIT = dict(cache=True, error_model="numpy")
+#: The hot path (:func:`derivative_into`, :func:`rk4_advance`, :func:`speed_gate_into`, :func:`_env_node`) is
+#: compiled without numba's reference counting (its private ``_nrt=False`` option, which numba uses for its own
+#: hot helpers, ``numba/cpython/unicode.py``). These kernels allocate nothing, return no array and keep no
+#: reference: their arrays are borrowed from the caller for the call. Without it every call made about 24
+#: atomic reference-count operations, for the model's arrays and the arguments: 490 against 300 ns per
+#: derivative on a 2-core AMD EPYC, with the same arithmetic. (A kernel compiled so cannot allocate: numba
+#: refuses to compile ``np.empty`` there.)
+_JIT_BORROW = dict(_JIT, _nrt=False)
 
 
 @njit(**_JIT)
@@ -351,7 +359,7 @@ def friction_torque(Om, kind, f_c, f_s, beta, w_lc):
     return _stribeck(Om, f_c, f_s, beta)
 
 
-@njit(**_JIT)
+@njit(**_JIT_BORROW)
 def speed_gate_into(x, tau_cmd, m, out):
     """Wheel commands after the speed limit (Basilisk RW): ``0`` where ``|Omega| >= Omega_max`` and
     ``Omega tau_cmd >= 0`` (the command would spin the wheel further up), else ``tau_cmd``; into ``out[:n]``."""
@@ -407,7 +415,7 @@ def environment_inputs_into(t, mtb_B, m, ext):
         ext[3 + i] = v[i]
 
 
-@njit(**_JIT)
+@njit(**_JIT_BORROW)
 def _env_node(t, m, out, o):
     """:func:`orbit_and_field` at ``t`` into ``out[o:o + 6]``."""
     v = orbit_and_field(t, m)
@@ -546,7 +554,7 @@ def diagnostics(X, m):
     return D
 
 
-@njit(**_JIT)
+@njit(**_JIT_BORROW)
 def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     """Write the state derivative ``x_dot`` into ``xd`` (module docstring); allocates nothing.
 
@@ -789,7 +797,7 @@ def shadow_switch_state(x):
     return False
 
 
-@njit(**_JIT)
+@njit(**_JIT_BORROW)
 def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf):
     """``n_steps`` classical RK4 steps **in place** on ``x``; allocates nothing.
 
