@@ -34,11 +34,11 @@ log = logging.getLogger(__name__)
 _PKG = Path(__file__).resolve().parent
 
 #: Kernels every closed loop compiles, as (source file relative to the package, function name):
-#: the loop step, the plant derivative and the QP kernel. The cache counts as cold when one of them
+#: the loop step, the plant's RK4 (the derivative is inlined into it) and the QP kernel. The cache counts as cold when one of them
 #: has no fresh entry. ``tests/test_kernels.py`` checks that each names a cached numba dispatcher.
 KEY_KERNELS = (
     ("sim.py", "loop_step"),
-    ("dynamics/model.py", "derivative_into"),
+    ("dynamics/model.py", "rk4_advance"),
     ("qp/active_set.py", "active_set_kernel"),
 )
 

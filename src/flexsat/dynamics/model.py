@@ -48,8 +48,8 @@ the closed-loop log.
 Performance notes: every kernel is written with explicit loops on small
 arrays (no ``@`` on 3-vectors, no temporaries). :func:`derivative_into` and
 :func:`rk4_advance` write into caller-owned buffers and allocate nothing; they
-are the hot path of the simulators (:func:`derivative_into` reads every field of
-the model once at the top, so numba drops the model's reference counts).
+are the hot path of the simulators, compiled without reference counting (``_JIT_BORROW``), and
+:func:`derivative_into` is inlined into its callers.
 :func:`derivative` and :func:`rk4_steps` are allocating conveniences.
 """
 
@@ -189,6 +189,10 @@ _JIT = dict(cache=True, error_model="numpy")
 #: derivative on a 2-core AMD EPYC, with the same arithmetic. (A kernel compiled so cannot allocate: numba
 #: refuses to compile ``np.empty`` there.)
 _JIT_BORROW = dict(_JIT, _nrt=False)
+# derivative_into is also inlined by numba into its callers (``inline="always"``): in rk4_advance's four
+# stages the model's fields are then read once per call instead of the model (about 1.6 kB) being copied
+# onto the stack for every stage; 1.31 -> 0.87 us per RK4 step of S2_dump on the AMD EPYC, bit-identical,
+# for about 20 s more of rk4_advance's one-time compilation.
 
 
 @njit(**_JIT)
@@ -554,7 +558,7 @@ def diagnostics(X, m):
     return D
 
 
-@njit(**_JIT_BORROW)
+@njit(inline="always", **_JIT_BORROW)
 def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     """Write the state derivative ``x_dot`` into ``xd`` (module docstring); allocates nothing.
 
