@@ -1,15 +1,19 @@
-"""Compiled periods of the closed loop: the built-in hybrid controller's periods between two MPC
-steps, run in one compiled call instead of one Python iteration each (:func:`flexsat.sim.simulate`).
+"""Compiled periods of the closed loop: the built-in hybrid controller's periods, MPC steps included,
+run in one compiled call instead of one Python iteration each (:func:`flexsat.sim.simulate`).
 
 In such a period the Python loop only builds the measurement, calls
-:meth:`flexsat.control.hybrid.HybridController.update` (which runs the compiled
+:meth:`flexsat.control.hybrid.HybridController.update` (which runs the compiled LMPC step
+:func:`~flexsat.control.lmpc.lmpc_step_at_state` every ``t_s / dt_c`` updates and the compiled
 :func:`~flexsat.control.hybrid.inner_update`), and calls the compiled :func:`~flexsat.sim.loop_step`
 (and, on estimates, the compiled :func:`~flexsat.navigation.navigator.navigation_step` first).
 :func:`fused_periods` and :func:`fused_periods_nav` call the same kernels on the same arrays in the
 same order, so a run is bit-identical either way (``simulate(..., fused=False)`` is the reference,
-``tests/test_sim_fused.py``); the loop leaves them for whatever needs Python: an MPC step, a
-magnetorquer update, a switch of the MRP set (the controller's shadow-set handling), a used-up noise
-block, the final sample or a stopped run.
+``tests/test_sim_fused.py``); the MPC records go into a preallocated array (rows of
+:data:`~flexsat.control.lmpc.REC_SIZE`, :class:`~flexsat.control.lmpc.LMPCRun`) that the loop turns into
+the columns of ``SimResult.mpc``. The loop leaves them for whatever needs Python: a magnetorquer
+update, a switch of the MRP set (the controller's shadow-set handling), a used-up noise block, QP data
+the solver rejects (the Python path raises its error), an MPC step while the LMPC is not compiled
+(``record_qps``, another QP backend), the final sample or a stopped run.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import numpy as np
 from numba import njit
 
 from flexsat.control.hybrid import inner_update
+from flexsat.control.lmpc import lmpc_step_at_state
 from flexsat.navigation.navigator import navigation_step
 from flexsat.sim import loop_step
 
@@ -51,22 +56,66 @@ def _hybrid_period(t, y_ctl, y, n_sub, k_ref, log_row, mtb, run, ctrl, v_real, r
 
 
 @njit(**_JIT)
-def fused_periods(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, ctrl, v_real, robust):
+def _hybrid_mpc(t, y_ctl, run, lrun, v_real, robust, recs, irec):
+    """The MPC step of :meth:`flexsat.control.hybrid.HybridController.update` at ``t``, compiled: ``v_prev``
+    (a copy of the robust variant's ``v_real`` or of the held ``v``),
+    :func:`~flexsat.control.lmpc.lmpc_step_at_state` on the measurement ``y_ctl`` (the arrays of
+    :func:`flexsat.control.base.tracking_arrays`, as :func:`_hybrid_period`), the new ``v`` held, the
+    record copied to row ``irec`` of ``recs``. Returns the step's input flags (0: done; otherwise
+    nothing was held or recorded)."""
+    p = run.payload
+    m, st = p.model, p.state
+    nw = m.G.shape[1]
+    nm = m.delta.shape[0]
+    o_h = 6 + 2 * nm
+    o_e = o_h + 2 * nw
+    v_prev = np.empty(3)
+    src = v_real if robust else st.v_hold
+    for i in range(3):
+        v_prev[i] = src[i]
+    flags = lmpc_step_at_state(lrun, t, m, y_ctl[o_e:o_e + 3], y_ctl[3:6], y_ctl[6:6 + nm], y_ctl[6 + nm:o_h],
+                               y_ctl[o_h:o_h + nw], v_prev, st.u_prev, st.eso, p.eso_on, y_ctl[o_e + 6:o_e + 9],
+                               y_ctl[o_e + 9:o_e + 12])
+    if flags == 0:
+        lp = lrun.payload
+        for i in range(3):
+            st.v_hold[i] = lp.v[i]
+        for i in range(recs.shape[1]):
+            recs[irec, i] = lp.rec[i]
+    return flags
+
+
+@njit(**_JIT)
+def fused_periods(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, ctrl, v_real, robust, lrun, count,
+                  ratio, mpc_ok, recs, irec):
     """Periods ``k0 .. k_stop - 1`` of the closed loop with the built-in hybrid controller and truth
     feedback, in one compiled call: exactly what :func:`simulate`'s Python loop of :func:`~flexsat.sim.simulate` does in those periods
-    when none of them has an MPC step, a magnetorquer update or the final sample (the caller chooses
-    ``k_stop`` so), and the measurement ``y`` of ``x_k0`` did not switch its MRP set (same kernels, same
-    order, same arithmetic: bit-identical; ``tests/test_sim_fused.py``).
+    when none of them has a magnetorquer update or the final sample (the caller chooses ``k_stop`` so),
+    and the measurement ``y`` of ``x_k0`` did not switch its MRP set (same kernels, same order, same
+    arithmetic: bit-identical; ``tests/test_sim_fused.py``).
 
-    ``j`` is the next log row (logged when ``k % log_every == 0``). Stops early after a period whose
-    new state switched the regulated error's MRP set (the controller handles a switch in Python) or
-    is not finite / diverged. Returns ``(periods done, next log row, shadow switches, last code of
-    loop_step, last packed controller output, measurement of the new state)``."""
+    ``j`` is the next log row (logged when ``k % log_every == 0``). The controller's update number of
+    period ``k0`` is ``count``; an update with ``count % ratio == 0`` starts with the MPC step
+    (:func:`_hybrid_mpc` on the :class:`~flexsat.control.lmpc.LMPCRun` handle ``lrun``, its record in row
+    ``irec`` of ``recs``, then ``irec + 1``); without ``mpc_ok`` the call stops before such a period.
+    Stops early after a period whose new state switched the regulated error's MRP set (the controller
+    handles a switch in Python) or is not finite / diverged, and before a period whose MPC step's QP
+    data the solver rejected (``mpc_err``: the caller runs it in Python). Returns ``(periods done, next
+    log row, shadow switches, last code of loop_step, last packed controller output, measurement of the
+    new state, next record row, mpc_err)``."""
     n_sw = 0
     code = 0
     out = np.empty(0)
+    mpc_err = False
     k = k0
     while k < k_stop:
+        if (count + k - k0) % ratio == 0:
+            if not mpc_ok:
+                break
+            if _hybrid_mpc(k * dt_c, y, ctrl, lrun, v_real, robust, recs, irec) != 0:
+                mpc_err = True
+                break
+            irec += 1
         row = -1
         if k % log_every == 0:
             row = j
@@ -78,20 +127,21 @@ def fused_periods(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, ct
         n_sw += low & ((1 << 32) - 1)
         if (low >> 32) != 0 or (code >> 34) != 0:
             break
-    return k - k0, j, n_sw, code, out, y
+    return k - k0, j, n_sw, code, out, y, irec, mpc_err
 
 
 @njit(**_JIT)
 def fused_periods_nav(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, u_c, mtb, run, ctrl, v_real, robust,
-                      nav):
+                      nav, lrun, count, ratio, mpc_ok, recs, irec):
     """:func:`fused_periods` with the controller on estimates: each period starts with the navigation
     step (:func:`flexsat.navigation.navigator.navigation_step` on the truth ``y`` and the previous
     command ``u_c``, writing a fresh estimate) and the controller runs on the estimate. Also stops
     after a period whose navigation step used up a noise block (the caller refills it), and *before*
-    the controller's update when the estimate switched its MRP set: then the returned ``nav_done`` is
-    true and the caller goes on with that period's update. Returns ``(periods done, next log row,
-    shadow switches, last code of loop_step, last packed output, truth measurement, estimate,
-    nav_done, refill)``."""
+    the controller's update when the estimate switched its MRP set or the MPC step's QP data were
+    rejected: then the returned ``nav_done`` is true and the caller goes on with that period's update
+    (``mpc_err`` tells which). Returns ``(periods done, next log row, shadow switches, last code of
+    loop_step, last packed output, truth measurement, estimate, nav_done, refill, next record row,
+    mpc_err)``."""
     n_sw = 0
     code = 0
     out = np.empty(0)
@@ -99,7 +149,11 @@ def fused_periods_nav(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, u
     k = k0
     nav_done = False
     refill = False
+    mpc_err = False
     while k < k_stop:
+        due = (count + k - k0) % ratio == 0
+        if due and not mpc_ok:
+            break
         row = -1
         if k % log_every == 0:
             row = j
@@ -110,6 +164,12 @@ def fused_periods_nav(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, u
         if (c & 1) == 1:
             nav_done = True
             break
+        if due:
+            if _hybrid_mpc(k * dt_c, y_est, ctrl, lrun, v_real, robust, recs, irec) != 0:
+                nav_done = True
+                mpc_err = True
+                break
+            irec += 1
         if row >= 0:
             j += 1
         out, y, code = _hybrid_period(k * dt_c, y_est, y, n_sub, k + 1 if k < k_last else k_last, row, mtb, run,
@@ -120,4 +180,4 @@ def fused_periods_nav(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, u
         n_sw += low & ((1 << 32) - 1)
         if (low >> 32) != 0 or refill:
             break
-    return k - k0, j, n_sw, code, out, y, y_est, nav_done, refill
+    return k - k0, j, n_sw, code, out, y, y_est, nav_done, refill, irec, mpc_err

@@ -878,29 +878,40 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     from flexsat.control.hybrid import HybridController  # (the controllers' floor; at import it compiles the QP)
 
     fused = fused_ok and type(controller) is HybridController
+    mpc_log, n_rec = None, 0  # the MPC records written by the compiled periods (rows of lmpc.REC_SIZE)
     if fused:
+        from flexsat.control.lmpc import REC_SIZE
         from flexsat.fused import fused_periods, fused_periods_nav
 
-        ctrl_run, v_real, robust, ratio = controller.compiled_inner()
+        ctrl_run, lmpc_run, v_real, robust, ratio, mpc_ok = controller.compiled_periods()
+        mpc_log = np.empty((n_inner // ratio + 2, REC_SIZE))
     nav_done = False  # the navigation step of period k already ran inside fused_periods_nav
+    python_next = False  # period k runs in Python (its MPC step's QP data were rejected: the error is raised there)
     k = -1
     while k < n_inner:
         k += 1
-        if fused and not switched and not nav_done and k % ratio != 0 and k < n_inner:
-            k_stop = min(n_inner, k + ratio - k % ratio)
+        if (fused and not switched and not nav_done and not python_next and 0 < k < n_inner
+                and (mpc_ok or k % ratio != 0) and (manager is None or k % mm_every != 0)):
+            k_stop = n_inner if mpc_ok else min(n_inner, k + ratio - k % ratio)
             if manager is not None:
                 k_stop = min(k_stop, k + mm_every - k % mm_every)
+            mpc_err = False
             if nav is None:
-                done, j, nsw, code, out_pack, y = fused_periods(k, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb,
-                                                                run, ctrl_run, v_real, robust)
+                done, j, nsw, code, out_pack, y, n_rec1, mpc_err = fused_periods(
+                    k, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, ctrl_run, v_real, robust, lmpc_run,
+                    controller._count, ratio, mpc_ok, mpc_log, n_rec)
             else:
-                done, j, nsw, code, out_pack, y, y_est, nav_done, refill = fused_periods_nav(
+                done, j, nsw, code, out_pack, y, y_est, nav_done, refill, n_rec1, mpc_err = fused_periods_nav(
                     k, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, ctl[0], mtb, run, ctrl_run, v_real,
-                    robust, nav.run)
+                    robust, nav.run, lmpc_run, controller._count, ratio, mpc_ok, mpc_log, n_rec)
                 if refill:
                     nav.refill()
+            if n_rec1 > n_rec:
+                mpc_rows.append((n_rec, n_rec1))
+                n_rec = n_rec1
+            python_next = mpc_err
             if done:
-                controller.advance_inner(done)
+                controller.advance_inner(done, mpc=mpc_ok)
                 tau, ctl = out_pack[0:nw], (out_pack[nw:nw + 3], out_pack[nw + 3:nw + 6], out_pack[nw + 6:nw + 9],
                                             out_pack[nw + 9:nw + 12], out_pack[nw + 12:nw + 15])
                 n_switches += nsw
@@ -914,10 +925,11 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
                     break
             k += done
             if nav_done:
-                switched = True
+                switched = not mpc_err  # the estimate switched its MRP set (else: the step's data were rejected)
             else:
                 k -= 1
                 continue
+        python_next = False
         t = k * dt_c
         if nav is not None and k > 0 and not nav_done:  # sensors from the truth y, estimates from the sensors
             y_est_prev, y_est = y_est, empty(n_y)  # and the last u_c
@@ -966,7 +978,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
         euler, err = np.rad2deg(e_rad), np.rad2deg(err_rad)
     else:
         euler, err = np.zeros((0, 3)), np.zeros(0)
-    mpc = _mpc_columns(mpc_rows)
+    mpc = _mpc_columns(mpc_rows, mpc_log)
     navigation = None
     if nav is not None:
         from flexsat.navigation.metrics import knowledge_error_arcsec
@@ -989,11 +1001,34 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
 MPC_COLUMNS = ("t", "status", "iterations", "active_set_size", "branch", "solve_time", "V", "lyapunov_active")
 
 
-def _mpc_columns(rows) -> dict:
+def _mpc_columns(rows, log=None) -> dict:
+    """The columns of :attr:`SimResult.mpc` from the run's records in order: :class:`MPCRecord` objects
+    (the Python path) and ``(start, stop)`` row ranges of ``log``, the compiled periods' records
+    (:data:`flexsat.control.lmpc.REC_SIZE` columns ``[t, status code, iterations, n_active, branch,
+    solve_time, V, lyapunov_active]``; every entry a float holding the record's value exactly)."""
     if not rows:
         out = {k: np.zeros(0) for k in MPC_COLUMNS}
         out["status"] = np.zeros(0, dtype=str)
         return out
+    if any(type(r) is tuple for r in rows):
+        from flexsat.qp.active_set import STATUS_CODES
+
+        parts, status = [], []
+        for r in rows:
+            if type(r) is tuple:
+                blk = log[r[0]:r[1]]
+                parts.append(blk)
+                status.extend(STATUS_CODES[int(c)] for c in blk[:, 1])
+            else:
+                parts.append(np.array([[r.t, 0.0, r.iterations, r.active_set_size, r.branch, r.solve_time, r.V,
+                                        1.0 if r.lyapunov_active else 0.0]], dtype=float))
+                status.append(str(r.status))
+        M = np.concatenate(parts)
+        return dict(
+            t=M[:, 0].copy(), status=np.array(status, dtype=str), iterations=M[:, 2].astype(np.int64),
+            active_set_size=M[:, 3].astype(np.int64), branch=M[:, 4].astype(np.int64), solve_time=M[:, 5].copy(),
+            V=M[:, 6].copy(), lyapunov_active=M[:, 7] != 0.0,
+        )
     return dict(
         t=np.array([r.t for r in rows], float),
         status=np.array([str(r.status) for r in rows], dtype=str),

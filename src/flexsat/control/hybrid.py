@@ -323,21 +323,28 @@ class HybridController(ResolvedKernels):
 
     _arrays = staticmethod(tracking_arrays)
 
-    def compiled_inner(self):
-        """``(run handle, v_real, robust, ratio)``: what the closed loop's compiled periods
-        (:func:`flexsat.sim.fused_periods`) need to do this controller's inner updates without an MPC
-        step themselves: the :class:`HybridRun` handle, the robust variant's realised virtual input
-        (written in place), whether the variant is robust, and the inner updates per MPC step. The
-        loop then calls :meth:`advance_inner` with the number of updates it did."""
-        return self._k_run, self._v_real, self._robust, self.ratio
+    def compiled_periods(self):
+        """``(run handle, LMPC handle, v_real, robust, ratio, mpc_ok)``: what the closed loop's compiled
+        periods (:func:`flexsat.fused.fused_periods`) need to do this controller's updates themselves: the
+        :class:`HybridRun` handle, the LMPC's :class:`~flexsat.control.lmpc.LMPCRun` handle (its step is
+        :func:`~flexsat.control.lmpc.lmpc_step_at_state`, the one :meth:`update` runs), the robust
+        variant's realised virtual input (written in place), whether the variant is robust, the inner
+        updates per MPC step, and whether the compiled periods may run the MPC steps too
+        (:attr:`LMPC.compiled <flexsat.control.lmpc.LMPC.compiled>`: not while recording QPs or with
+        another QP backend). The loop then calls :meth:`advance_inner` with the number of updates it did."""
+        return self._k_run, self.lmpc.handle, self._v_real, self._robust, self.ratio, self.lmpc.compiled
 
-    def advance_inner(self, n: int) -> None:
-        """Count ``n`` inner updates done by the compiled loop (:meth:`compiled_inner`); none of them
-        may have been due an MPC step."""
+    def advance_inner(self, n: int, *, mpc: bool = False) -> None:
+        """Count ``n`` updates done by the compiled loop (:meth:`compiled_periods`): inner updates only
+        (``mpc`` false: none of them may have been due an MPC step), or with the MPC steps due among them
+        (``mpc`` true, a compiled LMPC only)."""
         if not self._ready:
             raise RuntimeError("HybridController.advance_inner called before reset")
         c = self._count
-        if (c % self.ratio) == 0 or (c % self.ratio) + n > self.ratio:
+        if mpc:
+            if not self.lmpc.compiled:
+                raise RuntimeError("advance_inner(mpc=True) needs the compiled LMPC step (no record_qps, own solver)")
+        elif (c % self.ratio) == 0 or (c % self.ratio) + n > self.ratio:
             raise RuntimeError(f"advance_inner({n}) at update {c} would skip an MPC step (every {self.ratio})")
         self._count = c + n
 

@@ -91,8 +91,11 @@ from flexsat.control.mpc_core import (
     fill_move_rows,
     prediction_matrices,
 )
+from flexsat.handles import make_handle
 from flexsat.params import ControllerConfig, ParameterError
 from flexsat.qp import WarmStart
+from flexsat.qp.active_set import INFO_SIZE, STATUS_CODES, ActiveSetSolver, _raise_input_flags, active_set_kernel
+from flexsat.qp.timing import monotonic_ns
 
 __all__ = [
     "continuous_error_model",
@@ -108,6 +111,9 @@ __all__ = [
     "assemble_qp_at_state",
     "QPRecord",
     "LMPC",
+    "LMPCRun",
+    "lmpc_solve_step",
+    "lmpc_step_at_state",
 ]
 
 
@@ -372,6 +378,223 @@ def assemble_qp_at_state(qp, lyap, data, model, sigma, omega, eta, eta_dot, h_w,
     return assemble_qp(qp, lyap, data, z, v_prev, u_prev, E, D)
 
 
+class LMPCRun(NamedTuple):
+    """Everything the compiled MPC step (:func:`lmpc_solve_step`, :func:`lmpc_step_at_state`) reads and
+    writes, passed as one :class:`~flexsat.handles.RunHandle` (built by :class:`LMPC`; the arrays are its own).
+
+    qp, lyap, data : :class:`~flexsat.control.mpc_core.QPBuffers`, :class:`LyapunovBuffers`, :class:`LMPCData`.
+    Hdata, params, max_iter : the active-set solver's ``[H, L^-1, L^-T]``, tolerances and iteration cap
+    (``-1``: ``10 (n + m)``, :class:`~flexsat.qp.active_set.ActiveSetSolver`).   fw, fm, iw : its work arrays.
+    x0_none (n,) : zeros (the start point of a cold solve, not read).   x (n,), lam (m,), active (n,) int64,
+    info : the kernel's outputs.   x_ref (n,), w_ref (n,) int64 : the refinement pass's start.
+    row_support (m, 2), keep1 (m1,), rs1 (m1, 2), full_to_1 (m,), shift (m,) int64 : the layout
+    (:class:`~flexsat.control.mpc_core.ConstraintLayout`; branch 1 keeps the rows ``keep1``).
+    A1 (m1, n), b1 (m1,), w1 (m,) int64 : the branch-1 QP and its warm rows.   act_full (n,) int64 : the
+    applied solution's active rows.   warm_x (n,), warm_act (m,) int64, warm_n (4,) int64 : the warm start
+    (``warm_n = [present, has x, rows, has rows]``).   v (3,) : the step's virtual input.
+    rec (8,) : its record ``[t, status code, iterations, n_active, branch, solve time s, V, lyapunov_active]``.
+    """
+
+    qp: object
+    lyap: object
+    data: object
+    Hdata: np.ndarray
+    params: np.ndarray
+    max_iter: int
+    fw: np.ndarray
+    fm: np.ndarray
+    iw: np.ndarray
+    x0_none: np.ndarray
+    x: np.ndarray
+    lam: np.ndarray
+    active: np.ndarray
+    info: np.ndarray
+    x_ref: np.ndarray
+    w_ref: np.ndarray
+    row_support: np.ndarray
+    keep1: np.ndarray
+    rs1: np.ndarray
+    full_to_1: np.ndarray
+    shift: np.ndarray
+    A1: np.ndarray
+    b1: np.ndarray
+    w1: np.ndarray
+    act_full: np.ndarray
+    warm_x: np.ndarray
+    warm_act: np.ndarray
+    warm_n: np.ndarray
+    v: np.ndarray
+    rec: np.ndarray
+
+
+#: Length of :attr:`LMPCRun.rec`.
+REC_SIZE = 8
+
+
+@njit(cache=True)
+def _certified_solve(p, f, A, b, rs, x0, use_x0, W0):
+    """The certified active-set solve of :meth:`flexsat.qp.active_set.ActiveSetSolver.solve`, compiled: the
+    same :func:`~flexsat.qp.active_set.active_set_kernel` calls on the same data (a warm solve that ends
+    uncertified, status 2 or 3, solved again cold; a status-3 verdict refined once from its own point and
+    working set), the iterations of all summed in ``p.info[1]``. Returns the kernel's input flags
+    (``info[8]``; 0: solved)."""
+    n = f.shape[0]
+    m = b.shape[0]
+    mi = p.max_iter if p.max_iter > 0 else 10 * (n + m)
+    x, lam, active, info = p.x, p.lam, p.active, p.info
+    active_set_kernel(p.Hdata, f, A, b, rs, x0, use_x0, W0, p.params, mi, x, lam, active, info, p.fw, p.fm, p.iw)
+    if info[0] >= 2.0 and info[8] == 0.0 and (use_x0 or W0.shape[0] > 0):
+        it_warm = info[1]
+        active_set_kernel(p.Hdata, f, A, b, rs, p.x0_none, False, W0[:0], p.params, mi, x, lam, active, info,
+                          p.fw, p.fm, p.iw)
+        info[1] += it_warm
+    if info[0] == 3.0 and info[8] == 0.0:
+        it_first = info[1]
+        q = int(info[2])
+        x_ref, w_ref = p.x_ref, p.w_ref
+        for i in range(n):
+            x_ref[i] = x[i]
+        for i in range(q):
+            w_ref[i] = active[i]
+        active_set_kernel(p.Hdata, f, A, b, rs, x_ref, True, w_ref[:q], p.params, mi, x, lam, active, info,
+                          p.fw, p.fm, p.iw)
+        info[1] += it_first
+    return int(info[8])
+
+
+@njit(cache=True)
+def lmpc_solve_step(h, t, v_prev, rhs, V):
+    """Solve the QP in ``qp``, run the fallback chain (docs/model.md §4.6) and shift the warm start, in one
+    compiled call on the :class:`LMPCRun` handle ``h`` (:meth:`LMPC.step`; the arithmetic of the Python
+    reference path :meth:`LMPC._solve_step`).
+
+    Branch 0 solves the full QP warm (the shifted solution and active set of the last step, or cold); if
+    it is not "optimal" and the layout has rate rows, branch 1 solves it without the rate rows of move 0,
+    warm-started with the same point and the mapped rows; if that fails too, branch 2 applies
+    ``v_aux,sat`` and drops the warm start. Writes ``p.v`` (``v_prev + dv_0`` or ``v_aux,sat``), the record
+    ``p.rec`` (:class:`LMPCRun`; the solve time is the ``CLOCK_MONOTONIC`` time of the certified solves,
+    :func:`_certified_solve`, the branch-1 copy of the rows excluded) and the warm start. ``v_aux,sat`` and
+    the Lyapunov row ``a`` are read from ``lyap``. Returns the QP kernel's input flags (0; otherwise
+    nothing but ``qp`` and ``info`` was changed and :class:`LMPC` raises the solver's ``ValueError``).
+    """
+    p = h.payload
+    qp, data, lyap = p.qp, p.data, p.lyap
+    f, A, b = qp.f, qp.A, qp.b
+    wn = p.warm_n
+    warm_x, warm_act = p.warm_x, p.warm_act
+    warm = wn[0] != 0
+    has_x = warm and wn[1] != 0
+    q0 = wn[2] if warm else 0
+    x0 = warm_x if has_x else p.x0_none
+    info = p.info
+    t0 = monotonic_ns()
+    flags = _certified_solve(p, f, A, b, p.row_support, x0, has_x, warm_act[:q0])
+    solve_ns = monotonic_ns() - t0
+    if flags != 0:
+        return flags
+    status = int(info[0])
+    iters = int(info[1])
+    branch = 0
+    accepted = False
+    nact = 0
+    act_full = p.act_full
+    active = p.active
+    if status == 0:
+        accepted = True
+        nact = int(info[2])
+        for i in range(nact):
+            act_full[i] = active[i]
+    elif data.rate_rows:
+        keep = p.keep1
+        A1, b1, w1 = p.A1, p.b1, p.w1
+        ncol = A.shape[1]
+        for r in range(keep.shape[0]):
+            row = keep[r]
+            for c in range(ncol):
+                A1[r, c] = A[row, c]
+            b1[r] = b[row]
+        q1 = 0
+        f1 = p.full_to_1
+        for i in range(q0):
+            mm = f1[warm_act[i]]
+            if mm >= 0:
+                w1[q1] = mm
+                q1 += 1
+        t0 = monotonic_ns()
+        flags = _certified_solve(p, f, A1, b1, p.rs1, x0, has_x, w1[:q1])
+        solve_ns += monotonic_ns() - t0
+        if flags != 0:
+            return flags
+        status = int(info[0])
+        iters += int(info[1])
+        branch = 1
+        if status == 0:
+            accepted = True
+            nact = int(info[2])
+            for i in range(nact):
+                act_full[i] = keep[active[i]]
+    v = p.v
+    if accepted:
+        x = p.x
+        for k in range(3):
+            v[k] = v_prev[k] + x[k]
+        # the warm start of the next step (shift_warm_start, in place)
+        n = x.shape[0]
+        for i in range(n - 3):
+            warm_x[i] = x[i + 3]
+        for i in range(n - 3, n):
+            warm_x[i] = 0.0
+        shift = p.shift
+        q = 0
+        for i in range(nact):
+            r = shift[act_full[i]]
+            if r >= 0:
+                j = q
+                while j > 0 and warm_act[j - 1] > r:
+                    warm_act[j] = warm_act[j - 1]
+                    j -= 1
+                warm_act[j] = r
+                q += 1
+        wn[0] = 1
+        wn[1] = 1
+        wn[2] = q
+        wn[3] = 1
+    else:
+        branch = 2
+        for k in range(3):
+            v[k] = lyap.v_aux_sat[k]
+        wn[0] = 0
+        nact = 0
+    lyap_active = False
+    if data.lyapunov:
+        a = lyap.a
+        slack = rhs - (a[0] * (v[0] - v_prev[0]) + a[1] * (v[1] - v_prev[1]) + a[2] * (v[2] - v_prev[2]))
+        lyap_active = slack <= 1e-9 * (1.0 + abs(rhs) + abs(a[0]) + abs(a[1]) + abs(a[2]))
+    rec = p.rec
+    rec[0] = t
+    rec[1] = status
+    rec[2] = iters
+    rec[3] = nact
+    rec[4] = branch
+    rec[5] = solve_ns * 1e-9
+    rec[6] = V
+    rec[7] = 1.0 if lyap_active else 0.0
+    return 0
+
+
+@njit(cache=True)
+def lmpc_step_at_state(h, t, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state, with_xi, omega_RN_B,
+                       domega_RN_B):
+    """One whole LMPC step from a measured state, compiled: :func:`assemble_qp_at_state` into the
+    buffers of the :class:`LMPCRun` handle ``h``, then :func:`lmpc_solve_step`. The one implementation of
+    the step, called by :meth:`LMPC.step_at_state` (the controller's Python path) and by the closed
+    loop's compiled periods (:mod:`flexsat.fused`). Returns the input flags of :func:`lmpc_solve_step`."""
+    p = h.payload
+    rhs, V = assemble_qp_at_state(p.qp, p.lyap, p.data, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev,
+                                  eso_state, with_xi, omega_RN_B, domega_RN_B)
+    return lmpc_solve_step(h, t, v_prev, rhs, V)
+
+
 class LMPC(CondensedMPC, ResolvedKernels):
     """Condensed Lyapunov MPC of docs/model.md §4 (interface of docs/model.md §10: ``step(z, v_prev, u_prev, E, D)``).
 
@@ -429,11 +652,82 @@ class LMPC(CondensedMPC, ResolvedKernels):
         full_to_1[self._keep1] = np.arange(self._keep1.size)
         self._full_to_1 = full_to_1
         self.lyap = LyapunovBuffers(z=np.zeros(6), v_aux_sat=np.zeros(3), a=np.zeros(3))
+        self._compiled = isinstance(self.solver, ActiveSetSolver)
+        self._run = self._make_run()
         self._resolve_kernels()
 
+    def _make_run(self) -> LMPCRun:
+        """The :class:`LMPCRun` of the compiled step, on this MPC's buffers and its solver's data and work
+        arrays (another backend's MPC gets an own active-set factor: the closed loop's compiled periods take
+        the handle's type, the step itself then runs the Python path)."""
+        s = self.solver if self._compiled else ActiveSetSolver(self.H)
+        n, m = 3 * self.N_u, self.layout.n_rows
+        s._ensure(m)  # the workspace the solver's first solve would size (for m rows)
+        keep = np.ascontiguousarray(self._keep1, dtype=np.int64)
+        return LMPCRun(
+            qp=self.qp, lyap=self.lyap, data=self.data, Hdata=s._Hdata, params=s._params,
+            max_iter=-1 if s.max_iter is None else int(s.max_iter), fw=s._fw, fm=s._fm, iw=s._iw,
+            x0_none=np.zeros(n), x=np.zeros(n), lam=np.zeros(m), active=np.zeros(n, dtype=np.int64),
+            info=np.zeros(INFO_SIZE), x_ref=np.zeros(n), w_ref=np.zeros(n, dtype=np.int64),
+            row_support=np.ascontiguousarray(self._row_support, dtype=np.int64), keep1=keep, rs1=self._rs1,
+            full_to_1=self._full_to_1, shift=np.ascontiguousarray(self._shift, dtype=np.int64),
+            A1=np.zeros((keep.size, n)), b1=np.zeros(keep.size), w1=np.zeros(m, dtype=np.int64),
+            act_full=np.zeros(n, dtype=np.int64), warm_x=self._warm_x, warm_act=self._warm_act,
+            warm_n=self._warm_n, v=np.zeros(3), rec=np.zeros(REC_SIZE))
+
     def _resolve_kernels(self) -> None:
-        """:meth:`step_at_state` resolves its kernel on its first call (it needs the model's type)."""
+        """The run handle (:class:`LMPCRun`; a handle does not pickle, so it is rebuilt here); the kernels
+        of :meth:`step_at_state` and :meth:`step` are resolved on their first calls (they need the model's type)."""
+        self._k_handle = make_handle(self._run)
         self._k_at_state = None
+        self._k_step = None
+        self._k_solve = None
+
+    @property
+    def compiled(self) -> bool:
+        """Whether a step runs compiled (:func:`lmpc_step_at_state`): the own active-set solver and no QP
+        recording (with ``record_qps`` or another backend the step runs the Python path, same numbers
+        with the own solver)."""
+        return self._compiled and not self.record_qps
+
+    @property
+    def handle(self):
+        """The :class:`~flexsat.handles.RunHandle` of :class:`LMPCRun` (for :func:`lmpc_step_at_state`)."""
+        return self._k_handle
+
+    # ------------------------------------------------------------- warm start
+    @property
+    def _warm(self) -> WarmStart | None:
+        """The warm start of the next step, kept in the arrays of :class:`LMPCRun` (the compiled step
+        writes them); a fresh :class:`~flexsat.qp.WarmStart` of copies, ``None`` when cold."""
+        wn = self._warm_n
+        if wn[0] == 0:
+            return None
+        return WarmStart(x=self._warm_x.copy() if wn[1] else None,
+                         active=self._warm_act[:wn[2]].copy() if wn[3] else None)
+
+    @_warm.setter
+    def _warm(self, warm: WarmStart | None) -> None:
+        if "_warm_n" not in self.__dict__:  # first set (CondensedMPC.__init__): the buffers
+            n = 3 * self.layout.N_u
+            self._warm_x = np.zeros(n)
+            self._warm_act = np.zeros(max(n, self.layout.n_rows), dtype=np.int64)
+            self._warm_n = np.zeros(4, dtype=np.int64)
+        wn = self._warm_n
+        if warm is None:
+            wn[0] = 0
+            return
+        x, act = warm.x, warm.active
+        if x is not None:
+            self._warm_x[:] = np.asarray(x, dtype=float).reshape(self._warm_x.shape)
+        q = 0
+        if act is not None:
+            act = np.asarray(act, dtype=np.int64).reshape(-1)
+            if act.size > self._warm_act.size:
+                raise ValueError(f"warm.active holds {act.size} rows, more than the {self._warm_act.size} of the QP")
+            q = act.size
+            self._warm_act[:q] = act
+        wn[:] = (1, x is not None, q, act is not None)
 
     @property
     def P_L(self) -> np.ndarray:
@@ -476,6 +770,11 @@ class LMPC(CondensedMPC, ResolvedKernels):
         z = np.array(z, dtype=float)
         v_prev = np.array(v_prev, dtype=float)
         terms = self.build(z, v_prev, u_prev, E, D, xi_hat)[3]
+        if self.compiled:
+            args = (self._k_handle, float(t), v_prev, float(terms.rhs), float(terms.V))
+            if self._k_solve is None:
+                self._k_solve = resolve_kernel(lmpc_solve_step, *args)
+            return self._compiled_result(self._k_solve(*args), t, z)
         return self._solve_step(t, z, v_prev, terms.v_aux_sat, terms.a, terms.rhs, terms.V)
 
     def step_at_state(self, t: float, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state,
@@ -496,6 +795,12 @@ class LMPC(CondensedMPC, ResolvedKernels):
         lyap = self.lyap
         w = np.zeros(3) if omega_RN_B is None else omega_RN_B
         dw = np.zeros(3) if domega_RN_B is None else domega_RN_B
+        if self.compiled:  # the one compiled step (lmpc_step_at_state), as the closed loop's compiled periods
+            args = (self._k_handle, float(t), model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state,
+                    with_xi, w, dw)
+            if self._k_step is None:
+                self._k_step = resolve_kernel(lmpc_step_at_state, *args)
+            return self._compiled_result(self._k_step(*args), t, lyap.z.copy())
         args = (self.qp, lyap, self.data, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state, with_xi,
                 w, dw)
         if self._k_at_state is None:
@@ -503,9 +808,22 @@ class LMPC(CondensedMPC, ResolvedKernels):
         rhs, V = self._k_at_state(*args)
         return self._solve_step(t, lyap.z.copy(), v_prev, lyap.v_aux_sat, lyap.a, rhs, V)
 
+    def _compiled_result(self, flags: int, t: float, z: np.ndarray):
+        """``(v, record)`` of a compiled step from :attr:`LMPCRun.v` and :attr:`LMPCRun.rec`; the solver's
+        ``ValueError`` if the QP data were rejected (``flags``, :func:`~flexsat.qp.active_set.active_set_kernel`)."""
+        if flags:
+            _raise_input_flags(int(flags), self.layout.n_rows)
+        _, st, its, na, br, st_time, V, la = self._run.rec.tolist()
+        v = self._run.v.copy()
+        rec = make_mpc_record(float(t), STATUS_CODES[int(st)], int(its), int(na), int(br), st_time, V, bool(la),
+                              v.copy(), z)
+        return v, rec
+
     def _solve_step(self, t: float, z: np.ndarray, v_prev: np.ndarray, v_aux_sat: np.ndarray, a: np.ndarray,
                     rhs: float, V: float):
-        """Solve the QP in :attr:`qp`, run the fallback chain (docs/model.md §4.6), update the warm start."""
+        """Solve the QP in :attr:`qp`, run the fallback chain (docs/model.md §4.6), update the warm start: the
+        Python path through :attr:`solver` (``record_qps`` or another backend; :func:`lmpc_solve_step` is the
+        compiled one, the same arithmetic with the own solver)."""
         f, A, b = self.qp.f, self.qp.A, self.qp.b
         warm = self._warm
         sol, solve_time = self._solve(t, 0, f, A, b, warm, self._row_support)
