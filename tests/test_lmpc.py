@@ -418,3 +418,43 @@ def test_row_support_covers_the_assembled_rows_and_changes_nothing(s2_qp_sequenc
         # but equally optimal sets of rows, as they do on an AMD EPYC; the solution is what must agree)
         assert_close_to_signal(sparse.x, dense.x, PATH_RTOL, "supports vs dense", floor=1.0)
     assert 0.25 < np.mean(covered) < 0.4
+
+
+@pytest.mark.parametrize("over", [{}, {"eps_L": 10.0}, {"eps_L": 10.0, "rate_rows": False}, {"lyapunov": False}])
+def test_compiled_step_is_the_python_reference_path_bit_for_bit(over):
+    """:func:`lmpc_solve_step` (the compiled step) against :meth:`LMPC._solve_step` through the solver's Python
+    wrapper (``record_qps``): the same v, record (but the solve time), warm start and branch on a closed
+    loop of the linear model with every branch taken (a Lyapunov margin the box cannot always meet)."""
+    fast, cfg = _linear_lmpc(**over)
+    ref, _ = _linear_lmpc(**over)
+    ref.record_qps = True
+    assert fast.compiled and not ref.compiled
+    A_d, B_d = fast.A_d, fast.B_d
+    rng = np.random.default_rng(5)
+    branches = set()
+    for trial in range(4):
+        z = np.concatenate([rng.uniform(-0.5, 0.5, 3), rng.uniform(-0.3, 0.3, 3)]) * (10.0 ** -trial)
+        v = np.zeros(3)
+        fast.reset()
+        ref.reset()
+        for k in range(40):
+            E = rng.normal(0.0, 0.05, 3)
+            D = np.eye(3) + rng.normal(0.0, 0.02, (3, 3))
+            vf, rf = fast.step(z, v, v, E, D, t=0.1 * k)
+            vr, rr = ref.step(z, v, v, E, D, t=0.1 * k)
+            np.testing.assert_array_equal(vf, vr)
+            for name in ("t", "status", "iterations", "active_set_size", "branch", "V", "lyapunov_active"):
+                assert getattr(rf, name) == getattr(rr, name), name
+            np.testing.assert_array_equal(rf.v, rr.v)
+            np.testing.assert_array_equal(rf.z, rr.z)
+            assert rf.solve_time > 0.0
+            wf, wr = fast.warm_start, ref.warm_start
+            assert (wf is None) == (wr is None)
+            if wf is not None:
+                np.testing.assert_array_equal(wf.x, wr.x)
+                np.testing.assert_array_equal(wf.active, wr.active)
+            branches.add(rf.branch)
+            z = A_d @ z + B_d @ vf
+            v = vf
+    if over.get("eps_L"):
+        assert branches >= ({0, 1, 2} if cfg.rate_rows else {0, 2})

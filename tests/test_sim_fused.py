@@ -1,7 +1,7 @@
-"""The compiled periods of the closed loop (flexsat.sim.fused_periods) against the loop's Python path.
+"""The compiled periods of the closed loop (flexsat.fused.fused_periods) against the loop's Python path.
 
-``simulate(..., fused=True)`` (the default) runs the built-in hybrid controller's periods without an MPC
-step inside one compiled call; ``fused=False`` runs every period through ``HybridController.update``.
+``simulate(..., fused=True)`` (the default) runs the built-in hybrid controller's periods, MPC steps
+included, inside one compiled call; ``fused=False`` runs every period through ``HybridController.update``.
 The two run the same kernels in the same order, so every logged signal, the MPC log, the navigation
 log, the switch count and the status must be *identical* (bit for bit), not merely close.
 """
@@ -61,7 +61,29 @@ CASES = {
     "S2_jitter": lambda: _case("S2_jitter", 12.0),
     # a spin reference: the plant's MRP switches its shadow set inside compiled blocks
     "spin": lambda: _case("S2_planned", 30.0),
+    # every update an MPC step (dt_c = t_s) and a Lyapunov margin the torque box cannot always meet: the
+    # fallback branches 1 and 2 inside the compiled periods (and on estimates)
+    "fallbacks": lambda: _fallbacks(_case("S2_dump", 10.0)),
+    "fallbacks_estimated": lambda: _estimated(_fallbacks(_case("S2_dump", 10.0))),
 }
+
+
+def _fallbacks(scn):
+    return replace(scn, controller=replace(scn.controller, eps_L=0.005))
+
+
+def _python_updates(scn, record_qps=False):
+    """``simulate`` with the controller's Python-path updates counted."""
+    ctl = HybridController.from_scenario(scn, record_qps=record_qps)
+    calls = []
+    update = ctl.update
+
+    def counted(t, meas):
+        calls.append(t)
+        return update(t, meas)
+
+    ctl.update = counted
+    return simulate(scn, controller=ctl), calls
 
 
 def _spin(scn):
@@ -82,6 +104,38 @@ def test_compiled_periods_are_bit_identical_to_the_python_loop(name):
     assert a.status == "ok"
     if name == "spin":
         assert a.n_switches > 0  # the shadow switches counted inside the compiled periods
+    if name.startswith("fallbacks"):
+        k = np.rint(a.mpc["t"] / scn.controller.dt_c).astype(int)
+        inside = k % round(scn.momentum.dt / scn.controller.dt_c) != 0  # not a magnetorquer update (Python)
+        for br in (0, 1, 2) if name == "fallbacks" else (0, 2):  # (on estimates branch 1 comes at t = 0 only)
+            assert np.any((a.mpc["branch"] == br) & inside), f"no branch-{br} step inside a compiled block"
+    _assert_identical(a, b)
+
+
+@pytest.mark.parametrize("name", ["S2_dump", "S2_estimated"])
+def test_the_mpc_steps_run_inside_the_compiled_periods(name):
+    """Only the first update, the magnetorquer updates and the refills leave the compiled periods: most MPC
+    steps never reach ``HybridController.update``; with ``record_qps`` every one does (the Python path), with
+    the same numbers."""
+    scn = CASES[name]()
+    a, calls = _python_updates(scn)
+    n_mpc = a.mpc["t"].size
+    ratio = round(scn.controller.t_s / scn.controller.dt_c)
+    assert n_mpc == int(round(scn.sim.t_final / scn.controller.t_s)) + 1
+    assert len(calls) < n_mpc * ratio / 4
+    b, calls_b = _python_updates(scn, record_qps=True)
+    assert set(b.mpc["t"].tolist()) <= set(calls_b) and len(b.qps) >= n_mpc  # every MPC step in Python
+    _assert_identical(a, b)
+
+
+def test_a_divergence_inside_a_compiled_block_of_mpc_steps_is_reported_as_the_python_loop_reports_it():
+    scn = _case("S2_dump", 10.0)  # dt_c = t_s: every period an MPC step
+    scn = replace(scn, disturbance=replace(scn.disturbance, kind="constant", constant=np.array([0.0, 0.0, 1e5])))
+    validate_scenario(scn)
+    a, b = simulate(scn), simulate(scn, fused=False)
+    assert a.status == "diverged" and "diverged" in a.message
+    k_stop = round(a.t_stop / scn.controller.dt_c) - 1  # the period whose new state diverged
+    assert k_stop > 1 and k_stop % round(scn.momentum.dt / scn.controller.dt_c) != 0  # inside a compiled block
     _assert_identical(a, b)
 
 
