@@ -26,12 +26,14 @@ with offsets :class:`LogLayout`, the RK4 steps in place, the finiteness and
 divergence checks and the next measurement) is one compiled call, :func:`loop_step`,
 which takes the run's constant data as one handle (:class:`LoopRun`,
 :mod:`flexsat.handles`). With the built-in hybrid controller the periods between two
-MPC steps (and magnetorquer updates) need no Python at all: :func:`flexsat.fused.fused_periods`
+magnetorquer updates need no Python at all: :func:`flexsat.fused.fused_periods`
 (:func:`~flexsat.fused.fused_periods_nav` on estimates) runs them in one compiled call, the
-controller's inner update, the navigation step and :func:`loop_step` in the order of
-the Python loop, so the result is bit-identical to it (``simulate(..., fused=False)``,
-``tests/test_sim_fused.py``); the loop returns to Python for an MPC step, a switch of
-the MRP set, a used-up noise block, the last sample or a stopped run.
+navigation step, the controller's MPC step (the compiled
+:func:`~flexsat.control.lmpc.lmpc_step_at_state` that its ``update`` runs too) and inner update and
+:func:`loop_step` in the order of the Python loop, so the result is bit-identical to it
+(``simulate(..., fused=False)``, ``tests/test_sim_fused.py``); the loop returns to Python for a
+magnetorquer update, a switch of the MRP set, a used-up noise block, the last sample or a stopped
+run, and for every MPC step when the LMPC is not compiled (``record_qps``, another QP backend).
 The plant equations and diagnostics are those of :mod:`flexsat.dynamics.model`
 (the same kernels ``Plant.step`` and the ``Plant`` diagnostics run), so the
 trajectory is bit-identical to the plain loop over ``Plant`` methods; what is
@@ -734,7 +736,7 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False, r
         omega_RN_N, domega_RN_N)`` (:class:`flexsat.guidance.Reference`); default
         ``flexsat.guidance.build_reference(scenario)`` (nominal data only). Kind ``"regulate"``
         skips the tracking work: ``sigma_BR = sigma_BN``, the arithmetic of regulation.
-    fused : let the built-in hybrid controller's periods without an MPC step run compiled, several
+    fused : let the built-in hybrid controller's periods, MPC steps included, run compiled, several
         per call (:func:`flexsat.fused.fused_periods`; the result is bit-identical either way, false is the reference
         path of the tests).
 
@@ -873,8 +875,8 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     n_switches = 0
     switched = False
     status, message, bad_signal, t_stop = "ok", "", "", float("nan")
-    # the built-in hybrid controller's periods without an MPC step run compiled, several per call
-    # (flexsat.fused: the same kernels in the same order, bit-identical to this loop's own path)
+    # the built-in hybrid controller's periods (MPC steps included when its LMPC is compiled) run compiled,
+    # several per call (flexsat.fused: the same kernels in the same order, bit-identical to this loop's own path)
     from flexsat.control.hybrid import HybridController  # (the controllers' floor; at import it compiles the QP)
 
     fused = fused_ok and type(controller) is HybridController

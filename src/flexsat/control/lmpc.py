@@ -67,6 +67,15 @@ Lyapunov row's target moves with ``z_k`` (violations ~1e-8). The solver therefor
 from the shifted *active set* (its start rules, flexsat.qp.active_set); on the S2
 closed loop the warm start is never worse than a cold start and its median is one
 iteration.
+
+Execution: a step is one compiled call, :func:`lmpc_step_at_state` (FBL terms, assembly,
+the certified active-set solve of :class:`~flexsat.qp.active_set.ActiveSetSolver` with its
+cold re-solve and refinement, the fallback chain, the Lyapunov-activity test, the warm-start
+shift and the record, on the buffers of one :class:`LMPCRun` handle); :meth:`LMPC.step_at_state`
+(the controller's update) and the closed loop's compiled periods (:mod:`flexsat.fused`) call
+the same kernel. With ``record_qps`` or another QP backend the step runs the Python path
+:meth:`LMPC._solve_step` through :attr:`LMPC.solver` (the same numbers with the own solver,
+``tests/test_lmpc.py``).
 """
 
 from __future__ import annotations
