@@ -3,7 +3,8 @@ orbit) with the environment and dumping, dc_motor wheels at ``sim.dt = 1 ms``.
 
 Reported: the median wall time of ``reps`` runs (compilation excluded by a short warm-up run), the split
 between the controller (a timing proxy around ``controller.update``) and the simulator (plant, logging,
-measurements, the dumping law), the counts of RK4 steps and controller updates, and the memory of the
+measurements, the dumping law) of one more run on the period-by-period path (a proxy is not the built-in
+controller, so that run has no compiled periods and is slower than the timed ones), the counts of RK4 steps and controller updates, and the memory of the
 result: the bytes of every array of the :class:`~flexsat.sim.SimResult` (``sim.dt_log = 10 s``: 571
 samples) and of the log matrix the loop preallocates (the same size).
 """

@@ -250,8 +250,9 @@ def format_table(results: dict) -> str:
         L.append(f"1f  S2_dump for {r['t_final']:g} s (environment, dumping, dc_motor dt = {r['dt']:g}, dt_c = "
                  f"{r['dt_c']:g}), {r['reps']} reps (compilation excluded)")
         L.append(f"    median {r['median_s']:.2f} s  min {r['min_s']:.2f} s  ({r['rk4_steps']} RK4 steps, "
-                 f"{r['controller_updates']} controller updates; controller {sp['controller_s']:.2f} s + simulator "
-                 f"{sp['simulator_s']:.2f} s)")
+                 f"{r['controller_updates']} controller updates)")
+        L.append(f"    split, period by period (a timing proxy around the controller: no compiled periods): "
+                 f"{sp['wall_s']:.2f} s = controller {sp['controller_s']:.2f} s + simulator {sp['simulator_s']:.2f} s")
         L.append(f"    result: {r['samples']} samples (dt_log = {r['dt_log']:g} s), {r['result_bytes'] / 2**20:.2f} MiB; "
                  f"|h_w| peak {r['peak_hw_norm']:.3g}, final {r['final_hw_norm']:.3g} N m s ({r['status']})")
 

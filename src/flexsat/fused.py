@@ -110,7 +110,7 @@ def fused_periods(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, ct
     k = k0
     while k < k_stop:
         if (count + k - k0) % ratio == 0:
-            if not mpc_ok:
+            if not mpc_ok or irec >= recs.shape[0]:  # (a full record array: the Python path records it)
                 break
             if _hybrid_mpc(k * dt_c, y, ctrl, lrun, v_real, robust, recs, irec) != 0:
                 mpc_err = True
@@ -152,7 +152,7 @@ def fused_periods_nav(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, u
     mpc_err = False
     while k < k_stop:
         due = (count + k - k0) % ratio == 0
-        if due and not mpc_ok:
+        if due and (not mpc_ok or irec >= recs.shape[0]):  # (a full record array: the Python path records it)
             break
         row = -1
         if k % log_every == 0:

@@ -97,7 +97,8 @@ class MPCRecord:
     iterations : solver iterations, summed over the fallback tries.
     active_set_size : number of active rows at the applied solution (0 on branch 2).
     branch : 0 = full QP, 1 = the i = 0 rate rows dropped, 2 = bounded fallback ``v_aux,sat``.
-    solve_time : wall time spent in the QP solver(s), s (``time.perf_counter``).
+    solve_time : wall time spent in the QP solver(s), s: the solver kernel's calls only when the step runs compiled
+        (``CLOCK_MONOTONIC``, :mod:`flexsat.qp.timing`), the solver's Python call otherwise (``time.perf_counter``).
     V : Lyapunov function ``z^T P_L z`` at the step (docs/model.md §4.5); for the baseline see its docstring.
     lyapunov_active : the Lyapunov row holds with equality (slack <= tolerance) at the applied move.
     v : (3,) virtual input applied until the next step.
