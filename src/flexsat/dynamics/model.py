@@ -189,10 +189,15 @@ _JIT = dict(cache=True, error_model="numpy")
 #: derivative on a 2-core AMD EPYC, with the same arithmetic. (A kernel compiled so cannot allocate: numba
 #: refuses to compile ``np.empty`` there.)
 _JIT_BORROW = dict(_JIT, _nrt=False)
-# derivative_into is also inlined by numba into its callers (``inline="always"``): in rk4_advance's four
-# stages the model's fields are then read once per call instead of the model (about 1.6 kB) being copied
-# onto the stack for every stage; 1.31 -> 0.87 us per RK4 step of S2_dump on the AMD EPYC, bit-identical,
-# for about 20 s more of rk4_advance's one-time compilation.
+
+
+def _inline_into_rk4(expr, caller_ir, callee_ir) -> bool:
+    """numba's inlining cost model for :func:`derivative_into` (``inline=``; called with the call expression and
+    the two functions' IR): inline it into :func:`rk4_advance` only. In its four stages the model's fields are
+    then read once per call instead of the model (about 1.6 kB) being copied onto the stack for every stage:
+    1.31 -> 0.87 us per RK4 step of S2_dump on the AMD EPYC, bit-identical, for about 25 s more of
+    rk4_advance's one-time compilation. Elsewhere (a log sample, :func:`derivative`) the call stays a call."""
+    return caller_ir.func_id.func_name == "rk4_advance"
 
 
 @njit(**_JIT)
@@ -558,7 +563,7 @@ def diagnostics(X, m):
     return D
 
 
-@njit(inline="always", **_JIT_BORROW)
+@njit(inline=_inline_into_rk4, **_JIT_BORROW)
 def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     """Write the state derivative ``x_dot`` into ``xd`` (module docstring); allocates nothing.
 
