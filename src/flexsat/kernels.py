@@ -43,11 +43,12 @@ KEY_KERNELS = (
 )
 
 #: Seconds of a cold compilation, as the first-run notice announces it: the first closed loop of a fresh
-#: install on the project's 2-core x86-64 machines compiles the hybrid loop's kernels in about 60 s on an
-#: Intel Xeon 2.6 GHz and 105 s on an AMD EPYC (``warm_up``'s first scenario); ``flexsat warmup`` compiles
-#: every kernel of ``flexsat reproduce`` and the loop on estimates too, 174 s wall on the AMD EPYC
-#: (``python -m benchmarks.compile_profile`` splits it by kernel). More when other work shares the cores.
-COLD_COMPILE_S = 120
+#: install on the project's 2-core x86-64 machines compiles the hybrid loop's kernels in 160 to 200 s on an AMD
+#: EPYC (the compiled MPC step and the plant's inlined RK4 included; 105 s before them, and about 60 s on an Intel
+#: Xeon 2.6 GHz then); ``flexsat warmup`` compiles every kernel of ``flexsat reproduce`` and the loop on
+#: estimates too, more again (``python -m benchmarks.compile_profile`` splits it by kernel). More when other
+#: work shares the cores.
+COLD_COMPILE_S = 180
 
 
 def _kernel_lineno(path: Path, name: str) -> int | None:
