@@ -99,6 +99,7 @@ from flexsat.control.mpc_core import (
     fill_move_bounds,
     fill_move_rows,
     prediction_matrices,
+    shift_warm_start_into,
 )
 from flexsat.handles import make_handle
 from flexsat.params import ControllerConfig, ParameterError
@@ -547,23 +548,8 @@ def lmpc_solve_step(h, t, v_prev, rhs, V):
         x = p.x
         for k in range(3):
             v[k] = v_prev[k] + x[k]
-        # the warm start of the next step (shift_warm_start, in place)
-        n = x.shape[0]
-        for i in range(n - 3):
-            warm_x[i] = x[i + 3]
-        for i in range(n - 3, n):
-            warm_x[i] = 0.0
-        shift = p.shift
-        q = 0
-        for i in range(nact):
-            r = shift[act_full[i]]
-            if r >= 0:
-                j = q
-                while j > 0 and warm_act[j - 1] > r:
-                    warm_act[j] = warm_act[j - 1]
-                    j -= 1
-                warm_act[j] = r
-                q += 1
+        # the warm start of the next step
+        q = shift_warm_start_into(x, act_full, nact, p.shift, warm_x, warm_act)
         wn[0] = 1
         wn[1] = 1
         wn[2] = q

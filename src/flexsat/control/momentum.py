@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit
 
 from flexsat.environment.field import dipole_field_N
-from flexsat.environment.orbit import orbit_from_params, orbit_rv
+from flexsat.environment.orbit import Orbit, orbit_from_params, orbit_rv
 from flexsat.environment.torques import dcm_BN_apply
 
 __all__ = ["MomentumManager", "DumpingLaw", "cross_product_dipole", "dumping_dipole_into"]
@@ -52,20 +52,13 @@ def cross_product_dipole(dh_B, B_B, gain: float) -> np.ndarray:
 class DumpingLaw(NamedTuple):
     """The nominal data of the law as :func:`dumping_dipole_into` takes it (:class:`MomentumManager` attributes).
 
-    ``mu, a, e, n, M0`` (m^3/s^2, m, -, rad/s, rad) and ``P, Q`` (3,) the flight orbit
-    (:class:`flexsat.environment.orbit.Orbit`); ``X`` (3,) the dipole ``[g11, h11, g10]`` (T), ``R_ref`` (m),
+    ``orbit`` the flight orbit (:class:`flexsat.environment.orbit.Orbit`); ``X`` (3,) the dipole ``[g11, h11, g10]`` (T), ``R_ref`` (m),
     ``theta0`` (rad), ``omega_E`` (rad/s) the flight field model; ``A`` (3, n_rods) rod axes, ``A_pinv``
     (n_rods, 3) its pseudo-inverse, ``m_max`` (n_rods,) A m^2; ``G`` (3, n), ``I_w`` (n,) kg m^2 the nominal
     wheels; ``gain`` 1/s; ``h_target`` (3,) N m s in B.
     """
 
-    mu: float
-    a: float
-    e: float
-    n: float
-    M0: float
-    P: np.ndarray
-    Q: np.ndarray
+    orbit: Orbit
     X: np.ndarray
     R_ref: float
     theta0: float
@@ -103,7 +96,8 @@ def dumping_dipole_into(t, sigma_BN, Omega, law, rods, m_B):
     dh0 -= ht[0]
     dh1 -= ht[1]
     dh2 -= ht[2]
-    r = orbit_rv(t, law.mu, law.a, law.e, law.n, law.M0, law.P, law.Q)
+    o = law.orbit
+    r = orbit_rv(t, o.mu, o.a, o.e, o.n, o.M0, o.P, o.Q)
     bn = dipole_field_N(r[0], r[1], r[2], law.theta0 + law.omega_E * t, law.X, law.R_ref)
     b = dcm_BN_apply(sigma_BN[0], sigma_BN[1], sigma_BN[2], bn[0], bn[1], bn[2])
     bb = b[0] * b[0] + b[1] * b[1] + b[2] * b[2]
@@ -160,11 +154,8 @@ class MomentumManager:
         self.gain = float(gain)
         self.h_target = np.ascontiguousarray(h_target, dtype=float)
         self.last_rods = np.zeros(self.A.shape[1])
-        o = orbit
         self.law = DumpingLaw(
-            mu=float(o.mu), a=float(o.a), e=float(o.e), n=float(o.n), M0=float(o.M0),
-            P=np.ascontiguousarray(o.P, dtype=float), Q=np.ascontiguousarray(o.Q, dtype=float), X=self.X,
-            R_ref=self.R_ref, theta0=self.theta0, omega_E=self.omega_E, A=self.A, A_pinv=self.A_pinv,
+            orbit=orbit, X=self.X, R_ref=self.R_ref, theta0=self.theta0, omega_E=self.omega_E, A=self.A, A_pinv=self.A_pinv,
             m_max=self.m_max, G=self.G, I_w=self.I_w, gain=self.gain, h_target=self.h_target)
 
     @classmethod

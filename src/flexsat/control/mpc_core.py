@@ -43,6 +43,7 @@ __all__ = [
     "fill_move_rows",
     "fill_move_bounds",
     "shift_warm_start",
+    "shift_warm_start_into",
     "QPRecord",
     "CondensedMPC",
 ]
@@ -228,19 +229,17 @@ def fill_move_bounds(b, box_limit, box_offset, rate_limit, rate_offset0, N_u, ra
 
 
 @njit(cache=True)
-def shift_warm_start(x, active, shift):
-    """Warm start of the next step: ``x`` shifted one move (``[dv_1, ..., dv_{N_u-1}, 0]``) and the
-    active rows mapped through ``shift`` (rows leaving the horizon dropped), ascending.
-
-    The rows are sorted by insertion as they are mapped (an active set holds a few rows; ``np.sort``
-    would compile numba's quicksort, most of this kernel's compile time)."""
+def shift_warm_start_into(x, active, n_active, shift, xs, out):
+    """:func:`shift_warm_start` into caller-owned arrays: ``x`` shifted one move into ``xs`` (same length) and
+    the first ``n_active`` rows of ``active`` mapped through ``shift`` into ``out`` (at least ``n_active``
+    long), ascending; returns how many rows of ``out`` are set. Allocates nothing."""
     n = x.shape[0]
-    xs = np.zeros(n)
     for i in range(n - 3):
         xs[i] = x[i + 3]
-    out = np.empty(active.shape[0], dtype=np.int64)
+    for i in range(max(n - 3, 0), n):
+        xs[i] = 0.0
     q = 0
-    for i in range(active.shape[0]):
+    for i in range(n_active):
         r = shift[active[i]]
         if r >= 0:
             j = q
@@ -249,6 +248,20 @@ def shift_warm_start(x, active, shift):
                 j -= 1
             out[j] = r
             q += 1
+    return q
+
+
+@njit(cache=True)
+def shift_warm_start(x, active, shift):
+    """Warm start of the next step: ``x`` shifted one move (``[dv_1, ..., dv_{N_u-1}, 0]``) and the
+    active rows mapped through ``shift`` (rows leaving the horizon dropped), ascending
+    (:func:`shift_warm_start_into` on new arrays).
+
+    The rows are sorted by insertion as they are mapped (an active set holds a few rows; ``np.sort``
+    would compile numba's quicksort, most of this kernel's compile time)."""
+    xs = np.empty(x.shape[0])
+    out = np.empty(active.shape[0], dtype=np.int64)
+    q = shift_warm_start_into(x, active, active.shape[0], shift, xs, out)
     return xs, out[:q]
 
 
