@@ -14,6 +14,9 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "flexsat"
 # floor -> modules (dotted, relative to flexsat) it must never import
 FORBIDDEN = {
     # the StructRef wrapper of the compiled boundary: the bottom floor, imports nothing of flexsat
+    # the kernel cache key (numba locators keyed on import closures): imports nothing of flexsat
+    "jit": ["handles", "workers", "signals", "blas", "attitude", "params", "config", "dynamics", "environment", "qp",
+            "guidance", "control", "navigation", "sim", "fused", "kernels", "metrics", "campaign", "report", "cli"],
     "handles": ["workers", "signals", "blas", "attitude", "params", "config", "dynamics", "environment", "qp",
                 "guidance", "control", "navigation", "sim", "fused", "kernels", "metrics", "campaign", "report",
                 "cli"],

@@ -8,6 +8,11 @@ reproduction and Monte Carlo campaigns.
 
 from importlib.metadata import PackageNotFoundError, version
 
+from flexsat.jit import install_when_numba_loads
+
+# the kernel cache keyed on each kernel file's import closure, in place before any kernel is decorated
+install_when_numba_loads()
+
 try:
     __version__ = version("flexsat")
 except PackageNotFoundError:  # running from a source tree

@@ -9,7 +9,8 @@ milliseconds. The first closed loop in a fresh environment therefore pays the co
 :func:`cold_kernels` tells, without importing or compiling anything, which of the
 :data:`KEY_KERNELS` (kernels that every closed loop compiles) have no fresh cache entry for this
 machine: it reads numba's index file of each one (the file numba itself reads, found by numba's own
-cache locators; an entry counts only if the source file is unchanged since, the numba version is
+cache locators, with flexsat's import-closure stamp of :mod:`flexsat.jit`; an entry counts only if the
+kernel's file and every flexsat file it imports are unchanged since, the numba version is
 the same and it was compiled for this CPU). :func:`on_first_compile` calls back when this process
 starts compiling a flexsat kernel (numba's ``numba:compile`` event fires on a cache miss only), so
 that the CLI can say so exactly when it happens, and never when the kernels are loaded or the

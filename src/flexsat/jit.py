@@ -1,0 +1,231 @@
+"""The compiled kernels' cache key: a kernel's cache entry is valid only while every source it can link is unchanged.
+
+numba keys a cached kernel on the content of *its own* source file (a SHA-256 of the file, numba >= 0.61)
+but links the machine code of every kernel it calls, from any file, and freezes the module-level
+constants it reads, into that entry. After an edit of a callee's file the caller's entry still loads
+and runs the old callee: a stale cache, silently wrong results.
+
+flexsat replaces numba's source stamp for its own files by the hash of the file's *module import
+closure*: the file itself and, transitively, every flexsat module it imports at module level (the
+only way a kernel can reach another kernel or a global constant: numba resolves the globals of the
+kernel's own module, which name what the module imported). Editing any file in that closure changes
+the stamp, numba finds the index stale and recompiles the caller; editing a file outside it (a
+report, the CLI) invalidates nothing. The stamp is computed once per file and process (an AST scan
+of the closure's top-level imports and one SHA-256 per file: a few milliseconds for the package).
+
+How: :func:`install` puts three locators in front of numba's list (``numba.core.caching.CacheImpl``,
+the same classes numba uses for ``$NUMBA_CACHE_DIR``, ``__pycache__`` beside the source and the
+user-wide cache, in that order of preference) that differ from numba's only in
+:meth:`get_source_stamp`, and only for files inside the flexsat package; every other file keeps
+numba's own locators. :mod:`flexsat` calls :func:`install_when_numba_loads` when it is imported: the locators go in
+place right after numba's own import, before any kernel is decorated (the locator is chosen when
+``@njit(cache=True)`` builds the dispatcher), and ``import flexsat`` itself does not import numba. Where a numba
+release lacks these internals, :func:`install` logs it and leaves numba's own per-file stamp
+(the cache then behaves as plain numba; ``tests/test_jit_cache.py`` fails, so it cannot go
+unnoticed).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+import logging
+from functools import lru_cache
+from pathlib import Path
+
+__all__ = ["PACKAGE_DIR", "import_closure", "closure_stamp", "install", "install_when_numba_loads", "installed"]
+
+log = logging.getLogger(__name__)
+
+#: The flexsat package directory whose files get closure stamps.
+PACKAGE_DIR = Path(__file__).resolve().parent
+
+_STATE = {"installed": False}
+
+
+def _module_file(dotted: str) -> Path | None:
+    """The source file of flexsat module ``dotted`` (``"flexsat.control.lmpc"``), or None."""
+    parts = dotted.split(".")
+    if not parts or parts[0] != "flexsat":
+        return None
+    base = PACKAGE_DIR.joinpath(*parts[1:])
+    if base.with_suffix(".py").is_file():
+        return base.with_suffix(".py")
+    if (base / "__init__.py").is_file():
+        return base / "__init__.py"
+    return None
+
+
+def _package_of(path: Path) -> str:
+    """Dotted package that contains ``path`` (for relative imports)."""
+    rel = path.relative_to(PACKAGE_DIR).with_suffix("")
+    parts = ["flexsat", *rel.parts]
+    if parts[-1] == "__init__":
+        return ".".join(parts[:-1])
+    return ".".join(parts[:-1])
+
+
+_FROM = re.compile(r"^from[ \t]+(\.*[\w.]*)[ \t]+import[ \t]+(\([^)]*\)|[^\n#]*)", re.M)
+_IMPORT = re.compile(r"^import[ \t]+([^\n#]*)", re.M)
+
+
+@lru_cache(maxsize=None)
+def _top_level_imports(path: Path) -> frozenset[Path]:
+    """flexsat files imported by ``path`` at module level (import statements at column 0).
+
+    ``import flexsat.a.b`` and ``from flexsat.a import b`` with ``b`` a submodule name ``a/b.py``;
+    ``from flexsat.a import name`` with ``name`` not a submodule names the package's ``a/__init__.py``
+    (where ``name`` is defined or re-exported; its own imports follow in :func:`import_closure`).
+    Imports inside functions and classes (indented) are left out: they run after the module's
+    kernels were decorated and no kernel can reach what they bind. flexsat's modules import at
+    column 0 only (``tests/test_jit_cache.py`` checks that no flexsat import hides in a top-level
+    ``if``/``try``). A regular-expression scan: 30 times faster than parsing the module.
+    """
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return frozenset()
+    found: set[Path] = set()
+    for m in _FROM.finditer(text):
+        mod, names = m.group(1), m.group(2)
+        if mod.startswith("."):
+            level = len(mod) - len(mod.lstrip("."))
+            pkg = _package_of(path).split(".")
+            pkg = pkg[: len(pkg) - (level - 1)] if level > 1 else pkg
+            mod = ".".join(pkg + ([mod.lstrip(".")] if mod.lstrip(".") else []))
+        if mod != "flexsat" and not mod.startswith("flexsat."):
+            continue
+        for name in names.strip("()").replace("\n", " ").split(","):
+            name = name.split("#")[0].strip().split(" as ")[0].strip()
+            if not name:
+                continue
+            f = _module_file(f"{mod}.{name}") or _module_file(mod)
+            if f is not None:
+                found.add(f)
+    for m in _IMPORT.finditer(text):
+        for name in m.group(1).split(","):
+            name = name.strip().split(" as ")[0].strip()
+            f = _module_file(name) if name.startswith("flexsat") else None
+            if f is not None:
+                found.add(f)
+    found.discard(path)
+    return frozenset(found)
+
+
+@lru_cache(maxsize=None)
+def import_closure(path: Path) -> tuple[Path, ...]:
+    """``path`` and every flexsat file it reaches through module-level imports, sorted."""
+    path = Path(path).resolve()
+    seen = {path}
+    todo = [path]
+    while todo:
+        for dep in _top_level_imports(todo.pop()):
+            if dep not in seen:
+                seen.add(dep)
+                todo.append(dep)
+    return tuple(sorted(seen))
+
+
+@lru_cache(maxsize=None)
+def _file_digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@lru_cache(maxsize=None)
+def closure_stamp(path: Path) -> str:
+    """SHA-256 over (relative path, content SHA-256) of every file of :func:`import_closure`."""
+    h = hashlib.sha256(b"flexsat-closure-v1\0")
+    for f in import_closure(Path(path).resolve()):
+        h.update(str(f.relative_to(PACKAGE_DIR)).encode())
+        h.update(b"\0")
+        h.update(_file_digest(f).encode())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def _in_package(py_file) -> bool:
+    try:
+        Path(py_file).resolve().relative_to(PACKAGE_DIR)
+    except (ValueError, OSError):
+        return False
+    return str(py_file).endswith(".py")
+
+
+def install() -> bool:
+    """Put the closure-stamp locators in front of numba's (idempotent). Returns whether they are in place."""
+    if _STATE["installed"]:
+        return True
+    try:
+        from numba.core import caching
+    except Exception as exc:  # pragma: no cover - numba missing or broken: nothing is cached anyway
+        log.debug("numba caching unavailable (%s)", exc)
+        return False
+    try:
+        impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl  # public from numba 0.61
+        bases = (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator, caching.UserWideCacheLocator)
+    except AttributeError as exc:  # pragma: no cover - numba internals changed
+        log.warning("numba's cache locators not found (%s); kernel cache keyed on each file only", exc)
+        return False
+
+    ours = []
+    for base in bases:
+        def from_function(cls, py_func, py_file, _base=base):
+            if not _in_package(py_file):
+                return None
+            return super(cls, cls).from_function(py_func, py_file)
+
+        def get_source_stamp(self):
+            return closure_stamp(Path(self._py_file).resolve())
+
+        ours.append(type(f"FlexsatClosure{base.__name__}", (base,),
+                         {"from_function": classmethod(from_function), "get_source_stamp": get_source_stamp,
+                          "__doc__": f"numba's {base.__name__} with the import-closure source stamp "
+                                     f"(:mod:`flexsat.jit`)."}))
+    impl._locator_classes = [*ours, *[c for c in impl._locator_classes if not c.__name__.startswith("FlexsatClosure")]]
+    _STATE["installed"] = True
+    return True
+
+
+def installed() -> bool:
+    """Whether :func:`install` has put the closure-stamp locators in place in this process."""
+    return _STATE["installed"]
+
+
+class _AfterNumbaImport:
+    """A ``sys.meta_path`` finder that runs :func:`install` right after ``numba`` is first imported.
+
+    ``import flexsat`` must not import numba (configuration and CLI errors stay fast), yet the
+    locators must be in place before the first flexsat kernel is decorated, which needs numba
+    imported first. This finder wraps the loader of the top-level ``numba`` package once, calls
+    :func:`install` when its module has executed, and removes itself.
+    """
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "numba":
+            return None
+        import importlib.util
+        import sys
+
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec("numba")
+        if spec is None or spec.loader is None:
+            return spec
+        loader = spec.loader
+        exec_module = loader.exec_module
+
+        def exec_then_install(module):
+            exec_module(module)
+            install()
+
+        loader.exec_module = exec_then_install
+        return spec
+
+
+def install_when_numba_loads() -> None:
+    """:func:`install` now if numba is imported, otherwise just after its first import (:class:`_AfterNumbaImport`)."""
+    import sys
+
+    if "numba" in sys.modules:
+        install()
+    elif not any(isinstance(f, _AfterNumbaImport) for f in sys.meta_path):
+        sys.meta_path.insert(0, _AfterNumbaImport())
