@@ -1797,9 +1797,11 @@ def memory_estimate(scn: Scenario) -> dict[str, float]:
     nw = float(np.asarray(scn.wheels.axes).shape[-1])
     dc = scn.wheels.actuator == "dc_motor"
     jit = scn.wheels.imbalance != "none"
+    stb = scn.wheels.friction == "stribeck"
     cols = float(sum(signals.width(sg, 1, 1, dc) if sg.width in ("1", "3") else
                      {"modes": nm, "wheels": nw, "motor": nw if dc else 0.0, "jitter": nw if jit else 0.0,
-                      "jitter3": 3.0 if jit else 0.0}[sg.width] for sg in signals.SIM_SIGNALS))
+                      "jitter3": 3.0 if jit else 0.0, "stribeck": nw if stb else 0.0}[sg.width]
+                     for sg in signals.SIM_SIGNALS))
     t_final = float(scn.sim.t_final)
     out = {"log": LOG_COPIES * 8.0 * (t_final / float(scn.sim.dt_log) + 1.0) * cols, "mpc": 0.0, "qp": 0.0}
     kind = scn.controller.kind

@@ -11,8 +11,9 @@ Every time history flexsat writes (the closed loop's :class:`flexsat.sim.SimResu
 A signal of width 1 is one column named :attr:`Signal.column`; a wider one gives the columns
 ``<column>1 .. <column><width>``. The width follows the plant's size (:func:`width`): ``3``,
 ``modes`` (N), ``wheels`` (n), ``motor`` (n with the ``dc_motor`` actuator, 0 with ``ideal``), ``jitter``
-(n with the wheel imbalance, else 0) or ``jitter3`` (3 with the wheel imbalance, else 0): without the
-imbalance its signals have no columns, so the default log is unchanged.
+(n with the wheel imbalance, else 0), ``jitter3`` (3 with the wheel imbalance, else 0) or ``stribeck`` (n with
+Stribeck friction, else 0): without the imbalance or Stribeck friction their signals have no columns, so the
+default log is unchanged.
 
 Writers (:func:`to_pandas`, :func:`write_parquet`, :func:`to_csv`) take the named columns and
 their units: units go into ``DataFrame.attrs["units"]`` and into each Parquet field's metadata
@@ -31,7 +32,7 @@ __all__ = [
     "stack_columns", "to_pandas", "write_parquet", "to_csv",
 ]
 
-WIDTHS = ("1", "3", "modes", "wheels", "motor", "jitter", "jitter3")
+WIDTHS = ("1", "3", "modes", "wheels", "motor", "jitter", "jitter3", "stribeck")
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,8 @@ PLANT_SIGNALS: tuple[Signal, ...] = (
     Signal("h_w", "hw", "N m s", "wheels", "absolute axial wheel momenta I_w (g^T omega + Omega)"),
     Signal("i_a", "ia", "A", "motor", "armature currents (dc_motor)"),
     Signal("ledger_N", "ledgerN", "N m s", "3", "external impulse int_0^t C_BN^T d dt, in N"),
+    Signal("friction_stribeck", "stribeck", "-", "stribeck", "friction law of each wheel: 1 Stribeck (spinning up "
+           "from rest), 0 Coulomb (after a slow-down) (wheels.friction = stribeck only)"),
     Signal("theta_w", "thetaw", "rad", "jitter", "wheel angles, theta_dot = Omega (wheels.imbalance only)"),
     Signal("Omega", "Omega", "rad/s", "wheels", "wheel speeds relative to the hub, h_w / I_w - G^T omega"),
     Signal("H_N", "HN", "N m s", "3", "total angular momentum in N, C_BN^T H_B"),
@@ -104,22 +107,25 @@ LOOP_SIGNALS: tuple[Signal, ...] = (
 SIM_SIGNALS: tuple[Signal, ...] = PLANT_SIGNALS + LOOP_SIGNALS
 
 
-def width(sig: Signal, n_modes: int, n_wheels: int, dc_motor: bool, jitter: bool = False) -> int:
+def width(sig: Signal, n_modes: int, n_wheels: int, dc_motor: bool, jitter: bool = False,
+          stribeck: bool = False) -> int:
     """Number of columns of ``sig`` for a plant of ``n_modes`` modes and ``n_wheels`` wheels (``jitter``: with
-    the wheel imbalance)."""
+    the wheel imbalance; ``stribeck``: with Stribeck friction)."""
     return {"1": 1, "3": 3, "modes": n_modes, "wheels": n_wheels, "motor": n_wheels if dc_motor else 0,
-            "jitter": n_wheels if jitter else 0, "jitter3": 3 if jitter else 0}[sig.width]
+            "jitter": n_wheels if jitter else 0, "jitter3": 3 if jitter else 0,
+            "stribeck": n_wheels if stribeck else 0}[sig.width]
 
 
 def _names(sig: Signal, w: int) -> list[str]:
     return [sig.column] if sig.width == "1" else [f"{sig.column}{j + 1}" for j in range(w)]
 
 
-def column_names(signals, n_modes: int, n_wheels: int, dc_motor: bool, jitter: bool = False) -> list[str]:
+def column_names(signals, n_modes: int, n_wheels: int, dc_motor: bool, jitter: bool = False,
+                 stribeck: bool = False) -> list[str]:
     """The column names of ``signals`` in order."""
     out: list[str] = []
     for s in signals:
-        out += _names(s, width(s, n_modes, n_wheels, dc_motor, jitter))
+        out += _names(s, width(s, n_modes, n_wheels, dc_motor, jitter, stribeck))
     return out
 
 

@@ -217,6 +217,7 @@ class SimResult:
     B_B: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     m_mtb: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     theta_w: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    friction_stribeck: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     T_jit: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     @property
@@ -387,19 +388,20 @@ _LOGGED_NAMES = tuple(sg.name for sg in LOGGED_SIGNALS)
 LogLayout = namedtuple("LogLayout", _LOGGED_NAMES + ("width",))
 
 # the kernel copies the state into the row in one block and lets diagnostics_into write its block
-_STATE_BLOCK = ("sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "i_a", "ledger_N", "theta_w")  # the order of x
+_STATE_BLOCK = ("sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "i_a", "ledger_N", "friction_stribeck",
+                "theta_w")  # the order of x
 _DIAG_BLOCK = ("Omega", "H_N", "H_norm", "E_kin", "E_pot", "E_mag")  # the order of diagnostics_into
 for _blk in (_STATE_BLOCK, _DIAG_BLOCK):
     _i = _LOGGED_NAMES.index(_blk[0])
     assert _LOGGED_NAMES[_i:_i + len(_blk)] == _blk, "signals table and the compiled log disagree"
 
 
-def log_layout(n_modes: int, n_wheels: int, dc_motor: bool, jitter: bool = False) -> LogLayout:
+def log_layout(n_modes: int, n_wheels: int, dc_motor: bool, jitter: bool = False, stribeck: bool = False) -> LogLayout:
     """Offsets of :data:`LOGGED_SIGNALS` in a log row (widths from :func:`flexsat.signals.width`)."""
     off, o = [], 0
     for sg in LOGGED_SIGNALS:
         off.append(o)
-        o += signals.width(sg, n_modes, n_wheels, dc_motor, jitter)
+        o += signals.width(sg, n_modes, n_wheels, dc_motor, jitter, stribeck)
     return LogLayout(*off, o)
 
 
@@ -809,7 +811,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     log_every = _ratio(simc.dt_log, dt_c, "sim.dt_log") if simc.dt_log > dt_c else 1
     n_log = n_inner // log_every + 1
     nw, nm = L.n_wheels, L.n_modes
-    lay = log_layout(nm, nw, L.dc_motor, L.jitter)
+    lay = log_layout(nm, nw, L.dc_motor, L.jitter, L.stribeck)
     R = np.zeros((n_log, lay.width))
     m, buf = plant.model, np.empty((RK4_BUFFER_ROWS, L.size))
     dt = float(simc.dt)
@@ -971,7 +973,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     R = R[:j]
     rec = {}
     for sg, o in zip(LOGGED_SIGNALS, lay):
-        w = signals.width(sg, nm, nw, L.dc_motor, L.jitter)
+        w = signals.width(sg, nm, nw, L.dc_motor, L.jitter, L.stribeck)
         rec[sg.name] = R[:, o].copy() if sg.width == "1" else np.ascontiguousarray(R[:, o:o + w])
 
     sig = rec["sigma_BN"]

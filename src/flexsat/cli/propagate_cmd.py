@@ -2,8 +2,9 @@
 
 The scenario is a TOML file or a built-in name. The inputs table
 (:mod:`flexsat.dynamics.inputs`) holds wheel motor torques ``us1..us<n>``
-(Basilisk sign), optional external body torques ``L1..L3`` and piezo inputs
-``up1..up3``, each row held from its ``t`` to the next row's ``t``; the last row
+(Basilisk sign), optional external body torques ``L1..L3``, piezo inputs
+``up1..up3`` and magnetorquer dipoles in B ``mtb1..mtb3`` (A m^2, the ``mmtb``
+columns of ``flexsat simulate``'s trajectory), each row held from its ``t`` to the next row's ``t``; the last row
 is held until the end of the run, which is ``--t-final`` or else the scenario's
 ``sim.t_final``. Without ``--inputs`` all inputs are zero. The trajectory file
 (CSV for ``.csv``, Parquet with the units in the field metadata for ``.parquet``)
@@ -26,13 +27,14 @@ def register(sub) -> None:
         description=(
             "Open-loop run of a scenario's truth plant (truth inertia, actuator model, faults, disturbance; "
             "piezo loop only if controller.piezo). INPUTS.csv: header 't, us1..us<n>' (wheel motor torques, "
-            "N m, + spins the wheel up) plus optional 'L1, L2, L3' (external body torque, N m) and "
-            "'up1, up2, up3' (piezo inputs); each row is held from its t to the next row's t, the last row "
+            "N m, + spins the wheel up) plus optional 'L1, L2, L3' (external body torque, N m), "
+            "'up1, up2, up3' (piezo inputs) and 'mtb1, mtb2, mtb3' (magnetorquer dipole in B, A m^2; needs "
+            "environment.magnetic_field); each row is held from its t to the next row's t, the last row "
             "until --t-final (default: the scenario's sim.t_final). The first row must be at t = 0."
         ),
     )
     p.add_argument("scenario", help="scenario TOML file or built-in name")
-    p.add_argument("--inputs", default=None, help="inputs CSV (t, us1..us<n>[, L1..L3][, up1..up3]); default: zero inputs")
+    p.add_argument("--inputs", default=None, help="inputs CSV (t, us1..us<n>[, L1..L3][, up1..up3][, mtb1..mtb3]); default: zero inputs")
     p.add_argument("--out", required=True, type=output_path,
                    help="trajectory file to write: .csv (CSV) or .parquet (Parquet)")
     p.add_argument("--dt-out", type=float, default=None, help="output period, s (default: scenario sim.dt_log)")

@@ -1,6 +1,6 @@
 """Open-loop input schedules: piecewise-constant (zero-order-hold) plant inputs.
 
-An :class:`InputSchedule` is a table of rows ``(t_k, u_s,k, L_k, u_p,k)``; row
+An :class:`InputSchedule` is a table of rows ``(t_k, u_s,k, L_k, u_p,k, m_k)``; row
 ``k`` is held on ``[t_k, t_{k+1})`` and the last row is held to the end of the
 run (the run's end is the propagator's business, see
 :func:`flexsat.dynamics.integrate.propagate`). The first row must be at
@@ -16,13 +16,18 @@ Signals (docs/model.md §2.2, §2.4, §16):
   disturbance ``d(t)``.
 * ``up`` (3 per row): external piezo inputs, added to the piezo loop's own
   feedback (if the loop is on) before saturation.
+* ``mtb`` (3 per row): magnetorquer dipole in B, A m^2: the body dipole the rods
+  deliver, the input the plant of ``simulate`` gets from the momentum law after
+  its rod limits (its ``mmtb1..3`` log columns). Its torque is ``mtb x B_B`` in
+  the scenario's field (``environment.magnetic_field``, which must not be
+  ``none`` for a non-zero dipole), added to the residual dipole's.
 
 CSV form (:func:`parse_inputs_csv`): a header line, then one row per change::
 
-    t, us1, ..., us<n>, L1, L2, L3, up1, up2, up3
+    t, us1, ..., us<n>, L1, L2, L3, up1, up2, up3, mtb1, mtb2, mtb3
 
-``t`` and ``us1..us<n>`` are required; ``L1..L3`` and ``up1..up3`` are optional,
-each group all-or-none (absent means zero). Column order is free; blank
+``t`` and ``us1..us<n>`` are required; ``L1..L3``, ``up1..up3`` and ``mtb1..mtb3``
+are optional, each group all-or-none (absent means zero). Column order is free; blank
 lines and lines starting with ``#`` are ignored. Any problem raises
 :class:`flexsat.errors.InputFileError` with a one-line message naming the
 line and column.
@@ -61,6 +66,7 @@ class InputSchedule:
     us : (K, n) wheel motor torque commands, N m (Basilisk sign).
     L : (K, 3) external body torque in B, N m.
     up : (K, 3) external piezo inputs.
+    mtb : (K, 3) magnetorquer dipole in B, A m^2 (``None``: zero).
 
     Raises
     ------
@@ -72,6 +78,7 @@ class InputSchedule:
     us: np.ndarray
     L: np.ndarray
     up: np.ndarray
+    mtb: np.ndarray | None = None
 
     def __post_init__(self):
         t = np.asarray(self.t, dtype=float)
@@ -83,7 +90,9 @@ class InputSchedule:
             us = us.reshape(1, -1)
         if us.ndim != 2 or us.shape[0] != K:
             raise ParameterError("inputs.us", f"must have shape ({K}, n), got {us.shape}")
-        for name in ("L", "up"):
+        if self.mtb is None:
+            object.__setattr__(self, "mtb", np.zeros((K, 3)))
+        for name in ("L", "up", "mtb"):
             a = np.asarray(getattr(self, name), dtype=float)
             if a.ndim == 1 and K == 1:
                 a = a.reshape(1, -1)
@@ -105,20 +114,21 @@ class InputSchedule:
 
     # ---------------------------------------------------------------- construction
     @classmethod
-    def from_arrays(cls, t, us, L=None, up=None) -> "InputSchedule":
-        """Build from arrays; ``L`` and ``up`` default to zero."""
+    def from_arrays(cls, t, us, L=None, up=None, mtb=None) -> "InputSchedule":
+        """Build from arrays; ``L``, ``up`` and ``mtb`` default to zero."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         K = t.shape[0]
         us = np.asarray(us, dtype=float).reshape(K, -1)
         L = np.zeros((K, 3)) if L is None else np.asarray(L, dtype=float).reshape(K, 3)
         up = np.zeros((K, 3)) if up is None else np.asarray(up, dtype=float).reshape(K, 3)
-        return cls(t, us, L, up)
+        mtb = np.zeros((K, 3)) if mtb is None else np.asarray(mtb, dtype=float).reshape(K, 3)
+        return cls(t, us, L, up, mtb)
 
     @classmethod
-    def constant(cls, n_wheels: int, us=None, L=None, up=None) -> "InputSchedule":
+    def constant(cls, n_wheels: int, us=None, L=None, up=None, mtb=None) -> "InputSchedule":
         """One row at ``t = 0`` held forever (zeros where not given)."""
         us = np.zeros(n_wheels) if us is None else np.asarray(us, dtype=float).reshape(n_wheels)
-        return cls.from_arrays([0.0], us.reshape(1, n_wheels), L, up)
+        return cls.from_arrays([0.0], us.reshape(1, n_wheels), L, up, mtb)
 
     @classmethod
     def zeros(cls, n_wheels: int) -> "InputSchedule":
@@ -138,10 +148,11 @@ class InputSchedule:
         """Row held at time ``t`` (``t_k <= t < t_{k+1}``; the last row after ``t_{K-1}``)."""
         return max(0, int(np.searchsorted(self.t, t, side="right")) - 1)
 
-    def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(us, L, up)`` held at time ``t`` (contiguous copies)."""
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(us, L, up, mtb)`` held at time ``t`` (contiguous copies)."""
         k = self.index_at(t)
-        return (np.ascontiguousarray(self.us[k]), np.ascontiguousarray(self.L[k]), np.ascontiguousarray(self.up[k]))
+        return (np.ascontiguousarray(self.us[k]), np.ascontiguousarray(self.L[k]), np.ascontiguousarray(self.up[k]),
+                np.ascontiguousarray(self.mtb[k]))
 
     def change_times(self, t_final: float) -> np.ndarray:
         """Row times strictly inside ``(0, t_final)`` (the ZOH segment boundaries)."""
@@ -150,7 +161,10 @@ class InputSchedule:
 
 # ------------------------------------------------------------------------ CSV
 
-_COL = re.compile(r"^(us|L|up)(\d+)$")
+_COL = re.compile(r"^(us|L|up|mtb)(\d+)$")
+
+#: The optional three-column groups of an inputs table (each all-or-none).
+_GROUPS = ("L", "up", "mtb")
 
 
 def _num(text: str, where: str) -> float:
@@ -203,7 +217,7 @@ def parse_inputs_csv(text: str, n_wheels: int, *, source: str = "<inputs>") -> I
         m = _COL.match(name)
         if m is None:
             raise InputFileError(
-                f"{where_h}: unknown column {name!r} (allowed: t, us1..us{n_wheels}, L1..L3, up1..up3)"
+                f"{where_h}: unknown column {name!r} (allowed: t, us1..us{n_wheels}, L1..L3, up1..up3, mtb1..mtb3)"
             )
         kind, idx = m.group(1), int(m.group(2))
         lim = n_wheels if kind == "us" else 3
@@ -219,7 +233,7 @@ def parse_inputs_csv(text: str, n_wheels: int, *, source: str = "<inputs>") -> I
         if f"us{j}" not in seen:
             raise InputFileError(f"{where_h}: missing column 'us{j}' (the scenario has {n_wheels} wheels)")
     groups = {}
-    for kind in ("L", "up"):
+    for kind in _GROUPS:
         have = [f"{kind}{i}" in seen for i in (1, 2, 3)]
         if any(have) and not all(have):
             miss = [f"{kind}{i}" for i in (1, 2, 3) if f"{kind}{i}" not in seen][0]
@@ -233,6 +247,7 @@ def parse_inputs_csv(text: str, n_wheels: int, *, source: str = "<inputs>") -> I
     us = np.zeros((K, n_wheels))
     L = np.zeros((K, 3))
     up = np.zeros((K, 3))
+    mtb = np.zeros((K, 3))
     for r, (lineno, fields) in enumerate(rows[1:]):
         if len(fields) != len(header):
             raise InputFileError(f"{source}: line {lineno}: {len(fields)} fields, the header has {len(header)}")
@@ -243,7 +258,7 @@ def parse_inputs_csv(text: str, n_wheels: int, *, source: str = "<inputs>") -> I
         t[r] = val("t")
         for j in range(n_wheels):
             us[r, j] = val(f"us{j + 1}")
-        for kind, arr in (("L", L), ("up", up)):
+        for kind, arr in (("L", L), ("up", up), ("mtb", mtb)):
             if groups[kind]:
                 for i in range(3):
                     arr[r, i] = val(f"{kind}{i + 1}")
@@ -253,7 +268,7 @@ def parse_inputs_csv(text: str, n_wheels: int, *, source: str = "<inputs>") -> I
             raise InputFileError(
                 f"{source}: line {lineno}, column t: times must increase strictly ({float(t[r])!r} after {float(t[r - 1])!r})"
             )
-    return InputSchedule(t, us, L, up)
+    return InputSchedule(t, us, L, up, mtb)
 
 
 def read_inputs_csv(path, n_wheels: int) -> InputSchedule:
@@ -270,8 +285,8 @@ def read_inputs_csv(path, n_wheels: int) -> InputSchedule:
 def inputs_to_csv(schedule: InputSchedule) -> str:
     """The CSV text of a schedule (all columns, round-trip exact with ``%.17g``)."""
     n = schedule.n_wheels
-    cols = ["t"] + [f"us{j + 1}" for j in range(n)] + ["L1", "L2", "L3", "up1", "up2", "up3"]
-    data = np.column_stack([schedule.t, schedule.us, schedule.L, schedule.up])
+    cols = ["t"] + [f"us{j + 1}" for j in range(n)] + ["L1", "L2", "L3", "up1", "up2", "up3", "mtb1", "mtb2", "mtb3"]
+    data = np.column_stack([schedule.t, schedule.us, schedule.L, schedule.up, schedule.mtb])
     lines = [",".join(cols)]
     lines += [",".join(f"{v:.17g}" for v in row) for row in data]
     return "\n".join(lines) + "\n"

@@ -70,6 +70,8 @@ class Trajectory:
     E_mag : (K,) magnetic energy ``1/2 L_a |i|^2``, J (0 for ideal).
     ledger_N : (K, 3) ``int_0^t C_BN^T d`` (external torque impulse in N), N m s.
     theta_w : (K, n) wheel angles, rad (``(K, 0)`` without the wheel imbalance).
+    friction_stribeck : (K, n) each wheel's friction law, 1 Stribeck, 0 Coulomb (``(K, 0)`` without Stribeck
+        friction; :func:`flexsat.dynamics.model.stribeck_flag`).
     x : (K, size) the raw states (layout :attr:`layout`).
     layout : the state layout.
     method : ``"rk4"`` or ``"solve_ivp/<method>"``.
@@ -102,11 +104,12 @@ class Trajectory:
     nfev: int = 0
     wall_time: float = 0.0
     theta_w: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    friction_stribeck: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     def __post_init__(self):
         for name in (
             "t", "sigma_BN", "omega_BN_B", "Omega", "h_w", "eta", "eta_dot", "i_a",
-            "H_N", "H_norm", "E_kin", "E_pot", "E_mag", "ledger_N", "x", "theta_w",
+            "H_N", "H_norm", "E_kin", "E_pot", "E_mag", "ledger_N", "x", "theta_w", "friction_stribeck",
         ):
             object.__setattr__(self, name, _ro(getattr(self, name)))
 
@@ -124,7 +127,8 @@ class Trajectory:
         """Named 1-D columns of :data:`flexsat.signals.PLANT_SIGNALS`, in its order.
 
         ``t, sigma1..3, omega1..3, eta1..N, etadot1..N, hw1..n, [ia1..n,] ledgerN1..3, Omega1..n,
-        HN1..3, Hnorm, Ekin, Epot, Emag`` (``ia`` only with the dc_motor actuator): the same
+        HN1..3, Hnorm, Ekin, Epot, Emag`` (``ia`` only with the dc_motor actuator; ``stribeck1..n`` after the
+        ledger with Stribeck friction, ``thetaw1..n`` with the wheel imbalance): the same
         names, order and units as the plant block of :meth:`flexsat.sim.SimResult.columns`.
         """
         return signals.columns(self, signals.PLANT_SIGNALS)
@@ -165,10 +169,12 @@ def _trajectory(plant: Plant, t, X, **info) -> Trajectory:
     D = K.diagnostics(X, plant.model)  # [Omega | H_N | |H_N| | E_kin | E_pot | E_mag], one implementation
     i_a = X[:, L.i_a] if L.dc_motor else np.zeros((X.shape[0], 0))
     theta_w = X[:, L.theta_w] if L.jitter else np.zeros((X.shape[0], 0))
+    flags = X[:, L.stribeck_flags] if L.stribeck else np.zeros((X.shape[0], 0))
     return Trajectory(
         t=t, sigma_BN=X[:, L.sigma], omega_BN_B=X[:, L.omega], Omega=D[:, :nw], h_w=X[:, L.h_w], eta=X[:, L.eta],
         eta_dot=X[:, L.eta_dot], i_a=i_a, H_N=D[:, nw:nw + 3], H_norm=D[:, nw + 3], E_kin=D[:, nw + 4],
-        E_pot=D[:, nw + 5], E_mag=D[:, nw + 6], ledger_N=X[:, L.ledger], x=X, layout=L, theta_w=theta_w, **info,
+        E_pot=D[:, nw + 5], E_mag=D[:, nw + 6], ledger_N=X[:, L.ledger], x=X, layout=L, theta_w=theta_w,
+        friction_stribeck=flags, **info,
     )
 
 
@@ -189,7 +195,8 @@ def check_resources(plant: Plant, t_final: float, dt: float, dt_out: float) -> N
             raise ParameterError("t_final", f"{t_final!r} s is {n:.3g} steps of {name} = {step!r} s, more than "
                                  "the 2^53 a step count can hold")
     L = plant.layout
-    cols = sum(signals.width(sg, L.n_modes, L.n_wheels, L.dc_motor, L.jitter) for sg in signals.PLANT_SIGNALS)
+    cols = sum(signals.width(sg, L.n_modes, L.n_wheels, L.dc_motor, L.jitter, L.stribeck)
+               for sg in signals.PLANT_SIGNALS)
     need = OUTPUT_COPIES * 8.0 * (t_final / dt_out + 1.0) * cols
     budget = memory_budget()
     if need > budget:
@@ -251,9 +258,12 @@ def _run_rk4(plant, x0, inputs, t_out, dt, changes):
     US = np.ascontiguousarray(inputs.us, dtype=float)
     UP = np.ascontiguousarray(inputs.up, dtype=float)
     LE = np.ascontiguousarray(inputs.L, dtype=float)
+    MT = np.ascontiguousarray(inputs.mtb, dtype=float)
     if not US.flags.writeable:
         US, UP, LE = US.copy(), UP.copy(), LE.copy()
-    rows, nsw, nst, ok = K.rk4_schedule(cuts, seg_row, is_out, float(dt), x, US, UP, LE, plant.model, X, buf)
+    if not MT.flags.writeable:
+        MT = MT.copy()
+    rows, nsw, nst, ok = K.rk4_schedule(cuts, seg_row, is_out, float(dt), x, US, UP, LE, MT, plant.model, X, buf)
     msg = "" if ok else f"state became non-finite before t = {t_out[min(rows, len(t_out) - 1)]:.6g} s"
     return X[:rows], nsw, 4 * nst, bool(ok), msg
 
@@ -262,7 +272,6 @@ def _run_ivp(plant, x0, inputs, t_out, changes, ivp_method, rtol, atol, t_final)
     from scipy.integrate import solve_ivp
 
     m = plant.model
-    zero3 = np.zeros(3)
     edges = np.concatenate([[0.0], changes, [t_final]])
     X = np.empty((len(t_out), x0.shape[0]))
     X[0] = x0
@@ -279,10 +288,10 @@ def _run_ivp(plant, x0, inputs, t_out, changes, ivp_method, rtol, atol, t_final)
 
     for i in range(len(edges) - 1):
         a, b = float(edges[i]), float(edges[i + 1])
-        us, Le, up = inputs.at(0.5 * (a + b))
+        us, Le, up, mt = inputs.at(0.5 * (a + b))
 
-        def fun(t, y, us=us, Le=Le, up=up):
-            return K.derivative(t, np.ascontiguousarray(y), us, up, Le, zero3, m)
+        def fun(t, y, us=us, Le=Le, up=up, mt=mt):
+            return K.derivative(t, np.ascontiguousarray(y), us, up, Le, mt, m)
 
         while True:
             pending = t_out[row:]
@@ -293,7 +302,9 @@ def _run_ivp(plant, x0, inputs, t_out, changes, ivp_method, rtol, atol, t_final)
                 fun, (a, b), x, method=ivp_method, t_eval=t_eval, events=shadow_event, rtol=rtol, atol=atol
             )
             nfev += sol.nfev
-            for k in range(sol.t.shape[0]):
+            # a terminal event before the first of t_eval: SciPy returns sol.t as an empty list (and sol.y
+            # as an empty list too), so their lengths, not their shapes
+            for k in range(len(sol.t)):
                 if row < len(t_out) and sol.t[k] == t_out[row]:
                     X[row] = sol.y[:, k]
                     row += 1
@@ -348,10 +359,17 @@ def integrate(
     if method == "solve_ivp" and math.isfinite(plant.model.Omega_max):
         raise ParameterError("wheels.Omega_max", "a finite speed limit needs the rk4 integrator (it is decided per "
                              "RK4 step)")
+    if method == "solve_ivp" and plant.layout.stribeck:
+        raise ParameterError("wheels.friction", "Stribeck friction needs the rk4 integrator (each wheel's switch to "
+                             "the Coulomb law is decided per RK4 stage, as Basilisk decides it)")
     if inputs.n_wheels != plant.n_wheels:
         raise ParameterError(
             "inputs.us", f"has {inputs.n_wheels} wheel columns, the plant has {plant.n_wheels} wheels"
         )
+    if plant.model.mag_kind == 0 and np.any(inputs.mtb != 0.0):
+        k = int(np.argmax(np.any(inputs.mtb != 0.0, axis=1)))
+        raise ParameterError("inputs.mtb", f"row {k} (t = {float(inputs.t[k])!r} s) has a magnetorquer dipole but "
+                             "environment.magnetic_field is \"none\": it would exert no torque")
     x0 = np.ascontiguousarray(x0, dtype=float)
     if x0.shape != (plant.layout.size,):
         raise ParameterError("x0", f"must have shape ({plant.layout.size},), got {x0.shape}")
@@ -392,8 +410,8 @@ def propagate(
     The plant is :meth:`Plant.from_scenario`: truth inertia
     (``Scenario.truth_spacecraft()``, docs/model.md §2.7), the scenario's wheels and
     actuator model (``wheels.actuator``: ``ideal`` or ``dc_motor``), faults
-    (docs/model.md §2.5) and disturbance (docs/model.md §2.6, added to the inputs' ``L``), the same
-    plant ``simulate`` runs. The piezo strain-rate loop runs inside the plant
+    (docs/model.md §2.5), disturbance (docs/model.md §2.6, added to the inputs' ``L``) and environment (the
+    inputs' ``mtb`` dipole adds to the residual dipole), the same plant ``simulate`` runs. The piezo strain-rate loop runs inside the plant
     only if ``scenario.controller.piezo`` is true, whatever ``controller.kind``
     (:func:`~flexsat.dynamics.plant.truth_piezo`); for pure torque comparisons set
     ``controller.piezo = false`` (or ``piezo.mode = "off"``). The initial state

@@ -4,10 +4,10 @@ This is the single implementation of the plant right-hand side, used by the
 open-loop propagator, the closed-loop simulator and (through
 :func:`nonlinear_term`) by the nominal feedback linearisation.
 
-State layout (``x``, length ``6 + 2N + n (+ n) + 3 (+ n)``)::
+State layout (``x``, length ``6 + 2N + n (+ n) + 3 (+ n) (+ n)``)::
 
     x = [ sigma_BN (3) | omega_BN_B (3) | eta (N) | eta_dot (N) | h_w (n) | i_a (n, dc_motor only) | ledger (3)
-          | theta_w (n, wheel imbalance only) ]
+          | s_f (n, Stribeck friction only) | theta_w (n, wheel imbalance only) ]
 
 ``h_w`` are the *absolute* axial wheel momenta ``h_i = I_w,i (g_i . omega + Omega_i)``;
 ``ledger`` is the quadrature ``int_0^t C_BN^T d dt`` (inertial frame), integrated
@@ -15,7 +15,10 @@ with the same RK4 stages so that the momentum ledger of docs/model.md §2.8 (T2)
 checked to integration accuracy. ``N = 0`` modes (a rigid hub) is supported:
 the modal blocks are then empty (``delta`` of shape ``(0, 3)``). ``theta_w`` are the wheel angles,
 ``theta_dot = Omega``, present only with the wheel imbalance (``jit_on``, :func:`jitter_torque`): they
-come last, so that no other offset depends on it.
+come last, so that no other offset depends on it. ``s_f`` are the wheels' friction-law flags (Basilisk's
+``frictionStribeck``, 1.0 on the Stribeck law, 0.0 on the Coulomb law; :func:`stribeck_flag`), present only with
+``friction = "stribeck"``: a discrete part of the plant state, constant within a derivative (``s_f_dot = 0``)
+and switched by the integrator at each RK4 stage (:func:`rk4_advance`).
 
 Equations (docs/model.md §2.2, generalised to n wheels with spin axes ``G = [g_1..g_n]``)::
 
@@ -60,7 +63,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from flexsat.environment.field import dipole_field_N, table_field_N
+from flexsat.environment.field import dipole_field_N, dipole_field_rate_N, table_field_N
 from flexsat.environment.orbit import orbit_rv
 from flexsat.environment.torques import dcm_BN_apply, gravity_gradient_torque, magnetic_torque
 
@@ -87,7 +90,8 @@ class PlantModel(NamedTuple):
 
     Wheel limits and friction (:func:`friction_torque`, :func:`speed_gate_into`): ``Omega_max``
     (rad/s, ``inf``: none); ``fr_kind`` (0 none, 1 coulomb, 2 stribeck), ``f_coulomb``, ``f_static``
-    (N m), ``beta_static``, ``omega_lc`` (rad/s).
+    (N m), ``beta_static``, ``omega_lc`` (rad/s). With ``fr_kind`` 2 each wheel's law (Stribeck or Coulomb) is the
+    flag ``s_f`` of the state, not of the model (:func:`stribeck_flag`).
 
     Environment (:func:`orbit_and_field`, :func:`derivative_into`; all unused when ``env_on`` is false): ``gg_on``; the
     orbit ``mu`` (m^3/s^2), ``orb_a`` (m), ``orb_e``, ``orb_n`` (rad/s), ``orb_M0`` (rad), ``orb_P``,
@@ -167,13 +171,21 @@ FRICTION_KINDS = {"none": 0, "coulomb": 1, "stribeck": 2}
 #: ``PlantModel.mag_kind`` of each ``Environment.magnetic_field``.
 FIELD_KINDS = {"none": 0, "centred_dipole": 1, "tilted_dipole": 1, "igrf": 2}
 
-#: Number of state-sized rows of the RK4 work buffer of :func:`rk4_advance` (row 5 holds the
-#: speed-gated wheel commands and the environment inputs, row 6 the environment's interpolation nodes).
-RK4_BUFFER_ROWS = 7
+#: Number of state-sized rows of the RK4 work buffer of :func:`rk4_advance`: rows 0 to 3 the stages, 4 the stage
+#: state, 5 the speed-gated wheel commands (n) and the wheel speeds at the step's start (n, Stribeck friction),
+#: 6 to 8 the environment inputs at ``t``, ``t + dt/2`` and ``t + dt`` (``N_EXT`` each), 9 and 10 the two exact
+#: environment nodes (``N_NODE`` each; a state has at least 12 entries).
+RK4_BUFFER_ROWS = 11
 
-#: Spacing of the exact orbit / field evaluations of :func:`rk4_advance`, s (linear interpolation in
-#: between: relative error ``(n ENV_NODE_S)^2 / 8``, about 1.5e-7 in LEO).
+#: Spacing of the exact orbit / field evaluations of :func:`rk4_advance`, s. In between, position and field are
+#: cubic Hermite interpolants of the nodes' values and time derivatives, evaluated at every RK4 stage time: a
+#: relative error of ``(k n ENV_NODE_S)^4 / 384`` for a signal turning at ``k`` times the orbit rate ``n`` (about
+#: 4e-15 for the position, 3e-13 for a dipole field in LEO), and the forcing is a polynomial within each step,
+#: so RK4 keeps its fourth order.
 ENV_NODE_S = 1.0
+
+#: Values of one environment node of :func:`rk4_advance`: ``r_N`` (3) | ``v_N`` (3) | ``B_N`` (3) | ``dB_N/dt`` (3).
+N_NODE = 12
 
 #: Width of the output of :func:`environment_into`: ``T_env`` (3) | ``T_mtb`` (3) | ``B_B`` (3).
 N_ENV = 9
@@ -210,9 +222,11 @@ def cross(a, b):
     return out
 
 
-def state_size(n_modes: int, n_wheels: int, dc_motor: bool, jitter: bool = False) -> int:
-    """Length of the state vector, ``6 + 2N + n (+ n) + 3 (+ n)`` (the last ``n``: wheel angles, ``jitter`` only)."""
-    return 6 + 2 * n_modes + n_wheels * (2 if dc_motor else 1) + 3 + (n_wheels if jitter else 0)
+def state_size(n_modes: int, n_wheels: int, dc_motor: bool, jitter: bool = False, stribeck: bool = False) -> int:
+    """Length of the state vector, ``6 + 2N + n (+ n) + 3 (+ n) (+ n)`` (the friction-law flags with ``stribeck``,
+    then the wheel angles with ``jitter``)."""
+    return (6 + 2 * n_modes + n_wheels * (2 if dc_motor else 1) + 3 + (n_wheels if stribeck else 0)
+            + (n_wheels if jitter else 0))
 
 
 @njit(**_JIT)
@@ -350,11 +364,11 @@ def _stribeck(w, f_c, f_s, beta):
 def friction_torque(Om, kind, f_c, f_s, beta, w_lc):
     """Non-viscous bearing friction of one wheel, N m, opposing ``Om`` (Basilisk ``reactionWheelStateEffector``).
 
-    ``kind`` 1 (coulomb): ``f_c sign(Om)``; 2 (stribeck): :func:`_stribeck` (Basilisk applies it while
-    the wheel speeds up from rest and the Coulomb law after its first slow-down; the two coincide to
-    rounding once ``|Om| >> beta``). Both are replaced by the ramp ``F(w_lc) Om / w_lc`` for
-    ``|Om| < w_lc``. The viscous part ``b Om`` is added by the caller (it is linear, so Basilisk's
-    ramp of the sum is the sum of the ramps). 0 for ``kind`` 0.
+    ``kind`` 1 (the Coulomb law): ``f_c sign(Om)``; 2 (the Stribeck law): :func:`_stribeck`. Both are replaced by
+    the ramp ``F(w_lc) Om / w_lc`` for ``|Om| < w_lc``. The viscous part ``b Om`` is added by the caller (it is
+    linear, so Basilisk's ramp of the sum is the sum of the ramps). 0 for ``kind`` 0. Which law a wheel of a
+    ``friction = "stribeck"`` plant is on is its flag ``s_f`` (:func:`stribeck_flag`): the Stribeck law only while
+    it spins up from rest, the Coulomb law once it has slowed down (docs/model.md §2.3).
     """
     if kind == 0:
         return 0.0
@@ -366,6 +380,45 @@ def friction_torque(Om, kind, f_c, f_s, beta, w_lc):
     if a < w_lc:
         return _stribeck(w_lc, f_c, f_s, beta) * Om / w_lc
     return _stribeck(Om, f_c, f_s, beta)
+
+
+#: A wheel returns to the Stribeck law when ``|Omega| < STRIBECK_RESET omega_limit_cycle`` (Basilisk
+#: ``reactionWheelStateEffector::updateContributions``).
+STRIBECK_RESET = 0.1
+
+
+@njit(**_JIT)
+def stribeck_flag(flag, Om, Om_before, w_lc):
+    """The friction-law flag of one wheel after a stage evaluation at the speed ``Om`` (Basilisk's
+    ``frictionStribeck`` rule, ``reactionWheelStateEffector::updateContributions``): set to 1.0 (Stribeck) if
+    ``|Om| < STRIBECK_RESET w_lc``; then kept at 1.0 only while ``sign(Om) sign(Om - Om_before) >= 0`` (the wheel
+    is not slowing down since the step's start speed ``Om_before``), else 0.0 (Coulomb). A 0.0 stays 0.0 until
+    the wheel is back near rest and no longer slowing down: a wheel braked through zero is on the Coulomb law
+    until it has crossed zero, and on the Stribeck law while it spins up the other way."""
+    f = flag
+    if abs(Om) < STRIBECK_RESET * w_lc:
+        f = 1.0
+    if f == 0.0:
+        return 0.0
+    d = Om - Om_before
+    if (Om > 0.0 and d < 0.0) or (Om < 0.0 and d > 0.0):
+        return 0.0
+    return 1.0
+
+
+@njit(**_JIT_BORROW)
+def _stribeck_update(xs, x, ob, m, o_f):
+    """:func:`stribeck_flag` of every wheel at the stage state ``xs`` (speeds at the step's start ``ob``), written
+    into ``xs`` and the step's state ``x`` at ``o_f`` (the stage's derivative then uses it, and it persists)."""
+    G = m.G
+    Iw = m.I_w
+    w_lc = m.omega_lc
+    o_h = 6 + 2 * m.delta.shape[0]
+    for j in range(G.shape[1]):
+        Om = xs[o_h + j] / Iw[j] - (G[0, j] * xs[3] + G[1, j] * xs[4] + G[2, j] * xs[5])
+        f = stribeck_flag(xs[o_f + j], Om, ob[j], w_lc)
+        xs[o_f + j] = f
+        x[o_f + j] = f
 
 
 @njit(**_JIT_BORROW)
@@ -408,10 +461,8 @@ def environment_inputs_into(t, mtb_B, m, ext):
     """The environment inputs of :func:`derivative_into` at time ``t`` into ``ext[:N_EXT]``:
     ``[mtb_B + m_res (3) | r_N (3) | B_N (3)]`` (:func:`orbit_and_field`); zeros when ``env_on`` is false.
 
-    :func:`rk4_advance` holds them over each step (the spacecraft moves about 8 m per 1 ms step;
-    Basilisk likewise holds its field message over a task step), with ``r_N`` and ``B_N`` interpolated
-    linearly between exact evaluations every ``ENV_NODE_S``; the attitude-dependent parts are
-    evaluated at every stage.
+    :func:`rk4_advance` evaluates ``r_N`` and ``B_N`` at every stage time, interpolated between exact evaluations
+    every ``ENV_NODE_S`` (cubic Hermite, fourth order); the dipole ``mtb_B + m_res`` is held over the call.
     """
     if not m.env_on:
         for i in range(N_EXT):
@@ -425,11 +476,43 @@ def environment_inputs_into(t, mtb_B, m, ext):
 
 
 @njit(**_JIT_BORROW)
-def _env_node(t, m, out, o):
-    """:func:`orbit_and_field` at ``t`` into ``out[o:o + 6]``."""
-    v = orbit_and_field(t, m)
+def _env_node(t, m, out):
+    """An exact environment node at ``t`` into ``out[:N_NODE]``: ``r_N`` | ``v_N`` (:func:`orbit_rv`) | ``B_N`` |
+    ``dB_N/dt`` (:func:`dipole_field_N`, :func:`dipole_field_rate_N` for ``mag_kind`` 1; zeros otherwise: the
+    table field is evaluated at each stage, :func:`_env_stage`)."""
+    r = orbit_rv(t, m.mu, m.orb_a, m.orb_e, m.orb_n, m.orb_M0, m.orb_P, m.orb_Q)
     for i in range(6):
-        out[o + i] = v[i]
+        out[i] = r[i]
+    for i in range(6, N_NODE):
+        out[i] = 0.0
+    if m.mag_kind == 1:
+        th = m.theta0 + m.omega_E * t
+        b = dipole_field_N(r[0], r[1], r[2], th, m.mag_X, m.R_ref)
+        bd = dipole_field_rate_N(r[0], r[1], r[2], r[3], r[4], r[5], th, m.omega_E, m.mag_X, m.R_ref)
+        for i in range(3):
+            out[6 + i] = b[i]
+            out[9 + i] = bd[i]
+
+
+@njit(**_JIT_BORROW)
+def _env_stage(t, w, H, na, nb, m, ext):
+    """Position and field at the stage time ``t`` into ``ext[3:9]``: the cubic Hermite interpolant of the nodes
+    ``na``, ``nb`` (:func:`_env_node`, ``H`` apart) at ``w = (t - t_a) / H`` (exactly the nodes at ``w = 0, 1``),
+    the field table itself for ``mag_kind`` 2 (:func:`table_field_N`)."""
+    u = 1.0 - w
+    a0 = (1.0 + 2.0 * w) * u * u
+    a1 = H * w * u * u
+    b0 = w * w * (3.0 - 2.0 * w)
+    b1 = H * w * w * (w - 1.0)
+    for i in range(3):
+        ext[3 + i] = a0 * na[i] + a1 * na[3 + i] + b0 * nb[i] + b1 * nb[3 + i]
+    if m.mag_kind == 1:
+        for i in range(3):
+            ext[6 + i] = a0 * na[6 + i] + a1 * na[9 + i] + b0 * nb[6 + i] + b1 * nb[9 + i]
+    elif m.mag_kind == 2:
+        b = table_field_N(t, m.B_t0, m.B_dt, m.B_tab)
+        for i in range(3):
+            ext[6 + i] = b[i]
 
 
 @njit(**_JIT)
@@ -580,7 +663,9 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     xd : output, same length as ``x`` (must not alias ``x``).
 
     The wheel command ``tau_cmd`` is used as given: the speed limit is applied by the callers at the
-    start of each step (:func:`speed_gate_into`, as Basilisk decides it once per update). The
+    start of each step (:func:`speed_gate_into`, as Basilisk decides it once per update). With
+    ``friction = "stribeck"`` each wheel's law is its flag ``s_f`` in ``x`` (switched by the integrator,
+    :func:`rk4_advance`), and ``s_f_dot = 0``. The
     external torque on the ledger is ``d(t) + L_ext`` plus the environment:
     ``3 mu/|r|^5 (r_B x J r_B) + m_B x B_B`` with ``r_B = C_BN r_N``, ``B_B = C_BN B_N`` at this
     stage's attitude (:mod:`flexsat.environment.torques`), plus the wheel imbalance torque
@@ -618,8 +703,9 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     o_psi = 6 + Nm
     o_h = 6 + 2 * Nm
     o_i = o_h + nw
-    o_l = o_i + nw if dc else o_i  # the ledger (3), then the wheel angles (jitter only)
-    o_t = o_l + 3
+    o_l = o_i + nw if dc else o_i  # the ledger (3), the friction-law flags (stribeck only), the wheel angles (jitter)
+    o_f = o_l + 3
+    o_t = o_f + nw if frk == 2 else o_f
 
     s0, s1, s2 = x[0], x[1], x[2]
     w0, w1, w2 = x[3], x[4], x[5]
@@ -634,7 +720,14 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     if frk != 0:  # the friction torques first, into xd (overwritten below): no call in the wheel loop
         for j in range(nw):
             Omf = x[o_h + j] / Iw[j] - (G[0, j] * w0 + G[1, j] * w1 + G[2, j] * w2)
-            xd[o_h + j] = friction_torque(Omf, frk, f_c, f_s, f_beta, f_lc)
+            kj = frk
+            if frk == 2:
+                if x[o_f + j] == 0.0:  # this wheel has slowed down since it was last near rest: the Coulomb law
+                    kj = 1
+            xd[o_h + j] = friction_torque(Omf, kj, f_c, f_s, f_beta, f_lc)
+        if frk == 2:
+            for j in range(nw):
+                xd[o_f + j] = 0.0
     for j in range(nw):
         g0 = G[0, j]
         g1 = G[1, j]
@@ -810,14 +903,17 @@ def shadow_switch_state(x):
 def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf):
     """``n_steps`` classical RK4 steps **in place** on ``x``; allocates nothing.
 
-    Inputs ``tau_cmd``, ``up_ext`` and ``L_ext`` are held (zero-order hold)
+    Inputs ``tau_cmd``, ``up_ext``, ``L_ext`` and ``mtb_B`` are held (zero-order hold)
     over the whole call; ``d(t)`` and the fault onset are evaluated at each
     stage time ``t0 + k dt (+ dt/2, + dt)``. After every step ``sigma`` is
     switched to its shadow set if ``|sigma| > 1`` (docs/model.md §2.1). With a finite ``Omega_max`` the
-    wheel commands are speed-gated at the start of each step (:func:`speed_gate_into`) and held over it;
-    with an environment its inputs (total dipole, orbit position, field) likewise
-    (:func:`environment_inputs_into`; position and field interpolated between exact nodes every
-    ``ENV_NODE_S`` and at the end of the call).
+    wheel commands are speed-gated at the start of each step (:func:`speed_gate_into`) and held over it.
+    With an environment, the orbit position and the field are evaluated at every stage time
+    (:func:`_env_stage`: cubic Hermite between exact nodes every ``ENV_NODE_S`` and at the end of the call), so
+    the orbit-dependent torques keep RK4's fourth order (docs/model.md §2.9).
+    With ``friction = "stribeck"`` each wheel's flag ``s_f`` is updated before every stage evaluation from the
+    stage's wheel speed and the speed at the step's start (:func:`stribeck_flag`, Basilisk's rule, in Basilisk's
+    stage order): a wheel that starts to slow down within a step is on the Coulomb law from that stage on.
 
     Parameters
     ----------
@@ -837,21 +933,34 @@ def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf):
     nw = tau_cmd.shape[0]
     gate = m.Omega_max < np.inf
     env = m.env_on
+    strib = m.fr_kind == 2
     tau = buf[5][:nw]
-    ext = buf[5][nw:nw + N_EXT]
-    nodes = buf[6]
+    ob = buf[5][nw:2 * nw] if strib else buf[5][:0]  # the wheel speeds at the step's start
+    e_s = buf[6][:N_EXT]  # environment inputs at t, t + dt/2, t + dt
+    e_m = buf[7][:N_EXT]
+    e_e = buf[8][:N_EXT]
+    na = buf[9][:N_NODE]
+    nb = buf[10][:N_NODE]
     for j in range(nw):
         tau[j] = tau_cmd[j]
     for i in range(N_EXT):
-        ext[i] = 0.0
+        e_s[i] = 0.0
+    o_f = 6 + 2 * m.delta.shape[0] + nw * (2 if m.dc_motor else 1) + 3
+    o_h = 6 + 2 * m.delta.shape[0]
+    G = m.G
+    Iw = m.I_w
     seg = 1
-    t_a = t0
-    t_b = t0
+    s_a = 0
+    s_b = 0
+    H = 0.0
     if env:
         seg = max(1, int(ENV_NODE_S / dt))
         m_res = m.m_res
         for i in range(3):
-            ext[i] = mtb_B[i] + m_res[i]
+            v = mtb_B[i] + m_res[i]
+            e_s[i] = v
+            e_m[i] = v
+            e_e[i] = v
     h2 = 0.5 * dt
     h6 = dt / 6.0
     nsw = 0
@@ -860,28 +969,43 @@ def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf):
         if gate:
             speed_gate_into(x, tau_cmd, m, tau)
         if env:
-            if s % seg == 0:  # exact orbit and field at this node and the next, linear in between
-                t_a = t
-                t_b = t0 + min(s + seg, n_steps) * dt
+            if s % seg == 0:  # exact nodes at this step and seg steps on (or the call's end), Hermite in between
+                s_a = s
+                s_b = min(s + seg, n_steps)
+                H = (t0 + s_b * dt) - t
                 if s == 0:
-                    _env_node(t_a, m, nodes, 0)
+                    _env_node(t, m, na)
+                    _env_stage(t, 0.0, H, na, na, m, e_s)
                 else:
-                    for i in range(6):
-                        nodes[i] = nodes[6 + i]
-                _env_node(t_b, m, nodes, 6)
-            w = (t - t_a) / (t_b - t_a)
-            for i in range(6):
-                ext[3 + i] = nodes[i] + w * (nodes[6 + i] - nodes[i])
-        derivative_into(t, x, tau, up_ext, L_ext, ext, m, k1)
+                    for i in range(N_NODE):
+                        na[i] = nb[i]
+                _env_node(t0 + s_b * dt, m, nb)
+            if s > 0:
+                for i in range(3, N_EXT):
+                    e_s[i] = e_e[i]
+            c = 1.0 / (s_b - s_a)
+            _env_stage(t + h2, (s - s_a + 0.5) * c, H, na, nb, m, e_m)
+            _env_stage(t + dt, (s - s_a + 1.0) * c, H, na, nb, m, e_e)
+        if strib:
+            for j in range(nw):
+                ob[j] = x[o_h + j] / Iw[j] - (G[0, j] * x[3] + G[1, j] * x[4] + G[2, j] * x[5])
+            _stribeck_update(x, x, ob, m, o_f)
+        derivative_into(t, x, tau, up_ext, L_ext, e_s, m, k1)
         for i in range(n):
             xt[i] = x[i] + h2 * k1[i]
-        derivative_into(t + h2, xt, tau, up_ext, L_ext, ext, m, k2)
+        if strib:
+            _stribeck_update(xt, x, ob, m, o_f)
+        derivative_into(t + h2, xt, tau, up_ext, L_ext, e_m, m, k2)
         for i in range(n):
             xt[i] = x[i] + h2 * k2[i]
-        derivative_into(t + h2, xt, tau, up_ext, L_ext, ext, m, k3)
+        if strib:
+            _stribeck_update(xt, x, ob, m, o_f)
+        derivative_into(t + h2, xt, tau, up_ext, L_ext, e_m, m, k3)
         for i in range(n):
             xt[i] = x[i] + dt * k3[i]
-        derivative_into(t + dt, xt, tau, up_ext, L_ext, ext, m, k4)
+        if strib:
+            _stribeck_update(xt, x, ob, m, o_f)
+        derivative_into(t + dt, xt, tau, up_ext, L_ext, e_e, m, k4)
         for i in range(n):
             x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
         if shadow_switch_state(x):
@@ -906,11 +1030,11 @@ def rk4_steps(t0, x0, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m):
 
 
 @njit(**_JIT)
-def rk4_schedule(cuts, seg_row, is_out, dt, x, US, UP, LE, m, X, buf):
+def rk4_schedule(cuts, seg_row, is_out, dt, x, US, UP, LE, MT, m, X, buf):
     """RK4 across a piecewise-constant input table, in place on ``x``; allocates nothing.
 
     Interval ``[cuts[i], cuts[i+1]]`` is covered by ``ceil(len / dt)`` equal steps
-    with inputs ``US[seg_row[i]]``, ``UP[...]``, ``LE[...]`` held; after the
+    with inputs ``US[seg_row[i]]``, ``UP[...]``, ``LE[...]``, ``MT[...]`` (magnetorquer dipole in B) held; after the
     interval, ``x`` is stored in the next row of ``X`` if ``is_out[i + 1]``.
     Row 0 of ``X`` is the initial state.
 
@@ -920,7 +1044,6 @@ def rk4_schedule(cuts, seg_row, is_out, dt, x, US, UP, LE, m, X, buf):
     steps taken, and ``False`` if the state became non-finite (the run stops there).
     """
     n = x.shape[0]
-    mtb0 = np.zeros(3)  # open-loop schedules carry no magnetorquer command
     for i in range(n):
         X[0, i] = x[i]
     row = 1
@@ -933,7 +1056,7 @@ def rk4_schedule(cuts, seg_row, is_out, dt, x, US, UP, LE, m, X, buf):
         if ns < 1:
             ns = 1
         r = seg_row[c]
-        nsw += rk4_advance(a, x, (b - a) / ns, ns, US[r], UP[r], LE[r], mtb0, m, buf)
+        nsw += rk4_advance(a, x, (b - a) / ns, ns, US[r], UP[r], LE[r], MT[r], m, buf)
         nst += ns
         if is_out[c + 1]:
             for i in range(n):

@@ -31,10 +31,11 @@ class StateLayout:
     n_wheels: int
     dc_motor: bool
     jitter: bool = False
+    stribeck: bool = False
 
     @property
     def size(self) -> int:
-        return K.state_size(self.n_modes, self.n_wheels, self.dc_motor, self.jitter)
+        return K.state_size(self.n_modes, self.n_wheels, self.dc_motor, self.jitter, self.stribeck)
 
     @property
     def sigma(self) -> slice:
@@ -70,6 +71,14 @@ class StateLayout:
         return slice(s, s + 3)
 
     @property
+    def stribeck_flags(self) -> slice:
+        """The wheels' friction-law flags ``s_f`` (after the ledger; only with ``wheels.friction = "stribeck"``)."""
+        if not self.stribeck:
+            raise AttributeError("no friction-law flags without Stribeck friction (wheels.friction != \"stribeck\")")
+        s = self.ledger.stop
+        return slice(s, s + self.n_wheels)
+
+    @property
     def theta_w(self) -> slice:
         """The wheel angles (last ``n`` entries; only with the wheel imbalance, ``jitter``)."""
         if not self.jitter:
@@ -78,12 +87,14 @@ class StateLayout:
 
     def names(self) -> list[str]:
         """Names of the state components, in order: the column names of :data:`STATE_SIGNALS`."""
-        return signals.column_names(STATE_SIGNALS, self.n_modes, self.n_wheels, self.dc_motor, self.jitter)
+        return signals.column_names(STATE_SIGNALS, self.n_modes, self.n_wheels, self.dc_motor, self.jitter,
+                                    self.stribeck)
 
 
 #: The signals of :data:`flexsat.signals.PLANT_SIGNALS` that make up the state vector, in its order.
 STATE_SIGNALS = tuple(s for s in signals.PLANT_SIGNALS if s.name in
-                      ("sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "i_a", "ledger_N", "theta_w"))
+                      ("sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "i_a", "ledger_N", "friction_stribeck",
+                       "theta_w"))
 
 
 def wheel_frame_axes(G, w2Hat0_B) -> tuple[np.ndarray, np.ndarray]:
@@ -366,7 +377,7 @@ class Plant:
         self.faults = faults if faults is not None else Faults(np.ones(nw), np.zeros(nw), 0.0)
         self.disturbance_params = disturbance if disturbance is not None else Disturbance(kind="none")
         self.model = m
-        self.layout = StateLayout(spacecraft.modes.n_modes, nw, m.dc_motor, m.jit_on)
+        self.layout = StateLayout(spacecraft.modes.n_modes, nw, m.dc_motor, m.jit_on, m.fr_kind == 2)
         self.G, self.I_w, self.J_b, self.M_inv, self.K_p = m.G, m.I_w, m.J_b, m.M_inv, m.K_p
         self.M = m.J_b - m.delta.T @ m.delta
         self._buf = np.empty((K.RK4_BUFFER_ROWS, self.layout.size))
@@ -397,7 +408,10 @@ class Plant:
         """Pack an :class:`InitialState` into the plant state (absolute wheel momenta).
 
         ``h_w = I_w (G^T omega + Omega)``; the ledger starts at zero. ``i_a`` is
-        ignored for the ideal actuator.
+        ignored for the ideal actuator. With Stribeck friction a wheel starts on the Stribeck law (flag 1.0) if
+        ``|Omega| < STRIBECK_RESET omega_limit_cycle`` (at rest), else on the Coulomb law (0.0): Basilisk's
+        ``frictionStribeck`` starts at 0 and its first evaluation sets it so
+        (:func:`~flexsat.dynamics.model.stribeck_flag`).
         """
         L = self.layout
         x = np.zeros(L.size)
@@ -410,6 +424,8 @@ class Plant:
         x[L.h_w] = self.I_w * (self.G.T @ w + Om)
         if L.dc_motor:
             x[L.i_a] = _check_len("initial.i_a", initial.i_a, L.n_wheels, "one per wheel")
+        if L.stribeck:
+            x[L.stribeck_flags] = np.where(np.abs(Om) < K.STRIBECK_RESET * self.model.omega_lc, 1.0, 0.0)
         if L.jitter:
             x[L.theta_w] = _check_len("initial.theta_w", initial.theta_w, L.n_wheels, "one per wheel")
         return x

@@ -27,7 +27,8 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["planet_angle", "dipole_field_N", "dipole_field_series", "field_table", "table_field_N", "igrf_field_N"]
+__all__ = ["planet_angle", "dipole_field_N", "dipole_field_rate_N", "dipole_field_series", "field_table", "table_field_N",
+           "igrf_field_N"]
 
 _JIT = dict(cache=True, error_model="numpy")
 
@@ -57,6 +58,45 @@ def dipole_field_N(r0, r1, r2, theta, X, R_ref):
     b1 = k * (d * h1 - X[1])
     b2 = k * (d * h2 - X[2])
     return c * b0 - s * b1, s * b0 + c * b1, b2
+
+
+@njit(**_JIT)
+def dipole_field_rate_N(r0, r1, r2, v0, v1, v2, theta, omega_E, X, R_ref):
+    """Time derivative ``dB_N/dt`` (T/s, a 3-tuple) of :func:`dipole_field_N` along a path with velocity ``v_N`` (m/s)
+    while the planet frame turns at ``omega_E`` (rad/s)::
+
+        r_P = C_PN r_N,   r_P' = C_PN v_N - omega_E e_z x r_P,   B_P = R_ref^3 [3 r_P (r_P . X) / r^5 - X / r^3]
+        B_P' = R_ref^3 [3 (r_P' (r_P . X) + r_P (r_P' . X)) / r^5 - 15 r_P (r_P . X)(r_P . r_P') / r^7
+                        + 3 X (r_P . r_P') / r^5]
+        B_N' = C_PN^T (B_P' + omega_E e_z x B_P)
+
+    (``C_PN = R3(theta)``). Used by the plant for the cubic Hermite interpolation of the field between its exact
+    evaluations (:func:`flexsat.dynamics.model.rk4_advance`)."""
+    c = np.cos(theta)
+    s = np.sin(theta)
+    p0 = c * r0 + s * r1
+    p1 = -s * r0 + c * r1
+    p2 = r2
+    q0 = c * v0 + s * v1 + omega_E * p1
+    q1 = -s * v0 + c * v1 - omega_E * p0
+    q2 = v2
+    rr = p0 * p0 + p1 * p1 + p2 * p2
+    i3 = 1.0 / (rr * np.sqrt(rr))
+    i5 = i3 / rr
+    i7 = i5 / rr
+    k = R_ref * R_ref * R_ref
+    px = p0 * X[0] + p1 * X[1] + p2 * X[2]
+    qx = q0 * X[0] + q1 * X[1] + q2 * X[2]
+    pq = p0 * q0 + p1 * q1 + p2 * q2
+    b0 = k * (3.0 * p0 * px * i5 - X[0] * i3)
+    b1 = k * (3.0 * p1 * px * i5 - X[1] * i3)
+    a = 3.0 * i5
+    e = 15.0 * px * pq * i7
+    f = 3.0 * pq * i5
+    u0 = k * (a * (q0 * px + p0 * qx) - e * p0 + f * X[0]) - omega_E * b1
+    u1 = k * (a * (q1 * px + p1 * qx) - e * p1 + f * X[1]) + omega_E * b0
+    u2 = k * (a * (q2 * px + p2 * qx) - e * p2 + f * X[2])
+    return c * u0 - s * u1, s * u0 + c * u1, u2
 
 
 @njit(**_JIT)
