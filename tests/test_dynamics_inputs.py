@@ -37,9 +37,9 @@ def test_parse_good_table():
 
 def test_round_trip_and_column_order():
     s = InputSchedule.from_arrays([0, 0.25, 1 / 3], np.random.default_rng(0).normal(size=(3, 4)),
-                                  up=np.ones((3, 3)) * 1e-3)
+                                  up=np.ones((3, 3)) * 1e-3, mtb=np.random.default_rng(1).normal(size=(3, 3)))
     back = parse_inputs_csv(inputs_to_csv(s), 4)
-    for name in ("t", "us", "L", "up"):
+    for name in ("t", "us", "L", "up", "mtb"):
         assert np.array_equal(getattr(back, name), getattr(s, name))
     shuffled = "us2,t,us1,us3\n0.5,0,1,2\n"
     assert np.array_equal(parse_inputs_csv(shuffled, 3).us[0], [1, 0.5, 2])
@@ -55,6 +55,9 @@ def test_round_trip_and_column_order():
         ("t,us1,us2,us3,foo\n0,1,2,3,4\n", 3, r"unknown column 'foo'"),
         ("t,us1,us2,us3,up4\n0,1,2,3,4\n", 3, r"unknown column 'up4'"),
         ("t,us1,us2,us3,L1,L2\n0,1,2,3,0,0\n", 3, r"missing column 'L3' \(L1, L2, L3 go together\)"),
+        ("t,us1,us2,us3,mtb1,mtb3\n0,1,2,3,0,0\n", 3, r"missing column 'mtb2' \(mtb1, mtb2, mtb3 go together\)"),
+        ("t,us1,us2,us3,mtb4\n0,1,2,3,4\n", 3, r"unknown column 'mtb4' \(mtb1..mtb3 only\)"),
+        ("t,us1,us2,us3,mtb1,mtb2,mtb3\n0,1,2,3,0,nan,0\n", 3, r"line 2, column mtb2: value 'nan' is not finite"),
         ("t,us1,us1,us2,us3\n0,1,1,2,3\n", 3, r"duplicate column 'us1'"),
         ("t,us1,us2,us3\n", 3, r"no data rows"),
         ("t,us1,us2,us3\n0,1,2,3\n2,1,2\n", 3, r"line 3: 3 fields, the header has 4"),
@@ -80,6 +83,11 @@ def test_schedule_validation_and_wheel_count():
         InputSchedule.from_arrays([1.0], np.zeros((1, 3)))
     with pytest.raises(ParameterError, match="inputs.us"):
         InputSchedule.from_arrays([0.0], [[np.nan, 0, 0]])
+    with pytest.raises(ParameterError, match=r"inputs.mtb.*shape \(1, 3\)"):
+        InputSchedule(np.zeros(1), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 2)))
+    with pytest.raises(ParameterError, match=r"inputs.mtb.*row 1 \(t = 1.0 s\).*magnetic_field is \"none\""):
+        propagate(Scenario(), InputSchedule.from_arrays([0.0, 1.0], np.zeros((2, 3)), mtb=[[0, 0, 0], [1, 0, 0]]),
+                  t_final=0.1)
     with pytest.raises(ParameterError, match="4 wheel columns, the plant has 3"):
         propagate(Scenario(), InputSchedule.zeros(4), t_final=0.1)
     with pytest.raises(ParameterError, match="method"):
@@ -130,7 +138,9 @@ def test_cli_propagate_writes_trajectory(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("text, needle", [("t,us1,us2\n0,1,2\n", "missing column 'us3'"),
-                                          ("t,us1,us2,us3\n0,1,2,3\n1,x,2,3\n", "line 3, column us1")])
+                                          ("t,us1,us2,us3\n0,1,2,3\n1,x,2,3\n", "line 3, column us1"),
+                                          ("t,us1,us2,us3,mtb1,mtb2,mtb3\n0,0,0,0,5,0,0\n",
+                                           "environment.magnetic_field is \"none\"")])
 def test_cli_bad_inputs_exit_2(tmp_path, capsys, text, needle):
     inp = tmp_path / "in.csv"
     inp.write_text(text)
@@ -139,3 +149,31 @@ def test_cli_bad_inputs_exit_2(tmp_path, capsys, text, needle):
     err = capsys.readouterr().err
     assert needle in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o.csv").exists()
+
+
+def test_cli_propagate_magnetorquer_dipole_column(tmp_path):
+    """The dipole column drives the plant's magnetorquer torque m x B_B in the scenario's field (the S2_dump
+    environment): the trajectory of the CLI is that of ``propagate`` with the same table, and over the 5 s the
+    dipole is on the momentum ledger gains the impulse of its torque, int C_BN^T (m x B_B) dt (trapezoid on the
+    0.1 s samples; a zero dipole leaves only the environment's)."""
+    from flexsat.attitude import mrp_to_dcm
+    from flexsat.config import load_builtin
+    from flexsat.dynamics.plant import Plant
+
+    scn = load_builtin("S2_dump")
+    inp = tmp_path / "in.csv"
+    inp.write_text("t,us1,us2,us3,mtb1,mtb2,mtb3\n0,0,0,0,40,-30,20\n5,0,0,0,0,0,0\n")
+    out = tmp_path / "traj.csv"
+    assert main(["propagate", "S2_dump", "--inputs", str(inp), "--out", str(out), "--dt-out", "0.1", "--t-final",
+                 "10"]) == 0
+    data = np.genfromtxt(out, delimiter=",", names=True)
+    ref = propagate(scn, read_inputs_csv(inp, 3), dt_out=0.1, t_final=10.0)
+    assert np.array_equal(data["omega2"], ref.omega_BN_B[:, 1]) and np.array_equal(data["ledgerN1"], ref.ledger_N[:, 0])
+    zero = propagate(scn, InputSchedule.zeros(3), dt_out=0.1, t_final=10.0)
+    plant, m = Plant.from_scenario(scn), np.array([40.0, -30.0, 20.0])
+    T = np.array([mrp_to_dcm(ref.sigma_BN[k]).T @ plant.environment_torques(ref.t[k], ref.x[k], m)[3:6]
+                  for k in range(51)])
+    impulse = np.sum(0.5 * (T[1:] + T[:-1]) * np.diff(ref.t[:51])[:, None], axis=0)
+    assert np.linalg.norm(impulse) > 1e-3
+    np.testing.assert_allclose(ref.ledger_N[50] - zero.ledger_N[50], impulse, rtol=1e-4)
+    np.testing.assert_allclose(ref.ledger_N[-1] - ref.ledger_N[50], zero.ledger_N[-1] - zero.ledger_N[50], rtol=1e-3)
