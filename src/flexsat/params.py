@@ -545,7 +545,9 @@ class Wheels(_Section):
     friction: Literal["none", "coulomb", "stribeck"] = param(
         "none", "-", "Bearing friction of Basilisk's RW model: none; coulomb = f_coulomb sign(Omega) + b Omega; "
         "stribeck = sqrt(2e) (f_static - f_coulomb) exp(-x^2/2) x/sqrt(2) + f_coulomb tanh(10 Omega/beta_static) + "
-        "b Omega with x = Omega/beta_static; both ramp linearly to 0 for |Omega| < omega_limit_cycle. With friction "
+        "b Omega with x = Omega/beta_static while a wheel spins up from rest, the coulomb law once it slows down "
+        "(Basilisk's per-wheel flag, docs/model.md §2.9); both ramp linearly to 0 for |Omega| < omega_limit_cycle. "
+        "With friction "
         "the ideal actuator also feels the viscous b.", "B Basilisk reactionWheelStateEffector")
     f_coulomb: float = param(0.0, "N m", "Coulomb friction torque (typical 0.005 to 0.05).", "B", range=_GE0)
     f_static: float = param(0.0, "N m", "Static (breakaway) friction peak of the stribeck model, >= f_coulomb.",

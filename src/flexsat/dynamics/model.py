@@ -368,7 +368,7 @@ def friction_torque(Om, kind, f_c, f_s, beta, w_lc):
     the ramp ``F(w_lc) Om / w_lc`` for ``|Om| < w_lc``. The viscous part ``b Om`` is added by the caller (it is
     linear, so Basilisk's ramp of the sum is the sum of the ramps). 0 for ``kind`` 0. Which law a wheel of a
     ``friction = "stribeck"`` plant is on is its flag ``s_f`` (:func:`stribeck_flag`): the Stribeck law only while
-    it spins up from rest, the Coulomb law once it has slowed down (docs/model.md §2.3).
+    it spins up from rest, the Coulomb law once it has slowed down (docs/model.md §2.9).
     """
     if kind == 0:
         return 0.0
@@ -910,7 +910,7 @@ def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf):
     wheel commands are speed-gated at the start of each step (:func:`speed_gate_into`) and held over it.
     With an environment, the orbit position and the field are evaluated at every stage time
     (:func:`_env_stage`: cubic Hermite between exact nodes every ``ENV_NODE_S`` and at the end of the call), so
-    the orbit-dependent torques keep RK4's fourth order (docs/model.md §2.9).
+    the orbit-dependent torques keep RK4's fourth order (docs/model.md §2.10).
     With ``friction = "stribeck"`` each wheel's flag ``s_f`` is updated before every stage evaluation from the
     stage's wheel speed and the speed at the step's start (:func:`stribeck_flag`, Basilisk's rule, in Basilisk's
     stage order): a wheel that starts to slow down within a step is on the Coulomb law from that stage on.
