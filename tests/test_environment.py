@@ -138,6 +138,40 @@ def test_friction_is_continuous_odd_and_equals_coulomb_at_high_speed():
     assert K.friction_torque(0.3, 2, 0.01, 0.03, 2.0, 0.05) > 0.01  # the Stribeck peak above Coulomb
 
 
+def test_stribeck_flag_follows_basilisk_rule():
+    """Basilisk's frictionStribeck rule (docs/model.md §2.9): near rest the Stribeck law; kept while the wheel is not
+    slowing down since the step's start; dropped at the first slowing stage and kept dropped until near rest again,
+    where a wheel still slowing towards zero stays on the Coulomb law until it has crossed."""
+    w_lc = 0.05
+    assert K.stribeck_flag(0.0, 0.001, 0.0005, w_lc) == 1.0 and K.stribeck_flag(0.0, 0.0, 0.0, w_lc) == 1.0  # reset
+    assert K.stribeck_flag(1.0, 0.5, 0.4, w_lc) == 1.0 and K.stribeck_flag(1.0, -0.5, -0.4, w_lc) == 1.0  # speeding up
+    assert K.stribeck_flag(1.0, 0.5, 0.5, w_lc) == 1.0  # the step's first stage: no change
+    assert K.stribeck_flag(1.0, 0.5, 0.6, w_lc) == 0.0 and K.stribeck_flag(1.0, -0.5, -0.6, w_lc) == 0.0  # slowing
+    assert K.stribeck_flag(0.0, 0.5, 0.4, w_lc) == 0.0  # once Coulomb, speeding up is not enough
+    assert K.stribeck_flag(0.0, 0.003, 0.004, w_lc) == 0.0  # near rest but still slowing down: Coulomb
+    assert K.stribeck_flag(0.0, -0.003, -0.002, w_lc) == 1.0  # crossed zero, speeding up the other way
+    assert K.stribeck_flag(0.0, -0.003, 0.002, w_lc) == 1.0  # crossed zero within the step: speeding up (signs)
+    assert K.stribeck_flag(1.0, 0.001, 0.002, w_lc) == 0.0  # near rest but slowing: the reset does not hold
+
+
+def test_stribeck_flags_in_the_closed_loop_are_plant_state():
+    """The flags live in the truth state (after the ledger), are logged as stribeck1..n, switch in the closed loop
+    of S2_dump's slew (wheels reversing), and the compiled periods carry them exactly as the period-by-period loop."""
+    s = cfg.load_builtin("S2_dump")
+    s = replace(s, wheels=replace(s.wheels, friction="stribeck", f_static=0.02, beta_static=0.5),
+                sim=replace(s.sim, t_final=30.0, dt_log=0.1))
+    cfg.validate_scenario(s)
+    a, b = simulate(s), simulate(s, fused=False)
+    assert a.success and a.friction_stribeck.shape == (a.t.shape[0], 3)
+    assert np.all(a.friction_stribeck[0] == 1.0)  # the wheels start at rest
+    assert np.any(a.friction_stribeck == 0.0) and np.sum(np.abs(np.diff(a.friction_stribeck, axis=0))) >= 3
+    ca, cb = a.columns(), b.columns()
+    assert [k for k in ca if k.startswith("stribeck")] == ["stribeck1", "stribeck2", "stribeck3"]
+    assert all(np.array_equal(ca[k], cb[k], equal_nan=True) for k in ca)
+    plain = cfg.load_builtin("S2_dump")
+    assert not any(k.startswith("stribeck") for k in simulate(replace(plain, sim=replace(plain.sim, t_final=1.0))).columns())
+
+
 def _env_case(name="S2_dump", **sections):
     s = cfg.load_builtin(name)
     return replace(s, **sections)
