@@ -149,3 +149,15 @@ def test_rk4_fourth_order_with_the_environment():
     e = [angle(tr) for tr in runs[:-1]]
     assert 14.0 < e[0] / e[1] < 19.0 and 14.0 < e[1] / e[2] < 19.0
     assert e[2] < 1e-9
+
+
+def test_solve_ivp_refuses_stribeck_friction():
+    """Each wheel's switch to the Coulomb law is decided per RK4 stage (docs/model.md §2.9): solve_ivp would keep
+    the initial law, so it refuses, naming the parameter."""
+    from flexsat.params import ParameterError
+
+    scn = case("ideal")
+    scn = replace(scn, wheels=replace(scn.wheels, friction="stribeck", f_coulomb=0.01, f_static=0.02))
+    with pytest.raises(ParameterError, match=r"wheels.friction.*rk4 integrator"):
+        propagate(scn, INPUTS, dt_out=1.0, t_final=2.0, method="solve_ivp")
+    assert propagate(scn, INPUTS, dt=0.01, dt_out=1.0, t_final=2.0).friction_stribeck.shape == (3, 3)
