@@ -983,9 +983,9 @@ def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf):
             if s > 0:
                 for i in range(3, N_EXT):
                     e_s[i] = e_e[i]
-            c = 1.0 / (s_b - s_a)
-            _env_stage(t + h2, (s - s_a + 0.5) * c, H, na, nb, m, e_m)
-            _env_stage(t + dt, (s - s_a + 1.0) * c, H, na, nb, m, e_e)
+            q = float(s_b - s_a)  # a division, so that the interval's last step ends at w = 1 exactly
+            _env_stage(t + h2, (s - s_a + 0.5) / q, H, na, nb, m, e_m)
+            _env_stage(t + dt, (s - s_a + 1.0) / q, H, na, nb, m, e_e)
         if strib:
             for j in range(nw):
                 ob[j] = x[o_h + j] / Iw[j] - (G[0, j] * x[3] + G[1, j] * x[4] + G[2, j] * x[5])
