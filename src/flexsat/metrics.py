@@ -42,7 +42,8 @@ from flexsat.params import Scenario
 
 __all__ = ["Metrics", "compute_metrics", "settling_time", "time_optimal_bound", "per_axis_reference_time",
            "slew_lower_bound", "disturbance_bound", "TrackingMetrics", "tracking_metrics", "tracking_metrics_of",
-           "limit_fractions", "saturation_times", "hold_jitter", "AXES"]
+           "limit_fractions", "saturation_times", "hold_jitter", "AXES", "reference_target", "step_response",
+           "METRIC_UNITS", "metric_unit", "metric_units", "pointing_metrics", "jitter_metrics", "run_metrics"]
 
 AXES = ("phi", "theta", "psi")
 
@@ -73,18 +74,36 @@ def _authority(scenario: Scenario) -> np.ndarray:
     return scenario.wheels.tau_max * np.abs(G) @ eff
 
 
+def reference_target(scenario: Scenario) -> np.ndarray:
+    """The attitude the run is commanded to, as an MRP of R relative to N: 0 for ``regulate``, ``reference.target``
+    for ``inertial`` and ``slew``, the last schedule target, and the reference at t = 0 for the moving references
+    (``spin``, ``nadir``, ``hill``)."""
+    from flexsat.guidance import build_reference, reference_attitude
+
+    r = scenario.reference
+    if r.kind == "regulate":
+        return np.zeros(3)
+    if r.kind in ("inertial", "slew"):
+        return np.asarray(reference_attitude(r.attitude_kind, r.target), dtype=float)
+    if r.kind == "schedule":
+        return np.asarray(reference_attitude(r.attitude_kind, np.atleast_2d(r.targets)[-1]), dtype=float)
+    return np.asarray(build_reference(scenario).at(0.0).sigma_RN, dtype=float)
+
+
 def per_axis_reference_time(scenario: Scenario) -> dict[str, float]:
     """Rigid bang-bang rest-to-rest times per axis for the scenario's IC (docs/deviations.md R4): reference times, no bound.
 
-    Returns ``t_min_phi``, ``t_min_theta``, ``t_min_psi`` (per axis, Euler angle of
-    the IC on that axis) and ``t_min_eigen`` (eigen-axis slew with the per-axis box).
+    Returns ``t_min_phi``, ``t_min_theta``, ``t_min_psi`` (per axis, the 3-2-1 Euler angle on that axis of the
+    rotation from the initial attitude to the run's target, :func:`reference_target`; to the origin when
+    regulating) and ``t_min_eigen`` (eigen-axis slew with the per-axis box).
     A coupled slew can settle faster than these (module docstring); the true bound is
     :func:`slew_lower_bound`.
     """
     J = scenario.truth_spacecraft().J_s
     u = _authority(scenario)
-    sigma0 = scenario.initial.sigma_BN
-    from flexsat.attitude import mrp_to_euler321
+    sigma0 = np.asarray(scenario.initial.sigma_BN, dtype=float)
+    if scenario.reference.kind != "regulate":  # the rotation still to fly: from the IC to the target
+        sigma0 = _rows_subtract(sigma0, reference_target(scenario))[0]
 
     ang = np.abs(mrp_to_euler321(sigma0))
     out = {f"t_min_{ax}": float(2.0 * np.sqrt(ang[i] * J[i, i] / u[i])) if u[i] > 0 else float("inf") for i, ax in enumerate(AXES)}
@@ -284,6 +303,14 @@ class Metrics:
     peak_hw_norm: float
     t_speed_limit: float
     t_saturation_est: float
+    overshoot_pct: float
+    rise_time: float
+    peak_rate_deg_s: float
+    peak_wheel_speed: float
+    time_torque_limit: float
+    time_voltage_limit: float
+    time_speed_limit: float
+    peak_tracking_error_deg: float
 
     def as_dict(self) -> dict[str, float]:
         """Flat ``name -> float`` mapping; tuple fields become ``name_1``, ``name_2``, ... (per mode, per wheel).
@@ -385,6 +412,51 @@ def saturation_times(result, scenario: Scenario | None = None) -> dict[str, floa
     return {"t_speed_limit": t_hit, "t_saturation_est": est}
 
 
+def _target_error_rows(scenario: Scenario, t, sigma_BN) -> np.ndarray:
+    """MRP rows of the attitude relative to the run's final target (the attitude itself when regulating)."""
+    if scenario.reference.kind == "regulate":
+        return np.asarray(sigma_BN, dtype=float).reshape(-1, 3)
+    from flexsat.guidance import build_reference
+
+    ref = build_reference(scenario)
+    if ref.kind in ("spin", "nadir", "hill"):
+        sig_ref = ref.sample(np.asarray(t, dtype=float)).sigma_RN
+    else:
+        sig_ref = np.broadcast_to(ref.at(float(t[-1])).sigma_RN, (np.size(t), 3))
+    return _rows_subtract(sigma_BN, sig_ref)
+
+
+def step_response(t, sigma_err) -> dict[str, float]:
+    """Step-response figures of an attitude manoeuvre (python-control ``step_info`` for a rotation).
+
+    ``sigma_err``: MRP rows of the attitude relative to the final target (``(n, 3)``). ``rise_time``: time the
+    principal angle of the error takes to fall from 90 % to 10 % of its initial value, s; ``overshoot_pct``:
+    the largest, over the axes whose initial 3-2-1 error angle is at least 1 % of the largest, excursion past
+    the target against the initial error on that axis, ``100 max(0, -sign(e_0) e(t)) / |e_0|``, %. Both NaN
+    without a step (initial error below 1e-6 deg).
+    """
+    t = np.asarray(t, dtype=float)
+    err = np.asarray(sigma_err, dtype=float).reshape(-1, 3)
+    nan = float("nan")
+    if t.size < 2:
+        return {"overshoot_pct": nan, "rise_time": nan}
+    ang = np.degrees([mrp_principal_angle(e) for e in err])
+    a0 = float(ang[0])
+    if not a0 > 1e-6:
+        return {"overshoot_pct": nan, "rise_time": nan}
+    hi = np.flatnonzero(ang <= 0.9 * a0)
+    lo = np.flatnonzero(ang <= 0.1 * a0)
+    rise = float(t[lo[0]] - t[hi[0]]) if lo.size and hi.size else float("inf")
+    eul = np.degrees(np.array([mrp_to_euler321(e) for e in err]))
+    e0 = eul[0]
+    big = np.abs(e0) >= 0.01 * np.max(np.abs(e0))
+    over = 0.0
+    for i in np.flatnonzero(big):
+        past = float(np.max(-np.sign(e0[i]) * eul[:, i]))
+        over = max(over, 100.0 * max(0.0, past) / abs(float(e0[i])))
+    return {"overshoot_pct": over, "rise_time": rise}
+
+
 def _failed_metrics(scn: Scenario, result) -> Metrics:
     """The metrics of a failed or truncated run: NaN everywhere but the scenario's bounds, ``has_nan = 1``."""
     nan = float("nan")
@@ -400,15 +472,8 @@ def target_error_euler_deg(scenario: Scenario, t, sigma_BN) -> np.ndarray:
     """3-2-1 Euler angles (deg, ``(n, 3)``) of the attitude error the settling metrics use with a reference:
     against the *final* target for references that end at rest on one (inertial, slew, schedule), against the
     moving reference (``sigma_BR``) for spin, nadir and hill."""
-    from flexsat.guidance import build_reference
-
     t = np.asarray(t, dtype=float)
-    ref = build_reference(scenario)
-    if ref.kind in ("spin", "nadir", "hill"):
-        sig_ref = ref.sample(t).sigma_RN
-    else:
-        sig_ref = np.broadcast_to(ref.at(float(t[-1])).sigma_RN, (t.size, 3))
-    err = _rows_subtract(sigma_BN, sig_ref)
+    err = _target_error_rows(scenario, t, sigma_BN)
     return np.degrees(np.array([mrp_to_euler321(e) for e in err])).reshape(t.size, 3)
 
 
@@ -452,6 +517,7 @@ def compute_metrics(result, scenario: Scenario | None = None) -> Metrics:
     bound = time_optimal_bound(scn)
     t_min = max(bound["t_min_phi"], bound["t_min_theta"], bound["t_min_psi"])
     settle = max(sa)
+    lim_frac = limit_fractions(result, scn)
     if t.size:
         C = mrp_to_dcm(result.sigma_BN[-1])
         Hb = C @ result.H_N[-1]
@@ -491,7 +557,118 @@ def compute_metrics(result, scenario: Scenario | None = None) -> Metrics:
         final_hw=tuple(float(v) for v in result.h_w[-1]) if t.size else (),
         mpc_branch_fraction=frac, qp_iterations_median=itmed,
         peak_hw_norm=float(np.max(np.linalg.norm(result.h_w, axis=1))) if t.size else float("nan"),
-        **limit_fractions(result, scn),
+        **lim_frac,
         **saturation_times(result, scn),
         **bound,
+        **step_response(t, _target_error_rows(scn, t, result.sigma_BN)),
+        peak_rate_deg_s=float(np.degrees(np.max(np.linalg.norm(result.omega_BN_B, axis=1)))),
+        peak_wheel_speed=float(np.max(np.abs(result.Omega))) if np.size(result.Omega) else 0.0,
+        **{f"time_{k[5:]}": v * float(t[-1] - t[0]) for k, v in lim_frac.items()},
+        peak_tracking_error_deg=float(np.max(result.att_error_deg)),
     )
+
+
+# ------------------------------------------------------------------------------ the one metric set, with units
+#: The unit of every metric of :func:`run_metrics` (the fields of :class:`Metrics`, the hold-phase pointing and
+#: jitter figures, and ``track_<name>`` for :class:`TrackingMetrics`). Per-mode and per-wheel fields
+#: (``peak_eta_modes_1``, ``final_hw_2``, ``mpc_branch_fraction_0``) take the unit of their field. ``-``:
+#: dimensionless; a fraction is in ``-``, a percentage in ``%``.
+METRIC_UNITS: dict[str, str] = {
+    **{f"settle_{b}_{a}": "s" for b in ("2pct", "abs") for a in AXES},
+    "settle_time": "s", "peak_torque": "N m", "peak_torque_cmd": "N m", "torque_limit_breach": "-",
+    "peak_eta": "kg^1/2 m", "eta_settle": "s", "final_error_deg": "deg", "max_error_late_deg": "deg",
+    "final_hw_norm": "N m s", "final_Hb_norm": "N m s", "ledger_residual": "N m s", "peak_up": "-", "has_nan": "-",
+    "t_min_bound": "s", **{f"t_min_{a}": "s" for a in AXES}, "t_min_eigen": "s", "settle_over_bound": "-",
+    "peak_eta_modes": "kg^1/2 m", "eta_settle_modes": "s", "final_hw": "N m s", "mpc_branch_fraction": "-",
+    "qp_iterations_median": "-", "frac_torque_limit": "-", "frac_voltage_limit": "-", "frac_speed_limit": "-",
+    "peak_hw_norm": "N m s", "t_speed_limit": "s", "t_saturation_est": "s",
+    "overshoot_pct": "%", "rise_time": "s", "peak_rate_deg_s": "deg/s", "peak_wheel_speed": "rad/s",
+    "time_torque_limit": "s", "time_voltage_limit": "s", "time_speed_limit": "s", "peak_tracking_error_deg": "deg",
+    # hold phase (run_metrics): pointing on estimates, wheel-imbalance jitter
+    "hold_from_s": "s", "ape_p95_arcsec": "arcsec", "rpe_p95_arcsec": "arcsec", "knowledge_p95_arcsec": "arcsec",
+    "knowledge_rms_arcsec": "arcsec", "hold_error_p95_arcsec": "arcsec", "hold_rate_jitter_rms": "rad/s",
+    "T_jit_max": "N m",
+    # tracking (TrackingMetrics, prefixed track_)
+    "track_peak_error_slew_deg": "deg", **{f"track_settle_{a}": "s" for a in AXES}, "track_settle_time": "s",
+    "track_final_error_deg": "deg", "track_modal_energy_end": "J", "track_vib_settle": "s",
+    "track_vib_settle_after_slew": "s", "track_peak_torque": "N m", "track_t_slew_start": "s",
+    "track_t_slew_end": "s", "track_lower_bound": "s",
+    # compare (flexsat.report.compare)
+    "settle_2pct": "s", "torque_effort": "N^2 m^2 s", "electrical_energy": "J", "wall_time": "s",
+}
+
+
+def metric_unit(name: str) -> str:
+    """The unit of metric ``name`` (:data:`METRIC_UNITS`; ``peak_eta_modes_2`` -> the unit of ``peak_eta_modes``);
+    ``""`` for a name flexsat does not define (a user run function's own metric)."""
+    if name in METRIC_UNITS:
+        return METRIC_UNITS[name]
+    stem, _, idx = name.rpartition("_")
+    if idx.isdigit() and stem in METRIC_UNITS:
+        return METRIC_UNITS[stem]
+    return ""
+
+
+def metric_units(names) -> dict[str, str]:
+    """``name -> unit`` for the names flexsat defines (:func:`metric_unit`); unknown names are left out."""
+    return {n: u for n in names if (u := metric_unit(n))}
+
+
+def _hold_start(metrics: dict[str, float]) -> float:
+    settle = [metrics.get(f"settle_abs_{a}", float("nan")) for a in AXES]
+    return max(settle) if all(np.isfinite(v) for v in settle) else float("inf")
+
+
+def pointing_metrics(result, metrics: dict[str, float]) -> dict[str, float]:
+    """APE, RPE (over ``navigation.rpe_window``) and knowledge error, 95th percentiles in arcsec, over the hold
+    phase from the slowest 0.1 deg settling time to the end (flexsat.navigation.metrics.pointing_summary);
+    empty when the run did not settle before its end."""
+    from flexsat.navigation.metrics import pointing_summary
+
+    t_from = _hold_start(metrics)
+    if not np.isfinite(t_from) or t_from >= float(result.t[-1]):
+        return {}
+    ps = pointing_summary(result, t_from=t_from, q=95.0)
+    return {"hold_from_s": t_from, "ape_p95_arcsec": ps["ape_p"], "rpe_p95_arcsec": ps["rpe_p"],
+            "knowledge_p95_arcsec": ps.get("ke_p", float("nan")),
+            "knowledge_rms_arcsec": ps.get("ke_rms", float("nan"))}
+
+
+def jitter_metrics(result, metrics: dict[str, float]) -> dict[str, float]:
+    """With the wheel imbalance on: the hold phase's pointing stability (docs/momentum.md, "Wheel imbalance
+    (jitter)"; :func:`hold_jitter`) from the slowest 0.1 deg settling time to the end: the 95th percentile of the
+    error (arcsec), the RMS rate jitter faster than 1 Hz (rad/s) and the peak imbalance torque (N m). Empty when
+    the run did not settle or the hold is shorter than a few seconds."""
+    t_from = _hold_start(metrics)
+    if not np.isfinite(t_from):
+        return {}
+    try:
+        hj = hold_jitter(result, t_from=t_from)
+    except ValueError:  # too short a hold
+        return {}
+    return {"hold_from_s": t_from, "hold_error_p95_arcsec": hj["err_p95_arcsec"],
+            "hold_rate_jitter_rms": hj["rate_jitter_rms"], "T_jit_max": hj["T_jit_max"]}
+
+
+def run_metrics(result, scenario: Scenario | None = None) -> dict[str, float]:
+    """The one metric set of a run, ``name -> float`` (units: :func:`metric_unit`), that ``flexsat simulate``,
+    ``flexsat compare``, campaigns and ``flexsat.simulate(...).metrics()`` share.
+
+    :func:`compute_metrics` (settling, peaks, the step response, the limits, the ledgers); on estimates, the hold
+    phase's APE / RPE / knowledge error (:func:`pointing_metrics`); with the wheel imbalance, its jitter
+    (:func:`jitter_metrics`); with a reference other than ``regulate``, :func:`tracking_metrics_of` as
+    ``track_<name>`` (NaN when the run did not succeed). A failed run keeps the NaN of :func:`compute_metrics`
+    and no hold-phase figures.
+    """
+    scn = scenario if scenario is not None else result.scenario
+    out = compute_metrics(result, scn).as_dict()
+    ok = out["has_nan"] == 0.0
+    if ok and getattr(result, "navigation", None) is not None:
+        out.update(pointing_metrics(result, out))
+    if ok and scn.wheels.imbalance != "none":
+        out.update(jitter_metrics(result, out))
+    if scn.reference.kind != "regulate":
+        track = tracking_metrics_of(result).as_dict() if ok else None
+        out.update({f"track_{f.name}": (track[f.name] if track is not None else float("nan"))
+                    for f in fields(TrackingMetrics)})
+    return out

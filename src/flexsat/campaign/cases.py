@@ -61,21 +61,13 @@ _MAX_MSG = 400
 
 
 def simulate_and_measure(scenario: Scenario) -> dict[str, float]:
-    """Default run function: :func:`flexsat.sim.simulate` then :func:`flexsat.metrics.compute_metrics`; with a
-    reference other than ``regulate`` also :func:`flexsat.metrics.tracking_metrics_of` as ``track_<name>``
-    (NaN for a failed run)."""
-    from flexsat.metrics import compute_metrics, tracking_metrics_of
+    """Default run function: :func:`flexsat.sim.simulate` then :func:`flexsat.metrics.run_metrics`, the metric set
+    ``flexsat simulate`` and ``flexsat compare`` report (``track_<name>`` with a reference other than
+    ``regulate``, the hold-phase APE / RPE / knowledge error on estimates; NaN for a failed run)."""
+    from flexsat.metrics import run_metrics
     from flexsat.sim import simulate
 
-    result = simulate(scenario)
-    out = compute_metrics(result, scenario).as_dict()
-    if scenario.reference.kind != "regulate":
-        track = tracking_metrics_of(result).as_dict() if out["has_nan"] == 0.0 else None
-        from flexsat.metrics import TrackingMetrics
-
-        names = [f.name for f in dataclasses.fields(TrackingMetrics)]
-        out.update({f"track_{k}": (track[k] if track is not None else float("nan")) for k in names})
-    return out
+    return run_metrics(simulate(scenario), scenario)
 
 
 def simulate_trajectory(scenario: Scenario):

@@ -31,58 +31,35 @@ def load_any(spec: str):
 
 _NEVER = ("t_speed_limit", "t_saturation_est")  # inf: the wheels never reach (or approach) their speed limit
 
+#: The metrics of the ``flexsat simulate`` table, in order (those the run has; all in metrics.json).
+TABLE_METRICS = (
+    "settle_2pct_phi", "settle_2pct_theta", "settle_2pct_psi", "settle_abs_phi", "settle_abs_theta",
+    "settle_abs_psi", "t_min_phi", "t_min_theta", "t_min_psi", "rise_time", "overshoot_pct", "peak_torque",
+    "peak_rate_deg_s", "peak_eta", "eta_settle", "final_error_deg", "peak_tracking_error_deg", "final_hw_norm",
+    "ledger_residual", "mpc_branch_fraction_0", "mpc_branch_fraction_1", "mpc_branch_fraction_2", "peak_hw_norm",
+    "peak_wheel_speed", "frac_torque_limit", "frac_voltage_limit", "frac_speed_limit", "time_torque_limit",
+    "time_voltage_limit", "time_speed_limit", "t_speed_limit", "t_saturation_est", "hold_from_s", "ape_p95_arcsec",
+    "rpe_p95_arcsec", "knowledge_p95_arcsec", "knowledge_rms_arcsec", "hold_error_p95_arcsec",
+    "hold_rate_jitter_rms", "T_jit_max", "track_peak_error_slew_deg", "track_settle_time",
+    "track_vib_settle_after_slew", "track_lower_bound",
+)
+
+
+def format_metric_value(key: str, v: float) -> str:
+    """``"12.3 s"``; ``not settled`` / ``never`` for an infinite settling or limit time, ``n/a`` for NaN."""
+    from flexsat.metrics import metric_unit
+
+    if math.isnan(v):
+        return "n/a"
+    if math.isinf(v):
+        return "never" if key in _NEVER else "not settled"
+    unit = metric_unit(key)
+    return f"{v:.6g}" + (f" {unit}" if unit and unit != "-" else "")
+
 
 def format_metrics_table(metrics: dict[str, float]) -> str:
-    """A two-column text table of the main metrics."""
-    keys = [
-        "settle_2pct_phi", "settle_2pct_theta", "settle_2pct_psi", "settle_abs_phi", "settle_abs_theta",
-        "settle_abs_psi", "t_min_phi", "t_min_theta", "t_min_psi", "peak_torque", "peak_eta", "eta_settle",
-        "final_error_deg", "final_hw_norm", "ledger_residual", "mpc_branch_fraction_0", "mpc_branch_fraction_1",
-        "mpc_branch_fraction_2", "peak_hw_norm", "frac_torque_limit", "frac_voltage_limit", "frac_speed_limit",
-        "t_speed_limit", "t_saturation_est", "hold_from_s", "ape_p95_arcsec", "rpe_p95_arcsec",
-        "knowledge_p95_arcsec", "knowledge_rms_arcsec", "hold_error_p95_arcsec", "hold_rate_jitter_rms",
-        "T_jit_max",
-    ]
-    lines = []
-    for k in keys:
-        if k in metrics:
-            v = metrics[k]
-            s = ("never" if k in _NEVER else "not settled") if math.isinf(v) else f"{v:.6g}"
-            lines.append(f"  {k:<24s} {s}")
-    return "\n".join(lines)
-
-
-def pointing_metrics(res, metrics: dict[str, float]) -> dict[str, float]:
-    """APE, RPE (over ``navigation.rpe_window``) and knowledge error, 95th percentiles in arcsec, over the hold
-    phase from the slowest 0.1 deg settling time to the end (flexsat.navigation.metrics.pointing_summary)."""
-    from flexsat.navigation.metrics import pointing_summary
-
-    settle = [metrics.get(f"settle_abs_{a}", math.nan) for a in ("phi", "theta", "psi")]
-    t_from = max(settle) if all(math.isfinite(v) for v in settle) else math.inf
-    if not math.isfinite(t_from) or t_from >= float(res.t[-1]):
-        return {}
-    ps = pointing_summary(res, t_from=t_from, q=95.0)
-    return {"hold_from_s": t_from, "ape_p95_arcsec": ps["ape_p"], "rpe_p95_arcsec": ps["rpe_p"],
-            "knowledge_p95_arcsec": ps.get("ke_p", math.nan), "knowledge_rms_arcsec": ps.get("ke_rms", math.nan)}
-
-
-def jitter_metrics(res, metrics: dict[str, float]) -> dict[str, float]:
-    """With the wheel imbalance on: the hold phase's pointing stability (docs/momentum.md, "Wheel imbalance
-    (jitter)"; flexsat.metrics.hold_jitter) from the slowest 0.1 deg settling time to the end: the 95th
-    percentile of the error (arcsec), the RMS rate jitter faster than 1 Hz (rad/s) and the peak imbalance
-    torque (N m). Empty when the run did not settle or the hold is shorter than a few seconds."""
-    from flexsat.metrics import hold_jitter
-
-    settle = [metrics.get(f"settle_abs_{a}", math.nan) for a in ("phi", "theta", "psi")]
-    t_from = max(settle) if all(math.isfinite(v) for v in settle) else math.inf
-    if not math.isfinite(t_from):
-        return {}
-    try:
-        hj = hold_jitter(res, t_from=t_from)
-    except ValueError:  # too short a hold
-        return {}
-    return {"hold_from_s": t_from, "hold_error_p95_arcsec": hj["err_p95_arcsec"],
-            "hold_rate_jitter_rms": hj["rate_jitter_rms"], "T_jit_max": hj["T_jit_max"]}
+    """A two-column text table of the main metrics, each value with its unit (flexsat.metrics.METRIC_UNITS)."""
+    return "\n".join(f"  {k:<27s} {format_metric_value(k, metrics[k])}" for k in TABLE_METRICS if k in metrics)
 
 
 #: ``flexsat simulate`` warns when the wheels spent at least this fraction of the run at their voltage or speed
@@ -106,7 +83,7 @@ def run(args) -> int:
     from dataclasses import replace
 
     from flexsat.config import validate_scenario
-    from flexsat.metrics import compute_metrics
+    from flexsat.metrics import metric_units, run_metrics
     from flexsat.sim import simulate
 
     scn = load_any(args.scenario)
@@ -117,12 +94,9 @@ def run(args) -> int:
     out.mkdir(parents=True, exist_ok=True)  # an unusable --out fails now, not after the run
     res = simulate(scn)
     res.save(out)
-    m = compute_metrics(res).as_dict()  # all NaN but the bounds when the run did not succeed
-    if res.success and res.navigation is not None:  # flown on estimates: pointing metrics of the hold phase
-        m.update(pointing_metrics(res, m))
-    if res.success and scn.wheels.imbalance != "none":  # wheel imbalance: the hold phase's jitter
-        m.update(jitter_metrics(res, m))
+    m = run_metrics(res)  # all NaN but the bounds when the run did not succeed
     (out / "metrics.json").write_text(json.dumps(m, indent=2, default=float, allow_nan=True))
+    (out / "metric_units.json").write_text(json.dumps(metric_units(m), indent=2))
     print(f"scenario {scn.name}: {scn.sim.t_final:g} s simulated in {res.wall_time:.2f} s wall ({res.status})")
     if getattr(args, "plots", False):
         from flexsat.cli.plot_cmd import write_quicklook
@@ -131,7 +105,7 @@ def run(args) -> int:
         print(f"wrote {n_png} figures in {out}/figures and {out}/report.html")
     if res.success:
         print(format_metrics_table(m))
-        print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json, metrics.json")
+        print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json, metrics.json, metric_units.json")
         sat = saturation_warning(m)
         if sat:
             print(f"flexsat: warning: {sat}", file=sys.stderr)

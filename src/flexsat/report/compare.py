@@ -15,7 +15,7 @@ loaded with :meth:`~flexsat.sim.SimResult.load`) and returns a :class:`Compariso
 scenario names, result folders written by ``flexsat simulate --out``) into results. Nothing here
 prints or writes a file; the CLI (:mod:`flexsat.cli.compare_cmd`) writes what this returns.
 
-The metrics are those of :func:`flexsat.metrics.compute_metrics` (a settling time is the last time
+The metrics are those of :func:`flexsat.metrics.run_metrics` (a settling time is the last time
 the signal is outside its band: 0.1° absolute or 2 % of its peak), plus the torque effort ``∫ ‖u(t)‖² dt`` of the delivered body torque and the
 electrical energy ``∫ Σ_i e_i i_i dt`` of DC-motor wheels (trapezoidal rule on the logged samples).
 A run that did not succeed has NaN metrics (never numbers from a truncated log), shown as ``n/a``.
@@ -43,23 +43,50 @@ __all__ = ["COMPARE_METRICS", "MetricRow", "CompareRun", "Comparison", "compare_
 #: The compared metrics, in table order: ``(key, description, unit)``. ``key`` is a key of
 #: ``compute_metrics(result).as_dict()`` or one of the few computed here (``settle_2pct``,
 #: ``torque_effort``, ``electrical_energy``, ``wall_time``).
-COMPARE_METRICS: tuple[tuple[str, str, str], ...] = (
-    ("settle_time", "attitude settling time, 0.1° band (slowest Euler angle)", "s"),
-    ("settle_2pct", "attitude settling time, 2 % band (slowest Euler angle)", "s"),
-    ("final_error_deg", "final attitude error", "deg"),
-    ("max_error_late_deg", "largest attitude error over the last 10 % of the run", "deg"),
-    ("peak_torque", "peak delivered body torque |u|", "N m"),
-    ("peak_torque_cmd", "peak commanded body torque |u_c|", "N m"),
-    ("torque_effort", "torque effort ∫‖u‖² dt", "N² m² s"),
-    ("electrical_energy", "electrical energy of the wheels ∫Σ e_i i_i dt", "J"),
-    ("peak_eta", "peak modal displacement |η|", "kg^1/2 m"),
-    ("eta_settle", "modal settling time, 2 % band (slowest mode)", "s"),
-    ("final_hw_norm", "final wheel momentum ‖h_w(T)‖", "N m s"),
-    ("wall_time", "wall time of the run", "s"),
+_COMPARED = (
+    ("settle_time", "attitude settling time, 0.1° band (slowest Euler angle)"),
+    ("settle_2pct", "attitude settling time, 2 % band (slowest Euler angle)"),
+    ("rise_time", "rise time, 90 % to 10 % of the initial error"),
+    ("overshoot_pct", "overshoot past the target (largest axis)"),
+    ("final_error_deg", "final attitude error"),
+    ("max_error_late_deg", "largest attitude error over the last 10 % of the run"),
+    ("peak_tracking_error_deg", "peak tracking error |σ_BR| (principal angle)"),
+    ("peak_rate_deg_s", "peak body rate ‖ω_BN‖"),
+    ("peak_torque", "peak delivered body torque |u|"),
+    ("peak_torque_cmd", "peak commanded body torque |u_c|"),
+    ("torque_effort", "torque effort ∫‖u‖² dt"),
+    ("electrical_energy", "electrical energy of the wheels ∫Σ e_i i_i dt"),
+    ("peak_eta", "peak modal displacement |η|"),
+    ("eta_settle", "modal settling time, 2 % band (slowest mode)"),
+    ("peak_wheel_speed", "peak wheel speed |Ω|"),
+    ("peak_hw_norm", "peak wheel momentum ‖h_w‖"),
+    ("final_hw_norm", "final wheel momentum ‖h_w(T)‖"),
+    ("time_torque_limit", "time at the wheel torque limit"),
+    ("time_voltage_limit", "time at the wheel voltage limit"),
+    ("time_speed_limit", "time at the wheel speed limit"),
+    ("ape_p95_arcsec", "hold phase APE, 95th percentile"),
+    ("rpe_p95_arcsec", "hold phase RPE, 95th percentile"),
+    ("knowledge_p95_arcsec", "hold phase knowledge error, 95th percentile"),
+    ("track_peak_error_slew_deg", "tracking: peak error during the slew"),
+    ("track_settle_time", "tracking: settling time on the final target, 0.1° band"),
+    ("wall_time", "wall time of the run"),
 )
 
+
+def _compare_metrics_table():
+    from flexsat.metrics import metric_unit
+
+    return tuple((k, d, metric_unit(k)) for k, d in _COMPARED)
+
+
+#: The compared metrics, in table order: ``(key, description, unit)``. ``key`` is a key of
+#: :func:`flexsat.metrics.run_metrics` (the one metric set; units from :data:`flexsat.metrics.METRIC_UNITS`) or
+#: one of the few computed here (``settle_2pct``, ``torque_effort``, ``electrical_energy``, ``wall_time``). A
+#: metric a run does not have (APE on the truth, ``track_*`` when regulating) is n/a in its column.
+COMPARE_METRICS: tuple[tuple[str, str, str], ...] = _compare_metrics_table()
+
 #: Metrics whose value ``inf`` means "still outside its band at the end of the run".
-_SETTLING = frozenset({"settle_time", "settle_2pct", "eta_settle"})
+_SETTLING = frozenset({"settle_time", "settle_2pct", "eta_settle", "track_settle_time"})
 
 
 # ------------------------------------------------------------------------------------ metrics
@@ -72,12 +99,12 @@ def _integral(t: np.ndarray, y: np.ndarray) -> float:
 
 def compare_metrics(result) -> dict[str, float]:
     """The metrics of :data:`COMPARE_METRICS` of one run (NaN for a run that did not succeed)."""
-    from flexsat.metrics import compute_metrics
+    from flexsat.metrics import run_metrics
 
-    m = compute_metrics(result).as_dict()
+    m = run_metrics(result)
     failed = m.get("has_nan", 0.0) != 0.0
     t = np.asarray(result.t, float)
-    out = {k: float(m[k]) for k, _, _ in COMPARE_METRICS if k in m}
+    out = {k: float(m.get(k, math.nan)) for k, _, _ in COMPARE_METRICS}
     out["settle_2pct"] = max(m["settle_2pct_phi"], m["settle_2pct_theta"], m["settle_2pct_psi"])
     u = np.asarray(result.u_delivered, float)
     out["torque_effort"] = math.nan if failed else _integral(t, np.sum(u * u, axis=1))
