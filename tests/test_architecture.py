@@ -42,7 +42,7 @@ FORBIDDEN = {
 
 # upward imports allowed only inside a function body (never at import time): file -> modules.
 # SimResult.plot() and SimResult._repr_html_ are conveniences that draw with the floor above.
-LAZY_UPWARD = {"sim.py": {"flexsat.report.quicklook"}}
+LAZY_UPWARD = {"sim.py": {"flexsat.report.quicklook"}, "params.py": {"flexsat.config"}}
 
 
 def _modules(floor):

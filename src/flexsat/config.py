@@ -121,6 +121,10 @@ __all__ = [
     "load_builtin",
     "builtin_names",
     "resolve_scenario",
+    "load",
+    "parse_field_path",
+    "field_unit",
+    "scenario_with",
     "parameters_markdown",
     "ConfigErrors",
     "ARRAY_SHAPES",
@@ -651,6 +655,11 @@ def load_scenario(path) -> Scenario:
     :class:`ParameterError` as :func:`scenario_from_dict`.
     """
     p = Path(path)
+    if not p.is_file():
+        names = builtin_names()
+        hint = (f" ({str(path)!r} is a built-in scenario: flexsat.load({str(path)!r}) or load_builtin)"
+                if str(path) in names else "")
+        raise ConfigError(f"no scenario file {str(path)!r}{' (a directory)' if p.is_dir() else ''}{hint}")
     return _load_path(p, (("file", str(p.resolve())),))
 
 
@@ -1910,3 +1919,91 @@ def resolve_scenario(spec: str) -> Scenario:
     raise ConfigError(
         f"{spec!r} is neither a built-in scenario ({', '.join(names)}) nor an existing file{_suggest(spec, names)}"
     )
+
+
+# ----------------------------------------------------------------------------- the scripting API
+def load(spec) -> Scenario:
+    """A validated scenario from a built-in name (``"S2"``, see ``flexsat scenarios``) or a TOML path
+    (``flexsat.load``).
+
+    Raises :class:`ConfigError` (one line, with the nearest built-in names) for a name that is neither, and the
+    errors of :func:`load_scenario` for a file that does not validate.
+    """
+    if isinstance(spec, Scenario):
+        return spec
+    if not isinstance(spec, (str, Path)):
+        raise ConfigError(f"flexsat.load takes a built-in scenario name or a .toml path, got {_type_name(spec)}")
+    return resolve_scenario(str(spec))
+
+
+_PATH_RE = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*)((?:\[\s*-?\d+\s*(?:,\s*-?\d+\s*)*\])*)$")
+
+
+def parse_field_path(path: str) -> tuple[str, tuple[int, ...]]:
+    """``"spacecraft.modes.zeta[1]"`` -> ``("spacecraft.modes.zeta", (1,))``; ``"spacecraft.J_s[0][1]"`` and
+    ``"spacecraft.J_s[0, 1]"`` -> ``(..., (0, 1))``. The dotted part must name a scenario field (a leaf of the
+    schema, :data:`ARRAY_SHAPES` for arrays), the indices an element of an array field inside its declared number of
+    dimensions (the bounds are checked against a scenario by :func:`scenario_with`).
+
+    Raises :class:`ConfigError` naming the path (with the nearest field names for a misspelt one).
+    """
+    if not isinstance(path, str):
+        raise ConfigError(f"a field path is a string like 'spacecraft.modes.zeta[1]', got {_type_name(path)}")
+    m = _PATH_RE.match(path.strip())
+    if not m:
+        raise ConfigError(f"{path!r} is not a field path (dotted names with optional [i] indices, e.g. "
+                          "'spacecraft.modes.zeta[1]')")
+    dotted = m.group(1)
+    idx = tuple(int(x) for x in re.findall(r"-?\d+", m.group(2) or ""))
+    leaf = _LEAVES.get(dotted)
+    if leaf is None:
+        raise ConfigError(f"{dotted!r} is not a scenario field{_suggest(dotted, list(_LEAVES))}")
+    if idx:
+        if leaf.kind != "array":
+            raise ConfigError(f"{path!r}: {dotted} is a {leaf.kind}, not an array, so it takes no index")
+        if len(idx) > len(leaf.spec.shape):
+            raise ConfigError(f"{path!r}: {dotted} has {len(leaf.spec.shape)} dimension(s), got {len(idx)} indices")
+    return dotted, idx
+
+
+def field_unit(path: str) -> str:
+    """The unit declared for the scenario field ``path`` (``"spacecraft.modes.zeta[1]"`` -> ``"-"``)."""
+    dotted, _ = parse_field_path(path)
+    return _LEAVES[dotted].spec.unit
+
+
+def _set_in(d: dict, dotted: str, idx: tuple[int, ...], value, path: str) -> None:
+    keys = dotted.split(".")
+    node = d
+    for k in keys[:-1]:
+        node = node[k]
+    if not idx:
+        node[keys[-1]] = np.asarray(value, dtype=float).tolist() if isinstance(value, np.ndarray) else value
+        return
+    arr = node[keys[-1]]
+    for depth, i in enumerate(idx):
+        if not isinstance(arr, list) or not -len(arr) <= i < len(arr):
+            n = len(arr) if isinstance(arr, list) else 0
+            raise ConfigError(f"{path!r}: index {i} is out of range (dimension {depth + 1} has {n} elements)")
+        if depth == len(idx) - 1:
+            arr[i] = np.asarray(value, dtype=float).tolist() if isinstance(value, np.ndarray) else value
+        else:
+            arr = arr[i]
+
+
+def scenario_with(scn: Scenario, overrides: Mapping | None = None, /, **dotted) -> Scenario:
+    """A validated copy of ``scn`` with fields changed by dotted path (``Scenario.with_``).
+
+    ``overrides`` (a dict) and the keyword arguments map a field path (:func:`parse_field_path`: a scalar, an
+    element ``"spacecraft.modes.zeta[1]"`` or a whole array) to its new value; keyword arguments need
+    ``**{"a.b": v}`` for dotted names, or ``__`` for the dots (``sim__t_final=20``). The copy goes through the same
+    checks as a scenario file (:func:`scenario_from_dict`): a bad value raises :class:`ScenarioErrors` naming the
+    field, an unknown path :class:`ConfigError`.
+    """
+    changes = dict(overrides or {})
+    changes.update({k.replace("__", "."): v for k, v in dotted.items()})
+    d = scenario_to_dict(scn)
+    for path, value in changes.items():
+        name, idx = parse_field_path(path)
+        _set_in(d, name, idx, value, path)
+    return scenario_from_dict(d, source=f"{scn.name}.with_()")

@@ -1059,6 +1059,30 @@ class Scenario:
         """A copy with top-level sections replaced (``dataclasses.replace``)."""
         return replace(self, **changes)
 
+    def with_(self, overrides: Mapping | None = None, /, **dotted) -> "Scenario":
+        """A validated copy with fields changed by dotted path: ``sc.with_(**{"spacecraft.modes.zeta[1]": 0.01})``,
+        ``sc.with_({"sim.t_final": 20.0})`` or ``sc.with_(sim__t_final=20.0)`` (``__`` for the dots).
+
+        The same checks as a scenario file (:func:`flexsat.config.scenario_with`): a bad value raises
+        ``ScenarioErrors`` naming the field, an unknown path ``ConfigError``.
+        """
+        from flexsat.config import scenario_with  # lazy, sanctioned upward import (test_architecture)
+
+        return scenario_with(self, overrides, **dotted)
+
+    def __repr__(self) -> str:
+        """One line: name, controller, reference, duration and the plant's size (the full tree: ``dumps``)."""
+        w, f, m = self.wheels, self.faults, self.spacecraft.modes
+        faulty = bool(np.any(np.asarray(f.effectiveness) != 1.0) or np.any(np.asarray(f.bias) != 0.0))
+        parts = [f"controller={self.controller.kind!r}", f"reference={self.reference.kind!r}",
+                 f"t_final={self.sim.t_final:g} s", f"{np.size(m.omega_f)} modes",
+                 f"{np.shape(w.axes)[1]} wheels ({w.layout}, {w.actuator})"]
+        if faulty:
+            parts.append(f"faults from {f.onset:g} s")
+        if self.navigation.mode != "truth":
+            parts.append(f"navigation={self.navigation.mode!r}")
+        return f"Scenario({self.name!r}: " + ", ".join(parts) + ")"
+
 
 def iter_fields(obj):
     """Yield ``(name, value)`` of a dataclass instance in declaration order."""

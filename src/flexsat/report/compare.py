@@ -38,7 +38,7 @@ from flexsat.report import figures as F
 
 __all__ = ["COMPARE_METRICS", "MetricRow", "CompareRun", "Comparison", "compare_runs", "compare_metrics",
            "run_label", "unique_labels", "resolve_input", "load_or_run", "is_result_dir",
-           "render_compare_html", "plot_modes_overlay"]
+           "render_compare_html", "plot_modes_overlay", "with_controller"]
 
 #: The compared metrics, in table order: ``(key, description, unit)``. ``key`` is a key of
 #: ``compute_metrics(result).as_dict()`` or one of the few computed here (``settle_2pct``,
@@ -442,10 +442,25 @@ def resolve_input(spec: str, *, controllers: Sequence[str] = (), t_final: float 
                                f"({' '.join(str(exc).split())[:300]})") from None
     if t_final is not None:
         scn = replace(scn, sim=replace(scn.sim, t_final=float(t_final)))
-    variants = [replace(scn, controller=replace(scn.controller, kind=k)) for k in controllers] or [scn]
+    variants = [with_controller(scn, k) for k in controllers] or [scn]
     for v in variants:
         config.validate_scenario(v)
     return variants
+
+
+def with_controller(scn, kind: str):
+    """``scn`` flown by controller ``kind``: ``controller.kind`` replaced, and the user controller's ``entry`` and
+    ``options`` (which only ``kind = "python"`` reads) reset to their defaults for any other kind, so that a
+    scenario with a user controller compares against ``hybrid`` or ``baseline`` on the same plant."""
+    from dataclasses import replace
+
+    from flexsat.params import ControllerConfig
+
+    ctrl = replace(scn.controller, kind=kind)
+    if kind != "python":
+        dflt = ControllerConfig()
+        ctrl = replace(ctrl, entry=dflt.entry, options=dflt.options)
+    return replace(scn, controller=ctrl)
 
 
 def load_or_run(spec: str, *, controllers: Sequence[str] = (), t_final: float | None = None) -> list[CompareRun]:
