@@ -209,13 +209,35 @@ def _momentum_parts(result) -> tuple[np.ndarray, np.ndarray]:
 
 
 # -------------------------------------------------------------------------- paper figures
+def _target_euler_deg(result) -> np.ndarray:
+    """3-2-1 Euler angles (deg) of the attitude the run ends commanded to: 0 when regulating, the final target of
+    inertial, slew and schedule references, the reference at the end of the run for spin, nadir and hill."""
+    from flexsat.attitude import mrp_to_euler321
+
+    scn = result.scenario
+    if scn.reference.kind == "regulate":
+        return np.zeros(3)
+    from flexsat.guidance import build_reference
+
+    sigma = build_reference(scn).at(_t_final(result)).sigma_RN
+    return np.degrees(np.asarray(mrp_to_euler321(np.asarray(sigma, dtype=float)), dtype=float))
+
+
+def _aligned(scenario) -> bool:
+    """Every body axis is driven by one wheel at a time, along it (``|G|`` a 0/1 matrix with one 1 per row and
+    column): the body torque limit is then the per-wheel ``tau_max``."""
+    A = np.abs(np.asarray(scenario.wheels.axes, float))
+    return A.shape == (3, 3) and bool(np.all((np.abs(A - 1.0) < 1e-12) | (A < 1e-12))) and bool(
+        np.all(np.sum(A > 0.5, axis=0) == 1) and np.all(np.sum(A > 0.5, axis=1) == 1))
+
+
 @_styled
 def plot_euler_angles(result, ax=None, *, zoom: bool = True, band_deg: float = 0.1, bound: bool = True, **style):
     """3-2-1 Euler angles (deg) against time (paper Figs. 4, 12, 16).
 
-    Left column: full scale. Right column (``zoom``): ``±10 band_deg`` with the
-    ``±band_deg`` settling band shaded (docs/model.md §8's absolute band). A dotted
-    vertical line marks the per-axis reference time
+    Left column: full scale. Right column (``zoom``): ``±10 band_deg`` about the run's target (the final target
+    of the reference; 0 when regulating) with the ``±band_deg`` settling band about it shaded (docs/model.md §8's
+    absolute band). A dotted vertical line marks the per-axis reference time
     (:func:`flexsat.metrics.per_axis_reference_time`, a yardstick, not a bound) of the run's scenario.
 
     ``ax``: ``None`` or 3 x 2 axes (3 x 1 with ``zoom=False``).
@@ -225,6 +247,7 @@ def plot_euler_angles(result, ax=None, *, zoom: bool = True, band_deg: float = 0
     fig, axes, new = _axes(ax, 3, ncol, width=7.2 if zoom else 6.8)
     tb = _bound(result) if bound else None
     names = ("φ", "θ", "ψ")
+    centre = _target_euler_deg(result) if zoom else np.zeros(3)
     for i in range(3):
         for j in range(ncol):
             a = axes[i, j]
@@ -236,12 +259,14 @@ def plot_euler_angles(result, ax=None, *, zoom: bool = True, band_deg: float = 0
                     a.axvline(x, color=st["color"], linestyle=":", linewidth=1.0, label=lab, gid="t_min")
         if zoom:
             z = axes[i, 1]
-            z.axhspan(-band_deg, band_deg, color="0.85", zorder=0, label=f"±{band_deg:g}° band")
-            z.set_ylim(-10 * band_deg, 10 * band_deg)
+            c = float(centre[i])
+            z.axhspan(c - band_deg, c + band_deg, color="0.85", zorder=0, label=f"±{band_deg:g}° band")
+            z.set_ylim(c - 10 * band_deg, c + 10 * band_deg)
             z.set_ylabel(f"{names[i]}, zoom (deg)")
     if zoom:
         axes[0, 0].set_title("full scale")
-        axes[0, 1].set_title(f"zoom: ±{band_deg:g}° settling band shaded")
+        on = "" if not np.any(centre) else " about the target"
+        axes[0, 1].set_title(f"zoom: ±{band_deg:g}° settling band{on} shaded")
     _finish(fig, axes, [f"{n} (deg)" for n in names], _t_final(result), new)
     return fig, axes
 
@@ -252,9 +277,11 @@ def plot_torques(result, ax=None, *, which: str = "both", limits: bool = True, *
 
     ``which``: ``"commanded"`` (saturated command ``u_c``), ``"delivered"`` (torque the
     wheels exert on the body, ``u = E_f u_c + ū`` under faults) or ``"both"``
-    (commanded in the case's line style, delivered dotted). ``limits`` draws the
-    command limit ``±u_max`` (grey) and, under faults, the delivered authority
-    ``±E_f u_max`` (dotted, case colour). ``ax``: ``None`` or 3 axes.
+    (commanded in the case's line style, delivered dotted). ``limits`` draws the body-axis limit (grey
+    dashed): the per-wheel command limit ``±u_max`` for wheels aligned with the body axes, else the body-axis
+    capacity ``±tau_max sum_j |G_ij|`` of the wheel box (a pyramid reaches more than one wheel's ``tau_max``
+    about a body axis); and, under faults, the delivered authority ``±tau_max sum_j |G_ij| e_j`` (dotted, case
+    colour) from the fault's onset on. ``ax``: ``None`` or 3 axes.
     """
     if which not in ("commanded", "delivered", "both"):
         raise ValueError(f"which must be commanded, delivered or both (got {which!r})")
@@ -263,6 +290,10 @@ def plot_torques(result, ax=None, *, which: str = "both", limits: bool = True, *
     scn = result.scenario
     lim = scn.wheels.tau_max
     auth = _authority(scn)
+    aligned = _aligned(scn)
+    cap = lim * np.abs(np.asarray(scn.wheels.axes, float)) @ np.ones(np.shape(scn.wheels.axes)[1])
+    t_end = _t_final(result)
+    onset = float(scn.faults.onset)
     for i in range(3):
         a = axes[i, 0]
         if which in ("commanded", "both"):
@@ -271,14 +302,18 @@ def plot_torques(result, ax=None, *, which: str = "both", limits: bool = True, *
             kw = _line_kw(st, linestyle=":" if which == "both" else st["linestyle"])
             a.plot(result.t, result.u_delivered[:, i], label=_label(st, "delivered u"), **kw)
         if limits:
-            lab_lim = f"command limit ±{lim:g} N m"
-            lab_auth = f"delivered authority ±E_f u_max, scenario {scn.name}"
+            body = lim if aligned else float(cap[i])
+            lab_lim = (f"command limit ±{lim:g} N m" if aligned
+                       else f"body-axis capacity ±τ_max Σ_j|G_ij| ({body:.3g} N m)")
+            lab_auth = f"delivered authority ±E_f u_max, scenario {scn.name}" + (
+                f", from t_f = {onset:g} s" if onset > 0 else "")
             have = {ln.get_label() for ln in a.get_lines()}
             for s in (1, -1):
                 if lab_lim not in have:
-                    a.axhline(s * lim, color=_GREY, linestyle="--", linewidth=0.8, label=lab_lim)
-                if auth[i] < lim * (1 - 1e-12) and lab_auth not in have:
-                    a.axhline(s * auth[i], color=st["color"], linestyle=":", linewidth=0.8, label=lab_auth)
+                    a.axhline(s * body, color=_GREY, linestyle="--", linewidth=0.8, label=lab_lim)
+                if auth[i] < body * (1 - 1e-12) and lab_auth not in have and onset < t_end:
+                    a.plot([onset, max(t_end, onset)], [s * auth[i]] * 2, color=st["color"], linestyle=":",
+                           linewidth=0.8, label=lab_auth)
     _finish(fig, axes, [f"$u_{i + 1}$ (N m)" for i in range(3)], _t_final(result), new, legend_loc="upper right")
     return fig, axes
 
@@ -440,8 +475,9 @@ def plot_qp_stats(result, ax=None, **style):
 def plot_delivered_vs_commanded(result, ax=None, **style):
     """Commanded ``u_c`` vs delivered body torque ``u`` under faults (N m) (docs/model.md §2.5).
 
-    The black dashed line is the fault model's prediction ``E_f u_c + ū`` (aligned
-    wheels), which the delivered torque follows up to the motor dynamics.
+    The black dashed line is the fault model's prediction ``E_f u_c + ū`` for aligned wheels,
+    ``G E_f G⁺ u_c + G ū`` for any other layout (a pyramid), which the delivered torque follows up to the motor
+    dynamics.
     ``ax``: ``None`` or 3 axes.
     """
     st = _style(style)
@@ -454,12 +490,13 @@ def plot_delivered_vs_commanded(result, ax=None, **style):
     Gp = np.linalg.pinv(G)
     on = result.t >= scn.faults.onset
     pred = np.where(on[:, None], result.u_c @ (G @ np.diag(eff) @ Gp).T + G @ bias, result.u_c)
+    fault_label = "fault model E_f u_c + ū" if _aligned(scn) else "fault model G E_f G⁺ u_c + G ū"
     for i in range(3):
         a = axes[i, 0]
         a.plot(result.t, result.u_c[:, i], label=_label(st, "commanded u_c"), **_line_kw(st))
         a.plot(result.t, result.u_delivered[:, i], label=_label(st, "delivered u"),
                **_line_kw(st, color="tab:orange", linestyle="-"))
-        a.plot(result.t, pred[:, i], color="k", linestyle="--", linewidth=0.9, label="fault model E_f u_c + ū")
+        a.plot(result.t, pred[:, i], color="k", linestyle="--", linewidth=0.9, label=fault_label)
     _finish(fig, axes, [f"$u_{i + 1}$ (N m)" for i in range(3)], _t_final(result), new, legend_loc="upper right")
     return fig, axes
 

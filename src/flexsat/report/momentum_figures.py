@@ -14,7 +14,8 @@ import numpy as np
 
 from flexsat.report.figures import RC, _axes, _label, _line_kw, _style, _styled
 
-__all__ = ["plot_wheel_momentum", "plot_wheel_speed_limits", "plot_dumping", "plot_environment_torques"]
+__all__ = ["plot_wheel_momentum", "plot_wheel_speed_limits", "plot_dumping", "plot_environment_torques",
+           "plot_imbalance_jitter"]
 
 
 def _time(result):
@@ -133,4 +134,25 @@ def plot_environment_torques(result, ax=None, **style):
         if np.any(result.d[:, i] != 0.0):
             axes[i, 0].plot(t, result.d[:, i], label=_label(st, "d (Eq. 78)"), **_line_kw(st, linestyle=":"))
     _finish(fig, axes, [f"torque {a} (N m)" for a in "xyz"], t, xl, new)
+    return fig, axes
+
+
+@_styled
+def plot_imbalance_jitter(result, ax=None, **style):
+    """Wheel-imbalance jitter (docs/momentum.md, "Wheel imbalance (jitter)"): the imbalance torque on the hub
+    ``T_jit`` (N m, body axes) and the pointing error, the principal angle of ``sigma_BR`` (arcsec, log scale).
+
+    ``ax``: ``None`` or 2 axes.
+    """
+    from flexsat.attitude import mrp_principal_angle
+
+    st = _style(style)
+    fig, axes, new = _axes(ax, 2)
+    t, xl = _time(result)
+    T = np.asarray(result.T_jit, dtype=float)
+    for i in range(T.shape[1] if T.ndim == 2 else 0):
+        axes[0, 0].plot(t, T[:, i], label=_label(st, f"T_jit,{'xyz'[i]}"), **_line_kw(st, alpha=1.0 - 0.25 * i))
+    err = np.degrees([mrp_principal_angle(s) for s in np.asarray(result.sigma_BR, float)]) * 3600.0
+    axes[1, 0].semilogy(t, np.maximum(err, 1e-6), label=_label(st, "|sigma_BR|"), **_line_kw(st))
+    _finish(fig, axes, ["imbalance torque (N m)", "pointing error (arcsec)"], t, xl, new)
     return fig, axes

@@ -42,19 +42,107 @@ def _has_piezo(result) -> bool:
     return _logged(up) and bool(np.any(np.abs(up[np.isfinite(up)]) > 0))
 
 
-#: ``name -> (plot function, caption, applies(result))`` of the standard figures, in report order.
+def _tracking(r) -> bool:
+    return r.scenario.reference.kind != "regulate"
+
+
+def _slewing(r) -> bool:
+    return r.scenario.reference.kind in ("slew", "schedule") and r.eta.shape[1] > 0
+
+
+def _navigated(r) -> bool:
+    return getattr(r, "navigation", None) is not None
+
+
+def _faulty(r) -> bool:
+    f = r.scenario.faults
+    return bool(np.any(np.asarray(f.effectiveness) != 1.0) or np.any(np.asarray(f.bias) != 0.0))
+
+
+def _momentum(r) -> bool:
+    """Wheels with a speed limit, or a run in the orbit environment (gravity gradient, field, rods)."""
+    s = r.scenario
+    env = s.environment
+    return bool(np.isfinite(s.wheels.Omega_max) or env.gravity_gradient or env.magnetic_field != "none"
+                or s.magnetorquers.enabled)
+
+
+def _environment(r) -> bool:
+    env = r.scenario.environment
+    return bool(env.gravity_gradient or np.any(np.asarray(env.residual_dipole) != 0.0)) and _logged(r.T_env)
+
+
+def _jitter(r) -> bool:
+    return r.scenario.wheels.imbalance != "none" and _logged(r.T_jit)
+
+
+def _lazy(module: str, name: str):
+    """A plot function of another figure module, imported when drawn (navigation pulls scipy.signal)."""
+    def fn(result, ax=None, **style):
+        import importlib
+
+        return getattr(importlib.import_module(module), name)(result, ax, **style)
+
+    fn.__name__ = name
+    return fn
+
+
+def _pointing_spectrum(result, ax=None, **style):
+    """The pointing-error spectrum over the hold phase (from the slowest 0.1 deg settling time; the whole run if
+    it never settles)."""
+    from flexsat.metrics import compute_metrics
+    from flexsat.report.navigation_figures import plot_pointing_spectrum
+
+    m = compute_metrics(result).as_dict()
+    t0 = max(m.get(f"settle_abs_{a}", math.inf) for a in ("phi", "theta", "psi"))
+    t_end = float(result.t[-1]) if len(result.t) else 0.0
+    t_from = t0 if math.isfinite(t0) and t0 < t_end - 2.0 else 0.0
+    return plot_pointing_spectrum(result, ax, t_from=t_from, **style)
+
+
+_NAV = "flexsat.report.navigation_figures"
+_TRK = "flexsat.report.tracking_figures"
+_MOM = "flexsat.report.momentum_figures"
+
+#: ``name -> (plot function, caption, applies(result))`` of the standard figures, in report order. The
+#: quick-look set is chosen by what the run contains: a reference to track, estimates, the wheels' momentum
+#: limits or the orbit environment, the wheel imbalance, faults, a disturbance.
 FIGURES = {
     "overview": (None, "Attitude error, delivered body torque, wheel momentum and modal coordinates.",
                  lambda r: True),
-    "euler_angles": (F.plot_euler_angles, "3-2-1 Euler angles (deg), full scale and zoomed on the 0.1° band, "
-                     "with the rigid time-optimal bound.", lambda r: True),
+    "euler_angles": (F.plot_euler_angles, "3-2-1 Euler angles (deg), full scale and zoomed on the 0.1° band about "
+                     "the run's target, with the per-axis reference time.", lambda r: True),
     "attitude_error": (F.plot_attitude_error, "Principal-angle attitude error (deg, log scale).", lambda r: True),
-    "torques": (F.plot_torques, "Commanded u_c and delivered u body torques (N m) with the command limit.",
-                lambda r: _logged(r.u_delivered)),
+    "reference_vs_actual": (_lazy(_TRK, "plot_reference_vs_actual"), "Tracking: 3-2-1 Euler angles of the body "
+                            "and of the reference (deg).", _tracking),
+    "pointing_error": (_lazy(_TRK, "plot_pointing_error"), "Tracking: pointing error |σ_BR| and its Euler angles "
+                       "against the final target (deg, log scale).", _tracking),
+    "modal_energy": (_lazy(_TRK, "plot_modal_energy"), "Tracking: modal energy during and after the slew (J, log "
+                     "scale).", _slewing),
+    "estimation_errors": (_lazy(_NAV, "plot_estimation_errors"), "Navigation: knowledge error per axis (arcsec) "
+                          "and the first mode's estimation error, with the filters' ±3σ.", _navigated),
+    "pointing_spectrum": (_pointing_spectrum, "Navigation: power spectral density of the pointing error over the "
+                          "hold phase (arcsec²/Hz).", _navigated),
+    "torques": (F.plot_torques, "Commanded u_c and delivered u body torques (N m) with the body-axis limit and, "
+                "from the fault's onset, the delivered authority.", lambda r: _logged(r.u_delivered)),
+    "delivered_vs_commanded": (F.plot_delivered_vs_commanded, "Faults: delivered body torque against the fault "
+                               "model's prediction (N m).", lambda r: _faulty(r) and _logged(r.u_delivered)),
+    "disturbance_authority": (F.plot_disturbance_authority, "External torque against the delivered authority "
+                              "per axis (N m).", lambda r: r.scenario.disturbance.kind != "none"),
     "momentum": (F.plot_momentum, "Body-axis angular momentum (N m s): wheels G h_w and hub + appendages.",
                  lambda r: True),
     "wheel_speeds": (F.plot_wheel_speeds, "Wheel speeds relative to the hub Ω_i (rad/s).",
                      lambda r: r.Omega.shape[1] > 0),
+    "wheel_momentum": (_lazy(_MOM, "plot_wheel_momentum"), "Momentum: wheel momentum per wheel and its norm "
+                       "against the capacity I_w Ω_max (N m s).", _momentum),
+    "wheel_speed_limits": (_lazy(_MOM, "plot_wheel_speed_limits"), "Momentum: wheel speeds against Ω_max and, "
+                           "for DC motors, the voltages against e_max.", _momentum),
+    "dumping": (_lazy(_MOM, "plot_dumping"), "Momentum: magnetorquer dipole, torque and field.",
+                lambda r: r.scenario.magnetorquers.enabled and _logged(r.m_mtb)),
+    "environment_torques": (_lazy(_MOM, "plot_environment_torques"), "Environment torque (gravity gradient + "
+                            "residual dipole) and the disturbance (N m).", _environment),
+    "imbalance_jitter": (_lazy(_MOM, "plot_imbalance_jitter"), "Jitter: wheel-imbalance torque and pointing "
+                         "error (arcsec).", _jitter),
     "modal_displacements": (F.plot_modal_displacements, "Modal coordinates η_j (kg^1/2 m).",
                             lambda r: r.eta.shape[1] > 0),
     "piezo_inputs": (F.plot_piezo_inputs, "Piezoelectric inputs u_p (paper units).", _has_piezo),
@@ -162,22 +250,56 @@ def _with_unit(v: float, unit: str, settling: bool = False) -> str:
 
 
 def _summary_rows(result, metrics: dict | None) -> list[tuple[str, str]]:
+    """The one-run summary, each line derived from the run itself: its reference, fault onset, wheel layout and
+    navigation mode."""
     if metrics is None:
-        from flexsat.metrics import compute_metrics
+        from flexsat.metrics import run_metrics
 
-        metrics = compute_metrics(result).as_dict()
+        metrics = run_metrics(result)
+    scn = result.scenario
     t = np.asarray(result.t)
     dur = float(t[-1]) if t.size else 0.0
     nan = math.nan
-    rows = [("scenario", str(result.scenario.name)), ("controller", str(result.scenario.controller.kind)),
+    w = scn.wheels
+    rows = [("scenario", str(scn.name)), ("controller", str(scn.controller.kind)),
             ("status", result.status + (f": {result.message}" if result.message else "")),
-            ("simulated", f"{dur:g} s of {result.scenario.sim.t_final:g} s"),
-            ("final attitude error", _with_unit(float(result.att_error_deg[-1]) if t.size else nan, "deg")),
-            ("settling time, 0.1° band", _with_unit(metrics.get("settle_time", nan), "s", True)),
-            ("settling ÷ time-optimal bound", _with_unit(metrics.get("settle_over_bound", nan), "", True)),
-            ("peak delivered torque", _with_unit(metrics.get("peak_torque", nan), "N m")),
-            ("wall time", f"{result.wall_time:.3g} s")]
+            ("simulated", f"{dur:g} s of {scn.sim.t_final:g} s"),
+            ("reference", _reference_text(scn)),
+            ("wheels", f"{np.shape(w.axes)[1]} wheels, {w.layout} layout, {w.actuator}"),
+            ("navigation", "truth state" if scn.navigation.mode == "truth" else "on estimates (MEKF + modal filter)")]
+    if _faulty(result):
+        e = ", ".join(f"{x:g}" for x in np.asarray(scn.faults.effectiveness))
+        rows.append(("faults", f"from t_f = {scn.faults.onset:g} s: effectiveness [{e}]"))
+    rows += [("final attitude error", _with_unit(float(result.att_error_deg[-1]) if t.size else nan, "deg")),
+             ("settling time, 0.1° band", _with_unit(metrics.get("settle_time", nan), "s", True)),
+             ("settling ÷ per-axis reference time", _with_unit(metrics.get("settle_over_bound", nan), "", True)),
+             ("rise time (90 % to 10 % of the initial error)", _with_unit(metrics.get("rise_time", nan), "s")),
+             ("overshoot", _with_unit(metrics.get("overshoot_pct", nan), "%")),
+             ("peak delivered torque", _with_unit(metrics.get("peak_torque", nan), "N m")),
+             ("peak body rate", _with_unit(metrics.get("peak_rate_deg_s", nan), "deg/s"))]
+    if "track_settle_time" in metrics:
+        rows += [("tracking: peak error during the slew", _with_unit(metrics["track_peak_error_slew_deg"], "deg")),
+                 ("tracking: settled on the final target", _with_unit(metrics["track_settle_time"], "s", True))]
+    if "ape_p95_arcsec" in metrics:
+        rows += [("hold phase from", _with_unit(metrics["hold_from_s"], "s")),
+                 ("APE / RPE / knowledge, p95", f"{_fmt(metrics['ape_p95_arcsec'])} / "
+                  f"{_fmt(metrics['rpe_p95_arcsec'])} / {_fmt(metrics['knowledge_p95_arcsec'])} arcsec")]
+    if "hold_error_p95_arcsec" in metrics:
+        rows.append(("hold error p95 (jitter)", _with_unit(metrics["hold_error_p95_arcsec"], "arcsec")))
+    rows.append(("wall time", f"{result.wall_time:.3g} s"))
     return rows
+
+
+def _reference_text(scn) -> str:
+    r = scn.reference
+    if r.kind == "regulate":
+        return "regulate to the origin"
+    from flexsat.metrics import reference_target
+    from flexsat.attitude import mrp_principal_angle
+
+    ang = math.degrees(float(mrp_principal_angle(reference_target(scn))))
+    extra = f", from t = {r.t_start:g} s" if r.kind == "slew" and r.t_start > 0 else ""
+    return f"{r.kind} (target {ang:.4g}° from the identity{extra})"
 
 
 def summary_html(result, metrics: dict | None = None) -> str:
@@ -190,12 +312,13 @@ def summary_html(result, metrics: dict | None = None) -> str:
 def run_report_html(result, figures: Sequence[tuple[str, bytes, str]], *, metrics: dict | None = None,
                     provenance: dict | None = None) -> str:
     """The one-run report: summary, every metric, the figures (PNG bytes, embedded), provenance."""
+    from flexsat.metrics import metric_unit
     from flexsat.report.html import _CSS, png_data_uri
 
     if metrics is None:
-        from flexsat.metrics import compute_metrics
+        from flexsat.metrics import run_metrics
 
-        metrics = compute_metrics(result).as_dict()
+        metrics = run_metrics(result)
     title = f"flexsat: {result.scenario.name} ({result.scenario.controller.kind})"
     parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
              '<meta name="viewport" content="width=device-width, initial-scale=1">',
@@ -208,8 +331,10 @@ def run_report_html(result, figures: Sequence[tuple[str, bytes, str]], *, metric
     parts.append('<h2 id="metrics">Metrics</h2><p class=note>Definitions: flexsat.metrics (a settling '
                  "time is the last time the signal is outside its band: 0.1° absolute or 2 % of its peak); inf: "
                  "still outside the band at the end; n/a: the run did not succeed.</p>"
-                 '<table id="metrics-table"><thead><tr><th class=l>metric</th><th>value</th></tr></thead><tbody>'
-                 + "".join(f"<tr><td class=l><code>{_e(k)}</code></td><td>{_e(_fmt(v))}</td></tr>"
+                 '<table id="metrics-table"><thead><tr><th class=l>metric</th><th>value</th><th class=l>unit</th>'
+                 "</tr></thead><tbody>"
+                 + "".join(f"<tr><td class=l><code>{_e(k)}</code></td><td>{_e(_fmt(v))}</td>"
+                           f"<td class=l>{_e(metric_unit(k))}</td></tr>"
                            for k, v in metrics.items()) + "</tbody></table>")
     parts.append('<h2 id="figures">Figures</h2>')
     for name, png, caption in figures:
