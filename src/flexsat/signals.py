@@ -28,7 +28,8 @@ import numpy as np
 
 __all__ = [
     "Signal", "PLANT_SIGNALS", "LOOP_SIGNALS", "SIM_SIGNALS", "width", "column_names", "columns", "units",
-    "stack_columns", "to_pandas", "write_parquet", "to_csv",
+    "stack_columns", "to_pandas", "write_parquet", "to_csv", "MPC_UNITS", "NAV_UNITS", "navigation_units",
+    "with_units", "read_parquet_units",
 ]
 
 WIDTHS = ("1", "3", "modes", "wheels", "motor", "jitter", "jitter3")
@@ -193,6 +194,47 @@ def write_parquet(path, cols, unit_map, metadata: dict | None = None) -> None:
         arrays.append(arr)
     schema = pa.schema(fields, metadata={k: str(v) for k, v in (metadata or {}).items()} or None)
     pq.write_table(pa.Table.from_arrays(arrays, schema=schema), path)
+
+
+#: Units of the per-MPC-step records (``SimResult.mpc``, ``mpc.parquet``; ``status`` is text).
+MPC_UNITS: dict[str, str] = {"t": "s", "iterations": "-", "active_set_size": "-", "branch": "-", "solve_time": "s",
+                             "V": "-", "lyapunov_active": "-"}
+
+#: Units of the navigation log groups (``SimResult.navigation``, ``navigation.parquet``): a list gives the unit
+#: of each component in turn, its last entry repeated (the attitude-and-bias covariance holds the attitude error
+#: variances then the gyro-bias ones; the modal one the variances of eta then of eta_dot, one per mode each).
+NAV_UNITS: dict[str, object] = {
+    "t": "s", "sigma_hat": "-", "omega_hat": "rad/s", "beta_hat": "rad/s",
+    "P_att_beta_diag": ["rad^2"] * 3 + ["rad^2/s^2"] * 3, "eta_hat": "kg^1/2 m", "eta_dot_hat": "kg^1/2 m/s",
+    "P_modal_diag": "modal", "nis_star_tracker": "-", "nis_modal": "-", "torque_mismatch_hat": "N m",
+    "P_mismatch_diag": "N^2 m^2", "knowledge_error_arcsec": "arcsec",
+}
+
+
+def navigation_units(widths: dict[str, int]) -> dict[str, str]:
+    """``column -> unit`` of the navigation table whose groups have ``widths`` (0: one column named as the group;
+    ``P_modal_diag`` has ``2 n_modes`` components: ``kg m^2`` for eta, then ``kg m^2/s^2`` for eta_dot)."""
+    out = {"t": "s"}
+    for k, w in widths.items():
+        u = NAV_UNITS.get(k, "")
+        if u == "modal":
+            u = ["kg m^2"] * (w // 2) + ["kg m^2/s^2"]
+        if w == 0:
+            out[k] = u if isinstance(u, str) else u[0]
+            continue
+        for i in range(w):
+            out[f"{k}{i + 1}"] = u if isinstance(u, str) else u[min(i, len(u) - 1)]
+    return {k: v for k, v in out.items() if v}
+
+
+def with_units(table, unit_map):
+    """The :class:`pyarrow.Table` ``table`` with ``{"unit": ...}`` in the metadata of each field ``unit_map`` names
+    (the schema's own metadata kept)."""
+    import pyarrow as pa
+
+    fields = [f.with_metadata({**(f.metadata or {}), b"unit": unit_map[f.name].encode()}) if f.name in unit_map
+              else f for f in table.schema]
+    return table.cast(pa.schema(fields, metadata=table.schema.metadata))
 
 
 def read_parquet_units(path) -> dict[str, str]:

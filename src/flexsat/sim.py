@@ -307,7 +307,8 @@ class SimResult:
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
         self.to_parquet(d / "trajectory.parquet")
-        pq.write_table(pa.table({k: np.asarray(v) for k, v in self.mpc.items()}), d / "mpc.parquet")
+        pq.write_table(signals.with_units(pa.table({k: np.asarray(v) for k, v in self.mpc.items()}),
+                                          signals.MPC_UNITS), d / "mpc.parquet")
         if self.navigation is not None:  # the estimates, one column per component (sigma_hat1, ...)
             cols, widths = {"t": np.asarray(self.t)}, {}
             for k, v in self.navigation.items():
@@ -315,7 +316,7 @@ class SimResult:
                 widths[k] = 0 if v.ndim == 1 else int(v.shape[1])  # 0: one column named k
                 cols.update({k: v} if v.ndim == 1 else {f"{k}{i + 1}": v[:, i] for i in range(v.shape[1])})
             tab = pa.table(cols).replace_schema_metadata({b"flexsat.navigation": json.dumps(widths).encode()})
-            pq.write_table(tab, d / "navigation.parquet")
+            pq.write_table(signals.with_units(tab, signals.navigation_units(widths)), d / "navigation.parquet")
         meta = dict(self.provenance)
         meta.update(status=self.status, success=self.success, partial=self.partial, message=self.message)
         if not self.success:

@@ -49,6 +49,8 @@ __all__ = [
     "META_COLUMNS",
     "DISP_PREFIX",
     "METRIC_PREFIX",
+    "disp_column",
+    "column_units",
 ]
 
 log = logging.getLogger(__name__)
@@ -58,6 +60,41 @@ META_COLUMNS = ("index", "variant", "seed_entropy", "seed_spawn_key", "status", 
 DISP_PREFIX = "disp."
 METRIC_PREFIX = "metric."
 _MAX_MSG = 400
+
+
+def disp_column(name: str, suffix: str) -> str:
+    """The column of a dispersed value: ``disp.<name>``, ``disp.<name>.<suffix>``, or ``disp.<name>[k]`` for an
+    element suffix ``[k]`` (field-path dispersions)."""
+    if not suffix:
+        return f"{DISP_PREFIX}{name}"
+    return f"{DISP_PREFIX}{name}{suffix}" if suffix.startswith("[") else f"{DISP_PREFIX}{name}.{suffix}"
+
+
+def column_units(campaign: Campaign, names) -> dict[str, str]:
+    """``column -> unit`` of the numeric columns of a result table: ``index`` and the success-free meta columns,
+    every ``disp.*`` (the unit of the field its dispersion sets) and every ``metric.*``
+    (:func:`flexsat.metrics.metric_unit`; a metric of a user run function that flexsat does not define has no
+    unit)."""
+    from flexsat.metrics import metric_unit
+
+    out = {}
+    disps = sorted(campaign.dispersions, key=lambda d: -len(d.name))  # longest name first: zeta vs zeta[1]
+    for n in names:
+        if n == "index":
+            out[n] = "-"
+        elif n == "wall_time_s":
+            out[n] = "s"
+        elif n.startswith(METRIC_PREFIX):
+            u = metric_unit(n[len(METRIC_PREFIX):])
+            if u:
+                out[n] = u
+        elif n.startswith(DISP_PREFIX):
+            rest = n[len(DISP_PREFIX):]
+            for d in disps:
+                if rest == d.name or rest.startswith(d.name + ".") or rest.startswith(d.name + "["):
+                    out[n] = d.column_unit(rest[len(d.name):].lstrip("."))
+                    break
+    return out
 
 
 def simulate_and_measure(scenario: Scenario) -> dict[str, float]:
@@ -110,7 +147,7 @@ def build_case(campaign: Campaign, index: int) -> Case:
             rng = dispersion_rng(campaign.seed, index, d.name)
             scn, vals = d.apply(scn, rng)
             for suffix, v in vals.items():
-                values[f"{DISP_PREFIX}{d.name}" + (f".{suffix}" if suffix else "")] = float(v)
+                values[disp_column(d.name, suffix)] = float(v)
     except Exception as exc:  # a dispersion that cannot build its case: the row is invalid
         return Case(index, seed_columns(campaign.seed, index), values, None, _one_line(exc))
     return Case(index, seed_columns(campaign.seed, index), values, scn)

@@ -68,6 +68,7 @@ controller keeps the nominal modes.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import Any, Callable, Mapping
 
@@ -85,6 +86,7 @@ __all__ = [
     "InertiaPerturbation",
     "AttitudeDispersion",
     "ReferenceTargetDispersion",
+    "FieldDispersion",
     "DISPERSION_KINDS",
     "APPLY_ORDER",
     "parse_dispersion",
@@ -93,7 +95,7 @@ __all__ = [
 ]
 
 _OPS = ("set", "add", "scale", "percent")
-_DIST_KEYS = ("dist", "low", "high", "mean", "std")
+_DIST_KEYS = ("dist", "low", "high", "mean", "std", "values", "weights")
 
 
 # --------------------------------------------------------------------------------------------
@@ -110,7 +112,11 @@ class Distribution:
         ``[low, high]``, sampled by the inverse CDF of :func:`scipy.stats.truncnorm`
         applied to ``Generator.random``) or ``"so3_angle"`` (``high`` in degrees,
         ``0 < high <= 180``; density ``∝ 1 - cos x`` on ``[0, high]``, sampled by
-        inverting ``F(x) = (x - sin x) / (X - sin X)`` by bisection).
+        inverting ``F(x) = (x - sin x) / (X - sin X)`` by bisection) or ``"choice"`` (one of ``values``, with
+        the probabilities ``weights / sum(weights)``, equal by default; drawn as ``searchsorted(cumsum(p),
+        Generator.random())``). The values of a choice are numbers, or (for a dispersion of a whole vector field,
+        :class:`FieldDispersion`) rows of numbers, one per element: which wheel fails is
+        ``values = [[0, 1, 1, 1], [1, 0, 1, 1], ...]`` on ``faults.effectiveness``.
     """
 
     kind: str
@@ -118,23 +124,33 @@ class Distribution:
     high: float | None = None
     mean: float | None = None
     std: float | None = None
+    values: tuple | None = None
+    weights: tuple | None = None
 
     _REQUIRED = {
         "uniform": ("low", "high"),
         "normal": ("mean", "std"),
         "truncnormal": ("mean", "std", "low", "high"),
         "so3_angle": ("high",),
+        "choice": ("values",),
     }
 
     @classmethod
-    def from_table(cls, table: Mapping[str, Any], where: str, *, allow_so3: bool = False) -> "Distribution":
-        """Build from the ``dist, low, high, mean, std`` keys of a campaign table (``where`` names it)."""
+    def from_table(cls, table: Mapping[str, Any], where: str, *, allow_so3: bool = False,
+                   allow_rows: bool = False) -> "Distribution":
+        """Build from the ``dist, low, high, mean, std, values, weights`` keys of a campaign table (``where``
+        names it); ``allow_rows``: a choice may hold rows of numbers (a whole vector field)."""
         kind = table.get("dist")
         if kind is None:
             raise ConfigError(f"{where}: missing key 'dist' (one of {', '.join(cls._REQUIRED)})")
         if kind not in cls._REQUIRED or (kind == "so3_angle" and not allow_so3):
             allowed = [k for k in cls._REQUIRED if allow_so3 or k != "so3_angle"]
             raise ConfigError(f"{where}.dist: unknown distribution {kind!r} (one of {', '.join(allowed)})")
+        if kind == "choice":
+            return cls._choice_from_table(table, where, allow_rows)
+        for k in ("values", "weights"):
+            if k in table:
+                raise ConfigError(f"{where}: key {k!r} does not apply to dist = {kind!r} (only to dist = 'choice')")
         need = cls._REQUIRED[kind]
         vals: dict[str, float] = {}
         for k in ("low", "high", "mean", "std"):
@@ -152,6 +168,48 @@ class Distribution:
         d = cls(kind=kind, **vals)
         d._check(where)
         return d
+
+    @classmethod
+    def _choice_from_table(cls, table, where, allow_rows) -> "Distribution":
+        for k in ("low", "high", "mean", "std"):
+            if k in table:
+                raise ConfigError(f"{where}: key {k!r} does not apply to dist = 'choice' (needs values, optional "
+                                  "weights)")
+        values = table.get("values")
+        if not isinstance(values, list) or not values:
+            raise ConfigError(f"{where}.values: dist = 'choice' needs a non-empty list of values, got {values!r}")
+
+        def num(v):
+            return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+
+        if all(num(v) for v in values):
+            vals = tuple(float(v) for v in values)
+        elif allow_rows and all(isinstance(v, list) and v and all(num(x) for x in v) for v in values):
+            if len({len(v) for v in values}) != 1:
+                raise ConfigError(f"{where}.values: the rows have different lengths {[len(v) for v in values]}")
+            vals = tuple(tuple(float(x) for x in v) for v in values)
+        else:
+            what = "finite numbers, or rows of them for a whole vector field" if allow_rows else "finite numbers"
+            raise ConfigError(f"{where}.values: dist = 'choice' takes {what}, got {values!r}")
+        weights = table.get("weights")
+        if weights is not None:
+            if not isinstance(weights, list) or len(weights) != len(vals) or not all(num(w) for w in weights):
+                raise ConfigError(f"{where}.weights: need {len(vals)} finite numbers (one per value), got {weights!r}")
+            if any(w < 0 for w in weights) or not sum(weights) > 0:
+                raise ConfigError(f"{where}.weights: need weights >= 0 with a positive sum, got {weights!r}")
+            weights = tuple(float(w) for w in weights)
+        return cls(kind="choice", values=vals, weights=weights)
+
+    @property
+    def is_rows(self) -> bool:
+        """A choice between rows of numbers (a whole vector field)."""
+        return self.kind == "choice" and isinstance(self.values[0], tuple)
+
+    def choose(self, rng: np.random.Generator) -> int:
+        """The index of the drawn value of a choice (one uniform draw)."""
+        w = np.ones(len(self.values)) if self.weights is None else np.asarray(self.weights, dtype=float)
+        c = np.cumsum(w / w.sum())
+        return int(min(np.searchsorted(c, rng.random(), side="right"), len(self.values) - 1))
 
     def _check(self, where: str) -> None:
         for k in ("low", "high", "mean", "std"):
@@ -185,6 +243,10 @@ class Distribution:
             x = truncnorm.ppf(rng.random(n), a, b, loc=self.mean, scale=self.std)
         elif self.kind == "so3_angle":
             x = np.rad2deg(_so3_angle_ppf(rng.random(n), np.deg2rad(self.high)))
+        elif self.kind == "choice":
+            if self.is_rows:
+                raise ValueError("a choice between rows is drawn by its dispersion (Distribution.choose)")
+            x = np.array([self.values[self.choose(rng)] for _ in range(n)], dtype=float)
         else:  # pragma: no cover - guarded by from_table
             raise ValueError(self.kind)
         x = np.asarray(x, dtype=float)
@@ -192,8 +254,13 @@ class Distribution:
 
     def describe(self) -> dict[str, Any]:
         """Plain-dict form (for provenance JSON)."""
-        return {k: v for k, v in (("dist", self.kind), ("low", self.low), ("high", self.high),
-                                  ("mean", self.mean), ("std", self.std)) if v is not None}
+        out = {k: v for k, v in (("dist", self.kind), ("low", self.low), ("high", self.high),
+                                 ("mean", self.mean), ("std", self.std)) if v is not None}
+        if self.values is not None:
+            out["values"] = [list(v) if isinstance(v, tuple) else v for v in self.values]
+        if self.weights is not None:
+            out["weights"] = list(self.weights)
+        return out
 
 
 def _so3_angle_ppf(u: np.ndarray, phi_max: float) -> np.ndarray:
@@ -280,6 +347,17 @@ class Dispersion:
 
     def describe(self) -> dict[str, Any]:
         raise NotImplementedError
+
+    def column_unit(self, suffix: str) -> str:
+        """The unit of the column ``disp.<name>[.<suffix>]`` (the declared unit of the field it sets)."""
+        path = getattr(self, "path", None)
+        return _field_unit(".".join(path)) if path else "-"
+
+
+def _field_unit(dotted: str) -> str:
+    from flexsat.config import field_unit
+
+    return field_unit(dotted)
 
 
 @dataclass(frozen=True)
@@ -373,6 +451,9 @@ class BodyRateDispersion(Dispersion):
     def describe(self):
         return {"field": "initial.omega_BN_B", "mode": self.mode, "op": self.op, **self.dist.describe()}
 
+    def column_unit(self, suffix):
+        return "rad/s"
+
 
 _E_NAMES = (("E_xx", 0, 0), ("E_yy", 1, 1), ("E_zz", 2, 2), ("E_xy", 0, 1), ("E_xz", 0, 2), ("E_yz", 1, 2))
 
@@ -407,6 +488,9 @@ class InertiaPerturbation(Dispersion):
 
     def describe(self):
         return {"field": "uncertainty.delta_J", "form": "(I+E) J_true (I+E)^T", **self.dist.describe()}
+
+    def column_unit(self, suffix):
+        return "-"
 
 
 @dataclass(frozen=True)
@@ -464,6 +548,9 @@ class AttitudeDispersion(Dispersion):
         }
         return sigma, vals
 
+    def column_unit(self, suffix):
+        return "deg" if suffix.endswith("_deg") else "-"
+
     def describe(self):
         d = {"field": "initial.attitude", "mode": self.mode}
         if self.angle is not None:
@@ -495,6 +582,105 @@ class ReferenceTargetDispersion(AttitudeDispersion):
 
     def describe(self):
         return {**super().describe(), "field": "reference.target"}
+
+
+@dataclass(frozen=True)
+class FieldDispersion(Dispersion):
+    """Any numeric scenario field by its path (``[dispersion."spacecraft.modes.zeta[1]"]``; Basilisk's
+    ``addDispersion`` on an attribute): a scalar, one element (``[i]``, ``[i][j]``) or a whole vector / matrix.
+
+    ``name`` is the path as written (the column is ``disp.<path>``); ``field`` the dotted field, ``index`` the
+    element (empty: the whole field). A scalar or an element gets one draw ``v = op(v0, x)``; a whole array gets
+    i.i.d. draws per element, or, for a choice between rows (``dist = "choice"``, ``values = [[...], ...]``), the
+    drawn row (``v = op(v0, row)``; columns ``disp.<path>[k]`` per element and ``disp.<path>.choice``, the index
+    of the row). An integer field (``sensors.seed``) takes a choice of integers only. The dispersed scenario is
+    validated like every case (:func:`flexsat.config.validate_scenario`): a value out of range makes the run
+    invalid with that message.
+    """
+
+    field: str = ""
+    index: tuple[int, ...] = ()
+    dist: Distribution | None = None
+    op: str = "set"
+    kind: str = "float"  # the leaf's kind: float, int or array
+
+    @property
+    def path(self) -> tuple[str, ...]:
+        return tuple(self.field.split("."))
+
+    def apply(self, scn, rng):
+        v0 = get_field(scn, self.path)
+        if self.kind in ("float", "int"):
+            x = self.dist.sample(rng)
+            v = _apply_op(self.op, float(v0), x)
+            return set_field(scn, self.path, int(v) if self.kind == "int" else float(v)), {"": float(v)}
+        a0 = np.array(v0, dtype=float)
+        a = a0.copy()
+        if self.index:
+            a[self.index] = _apply_op(self.op, a0[self.index], self.dist.sample(rng))
+            return set_field(scn, self.path, a), {"": float(a[self.index])}
+        vals: dict[str, float] = {}
+        if self.dist.is_rows:
+            k = self.dist.choose(rng)
+            a = np.asarray(_apply_op(self.op, a0, np.asarray(self.dist.values[k], dtype=float).reshape(a0.shape)),
+                           dtype=float)
+            vals["choice"] = float(k)
+        else:
+            a = np.asarray(_apply_op(self.op, a0, self.dist.sample(rng, a0.size).reshape(a0.shape)), dtype=float)
+        for idx in np.ndindex(a.shape):
+            vals["[" + "][".join(str(i) for i in idx) + "]"] = float(a[idx])
+        return set_field(scn, self.path, a), vals
+
+    def check(self, base, where):
+        v0 = get_field(base, self.path)
+        if self.kind == "int" and (self.dist.kind != "choice" or any(float(v) != int(v) for v in self.dist.values)
+                                   or self.op not in ("set", "add")):
+            raise ConfigError(f"{where}: {self.field} is an integer: it takes dist = 'choice' of integers with "
+                              "op = 'set' or 'add'")
+        a0 = np.asarray(v0, dtype=float)
+        if self.index:
+            if len(self.index) != a0.ndim or any(not -n <= i < n for i, n in zip(self.index, a0.shape)):
+                raise ConfigError(f"{where}: index {list(self.index)} is outside {self.field}, of shape "
+                                  f"{list(a0.shape)} in the base scenario")
+            a0 = np.asarray(a0[self.index])
+        if self.dist.is_rows:
+            if self.index or self.kind != "array":
+                raise ConfigError(f"{where}.values: rows of values apply to a whole vector field, not to "
+                                  f"{self.name} (give numbers)")
+            n = len(self.dist.values[0])
+            if n != a0.size:
+                raise ConfigError(f"{where}.values: each row needs {a0.size} numbers ({self.field} has shape "
+                                  f"{list(a0.shape)} in the base scenario), got {n}")
+        if a0.size == 0:
+            raise ConfigError(f"{where}: the base scenario has no elements in {self.field}")
+        if self.op in ("scale", "percent") and np.any(a0 == 0.0):
+            raise ConfigError(f"{where}: op {self.op!r} of a zero nominal value does nothing")
+
+    def column_unit(self, suffix):
+        return "-" if suffix == "choice" else _field_unit(self.field)
+
+    def describe(self):
+        d = {"field": self.field, "op": self.op, **self.dist.describe()}
+        if self.index:
+            d["index"] = list(self.index)
+        return d
+
+
+def _parse_field(kind, table, where):
+    from flexsat.config import _LEAVES, parse_field_path
+
+    try:
+        dotted, index = parse_field_path(kind)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    leaf = _LEAVES[dotted]
+    if leaf.kind not in ("float", "int", "array"):
+        raise ConfigError(f"{where}: {dotted} is a {leaf.kind} field; a dispersion sets numbers (float, integer or "
+                          "array fields)")
+    _check_keys(table, _DIST_KEYS + ("op",), where)
+    dist = Distribution.from_table(table, where, allow_rows=leaf.kind == "array" and not index)
+    return FieldDispersion(name=kind, field=dotted, index=index, dist=dist, op=_parse_op(table, where, "set"),
+                           kind=leaf.kind)
 
 
 # --------------------------------------------------------------------------------------------
@@ -560,6 +746,9 @@ class SensorSeedDispersion(Dispersion):
 
     def describe(self):
         return {"field": "sensors.seed", "dist": "integers", "low": 0, "high": 2**53}
+
+    def column_unit(self, suffix):
+        return "-"
 
 
 def _parse_scalar(kind, table, where):
@@ -638,10 +827,17 @@ _PARSERS: dict[str, Callable[[str, Mapping[str, Any], str], Dispersion]] = {
 
 def parse_dispersion(kind: str, table: Mapping[str, Any], where: str) -> Dispersion:
     """Build the dispersion ``[dispersion.<kind>]`` from its table; ``where`` prefixes error messages."""
-    if kind not in _PARSERS:
-        raise ConfigError(f"{where}: unknown dispersion {kind!r} (one of {', '.join(APPLY_ORDER)})")
+    if kind not in _PARSERS and "." not in kind:
+        import difflib
+
+        m = difflib.get_close_matches(kind, APPLY_ORDER, n=1, cutoff=0.6)
+        hint = f"did you mean {m[0]!r}? " if m else ""
+        raise ConfigError(f"{where}: unknown dispersion {kind!r} ({hint}one of {', '.join(APPLY_ORDER)}, or a "
+                          "scenario field path such as \"spacecraft.modes.zeta[1]\")")
     if not isinstance(table, dict):
         raise ConfigError(f"{where}: expected a table")
+    if kind not in _PARSERS:
+        return _parse_field(kind, table, where)
     return _PARSERS[kind](kind, table, where)
 
 

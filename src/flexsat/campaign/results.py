@@ -43,11 +43,13 @@ import platform
 import sys
 import uuid
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .cases import DISP_PREFIX, META_COLUMNS, METRIC_PREFIX
+from flexsat.signals import with_units
+
+from .cases import DISP_PREFIX, META_COLUMNS, METRIC_PREFIX, column_units
 from .spec import Campaign, CampaignError
 
 __all__ = ["ResultStore", "rows_to_table", "read_summary", "read_provenance", "read_trajectories",
@@ -139,11 +141,12 @@ def _column_order(names: Iterable[str]) -> list[str]:
     return meta + disp + metric + rest
 
 
-def rows_to_table(rows: Sequence[dict]):
+def rows_to_table(rows: Sequence[dict], units: Mapping[str, str] | None = None):
     """A :class:`pyarrow.Table` of result rows, with fixed column types and order.
 
     ``index`` int64; ``variant``, ``seed_*``, ``status``, ``error`` strings; ``success`` bool;
-    everything else float64 (missing values are null).
+    everything else float64 (missing values are null). ``units``: ``column -> unit``, written into each
+    field's metadata (key ``unit``, as ``flexsat simulate`` writes ``trajectory.parquet``).
     """
     import pyarrow as pa
 
@@ -157,7 +160,8 @@ def rows_to_table(rows: Sequence[dict]):
         if typ == pa.float64():
             vals = [None if v is None else float(v) for v in vals]
         arrays.append(pa.array(vals, type=typ))
-    return pa.Table.from_arrays(arrays, names=names)
+    table = pa.Table.from_arrays(arrays, names=names)
+    return with_units(table, units) if units else table
 
 
 def _concat(tables):
@@ -193,6 +197,10 @@ class ResultStore:
         self.summary_path = self.dir / _SUMMARY
         self.provenance_path = self.dir / _PROVENANCE
         self.trajectories_dir = self.dir / _TRAJ
+        self.campaign: Campaign | None = None  # set by open(): the units of the dispersed columns
+
+    def _units(self, names) -> dict[str, str]:
+        return column_units(self.campaign, names) if self.campaign is not None else {}
 
     # ---------------------------------------------------------------- sessions
     def open(self, campaign: Campaign, *, resume: bool, command: Sequence[str] | None = None,
@@ -209,6 +217,7 @@ class ResultStore:
         """
         from flexsat import __version__
 
+        self.campaign = campaign
         host = host_info_default() if host_info is None else bool(host_info)
         cmd = list(command or [])
         session = {"started_utc": _now(), "finished_utc": None, "command": cmd if host else _without_paths(cmd),
@@ -376,7 +385,8 @@ class ResultStore:
             return None
         idx = [r["index"] for r in rows]
         path = self.parts_dir / f"part-{min(idx):09d}-{max(idx):09d}-{uuid.uuid4().hex[:10]}.parquet"
-        _atomic_write_table(path, rows_to_table(rows))
+        names = {k for r in rows for k in r}
+        _atomic_write_table(path, rows_to_table(rows, self._units(names)))
         return path
 
     def consolidate(self, variant_order: Sequence[str] | None = None):
@@ -388,6 +398,7 @@ class ResultStore:
             return None
         df = _dedupe_sorted(t, variant_order)
         table = pa.Table.from_pandas(df, schema=t.schema, preserve_index=False)
+        table = with_units(table, self._units(table.column_names))
         _atomic_write_table(self.summary_path, table)
         return df
 
@@ -399,8 +410,11 @@ class ResultStore:
         import pyarrow as pa
 
         self.trajectories_dir.mkdir(parents=True, exist_ok=True)
+        from flexsat import signals
+
         path = self.trajectory_path(index, variant)
-        _atomic_write_table(path, pa.Table.from_pandas(df, preserve_index=False))
+        units = dict(getattr(df, "attrs", {}).get("units") or signals.units(signals.SIM_SIGNALS, list(df.columns)))
+        _atomic_write_table(path, with_units(pa.Table.from_pandas(df, preserve_index=False), units))
         return path
 
     def write_manifest(self, entries: list[dict]) -> None:

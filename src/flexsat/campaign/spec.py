@@ -235,11 +235,12 @@ def known_metric_names() -> set[str] | None:
     Tuple-valued fields appear as ``name_1``, ``name_2``, ...: any ``name_<k>`` is accepted.
     """
     try:
-        from flexsat.metrics import Metrics, TrackingMetrics
+        from flexsat.metrics import METRIC_UNITS, Metrics, TrackingMetrics
     except ImportError:  # pragma: no cover - metrics is part of the package
         return None
     track = {f"track_{f.name}" for f in dataclasses.fields(TrackingMetrics)}
-    return {f.name for f in dataclasses.fields(Metrics)} | track
+    hold = {k for k in METRIC_UNITS if k.startswith(("hold_", "ape_", "rpe_", "knowledge_")) or k == "T_jit_max"}
+    return {f.name for f in dataclasses.fields(Metrics)} | track | hold
 
 
 def _metric_known(name: str, known: set[str] | None) -> bool:
@@ -409,6 +410,7 @@ def loads_campaign(text: str, source: str = "<string>", *, base_dir: str | Path 
     for kind, d in disps.items():
         check_effective(d, base, set(disps), f"{source}: dispersion.{kind}")
     ordered = tuple(disps[k] for k in APPLY_ORDER if k in disps)
+    ordered += tuple(d for k, d in disps.items() if k not in APPLY_ORDER)  # field paths: after, in file order
 
     # output plan
     o = _typed(doc, "output", dict, "", source, default={})
