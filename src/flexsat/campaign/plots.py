@@ -20,24 +20,19 @@ import numpy as np
 from .stats import VariantSummary, ecdf
 
 __all__ = ["plot_metric_cdf", "plot_success_rates", "plot_metric_vs_parameters", "plot_error_envelopes",
+           "scatter_style",
            "dispersed_columns"]
 
 
 
-#: Units of the metrics of :class:`flexsat.metrics.Metrics`, for axis labels.
-METRIC_UNITS = {
-    "settle": "s", "t_min": "s", "eta_settle": "s", "peak_torque": "N m", "final_error_deg": "deg",
-    "max_error_late_deg": "deg", "peak_eta": "kg^1/2 m", "final_hw_norm": "N m s", "final_Hb_norm": "N m s",
-    "ledger_residual": "N m s",
-}
-
-
 def metric_label(metric: str) -> str:
-    """``"settle_time [s]"``-style axis label for a metric name (no unit when unknown)."""
-    for prefix, unit in METRIC_UNITS.items():
-        if metric.startswith(prefix):
-            return f"{metric} [{unit}]"
-    return metric
+    """``"settle_time [s]"``-style axis label for a metric name (the unit of :func:`flexsat.metrics.metric_unit`;
+    none when unknown or dimensionless)."""
+    from flexsat.metrics import metric_unit
+
+    unit = metric_unit(metric)
+    return f"{metric} [{unit}]" if unit and unit != "-" else metric
+
 
 def _new(ax=None, figsize=(6.4, 4.0)):
     if ax is not None:
@@ -94,11 +89,12 @@ def plot_success_rates(summaries: Sequence[VariantSummary], *, ax=None):
     lo = np.array([s.ci_low for s in summaries], dtype=float)
     hi = np.array([s.ci_high for s in summaries], dtype=float)
     x = np.arange(len(names))
+    rate, lo, hi = 100.0 * rate, 100.0 * lo, 100.0 * hi
     ax.bar(x, np.nan_to_num(rate), color=[colors[n] for n in names], alpha=0.8)
     ax.errorbar(x, rate, yerr=[rate - lo, hi - rate], fmt="none", ecolor="k", capsize=4)
     ax.set_xticks(x, names)
-    ax.set_ylim(0.0, 1.05)
-    ax.set_ylabel("success rate (Wilson 95 %)")
+    ax.set_ylim(0.0, 105.0)
+    ax.set_ylabel("success rate (%, Wilson 95 %)")
     ax.grid(True, axis="y", alpha=0.3)
     return fig, ax
 
@@ -134,6 +130,11 @@ def plot_metric_vs_parameters(df, metric: str = "settle_time", *, params: Sequen
                               variants: Sequence[str] | None = None, ncols: int = 4, fig=None):
     """Scatter of ``metric`` (ok runs) against each dispersed value; one panel per parameter.
 
+    Readable at a few hundred runs: the marker size and opacity fall with the number of points per variant
+    (:func:`scatter_style`), each variant gets its binned median as a line (gid ``"median"``: ten bins of equal
+    count), a discrete parameter (a choice, at most ten distinct values) is spread a little about each value,
+    and a metric spanning more than two decades of positive values is drawn on a log scale.
+
     Returns ``(fig, axes)`` with ``axes`` a flat list.
     """
     from matplotlib.figure import Figure
@@ -148,6 +149,7 @@ def plot_metric_vs_parameters(df, metric: str = "settle_time", *, params: Sequen
         fig = Figure(figsize=(2.8 * ncols, 2.2 * nrows + 0.4), layout="constrained")
     axes = list(np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel())
     col = f"metric.{metric}"
+    units = dict(getattr(df, "attrs", {}).get("units", {}))
     ok = df[df["status"] == "ok"]
     y_all = ok[col].to_numpy(dtype=float) if col in ok.columns else np.zeros(0)
     fin = y_all[np.isfinite(y_all)]
@@ -159,13 +161,26 @@ def plot_metric_vs_parameters(df, metric: str = "settle_time", *, params: Sequen
                 continue
             x = sub[p].to_numpy(dtype=float)
             y = sub[col].to_numpy(dtype=float)
-            f = np.isfinite(y)
-            ax.scatter(x[f], y[f], s=6, alpha=0.5, color=colors[v], label=v, rasterized=True, linewidths=0)
+            f = np.isfinite(y) & np.isfinite(x)
+            size, alpha = scatter_style(int(f.sum()))
+            levels = np.unique(x[np.isfinite(x)])
+            discrete = 1 < levels.size <= 10
+            xs = x
+            if discrete:  # a choice: spread the points about each value, a fixed pattern (reproducible figures)
+                step = float(np.min(np.diff(levels)))
+                xs = x + 0.15 * step * np.sin(np.arange(x.size) * 2.399963)
+            ax.scatter(xs[f], y[f], s=size, alpha=alpha, color=colors[v], label=f"{v} (n = {int(f.sum())})",
+                       rasterized=True, linewidths=0)
+            if f.sum() >= 20:
+                bx, by = _binned_median(x[f], y[f], levels if discrete else None)
+                ax.plot(bx, by, color=colors[v], linewidth=1.4, gid="median")
             inf = np.isinf(y)
             if inf.any():
-                ax.scatter(x[inf], np.full(inf.sum(), top), marker="x", s=14, color=colors[v])
-        ax.set_xlabel(p.removeprefix("disp."), fontsize="small")
+                ax.scatter(xs[inf], np.full(inf.sum(), top), marker="x", s=14, color=colors[v])
+        ax.set_xlabel(_unit_label(p.removeprefix("disp."), units.get(p, "")), fontsize="small")
         ax.set_ylabel(metric_label(metric), fontsize="small")
+        if fin.size and fin.min() > 0 and fin.max() / fin.min() > 100.0:
+            ax.set_yscale("log")
         ax.tick_params(labelsize="x-small")
         ax.grid(True, alpha=0.3)
     for ax in axes[len(params):]:
@@ -174,8 +189,29 @@ def plot_metric_vs_parameters(df, metric: str = "settle_time", *, params: Sequen
         axes[0].legend(fontsize="x-small")
     else:
         axes[0].text(0.5, 0.5, "no dispersed parameter", ha="center", va="center", transform=axes[0].transAxes)
-    fig.suptitle(f"{metric} against the dispersed values (x: never settled)")
+    fig.suptitle(f"{metric} against the dispersed values (lines: binned medians; x: never settled)")
     return fig, axes
+
+
+def scatter_style(n: int) -> tuple[float, float]:
+    """``(marker size in pt^2, alpha)`` for ``n`` points of one variant: 16 and 0.8 up to 25 points, falling as
+    ``1 / sqrt(n)`` to 3 and 0.15, so that a few hundred runs show their density rather than a blot."""
+    k = np.sqrt(25.0 / max(int(n), 1))
+    return float(np.clip(16.0 * k, 3.0, 16.0)), float(np.clip(0.8 * k, 0.15, 0.8))
+
+
+def _binned_median(x: np.ndarray, y: np.ndarray, levels=None) -> tuple[np.ndarray, np.ndarray]:
+    """Median of ``y`` per value of a discrete ``x`` (``levels``), else in ten bins of equal count."""
+    if levels is not None:
+        keep = [lv for lv in levels if np.any(x == lv)]
+        return np.asarray(keep), np.array([np.median(y[x == lv]) for lv in keep])
+    order = np.argsort(x, kind="stable")
+    bins = np.array_split(order, min(10, max(1, x.size // 5)))
+    return np.array([np.median(x[b]) for b in bins]), np.array([np.median(y[b]) for b in bins])
+
+
+def _unit_label(name: str, unit: str) -> str:
+    return f"{name} ({unit})" if unit and unit != "-" else name
 
 
 def plot_error_envelopes(trajectories: dict, *, q: Sequence[float] = (5, 50, 95), ax=None,

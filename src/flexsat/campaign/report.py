@@ -43,6 +43,24 @@ def _fmt(x) -> str:
     return f"{x:.4g}"
 
 
+def _pct(x) -> str:
+    """A fraction as a percentage, ``"97.5 %"``."""
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return html.escape(str(x))
+    return "&ndash;" if math.isnan(x) else f"{100.0 * x:.1f} %"
+
+
+def _shown_path(path, full: bool) -> str:
+    """The campaign file's name (``full``: the path as recorded)."""
+    import os
+
+    if path is None:
+        return "None"
+    return str(path) if full else os.path.basename(str(path).rstrip("/\\")) or str(path)
+
+
 def _table(headers: Sequence[str], rows: Sequence[Sequence], cls: str = "") -> str:
     h = "".join(f"<th>{html.escape(str(c))}</th>" for c in headers)
     body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
@@ -61,7 +79,8 @@ figure{margin:1em 0}figure img{max-width:100%}figcaption{font-size:.85em;color:#
 
 
 def build_report_html(provenance: dict, summaries: Sequence[VariantSummary], *, figures: Sequence[tuple] = (),
-                      worst: dict | None = None, errors: Sequence[tuple] = (), dpi: int = 110) -> str:
+                      worst: dict | None = None, errors: Sequence[tuple] = (), dpi: int = 110,
+                      full_paths: bool = False) -> str:
     """The report page.
 
     Parameters
@@ -71,6 +90,8 @@ def build_report_html(provenance: dict, summaries: Sequence[VariantSummary], *, 
     figures : ``[(caption, matplotlib Figure), ...]``, embedded in order.
     worst : ``{variant: DataFrame}`` of the worst runs (index, status, metrics, dispersed values).
     errors : ``[(variant, status, message, count), ...]`` of failed and invalid rows.
+    full_paths : show the campaign file's path as recorded; by default its file name only (a report is shared;
+        the full path stays in ``provenance.json``).
     """
     camp = provenance.get("campaign", {})
     name = html.escape(str(camp.get("name", "campaign")))
@@ -85,7 +106,7 @@ def build_report_html(provenance: dict, summaries: Sequence[VariantSummary], *, 
         ("flexsat", provenance.get("flexsat_version")), ("created (UTC)", provenance.get("created_utc")),
         ("last session", f"{last.get('started_utc')} to {last.get('finished_utc')}, {last.get('executor')}"),
         ("fingerprint", provenance.get("fingerprint")),
-        ("campaign file", f"{provenance.get('campaign_file', {}).get('path')} "
+        ("campaign file", f"{_shown_path(provenance.get('campaign_file', {}).get('path'), full_paths)} "
                           f"(sha256 {provenance.get('campaign_file', {}).get('sha256', '')[:16]}...)"),
         ("platform", provenance.get("platform", {}).get("platform")),
         ("seeding", provenance.get("seeding")),
@@ -98,12 +119,18 @@ def build_report_html(provenance: dict, summaries: Sequence[VariantSummary], *, 
         ". Rates are over valid runs (ok + failed) with Wilson 95 % intervals; invalid dispersed cases are "
         "counted apart.</p>")
     metrics = list(dict.fromkeys(m for s in summaries for m in s.percentiles))
-    headers = ["variant", "valid", "ok", "failed", "invalid", "success", "rate", "95 % CI"] + [
-        f"{m} p5 / p50 / p95" for m in metrics]
+    from flexsat.metrics import metric_unit
+
+    def unit(m):
+        u = metric_unit(m)
+        return f" ({u})" if u and u != "-" else ""
+
+    headers = ["variant", "valid", "ok", "failed", "invalid", "success", "success rate", "95 % CI"] + [
+        f"{m}{unit(m)} p5 / p50 / p95" for m in metrics]
     rows = []
     for s in summaries:
         row = [html.escape(s.variant), s.n_valid, s.n_ok, s.n_failed, s.n_invalid, s.n_success,
-               _fmt(s.success_rate), f"[{_fmt(s.ci_low)}, {_fmt(s.ci_high)}]"]
+               _pct(s.success_rate), f"[{_pct(s.ci_low)}, {_pct(s.ci_high)}]"]
         row += [" / ".join(_fmt(x) for x in s.percentiles.get(m, ())) for m in metrics]
         rows.append(row)
     parts.append("<h2>Summary per variant</h2>" + _table(headers, rows))
@@ -113,9 +140,11 @@ def build_report_html(provenance: dict, summaries: Sequence[VariantSummary], *, 
             parts.append(f"<figure><img alt='{html.escape(caption)}' src='{figure_to_data_uri(fig, dpi)}'>"
                          f"<figcaption>{html.escape(caption)}</figcaption></figure>")
     if worst:
-        parts.append("<h2>Worst runs</h2>")
+        k = max((len(w) for w in worst.values()), default=0)
+        parts.append(f"<h2>Worst runs</h2><p class='small'>Up to {k} per variant (output.worst of the campaign file): "
+                     "failed runs first, then by the ranking metric.</p>")
         for v, wdf in worst.items():
-            cols = list(wdf.columns)
+            cols = [c + unit(c[len("metric."):]) if c.startswith("metric.") else c for c in wdf.columns]
             parts.append(f"<h3>{html.escape(v)}</h3>")
             parts.append(_table(cols, [[_fmt(x) if not isinstance(x, str) else html.escape(x) for x in r]
                                        for r in wdf.itertuples(index=False)]))

@@ -446,16 +446,20 @@ def read_summary(directory: str | Path):
     """The summary table of a campaign folder as a DataFrame.
 
     Uses ``summary.parquet`` when it is at least as new as every part, else consolidates the
-    parts in memory (an interrupted campaign can be inspected before it is resumed).
+    parts in memory (an interrupted campaign can be inspected before it is resumed). The columns' units
+    (the Parquet field metadata) are in ``DataFrame.attrs["units"]``.
     """
-    import pandas as pd
+    import pyarrow.parquet as pq
 
     store = ResultStore(directory)
     parts = store.part_files()
     if store.summary_path.is_file() and all(
         p.stat().st_mtime_ns <= store.summary_path.stat().st_mtime_ns for p in parts
     ):
-        return pd.read_parquet(store.summary_path)
+        t = pq.read_table(store.summary_path)
+        df = t.to_pandas()
+        df.attrs["units"] = _units_of(t)
+        return df
     t = _concat(store._read_parts())
     if t is None:
         raise CampaignError(f"{directory} holds no results yet")
@@ -463,7 +467,14 @@ def read_summary(directory: str | Path):
         order = read_provenance(directory).get("variant_order")
     except CampaignError:
         order = None
-    return _dedupe_sorted(t, order)
+    df = _dedupe_sorted(t, order)
+    df.attrs["units"] = _units_of(t)
+    return df
+
+
+def _units_of(table) -> dict[str, str]:
+    """``column -> unit`` from the field metadata of a table."""
+    return {f.name: f.metadata[b"unit"].decode() for f in table.schema if f.metadata and b"unit" in f.metadata}
 
 
 def read_trajectories(directory: str | Path) -> list[dict]:

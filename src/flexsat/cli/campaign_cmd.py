@@ -47,7 +47,9 @@ def register(subparsers) -> None:
     p.add_argument("--runs", type=int, default=None, metavar="N", help="override the number of runs of the file")
     p.add_argument("--chunk-size", type=int, default=None, metavar="N", help="runs per work unit (default: automatic)")
     p.add_argument("--no-trajectories", action="store_true", help="do not re-run the worst/sampled runs for trajectories")
-    p.add_argument("--worst", type=int, default=3, metavar="K", help="worst runs to print per variant (default 3)")
+    p.add_argument("--worst", type=int, default=None, metavar="K",
+                   help="worst runs to print per variant (default: output.worst of the campaign file, 5 unless set; "
+                        "the same K the report lists and the trajectories keep)")
     p.add_argument("--run-fn", default=None, metavar="MODULE:FUNC",
                    help="advanced: run function scenario -> {metric: float} (default: simulate + compute_metrics)")
     p.add_argument("--trajectory-fn", default=None, metavar="MODULE:FUNC",
@@ -63,6 +65,10 @@ def register(subparsers) -> None:
     r.add_argument("--html", default=None, metavar="FILE", help="report path (default DIR/report.html)")
     r.add_argument("--metric", default=None, metavar="NAME",
                    help="metric of the CDF and scatter plots (default: output.cdf_metric of the campaign)")
+    r.add_argument("--worst", type=int, default=None, metavar="K",
+                   help="worst runs to list per variant (default: output.worst of the campaign file, 5 unless set)")
+    r.add_argument("--full-paths", action="store_true",
+                   help="show the campaign file's path as recorded (default: its file name only)")
     r.set_defaults(func=_report)
 
     q = subparsers.add_parser(
@@ -121,7 +127,7 @@ def _fmtv(x) -> str:
     return f"{x:.4g}"
 
 
-def print_summary(df, summaries, campaign_desc: dict, *, worst: int = 3, rank_by: str = "final_error_deg",
+def print_summary(df, summaries, campaign_desc: dict, *, worst: int = 5, rank_by: str = "final_error_deg",
                   rank_order: str = "desc", out=None) -> None:
     """Per variant: success rate with Wilson 95 % CI, percentiles, worst runs with dispersed values."""
     out = sys.stdout if out is None else out  # resolved per call: sys.stdout may be replaced
@@ -138,14 +144,20 @@ def print_summary(df, summaries, campaign_desc: dict, *, worst: int = 3, rank_by
               f"success {s.n_success}/{s.n_valid} = {100 * s.success_rate:.1f} % "
               f"[{100 * s.ci_low:.1f}, {100 * s.ci_high:.1f}] (Wilson 95 %)", file=out)
         if s.percentiles:
+            from flexsat.metrics import metric_unit
+
             w = max(len(m) for m in s.percentiles)
-            print(f"  {'metric (ok runs)':<{w}}  {'p5':>10} {'p50':>10} {'p95':>10}", file=out)
+            print(f"  {'metric (ok runs)':<{w}}  {'p5':>10} {'p50':>10} {'p95':>10}  unit", file=out)
             for m, (a, b, c) in s.percentiles.items():
-                print(f"  {m:<{w}}  {_fmtv(a):>10} {_fmtv(b):>10} {_fmtv(c):>10}", file=out)
+                print(f"  {m:<{w}}  {_fmtv(a):>10} {_fmtv(b):>10} {_fmtv(c):>10}  {metric_unit(m)}", file=out)
         if worst > 0:
+            from flexsat.metrics import metric_unit
+
             wr = worst_runs(df, s.variant, rank_by, worst, rank_order)
             if len(wr):
-                print(f"  worst runs (failed first, then by {rank_by} {rank_order}):", file=out)
+                unit = metric_unit(rank_by)
+                print(f"  {len(wr)} worst runs (failed first, then by {rank_by}{f' ({unit})' if unit else ''} "
+                      f"{rank_order}):", file=out)
             col = f"metric.{rank_by}"
             for _, r in wr.iterrows():
                 val = _fmtv(r[col]) if col in r.index and not (r["status"] != "ok" and math.isnan(r[col])) else "n/a"
@@ -206,7 +218,8 @@ def _campaign(args: argparse.Namespace) -> int:
         return 0
     print(f"{outcome.n_new} rows run, {outcome.n_skipped} already done, in {outcome.elapsed_s:.1f} s; "
           f"results in {out}/summary.parquet", file=sys.stderr)
-    print_summary(outcome.summary, outcome.summaries, campaign.describe(), worst=args.worst,
+    print_summary(outcome.summary, outcome.summaries, campaign.describe(),
+                  worst=campaign.output.worst if args.worst is None else args.worst,
                   rank_by=campaign.output.rank_by, rank_order=campaign.output.rank_order)
     ntraj = sum(1 for e in outcome.trajectories if e.get("file"))
     if outcome.trajectories:
@@ -257,15 +270,19 @@ def _report(args: argparse.Namespace) -> int:
     show = ["index", "status", f"metric.{rank_by}"] + [c for c in (f"metric.{metric}",) if c != f"metric.{rank_by}"]
     show += plots.dispersed_columns(df)
     worst = {}
+    from flexsat.campaign.spec import OutputPlan
+
+    k = int(outp.get("worst", OutputPlan.worst)) if args.worst is None else args.worst
     for v in variants:
-        w = worst_runs(df, v, rank_by, 10, outp.get("rank_order", "desc"))
+        w = worst_runs(df, v, rank_by, k, outp.get("rank_order", "desc"))
         worst[v] = w[[c for c in show if c in w.columns]]
     bad = df[df["status"] != "ok"]
     errors = []
     if len(bad):
         for (v, st, msg), n in bad.groupby(["variant", "status", "error"], dropna=False).size().items():
             errors.append((v, st, None if isinstance(msg, float) else msg, int(n)))
-    page = build_report_html(prov, summaries, figures=[(c, f) for c, f, _ in figs], worst=worst, errors=errors)
+    page = build_report_html(prov, summaries, figures=[(c, f) for c, f, _ in figs], worst=worst, errors=errors,
+                             full_paths=args.full_paths)
     html_path = Path(args.html) if args.html else d / "report.html"
     html_path.write_text(page, encoding="utf-8")
     print(f"wrote {html_path} and {len(figs)} figures in {fdir}")
@@ -274,7 +291,7 @@ def _report(args: argparse.Namespace) -> int:
 
 def _rerun(args: argparse.Namespace) -> int:
     from flexsat.campaign import case_scenario, load_campaign
-    from flexsat.metrics import compute_metrics
+    from flexsat.metrics import metric_unit, run_metrics
     from flexsat.sim import simulate
 
     path = _resolve_campaign_path(args.campaign)
@@ -290,8 +307,9 @@ def _rerun(args: argparse.Namespace) -> int:
 
         Path(args.scenario_out).write_text(dumps_scenario(scn), encoding="utf-8")
     res = simulate(scn)
-    for k, v in compute_metrics(res, scn).as_dict().items():
-        print(f"{k} = {_fmtv(v)}")
+    for k, v in run_metrics(res, scn).items():
+        unit = metric_unit(k)
+        print(f"{k} = {_fmtv(v)}" + (f" {unit}" if unit and unit != "-" and math.isfinite(v) else ""))
     if args.out:
         res.to_parquet(args.out)
         print(f"wrote {args.out}", file=sys.stderr)
