@@ -142,6 +142,8 @@ RULE_CASES = [
      "outage_end = [2.0, 4.0]\n",
      [("sensors.star_tracker.outage_end", "window 1 ends"), ("sensors.star_tracker.outage_start", "covers t = 0"),
       ("navigation.mode", "needs sensors.kind")]),
+    (["orbit_frames_circular"], '[reference]\nkind = "nadir"\n[environment.orbit]\nkind = "keplerian"\ne = 0.01\n'
+     + OTHER, [("environment.orbit.e", "needs a circular orbit"), OTHER_HIT]),
 ]
 
 

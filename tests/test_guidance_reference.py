@@ -35,8 +35,8 @@ KINDS = {
     "inertial_quaternion": '[reference]\nkind = "inertial"\nattitude_kind = "quaternion"\n'
                            "target = [0.5, 0.5, -0.5, 0.5]\n",
     "spin": '[reference]\nkind = "spin"\ntarget = [10.0, 20.0, 30.0]\nomega_RN_N = [0.01, -0.02, 0.03]\n',
-    "nadir": '[reference]\nkind = "nadir"\ninclination = 97.4\nraan = 30.0\narg_latitude = 10.0\n',
-    "hill": '[reference]\nkind = "hill"\naltitude = 700e3\ninclination = 51.6\nraan = -40.0\n',
+    "nadir": '[reference]\nkind = "nadir"\n[environment.orbit]\ni_deg = 97.4\nraan_deg = 30.0\nf0_deg = 10.0\n',
+    "hill": '[reference]\nkind = "hill"\n[environment.orbit]\na = 7078137.0\ni_deg = 51.6\nraan_deg = -40.0\n',
     "slew": '[reference]\nkind = "slew"\ntarget = [-20.0, 35.0, 60.0]\nt_start = 3.0\n',
     "slew_versine_zvd": '[reference]\nkind = "slew"\ntarget = [-20.0, 35.0, 60.0]\nprofile = "versine"\n'
                         'shaper = "zvd"\n',
@@ -131,9 +131,9 @@ def test_spin_turns_at_the_constant_rate_about_its_inertial_axis():
 def test_orbit_reference_turns_at_the_orbit_rate_about_the_orbit_normal(frame):
     scn = _scn(KINDS[frame])
     ref = build_reference(scn)
-    r = scn.reference
-    orbit = CircularOrbit.from_altitude(r.altitude, r.inclination, r.raan, r.arg_latitude)
-    n = math.sqrt(MU_EARTH / (R_EARTH + r.altitude) ** 3)
+    o = scn.environment.orbit  # the run's one orbit (docs/guidance.md)
+    orbit = CircularOrbit.from_altitude(o.a - R_EARTH, o.i_deg, o.raan_deg, o.argp_deg + o.f0_deg)
+    n = math.sqrt(MU_EARTH / o.a ** 3)
     t = np.linspace(0.0, orbit.period, 37)
     s = ref.sample(t)
     rN, vN = orbit.state(t)

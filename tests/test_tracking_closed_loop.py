@@ -185,7 +185,8 @@ def test_nadir_pointing_acquires_and_holds_the_nadir_frame():
     from flexsat.guidance import build_reference
 
     scn = _case("S0", "hybrid", 200.0)
-    scn = replace(scn, reference=replace(scn.reference, kind="nadir", altitude=500e3, inclination=45.0),
+    scn = replace(scn, reference=replace(scn.reference, kind="nadir"),
+                  environment=replace(scn.environment, orbit=replace(scn.environment.orbit, a=6878137.0, i_deg=45.0)),
                   wheels=replace(scn.wheels, actuator="ideal"), sim=replace(scn.sim, dt=0.01, dt_log=0.1))
     ref = build_reference(scn)
     s0, w0, _ = ref.sample(np.zeros(1))

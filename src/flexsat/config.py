@@ -121,6 +121,7 @@ __all__ = [
     "load_builtin",
     "builtin_names",
     "resolve_scenario",
+    "MissingScenarioFile",
     "load",
     "parse_field_path",
     "field_unit",
@@ -389,6 +390,16 @@ def _other_sections_with(key: str) -> list[str]:
 
 
 
+_ORBIT_MOVED = ("the run has one orbit, [environment.orbit] (a = 6378137 m + altitude, i_deg, raan_deg, "
+                "argp_deg + f0_deg = the argument of latitude), which the nadir and hill frames read")
+#: Keys that were removed, with where their fact lives now (one owner for every fact).
+MOVED_KEYS = {
+    "reference.altitude": _ORBIT_MOVED, "reference.inclination": _ORBIT_MOVED, "reference.raan": _ORBIT_MOVED,
+    "reference.arg_latitude": _ORBIT_MOVED,
+    "reference.h_w_max": "the wheels' momentum capacity is min I_w * Omega_max of [wheels] (set wheels.Omega_max)",
+}
+
+
 def _merge(target: dict, data: Mapping, schema: dict, prefix: str, source: str, explicit: set,
            problems: list[str], bad: set) -> None:
     """Overlay ``data`` (one table of the file) onto ``target`` (plain dict of the same section).
@@ -398,6 +409,9 @@ def _merge(target: dict, data: Mapping, schema: dict, prefix: str, source: str, 
     """
     for key, value in data.items():
         path = f"{prefix}{key}"
+        if key not in schema and path in MOVED_KEYS:
+            problems.append(str(_cfg_err(source, path, f"no longer a key: {MOVED_KEYS[path]}")))
+            continue
         if key not in schema:
             hint = _suggest(key, schema.keys())
             if not hint:
@@ -648,6 +662,11 @@ def _load_path(path: Path, chain: tuple) -> Scenario:
     return _from_dict(_parse_toml(text, str(path)), str(path), path.parent, chain)
 
 
+class MissingScenarioFile(FileNotFoundError, ConfigError):
+    """:func:`load_scenario` of a path that is not a file: an ``OSError`` (as before) and a :class:`ConfigError`
+    with a one-line message (naming the built-in scenario when the path is one's name)."""
+
+
 def load_scenario(path) -> Scenario:
     """Read a TOML scenario file (partial files allowed; ``base`` paths relative to the file).
 
@@ -659,7 +678,8 @@ def load_scenario(path) -> Scenario:
         names = builtin_names()
         hint = (f" ({str(path)!r} is a built-in scenario: flexsat.load({str(path)!r}) or load_builtin)"
                 if str(path) in names else "")
-        raise ConfigError(f"no scenario file {str(path)!r}{' (a directory)' if p.is_dir() else ''}{hint}")
+        what = "a directory, not a scenario file" if p.is_dir() else "No such file"
+        raise MissingScenarioFile(f"{str(path)!r}: {what}{hint}")
     return _load_path(p, (("file", str(p.resolve())),))
 
 
@@ -1422,7 +1442,7 @@ def _planned_needs_box(scn, sizes):
 
 @_rule("reference.kind", "reference.transition", "reference.times", "reference.targets", "reference.attitude_kind",
        "reference.profile", "reference.ramp_fraction", "reference.shaper", "reference.shaper_modes",
-       "reference.authority_margin", "reference.rate_limit", "reference.h_w_max", "reference.momentum_margin",
+       "reference.authority_margin", "reference.rate_limit", "wheels.I_w", "wheels.Omega_max", "reference.momentum_margin",
        "initial.attitude_kind", "initial.attitude", "spacecraft.J_s", "spacecraft.modes.omega_f",
        "spacecraft.modes.zeta", "wheels.axes", "wheels.tau_max", block=False)
 def _schedule_slews_fit(scn, sizes):
@@ -1439,6 +1459,15 @@ def _schedule_slews_fit(scn, sizes):
         if end > r.times[i + 1]:
             yield "reference.times", (f"the planned slew to target {i} lasts {legs[i].plan.duration:.4g} s and ends "
                                       f"at {end:.4g} s, after times[{i + 1}] = {float(r.times[i + 1])!r} s")
+
+
+@_rule("reference.kind", "environment.orbit.kind", "environment.orbit.e")
+def _orbit_frames_circular(scn, sizes):
+    """The nadir and hill references fly the frames of a circular `environment.orbit` (docs/guidance.md)."""
+    o = scn.environment.orbit
+    if scn.reference.kind in ("nadir", "hill") and o.kind == "keplerian" and o.e != 0.0:
+        yield "environment.orbit.e", (f"{o.e!r}: reference.kind = {scn.reference.kind!r} needs a circular orbit "
+                                      "(kind = 'circular' or e = 0)")
 
 
 @_rule("controller.N_p", "controller.N_u")

@@ -64,6 +64,7 @@ __all__ = [
     "Wheels",
     "WheelLayout",
     "wheel_layout_axes",
+    "wheel_momentum_capacity",
     "PYRAMID_ISOTROPIC_DEG",
     "Faults",
     "Disturbance",
@@ -797,7 +798,7 @@ class ReferenceConfig(_Section):
 
     kind: Literal["regulate", "inertial", "schedule", "spin", "nadir", "hill", "slew"] = param(
         "regulate", "-", "Reference: regulate (sigma_RN = 0), inertial (fixed target), schedule (targets at times), "
-        "spin (constant omega_RN_N from target), nadir or hill (circular orbit), slew (planned rest-to-rest "
+        "spin (constant omega_RN_N from target), nadir or hill (on the circular orbit of environment.orbit), slew (planned rest-to-rest "
         "eigen-axis slew from the initial attitude to target).", "C")
     attitude_kind: AttitudeKind = param(
         "euler321_deg", "-", "How target and targets are given: mrp (3), quaternion (4, scalar first, unit norm) or "
@@ -816,12 +817,6 @@ class ReferenceConfig(_Section):
         "(it must end before times[i+1]), or as a step of sigma_RN.", "C")
     omega_RN_N: np.ndarray = param((0.0,) * 3, "rad/s", "Spin: constant angular velocity of R relative to N, in N.",
                                    "C", shape=(3,))
-    altitude: float = param(500e3, "m", "Nadir/hill: altitude of the circular orbit above R_E = 6378.137 km "
-                            "(semi-major axis a = R_E + altitude; 500 km gives n = 1.107e-3 rad/s).", "C",
-                            range=_GT0)
-    inclination: float = param(45.0, "deg", "Nadir/hill: orbit inclination.", "C", range=between(0.0, 180.0))
-    raan: float = param(0.0, "deg", "Nadir/hill: right ascension of the ascending node.", "C")
-    arg_latitude: float = param(0.0, "deg", "Nadir/hill: argument of latitude at t = 0.", "C")
     t_start: float = param(0.0, "s", "Slew: time the planned slew starts (the initial attitude is held before).",
                            "C", range=_GE0)
     profile: Literal["versine", "jerk_limited"] = param(
@@ -840,10 +835,9 @@ class ReferenceConfig(_Section):
         "C", range=between(0.0, 1.0, lo_open=True))
     rate_limit: float = param(0.05, "rad/s", "Slew: largest planned body rate about the eigen-axis.", "C",
                               range=gt(0.0, allow_inf=True))
-    h_w_max: float = param(math.inf, "N m s", "Slew: per-wheel momentum capacity the planner assumes (inf = no "
-                           "limit).", "C", range=gt(0.0, allow_inf=True))
-    momentum_margin: float = param(0.7, "-", "Slew: fraction of h_w_max the planned momentum may use (0.7 covers "
-                                   "+30 % inertia).", "C", range=between(0.0, 1.0, lo_open=True))
+    momentum_margin: float = param(0.7, "-", "Slew: fraction of the wheels' momentum capacity min_i I_w,i "
+                                   "Omega_max (wheels section; no limit while Omega_max = inf) the planned momentum "
+                                   "may use (0.7 covers +30 % inertia).", "C", range=between(0.0, 1.0, lo_open=True))
 
 
 @dataclass(frozen=True)
@@ -948,7 +942,9 @@ class Navigation(_Section):
 
 @dataclass(frozen=True)
 class OrbitParams(_Section):
-    """Two-body orbit from minimal elements (flexsat.environment.orbit; docs/momentum.md)."""
+    """The run's orbit, two-body from minimal elements (flexsat.environment.orbit; docs/momentum.md): the one
+    statement of the orbit that the environment torques and the nadir / hill reference frames (docs/guidance.md;
+    circular, argument of latitude argp_deg + f0_deg) both read."""
 
     kind: Literal["circular", "keplerian"] = param(
         "circular", "-", "circular (e forced to 0; argp_deg + f0_deg is the argument of latitude) or keplerian.",
@@ -1082,6 +1078,15 @@ class Scenario:
         if self.navigation.mode != "truth":
             parts.append(f"navigation={self.navigation.mode!r}")
         return f"Scenario({self.name!r}: " + ", ".join(parts) + ")"
+
+
+def wheel_momentum_capacity(wheels) -> float:
+    """Per-wheel momentum capacity ``min_i I_w,i Omega_max`` (N m s; ``inf`` while ``Omega_max = inf``): the one
+    statement of it, from the wheels' inertia and speed limit, that the slew planner (``reference.momentum_margin``)
+    and the momentum figures read."""
+    if not math.isfinite(float(wheels.Omega_max)):
+        return math.inf
+    return float(np.min(np.asarray(wheels.I_w, dtype=float))) * float(wheels.Omega_max)
 
 
 def iter_fields(obj):

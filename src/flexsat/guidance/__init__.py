@@ -15,6 +15,7 @@ import numpy as np
 
 from flexsat import attitude as att
 from flexsat.guidance.orbit import CircularOrbit
+from flexsat.params import wheel_momentum_capacity
 from flexsat.guidance.reference import (
     Inertial,
     OrbitPointing,
@@ -69,9 +70,20 @@ def plan_for(scenario, sigma_0, sigma_f, t_start: float) -> SlewPlan:
     r = scenario.reference
     return plan_slew(sigma_0, sigma_f, J=scenario.spacecraft.J_s, G=scenario.wheels.axes,
                      tau_max=float(scenario.wheels.tau_max), authority_margin=r.authority_margin,
-                     rate_limit=r.rate_limit, h_w_max=r.h_w_max, momentum_margin=r.momentum_margin,
+                     rate_limit=r.rate_limit, h_w_max=wheel_momentum_capacity(scenario.wheels),
+                     momentum_margin=r.momentum_margin,
                      profile=r.profile, ramp_fraction=r.ramp_fraction, shaper=reference_shaper(scenario),
                      t_start=t_start)
+
+
+def circular_orbit_of(scenario) -> CircularOrbit:
+    """The :class:`CircularOrbit` of the run's one orbit, ``environment.orbit`` (semi-major axis, inclination,
+    node, argument of latitude ``argp_deg + f0_deg`` at t = 0, ``mu``); the nadir and hill frames read it."""
+    import math
+
+    o = scenario.environment.orbit
+    return CircularOrbit(float(o.a), math.radians(o.i_deg), math.radians(o.raan_deg),
+                         math.radians(o.argp_deg + o.f0_deg), float(o.mu))
 
 
 def build_reference(scenario) -> Reference:
@@ -90,8 +102,7 @@ def build_reference(scenario) -> Reference:
     if kind == "spin":
         return Spin(reference_attitude(r.attitude_kind, r.target), r.omega_RN_N)
     if kind in ("nadir", "hill"):
-        orbit = CircularOrbit.from_altitude(r.altitude, r.inclination, r.raan, r.arg_latitude)
-        return OrbitPointing(orbit, kind)
+        return OrbitPointing(circular_orbit_of(scenario), kind)
     sigma_0 = scenario.initial.sigma_BN
     if kind == "slew":
         return Slew(plan_for(scenario, sigma_0, reference_attitude(r.attitude_kind, r.target), r.t_start))

@@ -424,7 +424,7 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "A planned slew is a rest-to-rest eigen-axis profile sized from nominal data only: the torque box projected "
        "on the axis with authority_margin = 0.25 of the nominal per-wheel box (with +30 % inertia and a wheel at "
        "0.4 effectiveness about 20 % of the delivered box is left for feedback), a rate limit and an optional "
-       "wheel-momentum capacity reference.h_w_max (default inf: the wheels have no capacity parameter). A slew "
+       "wheel-momentum capacity min_i I_w,i Omega_max of the wheels (inf while wheels.Omega_max = inf). A slew "
        "starts from initial.attitude and assumes rest and zero system momentum. A schedule flies each change of "
        "target as a planned slew (transition = \"step\" is available); a slew that overruns the next time is a "
        "configuration error. Shaping (ZV, ZVD, multi-mode by convolution) is optional. Vibration counts as "
