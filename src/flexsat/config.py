@@ -678,7 +678,7 @@ def load_scenario(path) -> Scenario:
         names = builtin_names()
         hint = (f" ({str(path)!r} is a built-in scenario: flexsat.load({str(path)!r}) or load_builtin)"
                 if str(path) in names else "")
-        what = "a directory, not a scenario file" if p.is_dir() else "No such file"
+        what = "Is a directory, not a scenario file" if p.is_dir() else "No such file"
         raise MissingScenarioFile(f"{str(path)!r}: {what}{hint}")
     return _load_path(p, (("file", str(p.resolve())),))
 
