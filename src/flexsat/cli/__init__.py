@@ -17,8 +17,9 @@ No traceback reaches the user unless ``FLEXSAT_DEBUG=1``.
 
 For a command that runs compiled kernels (:data:`COMPILING`), :func:`main` prints :data:`NOTICE` once
 on stderr at the moment numba starts compiling a flexsat kernel (a cold cache: the first run in a
-fresh environment spends about :data:`flexsat.kernels.COLD_COMPILE_S` compiling; later runs load the
-kernels and print nothing). ``flexsat warmup`` (run by ``make setup``) fills the cache ahead;
+fresh environment spends about :data:`flexsat.kernels.COLD_COMPILE_S` compiling, or the time this machine
+measured for its last cold cache (:func:`compile_notice`: the figure only when the whole closed loop
+compiles); later runs load the kernels and print nothing). ``flexsat warmup`` (run by ``make setup``) fills the cache ahead;
 ``reproduce`` and ``campaign`` with ``--jobs`` > 1 on a cold cache run it first, so that the kernels
 are compiled once, not once per worker.
 """
@@ -79,14 +80,92 @@ def _one_line(exc: BaseException) -> str:
     return text or type(exc).__name__
 
 
+#: File (in the kernel cache folder) holding the compile time this machine last measured for a cold cache, s.
+COMPILE_TIME_FILE = "flexsat-compile-seconds.json"
+
+
+def _compile_time_path():
+    import os
+    from pathlib import Path
+
+    base = os.environ.get("NUMBA_CACHE_DIR")
+    return Path(base) / COMPILE_TIME_FILE if base else Path(__file__).resolve().parents[1] / "__pycache__" / COMPILE_TIME_FILE
+
+
+def measured_compile_s() -> float | None:
+    """The compile time last measured on this machine for a cold cache (s), or ``None`` if none was recorded."""
+    import json
+
+    try:
+        v = float(json.loads(_compile_time_path().read_text(encoding="utf-8"))["seconds"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return v if v > 0 else None
+
+
+def compile_notice(cold: bool, measured: float | None) -> str:
+    """The first-run notice: ``"..., about N s"`` only when the key kernels are cold (the whole closed loop
+    compiles), with the figure measured on this machine (else :data:`flexsat.kernels.COLD_COMPILE_S`, the
+    figure measured for the docs); without a figure when only a few kernels compile."""
+    from flexsat.kernels import COLD_COMPILE_S
+
+    if not cold:
+        return f"{NOTICE} (a few kernels)"
+    return f"{NOTICE}, about {measured if measured is not None else COLD_COMPILE_S:.0f} s"
+
+
+class _CompileTimer:
+    """Wall time this process spends inside numba compilations (outermost ones), s."""
+
+    total = 0.0
+    depth = 0
+    t0 = 0.0
+    cold = False
+
+
 def announce_compilation(command: str) -> None:
     """For a command that runs kernels: print the one-line first-run notice on stderr when (and only if)
-    this process starts compiling a flexsat kernel (:func:`flexsat.kernels.on_first_compile`)."""
+    this process starts compiling a flexsat kernel (:func:`flexsat.kernels.on_first_compile`), and time the
+    compilations of a cold cache (:func:`record_compile_time` keeps the figure for the next notice)."""
     if command not in COMPILING:
         return
-    from flexsat.kernels import COLD_COMPILE_S, on_first_compile
+    import time
 
-    on_first_compile(lambda: print(f"{NOTICE}, about {COLD_COMPILE_S:.0f} s", file=sys.stderr, flush=True))
+    from numba.core import event
+
+    from flexsat.kernels import cache_is_cold, on_first_compile
+
+    _CompileTimer.cold = cache_is_cold()
+    on_first_compile(lambda: print(compile_notice(_CompileTimer.cold, measured_compile_s()), file=sys.stderr,
+                                   flush=True))
+
+    class _Timer(event.Listener):
+        def on_start(self, ev):
+            if _CompileTimer.depth == 0:
+                _CompileTimer.t0 = time.perf_counter()
+            _CompileTimer.depth += 1
+
+        def on_end(self, ev):
+            _CompileTimer.depth -= 1
+            if _CompileTimer.depth == 0:
+                _CompileTimer.total += time.perf_counter() - _CompileTimer.t0
+
+    if _CompileTimer.cold:
+        event.register("numba:compile", _Timer())
+
+
+def record_compile_time() -> None:
+    """After a command that compiled a cold cache (more than 10 s of compilation): write the measured time."""
+    import json
+
+    if not (_CompileTimer.cold and _CompileTimer.total > 10.0):
+        return
+    try:
+        path = _compile_time_path()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"seconds": round(_CompileTimer.total, 1)}), encoding="utf-8")
+    except OSError:  # a read-only install: the documented figure stays
+        pass
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -130,7 +209,9 @@ def main(argv: list[str] | None = None) -> int:
 
             if cache_is_cold():  # compile once here rather than once in every worker process
                 warm_up()
-        return int(args.func(args) or 0)
+        rc = int(args.func(args) or 0)
+        record_compile_time()
+        return rc
     except (ParameterError, FlexsatError) as exc:
         if os.environ.get(DEBUG_ENV):
             raise
