@@ -265,8 +265,8 @@ def plot_euler_angles(result, ax=None, *, zoom: bool = True, band_deg: float = 0
             z.set_ylabel(f"{names[i]}, zoom (deg)")
     if zoom:
         axes[0, 0].set_title("full scale")
-        on = "" if not np.any(centre) else " about the target"
-        axes[0, 1].set_title(f"zoom: ±{band_deg:g}° settling band{on} shaded")
+        axes[0, 1].set_title(f"zoom: ±{band_deg:g}° band about the target" if np.any(centre)
+                             else f"zoom: ±{band_deg:g}° settling band shaded")
     _finish(fig, axes, [f"{n} (deg)" for n in names], _t_final(result), new)
     return fig, axes
 
