@@ -71,7 +71,7 @@ def disp_column(name: str, suffix: str) -> str:
 
 
 def column_units(campaign: Campaign, names) -> dict[str, str]:
-    """``column -> unit`` of the numeric columns of a result table: ``index`` and the success-free meta columns,
+    """``column -> unit`` of the numeric columns of a result table: ``index``, ``success`` and ``wall_time_s``,
     every ``disp.*`` (the unit of the field its dispersion sets) and every ``metric.*``
     (:func:`flexsat.metrics.metric_unit`; a metric of a user run function that flexsat does not define has no
     unit)."""
@@ -80,7 +80,7 @@ def column_units(campaign: Campaign, names) -> dict[str, str]:
     out = {}
     disps = sorted(campaign.dispersions, key=lambda d: -len(d.name))  # longest name first: zeta vs zeta[1]
     for n in names:
-        if n == "index":
+        if n in ("index", "success"):
             out[n] = "-"
         elif n == "wall_time_s":
             out[n] = "s"
