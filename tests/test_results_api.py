@@ -22,7 +22,7 @@ import pytest
 from flexsat import config as cfg
 from flexsat.attitude import mrp_to_euler321
 from flexsat.errors import ConfigError
-from flexsat.metrics import METRIC_UNITS, compute_metrics, metric_unit, per_axis_reference_time, run_metrics
+from flexsat.metrics import compute_metrics, per_axis_reference_time
 from flexsat.report import figures as F
 from flexsat.sim import SimResult
 
@@ -86,8 +86,9 @@ def pyramid():
 @pytest.fixture(scope="module")
 def short_s0():
     """S0, ideal wheels, 2 s at 10 ms: a closed loop of about a second."""
-    scn = cfg.load("S0").with_(**{"wheels.actuator": "ideal", "sim.dt": 0.01, "sim.t_final": 2.0})
     from flexsat.sim import simulate
+
+    scn = cfg.loads_scenario('base = "S0"\n[wheels]\nactuator = "ideal"\n[sim]\ndt = 0.01\nt_final = 2.0\n', "s0")
 
     return simulate(scn)
 
@@ -100,7 +101,7 @@ def test_per_axis_reference_time_is_measured_from_the_initial_attitude_to_the_ta
     assert t["t_min_phi"] == pytest.approx(2.0 * math.sqrt(math.radians(30.0) * J[0, 0] / u[0]), rel=1e-12)
     assert t["t_min_theta"] == pytest.approx(0.0, abs=1e-6) and t["t_min_eigen"] > 0.0
     # regulating: the rotation to the origin, as before (the reproduction tables' "time-optimal bound")
-    s1 = cfg.load("S1")
+    s1 = cfg.load_builtin("S1")
     ang = np.abs(mrp_to_euler321(s1.initial.sigma_BN))
     assert per_axis_reference_time(s1)["t_min_theta"] == pytest.approx(
         2.0 * math.sqrt(ang[1] * s1.truth_spacecraft().J_s[1, 1] / s1.wheels.tau_max), rel=1e-12)
@@ -157,7 +158,7 @@ def test_quick_look_set_follows_what_the_run_contains(pyramid):
     assert {"estimation_errors", "pointing_spectrum"} <= {k for k, (_, _, ok) in FIGURES.items() if ok(nav)}
     assert {"wheel_momentum", "wheel_speed_limits"} <= {k for k, (_, _, ok) in FIGURES.items() if ok(speed)}
     assert "imbalance_jitter" in {k for k, (_, _, ok) in FIGURES.items() if ok(jit)}
-    regulate = synthetic(cfg.load("S0"), T_end=10.0)
+    regulate = synthetic(cfg.load_builtin("S0"), T_end=10.0)
     assert not {k for k, (_, _, ok) in FIGURES.items() if ok(regulate)} & {"reference_vs_actual", "pointing_error"}
 
 
@@ -182,6 +183,8 @@ def test_step_response_figures_of_a_known_response():
 
 
 def test_one_metric_set_with_units_for_simulate_compare_campaigns_and_python(short_s0, tmp_path):
+    from flexsat.metrics import METRIC_UNITS, metric_unit, run_metrics
+
     m = run_metrics(short_s0)
     assert set(STEP) <= set(m)
     missing = [k for k in m if not metric_unit(k)]
@@ -201,6 +204,8 @@ def test_one_metric_set_with_units_for_simulate_compare_campaigns_and_python(sho
 
 
 def test_tracking_metrics_are_in_the_one_set(pyramid):
+    from flexsat.metrics import metric_unit, run_metrics
+
     res = synthetic(pyramid, target_deg=(30.0, 0.0, 0.0))
     m = run_metrics(res)
     assert "track_settle_time" in m and metric_unit("track_settle_time") == "s"
@@ -385,7 +390,7 @@ def test_the_orbit_frames_read_the_one_orbit_of_the_run():
     for old in ("altitude = 500e3", "inclination = 45.0", "raan = 0.0", "arg_latitude = 0.0", "h_w_max = 10.0"):
         with pytest.raises(ConfigError, match=r"no longer a key: .*(environment\.orbit|Omega_max)"):
             cfg.loads_scenario(f"[reference]\n{old}\n", "old")
-    nadir = cfg.load("nadir_orbit")  # its numbers kept: 500 km, 45 deg
+    nadir = cfg.load_builtin("nadir_orbit")  # its numbers kept: 500 km, 45 deg
     assert nadir.environment.orbit.a == 6378137.0 + 500e3 and nadir.environment.orbit.i_deg == 45.0
     with pytest.raises(cfg.ScenarioErrors, match="needs a circular orbit"):
         cfg.loads_scenario('[reference]\nkind = "hill"\n[environment.orbit]\nkind = "keplerian"\ne = 0.1\n', "e")
