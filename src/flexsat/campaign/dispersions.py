@@ -33,6 +33,21 @@ kind                        field                                  default op  c
 ``sensor_seed``             ``sensors.seed`` (integer draw)        --          ``sensor_seed``
 ==========================  =====================================  ==========  ===================
 
+Any numeric scenario field, by path (:class:`FieldDispersion`; Basilisk's ``addDispersion`` on an attribute):
+``[dispersion."spacecraft.modes.zeta[1]"]`` (one element), ``[dispersion."faults.onset"]`` (a scalar) or
+``[dispersion."uncertainty.omega_f_scale"]`` (a whole array, i.i.d. per element), with the keys ``dist``, ``op``
+and the distribution's own; columns ``disp.<path>`` (``disp.<path>[k]`` per element of a whole array). The
+discrete ``dist = "choice"`` (``values``, optional ``weights``) serves every kind; on a whole array its values may
+be rows, one number per element, e.g. which wheel fails::
+
+    [dispersion."faults.effectiveness"]
+    dist = "choice"
+    values = [[0.1, 1.0, 1.0, 1.0], [1.0, 0.1, 1.0, 1.0], [1.0, 1.0, 0.1, 1.0], [1.0, 1.0, 1.0, 0.1]]
+
+(columns ``disp.faults.effectiveness[0..3]`` and ``disp.faults.effectiveness.choice``, the index of the row).
+Field-path dispersions apply after the named kinds, in file order; an unknown path, an index outside the field or
+rows of the wrong length are one-line errors, and the dispersed scenario is validated like every case.
+
 Sensor dispersions act only with ``sensors.kind = "modelled"``; ``sensor_seed`` gives every run its own
 noise streams (one child SeedSequence per sensor, :mod:`flexsat.navigation.sensors`).
 

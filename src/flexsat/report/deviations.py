@@ -520,6 +520,24 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "under 0.6 faults and +30 % inertia and brakes too late; its 1 s horizon cannot see a 20 s braking arc. "
        "It succeeded in 96.0 % of paper_faults, 62 % of paper_faults_s4 and 77 % of robustness_wide; the "
        "robust variant in 100 %, 99.7 % and 100 %."),
+    _d("I26", "What a run reports: the step response, the reference time, one orbit, dispersions by path",
+       "flexsat.metrics, flexsat.report.quicklook, flexsat.campaign.dispersions, [environment.orbit]",
+       "—",
+       "The per-axis reference time t_min_* is the bang-bang time of the rotation from the initial attitude to "
+       "the run's target (the final target of inertial, slew and schedule references; the reference at t = 0 of "
+       "spin, nadir and hill; the origin when regulating, as before). The step response of a manoeuvre follows "
+       "python-control's step_info for a rotation: rise_time is the time the principal angle of the error to "
+       "the final target takes to fall from 90 % to 10 % of its initial value; overshoot_pct the largest, over "
+       "the axes whose initial 3-2-1 error is at least 1 % of the largest, excursion past the target against "
+       "that initial error; both NaN without a step (below 1e-6 deg). time_*_limit is frac_*_limit times the "
+       "logged duration. The run has one orbit, [environment.orbit], which the environment torques and the "
+       "nadir / hill frames read (circular; argument of latitude argp_deg + f0_deg); the wheels' momentum "
+       "capacity is min_i I_w,i Omega_max, which the slew planner reads. A dispersion may name any numeric "
+       "scenario field by path (a scalar, an element [i] or a whole array), with the distributions of the named "
+       "kinds or a discrete choice (numbers, or rows for a whole array); field-path dispersions apply after the "
+       "named kinds, in file order.",
+       "A reference time to the origin is 0 for a slew from the identity; two orbits in one scenario can "
+       "disagree; a fixed list of dispersion names cannot reach a parameter such as one mode's damping."),
 )
 
 GROUPS = (
