@@ -543,17 +543,26 @@ def plot_attitude_error(result, ax=None, **style):
 def plot_disturbance_authority(result, ax=None, **style):
     """External torque d_i(t) against the delivered authority ``±E_f u_max`` per axis (N m) (docs/deviations.md §13 #2).
 
-    Where ``|d_i|`` exceeds the authority no controller can hold attitude on that axis.
+    Where ``|d_i|`` exceeds the authority no controller can hold attitude on that axis. With a fault onset
+    ``t_f > 0`` the authority is the unfaulted body-axis capacity ``tau_max sum_j |G_ij|`` before it.
     ``ax``: ``None`` or 3 axes.
     """
     st = _style(style)
     fig, axes, new = _axes(ax, 3)
-    auth = _authority(result.scenario)
+    scn = result.scenario
+    auth = _authority(scn)
+    cap = scn.wheels.tau_max * np.abs(np.asarray(scn.wheels.axes, float)) @ np.ones(np.shape(scn.wheels.axes)[1])
+    onset, t_end = float(scn.faults.onset), _t_final(result)
     for i in range(3):
         a = axes[i, 0]
         a.plot(result.t, result.d[:, i], label=_label(st, "disturbance d"), **_line_kw(st))
         for s in (1, -1):
-            a.axhline(s * auth[i], color="k", linestyle="--", linewidth=0.9, label="delivered authority ±E_f u_max")
+            if 0.0 < onset < t_end:
+                a.plot([0.0, onset, onset, t_end], [s * cap[i], s * cap[i], s * auth[i], s * auth[i]], color="k",
+                       linestyle="--", linewidth=0.9, label=f"delivered authority ±E_f u_max from t_f = {onset:g} s")
+            else:
+                a.axhline(s * auth[i], color="k", linestyle="--", linewidth=0.9,
+                          label="delivered authority ±E_f u_max")
     _finish(fig, axes, [f"$d_{i + 1}$ (N m)" for i in range(3)], _t_final(result), new)
     return fig, axes
 
