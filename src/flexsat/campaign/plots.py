@@ -103,7 +103,8 @@ def dispersed_columns(df, *, derived: bool = False) -> list[str]:
     """The ``disp.*`` columns that actually vary in ``df``.
 
     Unless ``derived``, the attitude's axis and MRP components, the components of a
-    random-direction body rate (its magnitude stays) and a column equal to one already listed
+    random-direction body rate (its magnitude stays), the elements of a row drawn by a choice (its ``.choice``
+    index stays) and a column equal to one already listed
     (``error_angle_deg`` of a ``random_axis`` attitude) are left out.
     """
     cols, seen = [], []
@@ -115,6 +116,8 @@ def dispersed_columns(df, *, derived: bool = False) -> list[str]:
             continue
         if not derived and c.rsplit(".", 1)[-1] in "xyz" and c.rsplit(".", 1)[0] + ".magnitude" in names:
             continue
+        if not derived and c.endswith("]") and "[" in c and c[:c.rindex("[")] + ".choice" in names:
+            continue  # an element of a drawn row: its index column (.choice) says which row
         x = df[c].to_numpy(dtype=float)
         fin = x[np.isfinite(x)]
         if not fin.size or np.ptp(fin) == 0:
@@ -146,7 +149,7 @@ def plot_metric_vs_parameters(df, metric: str = "settle_time", *, params: Sequen
     ncols = min(ncols, n)
     nrows = int(np.ceil(n / ncols))
     if fig is None:
-        fig = Figure(figsize=(2.8 * ncols, 2.2 * nrows + 0.4), layout="constrained")
+        fig = Figure(figsize=(max(2.8 * ncols, 4.5), 2.2 * nrows + 0.6), layout="constrained")
     axes = list(np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel())
     col = f"metric.{metric}"
     units = dict(getattr(df, "attrs", {}).get("units", {}))
@@ -189,7 +192,8 @@ def plot_metric_vs_parameters(df, metric: str = "settle_time", *, params: Sequen
         axes[0].legend(fontsize="x-small")
     else:
         axes[0].text(0.5, 0.5, "no dispersed parameter", ha="center", va="center", transform=axes[0].transAxes)
-    fig.suptitle(f"{metric} against the dispersed values (lines: binned medians; x: never settled)")
+    fig.suptitle(f"{metric} against the dispersed values\n(lines: binned medians; x: never settled)",
+                 fontsize="medium")
     return fig, axes
 
 
