@@ -121,6 +121,7 @@ class _CompileTimer:
     depth = 0
     t0 = 0.0
     cold = False
+    listening = False
 
 
 def announce_compilation(command: str) -> None:
@@ -150,8 +151,9 @@ def announce_compilation(command: str) -> None:
             if _CompileTimer.depth == 0:
                 _CompileTimer.total += time.perf_counter() - _CompileTimer.t0
 
-    if _CompileTimer.cold:
+    if _CompileTimer.cold and not _CompileTimer.listening:  # once per process (main() may run several times)
         event.register("numba:compile", _Timer())
+        _CompileTimer.listening = True
 
 
 def record_compile_time() -> None:
