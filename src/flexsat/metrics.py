@@ -25,6 +25,16 @@ is at its torque, voltage or speed limit (``frac_torque_limit``, ``frac_voltage_
 ``frac_speed_limit``), the peak wheel momentum norm ``peak_hw_norm`` and when the wheels reach their speed
 limit (:func:`saturation_times`: ``t_speed_limit`` observed, ``t_saturation_est`` extrapolated).
 
+Step response (:func:`step_response`, python-control ``step_info`` for a rotation): ``rise_time`` (90 % to 10 %
+of the initial error to the target), ``overshoot_pct``, and beside them ``peak_rate_deg_s``, ``peak_wheel_speed``,
+``peak_hw_norm``, ``time_torque_limit`` / ``time_voltage_limit`` / ``time_speed_limit`` (s at each limit) and
+``peak_tracking_error_deg`` (the largest principal angle of ``sigma_BR``).
+
+The one metric set (:func:`run_metrics`) is :class:`Metrics` plus, where the run has them, the hold-phase APE /
+RPE / knowledge error, the wheel-imbalance jitter and the ``track_*`` tracking metrics; ``flexsat simulate``,
+``flexsat compare``, campaigns and ``flexsat.run_metrics`` all report it, every name with its unit in
+:data:`METRIC_UNITS`.
+
 A run that did not succeed (``SimResult.success`` false: non-finite or diverged) or whose log
 stops before ``sim.t_final`` has no metrics: every metric computed from the trajectory is NaN
 (never a finite-looking number from truncated data), ``has_nan`` is 1, and only the bounds
