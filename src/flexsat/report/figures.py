@@ -252,8 +252,9 @@ def plot_euler_angles(result, ax=None, *, zoom: bool = True, band_deg: float = 0
         for j in range(ncol):
             a = axes[i, j]
             a.plot(result.t, result.euler_deg[:, i], label=_label(st), **_line_kw(st))
-            if tb is not None:
-                x = tb[f"t_min_{('phi', 'theta', 'psi')[i]}"]
+            if tb is not None:  # from the start of a planned slew (the initial attitude is held before)
+                r = result.scenario.reference
+                x = tb[f"t_min_{('phi', 'theta', 'psi')[i]}"] + (r.t_start if r.kind == "slew" else 0.0)
                 lab = f"per-axis reference time, scenario {result.scenario.name}"
                 if not any(ln.get_gid() == "t_min" and ln.get_label() == lab for ln in a.get_lines()):
                     a.axvline(x, color=st["color"], linestyle=":", linewidth=1.0, label=lab, gid="t_min")
