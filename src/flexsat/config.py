@@ -121,6 +121,11 @@ __all__ = [
     "load_builtin",
     "builtin_names",
     "resolve_scenario",
+    "MissingScenarioFile",
+    "load",
+    "parse_field_path",
+    "field_unit",
+    "scenario_with",
     "parameters_markdown",
     "ConfigErrors",
     "ARRAY_SHAPES",
@@ -385,6 +390,16 @@ def _other_sections_with(key: str) -> list[str]:
 
 
 
+_ORBIT_MOVED = ("the run has one orbit, [environment.orbit] (a = 6378137 m + altitude, i_deg, raan_deg, "
+                "argp_deg + f0_deg = the argument of latitude), which the nadir and hill frames read")
+#: Keys that were removed, with where their fact lives now (one owner for every fact).
+MOVED_KEYS = {
+    "reference.altitude": _ORBIT_MOVED, "reference.inclination": _ORBIT_MOVED, "reference.raan": _ORBIT_MOVED,
+    "reference.arg_latitude": _ORBIT_MOVED,
+    "reference.h_w_max": "the wheels' momentum capacity is min I_w * Omega_max of [wheels] (set wheels.Omega_max)",
+}
+
+
 def _merge(target: dict, data: Mapping, schema: dict, prefix: str, source: str, explicit: set,
            problems: list[str], bad: set) -> None:
     """Overlay ``data`` (one table of the file) onto ``target`` (plain dict of the same section).
@@ -394,6 +409,9 @@ def _merge(target: dict, data: Mapping, schema: dict, prefix: str, source: str, 
     """
     for key, value in data.items():
         path = f"{prefix}{key}"
+        if key not in schema and path in MOVED_KEYS:
+            problems.append(str(_cfg_err(source, path, f"no longer a key: {MOVED_KEYS[path]}")))
+            continue
         if key not in schema:
             hint = _suggest(key, schema.keys())
             if not hint:
@@ -644,6 +662,11 @@ def _load_path(path: Path, chain: tuple) -> Scenario:
     return _from_dict(_parse_toml(text, str(path)), str(path), path.parent, chain)
 
 
+class MissingScenarioFile(FileNotFoundError, ConfigError):
+    """:func:`load_scenario` of a path that is not a file: an ``OSError`` (as before) and a :class:`ConfigError`
+    with a one-line message (naming the built-in scenario when the path is one's name)."""
+
+
 def load_scenario(path) -> Scenario:
     """Read a TOML scenario file (partial files allowed; ``base`` paths relative to the file).
 
@@ -651,6 +674,12 @@ def load_scenario(path) -> Scenario:
     :class:`ParameterError` as :func:`scenario_from_dict`.
     """
     p = Path(path)
+    if not p.is_file():
+        names = builtin_names()
+        hint = (f" ({str(path)!r} is a built-in scenario: flexsat.load({str(path)!r}) or load_builtin)"
+                if str(path) in names else "")
+        what = "Is a directory, not a scenario file" if p.is_dir() else "No such file"
+        raise MissingScenarioFile(f"{str(path)!r}: {what}{hint}")
     return _load_path(p, (("file", str(p.resolve())),))
 
 
@@ -1413,7 +1442,7 @@ def _planned_needs_box(scn, sizes):
 
 @_rule("reference.kind", "reference.transition", "reference.times", "reference.targets", "reference.attitude_kind",
        "reference.profile", "reference.ramp_fraction", "reference.shaper", "reference.shaper_modes",
-       "reference.authority_margin", "reference.rate_limit", "reference.h_w_max", "reference.momentum_margin",
+       "reference.authority_margin", "reference.rate_limit", "wheels.I_w", "wheels.Omega_max", "reference.momentum_margin",
        "initial.attitude_kind", "initial.attitude", "spacecraft.J_s", "spacecraft.modes.omega_f",
        "spacecraft.modes.zeta", "wheels.axes", "wheels.tau_max", block=False)
 def _schedule_slews_fit(scn, sizes):
@@ -1430,6 +1459,15 @@ def _schedule_slews_fit(scn, sizes):
         if end > r.times[i + 1]:
             yield "reference.times", (f"the planned slew to target {i} lasts {legs[i].plan.duration:.4g} s and ends "
                                       f"at {end:.4g} s, after times[{i + 1}] = {float(r.times[i + 1])!r} s")
+
+
+@_rule("reference.kind", "environment.orbit.kind", "environment.orbit.e")
+def _orbit_frames_circular(scn, sizes):
+    """The nadir and hill references fly the frames of a circular `environment.orbit` (docs/guidance.md)."""
+    o = scn.environment.orbit
+    if scn.reference.kind in ("nadir", "hill") and o.kind == "keplerian" and o.e != 0.0:
+        yield "environment.orbit.e", (f"{o.e!r}: reference.kind = {scn.reference.kind!r} needs a circular orbit "
+                                      "(kind = 'circular' or e = 0)")
 
 
 @_rule("controller.N_p", "controller.N_u")
@@ -1912,3 +1950,91 @@ def resolve_scenario(spec: str) -> Scenario:
     raise ConfigError(
         f"{spec!r} is neither a built-in scenario ({', '.join(names)}) nor an existing file{_suggest(spec, names)}"
     )
+
+
+# ----------------------------------------------------------------------------- the scripting API
+def load(spec) -> Scenario:
+    """A validated scenario from a built-in name (``"S2"``, see ``flexsat scenarios``) or a TOML path
+    (``flexsat.load``).
+
+    Raises :class:`ConfigError` (one line, with the nearest built-in names) for a name that is neither, and the
+    errors of :func:`load_scenario` for a file that does not validate.
+    """
+    if isinstance(spec, Scenario):
+        return spec
+    if not isinstance(spec, (str, Path)):
+        raise ConfigError(f"flexsat.load takes a built-in scenario name or a .toml path, got {_type_name(spec)}")
+    return resolve_scenario(str(spec))
+
+
+_PATH_RE = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*)((?:\[\s*-?\d+\s*(?:,\s*-?\d+\s*)*\])*)$")
+
+
+def parse_field_path(path: str) -> tuple[str, tuple[int, ...]]:
+    """``"spacecraft.modes.zeta[1]"`` -> ``("spacecraft.modes.zeta", (1,))``; ``"spacecraft.J_s[0][1]"`` and
+    ``"spacecraft.J_s[0, 1]"`` -> ``(..., (0, 1))``. The dotted part must name a scenario field (a leaf of the
+    schema, :data:`ARRAY_SHAPES` for arrays), the indices an element of an array field inside its declared number of
+    dimensions (the bounds are checked against a scenario by :func:`scenario_with`).
+
+    Raises :class:`ConfigError` naming the path (with the nearest field names for a misspelt one).
+    """
+    if not isinstance(path, str):
+        raise ConfigError(f"a field path is a string like 'spacecraft.modes.zeta[1]', got {_type_name(path)}")
+    m = _PATH_RE.match(path.strip())
+    if not m:
+        raise ConfigError(f"{path!r} is not a field path (dotted names with optional [i] indices, e.g. "
+                          "'spacecraft.modes.zeta[1]')")
+    dotted = m.group(1)
+    idx = tuple(int(x) for x in re.findall(r"-?\d+", m.group(2) or ""))
+    leaf = _LEAVES.get(dotted)
+    if leaf is None:
+        raise ConfigError(f"{dotted!r} is not a scenario field{_suggest(dotted, list(_LEAVES))}")
+    if idx:
+        if leaf.kind != "array":
+            raise ConfigError(f"{path!r}: {dotted} is a {leaf.kind}, not an array, so it takes no index")
+        if len(idx) > len(leaf.spec.shape):
+            raise ConfigError(f"{path!r}: {dotted} has {len(leaf.spec.shape)} dimension(s), got {len(idx)} indices")
+    return dotted, idx
+
+
+def field_unit(path: str) -> str:
+    """The unit declared for the scenario field ``path`` (``"spacecraft.modes.zeta[1]"`` -> ``"-"``)."""
+    dotted, _ = parse_field_path(path)
+    return _LEAVES[dotted].spec.unit
+
+
+def _set_in(d: dict, dotted: str, idx: tuple[int, ...], value, path: str) -> None:
+    keys = dotted.split(".")
+    node = d
+    for k in keys[:-1]:
+        node = node[k]
+    if not idx:
+        node[keys[-1]] = np.asarray(value, dtype=float).tolist() if isinstance(value, np.ndarray) else value
+        return
+    arr = node[keys[-1]]
+    for depth, i in enumerate(idx):
+        if not isinstance(arr, list) or not -len(arr) <= i < len(arr):
+            n = len(arr) if isinstance(arr, list) else 0
+            raise ConfigError(f"{path!r}: index {i} is out of range (dimension {depth + 1} has {n} elements)")
+        if depth == len(idx) - 1:
+            arr[i] = np.asarray(value, dtype=float).tolist() if isinstance(value, np.ndarray) else value
+        else:
+            arr = arr[i]
+
+
+def scenario_with(scn: Scenario, overrides: Mapping | None = None, /, **dotted) -> Scenario:
+    """A validated copy of ``scn`` with fields changed by dotted path (``Scenario.with_``).
+
+    ``overrides`` (a dict) and the keyword arguments map a field path (:func:`parse_field_path`: a scalar, an
+    element ``"spacecraft.modes.zeta[1]"`` or a whole array) to its new value; keyword arguments need
+    ``**{"a.b": v}`` for dotted names, or ``__`` for the dots (``sim__t_final=20``). The copy goes through the same
+    checks as a scenario file (:func:`scenario_from_dict`): a bad value raises :class:`ScenarioErrors` naming the
+    field, an unknown path :class:`ConfigError`.
+    """
+    changes = dict(overrides or {})
+    changes.update({k.replace("__", "."): v for k, v in dotted.items()})
+    d = scenario_to_dict(scn)
+    for path, value in changes.items():
+        name, idx = parse_field_path(path)
+        _set_in(d, name, idx, value, path)
+    return scenario_from_dict(d, source=f"{scn.name}.with_()")
