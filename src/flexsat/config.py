@@ -593,7 +593,12 @@ def _layout_fill(merged: dict, explicit: set) -> None:
     layout, angle = w.get("layout"), w.get("pyramid_angle")
     if "wheels.axes" in explicit or layout not in _LEAVES["wheels.layout"].choices or layout == "custom":
         return
-    if not (_is_real(angle) and _LEAVES["wheels.pyramid_angle"].spec.range.contains(float(angle))):
+    if not (_is_real(angle) and math.isfinite(float(angle))
+            and _LEAVES["wheels.pyramid_angle"].spec.range.contains(float(angle))):
+        # the angle's own check reports it; the layout's axes at the default angle keep the wheel count right,
+        # so that the per-wheel arrays of the file are not reported against the inherited count (the rule
+        # layout_axes, which reads the angle, is skipped)
+        w["axes"] = wheel_layout_axes(layout).tolist()
         return
     w["axes"] = wheel_layout_axes(layout, float(angle)).tolist()
 
@@ -991,6 +996,10 @@ def _getattr_path(obj, path: str):
 # ----------------------------------------------------------------------------- validation
 
 
+#: ``np.float64(2.0)`` / ``np.int64(3)`` / ``np.True_`` in a message: printed as the plain value.
+_NP_SCALAR_RE = re.compile(r"np\.(?:float|int|uint)\d*\(([^()]*)\)|np\.(True|False)_")
+
+
 class _Checks:
     """Collects the errors of one scenario; a field with an error is not used by later rules."""
 
@@ -1002,6 +1011,9 @@ class _Checks:
         self.ref_attitude_kind: str | None = None
 
     def add(self, order: tuple, field: str, reason: str, *, block: bool = True) -> None:
+        # a value given as a numpy scalar (the Python API, a campaign's dispersion) prints as a number, not as
+        # np.float64(2.0): the reprs of the rules' messages are normalised here, in one place
+        reason = _NP_SCALAR_RE.sub(lambda mo: mo.group(1) if mo.group(1) is not None else mo.group(2), reason)
         self.found.append((order, ParameterError(field, reason)))
         if block:
             self.bad.add(field)
@@ -1544,9 +1556,15 @@ def _last_sample_logged(scn, sizes):
 def _python_controller_entry(scn, sizes):
     """`controller.entry` is given exactly when `controller.kind = "python"`, as `package.module:Name` or the name
     of an entry point of the group `flexsat.controllers`; `controller.options` only with `kind = "python"`
-    (docs/controllers.md)."""
+    (docs/controllers.md). With `$FLEXSAT_UNTRUSTED` (`flexsat --untrusted`) `kind = "python"` is refused: it would
+    import and run code named in the file (docs/security.md)."""
     c = scn.controller
     if c.kind == "python":
+        from flexsat.errors import untrusted_mode, untrusted_refusal
+
+        if untrusted_mode():
+            yield "controller.kind", untrusted_refusal(f'"python" (controller.entry = {_short(c.entry)})')
+            return
         if not c.entry:
             yield "controller.entry", ('is empty; kind "python" needs the controller to build, as '
                                        f'"package.module:Name" or an entry point of {CONTROLLER_ENTRY_POINT_GROUP}')
@@ -1665,6 +1683,94 @@ def _orbit_above_ground(scn, sizes):
         if o.a * (1.0 - e) <= env.R_ref:
             yield "environment.orbit.a", (f"periapsis a (1 - e) = {o.a * (1.0 - e):.6g} m is not above "
                                           f"environment.R_ref = {env.R_ref:.6g} m")
+
+
+def _igrf_range() -> tuple[float, float] | None:
+    """``(first, last)`` decimal years of the IGRF coefficients that ``ppigrf`` evaluates (the header of its
+    default ``.shc`` file), or ``None`` when ``ppigrf`` is not installed."""
+    import importlib.util
+
+    try:
+        spec = importlib.util.find_spec("ppigrf")
+    except (ImportError, ValueError):
+        spec = None
+    if spec is None:
+        return None
+    return _shc_range(str(Path(spec.origin).parent))
+
+
+@functools.lru_cache(maxsize=4)
+def _shc_range(folder: str) -> tuple[float, float]:
+    import ppigrf.ppigrf as _pp
+
+    with open(_pp.shc_fn, encoding="utf-8") as fh:
+        for line in fh:
+            if line.strip() and not line.lstrip().startswith("#"):
+                tok = line.split()  # "1  13 27 2 1 1900.0 2030.0": degrees, number of epochs, ..., first, last
+                return float(tok[-2]), float(tok[-1])
+    raise OSError(f"{_pp.shc_fn}: no header line")  # pragma: no cover - a damaged installation
+
+
+def _decimal_year(d) -> float:
+    import datetime as _dt
+
+    start = _dt.datetime(d.year, 1, 1)
+    end = _dt.datetime(d.year + 1, 1, 1) if d.year < 9999 else _dt.datetime(d.year, 12, 31)
+    return d.year + (d - start).total_seconds() / (end - start).total_seconds()
+
+
+@_rule("environment.magnetic_field", "environment.igrf_epoch", block=False)
+def _igrf_epoch(scn, sizes):
+    """With `environment.magnetic_field = "igrf"`: the `ppigrf` package is installed (extra `flexsat[igrf]`) and
+    `environment.igrf_epoch` is an ISO date (`2025-01-01`, or a date and time without a time zone) inside the
+    years of its IGRF coefficients (1900 to 2030 for IGRF-14)."""
+    env = scn.environment
+    if env.magnetic_field != "igrf":
+        return
+    import datetime as _dt
+
+    ep = env.igrf_epoch
+    try:
+        date = _dt.datetime.fromisoformat(ep.strip())
+    except (ValueError, TypeError, AttributeError):
+        yield "environment.igrf_epoch", f"{_short(ep)} is not an ISO date (write it as 2025-01-01)"
+        date = None
+    if date is not None and date.tzinfo is not None:
+        yield "environment.igrf_epoch", f"{_short(ep)} has a time zone; give the date (UTC) without one"
+        date = None
+    rng = _igrf_range()
+    if rng is None:
+        yield "environment.magnetic_field", ("'igrf' needs the ppigrf package, which is not installed: pip install "
+                                             "'flexsat[igrf]'")
+        return
+    if date is not None and not rng[0] <= _decimal_year(date) <= rng[1]:
+        yield "environment.igrf_epoch", (f"{_short(ep)} is outside the years of the IGRF coefficients, {rng[0]:g} to "
+                                         f"{rng[1]:g}")
+
+
+@_rule("reference.kind", "reference.transition", "reference.shaper", "reference.shaper_modes",
+       "spacecraft.modes.omega_f", "spacecraft.modes.zeta", block=False)
+def _shaper_underdamped(scn, sizes):
+    """A ZV/ZVD `reference.shaper` of a planned slew cancels the lowest `shaper_modes` nominal modes (0 = all):
+    each of them is underdamped, `spacecraft.modes.zeta < 1` (the shaper's impulses are half a damped period
+    apart; docs/guidance.md)."""
+    r = scn.reference
+    planned = r.kind == "slew" or (r.kind == "schedule" and r.transition == "slew")
+    if r.shaper == "none" or not planned:
+        return
+    m = scn.spacecraft.modes
+    w, z = np.asarray(m.omega_f, dtype=float).ravel(), np.asarray(m.zeta, dtype=float).ravel()
+    if w.size != z.size:
+        return
+    order = np.argsort(w, kind="stable")
+    k = w.size if r.shaper_modes == 0 else min(int(r.shaper_modes), w.size)
+    for j in order[:k]:
+        if not z[j] < 1.0:
+            yield "spacecraft.modes.zeta", (f"mode {int(j)} has zeta = {float(z[j])!r} >= 1 (not underdamped): the "
+                                            f"{r.shaper!r} shaper of reference.shaper cannot cancel it; set "
+                                            "reference.shaper_modes to the underdamped modes below it or "
+                                            'reference.shaper = "none"')
+            return
 
 
 def _rk4_amplification(z):
@@ -1835,15 +1941,60 @@ def _memory_budget(scn, sizes):
     budget = _BUDGET.get()
     if total <= budget:
         return
+    sec = "controller" if scn.controller.kind == "hybrid" else "baseline"
     if est["qp"] >= est["log"] + est["mpc"]:
-        sec = "controller" if scn.controller.kind == "hybrid" else "baseline"
         c = _getattr_path(scn, sec)
         field, what = f"{sec}.N_p", f"the MPC matrices of N_p = {_short(c.N_p)}, N_u = {_short(c.N_u)}"
+    elif est["mpc"] >= est["log"]:  # the records of the MPC steps, not the log, fill the budget
+        t_s = _getattr_path(scn, sec).t_s
+        field, what = "sim.t_final", (f"the records of {scn.sim.t_final / t_s + 1:.3g} MPC steps "
+                                      f"(t_final = {scn.sim.t_final!r} s / {sec}.t_s = {t_s!r} s)")
     else:
         field, what = "sim.t_final", (f"the log of {scn.sim.t_final / scn.sim.dt_log + 1:.3g} samples "
                                       f"(t_final = {scn.sim.t_final!r} s / dt_log = {scn.sim.dt_log!r} s)")
     yield field, (f"the run would need about {gib(total)} of memory ({what}: {gib(max(est.values()))}), more "
                   f"than the budget of {gib(budget)} ({_budget_origin()})")
+
+
+#: Environment variable of the work budget: the most RK4 steps (``sim.t_final / sim.dt``) one run may take.
+WORK_BUDGET_ENV = "FLEXSAT_MAX_RK4_STEPS"
+#: Default work budget, RK4 steps of one run: about 25 min at the 1.5 us a step that S2_dump takes on the
+#: reference machine (one orbit, 5.7e6 steps, in 8.4 s; docs/momentum.md), 116 days simulated at dt = 0.01 s.
+MAX_RK4_STEPS = 1e9
+#: Measured cost of one RK4 step of the closed loop (S2_dump: DC motors, environment, MPC), s; for the message.
+RK4_STEP_COST_S = 1.5e-6
+
+
+def work_budget() -> float:
+    """RK4 steps one run may take: ``$FLEXSAT_MAX_RK4_STEPS`` if set, else :data:`MAX_RK4_STEPS`
+    (docs/deviations.md I25)."""
+    env = os.environ.get(WORK_BUDGET_ENV, "").strip()
+    if not env:
+        return MAX_RK4_STEPS
+    try:
+        n = float(env)
+    except ValueError:
+        n = math.nan
+    if not (math.isfinite(n) and n >= 1):
+        raise ParameterError(WORK_BUDGET_ENV, f"expected a positive number of RK4 steps, got {env!r}")
+    return n
+
+
+@_rule("sim.t_final", "sim.dt")
+def _work_budget(scn, sizes):
+    """The run's work, `sim.t_final / sim.dt` RK4 steps (every controller update, MPC step and log sample comes
+    with at least one), is at most the work budget: `$FLEXSAT_MAX_RK4_STEPS`, else 1e9 (about 25 min at the
+    1.5 us a step of S2_dump; docs/deviations.md I25)."""
+    n = float(scn.sim.t_final) / float(scn.sim.dt)
+    budget = work_budget()
+    if n > budget and n <= MAX_STEP_COUNT:  # (above 2^53 the step-count rule reports it)
+        origin = f"${WORK_BUDGET_ENV}" if os.environ.get(WORK_BUDGET_ENV, "").strip() else (
+            f"the default; set ${WORK_BUDGET_ENV} to allow more")
+        hours = n * RK4_STEP_COST_S / 3600.0
+        yield "sim.t_final", (f"{scn.sim.t_final!r} s is {n:.3g} RK4 steps of sim.dt = {scn.sim.dt!r} s (about "
+                              f"{hours:.3g} h of computing at {RK4_STEP_COST_S * 1e6:.3g} us a step), more than the "
+                              f"work budget of {budget:.3g} steps ({origin})")
+
 
 # ----------------------------------------------------------------------------- built-ins
 
