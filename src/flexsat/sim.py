@@ -80,7 +80,7 @@ from flexsat.handles import make_handle
 from flexsat.params import Scenario
 
 __all__ = ["SimResult", "simulate", "build_plant", "build_controller", "single_threaded_blas", "STATUSES",
-           "DIVERGED_TURN_PER_STEP"]
+           "DIVERGED_TURN_PER_STEP", "CONTROLLER_TIMEOUT_ENV", "CONTROLLER_TIMEOUT_S"]
 
 log = logging.getLogger(__name__)
 
@@ -89,7 +89,21 @@ STATUSES = {
     "ok": "the run reached t_final with a finite state",
     "nonfinite": "the plant state became non-finite; the run stopped and the log ends before it",
     "diverged": "the body rate exceeded DIVERGED_TURN_PER_STEP rad per RK4 step; the run stopped there",
+    "controller_error": "the user's controller raised an exception, returned a malformed output or exceeded its "
+                        "time limit (CONTROLLER_TIMEOUT_ENV); the message names its entry, the method and the time",
+    "interrupted": "Ctrl-C (SIGINT) stopped the run at a period boundary; simulate raises "
+                   "flexsat.errors.Interrupted carrying this partial result",
 }
+
+#: Environment variable of the time limit, s, of one call of a user controller's ``reset`` or ``update``
+#: (``0`` turns it off); default :data:`CONTROLLER_TIMEOUT_S`. It holds where the run is in a process's main
+#: thread (``flexsat simulate``, the campaign's process pool), not in the threads of a Dask worker.
+CONTROLLER_TIMEOUT_ENV = "FLEXSAT_CONTROLLER_TIMEOUT_S"
+#: Default time limit of one call of a user controller, s (an update is due every ``controller.dt_c``).
+CONTROLLER_TIMEOUT_S = 60.0
+#: Wall time one compiled call of the built-in hybrid's periods aims at, s: between two calls Python
+#: handles signals (Ctrl-C); the number of periods per call adapts to it (the result does not depend on it).
+CHUNK_WALL_S = 0.05
 
 #: A run has diverged when the hub turns more than this per RK4 step (``|omega| dt``, rad): the fixed
 #: step no longer resolves the motion, so nothing after that point means anything.
@@ -670,8 +684,127 @@ def _stopped(scenario, code: int, t: float, dt_c: float, j: int, log_every: int,
         f"diverged (|omega| dt > {DIVERGED_TURN_PER_STEP} rad per RK4 step; fastest: {bad_signal})")
     t_log = (j - 1) * log_every * dt_c
     message = f"the plant state {what} at t = {t_stop:.6g} s; the log stops at t = {t_log:.6g} s (partial output)"
-    log.warning("%s: %s", scenario.name, message)
+    log.info("%s: %s", scenario.name, message)  # (the result carries it; the CLI prints it once)
     return message, bad_signal, t_stop
+
+
+class _ControllerTimeout(BaseException):
+    """Raised by the SIGALRM handler inside a user controller's call that ran past its time limit (a
+    BaseException: the controller's own ``except Exception`` does not swallow it)."""
+
+
+class _UserStop(Exception):
+    """A user controller's call failed: ``status`` of the run and its ``message``."""
+
+    def __init__(self, status: str, message: str, t: float):
+        super().__init__(message)
+        self.status, self.message, self.t = status, message, t
+
+
+def controller_timeout() -> float:
+    """The time limit of one call of a user controller, s (``$FLEXSAT_CONTROLLER_TIMEOUT_S``, else
+    :data:`CONTROLLER_TIMEOUT_S`; ``0`` or ``inf``: none)."""
+    import math
+    import os
+
+    env = os.environ.get(CONTROLLER_TIMEOUT_ENV, "").strip()
+    if not env:
+        return CONTROLLER_TIMEOUT_S
+    try:
+        v = float(env)
+    except ValueError:
+        v = math.nan
+    if not v >= 0.0:
+        from flexsat.params import ParameterError
+
+        raise ParameterError(CONTROLLER_TIMEOUT_ENV, f"expected a time limit in s (0: none), got {env!r}")
+    return v
+
+
+def _controller_name(scenario, controller) -> str:
+    """How a message names a user controller: its ``controller.entry`` (``kind = "python"``), else its class."""
+    entry = getattr(scenario.controller, "entry", "")
+    if scenario.controller.kind == "python" and entry:
+        return entry
+    return f"{type(controller).__module__}.{type(controller).__qualname__}"
+
+
+def _exc_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    text = f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+    if isinstance(exc, SystemExit):
+        text = f"SystemExit({exc.code!r})"
+    return text if len(text) <= 300 else text[:297] + "..."
+
+
+class _Guard:
+    """The run's signal handling, in the main thread only (elsewhere, or where the caller installed its own
+    handlers, nothing is installed: Ctrl-C is then the caller's KeyboardInterrupt).
+
+    * SIGINT: the first Ctrl-C sets ``hits``; the loop stops at the next period boundary (the compiled periods
+      return every :data:`CHUNK_WALL_S` or so) and :func:`simulate` raises :class:`flexsat.errors.Interrupted`
+      with the partial result. A Ctrl-C during a user controller's call, or a second one, raises at once.
+    * SIGALRM: the time limit of each call of a user controller (:func:`controller_timeout`).
+    """
+
+    def __init__(self, limit: float):
+        import signal
+        import threading
+
+        self.hits = 0
+        self.in_user = False
+        self.limit = limit if 0.0 < limit < float("inf") else 0.0
+        self._old = {}
+        if threading.current_thread() is not threading.main_thread():
+            self.limit = 0.0
+            return
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self._old[signal.SIGINT] = signal.signal(signal.SIGINT, self._on_sigint)
+        if self.limit and hasattr(signal, "SIGALRM") and signal.getsignal(signal.SIGALRM) in (signal.SIG_DFL, None):
+            self._old[signal.SIGALRM] = signal.signal(signal.SIGALRM, self._on_alarm)
+        else:
+            self.limit = 0.0
+
+    def _on_sigint(self, signum, frame):
+        self.hits += 1
+        if self.in_user or self.hits > 1:
+            raise KeyboardInterrupt
+
+    def _on_alarm(self, signum, frame):
+        if self.in_user:
+            raise _ControllerTimeout
+
+    def call(self, who: str, method: str, fn, t: float, meas):
+        """``fn(t, meas)`` of the user controller ``who``; its failure is a :class:`_UserStop` naming it."""
+        import signal
+
+        self.in_user = True
+        if self.limit:
+            signal.setitimer(signal.ITIMER_REAL, self.limit)
+        try:
+            return fn(t, meas)
+        except _ControllerTimeout:
+            raise _UserStop("controller_error", f"the controller {who}: {method}(t = {t:.6g} s) did not return "
+                                                f"within its time limit of {self.limit:g} s "
+                                                f"(${CONTROLLER_TIMEOUT_ENV})", t) from None
+        except KeyboardInterrupt:
+            self.hits += 1
+            raise _UserStop("interrupted", f"interrupted (Ctrl-C) in the controller {who}: {method}(t = {t:.6g} "
+                                           "s)", t) from None
+        except (Exception, SystemExit) as exc:  # the user's code: any exception is theirs
+            raise _UserStop("controller_error", f"the controller {who}: {method}(t = {t:.6g} s) raised "
+                                                f"{_exc_line(exc)}", t) from None
+        finally:
+            self.in_user = False  # first: an alarm from now on is ignored
+            if self.limit:
+                signal.setitimer(signal.ITIMER_REAL, 0.0)
+
+    def restore(self) -> None:
+        import signal
+
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old = {}
 
 
 def _is_vec(a, n: int) -> bool:
@@ -800,6 +933,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
          fused_ok: bool = True) -> SimResult:
     """The closed loop of :func:`simulate` (inside its BLAS context)."""
     from flexsat.control.base import CHECKED_ARRAYS, Measurement
+    from flexsat.errors import ControllerError
 
     L = plant.layout
     cfg, simc = scenario.controller, scenario.sim
@@ -862,112 +996,161 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
                                  omega_BR_B=om, omega_RN_B=z, domega_RN_B=z, **checked)
         return meas
 
-    if controller is not None:
-        controller.reset(0.0, measurement_of(y if nav is None else y_est, False))
-        update = controller.update
-    G_nom = np.ascontiguousarray(scenario.wheels.axes, dtype=float)  # the controller's (nominal) spin axes
-    nan3 = np.full(3, np.nan)
     builtin = controller is not None and type(controller).__module__.startswith("flexsat.control.")
-    empty = np.empty
-    convert = None  # decided on the first output: pass its arrays as they are, or convert them every period
-    low_bits = (1 << _ERROR_SWITCH_BIT) - 1  # switch count and status of loop_step's return value
-    j = 0
-    n_switches = 0
-    switched = False
+    user = controller is not None and not builtin  # a user's controller: every call guarded (_Guard)
+    who = _controller_name(scenario, controller) if user else ""
+    guard = _Guard(controller_timeout() if user else 0.0)
+    chunk = 256  # periods per compiled call (adapted to CHUNK_WALL_S; the result does not depend on it)
     status, message, bad_signal, t_stop = "ok", "", "", float("nan")
-    # the built-in hybrid controller's periods (MPC steps included when its LMPC is compiled) run compiled,
-    # several per call (flexsat.fused: the same kernels in the same order, bit-identical to this loop's own path)
-    from flexsat.control.hybrid import HybridController  # (the controllers' floor; at import it compiles the QP)
+    j, k, n_switches, mpc_log = 0, -1, 0, None  # (what the result reads, also when the controller's reset fails)
+    try:
+        if user:
+            guard.call(who, "reset", controller.reset, 0.0, measurement_of(y if nav is None else y_est, False))
+            update = controller.update
+        elif controller is not None:
+            controller.reset(0.0, measurement_of(y if nav is None else y_est, False))
+            update = controller.update
+        G_nom = np.ascontiguousarray(scenario.wheels.axes, dtype=float)  # the controller's (nominal) spin axes
+        nan3 = np.full(3, np.nan)
+        empty = np.empty
+        convert = None  # decided on the first output: pass its arrays as they are, or convert them every period
+        low_bits = (1 << _ERROR_SWITCH_BIT) - 1  # switch count and status of loop_step's return value
+        switched = False
+        # the built-in hybrid controller's periods (MPC steps included when its LMPC is compiled) run compiled,
+        # several per call (flexsat.fused: the same kernels in the same order, bit-identical to this loop's own path)
+        from flexsat.control.hybrid import HybridController  # (the controllers' floor; at import it compiles the QP)
 
-    fused = fused_ok and type(controller) is HybridController
-    mpc_log, n_rec = None, 0  # the MPC records written by the compiled periods (rows of lmpc.REC_SIZE)
-    if fused:
-        from flexsat.control.lmpc import REC_SIZE
-        from flexsat.fused import fused_periods, fused_periods_nav
+        fused = fused_ok and type(controller) is HybridController
+        mpc_log, n_rec = None, 0  # the MPC records written by the compiled periods (rows of lmpc.REC_SIZE)
+        if fused:
+            from flexsat.control.lmpc import REC_SIZE
+            from flexsat.fused import fused_periods, fused_periods_nav
 
-        ctrl_run, lmpc_run, v_real, robust, ratio, mpc_ok = controller.compiled_periods()
-        mpc_log = np.empty((n_inner // ratio + 2, REC_SIZE))
-    nav_done = False  # the navigation step of period k already ran inside fused_periods_nav
-    python_next = False  # period k runs in Python (its MPC step's QP data were rejected: the error is raised there)
-    k = -1
-    while k < n_inner:
-        k += 1
-        if (fused and not switched and not nav_done and not python_next and 0 < k < n_inner
-                and (mpc_ok or k % ratio != 0) and (manager is None or k % mm_every != 0)):
-            k_stop = n_inner if mpc_ok else min(n_inner, k + ratio - k % ratio)
-            if manager is not None:
-                k_stop = min(k_stop, k + mm_every - k % mm_every)
-            mpc_err = False
-            if nav is None:
-                done, j, nsw, code, out_pack, y, n_rec1, mpc_err = fused_periods(
-                    k, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, ctrl_run, v_real, robust, lmpc_run,
-                    controller._count, ratio, mpc_ok, mpc_log, n_rec)
-            else:
-                done, j, nsw, code, out_pack, y, y_est, nav_done, refill, n_rec1, mpc_err = fused_periods_nav(
-                    k, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, ctl[0], mtb, run, ctrl_run, v_real,
-                    robust, nav.run, lmpc_run, controller._count, ratio, mpc_ok, mpc_log, n_rec)
-                if refill:
-                    nav.refill()
-            if n_rec1 > n_rec:
-                mpc_rows.append((n_rec, n_rec1))
-                n_rec = n_rec1
-            python_next = mpc_err
-            if done:
-                controller.advance_inner(done, mpc=mpc_ok)
-                tau, ctl = out_pack[0:nw], (out_pack[nw:nw + 3], out_pack[nw + 3:nw + 6], out_pack[nw + 6:nw + 9],
-                                            out_pack[nw + 9:nw + 12], out_pack[nw + 12:nw + 15])
+            ctrl_run, lmpc_run, v_real, robust, ratio, mpc_ok = controller.compiled_periods()
+            mpc_log = np.empty((n_inner // ratio + 2, REC_SIZE))
+        nav_done = False  # the navigation step of period k already ran inside fused_periods_nav
+        python_next = False  # period k runs in Python (its MPC step's QP data were rejected: the error is raised there)
+        while k < n_inner:
+            if guard.hits:  # Ctrl-C: stop at this period boundary (the state and the log are those of period k)
+                status = "interrupted"
+                t_stop = (k + 1) * dt_c if k >= 0 else 0.0
+                message = _interrupted_message(t_stop, j, log_every, dt_c)
+                break
+            k += 1
+            if (fused and not switched and not nav_done and not python_next and 0 < k < n_inner
+                    and (mpc_ok or k % ratio != 0) and (manager is None or k % mm_every != 0)):
+                k_stop = n_inner if mpc_ok else min(n_inner, k + ratio - k % ratio)
+                if manager is not None:
+                    k_stop = min(k_stop, k + mm_every - k % mm_every)
+                k_stop = min(k_stop, k + chunk)  # back to Python every CHUNK_WALL_S or so: Ctrl-C is handled there
+                mpc_err = False
+                t_chunk = time.perf_counter()
+                if nav is None:
+                    done, j, nsw, code, out_pack, y, n_rec1, mpc_err = fused_periods(
+                        k, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, ctrl_run, v_real, robust, lmpc_run,
+                        controller._count, ratio, mpc_ok, mpc_log, n_rec)
+                else:
+                    done, j, nsw, code, out_pack, y, y_est, nav_done, refill, n_rec1, mpc_err = fused_periods_nav(
+                        k, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, ctl[0], mtb, run, ctrl_run, v_real,
+                        robust, nav.run, lmpc_run, controller._count, ratio, mpc_ok, mpc_log, n_rec)
+                    if refill:
+                        nav.refill()
+                if done == k_stop - k and done == chunk:  # a full chunk: adapt its length to the wall-time aim
+                    wall = time.perf_counter() - t_chunk
+                    chunk = max(16, min(1 << 20, int(chunk * CHUNK_WALL_S / max(wall, 1e-6))))
+                if n_rec1 > n_rec:
+                    mpc_rows.append((n_rec, n_rec1))
+                    n_rec = n_rec1
+                python_next = mpc_err
+                if done:
+                    controller.advance_inner(done, mpc=mpc_ok)
+                    tau, ctl = out_pack[0:nw], (out_pack[nw:nw + 3], out_pack[nw + 3:nw + 6], out_pack[nw + 6:nw + 9],
+                                                out_pack[nw + 9:nw + 12], out_pack[nw + 12:nw + 15])
+                    n_switches += nsw
+                    switched = (code >> _ERROR_SWITCH_BIT) > 0
+                    status_code = (code & low_bits) >> 32
+                    if status_code:
+                        k += done - 1
+                        t = k * dt_c
+                        status = _LOOP_STATUS[status_code]
+                        message, bad_signal, t_stop = _stopped(scenario, status_code, t, dt_c, j, log_every, x, tau, L)
+                        break
+                k += done
+                if nav_done:
+                    switched = not mpc_err  # the estimate switched its MRP set (else: the step's data were rejected)
+                else:
+                    k -= 1
+                    continue
+            python_next = False
+            t = k * dt_c
+            if nav is not None and k > 0 and not nav_done:  # sensors from the truth y, estimates from the sensors
+                y_est_prev, y_est = y_est, empty(n_y)  # and the last u_c
+                switched = nav.step(k, y, ctl[0], k if k < k_last else k_last, y_est_prev, y_est,
+                                    j if k % log_every == 0 else -1)
+            nav_done = False
+            bad_tau = False
+            if user:  # every call guarded; its output checked and converted, a non-finite command stops the run
+                out = guard.call(who, "update", update, t, measurement_of(y if nav is None else y_est, switched))
+                try:
+                    tau, ctl, convert = _controller_signals(out, nw, G_nom, nan3, False)
+                except ControllerError as exc:
+                    raise _UserStop("controller_error", f"the controller {who}: update(t = {t:.6g} s) "
+                                                        f"{str(exc).removeprefix('the controller ')}", t) from None
+                bad_tau = not np.isfinite(tau).all()
+                if getattr(out, "mpc", None) is not None:
+                    mpc_rows.append(out.mpc)
+            elif controller is not None:
+                out = update(t, measurement_of(y if nav is None else y_est, switched))
+                if convert is False:  # the built-ins: float64 vectors of the right shapes (checked on the first)
+                    tau = out.tau_cmd
+                    ctl = (out.u_c, out.u_c_raw, out.v, out.v_eff, out.xi_hat)
+                else:
+                    tau, ctl, convert = _controller_signals(out, nw, G_nom, nan3, convert is None and builtin)
+                if out.mpc is not None:
+                    mpc_rows.append(out.mpc)
+            if manager is not None and k % mm_every == 0:  # the flight software's data, as the controller's
+                yy = y if nav is None else y_est
+                mtb = manager.update(t, yy[s_sig], yy[s_Om])
+            row = j if k % log_every == 0 else -1
+            last = k == n_inner
+            y_prev, y = y, empty(n_y)  # fresh: the controller may keep the arrays of its measurements
+            nsw = step(t, tau, mtb, *ctl, row, 0 if last else n_sub, y_prev, y, k + 1 if k < k_last else k_last, run)
+            if row >= 0:  # (counted once the row is written: an interrupted run's log holds whole rows only)
+                j += 1
+            if bad_tau:  # the user's command is not finite (a NaN, or an inf that the torque limit would hide)
+                status = "nonfinite"
+                i_bad = int(np.flatnonzero(~np.isfinite(tau))[0])
+                bad_signal = f"taucmd{i_bad + 1} (the controller's wheel command)"
+                t_stop = t if last else t + dt_c
+                message = (f"the controller {who}: update(t = {t:.6g} s) returned a non-finite wheel command "
+                           f"(taucmd{i_bad + 1} = {float(tau[i_bad])!r}); the run stopped at t = {t_stop:.6g} s; the "
+                           f"log stops at t = {(j - 1) * log_every * dt_c:.6g} s (partial output)")
+                log.info("%s: %s", scenario.name, message)
+                break
+            if last:
+                break
+            switched = (nsw >> _ERROR_SWITCH_BIT) > 0
+            nsw &= low_bits
+            if nsw > _SWITCH_MASK:
+                code, nsw = nsw >> 32, nsw & _SWITCH_MASK
                 n_switches += nsw
-                switched = (code >> _ERROR_SWITCH_BIT) > 0
-                status_code = (code & low_bits) >> 32
-                if status_code:
-                    k += done - 1
-                    t = k * dt_c
-                    status = _LOOP_STATUS[status_code]
-                    message, bad_signal, t_stop = _stopped(scenario, status_code, t, dt_c, j, log_every, x, tau, L)
-                    break
-            k += done
-            if nav_done:
-                switched = not mpc_err  # the estimate switched its MRP set (else: the step's data were rejected)
-            else:
-                k -= 1
-                continue
-        python_next = False
-        t = k * dt_c
-        if nav is not None and k > 0 and not nav_done:  # sensors from the truth y, estimates from the sensors
-            y_est_prev, y_est = y_est, empty(n_y)  # and the last u_c
-            switched = nav.step(k, y, ctl[0], k if k < k_last else k_last, y_est_prev, y_est,
-                                j if k % log_every == 0 else -1)
-        nav_done = False
-        if controller is not None:
-            out = update(t, measurement_of(y if nav is None else y_est, switched))
-            if convert is False:  # the built-ins: float64 vectors of the right shapes (checked on the first)
-                tau = out.tau_cmd
-                ctl = (out.u_c, out.u_c_raw, out.v, out.v_eff, out.xi_hat)
-            else:
-                tau, ctl, convert = _controller_signals(out, nw, G_nom, nan3, convert is None and builtin)
-            if out.mpc is not None:
-                mpc_rows.append(out.mpc)
-        if manager is not None and k % mm_every == 0:  # the flight software's data, as the controller's
-            yy = y if nav is None else y_est
-            mtb = manager.update(t, yy[s_sig], yy[s_Om])
-        row = -1
-        if k % log_every == 0:
-            row = j
-            j += 1
-        last = k == n_inner
-        y_prev, y = y, empty(n_y)  # fresh: the controller may keep the arrays of its measurements
-        nsw = step(t, tau, mtb, *ctl, row, 0 if last else n_sub, y_prev, y, k + 1 if k < k_last else k_last, run)
-        if last:
-            break
-        switched = (nsw >> _ERROR_SWITCH_BIT) > 0
-        nsw &= low_bits
-        if nsw > _SWITCH_MASK:
-            code, nsw = nsw >> 32, nsw & _SWITCH_MASK
+                status = _LOOP_STATUS[code]
+                message, bad_signal, t_stop = _stopped(scenario, code, t, dt_c, j, log_every, x, tau, L)
+                break
             n_switches += nsw
-            status = _LOOP_STATUS[code]
-            message, bad_signal, t_stop = _stopped(scenario, code, t, dt_c, j, log_every, x, tau, L)
-            break
-        n_switches += nsw
+    except _UserStop as stop:  # the user's controller failed (or Ctrl-C in its call): the run stops there
+        status = stop.status
+        message = f"{stop.message}; the log stops at t = {(j - 1) * log_every * dt_c:.6g} s (partial output)" if j \
+            else f"{stop.message}; nothing was logged"
+        bad_signal, t_stop = "", stop.t
+        log.info("%s: %s", scenario.name, message)
+    except KeyboardInterrupt:  # Ctrl-C where no handler of ours runs (not the main thread), or a second one
+        status = "interrupted"
+        t_stop = (k + 1) * dt_c if k >= 0 else 0.0
+        message, bad_signal = _interrupted_message(t_stop, j, log_every, dt_c), ""
+    finally:
+        guard.restore()
+
     R = R[:j]
     rec = {}
     for sg, o in zip(LOGGED_SIGNALS, lay):
@@ -996,7 +1179,17 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
         navigation=navigation, **rec,
     )
     log.info("simulated %s: %.1f s in %.2f s wall (%s)", scenario.name, simc.t_final, res.wall_time, status)
+    if status == "interrupted":
+        from flexsat.errors import Interrupted
+
+        raise Interrupted(res, message)
     return res
+
+
+def _interrupted_message(t_stop: float, j: int, log_every: int, dt_c: float) -> str:
+    t_log = max(j - 1, 0) * log_every * dt_c
+    return (f"interrupted (Ctrl-C) at t = {t_stop:.6g} s; the log stops at t = {t_log:.6g} s (partial output)"
+            if j else f"interrupted (Ctrl-C) at t = {t_stop:.6g} s, before the first sample (empty output)")
 
 
 #: Columns of :attr:`SimResult.mpc` (one entry per MPC step; ``status`` holds the solver's status strings).

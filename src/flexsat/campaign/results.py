@@ -441,7 +441,12 @@ def read_summary(directory: str | Path):
     if store.summary_path.is_file() and all(
         p.stat().st_mtime_ns <= store.summary_path.stat().st_mtime_ns for p in parts
     ):
-        return pd.read_parquet(store.summary_path)
+        try:
+            return pd.read_parquet(store.summary_path)
+        except Exception as exc:  # a truncated or overwritten file: name it (any reader error means damaged)
+            raise CampaignError(f"{store.summary_path} is damaged ({type(exc).__name__}: "
+                                f"{' '.join(str(exc).split())[:200]}); delete it and the summary is rebuilt from "
+                                "the parts") from None
     t = _concat(store._read_parts())
     if t is None:
         raise CampaignError(f"{directory} holds no results yet")

@@ -26,6 +26,7 @@ are compiled once, not once per worker.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import logging
 import os
@@ -74,6 +75,25 @@ def output_path(value: str) -> str:
     return value
 
 
+@contextlib.contextmanager
+def output_folder(path):
+    """``with output_folder(args.out) as out:``: the ``--out`` folder, created now (an unusable path fails
+    before any work) and removed again if the block fails while the folder is still empty (a failure leaves
+    no empty folder behind; a folder that existed before, or that holds a partial result, stays)."""
+    from pathlib import Path
+
+    out = Path(path)
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        yield out
+    except BaseException:
+        if created:
+            with contextlib.suppress(OSError):
+                out.rmdir()  # only an empty folder
+        raise
+
+
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return text or type(exc).__name__
@@ -98,6 +118,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"flexsat {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="log more (-v info, -vv debug)")
+    parser.add_argument("--untrusted", action="store_true",
+                        help="treat scenario and campaign files as untrusted: refuse what would import and run "
+                             "code named in them (controller.kind = \"python\", --run-fn); the same as "
+                             "FLEXSAT_UNTRUSTED=1 (docs/security.md)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMANDS:
@@ -116,6 +140,10 @@ def main(argv: list[str] | None = None) -> int:
         if exc.code in (0, None):
             raise
         return EXIT_USER_ERROR
+    if args.untrusted:  # for this process and the workers it starts (they inherit the environment)
+        from flexsat.errors import UNTRUSTED_ENV
+
+        os.environ[UNTRUSTED_ENV] = "1"
     level = logging.WARNING - 10 * min(args.verbose, 2)
     # force: a second main() in one process (tests, notebooks) must not log to the first call's stderr
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr, force=True)

@@ -95,8 +95,10 @@ def _resolve_campaign_path(arg: str) -> Path:
 
 
 def _import_callable(spec: str):
-    from flexsat.errors import ConfigError
+    from flexsat.errors import ConfigError, untrusted_mode, untrusted_refusal
 
+    if untrusted_mode():  # nothing named on the command line of an untrusted campaign is imported either
+        raise ConfigError(f"--run-fn: {untrusted_refusal(repr(spec))}")
     mod, sep, name = spec.partition(":")
     if not sep or not mod or not name:
         raise ConfigError(f"expected MODULE:FUNC, got {spec!r}")

@@ -20,7 +20,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from flexsat.cli import output_path
+from flexsat.cli import output_folder, output_path
 
 
 def register(sub) -> None:
@@ -50,19 +50,24 @@ def run(args) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
-    from flexsat import __version__
     from flexsat.errors import FlexsatError
-    from flexsat.report.compare import CompareRun, compare_runs, resolve_input, run_label
-    from flexsat.sim import simulate
-    from flexsat.report.figures import figure_to_png
 
     if args.dpi < 30:
         raise FlexsatError("--dpi must be >= 30")
     if args.t_final is not None and not args.t_final > 0:
         raise FlexsatError(f"--t-final must be > 0 s, got {args.t_final}")
     t0 = time.perf_counter()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)  # an unusable --out fails now, not after the runs
+    with output_folder(args.out) as out:  # an unusable --out fails now, not after the runs; no empty one is left
+        return _compare(args, out, t0)
+
+
+def _compare(args, out: Path, t0: float) -> int:
+    from flexsat import __version__
+    from flexsat.errors import FlexsatError
+    from flexsat.report.compare import CompareRun, compare_runs, resolve_input, run_label
+    from flexsat.report.figures import figure_to_png
+    from flexsat.sim import simulate
+
     # every input checked (files read, scenarios validated) before the first run
     todo = [(spec, item) for spec in args.inputs
             for item in resolve_input(spec, controllers=args.controller, t_final=args.t_final)]

@@ -7,7 +7,7 @@ import math
 import sys
 from pathlib import Path
 
-from flexsat.cli import output_path
+from flexsat.cli import output_folder, output_path
 
 
 def register(sub) -> None:
@@ -106,16 +106,40 @@ def run(args) -> int:
     from dataclasses import replace
 
     from flexsat.config import validate_scenario
-    from flexsat.metrics import compute_metrics
+    from flexsat.errors import Interrupted
     from flexsat.sim import simulate
 
     scn = load_any(args.scenario)
     if args.t_final is not None:
         scn = replace(scn, sim=replace(scn.sim, t_final=args.t_final))
     validate_scenario(scn)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)  # an unusable --out fails now, not after the run
-    res = simulate(scn)
+    with output_folder(args.out) as out:  # an unusable --out fails now, not after the run; no empty one is left
+        try:
+            res = simulate(scn)
+        except Interrupted as exc:  # Ctrl-C: the partial result, marked so, then exit 130
+            return _interrupted(exc.result, out)
+        return _write(args, scn, res, out)
+
+
+def _samples_note(res) -> str:
+    return f"up to t = {float(res.t[-1]):.6g} s" if len(res.t) else "no samples"
+
+
+def _interrupted(res, out: Path) -> int:
+    from flexsat.metrics import compute_metrics
+
+    res.save(out)
+    (out / "metrics.json").write_text(json.dumps(compute_metrics(res).as_dict(), indent=2, default=float,
+                                                 allow_nan=True))
+    print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json (status interrupted, partial output "
+          f"{_samples_note(res)}), metrics.json (NaN)")
+    print(f"flexsat: {res.message}", file=sys.stderr)
+    return 130
+
+
+def _write(args, scn, res, out: Path) -> int:
+    from flexsat.metrics import compute_metrics
+
     res.save(out)
     m = compute_metrics(res).as_dict()  # all NaN but the bounds when the run did not succeed
     if res.success and res.navigation is not None:  # flown on estimates: pointing metrics of the hold phase
@@ -136,8 +160,9 @@ def run(args) -> int:
         if sat:
             print(f"flexsat: warning: {sat}", file=sys.stderr)
         return 0
-    print(f"  no metrics: the run stopped at t = {res.t_stop:.6g} s ({res.status}, {res.bad_signal})")
-    print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json (partial output up to t = "
-          f"{float(res.t[-1]) if len(res.t) else 0.0:.6g} s), metrics.json (NaN)")
+    why = f"{res.status}, {res.bad_signal}" if res.bad_signal else res.status
+    print(f"  no metrics: the run stopped at t = {res.t_stop:.6g} s ({why})")
+    print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json (partial output {_samples_note(res)}), "
+          "metrics.json (NaN)")
     print(f"flexsat: warning: {res.message}", file=sys.stderr)
     return 1

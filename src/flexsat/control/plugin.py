@@ -20,6 +20,14 @@ The entry is imported by name wherever the run happens: a campaign's workers (lo
 each import it, so the module must be importable there (installed, or on ``PYTHONPATH``).
 A failure at any step is one :class:`flexsat.params.ParameterError` naming ``controller.entry``
 (or ``controller.options``) and the cause; the CLI prints it on one line and exits with status 2.
+Once built, every call of the controller's ``reset`` and ``update`` is guarded by :func:`flexsat.sim.simulate`:
+an exception (``SystemExit`` too), a malformed or non-finite output, or a call past its time limit
+(``$FLEXSAT_CONTROLLER_TIMEOUT_S``) stops the run with a failed result naming the entry, the method and
+the time (exit status 1).
+
+Trust: resolving an entry imports and runs the user's code (``flexsat config check`` does it too). With
+``$FLEXSAT_UNTRUSTED`` (``flexsat --untrusted``) nothing is imported: :func:`resolve_entry` refuses, as
+validation does first (docs/security.md).
 """
 
 from __future__ import annotations
@@ -64,6 +72,10 @@ def resolve_entry(entry: str):
     ParameterError : on ``controller.entry``, one line: a malformed entry, a module that cannot be
         imported (with the import's own error), a missing attribute, an unknown entry point.
     """
+    from flexsat.errors import untrusted_mode, untrusted_refusal
+
+    if untrusted_mode():  # (validation refuses it first; this holds for every caller)
+        raise ParameterError("controller.kind", untrusted_refusal(f'"python" (controller.entry = {entry!r})'))
     if not isinstance(entry, str) or not CONTROLLER_ENTRY_RE.match(entry):
         raise ParameterError(_FIELD, f'{entry!r} is neither "package.module:Name" nor an entry-point name')
     if ":" not in entry:
