@@ -18,7 +18,7 @@ import pytest
 
 from conftest import IDENTITY_RTOL, assert_close_to_signal
 from flexsat import config as cfg
-from flexsat.cli import EXIT_USER_ERROR, main
+from flexsat.cli import EXIT_USER_ERROR, NOTICE, main
 from flexsat.errors import ControllerError
 from flexsat.params import ParameterError
 
@@ -55,9 +55,30 @@ BAD_ENTRIES = [
     ("own_controller:MrpPD", "gain = 2.0", "controller.options", "unexpected keyword argument 'gain'"),
     ("plugin_controllers:NoUpdate", "gain = 2.0", "controller.options", "does not accept the options ['gain']"),
     ("no_such_flexsat_entry_point", "", "controller.entry", "entry point of the group flexsat.controllers"),
-    ("plugin_controllers:ReturnsTuple", "", None, "returned tuple, not a flexsat.control.base.ControlOutput"),
-    ("plugin_controllers:WrongShape", "", None, "ControlOutput.tau_cmd of shape (2,), expected (3,)"),
 ]
+
+#: Outputs that break the contract during the run: a failed result naming the entry, the method and the time
+#: (exit 1), not a user error of the file (the file is valid; the code is not).
+BAD_OUTPUTS = [
+    ("plugin_controllers:ReturnsTuple", "", "update(t = 0 s) returned tuple, not a flexsat.control.base.ControlOutput"),
+    ("plugin_controllers:WrongShape", "", "update(t = 0 s) returned ControlOutput.tau_cmd of shape (2,), expected (3,)"),
+    ("plugin_controllers:WrongShape", "t_bad = 0.5", "update(t = 0.5 s) returned ControlOutput.tau_cmd of shape (2,)"),
+]
+
+
+@pytest.mark.parametrize("entry, options, fragment", BAD_OUTPUTS, ids=[f"{i}-{b[0]}" for i, b in enumerate(BAD_OUTPUTS)])
+def test_a_bad_output_is_a_failed_run_naming_entry_method_and_time(entry, options, fragment, tmp_path, capsys):
+    import json
+
+    path = tmp_path / "user.toml"
+    path.write_text(_python_scenario(entry, options))
+    assert main(["simulate", str(path), "--out", str(tmp_path / "out")]) == 1
+    out, err = capsys.readouterr()
+    lines = [ln for ln in err.strip().splitlines() if not ln.startswith(NOTICE)]  # (a cold kernel cache)
+    assert len(lines) == 1 and lines[0].startswith(f"flexsat: warning: the controller {entry}: "), err
+    assert fragment in lines[0] and "Traceback" not in err + out
+    meta = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert meta["status"] == "controller_error" and meta["success"] is False and meta["partial"] is True
 
 
 @pytest.mark.parametrize("entry, options, field, fragment", BAD_ENTRIES, ids=[f"{i}-{b[0]}" for i, b in enumerate(BAD_ENTRIES)])
@@ -80,8 +101,9 @@ def test_the_library_errors_are_typed():
     with pytest.raises(ParameterError) as ei:
         build_controller(cfg.loads_scenario(_python_scenario("plugin_controllers:NoUpdate")))
     assert ei.value.field == "controller.entry"
-    with pytest.raises(ControllerError, match="of shape \\(2,\\), expected \\(3,\\)"):  # a later output, too
-        simulate(_short(cfg.load_builtin("S0"), 1.0), controller=plugin_controllers.WrongShape(None, 0.5))
+    res = simulate(_short(cfg.load_builtin("S0"), 1.0), controller=plugin_controllers.WrongShape(None, 0.5))
+    assert res.status == "controller_error" and not res.success and res.t_stop == 0.5  # a later output, too
+    assert "update(t = 0.5 s) returned ControlOutput.tau_cmd of shape (2,), expected (3,)" in res.message
     assert issubclass(ControllerError, ValueError)
 
 

@@ -1003,6 +1003,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     chunk = 256  # periods per compiled call (adapted to CHUNK_WALL_S; the result does not depend on it)
     status, message, bad_signal, t_stop = "ok", "", "", float("nan")
     j, k, n_switches, mpc_log = 0, -1, 0, None  # (what the result reads, also when the controller's reset fails)
+    log.info("%s: closed loop of %d periods started", scenario.name, n_inner)
     try:
         if user:
             guard.call(who, "reset", controller.reset, 0.0, measurement_of(y if nav is None else y_est, False))
@@ -1095,7 +1096,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
                     tau, ctl, convert = _controller_signals(out, nw, G_nom, nan3, False)
                 except ControllerError as exc:
                     raise _UserStop("controller_error", f"the controller {who}: update(t = {t:.6g} s) "
-                                                        f"{str(exc).removeprefix('the controller ')}", t) from None
+                                                        f"{_contract_breach(exc)}", t) from None
                 bad_tau = not np.isfinite(tau).all()
                 if getattr(out, "mpc", None) is not None:
                     mpc_rows.append(out.mpc)
@@ -1184,6 +1185,14 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
 
         raise Interrupted(res, message)
     return res
+
+
+def _contract_breach(exc) -> str:
+    """The :class:`ControllerError` of a user controller's output without its subject ("returned ...")."""
+    text = str(exc)
+    for prefix in ("the controller's update() ", "the controller "):
+        text = text.removeprefix(prefix)
+    return text
 
 
 def _interrupted_message(t_stop: float, j: int, log_every: int, dt_c: float) -> str:

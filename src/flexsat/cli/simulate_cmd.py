@@ -122,7 +122,7 @@ def run(args) -> int:
 
 
 def _samples_note(res) -> str:
-    return f"up to t = {float(res.t[-1]):.6g} s" if len(res.t) else "no samples"
+    return f"partial output up to t = {float(res.t[-1]):.6g} s" if len(res.t) else "no samples"
 
 
 def _interrupted(res, out: Path) -> int:
@@ -131,7 +131,7 @@ def _interrupted(res, out: Path) -> int:
     res.save(out)
     (out / "metrics.json").write_text(json.dumps(compute_metrics(res).as_dict(), indent=2, default=float,
                                                  allow_nan=True))
-    print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json (status interrupted, partial output "
+    print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json (status interrupted, "
           f"{_samples_note(res)}), metrics.json (NaN)")
     print(f"flexsat: {res.message}", file=sys.stderr)
     return 130
@@ -162,7 +162,7 @@ def _write(args, scn, res, out: Path) -> int:
         return 0
     why = f"{res.status}, {res.bad_signal}" if res.bad_signal else res.status
     print(f"  no metrics: the run stopped at t = {res.t_stop:.6g} s ({why})")
-    print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json (partial output {_samples_note(res)}), "
+    print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json ({_samples_note(res)}), "
           "metrics.json (NaN)")
     print(f"flexsat: warning: {res.message}", file=sys.stderr)
     return 1
