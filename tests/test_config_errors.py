@@ -142,6 +142,14 @@ RULE_CASES = [
      "outage_end = [2.0, 4.0]\n",
      [("sensors.star_tracker.outage_end", "window 1 ends"), ("sensors.star_tracker.outage_start", "covers t = 0"),
       ("navigation.mode", "needs sensors.kind")]),
+    (["igrf_epoch"], '[environment]\nmagnetic_field = "igrf"\nigrf_epoch = "1899-12-31"\n' + OTHER,
+     [("environment.igrf_epoch", "outside the years of the IGRF coefficients, 1900 to 2030"), OTHER_HIT]),
+    (["igrf_epoch"], '[environment]\nmagnetic_field = "igrf"\nigrf_epoch = "the first of May"\n' + OTHER,
+     [("environment.igrf_epoch", "is not an ISO date"), OTHER_HIT]),
+    (["shaper_underdamped"], '[reference]\nkind = "slew"\nshaper = "zvd"\n[spacecraft.modes]\n'
+     "zeta = [0.005, 1.5, 0.005]\n" + OTHER, [("spacecraft.modes.zeta", "mode 1 has zeta = 1.5 >= 1"), OTHER_HIT]),
+    (["work_budget"], '[controller]\nkind = "none"\n[sim]\nt_final = 1e9\ndt_log = 1e9\n' + OTHER,
+     [("sim.t_final", "more than the work budget of 1e+09 steps"), OTHER_HIT]),
 ]
 
 
