@@ -520,6 +520,38 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "under 0.6 faults and +30 % inertia and brakes too late; its 1 s horizon cannot see a 20 s braking arc. "
        "It succeeded in 96.0 % of paper_faults, 62 % of paper_faults_s4 and 77 % of robustness_wide; the "
        "robust variant in 100 %, 99.7 % and 100 %."),
+    _d("I25", "Work per run and interrupted runs", "config.py (rule work_budget), sim.py, cli/simulate_cmd.py",
+       "—",
+       "Validation refuses a run of more than a work budget of RK4 steps, t_final / dt ≤ 1e9 by default "
+       "($FLEXSAT_MAX_RK4_STEPS overrides it; about 25 min at the 1.5 µs a step that S2_dump takes, one orbit "
+       "of 5.7e6 steps in 8.4 s), after the memory budget (I14); every controller update, MPC step and log "
+       "sample comes with at least one RK4 step. The memory refusal names its largest part: the log, the MPC "
+       "records or the MPC matrices. Ctrl-C (SIGINT) stops a run at the next period boundary: the built-in "
+       "hybrid's compiled periods return to Python about every 50 ms (the number of periods per call adapts; "
+       "the result does not depend on it, bit for bit), simulate raises flexsat.errors.Interrupted (a "
+       "KeyboardInterrupt) carrying the partial result (status \"interrupted\"), and flexsat simulate saves it "
+       "marked partial and exits with 130. A second Ctrl-C, or one inside a user controller's call, raises at "
+       "once.",
+       "t_final = dt_log = 1e9 passed config check and ran for hours as one compiled call that ignored Ctrl-C "
+       "(and then ended in an internal error)."),
+    _d("I26", "A user controller that fails", "sim.py, control/plugin.py, docs/controllers.md",
+       "—",
+       "Every call of a user controller's reset and update is guarded: an exception (SystemExit included), an "
+       "output that is not a ControlOutput of the right shapes, a non-finite wheel command (inf too: the torque "
+       "limit would hide it) or a call past its time limit ($FLEXSAT_CONTROLLER_TIMEOUT_S, default 60 s per "
+       "call, through SIGALRM in the main thread; not in Dask's worker threads) stops the run with a failed "
+       "result whose message names the entry, the method and the time (status \"controller_error\", or "
+       "\"nonfinite\" with bad_signal taucmdN); flexsat simulate exits with 1. The built-in controllers are not "
+       "guarded (their failure is a bug in flexsat).",
+       "An exception in update was reported as an internal error of flexsat, SystemExit(0) ended simulate "
+       "with exit 0 and no result, and an inf command gave a successful run."),
+    _d("I27", "Trusted and untrusted files", "errors.py, config.py, control/plugin.py, docs/security.md",
+       "—",
+       "Scenario and campaign files are trusted by default: controller.kind = \"python\" imports and runs the "
+       "module its entry names, in flexsat config check too. $FLEXSAT_UNTRUSTED=1 (flexsat --untrusted) refuses "
+       "it, and campaign --run-fn, before anything is imported; everything else a file can ask for is data "
+       "(docs/security.md).",
+       "Nothing said that a scenario file can run code."),
 )
 
 GROUPS = (
