@@ -791,7 +791,7 @@ class _Guard:
             self.hits += 1
             raise _UserStop("interrupted", f"interrupted (Ctrl-C) in the controller {who}: {method}(t = {t:.6g} "
                                            "s)", t) from None
-        except (Exception, SystemExit) as exc:  # the user's code: any exception is theirs
+        except BaseException as exc:  # the user's code: any exception is theirs (SystemExit too)
             raise _UserStop("controller_error", f"the controller {who}: {method}(t = {t:.6g} s) raised "
                                                 f"{_exc_line(exc)}", t) from None
         finally:
@@ -847,7 +847,11 @@ def _controller_signals(out, nw: int, G_nom: np.ndarray, nan3: np.ndarray, first
     if first and _is_vec(tau, nw) and all(_is_vec(a, 3) for a in ctl):
         return tau, ctl, False
     tau = _as_vec(tau, nw, "tau_cmd")
-    u_c = -(G_nom @ tau) if out.u_c is None else _as_vec(out.u_c, 3, "u_c")
+    if out.u_c is None:
+        with np.errstate(invalid="ignore", over="ignore"):  # a non-finite command is reported by the loop
+            u_c = -(G_nom @ tau)
+    else:
+        u_c = _as_vec(out.u_c, 3, "u_c")
     u_c_raw = u_c if out.u_c_raw is None else _as_vec(out.u_c_raw, 3, "u_c_raw")
     rest = tuple(nan3 if a is None else _as_vec(a, 3, name)
                  for a, name in zip(ctl[2:], ("v", "v_eff", "xi_hat")))
@@ -890,6 +894,8 @@ def simulate(scenario: Scenario, *, controller=None, record_qps: bool = False, r
     with single_threaded_blas():
         plant = build_plant(scenario)
         if controller is None:
+            if scenario.controller.kind == "python":
+                controller_timeout()  # a bad $FLEXSAT_CONTROLLER_TIMEOUT_S is refused before the user's module runs
             controller = build_controller(scenario)
             if controller is not None and record_qps and hasattr(controller, "record_qps"):
                 controller.record_qps = True

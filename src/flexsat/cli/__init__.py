@@ -130,9 +130,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from flexsat.errors import FlexsatError
-    from flexsat.params import ParameterError
-
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -140,10 +137,24 @@ def main(argv: list[str] | None = None) -> int:
         if exc.code in (0, None):
             raise
         return EXIT_USER_ERROR
-    if args.untrusted:  # for this process and the workers it starts (they inherit the environment)
-        from flexsat.errors import UNTRUSTED_ENV
+    from flexsat.errors import UNTRUSTED_ENV
 
+    before = os.environ.get(UNTRUSTED_ENV)
+    if args.untrusted:  # for this command and the workers it starts (they inherit the environment)
         os.environ[UNTRUSTED_ENV] = "1"
+    try:
+        return _run_command(args)
+    finally:  # a second main() in one process (tests, notebooks) starts from the caller's environment
+        if before is None:
+            os.environ.pop(UNTRUSTED_ENV, None)
+        else:
+            os.environ[UNTRUSTED_ENV] = before
+
+
+def _run_command(args) -> int:
+    from flexsat.errors import FlexsatError
+    from flexsat.params import ParameterError
+
     level = logging.WARNING - 10 * min(args.verbose, 2)
     # force: a second main() in one process (tests, notebooks) must not log to the first call's stderr
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr, force=True)

@@ -8,7 +8,8 @@
   complete, editable starting point (``--no-comments`` for the bare TOML).
 * ``flexsat config check FILE`` loads and validates a file (or a built-in name)
   and prints ``ok: NAME``; for ``controller.kind = "python"`` it also checks that the entry
-  imports and builds with the options (docs/controllers.md).
+  imports and builds with the options (docs/controllers.md): it imports and runs the user's module, which
+  ``flexsat --untrusted`` refuses instead (docs/security.md).
 * ``flexsat config docs`` prints docs/parameters.md (the parameter tables,
   generated from :mod:`flexsat.params`).
 
@@ -101,7 +102,9 @@ def _check(args: argparse.Namespace) -> int:
         scn = resolve_scenario(args.file)
         if scn.controller.kind == "python":  # the user's controller: its entry builds with its options
             from flexsat.control.plugin import check_python_controller
+            from flexsat.sim import controller_timeout
 
+            controller_timeout()  # its time limit ($FLEXSAT_CONTROLLER_TIMEOUT_S), as simulate reads it
             check_python_controller(scn)
         print(f"ok: {scn.name}")
         return 0
