@@ -115,16 +115,17 @@ class ReturnsBadUc(_Zero):
 
 
 class SlowForever(_Zero):
-    """From ``t_bad`` on, update does not return for ``hang`` seconds (a busy loop that ignores exceptions:
-    ``except Exception`` would swallow an ordinary one)."""
+    """At ``t_bad``, update does not return for ``hang`` seconds (a loop that swallows exceptions: ``except
+    Exception`` would catch an ordinary one)."""
 
     def __init__(self, scenario, t_bad=0.2, hang=20.0):
         super().__init__(scenario, t_bad)
         self.hang = hang
 
     def update(self, t, meas):
-        if t >= self.t_bad:
+        if t >= self.t_bad and self.hang:
             end = time.monotonic() + self.hang
+            self.hang = 0.0  # (once: without a time limit the run would go on after it)
             while time.monotonic() < end:
                 try:
                     time.sleep(0.001)

@@ -168,8 +168,10 @@ class SimResult:
     ``omega_BN_B`` when regulating) and ``att_error_deg`` the principal angle of ``sigma_BR``.
 
     Result contract: ``status`` is one of :data:`STATUSES` (``"ok"``, ``"nonfinite"``,
-    ``"diverged"``), ``success`` is ``status == "ok"`` and ``message`` says what happened and when
-    (empty when ``ok``). A run that did not succeed keeps the samples logged before it stopped: its
+    ``"diverged"``, ``"controller_error"`` for a user controller that failed, ``"interrupted"`` for
+    Ctrl-C, carried by :class:`flexsat.errors.Interrupted`), ``success`` is ``status == "ok"`` and
+    ``message`` says what happened and when (empty when ``ok``; for a user controller its entry, the
+    method and the time). A run that did not succeed keeps the samples logged before it stopped: its
     output is *partial* (:attr:`partial`; ``result.json`` and the Parquet metadata say so),
     ``bad_signal`` names the first non-finite signal (a state column such as ``omega2``, or the
     controller's ``taucmd1``; the fastest state for ``diverged``) and ``t_stop`` is the time the
