@@ -144,6 +144,14 @@ RULE_CASES = [
       ("navigation.mode", "needs sensors.kind")]),
     (["orbit_frames_circular"], '[reference]\nkind = "nadir"\n[environment.orbit]\nkind = "keplerian"\ne = 0.01\n'
      + OTHER, [("environment.orbit.e", "needs a circular orbit"), OTHER_HIT]),
+    (["igrf_epoch"], '[environment]\nmagnetic_field = "igrf"\nigrf_epoch = "1899-12-31"\n' + OTHER,
+     [("environment.igrf_epoch", "outside the years of the IGRF coefficients, 1900 to 2030"), OTHER_HIT]),
+    (["igrf_epoch"], '[environment]\nmagnetic_field = "igrf"\nigrf_epoch = "the first of May"\n' + OTHER,
+     [("environment.igrf_epoch", "is not an ISO date"), OTHER_HIT]),
+    (["shaper_underdamped"], '[reference]\nkind = "slew"\nshaper = "zvd"\n[spacecraft.modes]\n'
+     "zeta = [0.005, 1.5, 0.005]\n" + OTHER, [("spacecraft.modes.zeta", "mode 1 has zeta = 1.5 >= 1"), OTHER_HIT]),
+    (["work_budget"], '[controller]\nkind = "none"\n[sim]\nt_final = 1e9\ndt_log = 1e9\n' + OTHER,
+     [("sim.t_final", "more than the work budget of 1e+09 steps"), OTHER_HIT]),
 ]
 
 
