@@ -9,6 +9,7 @@ agree to ``CLOSED_LOOP_PATH_RTOL`` of its scale (conftest.py), MPC iteration cou
 ``ITERATION_SLACK``, and the discrete outcomes (status, branch, switches) exactly.
 """
 
+import logging
 from dataclasses import fields, replace
 
 import numpy as np
@@ -185,6 +186,7 @@ class _NaNAfter:
 
 
 def test_non_finite_state_stops_the_run_like_the_reference(caplog):
+    caplog.set_level(logging.INFO, logger="flexsat.sim")  # (the result carries the message; the log says it at INFO)
     scn = _case("S2", actuator="ideal", t_final=1.0)
     res = simulate(scn, controller=_NaNAfter(build_controller(scn), 0.5))
     ref, mpc, n_sw = reference_simulate(scn, controller=_NaNAfter(build_controller(scn), 0.5))
@@ -260,5 +262,6 @@ def test_wrong_command_shape_is_an_error():
             object.__setattr__(out, "tau_cmd", np.zeros(4))
             return out
 
-    with pytest.raises(ValueError, match="tau_cmd"):
-        simulate(scn, controller=Bad(build_controller(scn)))
+    res = simulate(scn, controller=Bad(build_controller(scn)))  # a user's controller: a failed run (docs/controllers.md)
+    assert res.status == "controller_error" and not res.success and res.t_stop == 0.0
+    assert "update(t = 0 s) returned ControlOutput.tau_cmd of shape (4,), expected (3,)" in res.message
