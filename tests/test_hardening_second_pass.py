@@ -430,3 +430,17 @@ def test_ctrl_c_in_the_library_raises_interrupted_with_the_result():
     assert stop < 1.0 and 0 < res.t_stop < 4000.0 and res.message == str(ei.value)
     assert np.all(np.diff(res.t) == 10.0) and len(res.mpc["t"]) >= 1
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_campaign_row_of_a_failing_user_controller_names_it(monkeypatch):
+    """A campaign goes on; the failed row's error names the entry, the method and the time."""
+    import plugin_failing_controllers  # noqa: F401 - importable here (tests/ is on sys.path)
+
+    from flexsat.campaign.cases import simulate_and_measure
+
+    scn = cfg.loads_scenario(_user("plugin_failing_controllers:RaisesInUpdate"))
+    with pytest.raises(Exception) as ei:
+        simulate_and_measure(scn)
+    assert type(ei.value).__name__ == "ControllerError"
+    assert str(ei.value).startswith("the controller plugin_failing_controllers:RaisesInUpdate: update(t = 0.3 s) "
+                                    "raised ZeroDivisionError")

@@ -68,6 +68,10 @@ def simulate_and_measure(scenario: Scenario) -> dict[str, float]:
     from flexsat.sim import simulate
 
     result = simulate(scenario)
+    if result.status == "controller_error":  # the user's controller failed: the row's error says how (entry,
+        from flexsat.errors import ControllerError  # method, time), as the exception it raised said before
+
+        raise ControllerError(result.message)
     out = compute_metrics(result, scenario).as_dict()
     if scenario.reference.kind != "regulate":
         track = tracking_metrics_of(result).as_dict() if out["has_nan"] == 0.0 else None
