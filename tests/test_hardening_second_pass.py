@@ -444,3 +444,29 @@ def test_a_campaign_row_of_a_failing_user_controller_names_it(monkeypatch):
     assert type(ei.value).__name__ == "ControllerError"
     assert str(ei.value).startswith("the controller plugin_failing_controllers:RaisesInUpdate: update(t = 0.3 s) "
                                     "raised ZeroDivisionError")
+
+
+def test_ctrl_c_stops_a_controller_that_never_returns(monkeypatch):
+    """Without a time limit ($FLEXSAT_CONTROLLER_TIMEOUT_S = 0), Ctrl-C inside the user's call ends the run at
+    once (the controller swallows ordinary exceptions, not KeyboardInterrupt), with the partial result."""
+    import threading
+
+    import plugin_failing_controllers as pfc
+
+    from flexsat.errors import Interrupted
+    from flexsat.sim import simulate
+
+    monkeypatch.setenv("FLEXSAT_CONTROLLER_TIMEOUT_S", "0")
+    s = cfg.load_builtin("S0")
+    scn = dataclasses.replace(s, sim=dataclasses.replace(s.sim, t_final=1.0, dt_log=0.1))
+    timer = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    t0 = time.perf_counter()
+    with pytest.raises(Interrupted) as ei:
+        simulate(scn, controller=pfc.SlowForever(scn, t_bad=0.2, hang=60.0))
+    timer.join()
+    assert time.perf_counter() - t0 < 10.0
+    res = ei.value.result
+    assert res.status == "interrupted" and res.t_stop == 0.2 and float(res.t[-1]) == pytest.approx(0.1)
+    assert "interrupted (Ctrl-C) in the controller plugin_failing_controllers.SlowForever: update(t = 0.2 s)" \
+        in res.message
