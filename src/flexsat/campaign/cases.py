@@ -104,7 +104,12 @@ def simulate_and_measure(scenario: Scenario) -> dict[str, float]:
     from flexsat.metrics import run_metrics
     from flexsat.sim import simulate
 
-    return run_metrics(simulate(scenario), scenario)
+    result = simulate(scenario)
+    if result.status == "controller_error":  # the user's controller failed: the row's error says how (entry,
+        from flexsat.errors import ControllerError  # method, time), as the exception it raised said before
+
+        raise ControllerError(result.message)
+    return run_metrics(result, scenario)
 
 
 def simulate_trajectory(scenario: Scenario):
