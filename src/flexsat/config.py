@@ -204,7 +204,7 @@ def _build_schema(cls, prefix: str = "", sections: dict | None = None) -> dict[s
 #: Section path -> dataclass, in declaration order (``"spacecraft"``, ``"spacecraft.modes"``, ...).
 _SECTION_CLASSES: dict[str, type] = {}
 _SCHEMA: dict[str, Any] = _build_schema(Scenario, "", _SECTION_CLASSES)
-_TOP_EXTRA = ("base",)
+_TOP_EXTRA = ("base", "requirements")  # requirements: flexsat.verification (docs/verification.md)
 
 
 def _leaves(tree=None):

@@ -45,6 +45,7 @@ __all__ = [
     "TrajectoryTask",
     "run_trajectories",
     "simulate_and_measure",
+    "default_run_function",
     "simulate_trajectory",
     "META_COLUMNS",
     "DISP_PREFIX",
@@ -60,10 +61,11 @@ METRIC_PREFIX = "metric."
 _MAX_MSG = 400
 
 
-def simulate_and_measure(scenario: Scenario) -> dict[str, float]:
+def simulate_and_measure(scenario: Scenario, requirements: tuple = ()) -> dict[str, float]:
     """Default run function: :func:`flexsat.sim.simulate` then :func:`flexsat.metrics.compute_metrics`; with a
     reference other than ``regulate`` also :func:`flexsat.metrics.tracking_metrics_of` as ``track_<name>``
-    (NaN for a failed run)."""
+    (NaN for a failed run); with ``requirements`` (:mod:`flexsat.verification.requirements`) also each one's
+    ``margin_<name>``, ``crit_t_<name>`` and ``met_<name>``."""
     from flexsat.metrics import compute_metrics, tracking_metrics_of
     from flexsat.sim import simulate
 
@@ -75,7 +77,20 @@ def simulate_and_measure(scenario: Scenario) -> dict[str, float]:
 
         names = [f.name for f in dataclasses.fields(TrackingMetrics)]
         out.update({f"track_{k}": (track[k] if track is not None else float("nan")) for k in names})
+    if requirements:
+        from flexsat.verification.requirements import evaluate_requirements, margins_as_metrics
+
+        out.update(margins_as_metrics(evaluate_requirements(requirements, result, out)))
     return out
+
+
+def default_run_function(campaign: Campaign) -> RunFunction:
+    """:func:`simulate_and_measure`, with the campaign's ``[requirements]`` when it has some (picklable)."""
+    if not campaign.requirements:
+        return simulate_and_measure
+    import functools
+
+    return functools.partial(simulate_and_measure, requirements=campaign.requirements)
 
 
 def simulate_trajectory(scenario: Scenario):

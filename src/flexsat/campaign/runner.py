@@ -28,8 +28,8 @@ from .cases import (
     RunFunction,
     TrajectoryTask,
     run_chunk,
+    default_run_function,
     run_trajectories,
-    simulate_and_measure,
     simulate_trajectory,
 )
 from .executors import SerialExecutor
@@ -94,7 +94,8 @@ def run_campaign(campaign: Campaign, out_dir: str | Path, *, executor=None, resu
     executor : :mod:`flexsat.campaign.executors` object (default: serial, in-process). The caller
         owns it (closes it).
     resume : continue a folder that holds the same campaign (skip its finished pairs).
-    run_fn : ``run_fn(scenario) -> {metric: float}``; default :func:`simulate_and_measure`.
+    run_fn : ``run_fn(scenario) -> {metric: float}``; default :func:`~flexsat.campaign.cases.default_run_function`
+        (:func:`simulate_and_measure` with the campaign's requirements).
     trajectory_fn : ``trajectory_fn(scenario) -> DataFrame``; default :func:`simulate_trajectory`.
     trajectories : save the worst / sampled trajectories of ``[output]``.
     chunk_size : runs per work unit; default ``campaign.chunk_size`` or :func:`auto_chunk_size`.
@@ -111,7 +112,7 @@ def run_campaign(campaign: Campaign, out_dir: str | Path, *, executor=None, resu
     """
     t0 = time.perf_counter()
     executor = executor or SerialExecutor()
-    run_fn = run_fn or simulate_and_measure
+    run_fn = run_fn or default_run_function(campaign)
     store = ResultStore(out_dir)
     store.open(campaign, resume=resume, command=command, executor=executor.description,
                campaign_path=campaign_path, host_info=host_info)

@@ -26,10 +26,14 @@ A campaign file::
     kind = "python"
     controller = { entry = "my_package.control:PD", options = { omega_n = 0.1 } }
 
-    [success]                       # all must hold (and the run must be ok); NaN fails every test
-    settle_time = { le = 60.0 }
-    final_error_deg = { le = 0.1 }
-    torque_limit_breach = { eq = 0 }
+    [requirements]                  # all must be met (and the run must be ok): docs/verification.md
+    settle = "settle_time <= 60"    # margin 60 - settle_time, s
+    final_error = "final_error_deg <= 0.1"
+    torque = { formula = "always (torque_over_limit <= 0)", falsify = false }
+    pointing = "always[60, end] (att_error_deg <= 0.1)"
+
+    [success]                       # the older form, still read: metric thresholds, all must hold;
+    settle_time = { le = 60.0 }     # NaN fails every test
 
     [dispersion.inertia_scale]      # see flexsat.campaign.dispersions for every kind and key
     dist = "uniform"
@@ -48,6 +52,10 @@ A campaign file::
     trajectory_dt_log = 0.1         # s, log period of the saved trajectories
     percentiles_of = ["settle_time", "peak_torque", "peak_eta", "final_error_deg"]
     cdf_metric = "settle_time"
+
+Each requirement adds the metric columns ``margin_<name>`` (its signed margin, positive = met),
+``crit_t_<name>`` (its critical time, s) and ``met_<name>`` (1 or 0) to every row, and the success test
+``met_<name> == 1`` (:func:`flexsat.campaign.cases.default_run_function` computes them).
 
 Every unknown key is an error (:class:`flexsat.errors.ConfigError`, one line naming
 the file and the dotted key). The base scenario, the overrides and each variant
@@ -159,6 +167,7 @@ class Campaign:
     dispersions: tuple[Dispersion, ...]
     success: tuple[Criterion, ...]
     output: OutputPlan = field(default_factory=OutputPlan)
+    requirements: tuple = ()
     chunk_size: int | None = None
     overrides: dict = field(default_factory=dict)
     source: str = "<string>"
@@ -199,6 +208,7 @@ class Campaign:
             ],
             "dispersions": [{"kind": d.name, **d.describe()} for d in self.dispersions],
             "success": [dataclasses.asdict(c) for c in self.success],
+            **({"requirements": [r.describe() for r in self.requirements]} if self.requirements else {}),
         }
 
     def fingerprint(self) -> str:
@@ -217,7 +227,8 @@ class Campaign:
             "variants": [{"name": v.name, "description": v.description, "overrides": v.overrides}
                          for v in self.variants],
             "dispersions": {d.name: d.describe() for d in self.dispersions},
-            "success": [str(c) for c in self.success],
+            "success": [str(c) for c in self.success if not c.metric.startswith("met_")],
+            "requirements": [r.describe() for r in self.requirements],
             "output": dataclasses.asdict(self.output),
             "overrides": self.overrides,
         }
@@ -331,7 +342,8 @@ def loads_campaign(text: str, source: str = "<string>", *, base_dir: str | Path 
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: TOML syntax error: {exc}") from None
-    _keys(doc, ("campaign", "overrides", "variant", "success", "dispersion", "output"), "", source)
+    _keys(doc, ("campaign", "overrides", "variant", "success", "requirements", "dispersion", "output"), "",
+          source)
 
     c = _typed(doc, "campaign", dict, "", source, required=True)
     _keys(c, ("name", "description", "scenario", "runs", "seed", "chunk_size"), "campaign.", source)
@@ -401,6 +413,24 @@ def loads_campaign(text: str, source: str = "<string>", *, base_dir: str | Path 
                 raise ConfigError(f"{source}: '{where}{op}' must be a number, got {val!r}")
             success.append(Criterion(metric=metric, op=op, value=float(val)))
 
+    # requirements (docs/verification.md): each one's met_<name> == 1 is a success test
+    requirements = ()
+    if "requirements" in doc:
+        from flexsat.verification.requirements import check_events, parse_requirements
+
+        requirements = parse_requirements(doc["requirements"], source)
+        if not requirements:
+            raise ConfigError(f"{source}: [requirements] is empty (give at least one name = \"formula\")")
+        for r in requirements:
+            if any(c.metric == f"met_{r.name}" for c in success):
+                raise ConfigError(f"{source}: requirements.{r.name}: the name is taken")
+            success.append(Criterion(metric=f"met_{r.name}", op="eq", value=1.0))
+        check_events(requirements, base, source)
+        if known is not None:
+            from flexsat.verification.requirements import CRIT_PREFIX, MARGIN_PREFIX, MET_PREFIX
+
+            known = set(known) | {p + r.name for r in requirements for p in (MARGIN_PREFIX, CRIT_PREFIX, MET_PREFIX)}
+
     # dispersions
     dtab = _typed(doc, "dispersion", dict, "", source, default={})
     disps = {}
@@ -457,7 +487,7 @@ def loads_campaign(text: str, source: str = "<string>", *, base_dir: str | Path 
 
     return Campaign(name=name, description=description, scenario_ref=ref, base=base, runs=runs, seed=seed,
                     variants=tuple(variants), dispersions=ordered, success=tuple(success), output=plan,
-                    chunk_size=chunk, overrides=overrides, source=source, text=text)
+                    requirements=requirements, chunk_size=chunk, overrides=overrides, source=source, text=text)
 
 
 def load_campaign(path: str | Path, *, metric_names: set[str] | None | bool = True) -> Campaign:
