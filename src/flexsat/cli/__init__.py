@@ -41,6 +41,7 @@ COMMANDS = [
     "propagate_cmd",
     "reproduce_cmd",
     "campaign_cmd",
+    "falsify_cmd",
     "warmup_cmd",
 ]
 
@@ -48,7 +49,7 @@ COMMANDS = [
 NOTICE = "compiling flexsat kernels, first run only"
 
 #: Sub-commands that run numba kernels (and compile them on a cold cache).
-COMPILING = frozenset({"simulate", "propagate", "reproduce", "campaign", "warmup", "compare"})
+COMPILING = frozenset({"simulate", "propagate", "reproduce", "campaign", "warmup", "compare", "falsify"})
 
 #: Exit code of a user error (bad argument, bad input file) and of an internal error (a bug).
 EXIT_USER_ERROR, EXIT_INTERNAL_ERROR = 2, 3

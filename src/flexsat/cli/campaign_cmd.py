@@ -127,7 +127,8 @@ def print_summary(df, summaries, campaign_desc: dict, *, worst: int = 3, rank_by
     out = sys.stdout if out is None else out  # resolved per call: sys.stdout may be replaced
     from flexsat.campaign.stats import worst_runs
 
-    crit = campaign_desc.get("success", [])
+    crit = campaign_desc.get("success", []) + [f"{r['name']} ({r['formula']})"
+                                                for r in campaign_desc.get("requirements", [])]
     print(f"campaign {campaign_desc.get('name')}: {df['index'].nunique()} runs x {len(summaries)} variants; "
           f"success = ok and " + (", ".join(crit) if crit else "(no criteria)"), file=out)
     from flexsat.campaign.plots import dispersed_columns
@@ -142,6 +143,7 @@ def print_summary(df, summaries, campaign_desc: dict, *, worst: int = 3, rank_by
             print(f"  {'metric (ok runs)':<{w}}  {'p5':>10} {'p50':>10} {'p95':>10}", file=out)
             for m, (a, b, c) in s.percentiles.items():
                 print(f"  {m:<{w}}  {_fmtv(a):>10} {_fmtv(b):>10} {_fmtv(c):>10}", file=out)
+        _print_margins(df, s.variant, campaign_desc, out)
         if worst > 0:
             wr = worst_runs(df, s.variant, rank_by, worst, rank_order)
             if len(wr):
@@ -162,6 +164,26 @@ def print_summary(df, summaries, campaign_desc: dict, *, worst: int = 3, rank_by
         print("\nmost frequent failure/invalid messages:", file=out)
         for (st, msg), n in counts.items():
             print(f"  {n} x {st}: {msg}", file=out)
+
+
+def _print_margins(df, variant: str, campaign_desc: dict, out) -> None:
+    """Each requirement's margins over the variant's runs (docs/verification.md): smallest (run, critical
+    time), p5, p50, violations."""
+    from flexsat.verification.summary import margin_rows
+
+    units = {r["name"]: r.get("unit", "") for r in campaign_desc.get("requirements", [])}
+    rows = margin_rows(df, [variant], units)
+    if not rows:
+        return
+    w = max(len(r["requirement"]) + len(r["unit"]) + 3 for r in rows)
+    print(f"  {'requirement margin':<{w}}  {'min':>10} {'p5':>10} {'p50':>10}  violated  worst run (critical time)",
+          file=out)
+    for r in rows:
+        label = f"{r['requirement']} [{r['unit']}]" if r["unit"] else r["requirement"]
+        worst = (f"#{r['worst_index']} (t = {_fmtv(r['worst_crit_time'])} s)" if r["worst_index"] is not None
+                 else "-")
+        print(f"  {label:<{w}}  {_fmtv(r['min']):>10} {_fmtv(r['p5']):>10} {_fmtv(r['p50']):>10}  "
+              f"{r['violated']:>4}/{r['runs']:<4} {worst}", file=out)
 
 
 # ------------------------------------------------------------------------------------ commands

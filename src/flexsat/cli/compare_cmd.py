@@ -46,6 +46,24 @@ def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "run"
 
 
+def _requirement_margins(inputs, comp, out: Path) -> str:
+    """The ``[requirements]`` of the scenario files among ``inputs`` (the first definition of a name wins),
+    evaluated on every run: ``requirements.md`` and ``requirements.csv``; their Markdown ("" without any)."""
+    from flexsat.verification.requirements import requirements_from_file
+    from flexsat.verification.summary import margins_table
+
+    reqs = {}
+    for spec in inputs:
+        for r in requirements_from_file(spec):
+            reqs.setdefault(r.name, r)
+    if not reqs:
+        return ""
+    md, csv = margins_table([r.label for r in comp.runs], list(reqs.values()), [r.result for r in comp.runs])
+    (out / "requirements.md").write_text(md, encoding="utf-8")
+    (out / "requirements.csv").write_text(csv, encoding="utf-8")
+    return md
+
+
 def run(args) -> int:
     import matplotlib
 
@@ -90,6 +108,7 @@ def run(args) -> int:
         r.result.save(out / "runs" / f"{k + 1}_{_slug(r.label)}")
     (out / "metrics.md").write_text(comp.to_markdown(), encoding="utf-8")
     (out / "metrics.csv").write_text(comp.to_csv(), encoding="utf-8")
+    req_md = _requirement_margins(args.inputs, comp, out)
     fdir = out / "figures"
     fdir.mkdir(exist_ok=True)
     pngs = []
@@ -108,6 +127,9 @@ def run(args) -> int:
     (out / "provenance.json").write_text(json.dumps(prov, indent=2, allow_nan=True), encoding="utf-8")
     print()
     print(comp.to_markdown(), end="")
+    if req_md:
+        print("\nrequirement margins (positive = met; docs/verification.md):")
+        print(req_md, end="")
     print(f"\nwrote metrics.md, metrics.csv, {len(pngs)} figures, report.html under {out} "
           f"in {time.perf_counter() - t0:.1f} s")
     failed = [r.label for r in comp.runs if not r.result.success]

@@ -29,6 +29,27 @@ def load_any(spec: str):
     return config.load_builtin(spec)
 
 
+def scenario_requirements(spec: str, scn) -> tuple:
+    """The ``[requirements]`` of a scenario file (none for a built-in), checked against the scenario."""
+    from flexsat.verification.requirements import check_events, requirements_from_file
+
+    if not (Path(spec).suffix.lower() == ".toml" or Path(spec).exists()):
+        return ()
+    reqs = requirements_from_file(spec)
+    check_events(reqs, scn, spec)
+    return reqs
+
+
+def format_margins(margins) -> str:
+    """One line per requirement: margin (unit), critical time, met or VIOLATED."""
+    lines = ["  requirement margins (positive = met):"]
+    for g in margins:
+        unit = f" {g.unit}" if g.unit and g.unit != "mixed" else ""
+        lines.append(f"  {g.name:<24s} {g.margin:.6g}{unit} at t = {g.crit_time:.6g} s "
+                     f"({'met' if g.met else 'VIOLATED'})")
+    return "\n".join(lines)
+
+
 _NEVER = ("t_speed_limit", "t_saturation_est")  # inf: the wheels never reach (or approach) their speed limit
 
 
@@ -110,6 +131,7 @@ def run(args) -> int:
     from flexsat.sim import simulate
 
     scn = load_any(args.scenario)
+    reqs = scenario_requirements(args.scenario, scn)
     if args.t_final is not None:
         scn = replace(scn, sim=replace(scn.sim, t_final=args.t_final))
     validate_scenario(scn)
@@ -122,6 +144,12 @@ def run(args) -> int:
         m.update(pointing_metrics(res, m))
     if res.success and scn.wheels.imbalance != "none":  # wheel imbalance: the hold phase's jitter
         m.update(jitter_metrics(res, m))
+    margins = []
+    if reqs:  # the file's [requirements]: each one's margin and critical time (docs/verification.md)
+        from flexsat.verification.requirements import evaluate_requirements, margins_as_metrics
+
+        margins = evaluate_requirements(reqs, res, m)
+        m.update(margins_as_metrics(margins))
     (out / "metrics.json").write_text(json.dumps(m, indent=2, default=float, allow_nan=True))
     print(f"scenario {scn.name}: {scn.sim.t_final:g} s simulated in {res.wall_time:.2f} s wall ({res.status})")
     if getattr(args, "plots", False):
@@ -129,6 +157,8 @@ def run(args) -> int:
 
         n_png = len(write_quicklook(res, out, metrics=m)) - 1
         print(f"wrote {n_png} figures in {out}/figures and {out}/report.html")
+    if margins:
+        print(format_margins(margins))
     if res.success:
         print(format_metrics_table(m))
         print(f"wrote {out}/trajectory.parquet, mpc.parquet, result.json, metrics.json")

@@ -347,7 +347,7 @@ def counterexample_toml(campaign, variant: str, ev: Evaluation, *, title: str = 
     scn = space.scenario(ev.u, variant, ev.nominal, name=f"{campaign.name}-{variant}-{title}")
     head = [f"# {title} of campaign {campaign.name}, variant {variant} (flexsat falsify; docs/verification.md)",
             f"# search run {ev.number}; dispersions at nominal: {', '.join(sorted(ev.nominal)) or 'none'}",
-            "# unit-cube coordinates: " + ", ".join(f"{lab} = {x!r}" for lab, x in zip(space.labels, ev.u))]
+            "# unit-cube coordinates: " + ", ".join(f"{lab} = {float(x)!r}" for lab, x in zip(space.labels, ev.u))]
     for k, v in ev.values.items():
         head.append(f"#   {k} = {v!r}")
     for n, m in ev.margins().items():
