@@ -15,29 +15,39 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "flexsat"
 FORBIDDEN = {
     # the StructRef wrapper of the compiled boundary: the bottom floor, imports nothing of flexsat
     "handles": ["workers", "signals", "blas", "attitude", "params", "config", "dynamics", "environment", "qp",
-                "guidance", "control", "navigation", "sim", "fused", "kernels", "metrics", "campaign", "report",
+                "guidance", "control", "navigation", "sim", "fused", "kernels", "metrics", "campaign", "verification", "report",
                 "cli"],
     "workers": ["blas", "signals", "attitude", "params", "config", "dynamics", "control", "qp", "sim", "metrics",
-                "campaign", "report", "cli"],
-    "signals": ["blas", "attitude", "params", "config", "dynamics", "control", "qp", "sim", "metrics", "campaign",
+                "campaign", "verification", "report", "cli"],
+    "signals": ["blas", "attitude", "params", "config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "verification",
                 "report", "cli"],
-    "blas": ["attitude", "params", "config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "report", "cli"],
-    "attitude": ["params", "config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "report", "cli"],
-    "params": ["config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "report", "cli"],
-    "dynamics": ["control", "qp", "sim", "metrics", "campaign", "report", "cli", "config"],
-    "environment": ["dynamics", "guidance", "control", "qp", "sim", "metrics", "campaign", "report", "cli", "config"],
-    "qp": ["dynamics", "control", "sim", "metrics", "campaign", "report", "cli", "config"],
-    "guidance": ["config", "dynamics", "qp", "control", "sim", "metrics", "campaign", "report", "cli"],
-    "control": ["sim", "metrics", "campaign", "report", "cli", "config"],
+    "blas": ["attitude", "params", "config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "verification", "report", "cli"],
+    "attitude": ["params", "config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "verification", "report", "cli"],
+    "params": ["config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "verification", "report", "cli"],
+    "dynamics": ["control", "qp", "sim", "metrics", "campaign", "verification", "report", "cli", "config"],
+    "environment": ["dynamics", "guidance", "control", "qp", "sim", "metrics", "campaign", "verification", "report", "cli", "config"],
+    "qp": ["dynamics", "control", "sim", "metrics", "campaign", "verification", "report", "cli", "config"],
+    "guidance": ["config", "dynamics", "qp", "control", "sim", "metrics", "campaign", "verification", "report", "cli"],
+    "control": ["sim", "metrics", "campaign", "verification", "report", "cli", "config"],
     # sensor models (truth side, fed the truth state by sim) and estimators (flight software, nominal
     # parameters only): above dynamics, beside control, below sim
-    "navigation": ["control", "sim", "metrics", "campaign", "report", "cli", "config"],
-    "sim": ["campaign", "report", "cli"],
-    "fused": ["campaign", "report", "cli"],
-    "kernels": ["campaign", "report", "cli"],
-    "metrics": ["campaign", "report", "cli", "control"],
-    "campaign": ["report", "cli"],
-    "report": ["cli", "campaign"],
+    "navigation": ["control", "sim", "metrics", "campaign", "verification", "report", "cli", "config"],
+    "sim": ["campaign", "verification", "report", "cli"],
+    "fused": ["campaign", "verification", "report", "cli"],
+    "kernels": ["campaign", "verification", "report", "cli"],
+    "metrics": ["campaign", "verification", "report", "cli", "control"],
+    # campaign files' [requirements] use the requirement language (verification.stl, .requirements), which
+    # sits below campaign; the search and the estimators (verification.space, .falsify, .rare, ...) sit above it
+    "campaign": ["report", "cli", "verification.space", "verification.falsify", "verification.rare",
+                 "verification.plots", "verification.summary"],
+    "report": ["cli", "campaign", "verification"],
+    "verification": ["report", "cli"],
+    "verification/stl": ["campaign", "report", "cli", "handles", "workers", "signals", "blas", "attitude", "params",
+                         "config", "dynamics", "environment", "qp", "guidance", "control", "navigation", "sim",
+                         "fused", "kernels", "metrics", "errors"],
+    "verification/requirements": ["campaign", "report", "cli", "control", "verification.space",
+                                  "verification.falsify", "verification.rare", "verification.plots",
+                                  "verification.summary"],
 }
 
 # upward imports allowed only inside a function body (never at import time): file -> modules.
@@ -71,9 +81,10 @@ def test_no_upward_imports(floor):
             if not mod.startswith("flexsat."):
                 continue
             top = mod.split(".")[1]
+            sub = ".".join(mod.split(".")[1:3])  # a module of a package floor, e.g. verification.falsify
             if mod in LAZY_UPWARD.get(str(path.relative_to(SRC)), ()):
                 continue  # checked by test_sanctioned_upward_imports_are_lazy
-            if top in FORBIDDEN[floor]:
+            if top in FORBIDDEN[floor] or sub in FORBIDDEN[floor]:
                 bad.append(f"{path.relative_to(SRC)} imports {mod}")
     assert not bad, "layering violated:\n" + "\n".join(bad)
 

@@ -166,6 +166,26 @@ def print_summary(df, summaries, campaign_desc: dict, *, worst: int = 3, rank_by
             print(f"  {n} x {st}: {msg}", file=out)
 
 
+def _margin_figures(df, requirements, variants) -> list:
+    """The report's requirement figures (docs/verification.md): margin distributions, margin vs each dispersed
+    value."""
+    from flexsat.verification.plots import plot_margin_distributions, plot_margin_vs_parameters
+    from flexsat.verification.summary import requirement_names
+
+    have = set(requirement_names(df))
+    reqs = [r for r in requirements if r["name"] in have]
+    if not reqs:
+        return []
+    fig, _ = plot_margin_distributions(df, reqs, variants)
+    out = [("Requirement margins: empirical CDF per variant (positive = met; the runs left of 0 violate it)", fig,
+            "margins")]
+    for r in reqs:
+        fig, _ = plot_margin_vs_parameters(df, r["name"], variants, r.get("unit", ""))
+        out.append((f"Margin of {r['name']} ({r['formula']}) against each dispersed value", fig,
+                    f"margin_{r['name']}"))
+    return out
+
+
 def _print_margins(df, variant: str, campaign_desc: dict, out) -> None:
     """Each requirement's margins over the variant's runs (docs/verification.md): smallest (run, critical
     time), p5, p50, violations."""
@@ -262,6 +282,7 @@ def _report(args: argparse.Namespace) -> int:
         if f"metric.{m}" in df.columns:
             fig, _ = plots.plot_metric_vs_parameters(df, m, variants=variants)
             figs.append((f"{m} against each dispersed value (ok runs)", fig, f"scatter_{m}"))
+    figs += _margin_figures(df, camp.get("requirements", []), variants)
     entries = read_trajectories(d)
     for role in ("sample", "worst"):
         groups = {v: [e["data"] for e in entries if e["variant"] == v and role in e["roles"] and e["data"] is not None]

@@ -236,7 +236,11 @@ def falsify(campaign, variant: str | None = None, *, budget: int = 100, seed: in
 
     sobol = qmc.Sobol(d, scramble=True, seed=rng)
     design = sobol.random(max(n_init, 2))
-    first = run_batch(design[:n_init])
+    first = []
+    for k in range(0, n_init, batch):  # batch by batch: a serial search stops at its first counterexample
+        if done():
+            break
+        first += run_batch(design[k:min(k + batch, n_init)])
     if method == "bo":
         while not done():
             X = np.array([e.u for e in out.evaluations])
@@ -244,7 +248,7 @@ def falsify(campaign, variant: str | None = None, *, budget: int = 100, seed: in
             run_batch(_bo_propose(X, y, rng, batch))
     elif method != "cma":
         raise ConfigError(f"unknown search method {method!r} (one of bo, cma)")
-    starts = [e.u for e in sorted(first, key=lambda e: _key(e.objective))]
+    starts = [e.u for e in sorted(first, key=lambda e: _key(e.objective))] or [design[0]]
     restart = 0
     while method == "cma" and not done():
         x0 = starts[0] if restart == 0 else sobol.random(1)[0]
