@@ -103,7 +103,10 @@ def _check(args: argparse.Namespace) -> int:
             from flexsat.control.plugin import check_python_controller
 
             check_python_controller(scn)
-        print(f"ok: {scn.name}")
+        from flexsat.cli.simulate_cmd import scenario_requirements
+
+        reqs = scenario_requirements(args.file, scn)  # the file's [requirements] (docs/verification.md)
+        print(f"ok: {scn.name}" + (f" ({len(reqs)} requirement{'s' if len(reqs) != 1 else ''})" if reqs else ""))
         return 0
 
     return _report_all(run)

@@ -198,7 +198,6 @@ def falsify(campaign, variant: str | None = None, *, budget: int = 100, seed: in
     minimise : seek a minimal counterexample (:func:`minimise_counterexample`).
     progress : ``progress(runs, budget, best objective)`` after each batch.
     """
-    import cma
     from scipy.stats import qmc
 
     from flexsat.errors import ConfigError
@@ -250,6 +249,8 @@ def falsify(campaign, variant: str | None = None, *, budget: int = 100, seed: in
         raise ConfigError(f"unknown search method {method!r} (one of bo, cma)")
     starts = [e.u for e in sorted(first, key=lambda e: _key(e.objective))] or [design[0]]
     restart = 0
+    if method == "cma":
+        import cma
     while method == "cma" and not done():
         x0 = starts[0] if restart == 0 else sobol.random(1)[0]
         es = cma.CMAEvolutionStrategy(list(np.clip(x0, 0.0, 1.0)), sigma0,

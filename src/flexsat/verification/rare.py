@@ -144,18 +144,23 @@ class ISRun:
 
 
 def _fit(U: np.ndarray, obj: np.ndarray, fail: np.ndarray, max_centres: int, h_min: float, h_max: float,
-         h_default: float) -> tuple[np.ndarray, np.ndarray]:
+         h_default: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Centres: up to ``max_centres`` failures drawn at random (spread over the failure set, not only its
+    deepest point), topped up with the lowest-margin points when fewer than 3; bandwidth: 1.5 times their
+    spread per coordinate, in ``[h_min, h_max]`` (wide rather than narrow: a proposal that misses part of the
+    failure set underestimates ``p`` with an interval too narrow to show it)."""
     order = np.argsort(np.where(np.isnan(obj), np.inf, obj))
-    pick = [i for i in order if fail[i]][:max_centres]
+    fails = np.flatnonzero(fail)
+    pick = list(rng.choice(fails, min(max_centres, fails.size), replace=False)) if fails.size else []
     if len(pick) < 3:  # too few failures: the lowest-margin points as well
-        pick = list(dict.fromkeys(pick + list(order[: max(3, len(pick))])))[:max_centres]
+        pick = list(dict.fromkeys(pick + list(order[:3])))
     C = U[pick]
-    h = np.std(C, axis=0, ddof=1) if len(pick) > 1 else np.full(U.shape[1], h_default)
+    h = 1.5 * np.std(C, axis=0, ddof=1) if len(pick) > 1 else np.full(U.shape[1], h_default)
     return C, np.clip(np.nan_to_num(h, nan=h_default), h_min, h_max)
 
 
 def importance_sampling(campaign, variant: str, centres, *, runs: int = 200, stages: int = 2, seed: int = 0,
-                        bandwidth: float = 0.1, alpha: float = 0.2, max_centres: int = 20, executor=None,
+                        bandwidth: float = 0.1, alpha: float = 0.2, max_centres: int = 30, executor=None,
                         confidence: float = 0.95, progress: Callable[[int, int], None] | None = None) -> ISRun:
     """Importance-sampled runs of ``variant`` around ``centres`` (``(K, dim)`` points of the unit cube, e.g. the
     counterexamples of :func:`flexsat.verification.falsify.falsify`); ``runs`` in all, over ``stages`` stages
@@ -184,7 +189,7 @@ def importance_sampling(campaign, variant: str, centres, *, runs: int = 200, sta
         Uall = np.vstack(Us)
         obj = np.array([objective(campaign.requirements, m) if m else math.nan for m in ms])
         fail = np.array([failed(m) for m in ms])
-        Cn, hn = _fit(Uall, obj, fail, max_centres, 0.02, 0.3, bandwidth)
+        Cn, hn = _fit(Uall, obj, fail, max_centres, 0.03, 0.3, bandwidth, rng)
         prop = Proposal(Cn, hn, float(alpha))
     return ISRun(space.labels, np.vstack(Us), np.concatenate(ws), np.array(st), ms, props, confidence)
 
