@@ -19,7 +19,8 @@ For each case:
    test); the falsification rate and the median runs to the first counterexample;
 4. the first counterexample of seed 0 and its minimal counterexample written as scenario files, loaded back and
    simulated: every logged signal equal bit for bit to the search's run;
-5. importance sampling around the counterexamples of the 10 trials (:func:`importance_sampling`, 3 stages),
+5. importance sampling around the counterexamples of the 10 trials and their 20 closest misses
+   (:func:`importance_sampling`, 3 stages),
    its failure probability and interval beside plain Monte Carlo's (overlap), and the probabilities of
    rarer events from the same runs (the settling time later than 60 s by more than 1 s, 2 s).
 
@@ -128,13 +129,14 @@ def run_case(key: str, out: Path, trials: int, mc_runs: int | None, is_runs: int
            "not enough runs for the trials"))
     # 3. falsification
     t0 = time.perf_counter()
-    fr, runs_first, ces, first_runs = [], [], [], []
+    fr, runs_first, ces, near = [], [], [], []
     for s in range(trials):
         f = falsify(camp, variant, budget=B, seed=s, minimise=(s == 0))
         fr.append(f)
         fc = f.first_counterexample
         runs_first.append(fc.number if fc else None)
         ces += [e.u for e in f.evaluations if e.counterexample]
+        near += [(e.objective, e.u) for e in f.evaluations if not e.counterexample and e.status == "ok"]
     found = [r for r in runs_first if r is not None]
     med_f = float(np.median([r if r is not None else math.inf for r in runs_first]))
     res["falsification"] = {"method": "bo", "budget": B, "runs_to_first": runs_first,
@@ -157,10 +159,14 @@ def run_case(key: str, out: Path, trials: int, mc_runs: int | None, is_runs: int
     # 5. importance sampling around the counterexamples
     if ces:
         t0 = time.perf_counter()
-        isr = importance_sampling(camp, variant, np.array(ces), runs=is_runs, stages=3, seed=1)
+        # centres: every counterexample of the trials and the 20 closest misses (the failure set may have
+        # parts that no trial reached; a miss near it widens the proposal there)
+        close = [u for _, u in sorted(near, key=lambda x: x[0])[:20]]
+        isr = importance_sampling(camp, variant, np.array(ces + close), runs=is_runs, stages=3, seed=1)
         est = isr.estimate()
         res["is"] = {"fail": est.describe(), "overlaps_mc": est.overlaps(mc), "centres": len(ces)}
-        log(f"({key}) importance sampling around {len(ces)} counterexamples: {est}; plain MC {mc}; "
+        log(f"({key}) importance sampling around {len(ces)} counterexamples and {len(close)} near misses: {est}; "
+            f"plain MC {mc}; "
             f"intervals overlap: {est.overlaps(mc)}  [{time.perf_counter() - t0:.0f} s]")
         for below in (-1.0, -2.0):
             e2 = isr.estimate(margin_event("settle", below))

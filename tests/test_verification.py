@@ -81,6 +81,9 @@ def test_every_shipped_campaign_states_its_success_criteria_as_requirements():
         assert any(r.name == "torque" and not r.falsify for r in c.requirements)
 
 
+#: the cube coordinates of paper_faults_s4 run #157 (rounded to 6 digits), which the robust hybrid fails by 0.86 s
+S4_FAIL = [0.999561, 0.550492, 0.993984, 0.918616, 0.312113]
+
 # the success criteria of the shipped files before they became requirements (same numbers)
 OLD = {
     "paper_faults": [("settle_time", "le", 60.0), ("final_error_deg", "le", 0.1), ("torque_limit_breach", "eq", 0.0)],
@@ -90,8 +93,8 @@ OLD = {
 
 
 @pytest.mark.parametrize("name, variant, points", [
-    ("paper_faults", "hybrid_paper", [[0.99, 0.78, 0.49, 0.42, 0.88, 0.09], [0.2, 0.3, 0.6, 0.5, 0.4, 0.3]]),
-    ("paper_faults_s4", "hybrid", [[0.765, 0.969, 0.519, 0.405, 0.992, 0.051], [0.5, 0.5, 0.6, 0.4, 0.5, 0.5]]),
+    ("paper_faults", "hybrid_paper", [[0.99, 0.5, 0.2, 0.88, 0.09], [0.2, 0.3, 0.6, 0.4, 0.3]]),
+    ("paper_faults_s4", "hybrid", [S4_FAIL, [0.5, 0.5, 0.6, 0.5, 0.5]]),
 ])
 def test_requirements_reproduce_the_old_success_test_exactly(name, variant, points):
     """Campaign rows (indices 0..5) and chosen points, one known to fail each: met == the old criteria."""
@@ -168,8 +171,7 @@ def test_unit_cube_points_follow_the_campaign_distribution():
 
     c = load_campaign(builtin_campaign_path("paper_faults"))
     space = DispersionSpace.of(c)
-    assert space.labels == ("inertia_scale", "attitude[0]", "attitude[1]", "attitude[2]", "attitude[3]",
-                            "disturbance_phase")
+    assert space.labels == ("inertia_scale", "attitude[0]", "attitude[1]", "attitude[2]", "disturbance_phase")
     rng = np.random.default_rng(0)
     ang = np.array([space.case(u)[1]["disp.attitude.angle_deg"] for u in rng.random((400, space.dim))])
     X = np.deg2rad(90.0)
@@ -177,15 +179,21 @@ def test_unit_cube_points_follow_the_campaign_distribution():
     assert res.pvalue > 1e-3
     pcg = np.array([build_case(c, i).values["disp.attitude.angle_deg"] for i in range(400)])
     assert abs(np.median(ang) - np.median(pcg)) < 5.0
+    # the axis: uniform on the sphere (each component uniform on [-1, 1], Archimedes)
+    ax = np.array([space.case(u)[1]["disp.attitude.axis_x"] for u in rng.random((400, space.dim))])
+    assert kstest(ax, "uniform", args=(-1.0, 2.0)).pvalue > 1e-3
 
 
 def test_unit_cube_generator_maps_coordinates_by_inverse_cdfs():
-    g = UnitCubeGenerator([0.25, 0.5, 0.975, 0.3, 0.999])
+    g = UnitCubeGenerator([0.25, 0.975, 0.3, 0.999, 0.75, 0.25, 0.5, 0.1, 0.2])
     assert g.uniform(2.0, 6.0) == 3.0
-    assert g.standard_normal() == 0.0
     assert g.normal(1.0, 2.0) == pytest.approx(1.0 + 2.0 * 1.959963984540054)
     assert g.integers(0, 10) == 3
     assert g.random() == 0.999
+    v = g.standard_normal(3)  # z = 2 * 0.75 - 1, longitude 2 pi 0.25
+    assert v == pytest.approx([0.0, math.sqrt(0.75), 0.5], abs=1e-15)
+    q = g.standard_normal(4)
+    assert np.linalg.norm(q) == pytest.approx(1.0, abs=1e-15)
     with pytest.raises(IndexError):
         g.random()
 
@@ -286,3 +294,17 @@ def test_the_proposal_density_integrates_to_one():
     X, Y = np.meshgrid(g, g)
     q = prop.density(np.column_stack([X.ravel(), Y.ravel()]))
     assert q.mean() == pytest.approx(1.0, abs=2e-3)
+
+
+def test_campaign_margin_rows_report_the_worst_run_and_its_critical_time():
+    import pandas as pd
+
+    from flexsat.verification.summary import margin_rows
+
+    df = pd.DataFrame({"index": [0, 1, 2, 3], "variant": ["h"] * 4, "status": ["ok", "ok", "failed", "invalid"],
+                       "metric.margin_settle": [3.0, -0.9, np.nan, np.nan],
+                       "metric.crit_t_settle": [57.0, 60.9, 12.0, np.nan],
+                       "metric.met_settle": [1.0, 0.0, 0.0, np.nan]})
+    (r,) = margin_rows(df, ["h"], {"settle": "s"})
+    assert r["runs"] == 3 and r["violated"] == 2 and r["min"] == -math.inf and r["worst_index"] == 2
+    assert r["worst_crit_time"] == 12.0 and r["p50"] == -0.9

@@ -227,7 +227,8 @@ class Campaign:
             "variants": [{"name": v.name, "description": v.description, "overrides": v.overrides}
                          for v in self.variants],
             "dispersions": {d.name: d.describe() for d in self.dispersions},
-            "success": [str(c) for c in self.success if not c.metric.startswith("met_")],
+            "success": [str(c) for c in self.success if not c.metric.startswith("met_")]
+                       + [f"{r.name}: {r.formula}" for r in self.requirements],
             "requirements": [r.describe() for r in self.requirements],
             "output": dataclasses.asdict(self.output),
             "overrides": self.overrides,

@@ -127,8 +127,7 @@ def print_summary(df, summaries, campaign_desc: dict, *, worst: int = 3, rank_by
     out = sys.stdout if out is None else out  # resolved per call: sys.stdout may be replaced
     from flexsat.campaign.stats import worst_runs
 
-    crit = campaign_desc.get("success", []) + [f"{r['name']} ({r['formula']})"
-                                                for r in campaign_desc.get("requirements", [])]
+    crit = campaign_desc.get("success", [])
     print(f"campaign {campaign_desc.get('name')}: {df['index'].nunique()} runs x {len(summaries)} variants; "
           f"success = ok and " + (", ".join(crit) if crit else "(no criteria)"), file=out)
     from flexsat.campaign.plots import dispersed_columns

@@ -4,8 +4,10 @@ Every dispersion of a campaign draws a fixed number of values from its random st
 for a random-axis attitude: three normals for the axis and one uniform for the angle, ...). The space gives
 each draw a coordinate ``u`` in ``(0, 1)`` and replaces the random stream by :class:`UnitCubeGenerator`,
 which turns the coordinates into the same draws by their inverse distribution functions: ``random`` and
-``uniform(low, high)`` are ``low + (high - low) u``, ``standard_normal`` and ``normal(mean, std)`` are
-``mean + std Phi^-1(u)``, ``integers(low, high)`` is ``low + floor((high - low) u)``. So a point ``u`` drawn
+``uniform(low, high)`` are ``low + (high - low) u``, ``normal(mean, std)`` is ``mean + std Phi^-1(u)``,
+``integers(low, high)`` is ``low + floor((high - low) u)``, and the standard normals that the dispersions
+normalise into a direction come as a uniform unit vector from one coordinate fewer
+(:meth:`UnitCubeGenerator.standard_normal`). So a point ``u`` drawn
 uniformly from the cube is a case drawn from the campaign's own distribution (the nominal density is 1 on the
 cube), and a point chosen by an optimiser is an admissible case: every coordinate stays in the dispersion's
 support (a truncated normal through its inverse CDF, an angle within its range, ...).
@@ -59,8 +61,25 @@ class UnitCubeGenerator:
         return self._shape(low + (high - low) * x, size)
 
     def standard_normal(self, size=None):
-        x, size = self._take(size)
-        return self._shape(ndtri(x), size)
+        """A *direction*: the dispersions draw standard normals only to normalise them (a random axis, a rate
+        direction: 3; a Haar quaternion: 4), so ``k`` normals are given as a unit vector uniform on the sphere
+        from ``k - 1`` coordinates (``k = 3``: ``z = 2 a - 1``, longitude ``2 pi b``, Archimedes' equal-area
+        map; ``k = 4``: Shoemake's three-uniform unit quaternion). The law after normalising is the same,
+        and the map is one to one, so a set of directions is a compact set of the cube (the normals'
+        coordinates would make it a cone through the cube's centre)."""
+        k = 1 if size is None else int(np.prod(size))
+        if k == 3:
+            (a, b), _ = self._take(2)
+            z = 2.0 * a - 1.0
+            r = np.sqrt(max(0.0, 1.0 - z * z))
+            v = np.array([r * np.cos(2.0 * np.pi * b), r * np.sin(2.0 * np.pi * b), z])
+        elif k == 4:
+            (u1, u2, u3), _ = self._take(3)
+            v = np.array([np.sqrt(1.0 - u1) * np.sin(2.0 * np.pi * u2), np.sqrt(1.0 - u1) * np.cos(2.0 * np.pi * u2),
+                          np.sqrt(u1) * np.sin(2.0 * np.pi * u3), np.sqrt(u1) * np.cos(2.0 * np.pi * u3)])
+        else:
+            raise ValueError(f"standard_normal({size}): the space maps 3 or 4 normals (a direction) only")
+        return v.reshape(size) if size is not None else float(v[0])
 
     def normal(self, loc=0.0, scale=1.0, size=None):
         x, size = self._take(size)

@@ -36,11 +36,10 @@ def margin_rows(df, variants, units: dict[str, str] | None = None) -> list[dict[
                    "worst_crit_time": math.nan}
             if m.size:
                 k = int(np.argmin(m))
-                fin = m[np.isfinite(m)]
+                with np.errstate(invalid="ignore"):  # -inf samples: the percentile interpolates to -inf or NaN
+                    p5, p50 = (float(np.percentile(m, q, method="lower")) for q in (5, 50))
                 row.update(min=float(m[k]), worst_index=int(sub["index"].iloc[k]),
-                           worst_crit_time=float(sub[f"metric.{CRIT_PREFIX}{name}"].iloc[k]),
-                           p5=float(np.percentile(m, 5)) if fin.size == m.size else float(np.percentile(m, 5)),
-                           p50=float(np.percentile(m, 50)))
+                           worst_crit_time=float(sub[f"metric.{CRIT_PREFIX}{name}"].iloc[k]), p5=p5, p50=p50)
             out.append(row)
     return out
 
