@@ -22,7 +22,7 @@ For each case:
 5. importance sampling around the counterexamples of the 10 trials and their 20 closest misses
    (:func:`importance_sampling`, 3 stages),
    its failure probability and interval beside plain Monte Carlo's (overlap), and the probabilities of
-   rarer events from the same runs (the settling time later than 60 s by more than 1 s, 2 s).
+   rarer events from the same runs (the settling time later than 60 s by more than 1, 2, 5, 10, 20 s).
 
 Plain Monte Carlo rows are cached in ``DIR/mc_<campaign>_<variant>_<M>.pkl`` (the same rows for the same code;
 delete it to recompute).
@@ -168,7 +168,7 @@ def run_case(key: str, out: Path, trials: int, mc_runs: int | None, is_runs: int
         log(f"({key}) importance sampling around {len(ces)} counterexamples and {len(close)} near misses: {est}; "
             f"plain MC {mc}; "
             f"intervals overlap: {est.overlaps(mc)}  [{time.perf_counter() - t0:.0f} s]")
-        for below in (-1.0, -2.0):
+        for below in (-1.0, -2.0, -5.0, -10.0, -20.0):
             e2 = isr.estimate(margin_event("settle", below))
             res["is"][f"settle_margin_below_{below:g}"] = e2.describe()
             log(f"({key})   P(settle margin < {below:g} s, i.e. settle_time > {60 - below:g} s): {e2}")

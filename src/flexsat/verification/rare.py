@@ -160,17 +160,23 @@ def _fit(U: np.ndarray, obj: np.ndarray, fail: np.ndarray, max_centres: int, h_m
 
 
 def importance_sampling(campaign, variant: str, centres, *, runs: int = 200, stages: int = 2, seed: int = 0,
-                        bandwidth: float = 0.1, alpha: float = 0.2, max_centres: int = 30, executor=None,
+                        bandwidth: float | None = None, alpha: float = 0.2, max_centres: int = 30, executor=None,
                         confidence: float = 0.95, progress: Callable[[int, int], None] | None = None) -> ISRun:
     """Importance-sampled runs of ``variant`` around ``centres`` (``(K, dim)`` points of the unit cube, e.g. the
     counterexamples of :func:`flexsat.verification.falsify.falsify`); ``runs`` in all, over ``stages`` stages
-    (the first around ``centres`` with ``bandwidth``, each later one refitted on the failures so far)."""
+    (the first around ``centres`` with ``bandwidth``, by default 1.5 times the centres' spread per coordinate,
+    each later one refitted on the failures so far)."""
     space = DispersionSpace.of(campaign)
     C = np.atleast_2d(np.asarray(centres, dtype=float))
     if C.shape[1] != space.dim:
         raise ValueError(f"centres need {space.dim} coordinates, got {C.shape[1]}")
     rng = np.random.default_rng(seed)
-    prop = Proposal(C, np.full(space.dim, float(bandwidth)), float(alpha))
+    if bandwidth is None:  # from the centres' spread (1.5 x, within [0.03, 0.3]); 0.1 for a single centre
+        h0 = 1.5 * np.std(C, axis=0, ddof=1) if C.shape[0] > 1 else np.full(space.dim, 0.1)
+        h0 = np.clip(h0, 0.03, 0.3)
+    else:
+        h0 = np.full(space.dim, float(bandwidth))
+    prop = Proposal(C, h0, float(alpha))
     Us, ws, st, ms, props = [], [], [], [], []
     sizes = [runs // stages + (1 if s < runs % stages else 0) for s in range(stages)]
     done = 0
@@ -189,7 +195,7 @@ def importance_sampling(campaign, variant: str, centres, *, runs: int = 200, sta
         Uall = np.vstack(Us)
         obj = np.array([objective(campaign.requirements, m) if m else math.nan for m in ms])
         fail = np.array([failed(m) for m in ms])
-        Cn, hn = _fit(Uall, obj, fail, max_centres, 0.03, 0.3, bandwidth, rng)
+        Cn, hn = _fit(Uall, obj, fail, max_centres, 0.03, 0.3, 0.1, rng)
         prop = Proposal(Cn, hn, float(alpha))
     return ISRun(space.labels, np.vstack(Us), np.concatenate(ws), np.array(st), ms, props, confidence)
 

@@ -36,8 +36,9 @@ The signals (:data:`SIGNALS`), on the run's log grid, and their units:
 ===========================  ========  ==================================================================
 
 Every metric of :class:`flexsat.metrics.Metrics` (``settle_time``, ``final_error_deg``, ...) is a term too,
-constant over the run; its critical time is its own value for a settling time (``settle_*``, ``eta_settle``;
-the end of the run when it is ``inf``), the end of the run for a final value, else undefined (NaN).
+constant over the run; its critical time is its own value for a settling time (a name with ``settle``; after
+the slew's end for ``*_after_slew``; the end of the run when it is ``inf``), the end of the run for a final
+value, else undefined (NaN).
 
 Events: ``start`` (0), ``end`` (``sim.t_final``), ``slew_start`` / ``slew_end`` (the reference's slew, or the
 last leg of a schedule; a requirement that names them needs a scenario with a slew) and ``fault``
@@ -310,11 +311,14 @@ def _events(scn, t_end: float) -> dict[str, float]:
     return ev
 
 
-def _metric_times(metrics: Mapping[str, float], t_end: float) -> dict[str, float]:
+def _metric_times(metrics: Mapping[str, float], t_end: float, events: Mapping[str, float]) -> dict[str, float]:
+    """Critical times of the metrics: a settling time is its own value (``*_after_slew``: after the slew's end;
+    the end of the run when it is ``inf``), a final value is the end of the run."""
     out = {}
     for k, v in metrics.items():
-        if k.startswith("settle") or k.endswith("settle") or k.startswith("eta_settle"):
-            out[k] = float(v) if math.isfinite(v) else t_end
+        if "settle" in k:
+            t = float(v) + (events.get("slew_end", 0.0) if k.endswith("_after_slew") else 0.0)
+            out[k] = t if math.isfinite(t) else t_end
         elif k.startswith("final") or k.startswith("track_final"):
             out[k] = t_end
     return out
@@ -409,8 +413,9 @@ def evaluate_requirements(reqs, result, metrics: Mapping[str, float] | None = No
         t_stop = float(getattr(result, "t_stop", t[-1] if t.size else 0.0))
         return [Margin(r.name, -math.inf, False, t_stop, r.unit, r.scale) for r in reqs]
     t_end = float(scn.sim.t_final)
+    events = _events(scn, t_end)
     trace = stl.Trace(t=t, signal=_Signals(result, scn), metrics=dict(metrics),
-                      metric_times=_metric_times(metrics, t_end), events=_events(scn, t_end))
+                      metric_times=_metric_times(metrics, t_end, events), events=events)
     out = []
     for r in reqs:
         missing = stl.events_of(r.tree) - set(trace.events)
