@@ -22,7 +22,9 @@ For each case:
 5. importance sampling around the counterexamples of the 10 trials and their 20 closest misses
    (:func:`importance_sampling`, 3 stages),
    its failure probability and interval beside plain Monte Carlo's (overlap), and the probabilities of
-   rarer events from the same runs (the settling time later than 60 s by more than 1, 2, 5, 10, 20 s).
+   rarer events from the same runs (the settling time later than 60 s by more than 1, 2, 5, 10, 20 s),
+   beside the fraction of the plain Monte Carlo runs; and a second importance sampling targeted at a rarer event
+   (settling later than 62 s for (b), 80 s for (a)) around the 20 deepest failures of the first.
 
 Plain Monte Carlo rows are cached in ``DIR/mc_<campaign>_<variant>_<M>.pkl`` (the same rows for the same code;
 delete it to recompute).
@@ -170,8 +172,23 @@ def run_case(key: str, out: Path, trials: int, mc_runs: int | None, is_runs: int
             f"intervals overlap: {est.overlaps(mc)}  [{time.perf_counter() - t0:.0f} s]")
         for below in (-1.0, -2.0, -5.0, -10.0, -20.0):
             e2 = isr.estimate(margin_event("settle", below))
-            res["is"][f"settle_margin_below_{below:g}"] = e2.describe()
-            log(f"({key})   P(settle margin < {below:g} s, i.e. settle_time > {60 - below:g} s): {e2}")
+            k = sum(1 for r in rows if not r["metric.margin_settle"] >= below)
+            from flexsat.campaign.stats import wilson_interval
+
+            lo, hi = wilson_interval(k, len(rows))
+            res["is"][f"settle_margin_below_{below:g}"] = {**e2.describe(), "mc": [k / len(rows), lo, hi]}
+            log(f"({key})   P(settle margin < {below:g} s, i.e. settle_time > {60 - below:g} s): {e2}; plain MC "
+                f"{k}/{len(rows)} = {k / len(rows):.3g} [{lo:.3g}, {hi:.3g}]")
+        # a rarer event, targeted: the refits follow the runs that settle 2 s late (case b) or 20 s (case a)
+        below = -2.0 if key == "b" else -20.0
+        ev = margin_event("settle", below)
+        deep = isr.U[np.argsort([m.get("margin_settle", math.inf) for m in isr.metrics])[:20]]  # invalid: last
+        t0 = time.perf_counter()
+        tr = importance_sampling(camp, variant, deep, runs=is_runs, stages=3, seed=2, event=ev)
+        e3 = tr.estimate(ev)
+        res["is"]["targeted"] = {"below": below, **e3.describe()}
+        log(f"({key}) targeted importance sampling of P(settle_time > {60 - below:g} s) around the 20 deepest "
+            f"failures: {e3}  [{time.perf_counter() - t0:.0f} s]")
     return res
 
 

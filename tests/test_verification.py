@@ -308,3 +308,22 @@ def test_campaign_margin_rows_report_the_worst_run_and_its_critical_time():
     (r,) = margin_rows(df, ["h"], {"settle": "s"})
     assert r["runs"] == 3 and r["violated"] == 2 and r["min"] == -math.inf and r["worst_index"] == 2
     assert r["worst_crit_time"] == 12.0 and r["p50"] == -0.9
+
+
+def test_importance_sampling_and_plain_monte_carlo_run_the_campaigns_cases(tiny):
+    from flexsat.campaign.cases import case_scenario
+    from flexsat.verification.rare import importance_sampling, mc_estimate, monte_carlo
+
+    rows = monte_carlo(tiny, "hybrid_paper", 4)
+    assert [r["index"] for r in rows] == [0, 1, 2, 3]
+    m = simulate_and_measure(case_scenario(tiny, 2, "hybrid_paper"), tiny.requirements)
+    assert rows[2]["metric.margin_late"] == m["margin_late"] and rows[2]["success"] == (m["met_late"] == 1.0)
+    est = mc_estimate(rows)
+    assert est.runs == 4 and est.low <= est.p <= est.high
+    space = DispersionSpace.of(tiny)
+    run = importance_sampling(tiny, "hybrid_paper", np.full((1, space.dim), 0.9), runs=6, stages=2, seed=2)
+    assert run.U.shape == (6, space.dim) and list(run.stage) == [0, 0, 0, 1, 1, 1]
+    assert np.allclose(run.weights[:3], 1.0 / run.proposals[0].density(run.U[:3]))
+    assert np.all(run.weights <= 1.0 / 0.2 + 1e-12)  # the defensive part bounds every weight
+    e = run.estimate()
+    assert e.runs == 6 and 0.0 <= e.low <= e.p <= e.high

@@ -161,11 +161,13 @@ def _fit(U: np.ndarray, obj: np.ndarray, fail: np.ndarray, max_centres: int, h_m
 
 def importance_sampling(campaign, variant: str, centres, *, runs: int = 200, stages: int = 2, seed: int = 0,
                         bandwidth: float | None = None, alpha: float = 0.2, max_centres: int = 30, executor=None,
-                        confidence: float = 0.95, progress: Callable[[int, int], None] | None = None) -> ISRun:
+                        confidence: float = 0.95, event: Callable[[dict], bool] | None = None,
+                        progress: Callable[[int, int], None] | None = None) -> ISRun:
     """Importance-sampled runs of ``variant`` around ``centres`` (``(K, dim)`` points of the unit cube, e.g. the
     counterexamples of :func:`flexsat.verification.falsify.falsify`); ``runs`` in all, over ``stages`` stages
     (the first around ``centres`` with ``bandwidth``, by default 1.5 times the centres' spread per coordinate,
-    each later one refitted on the failures so far)."""
+    each later one refitted on the failures so far; ``event``, a function of a run's metrics, targets the
+    refits at a rarer event than failure, e.g. :func:`margin_event`)."""
     space = DispersionSpace.of(campaign)
     C = np.atleast_2d(np.asarray(centres, dtype=float))
     if C.shape[1] != space.dim:
@@ -194,7 +196,7 @@ def importance_sampling(campaign, variant: str, centres, *, runs: int = 200, sta
             progress(done, runs)
         Uall = np.vstack(Us)
         obj = np.array([objective(campaign.requirements, m) if m else math.nan for m in ms])
-        fail = np.array([failed(m) for m in ms])
+        fail = np.array([(event or failed)(m) for m in ms])
         Cn, hn = _fit(Uall, obj, fail, max_centres, 0.03, 0.3, 0.1, rng)
         prop = Proposal(Cn, hn, float(alpha))
     return ISRun(space.labels, np.vstack(Us), np.concatenate(ws), np.array(st), ms, props, confidence)
