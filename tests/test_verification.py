@@ -327,3 +327,28 @@ def test_importance_sampling_and_plain_monte_carlo_run_the_campaigns_cases(tiny)
     assert np.all(run.weights <= 1.0 / 0.2 + 1e-12)  # the defensive part bounds every weight
     e = run.estimate()
     assert e.runs == 6 and 0.0 <= e.low <= e.p <= e.high
+
+
+def test_cma_es_searches_the_same_space(tiny):
+    pytest.importorskip("cma")
+    from flexsat.verification.falsify import falsify
+
+    f = falsify(tiny, budget=20, seed=1, method="cma", minimise=False)
+    assert 1 <= f.runs <= 20 and all(np.all((e.u >= 0) & (e.u <= 1)) for e in f.evaluations)
+    assert f.found == any(e.counterexample for e in f.evaluations)
+    with pytest.raises(ConfigError, match="unknown search method"):
+        falsify(tiny, budget=5, method="nelder")
+
+
+@pytest.mark.slow
+def test_a_batch_gives_the_same_search_on_a_process_pool(tiny):
+    """Two worker processes and the serial executor, batch 2: the same runs in the same order, bit for bit."""
+    pytest.importorskip("sklearn")
+    from flexsat.campaign import ProcessExecutor
+    from flexsat.verification.falsify import falsify
+
+    serial = falsify(tiny, budget=10, seed=5, batch=2, minimise=False, stop_at_first=False)
+    with ProcessExecutor(2) as ex:
+        pooled = falsify(tiny, budget=10, seed=5, batch=2, minimise=False, stop_at_first=False, executor=ex)
+    assert [e.metrics for e in pooled.evaluations] == [e.metrics for e in serial.evaluations]
+    assert all(np.array_equal(a.u, b.u) for a, b in zip(pooled.evaluations, serial.evaluations))
