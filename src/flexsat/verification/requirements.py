@@ -63,7 +63,7 @@ from . import stl
 
 __all__ = ["Requirement", "Margin", "SIGNALS", "EVENTS", "parse_requirements", "requirements_from_file",
            "evaluate_requirements", "margins_as_metrics", "objective", "requirements_toml", "check_events",
-           "MARGIN_PREFIX", "CRIT_PREFIX", "MET_PREFIX", "from_criterion"]
+           "MARGIN_PREFIX", "CRIT_PREFIX", "MET_PREFIX"]
 
 #: name -> (unit, takes a parameter: "no" | "yes" | "optional", description)
 SIGNALS: dict[str, tuple[str, str, str]] = {
@@ -250,13 +250,6 @@ def parse_requirements(table: Any, source: str, section: str = "requirements") -
             raise ConfigError(f"{where}.scale: must be a number > 0, got {scale!r}")
         out.append(_make(name, formula, where, known, description=desc, falsify=fals, scale=scale))
     return tuple(out)
-
-
-def from_criterion(metric: str, op: str, value: float) -> Requirement:
-    """The requirement of an old ``[success]`` criterion ``metric <op> value`` (named after the metric)."""
-    sym = {"le": "<=", "lt": "<", "ge": ">=", "gt": ">", "eq": "=="}[op]
-    name = metric if op in ("le", "eq") else f"{metric}_{op}"
-    return _make(name, f"{metric} {sym} {value!r}", f"success.{metric}", _metric_names())
 
 
 def requirements_from_file(path) -> tuple[Requirement, ...]:
