@@ -63,6 +63,13 @@ def geometric_median(p: float) -> float:
     return float(math.ceil(math.log(0.5) / math.log1p(-p)))
 
 
+def _median_censored(firsts, budget: int) -> str:
+    """Median of runs to the first failure over trials, a trial that found none counted as more than ``budget``."""
+    v = sorted(math.inf if f is None else f for f in firsts)
+    m = float(np.median(v))
+    return f"> {budget}" if math.isinf(m) else f"{m:g}"
+
+
 def first_failure(rows) -> int | None:
     for k, r in enumerate(rows):
         if not r["success"]:
@@ -127,7 +134,8 @@ def run_case(key: str, out: Path, trials: int, mc_runs: int | None, is_runs: int
     log(f"({key}) random sampling: median runs to first failure {med:g} (geometric, from p; "
         f"[{med_lo:g}, {med_hi:g}]); gaps between failures in the run sequence: n = {len(g)}, median "
         f"{res['random']['median_gap']}; on budget {B}: "
-        + (f"{sum(f is not None for f in firsts)}/{trials} trials find one, firsts {firsts}" if have else
+        + (f"{sum(f is not None for f in firsts)}/{trials} trials find one, firsts {firsts}, median "
+           f"{_median_censored(firsts, B)}" if have else
            "not enough runs for the trials"))
     # 3. falsification
     t0 = time.perf_counter()
