@@ -190,6 +190,9 @@ def falsify(campaign, variant: str | None = None, *, budget: int = 100, seed: in
     Parameters
     ----------
     budget : the most runs the search spends (the minimisation's runs come on top, at most one per dispersion).
+    method : ``"bo"`` (Bayesian optimisation, :func:`_bo_propose`) or ``"cma"`` (CMA-ES).
+    batch : runs per step of ``bo`` and of the initial design, evaluated together on ``executor`` (the search
+        depends on it, not on the executor).
     seed : the seed of the Sobol design and of CMA-ES (the same seed gives the same runs).
     n_init : the initial design's size (default ``max(4, 2 ** ceil(log2(dim + 2)))``).
     popsize : CMA-ES population, the batch evaluated in parallel (default ``max(4, dim)``).
@@ -202,6 +205,10 @@ def falsify(campaign, variant: str | None = None, *, budget: int = 100, seed: in
 
     from flexsat.errors import ConfigError
 
+    if method not in ("bo", "cma"):
+        raise ConfigError(f"unknown search method {method!r} (one of bo, cma)")
+    if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
+        raise ConfigError(f"--batch must be a positive integer, got {batch!r}")
     if not campaign.requirements:
         raise ConfigError(f"{campaign.source}: the campaign has no [requirements] to falsify")
     if not any(r.falsify for r in campaign.requirements):
@@ -214,6 +221,8 @@ def falsify(campaign, variant: str | None = None, *, budget: int = 100, seed: in
     d = space.dim
     if d == 0:
         raise ConfigError(f"{campaign.source}: the campaign has no dispersion to search over")
+    if method == "cma" and d < 2:
+        raise ConfigError(f"{campaign.source}: CMA-ES needs at least 2 coordinates (this campaign has 1): use bo")
     reqs = campaign.requirements
     out = Falsification(campaign.name, variant, int(seed), budget, space.labels, reqs)
     n_init = n_init or max(4, 2 ** math.ceil(math.log2(d + 2)))
@@ -245,8 +254,6 @@ def falsify(campaign, variant: str | None = None, *, budget: int = 100, seed: in
             X = np.array([e.u for e in out.evaluations])
             y = np.array([_key(e.objective) for e in out.evaluations])
             run_batch(_bo_propose(X, y, rng, batch))
-    elif method != "cma":
-        raise ConfigError(f"unknown search method {method!r} (one of bo, cma)")
     starts = [e.u for e in sorted(first, key=lambda e: _key(e.objective))] or [design[0]]
     restart = 0
     if method == "cma":
