@@ -45,6 +45,7 @@ __all__ = [
     "TrajectoryTask",
     "run_trajectories",
     "simulate_and_measure",
+    "default_run_function",
     "simulate_trajectory",
     "META_COLUMNS",
     "DISP_PREFIX",
@@ -97,10 +98,12 @@ def column_units(campaign: Campaign, names) -> dict[str, str]:
     return out
 
 
-def simulate_and_measure(scenario: Scenario) -> dict[str, float]:
+def simulate_and_measure(scenario: Scenario, requirements: tuple = ()) -> dict[str, float]:
     """Default run function: :func:`flexsat.sim.simulate` then :func:`flexsat.metrics.run_metrics`, the metric set
     ``flexsat simulate`` and ``flexsat compare`` report (``track_<name>`` with a reference other than
-    ``regulate``, the hold-phase APE / RPE / knowledge error on estimates; NaN for a failed run)."""
+    ``regulate``, the hold-phase APE / RPE / knowledge error on estimates; NaN for a failed run); with
+    ``requirements`` (:mod:`flexsat.verification.requirements`) also each one's ``margin_<name>``,
+    ``crit_t_<name>`` and ``met_<name>``."""
     from flexsat.metrics import run_metrics
     from flexsat.sim import simulate
 
@@ -109,7 +112,21 @@ def simulate_and_measure(scenario: Scenario) -> dict[str, float]:
         from flexsat.errors import ControllerError  # method, time), as the exception it raised said before
 
         raise ControllerError(result.message)
-    return run_metrics(result, scenario)
+    out = run_metrics(result, scenario)
+    if requirements:
+        from flexsat.verification.requirements import evaluate_requirements, margins_as_metrics
+
+        out.update(margins_as_metrics(evaluate_requirements(requirements, result, out)))
+    return out
+
+
+def default_run_function(campaign: Campaign) -> RunFunction:
+    """:func:`simulate_and_measure`, with the campaign's ``[requirements]`` when it has some (picklable)."""
+    if not campaign.requirements:
+        return simulate_and_measure
+    import functools
+
+    return functools.partial(simulate_and_measure, requirements=campaign.requirements)
 
 
 def simulate_trajectory(scenario: Scenario):

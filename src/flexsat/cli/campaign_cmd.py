@@ -152,6 +152,7 @@ def print_summary(df, summaries, campaign_desc: dict, *, worst: int = 5, rank_by
             print(f"  {'metric (ok runs)':<{w}}  {'p5':>10} {'p50':>10} {'p95':>10}  unit", file=out)
             for m, (a, b, c) in s.percentiles.items():
                 print(f"  {m:<{w}}  {_fmtv(a):>10} {_fmtv(b):>10} {_fmtv(c):>10}  {metric_unit(m)}", file=out)
+        _print_margins(df, s.variant, campaign_desc, out)
         if worst > 0:
             from flexsat.metrics import metric_unit
 
@@ -176,6 +177,46 @@ def print_summary(df, summaries, campaign_desc: dict, *, worst: int = 5, rank_by
         print("\nmost frequent failure/invalid messages:", file=out)
         for (st, msg), n in counts.items():
             print(f"  {n} x {st}: {msg}", file=out)
+
+
+def _margin_figures(df, requirements, variants) -> list:
+    """The report's requirement figures (docs/verification.md): margin distributions, margin vs each dispersed
+    value."""
+    from flexsat.verification.plots import plot_margin_distributions, plot_margin_vs_parameters
+    from flexsat.verification.summary import requirement_names
+
+    have = set(requirement_names(df))
+    reqs = [r for r in requirements if r["name"] in have]
+    if not reqs:
+        return []
+    fig, _ = plot_margin_distributions(df, reqs, variants)
+    out = [("Requirement margins: empirical CDF per variant (positive = met; the runs left of 0 violate it)", fig,
+            "margins")]
+    for r in reqs:
+        fig, _ = plot_margin_vs_parameters(df, r["name"], variants, r.get("unit", ""))
+        out.append((f"Margin of {r['name']} ({r['formula']}) against each dispersed value", fig,
+                    f"margin_{r['name']}"))
+    return out
+
+
+def _print_margins(df, variant: str, campaign_desc: dict, out) -> None:
+    """Each requirement's margins over the variant's runs (docs/verification.md): smallest (run, critical
+    time), p5, p50, violations."""
+    from flexsat.verification.summary import margin_rows
+
+    units = {r["name"]: r.get("unit", "") for r in campaign_desc.get("requirements", [])}
+    rows = margin_rows(df, [variant], units)
+    if not rows:
+        return
+    w = max(len(r["requirement"]) + len(r["unit"]) + 3 for r in rows)
+    print(f"  {'requirement margin':<{w}}  {'min':>10} {'p5':>10} {'p50':>10}  violated  worst run (critical time)",
+          file=out)
+    for r in rows:
+        label = f"{r['requirement']} [{r['unit']}]" if r["unit"] else r["requirement"]
+        worst = (f"#{r['worst_index']} (t = {_fmtv(r['worst_crit_time'])} s)" if r["worst_index"] is not None
+                 else "-")
+        print(f"  {label:<{w}}  {_fmtv(r['min']):>10} {_fmtv(r['p5']):>10} {_fmtv(r['p50']):>10}  "
+              f"{r['violated']:>4}/{r['runs']:<4} {worst}", file=out)
 
 
 # ------------------------------------------------------------------------------------ commands
@@ -255,6 +296,7 @@ def _report(args: argparse.Namespace) -> int:
         if f"metric.{m}" in df.columns:
             fig, _ = plots.plot_metric_vs_parameters(df, m, variants=variants)
             figs.append((f"{m} against each dispersed value (ok runs)", fig, f"scatter_{m}"))
+    figs += _margin_figures(df, camp.get("requirements", []), variants)
     entries = read_trajectories(d)
     for role in ("sample", "worst"):
         groups = {v: [e["data"] for e in entries if e["variant"] == v and role in e["roles"] and e["data"] is not None]

@@ -106,7 +106,10 @@ def _check(args: argparse.Namespace) -> int:
 
             controller_timeout()  # its time limit ($FLEXSAT_CONTROLLER_TIMEOUT_S), as simulate reads it
             check_python_controller(scn)
-        print(f"ok: {scn.name}")
+        from flexsat.cli.simulate_cmd import scenario_requirements
+
+        reqs = scenario_requirements(args.file, scn)  # the file's [requirements] (docs/verification.md)
+        print(f"ok: {scn.name}" + (f" ({len(reqs)} requirement{'s' if len(reqs) != 1 else ''})" if reqs else ""))
         return 0
 
     return _report_all(run)

@@ -571,6 +571,27 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "it, and campaign --run-fn, before anything is imported; everything else a file can ask for is data "
        "(docs/security.md).",
        "Nothing said that a scenario file can run code."),
+    _d("I29", "Requirements, falsification and rare-failure estimates",
+       "flexsat.verification, campaign/spec.py, the shipped campaigns, docs/verification.md",
+       "Reports settling times and errors of single runs; no requirement language, no margin, no worst-case search "
+       "or failure probability.",
+       "Requirements are STL formulas evaluated with the standard discrete-time robustness on the log grid "
+       "(windows cut at the end of the log; a sample within 1e-9 s of a bound inside it); met is decided by the "
+       "Boolean semantics, so a value exactly on its threshold is met with margin 0, as the old success test had "
+       "it. The shipped campaigns' success criteria became requirements with the same numbers and the same verdict "
+       "run by run; the settling criterion stays the metric `settle_time <= 60` (margin in s) rather than "
+       "`always[60, end] (euler_error_deg <= 0.1)`, whose verdict differs from the metric's by one sample when the "
+       "grid time nearest 60 s rounds above 60. The torque requirement's margin is about 1e-9 tau_max for any "
+       "controller that saturates its command, so it is `falsify = false` (reported, part of success, not "
+       "searched). The search works in the unit cube of the dispersions' draws (inverse CDFs of the same laws, so "
+       "uniform points are the campaign's cases); its default optimiser is Bayesian optimisation (scikit-learn's "
+       "Gaussian process), CMA-ES is the alternative; a batch is evaluated on the campaign executors and put back "
+       "in order, so a seed and a batch size give the same search on any executor. The minimal counterexample is "
+       "greedy over whole dispersions. Rare failures: importance sampling with a defensive mixture (alpha = 0.2) "
+       "of truncated normals around the counterexamples, three stages, a normal interval.",
+       "A margin in seconds says how late a run settled, the form the campaign results were already discussed in; "
+       "the torque margin would pin the search's objective at zero; the cube makes every searched point admissible "
+       "and the nominal density uniform, which the importance weights need."),
 )
 
 GROUPS = (
