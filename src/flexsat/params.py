@@ -72,6 +72,9 @@ __all__ = [
     "InitialState",
     "ControllerConfig",
     "BaselineConfig",
+    "StandardConfig",
+    "TuningConfig",
+    "AnalysisConfig",
     "SimConfig",
     "OrbitParams",
     "Environment",
@@ -678,10 +681,12 @@ _HURWITZ = "the error dynamics e'' + K_edot e' + K_e e must be Hurwitz"
 class ControllerConfig(_Section):
     """Hybrid FBL + Lyapunov MPC + cascade ESO settings (docs/deviations.md §12 #8 to #17, I6, I7)."""
 
-    kind: Literal["hybrid", "baseline", "none", "python"] = param(
+    kind: Literal["hybrid", "baseline", "none", "python", "pd", "lqr"] = param(
         "hybrid", "-", "Controller: hybrid (FBL + LMPC + ESO), python (your own: controller.entry, "
         "docs/controllers.md), baseline (the ref[17]-style reconstruction, "
-        "[baseline]) or none (zero command).", "C")
+        "[baseline]), pd (MRP PD/PID with reference feed-forward, Basilisk mrpFeedback's law, [standard]), "
+        "lqr (LQR on the flexible linear model, damps the modes through the wheels, [standard]) or none (zero "
+        "command).", "C")
     variant: Literal["robust", "paper"] = param(
         "robust", "-", "Hybrid design: robust (authority-aware: the MPC regulates a braking-distance-shaped error "
         "and plans from the realised virtual input, docs/deviations.md) or paper (the paper-literal LMPC; the "
@@ -774,6 +779,74 @@ class BaselineConfig(_Section):
         "foh", "-", "How omega_d is applied between outer samples: foh ramps it with the exact feedforward "
         "(omega_d,k - omega_d,k-1) / t_s; zoh_filter holds it and low-pass filters the difference quotient "
         "(literal).", "C")
+
+
+@dataclass(frozen=True)
+class StandardConfig(_Section):
+    """The standard controllers ``controller.kind = "pd"`` and ``"lqr"`` (flexsat.control.standard, docs/analysis.md).
+
+    Their gains are derived from the nominal spacecraft by the rules of ``[tuning]`` unless ``tuning.mode =
+    "manual"``, when the values written here are used as they are.
+    """
+
+    K: np.ndarray = param((4.0,) * 3, "N m", "pd: MRP proportional gain per body axis (torque per unit MRP "
+                          "error; Basilisk mrpFeedback's K, one per axis).", "C", shape=(3,), range=_GT0,
+                          why="proportional gains")
+    P: np.ndarray = param((40.0,) * 3, "N m s", "pd: rate gain per body axis (Basilisk mrpFeedback's [P], "
+                          "diagonal).", "C", shape=(3,), range=_GT0, why="rate gains")
+    K_i: float = param(0.0, "1/s", "pd: integral gain (0: PD). The integral term is -K_i z with "
+                       "z = int K sigma_BR dt (per axis), each entry of K_i z clipped to +-integral_limit.", "C",
+                       range=_GE0)
+    integral_limit: float = param(0.1, "N m", "pd: clip of each entry of the integral torque K_i z.", "C",
+                                  range=_GE0)
+    q_sigma: float = param(1.0, "-", "lqr: weight on the MRP error sigma_BR (per unit MRP squared, after the "
+                           "scaling of docs/analysis.md).", "C", range=_GT0)
+    q_omega: float = param(1.0, "-", "lqr: weight on the rate error omega_BR_B (scaled).", "C", range=_GE0)
+    q_modes: float = param(1.0, "-", "lqr: weight on the modal energy 1/2 (eta_dot^2 + omega_f^2 eta^2) "
+                           "(scaled); larger damps the modes harder through the wheels.", "C", range=_GE0)
+    r_torque: float = param(1.0, "-", "lqr: weight on the body torque (scaled by the torque authority).", "C",
+                            range=_GT0)
+    allocation: Literal["scale", "clip"] = param(
+        "scale", "-", "Saturation-aware allocation: scale (the whole torque scaled down until every wheel is "
+        "within tau_max: the direction is kept) or clip (each wheel clipped on its own).", "C")
+
+
+@dataclass(frozen=True)
+class TuningConfig(_Section):
+    """Controller tuning derived from the nominal spacecraft (flexsat.control.tuning, docs/analysis.md)."""
+
+    mode: Literal["auto", "spacecraft", "manual"] = param(
+        "auto", "-", "auto: the standard controllers (pd, lqr) derive their gains from the spacecraft and the "
+        "hybrid keeps its [controller] values; spacecraft: every built-in controller derives them (the hybrid's "
+        "MPC weights, auxiliary gains, ESO bandwidths, torque-rate limit too); manual: every value as written. "
+        "`flexsat tune SCENARIO` prints the derived section.", "C")
+    bandwidth: float = param(0.0, "rad/s", "Wanted closed-loop rigid-body bandwidth; 0: the largest the "
+                             "separation and authority rules allow.", "C", range=_GE0)
+    mode_separation: float = param(5.0, "-", "Separation rule: bandwidth <= omega_f1 / mode_separation "
+                                   "(omega_f1 the first flexible mode).", "C", range=gt(1.0),
+                                   why="the bandwidth must stay below the first mode")
+    slew_deg: float = param(40.0, "deg", "Slew the authority rule sizes the gains for: the cruise rate of a "
+                            "saturated slew of this angle can be braked with half the torque authority.", "C",
+                            range=_GT0)
+    damping: float = param(0.9, "-", "Rigid-body closed-loop damping ratio.", "C", range=between(0.1, 2.0))
+    modal_damping: float = param(0.05, "-", "lqr: modal damping ratio aimed at (sets q_modes).", "C",
+                                 range=between(0.0, 1.0, lo_open=True))
+
+
+@dataclass(frozen=True)
+class AnalysisConfig(_Section):
+    """Stability-margin rules of `flexsat analyze` (docs/analysis.md); each loop broken at one channel."""
+
+    gain_margin_db: float = param(6.0, "dB", "Smallest rigid-body gain margin.", "C", range=_GE0)
+    phase_margin_deg: float = param(30.0, "deg", "Smallest rigid-body phase margin.", "C", range=_GE0)
+    mode_gain_margin_db: float = param(6.0, "dB", "Smallest gain margin of a gain-stabilised flexible mode "
+                                       "(the loop gain at the mode below -this).", "C", range=_GE0)
+    mode_policy: Literal["gain", "gain_or_phase"] = param(
+        "gain_or_phase", "-", "gain: every mode must be gain-stabilised; gain_or_phase: a mode whose loop gain "
+        "exceeds 1 passes when the loop stays stable there with the rigid-body phase margin (phase-stabilised).",
+        "C")
+    omega_max: float = param(0.0, "rad/s", "Upper end of the frequency grid; 0: the Nyquist frequency of "
+                             "controller.dt_c.", "C", range=_GE0)
 
 
 @dataclass(frozen=True)
@@ -1034,6 +1107,9 @@ class Scenario:
     initial: InitialState = field(default_factory=InitialState)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
+    standard: StandardConfig = field(default_factory=StandardConfig)
+    tuning: TuningConfig = field(default_factory=TuningConfig)
+    analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     environment: Environment = field(default_factory=Environment)
     magnetorquers: Magnetorquers = field(default_factory=Magnetorquers)

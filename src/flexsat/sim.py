@@ -142,8 +142,13 @@ def build_controller(scenario: Scenario):
     kind = scenario.controller.kind
     if kind == "hybrid":
         from flexsat.control.hybrid import HybridController
+        from flexsat.control.tuning import tuned_scenario
 
-        return HybridController.from_scenario(scenario)
+        return HybridController.from_scenario(tuned_scenario(scenario))  # tuning.mode = "spacecraft" (docs/analysis.md)
+    if kind in ("pd", "lqr"):  # the standard controllers (flexsat.control.standard, docs/analysis.md)
+        from flexsat.control.standard import LQRController, PDController
+
+        return (PDController if kind == "pd" else LQRController).from_scenario(scenario)
     if kind == "baseline":
         from flexsat.control.baseline_smc import BaselineController
 

@@ -1,0 +1,166 @@
+"""Controller gains derived from the nominal spacecraft (docs/analysis.md §3). Nominal data only.
+
+Rules (each number's origin is kept in :attr:`Tuning.notes`, which ``flexsat tune`` prints as comments):
+
+* authority: ``a_i = tau_axis,i / J_ii`` with ``tau_axis,i = tau_max / max_j |G^+_ji|`` the largest pure torque
+  about body axis ``i`` of the minimum-norm allocation (control/allocation.py); the momentum authority bounds the
+  cruise rate, ``omega_cr <= 0.5 h_axis,i / J_ii`` (half the wheels' momentum along the axis);
+* bandwidth ``omega_c = min(wanted, omega_f1 / mode_separation, 2 zeta sqrt(a_min / (2 theta_s)),
+  omega_cr,max 2 zeta / theta_s)``: below the first mode by the separation factor, and slow enough that the cruise
+  rate of a saturated slew of ``theta_s = tuning.slew_deg`` (``omega_cr ~ omega_c theta_s / (2 zeta)`` for the PD)
+  is braked with half the torque authority within half the slew and held within half the momentum authority;
+* PD (Basilisk mrpFeedback gains, per axis): ``K_i = 4 J_ii omega_c^2`` (``sigma ~ theta / 4``),
+  ``P_i = 2 zeta omega_c J_ii``;
+* LQR: the weights of :func:`flexsat.control.standard.lqr_weights` at ``omega_c`` with
+  ``q_omega = max(4 zeta^2 - 2, 0)`` (the damping ratio of an LQR double integrator with that rate weight) and
+  ``q_modes`` raised by bisection until every mode's closed-loop damping ratio of the design model reaches
+  ``tuning.modal_damping``;
+* hybrid: the feedback-linearised loop is ``y_ddot = v`` whatever the inertia, so its weights follow the
+  bandwidth alone: ``Q_e / R = (omega_c^2)^2 / t_s^0``-scaled (``Q = [q_e; q_edot]`` with ``q_e = R omega_c^4 /
+  omega_ref^4 Q_paper``...); see :func:`hybrid_tuning` for the exact statements.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flexsat.control.allocation import pseudo_inverse
+from flexsat.params import wheel_momentum_capacity
+
+__all__ = ["Authority", "Tuning", "authority", "bandwidth", "pd_tuning", "hybrid_tuning", "tuned_sections",
+           "tuned_scenario"]
+
+
+@dataclass(frozen=True)
+class Authority:
+    """Per-axis torque and momentum authority of the nominal wheels and the rigid inertia."""
+
+    J_diag: np.ndarray  # (3,) kg m^2, nominal J_s diagonal
+    tau_axis: np.ndarray  # (3,) N m
+    h_axis: np.ndarray  # (3,) N m s (inf without a speed limit)
+    accel: np.ndarray  # (3,) rad/s^2
+    omega_f1: float  # rad/s (inf without modes)
+
+
+def authority(scenario) -> Authority:
+    """:class:`Authority` of a scenario's nominal ``spacecraft`` and ``wheels`` (module docstring)."""
+    J = np.asarray(scenario.spacecraft.J_s, dtype=float)
+    Jd = np.diag(J).copy()
+    G = np.asarray(scenario.wheels.axes, dtype=float)
+    Gp = pseudo_inverse(G)
+    amax = np.max(np.abs(Gp), axis=0)  # per body axis
+    tau_axis = float(scenario.wheels.tau_max) / amax
+    hcap = wheel_momentum_capacity(scenario.wheels)
+    h_axis = hcap / amax if np.isfinite(hcap) else np.full(3, np.inf)
+    wf = np.asarray(scenario.spacecraft.modes.omega_f, dtype=float)
+    return Authority(Jd, tau_axis, h_axis, tau_axis / Jd, float(np.min(wf)) if wf.size else np.inf)
+
+
+@dataclass
+class Tuning:
+    """Derived values (``values``: dotted scenario path -> value) and why (``notes``: path -> one line)."""
+
+    omega_c: float
+    values: dict = field(default_factory=dict)
+    notes: dict = field(default_factory=dict)
+
+    def put(self, path, value, note):
+        self.values[path] = value
+        self.notes[path] = note
+
+
+def bandwidth(scenario) -> tuple[float, str]:
+    """``(omega_c, which rule bounds it)`` of the module docstring."""
+    t = scenario.tuning
+    au = authority(scenario)
+    zeta = float(t.damping)
+    theta = np.deg2rad(float(t.slew_deg))
+    a_min = float(np.min(au.accel))
+    cands = [(au.omega_f1 / float(t.mode_separation), f"first mode {au.omega_f1:.4g} rad/s / separation "
+                                                       f"{t.mode_separation:g}"),
+             (2.0 * zeta * np.sqrt(a_min / (2.0 * theta)), f"torque authority {a_min:.3g} rad/s^2 braking a "
+                                                            f"{t.slew_deg:g} deg slew")]
+    w_cr = float(np.min(0.5 * au.h_axis / au.J_diag))
+    if np.isfinite(w_cr):
+        cands.append((w_cr * 2.0 * zeta / theta, f"momentum authority (cruise rate {w_cr:.3g} rad/s)"))
+    if t.bandwidth > 0.0:
+        cands.append((float(t.bandwidth), "tuning.bandwidth"))
+    w, why = min(cands, key=lambda c: c[0])
+    return float(w), why
+
+
+def pd_tuning(scenario) -> Tuning:
+    """PD gains (module docstring)."""
+    w, why = bandwidth(scenario)
+    au = authority(scenario)
+    z = float(scenario.tuning.damping)
+    tu = Tuning(w)
+    tu.put("standard.K", 4.0 * au.J_diag * w * w, f"4 J_ii omega_c^2, omega_c = {w:.4g} rad/s ({why})")
+    tu.put("standard.P", 2.0 * z * w * au.J_diag, f"2 zeta omega_c J_ii, zeta = {z:g}")
+    return tu
+
+
+def hybrid_tuning(scenario) -> Tuning:
+    """The hybrid's settings from the spacecraft (docs/analysis.md §3.3), at the bandwidth of :func:`bandwidth`.
+
+    The feedback-linearised error ``y_ddot = v`` (y = sigma_BR) does not depend on the inertia, so the weights
+    follow the wanted bandwidth: the unconstrained MPC is made to place its rigid-body loop near ``omega_c`` with
+    ``Q_e = R (4 omega_c^2)^2``, ``Q_edot = R (4 omega_c)^2 2 zeta^2`` per axis (the LQR-like weights of a double
+    integrator in the MRP error, ``sigma ~ theta / 4``), ``R`` kept; the auxiliary law (the Lyapunov row's
+    ``v_aux = -K_e e - K_edot e_dot``) at the same bandwidth, ``K_e = omega_c^2``, ``K_edot = 2 zeta omega_c``;
+    the ESO bandwidths ``omega_o1 = 3 omega_c`` (outer layer) and ``omega_o2 = min(10 omega_o1, omega_f1 / 2,
+    0.2 / dt_c)``; the torque-rate limit ``du_max = tau_axis,min t_s / 1 s`` (the full authority in one second)."""
+    from flexsat.control.eso import bandwidth_gains
+
+    w, why = bandwidth(scenario)
+    au = authority(scenario)
+    c = scenario.controller
+    z = float(scenario.tuning.damping)
+    R = np.asarray(c.R, dtype=float)
+    r = float(np.mean(R))
+    tu = Tuning(w)
+    qe = r * (4.0 * w * w) ** 2 * 16.0
+    qd = r * 2.0 * z * z * (4.0 * w) ** 2 * 16.0
+    tu.put("controller.Q", np.array([qe] * 3 + [qd] * 3),
+           f"R (16 omega_c^2)^2 on e and R 2 zeta^2 (16 omega_c)^2 on e_dot, omega_c = {w:.4g} rad/s ({why})")
+    tu.put("controller.K_e", w * w, "omega_c^2 (auxiliary law at the bandwidth)")
+    tu.put("controller.K_edot", 2.0 * z * w, f"2 zeta omega_c, zeta = {z:g}")
+    wo1 = 3.0 * w
+    wo2 = min(10.0 * wo1, au.omega_f1 / 2.0, 0.2 / float(c.dt_c))
+    wo2 = max(wo2, 1.5 * wo1)
+    tu.put("controller.beta", np.asarray(bandwidth_gains(wo1, wo2), dtype=float),
+           f"ESO bandwidths {wo1:.4g} rad/s (3 omega_c) and {wo2:.4g} rad/s (min(10 x, omega_f1 / 2, 0.2 / dt_c))")
+    tu.put("controller.du_max", float(np.min(au.tau_axis)) * float(c.t_s) / 1.0,
+           f"tau_axis,min t_s / 1 s: the full authority {np.min(au.tau_axis):.3g} N m in one second")
+    return tu
+
+
+def tuned_sections(scenario, kind: str | None = None) -> Tuning:
+    """The tuning of ``kind`` (default ``scenario.controller.kind``): pd, lqr or hybrid."""
+    kind = kind or scenario.controller.kind
+    if kind == "pd":
+        return pd_tuning(scenario)
+    if kind == "lqr":
+        from flexsat.control.standard import lqr_tuning
+
+        return lqr_tuning(scenario)
+    if kind == "hybrid":
+        return hybrid_tuning(scenario)
+    from flexsat.params import ParameterError
+
+    raise ParameterError("controller.kind", f"no tuning rule for kind {kind!r} (pd, lqr, hybrid)")
+
+
+def tuned_scenario(scenario):
+    """``scenario`` with the hybrid's ``[controller]`` settings replaced by :func:`hybrid_tuning` when
+    ``tuning.mode = "spacecraft"`` and ``controller.kind = "hybrid"``; otherwise ``scenario`` itself (the paper's
+    scenarios keep their printed gains: their ``tuning.mode`` is the default ``auto``)."""
+    if scenario.tuning.mode != "spacecraft" or scenario.controller.kind != "hybrid":
+        return scenario
+    from dataclasses import replace
+
+    tu = hybrid_tuning(scenario)
+    upd = {k.split(".", 1)[1]: v for k, v in tu.values.items()}
+    return replace(scenario, controller=replace(scenario.controller, **upd))
