@@ -40,7 +40,7 @@ from flexsat.dynamics.plant import Plant, piezo_gain_matrix
 from flexsat.params import ParameterError
 
 __all__ = ["OperatingPoint", "LinearModel", "linearize_plant", "plant_state_point", "finite_difference_jacobian",
-           "discretize_zoh", "body_torque_plant", "require_control"]
+           "discretize_zoh", "body_torque_plant", "reduce_conserved", "require_control"]
 
 _AX = "xyz"
 
@@ -294,3 +294,29 @@ def piezo_matrix(scenario) -> np.ndarray:
     from flexsat.dynamics.plant import truth_piezo
 
     return piezo_gain_matrix(scenario.spacecraft.modes, truth_piezo(scenario))
+
+
+def reduce_conserved(lin: LinearModel, *, rtol: float = 1e-9) -> LinearModel:
+    """The model restricted to the subspace where its conserved, uncontrollable quantities are zero.
+
+    A row vector ``w`` with ``w^T [A B] = 0`` is a quantity no input changes (with the body-torque input: the total
+    angular momentum ``J_b omega + delta^T eta_dot + G h_w``, and the wheels' null-space momentum, which the
+    minimum-norm allocation never commands). Its poles sit at ``s = 0`` whatever the controller; perturbations
+    with zero momentum stay in the invariant subspace ``{x : W^T x = 0}``, and the model on it (``x = V xi``,
+    ``V`` an orthonormal basis, ``xi_dot = V^T A V xi + V^T B u``) is what the loop analysis uses (the margins are
+    then computed without exact pole-zero cancellations at ``z = 1``). ``meta["V"]`` keeps the basis.
+    """
+    AB = np.hstack([lin.A, lin.B])
+    U, sv, _ = np.linalg.svd(AB, full_matrices=True)
+    tol = rtol * max(sv[0] if sv.size else 1.0, 1.0)
+    rank = int(np.sum(sv > tol))
+    W = U[:, rank:]  # left null space of [A B]: (n, k)
+    if W.shape[1] == 0:
+        return lin
+    V = U[:, :rank]  # its orthogonal complement
+    meta = dict(lin.meta)
+    meta["V"] = V
+    meta["conserved"] = W
+    n = V.shape[1]
+    return LinearModel(V.T @ lin.A @ V, V.T @ lin.B, lin.C @ V, lin.D, tuple(f"xi[{i}]" for i in range(n)),
+                       lin.input_names, lin.output_names, (), lin.input_units, lin.output_units, lin.dt, meta)

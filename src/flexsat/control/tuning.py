@@ -121,10 +121,10 @@ def hybrid_tuning(scenario) -> Tuning:
     R = np.asarray(c.R, dtype=float)
     r = float(np.mean(R))
     tu = Tuning(w)
-    qe = r * (4.0 * w * w) ** 2 * 16.0
-    qd = r * 2.0 * z * z * (4.0 * w) ** 2 * 16.0
+    qe, qd, w_got = _mpc_weights(c, w, z, r)
     tu.put("controller.Q", np.array([qe] * 3 + [qd] * 3),
-           f"R (16 omega_c^2)^2 on e and R 2 zeta^2 (16 omega_c)^2 on e_dot, omega_c = {w:.4g} rad/s ({why})")
+           f"bisection on the unconstrained MPC loop (small_signal_loop, no ESO, R kept): slow pole at omega_c = "
+           f"{w:.4g} rad/s ({why}; got {w_got:.4g}), fast pair at {MPC_FAST_FACTOR:g} omega_c")
     tu.put("controller.K_e", w * w, "omega_c^2 (auxiliary law at the bandwidth)")
     tu.put("controller.K_edot", 2.0 * z * w, f"2 zeta omega_c, zeta = {z:g}")
     wo1 = 3.0 * w
@@ -135,6 +135,62 @@ def hybrid_tuning(scenario) -> Tuning:
     tu.put("controller.du_max", float(np.min(au.tau_axis)) * float(c.t_s) / 1.0,
            f"tau_axis,min t_s / 1 s: the full authority {np.min(au.tau_axis):.3g} N m in one second")
     return tu
+
+
+def _mpc_poles(config) -> tuple[float, float]:
+    """``(slowest, fastest)`` natural frequencies (rad/s) of the hybrid's rigid small-signal loop at ``b = 1``
+    without the ESO (:func:`flexsat.control.hybrid.small_signal_loop`); NaN when it is unstable."""
+    from dataclasses import replace
+
+    from flexsat.control.hybrid import small_signal_loop
+
+    lam = np.linalg.eigvals(small_signal_loop(replace(config, eso=False), 1.0)).astype(complex)
+    if np.max(np.abs(lam)) >= 1.0:
+        return np.nan, np.nan
+    lam = lam[np.abs(lam) > 1e-12]
+    wn = np.abs(np.log(lam) / float(config.t_s))
+    return float(np.min(wn)), float(np.max(wn))
+
+
+#: The hybrid's tuned MPC puts its fast pole pair at this multiple of the bandwidth (its slow real pole at it).
+MPC_FAST_FACTOR = 12.0
+
+
+def _mpc_weights(config, w: float, zeta: float, r: float) -> tuple[float, float, float]:
+    """``(Q_e, Q_edot, omega_slow)``: MPC weights whose unconstrained loop (horizon ``N_p t_s``, often much shorter
+    than ``1 / omega_c``) has its slow real pole at ``w`` and its fast pair at ``MPC_FAST_FACTOR w``: with a short
+    horizon the slow pole follows ``Q_e / Q_edot`` (the surface ``e + (Q_edot / Q_e) e_dot = 0``) and the pair the
+    overall scale. Two nested bisections on the small-signal loop."""
+    from dataclasses import replace
+
+    def poles(alpha, ratio):
+        return _mpc_poles(replace(config, Q=np.array([alpha] * 3 + [alpha * ratio] * 3), R=np.full(3, r)))
+
+    def alpha_for(ratio):
+        lo, hi = 1e-9 * r, 1e9 * r
+        for _ in range(80):
+            mid = np.sqrt(lo * hi)
+            f = poles(mid, ratio)[1]
+            if not f >= MPC_FAST_FACTOR * w:  # too slow, or unstable (tiny weights): raise the scale
+                lo = mid
+            else:
+                hi = mid
+            if hi / lo < 1.0 + 1e-4:
+                break
+        return hi
+
+    lo, hi = 1e-3 / w, 1e3 / w  # ratio Q_edot / Q_e, s^2-ish
+    for _ in range(60):
+        mid = np.sqrt(lo * hi)
+        sl = poles(alpha_for(mid), mid)[0]
+        if not sl <= w:  # too fast: more rate weight
+            lo = mid
+        else:
+            hi = mid
+        if hi / lo < 1.0 + 1e-3:
+            break
+    a = alpha_for(hi)
+    return float(a), float(a * hi), poles(a, hi)[0]
 
 
 def tuned_sections(scenario, kind: str | None = None) -> Tuning:
