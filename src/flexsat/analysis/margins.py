@@ -106,7 +106,7 @@ GRID_POINTS = 4000
 MODE_POINTS = 1500
 
 
-def frequency_grid(dt: float, modes: np.ndarray, omega_max: float = 0.0) -> np.ndarray:
+def frequency_grid(dt: float, modes: np.ndarray, omega_max: float = 0.0, points: int | None = None) -> np.ndarray:
     """The frequency grid of the margins (rad/s): ``GRID_POINTS`` log-spaced from :data:`OMEGA_MIN` to the
     Nyquist frequency ``pi / dt`` (or ``omega_max`` when smaller and > 0), refined with ``MODE_POINTS`` in each
     mode's band. python-control's ``stability_margins`` runs on the loop's frequency response on this grid (an
@@ -115,10 +115,11 @@ def frequency_grid(dt: float, modes: np.ndarray, omega_max: float = 0.0) -> np.n
     top = 0.9999 * np.pi / dt if dt > 0 else 1e3
     if omega_max > 0.0:
         top = min(top, omega_max)
-    parts = [np.logspace(np.log10(OMEGA_MIN), np.log10(top), GRID_POINTS)]
+    n = GRID_POINTS if points is None else int(points)
+    parts = [np.logspace(np.log10(OMEGA_MIN), np.log10(top), n)]
     for w in modes:
         if 0.7 * w < top:
-            parts.append(np.linspace(0.7 * w, min(1.3 * w, top), MODE_POINTS))
+            parts.append(np.linspace(0.7 * w, min(1.3 * w, top), max(MODE_POINTS * n // GRID_POINTS, 50)))
     return np.unique(np.concatenate(parts))
 
 
@@ -146,15 +147,21 @@ def crossings(w: np.ndarray, H: np.ndarray) -> tuple:
     return np.array(wg), np.array(gmv), np.array(wp), np.array(pmv)
 
 
-def loop_margins(L: LinearModel, modes: np.ndarray) -> LoopMargins:
+def loop_margins(L: LinearModel, modes: np.ndarray, *, use_control: bool = True,
+                 points: int | None = None) -> LoopMargins:
     """:class:`LoopMargins` of one broken loop (module docstring)."""
-    ct = require_control()
-    grid = frequency_grid(L.dt, modes)
-    sys = ct.frd(L.to_control(), grid)
-    gm, pm, sm, wg, wp, ws = ct.stability_margins(sys)
-    gms, pms, sms, wgs, wps, wss = ct.stability_margins(sys, returnall=True)
+    grid = frequency_grid(L.dt, modes, points=points)
     H = L.frequency_response(grid)[:, 0, 0]
     wgs, gms, wps, pms = crossings(grid, H)
+    if use_control:  # the reported overall margins are python-control's, on the loop's FRD over the grid
+        ct = require_control()
+        gm, pm, sm, wg, wp, ws = ct.stability_margins(ct.frd(L.to_control(), grid))
+    else:  # NumPy only (the tuning's search): the same quantities from the crossings
+        gm = float(10.0 ** (-np.min(gms) / 20.0)) if gms.size else np.inf
+        k = int(np.argmin(pms)) if pms.size else -1
+        pm, wp = (float(pms[k]), float(wps[k])) if k >= 0 else (np.inf, np.nan)
+        wg = float(wgs[int(np.argmin(gms))]) if gms.size else np.nan
+        sm = float(np.min(np.abs(1.0 + H)))
     wf1 = float(np.min(modes)) if modes.size else np.inf
     lo = 0.5 * wf1
     rg = gms[wgs < lo]
@@ -207,13 +214,14 @@ def closed_loop_poles(ls: LoopSystem) -> list:
     return out
 
 
-def analyze(ls: LoopSystem, rules) -> AnalysisResult:
+def analyze(ls: LoopSystem, rules, *, use_control: bool = True, points: int | None = None) -> AnalysisResult:
     """Margins of every actuator and sensor break, the closed-loop poles and the rules' checks (``rules`` the
-    scenario's :class:`~flexsat.params.AnalysisConfig`)."""
+    scenario's :class:`~flexsat.params.AnalysisConfig`). ``use_control = False``: NumPy only (no python-control;
+    the overall margins from :func:`crossings`), ``points`` a coarser grid (the tuning's search)."""
     loops = []
     for where, chans in (("input", range(ls.plant.B.shape[1])), ("output", ls.sensor_channels)):
         for c in chans:
-            loops.append(loop_margins(broken_loop(ls, where, c), ls.modes))
+            loops.append(loop_margins(broken_loop(ls, where, c), ls.modes, use_control=use_control, points=points))
     poles = closed_loop_poles(ls)
     r = {"gain_margin_db": float(rules.gain_margin_db), "phase_margin_deg": float(rules.phase_margin_deg),
          "mode_gain_margin_db": float(rules.mode_gain_margin_db), "mode_policy": rules.mode_policy}

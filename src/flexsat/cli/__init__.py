@@ -44,6 +44,7 @@ COMMANDS = [
     "reproduce_cmd",
     "campaign_cmd",
     "warmup_cmd",
+    "analyze_cmd",
 ]
 
 #: The first-run notice (stderr, once per process, only when a kernel is compiled).

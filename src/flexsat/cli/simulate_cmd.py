@@ -123,6 +123,9 @@ def _write(args, scn, res, out: Path) -> int:
     (out / "metrics.json").write_text(json.dumps(m, indent=2, default=float, allow_nan=True))
     (out / "metric_units.json").write_text(json.dumps(metric_units(m), indent=2))
     print(f"scenario {scn.name}: {scn.sim.t_final:g} s simulated in {res.wall_time:.2f} s wall ({res.status})")
+    from flexsat.cli.analyze_cmd import controller_line
+
+    print(controller_line(args.scenario, scn))
     if getattr(args, "plots", False):
         from flexsat.cli.plot_cmd import write_quicklook
 

@@ -121,10 +121,6 @@ def hybrid_tuning(scenario) -> Tuning:
     R = np.asarray(c.R, dtype=float)
     r = float(np.mean(R))
     tu = Tuning(w)
-    qe, qd, w_got = _mpc_weights(c, w, z, r)
-    tu.put("controller.Q", np.array([qe] * 3 + [qd] * 3),
-           f"bisection on the unconstrained MPC loop (small_signal_loop, no ESO, R kept): slow pole at omega_c = "
-           f"{w:.4g} rad/s ({why}; got {w_got:.4g}), fast pair at {MPC_FAST_FACTOR:g} omega_c")
     tu.put("controller.K_e", w * w, "omega_c^2 (auxiliary law at the bandwidth)")
     tu.put("controller.K_edot", 2.0 * z * w, f"2 zeta omega_c, zeta = {z:g}")
     wo1 = 3.0 * w
@@ -134,6 +130,30 @@ def hybrid_tuning(scenario) -> Tuning:
            f"ESO bandwidths {wo1:.4g} rad/s (3 omega_c) and {wo2:.4g} rad/s (min(10 x, omega_f1 / 2, 0.2 / dt_c))")
     tu.put("controller.du_max", float(np.min(au.tau_axis)) * float(c.t_s) / 1.0,
            f"tau_axis,min t_s / 1 s: the full authority {np.min(au.tau_axis):.3g} N m in one second")
+    # the MPC weights: the first fast-pair factor whose loop meets the scenario's [analysis] rules
+    from dataclasses import replace
+
+    from flexsat.analysis.loops import hybrid_loop
+    from flexsat.analysis.margins import analyze
+
+    base = replace(scenario, tuning=replace(scenario.tuning, mode="manual"),
+                   controller=replace(c, **{k.split(".", 1)[1]: v for k, v in tu.values.items()}))
+    best = None
+    for fac in MPC_FAST_FACTORS:
+        qe, qd, w_got = _mpc_weights(c, w, z, r, fast=fac)
+        cand = replace(base, controller=replace(base.controller, Q=np.array([qe] * 3 + [qd] * 3)))
+        res = analyze(hybrid_loop(cand), scenario.analysis, use_control=False, points=SEARCH_POINTS)
+        score = sum(ch[3] for ch in res.checks)
+        if best is None or score > best[0]:
+            best = (score, len(res.checks), fac, qe, qd, w_got)
+        if res.passed:
+            break
+    score, total, fac, qe, qd, w_got = best
+    verdict = "meets the [analysis] rules" if score == total else f"the best found: {score} of {total} checks hold"
+    tu.put("controller.Q", np.array([qe] * 3 + [qd] * 3),
+           f"bisection on the unconstrained MPC loop (small_signal_loop, no ESO, R kept): slow pole at omega_c = "
+           f"{w:.4g} rad/s ({why}; got {w_got:.4g}), fast pair at {fac:g} omega_c, the first of "
+           f"{', '.join(f'{f:g}' for f in MPC_FAST_FACTORS)} whose lifted loop {verdict}")
     return tu
 
 
@@ -152,13 +172,16 @@ def _mpc_poles(config) -> tuple[float, float]:
     return float(np.min(wn)), float(np.max(wn))
 
 
-#: The hybrid's tuned MPC puts its fast pole pair at this multiple of the bandwidth (its slow real pole at it).
-MPC_FAST_FACTOR = 12.0
+#: The hybrid's tuned MPC puts its fast pole pair at one of these multiples of the bandwidth (its slow real pole at
+#: it): the first whose lifted loop (flexsat.analysis.loops.hybrid_loop) meets the scenario's [analysis] rules.
+MPC_FAST_FACTORS = (12.0, 8.0, 16.0, 24.0, 33.0, 48.0)
+#: Log-spaced points of the frequency grid of that search (flexsat.analysis.margins.frequency_grid).
+SEARCH_POINTS = 1000
 
 
-def _mpc_weights(config, w: float, zeta: float, r: float) -> tuple[float, float, float]:
+def _mpc_weights(config, w: float, zeta: float, r: float, fast: float = 12.0) -> tuple[float, float, float]:
     """``(Q_e, Q_edot, omega_slow)``: MPC weights whose unconstrained loop (horizon ``N_p t_s``, often much shorter
-    than ``1 / omega_c``) has its slow real pole at ``w`` and its fast pair at ``MPC_FAST_FACTOR w``: with a short
+    than ``1 / omega_c``) has its slow real pole at ``w`` and its fast pair at ``fast w``: with a short
     horizon the slow pole follows ``Q_e / Q_edot`` (the surface ``e + (Q_edot / Q_e) e_dot = 0``) and the pair the
     overall scale. Two nested bisections on the small-signal loop."""
     from dataclasses import replace
@@ -171,7 +194,7 @@ def _mpc_weights(config, w: float, zeta: float, r: float) -> tuple[float, float,
         for _ in range(80):
             mid = np.sqrt(lo * hi)
             f = poles(mid, ratio)[1]
-            if not f >= MPC_FAST_FACTOR * w:  # too slow, or unstable (tiny weights): raise the scale
+            if not f >= fast * w:  # too slow, or unstable (tiny weights): raise the scale
                 lo = mid
             else:
                 hi = mid
@@ -209,14 +232,23 @@ def tuned_sections(scenario, kind: str | None = None) -> Tuning:
     raise ParameterError("controller.kind", f"no tuning rule for kind {kind!r} (pd, lqr, hybrid)")
 
 
+#: The hybrid tunings of this process, keyed on the pickled nominal sections they read (:func:`tuned_scenario`).
+_TUNED: dict = {}
+
+
 def tuned_scenario(scenario):
     """``scenario`` with the hybrid's ``[controller]`` settings replaced by :func:`hybrid_tuning` when
     ``tuning.mode = "spacecraft"`` and ``controller.kind = "hybrid"``; otherwise ``scenario`` itself (the paper's
     scenarios keep their printed gains: their ``tuning.mode`` is the default ``auto``)."""
     if scenario.tuning.mode != "spacecraft" or scenario.controller.kind != "hybrid":
         return scenario
+    import pickle
     from dataclasses import replace
 
-    tu = hybrid_tuning(scenario)
+    key = pickle.dumps((scenario.spacecraft, scenario.wheels, scenario.piezo, scenario.controller, scenario.tuning,
+                        scenario.analysis))
+    tu = _TUNED.get(key)
+    if tu is None:  # a campaign builds one controller per run from the same nominal data: tune once per process
+        tu = _TUNED[key] = hybrid_tuning(scenario)
     upd = {k.split(".", 1)[1]: v for k, v in tu.values.items()}
     return replace(scenario, controller=replace(scenario.controller, **upd))
