@@ -35,6 +35,8 @@ FORBIDDEN = {
     # sensor models (truth side, fed the truth state by sim) and estimators (flight software, nominal
     # parameters only): above dynamics, beside control, below sim
     "navigation": ["control", "sim", "metrics", "campaign", "report", "cli", "config"],
+    # the frequency-domain tools (docs/analysis.md): linear models of the plant and the controllers, margins
+    "analysis": ["campaign", "report", "cli"],
     "sim": ["campaign", "report", "cli"],
     "fused": ["campaign", "report", "cli"],
     "kernels": ["campaign", "report", "cli"],
