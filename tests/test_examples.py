@@ -28,6 +28,9 @@ EXAMPLES = [
       r"PD from scenario file: final attitude error [\d.]+ deg \(same trajectory: True\)"]),
     ("campaign_user_controller.py", ["--quick"],
      [r"^4 rows in [\d.]+ s$", r"hybrid +ok 2/2", r"own_pd +ok 2/2"]),
+    ("design_any_spacecraft.py", ["--quick"],
+     [r"linearisation vs central differences: A [\d.e+-]+, B [\d.e+-]+", r"margins lqr +: PASS",
+      r"^lqr +\| +[\d.]+ \| 0 \|"]),
 ]
 
 

@@ -36,7 +36,7 @@ from flexsat.blas import single_threaded_blas
 from flexsat.control.allocation import WheelAllocation, allocate_saturate, box_saturate
 from flexsat.control.base import ControlOutput, Measurement, pack_output, split_output, tracking_arrays
 
-__all__ = ["PDController", "LQRController", "pd_update", "lqr_update", "saturating_allocation", "design_model",
+__all__ = ["PDController", "LQRController", "pd_update", "lqr_update", "pd_law_into", "lqr_law_into", "saturating_allocation", "design_model",
            "lqr_gain", "lqr_weights", "lqr_tuning", "standard_gains"]
 
 
@@ -93,12 +93,21 @@ def _gyro_ff(J_b, G, h_w, omega, omega_RN_B, domega_RN_B):
 
 
 @njit(cache=True)
-def pd_update(K, P, K_i, i_lim, dt, J_b, G, G_pinv, tau_max, scale, z, sigma, omega, h_w, omega_RN_B,
-              domega_RN_B):
-    """One PD/PID update (module docstring) on plain arrays; ``z`` (3,) the integral state, updated in place.
+def _write(tau, uc, u, tau_out, uc_out, uraw_out):
+    for j in range(tau.shape[0]):
+        tau_out[j] = tau[j]
+    for k in range(3):
+        uc_out[k] = uc[k]
+        uraw_out[k] = u[k]
 
-    Returns ``[tau_cmd (n) | u_c | u_c_raw | v | v_eff | xi_hat | u_p]`` (:func:`~flexsat.control.base.pack_output`;
-    ``v``, ``v_eff``, ``xi_hat``, ``u_p`` are NaN, NaN, 0, 0: no feedback linearisation)."""
+
+@njit(cache=True)
+def pd_law_into(K, P, K_i, i_lim, dt, J_b, G, G_pinv, tau_max, scale, z, sigma, omega, h_w, omega_RN_B, domega_RN_B,
+                tau_out, uc_out, uraw_out):
+    """One PD/PID update (module docstring) on plain arrays, written in place: ``tau_out`` (n,) the wheel
+    commands, ``uc_out`` (3,) the body torque they give, ``uraw_out`` (3,) the law before the allocation; ``z``
+    (3,) the integral state, updated in place. The core of :func:`pd_update` and of a compiled-controller kernel
+    (docs/analysis.md §2.3)."""
     ff = _gyro_ff(J_b, G, h_w, omega, omega_RN_B, domega_RN_B)
     u = np.empty(3)
     for i in range(3):
@@ -112,13 +121,28 @@ def pd_update(K, P, K_i, i_lim, dt, J_b, G, G_pinv, tau_max, scale, z, sigma, om
     if K_i > 0.0:
         for i in range(3):
             z[i] += dt * K[i] * sigma[i]
+    _write(tau, uc, u, tau_out, uc_out, uraw_out)
+
+
+@njit(cache=True)
+def pd_update(K, P, K_i, i_lim, dt, J_b, G, G_pinv, tau_max, scale, z, sigma, omega, h_w, omega_RN_B,
+              domega_RN_B):
+    """:func:`pd_law_into` returning ``[tau_cmd (n) | u_c | u_c_raw | v | v_eff | xi_hat | u_p]``
+    (:func:`~flexsat.control.base.pack_output`; ``v``, ``v_eff`` NaN and ``xi_hat``, ``u_p`` zero: no feedback
+    linearisation)."""
+    n = G.shape[1]
+    tau, uc, u = np.empty(n), np.empty(3), np.empty(3)
+    pd_law_into(K, P, K_i, i_lim, dt, J_b, G, G_pinv, tau_max, scale, z, sigma, omega, h_w, omega_RN_B, domega_RN_B,
+                tau, uc, u)
     nan3 = np.full(3, np.nan)
     return pack_output(tau, uc, u, nan3, nan3, np.zeros(3), np.zeros(3))
 
 
 @njit(cache=True)
-def lqr_update(K_lqr, J_b, G, G_pinv, tau_max, scale, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B):
-    """One LQR update (module docstring) on plain arrays; ``K_lqr`` (3, 6 + 2N). Output as :func:`pd_update`."""
+def lqr_law_into(K_lqr, J_b, G, G_pinv, tau_max, scale, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B,
+                 tau_out, uc_out, uraw_out):
+    """One LQR update (module docstring) on plain arrays, written in place as :func:`pd_law_into`;
+    ``K_lqr`` (3, 6 + 2N)."""
     ff = _gyro_ff(J_b, G, h_w, omega, omega_RN_B, domega_RN_B)
     N = eta.shape[0]
     u = np.empty(3)
@@ -130,6 +154,16 @@ def lqr_update(K_lqr, J_b, G, G_pinv, tau_max, scale, sigma, omega, eta, eta_dot
             s -= K_lqr[i, 6 + k] * eta[k] + K_lqr[i, 6 + N + k] * eta_dot[k]
         u[i] = s
     tau, uc = saturating_allocation(u, G, G_pinv, tau_max, scale)
+    _write(tau, uc, u, tau_out, uc_out, uraw_out)
+
+
+@njit(cache=True)
+def lqr_update(K_lqr, J_b, G, G_pinv, tau_max, scale, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B):
+    """:func:`lqr_law_into` returning the packed output of :func:`pd_update`."""
+    n = G.shape[1]
+    tau, uc, u = np.empty(n), np.empty(3), np.empty(3)
+    lqr_law_into(K_lqr, J_b, G, G_pinv, tau_max, scale, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B,
+                 tau, uc, u)
     nan3 = np.full(3, np.nan)
     return pack_output(tau, uc, u, nan3, nan3, np.zeros(3), np.zeros(3))
 
