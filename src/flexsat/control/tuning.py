@@ -15,9 +15,12 @@ Rules (each number's origin is kept in :attr:`Tuning.notes`, which ``flexsat tun
   ``q_omega = max(4 zeta^2 - 2, 0)`` (the damping ratio of an LQR double integrator with that rate weight) and
   ``q_modes`` raised by bisection until every mode's closed-loop damping ratio of the design model reaches
   ``tuning.modal_damping``;
-* hybrid: the feedback-linearised loop is ``y_ddot = v`` whatever the inertia, so its weights follow the
-  bandwidth alone: ``Q_e / R = (omega_c^2)^2 / t_s^0``-scaled (``Q = [q_e; q_edot]`` with ``q_e = R omega_c^4 /
-  omega_ref^4 Q_paper``...); see :func:`hybrid_tuning` for the exact statements.
+* hybrid: :func:`hybrid_tuning` (the feedback-linearised loop ``y_ddot = v`` does not depend on the inertia: its
+  settings follow ``omega_c``; the MPC weights by bisection on the small-signal loop, checked against the
+  scenario's ``[analysis]`` rules on the lifted loop of :func:`flexsat.analysis.loops.hybrid_loop`).
+
+The hybrid's rule reads the analysis floor (:mod:`flexsat.analysis`, imported inside the function): the one
+upward import of this module, so that the tuned weights are the ones the margins accept.
 """
 
 from __future__ import annotations
@@ -103,15 +106,14 @@ def pd_tuning(scenario) -> Tuning:
 
 
 def hybrid_tuning(scenario) -> Tuning:
-    """The hybrid's settings from the spacecraft (docs/analysis.md §3.3), at the bandwidth of :func:`bandwidth`.
+    """The hybrid's settings from the spacecraft (docs/analysis.md §4), at the bandwidth of :func:`bandwidth`.
 
-    The feedback-linearised error ``y_ddot = v`` (y = sigma_BR) does not depend on the inertia, so the weights
-    follow the wanted bandwidth: the unconstrained MPC is made to place its rigid-body loop near ``omega_c`` with
-    ``Q_e = R (4 omega_c^2)^2``, ``Q_edot = R (4 omega_c)^2 2 zeta^2`` per axis (the LQR-like weights of a double
-    integrator in the MRP error, ``sigma ~ theta / 4``), ``R`` kept; the auxiliary law (the Lyapunov row's
-    ``v_aux = -K_e e - K_edot e_dot``) at the same bandwidth, ``K_e = omega_c^2``, ``K_edot = 2 zeta omega_c``;
-    the ESO bandwidths ``omega_o1 = 3 omega_c`` (outer layer) and ``omega_o2 = min(10 omega_o1, omega_f1 / 2,
-    0.2 / dt_c)``; the torque-rate limit ``du_max = tau_axis,min t_s / 1 s`` (the full authority in one second)."""
+    The feedback-linearised error ``y_ddot = v`` (y = sigma_BR) does not depend on the inertia, so the settings
+    follow ``omega_c``: the auxiliary law (the Lyapunov row's ``v_aux = -K_e e - K_edot e_dot``) ``K_e =
+    omega_c^2``, ``K_edot = 2 zeta omega_c``; the ESO bandwidths ``omega_o1 = 3 omega_c`` and ``omega_o2 =
+    min(10 omega_o1, omega_f1 / 2, 0.2 / dt_c)`` (at least ``1.5 omega_o1``); the torque-rate limit ``du_max =
+    tau_axis,min t_s / 1 s``; the MPC weights ``Q`` (``R`` kept) from :func:`_mpc_weights` with the first fast-pair
+    factor of :data:`MPC_FAST_FACTORS` whose lifted loop meets the scenario's ``[analysis]`` rules."""
     from flexsat.control.eso import bandwidth_gains
 
     w, why = bandwidth(scenario)
