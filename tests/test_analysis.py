@@ -215,3 +215,21 @@ def test_lqr_damps_the_first_mode_of_the_bus_within_a_fifth_of_its_structural_de
     d = modal_decay(r, scn)
     assert r.success and np.isfinite(m.settle_time) and m.torque_limit_breach == 0.0
     assert d.tau <= d.tau_structural / 5.0, d.tau
+
+
+@pytest.mark.slow
+def test_tuned_hybrid_settles_a_40_deg_slew_with_margins_on_an_authority_limited_spacecraft():
+    """S2 with J / 10 and a wheel torque authority / 100 (examples/tuned_hybrid/small_40deg.toml), tuning.mode =
+    "spacecraft" and nothing else: the lifted loop meets the [analysis] rules and the slew settles to 0.1 deg."""
+    from flexsat.analysis.margins import analyze
+    from flexsat.control.tuning import bandwidth
+    from flexsat.metrics import compute_metrics
+    from flexsat.sim import simulate
+
+    scn = load_scenario(REPO / "examples" / "tuned_hybrid" / "small_40deg.toml")
+    assert "torque authority" in bandwidth(scn)[1]
+    res = analyze(loop_system(scn), scn.analysis, use_control=False)
+    assert res.passed, [c for c in res.checks if not c[3]]
+    r = simulate(scn)
+    m = compute_metrics(r, scn)
+    assert r.success and m.settle_time < scn.sim.t_final and m.torque_limit_breach == 0.0
