@@ -85,6 +85,11 @@ def test_margins_equal_python_control_and_the_loop_at_its_crossings(kind, bus):
         assert abs(np.degrees(np.angle(h)) - (lm.pm_deg - 180.0)) < 0.05
     poles = np.abs(np.linalg.eigvals(closed_loop(ls)))
     assert np.max(poles) < 1.0  # the conserved momentum removed, the loop is asymptotically stable
+    # the controller's and the closed loop's StateSpace: closing python-control's feedback gives the same poles
+    cl = ct.feedback(ls.plant.to_control(), ls.controller_model().to_control(), sign=+1)
+    np.testing.assert_allclose(np.sort_complex(ct.poles(cl)), np.sort_complex(np.linalg.eigvals(closed_loop(ls))),
+                               rtol=1e-6, atol=1e-9)
+    assert ls.closed_loop_model().to_control().nstates == closed_loop(ls).shape[0]
 
 
 def test_lqr_gain_is_python_controls_dlqr_on_the_same_model(bus):

@@ -53,6 +53,25 @@ class LoopSystem:
     kind: str
     note: str = ""
 
+    def controller_model(self) -> LinearModel:
+        """The controller's linear form (discrete at ``dt``): inputs the plant's outputs (the sensors), outputs the
+        plant's inputs (the actuators); ``to_control()`` gives the python-control ``StateSpace``."""
+        nc = self.Ac.shape[0]
+        return LinearModel(self.Ac, self.Bc, self.Cc, self.Dc, tuple(f"xc[{i}]" for i in range(nc)),
+                           self.plant.output_names, self.plant.input_names, dt=self.dt, meta={"kind": self.kind})
+
+    def closed_loop_model(self) -> LinearModel:
+        """The closed loop (discrete at ``dt``): inputs a disturbance added at the actuators, outputs the sensors;
+        states the plant's then the controller's."""
+        A, B, C = self.plant.A, self.plant.B, self.plant.C
+        nc = self.Ac.shape[0]
+        Bcl = np.vstack([B, np.zeros((nc, B.shape[1]))])
+        Ccl = np.hstack([C, np.zeros((C.shape[0], nc))])
+        names = tuple(self.plant.state_names) + tuple(f"xc[{i}]" for i in range(nc))
+        return LinearModel(closed_loop(self), Bcl, Ccl, np.zeros((C.shape[0], B.shape[1])), names,
+                           tuple(f"d:{n}" for n in self.plant.input_names), self.plant.output_names, dt=self.dt,
+                           meta={"kind": self.kind})
+
 
 def analysis_plant(scenario, op: OperatingPoint = OperatingPoint()) -> tuple[Plant, LinearModel]:
     """The plant the analysis designs against: the *nominal* spacecraft, the scenario's wheels and actuator, its
