@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from flexsat.analysis.checks import chirp_check, jacobian_check
-from flexsat.analysis.linear import OperatingPoint, discretize_zoh, linearize_plant
-from flexsat.analysis.loops import analysis_plant, broken_loop, closed_loop, loop_system
+from flexsat.analysis.linear import OperatingPoint, linearize_plant
+from flexsat.analysis.loops import analysis_plant, closed_loop, loop_system
 from flexsat.config import load_builtin, load_scenario
 from flexsat.control.allocation import pseudo_inverse
 from flexsat.dynamics.plant import Plant

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexsat.analysis.linear import LinearModel, OperatingPoint, discretize_zoh, finite_difference_jacobian
+from flexsat.analysis.linear import LinearModel, discretize_zoh, finite_difference_jacobian
 
 __all__ = ["jacobian_check", "ChirpCheck", "chirp_check"]
 

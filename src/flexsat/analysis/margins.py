@@ -27,7 +27,8 @@ import numpy as np
 from flexsat.analysis.linear import LinearModel, require_control
 from flexsat.analysis.loops import LoopSystem, broken_loop, closed_loop
 
-__all__ = ["crossings", "LoopMargins", "ModeMargin", "Pole", "AnalysisResult", "loop_margins", "closed_loop_poles", "analyze",
+__all__ = ["crossings", "LoopMargins", "ModeMargin", "Pole", "AnalysisResult", "loop_margins", "closed_loop_poles",
+           "analyze",
            "frequency_grid"]
 
 

@@ -26,8 +26,6 @@ compiled-controller protocol runs inside the compiled periods (docs/controllers.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 import scipy.linalg as sla
 from numba import njit
@@ -36,7 +34,8 @@ from flexsat.blas import single_threaded_blas
 from flexsat.control.allocation import WheelAllocation, allocate_saturate, box_saturate
 from flexsat.control.base import ControlOutput, Measurement, pack_output, split_output, tracking_arrays
 
-__all__ = ["PDController", "LQRController", "pd_update", "lqr_update", "pd_law_into", "lqr_law_into", "saturating_allocation", "design_model",
+__all__ = ["PDController", "LQRController", "pd_update", "lqr_update", "pd_law_into", "lqr_law_into",
+           "saturating_allocation", "design_model",
            "lqr_gain", "lqr_weights", "lqr_tuning", "standard_gains"]
 
 
@@ -172,7 +171,8 @@ def lqr_update(K_lqr, J_b, G, G_pinv, tau_max, scale, sigma, omega, eta, eta_dot
 def design_model(scenario) -> tuple[np.ndarray, np.ndarray]:
     """``(A, B)`` of the nominal flexible model at rest, state ``[sigma; omega; eta; eta_dot]``, input ``u``::
 
-        sigma_dot = omega / 4,  M omega_dot = delta^T (C eta_dot + K eta) + u,  eta_ddot = -C eta_dot - K eta - delta omega_dot
+        sigma_dot = omega / 4,  M omega_dot = delta^T (C eta_dot + K eta) + u,
+        eta_ddot = -C eta_dot - K eta - delta omega_dot
 
     with the nominal ``M = J_s - G I_w G^T - delta^T delta`` and, when ``controller.piezo``, the nominal piezo loop
     in ``C`` (``C + delta_p K_p``). Nominal data only (``scenario.spacecraft``, ``wheels``, ``piezo``)."""
@@ -301,7 +301,7 @@ def standard_gains(scenario) -> dict:
                                         "r_torque")}
     omega_c = np.nan
     if scenario.tuning.mode != "manual":
-        from flexsat.control.tuning import bandwidth, pd_tuning
+        from flexsat.control.tuning import pd_tuning
 
         tu = pd_tuning(scenario) if scenario.controller.kind == "pd" else lqr_tuning(scenario)
         for k, v in tu.values.items():
