@@ -35,6 +35,8 @@ FORBIDDEN = {
     # sensor models (truth side, fed the truth state by sim) and estimators (flight software, nominal
     # parameters only): above dynamics, beside control, below sim
     "navigation": ["control", "sim", "metrics", "campaign", "verification", "report", "cli", "config"],
+    # the frequency-domain tools (docs/analysis.md): linear models of the plant and the controllers, margins
+    "analysis": ["campaign", "verification", "report", "cli"],
     "sim": ["campaign", "verification", "report", "cli"],
     "fused": ["campaign", "verification", "report", "cli"],
     "kernels": ["campaign", "verification", "report", "cli"],

@@ -45,6 +45,7 @@ COMMANDS = [
     "campaign_cmd",
     "falsify_cmd",
     "warmup_cmd",
+    "analyze_cmd",
 ]
 
 #: The first-run notice (stderr, once per process, only when a kernel is compiled).

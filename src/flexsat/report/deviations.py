@@ -592,6 +592,30 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "A margin in seconds says how late a run settled, the form the campaign results were already discussed in; "
        "the torque margin would pin the search's objective at zero; the cube makes every searched point admissible "
        "and the nominal density uniform, which the importance weights need."),
+    _d("I30", "Standard controllers (kind = \"pd\", \"lqr\")", "control/standard.py, params.py ([standard]), docs/analysis.md §3",
+       "—",
+       "The PD/PID is Basilisk mrpFeedback's law restated in flexsat's sign convention with per-axis gains `K`, "
+       "`P` (Basilisk: a scalar `K`, a matrix `[P]`), the gyroscopic term `omega x (J_b omega + G h_w)` from the "
+       "measured absolute wheel momenta, and an integral term `-sat(K_i z)`, `z = int K sigma_BR dt` (Basilisk's "
+       "`z` also carries `J delta_omega`; its dimensions do not close with `P K_i z`). The LQR is a discrete-time "
+       "LQR at `dt_c` on the nominal flexible model at rest with the modal coordinates measured. Both allocate "
+       "with `standard.allocation = \"scale\"` by default (the torque direction kept under saturation).",
+       "Per-axis gains let one rule (`K_i = 4 J_ii omega_c^2`) give the same bandwidth on every axis of an unequal "
+       "inertia; the measurement of `eta` is the flexsat contract (docs/model.md §0), which the LQR uses to damp "
+       "the modes through the wheels."),
+    _d("I31", "Linear analysis, margins and tuning",
+       "analysis/linear.py, analysis/loops.py, analysis/margins.py, control/tuning.py, docs/analysis.md",
+       "—",
+       "The plant is linearised analytically at rest (environment, imbalance and Stribeck friction refused); loops "
+       "are analysed on the subspace of zero conserved momentum, loop-at-a-time, the hybrid lifted to `t_s` and "
+       "broken at the MPC's virtual input; margins are python-control's `stability_margins` on the loop's FRD over "
+       "a fixed grid (4000 log points + 1500 per mode band) because its polynomial method is ill-conditioned for "
+       "these loops; a phase-stabilised mode's margin is the phase distance to -180 deg where `|L| >= 1` in its "
+       "band. Tuning: bandwidth by the separation, torque and momentum rules; the hybrid's MPC weights by "
+       "bisection on its small-signal loop and a search of the fast-pair factor against the scenario's rules. "
+       "`tuning.mode = \"auto\"` (default) leaves the hybrid's printed gains, so S0..S4 are unchanged.",
+       "The issue asks for margins and tuning from the user's spacecraft; these are the choices that make the "
+       "numbers reproducible and the paper's scenarios untouched."),
 )
 
 GROUPS = (
