@@ -67,7 +67,7 @@ from flexsat.dynamics.model import (
     disturbance_torque,
     environment_inputs_into,
     environment_into,
-    jitter_torque,
+    imbalance_torque,
     motor_voltage,
     piezo_input,
     rk4_advance,
@@ -530,7 +530,7 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row,
             row[lay.T_mtb + i] = 0.0
             row[lay.B_B + i] = 0.0
     if m.jit_on:
-        T = jitter_torque(x, G, m.I_w, m.jit_A, m.jit_B, o_h, n - nw)
+        T = imbalance_torque(x, m, o_h, n - nw)
         for i in range(3):
             row[lay.T_jit + i] = T[i]
 

@@ -61,49 +61,145 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import overload, overload_attribute
 
 from flexsat.environment.field import dipole_field_N, dipole_field_rate_N, table_field_N
 from flexsat.environment.orbit import orbit_rv
 from flexsat.environment.torques import dcm_BN_apply, gravity_gradient_torque, magnetic_torque
 
 
-class PlantModel(NamedTuple):
-    """Everything the compiled kernels know about the truth plant (built by :func:`flexsat.dynamics.plant.plant_model`).
+class DCMotor(NamedTuple):
+    """The DC-motor feature (``wheels.actuator = "dc_motor"``, docs/model.md §2.3): ``R_a`` (ohm), ``L_a`` (H),
+    ``K_m`` (N m/A), ``K_b`` (V s/rad), ``e_max`` (V), ``tau_c`` (current-loop time constant, s), ``b_hat``
+    (friction feed-forward, N m s/rad). Absent (``None``) with the ideal actuator: no armature-current state."""
 
-    A :class:`typing.NamedTuple`, so that numba passes it as one typed argument (one specialisation
-    per kernel: every array is a C-contiguous float64 copy, every scalar a float, ``dc_motor`` a
-    bool and ``d_kind`` an int).
+    R_a: float
+    L_a: float
+    K_m: float
+    K_b: float
+    e_max: float
+    tau_c: float
+    b_hat: float
 
-    Arrays: ``J_b`` (3, 3) hub inertia without the wheels' axial inertia, kg m^2; ``M_inv`` (3, 3)
-    ``(J_b - delta^T delta)^-1``; ``delta``, ``delta_p`` (N, 3) coupling and piezo influence;
-    ``c_diag = 2 zeta omega_f`` (N,), 1/s; ``k_diag = omega_f^2`` (N,), 1/s^2; ``G`` (3, n) spin
-    axes; ``I_w`` (n,) axial wheel inertias, kg m^2; ``K_p`` (3, N) piezo strain-rate gain;
-    ``eff``, ``bias`` (n,) fault effectiveness and bias torque, N m; ``d_const`` (3,) constant
-    disturbance, N m.
 
-    Scalars: ``dc_motor`` (actuator model); motor ``R_a`` (ohm), ``L_a`` (H), ``K_m`` (N m/A),
-    ``K_b`` (V s/rad), ``b`` (N m s/rad), ``e_max`` (V), ``tau_c`` (current-loop time constant,
-    s), ``b_hat`` (friction feed-forward, N m s/rad); ``up_max`` piezo input limit; ``t_fault``
-    fault onset, s; ``d_kind`` (0 none, 1 constant, 2 eq78), ``d_amplitude`` (N m), ``d_omega0``
-    (rad/s), ``d_phase`` (rad); ``tau_max`` motor torque command limit, N m (``inf``: none).
+class SpeedLimit(NamedTuple):
+    """The wheel speed limit (finite ``wheels.Omega_max``, rad/s; :func:`speed_gate_into`). ``None``: no limit."""
 
-    Wheel limits and friction (:func:`friction_torque`, :func:`speed_gate_into`): ``Omega_max``
-    (rad/s, ``inf``: none); ``fr_kind`` (0 none, 1 coulomb, 2 stribeck), ``f_coulomb``, ``f_static``
-    (N m), ``beta_static``, ``omega_lc`` (rad/s). With ``fr_kind`` 2 each wheel's law (Stribeck or Coulomb) is the
-    flag ``s_f`` of the state, not of the model (:func:`stribeck_flag`).
+    Omega_max: float
 
-    Environment (:func:`orbit_and_field`, :func:`derivative_into`; all unused when ``env_on`` is false): ``gg_on``; the
-    orbit ``mu`` (m^3/s^2), ``orb_a`` (m), ``orb_e``, ``orb_n`` (rad/s), ``orb_M0`` (rad), ``orb_P``,
-    ``orb_Q`` (3,) perifocal axes in N; ``J_gg`` (3, 3) the gravity-gradient inertia (truth ``J_s``);
-    ``mag_kind`` (0 none, 1 dipole, 2 table), ``mag_X`` (3,) ``[g11, h11, g10]`` (T), ``R_ref`` (m),
-    ``theta0`` (rad), ``omega_E`` (rad/s); the field table ``B_tab`` (K, 3) in N (T) sampled at
-    ``B_t0 + k B_dt`` (s); ``m_res`` (3,) residual dipole in B, A m^2.
 
-    Wheel imbalance (:func:`jitter_torque`; unused when ``jit_on`` is false): ``jit_A``, ``jit_B`` (n, 3),
+class StribeckLaw(NamedTuple):
+    """The Stribeck part of the friction (``wheels.friction = "stribeck"``): ``f_static`` (N m), ``beta_static``
+    (rad/s). Present, it adds the per-wheel friction-law flags ``s_f`` to the state (:func:`stribeck_flag`)."""
+
+    f_static: float
+    beta_static: float
+
+
+class Friction(NamedTuple):
+    """Bearing friction (``wheels.friction`` not ``"none"``, :func:`friction_torque`): ``f_coulomb`` (N m),
+    ``omega_lc`` (the ramp's half-width, rad/s) and ``stribeck`` (:class:`StribeckLaw`, or ``None`` for the
+    Coulomb law alone)."""
+
+    f_coulomb: float
+    omega_lc: float
+    stribeck: object
+
+
+class ConstantTorque(NamedTuple):
+    """``disturbance.kind = "constant"``: ``d`` (3,), N m in B."""
+
+    d: np.ndarray
+
+
+class Eq78Torque(NamedTuple):
+    """``disturbance.kind = "eq78"`` (paper Eq. 78): ``amplitude`` (N m), ``omega0`` (rad/s), ``phase`` (rad)."""
+
+    amplitude: float
+    omega0: float
+    phase: float
+
+
+class GravityGradient(NamedTuple):
+    """The gravity-gradient torque (``environment.gravity_gradient``): ``J`` (3, 3), its inertia (the truth ``J_s``)."""
+
+    J: np.ndarray
+
+
+class DipoleField(NamedTuple):
+    """A dipole field (``centred_dipole``, ``tilted_dipole``; :func:`~flexsat.environment.field.dipole_field_N`):
+    ``X`` (3,) ``[g11, h11, g10]`` (T), ``R_ref`` (m), ``theta0`` (rad), ``omega_E`` (rad/s)."""
+
+    X: np.ndarray
+    R_ref: float
+    theta0: float
+    omega_E: float
+
+
+class FieldTable(NamedTuple):
+    """A tabulated field (``igrf``; :func:`~flexsat.environment.field.table_field_N`): ``B`` (K, 3) in N (T)
+    sampled at ``t0 + k dt`` (s)."""
+
+    t0: float
+    dt: float
+    B: np.ndarray
+
+
+class EnvironmentModel(NamedTuple):
+    """The orbit-dependent torques (present when the gravity gradient or a field is on, docs/model.md §2.10): the
+    orbit ``mu`` (m^3/s^2), ``a`` (m), ``e``, ``n`` (rad/s), ``M0`` (rad), ``P``, ``Q`` (3,) perifocal axes in N;
+    ``m_res`` (3,) residual dipole in B, A m^2; ``gravity`` (:class:`GravityGradient` or ``None``) and ``field``
+    (:class:`DipoleField`, :class:`FieldTable` or ``None``)."""
+
+    mu: float
+    a: float
+    e: float
+    n: float
+    M0: float
+    P: np.ndarray
+    Q: np.ndarray
+    m_res: np.ndarray
+    gravity: object
+    field: object
+
+
+class Imbalance(NamedTuple):
+    """The wheel imbalance (``wheels.imbalance = "jitter_simple"``, :func:`jitter_torque`): ``A``, ``B`` (n, 3),
     N m s^2, the hub torque per Omega^2 of each wheel at ``theta = 0`` and ``pi/2``:
     ``A_i = U_s,i r_i x w2_i + U_d,i w2_i``, ``B_i = U_s,i r_i x w3_i + U_d,i w3_i`` (``w2_i = w2Hat0_B``,
-    ``w3_i = g_i x w2_i``, ``r_i = r_WB_B``).
+    ``w3_i = g_i x w2_i``, ``r_i = r_WB_B``). Present, it adds the wheel angles to the state."""
+
+    A: np.ndarray
+    B: np.ndarray
+
+
+class PlantModel(NamedTuple):
+    """Everything the compiled kernels know about the truth plant (built by :func:`flexsat.dynamics.plant.plant_model`):
+    a core that every run uses and one slot per optional feature, holding the feature's own named tuple when the
+    run uses it and ``None`` when it does not (docs/model.md, "The plant's compiled structure").
+
+    numba types ``None`` as a type of its own, so a model without a feature is a different numba type from one
+    with it, and every kernel is compiled for the features present: the feature code is chosen at compile time
+    (:func:`_feature`, ``numba.extending.overload`` on the slot's type) and the code of an absent feature is
+    never typed, lowered or optimised. The paper's S2 (DC motors, the Eq. 78 disturbance) compiles no
+    environment, friction, speed-limit or imbalance code.
+
+    Core arrays (C-contiguous float64 copies): ``J_b`` (3, 3) hub inertia without the wheels' axial inertia,
+    kg m^2; ``M_inv`` (3, 3) ``(J_b - delta^T delta)^-1``; ``delta``, ``delta_p`` (N, 3) coupling and piezo
+    influence; ``c_diag = 2 zeta omega_f`` (N,), 1/s; ``k_diag = omega_f^2`` (N,), 1/s^2; ``G`` (3, n) spin
+    axes; ``I_w`` (n,) axial wheel inertias, kg m^2; ``K_p`` (3, N) piezo strain-rate gain; ``eff``, ``bias``
+    (n,) fault effectiveness and bias torque, N m. Core scalars: ``b`` viscous bearing friction, N m s/rad (with
+    the DC motor, or with a friction law); ``up_max`` piezo input limit; ``t_fault`` fault onset, s;
+    ``tau_max`` motor torque command limit, N m (``inf``: none).
+
+    Feature slots: ``motor`` (:class:`DCMotor`), ``speed_limit`` (:class:`SpeedLimit`), ``friction``
+    (:class:`Friction`), ``disturbance`` (:class:`ConstantTorque` or :class:`Eq78Torque`), ``environment``
+    (:class:`EnvironmentModel`), ``imbalance`` (:class:`Imbalance`).
+
+    The read-only properties ``dc_motor``, ``env_on``, ``jit_on``, ``stribeck``, ``Omega_max`` (``inf``
+    without a limit), ``fr_kind``, ``mag_kind`` and ``d_kind`` say which features are present (in compiled code
+    too, as compile-time constants, for the first four and ``Omega_max``).
     """
 
     J_b: np.ndarray
@@ -117,51 +213,66 @@ class PlantModel(NamedTuple):
     K_p: np.ndarray
     eff: np.ndarray
     bias: np.ndarray
-    d_const: np.ndarray
-    dc_motor: bool
-    R_a: float
-    L_a: float
-    K_m: float
-    K_b: float
     b: float
-    e_max: float
-    tau_c: float
-    b_hat: float
     up_max: float
     t_fault: float
-    d_kind: int
-    d_amplitude: float
-    d_omega0: float
-    d_phase: float
     tau_max: float
-    Omega_max: float
-    fr_kind: int
-    f_coulomb: float
-    f_static: float
-    beta_static: float
-    omega_lc: float
-    env_on: bool
-    gg_on: bool
-    mu: float
-    orb_a: float
-    orb_e: float
-    orb_n: float
-    orb_M0: float
-    orb_P: np.ndarray
-    orb_Q: np.ndarray
-    J_gg: np.ndarray
-    mag_kind: int
-    mag_X: np.ndarray
-    R_ref: float
-    theta0: float
-    omega_E: float
-    B_t0: float
-    B_dt: float
-    B_tab: np.ndarray
-    m_res: np.ndarray
-    jit_on: bool
-    jit_A: np.ndarray
-    jit_B: np.ndarray
+    motor: object
+    speed_limit: object
+    friction: object
+    disturbance: object
+    environment: object
+    imbalance: object
+
+    @property
+    def dc_motor(self) -> bool:
+        """Whether the wheels have the DC-motor model (else the ideal actuator)."""
+        return self.motor is not None
+
+    @property
+    def env_on(self) -> bool:
+        """Whether orbit-dependent torques are modelled."""
+        return self.environment is not None
+
+    @property
+    def jit_on(self) -> bool:
+        """Whether the wheel imbalance is modelled (the state then holds the wheel angles)."""
+        return self.imbalance is not None
+
+    @property
+    def stribeck(self) -> bool:
+        """Whether the friction has the Stribeck law (the state then holds the friction-law flags)."""
+        return self.friction is not None and self.friction.stribeck is not None
+
+    @property
+    def Omega_max(self) -> float:
+        """The wheel speed limit, rad/s (``inf``: none)."""
+        return np.inf if self.speed_limit is None else self.speed_limit.Omega_max
+
+    @property
+    def fr_kind(self) -> int:
+        """:data:`FRICTION_KINDS` value of the friction (0 none, 1 coulomb, 2 stribeck)."""
+        return 0 if self.friction is None else (2 if self.friction.stribeck is not None else 1)
+
+    @property
+    def mag_kind(self) -> int:
+        """0 without a magnetic field, 1 for a dipole, 2 for a field table."""
+        f = None if self.environment is None else self.environment.field
+        return 0 if f is None else (1 if isinstance(f, DipoleField) else 2)
+
+    @property
+    def d_kind(self) -> int:
+        """:data:`DISTURBANCE_KINDS` value of the disturbance (0 none, 1 constant, 2 eq78)."""
+        d = self.disturbance
+        return 0 if d is None else (1 if isinstance(d, ConstantTorque) else 2)
+
+    def features(self) -> dict:
+        """The feature slots that are present, name -> sub-model (``None`` slots left out)."""
+        return {k: v for k in _FEATURE_SLOTS if (v := getattr(self, k)) is not None}
+
+
+#: The feature slots of :class:`PlantModel` (every other field is the core).
+_FEATURE_SLOTS = ("motor", "speed_limit", "friction", "disturbance", "environment", "imbalance")
 
 
 #: ``PlantModel.d_kind`` of each ``Disturbance.kind``.
@@ -202,14 +313,6 @@ _JIT = dict(cache=True, error_model="numpy")
 #: refuses to compile ``np.empty`` there.)
 _JIT_BORROW = dict(_JIT, _nrt=False)
 
-
-def _inline_into_rk4(expr, caller_ir, callee_ir) -> bool:
-    """numba's inlining cost model for :func:`derivative_into` (``inline=``; called with the call expression and
-    the two functions' IR): inline it into :func:`rk4_advance` only. In its four stages the model's fields are
-    then read once per call instead of the model (about 1.6 kB) being copied onto the stack for every stage:
-    1.31 -> 0.87 us per RK4 step of S2_dump on the AMD EPYC, bit-identical, for about 25 s more of
-    rk4_advance's one-time compilation. Elsewhere (a log sample, :func:`derivative`) the call stays a call."""
-    return caller_ir.func_id.func_name == "rk4_advance"
 
 
 @njit(**_JIT)
@@ -284,21 +387,13 @@ def disturbance_torque(t, m):
 
     ``eq78``: ``d = A_d [cos a + 1; cos a + sin a; sin a + 1]``, ``a = omega_0 t + phase``.
     """
-    kind = m.d_kind
-    d = np.zeros(3)
-    if kind == 1:
-        d[0] = m.d_const[0]
-        d[1] = m.d_const[1]
-        d[2] = m.d_const[2]
-    elif kind == 2:
-        a = m.d_omega0 * t + m.d_phase
-        A = m.d_amplitude
-        ca = np.cos(a)
-        sa = np.sin(a)
-        d[0] = A * (ca + 1.0)
-        d[1] = A * (ca + sa)
-        d[2] = A * (sa + 1.0)
+    v = _f_disturbance_value(m.disturbance, t)
+    d = np.empty(3)
+    d[0] = v[0]
+    d[1] = v[1]
+    d[2] = v[2]
     return d
+
 
 
 @njit(**_JIT)
@@ -351,6 +446,7 @@ def _clip(v, lim):
     return v
 
 
+
 @njit(**_JIT)
 def _stribeck(w, f_c, f_s, beta):
     """Stribeck curve of Basilisk's RW model without the viscous term:
@@ -361,6 +457,22 @@ def _stribeck(w, f_c, f_s, beta):
 
 
 @njit(**_JIT)
+def _coulomb(Om, f_c, w_lc):
+    """The Coulomb law of :func:`friction_torque` (``kind`` 1)."""
+    if abs(Om) < w_lc:
+        return f_c * Om / w_lc
+    return f_c if Om > 0.0 else -f_c
+
+
+@njit(**_JIT)
+def _stribeck_ramp(Om, f_c, f_s, beta, w_lc):
+    """The Stribeck law of :func:`friction_torque` (``kind`` 2)."""
+    if abs(Om) < w_lc:
+        return _stribeck(w_lc, f_c, f_s, beta) * Om / w_lc
+    return _stribeck(Om, f_c, f_s, beta)
+
+
+@njit(**_JIT)
 def friction_torque(Om, kind, f_c, f_s, beta, w_lc):
     """Non-viscous bearing friction of one wheel, N m, opposing ``Om`` (Basilisk ``reactionWheelStateEffector``).
 
@@ -368,18 +480,15 @@ def friction_torque(Om, kind, f_c, f_s, beta, w_lc):
     the ramp ``F(w_lc) Om / w_lc`` for ``|Om| < w_lc``. The viscous part ``b Om`` is added by the caller (it is
     linear, so Basilisk's ramp of the sum is the sum of the ramps). 0 for ``kind`` 0. Which law a wheel of a
     ``friction = "stribeck"`` plant is on is its flag ``s_f`` (:func:`stribeck_flag`): the Stribeck law only while
-    it spins up from rest, the Coulomb law once it has slowed down (docs/model.md §2.9).
+    it spins up from rest, the Coulomb law once it has slowed down (docs/model.md §2.9). The plant's derivative
+    calls the two laws (:func:`_coulomb`, :func:`_stribeck_ramp`) through its friction feature.
     """
     if kind == 0:
         return 0.0
-    a = abs(Om)
     if kind == 1:
-        if a < w_lc:
-            return f_c * Om / w_lc
-        return f_c if Om > 0.0 else -f_c
-    if a < w_lc:
-        return _stribeck(w_lc, f_c, f_s, beta) * Om / w_lc
-    return _stribeck(Om, f_c, f_s, beta)
+        return _coulomb(Om, f_c, w_lc)
+    return _stribeck_ramp(Om, f_c, f_s, beta, w_lc)
+
 
 
 #: A wheel returns to the Stribeck law when ``|Omega| < STRIBECK_RESET omega_limit_cycle`` (Basilisk
@@ -406,28 +515,359 @@ def stribeck_flag(flag, Om, Om_before, w_lc):
     return 1.0
 
 
-@njit(**_JIT_BORROW)
-def _stribeck_update(xs, x, ob, m, o_f):
-    """:func:`stribeck_flag` of every wheel at the stage state ``xs`` (speeds at the step's start ``ob``), written
-    into ``xs`` and the step's state ``x`` at ``o_f`` (the stage's derivative then uses it, and it persists)."""
-    G = m.G
-    Iw = m.I_w
-    w_lc = m.omega_lc
-    o_h = 6 + 2 * m.delta.shape[0]
+
+# ----------------------------------------------------------------------------------------------------------------
+# Compile-time feature dispatch. Each ``_f_*`` stub below is a compiled-only function whose overload
+# (``numba.extending.overload``, inlined into its caller) picks the implementation from the Python class of its
+# first argument, a feature slot of :class:`PlantModel`: ``None`` (the feature is absent) or the slot's named tuple.
+# numba sees only the chosen implementation, so an absent feature's code is never compiled.
+
+
+def _absent(ty) -> bool:
+    """Whether the numba type ``ty`` of a feature slot is ``None`` (the feature is absent)."""
+    return ty is None or isinstance(ty, (types.NoneType, types.Omitted))
+
+
+def _pick(ty, table: dict):
+    """The implementation in ``table`` for the feature slot type ``ty``: key ``None`` when absent, else the slot's
+    named-tuple class."""
+    return table[None if _absent(ty) else ty.instance_class]
+
+
+def _slot(m, name: str):
+    """The numba type of the field ``name`` of the :class:`PlantModel` type ``m``."""
+    return m.types[m.fields.index(name)]
+
+
+def _plant_flag(name: str, present):
+    """Compile-time flag ``m.<name>`` of a :class:`PlantModel` in compiled code (a constant of the model's type)."""
+
+    @overload_attribute(types.NamedTuple, name)
+    def _ol(m):
+        if getattr(m, "instance_class", None) is not PlantModel:
+            return None
+        value = present(m)
+        return lambda m: value
+
+    return _ol
+
+
+_plant_flag("dc_motor", lambda m: not _absent(_slot(m, "motor")))
+_plant_flag("env_on", lambda m: not _absent(_slot(m, "environment")))
+_plant_flag("jit_on", lambda m: not _absent(_slot(m, "imbalance")))
+
+
+@overload_attribute(types.NamedTuple, "Omega_max")
+def _ol_omega_max(m):
+    if getattr(m, "instance_class", None) is not PlantModel:
+        return None
+    if _absent(_slot(m, "speed_limit")):
+        return lambda m: np.inf
+    return lambda m: m.speed_limit.Omega_max
+
+
+def _f_count(feature, n):
+    """``n`` if the feature is present, else 0 (state entries a feature adds)."""
+
+
+@overload(_f_count, inline="always")
+def _ol_count(feature, n):
+    if _absent(feature):
+        return lambda feature, n: 0
+    return lambda feature, n: n
+
+
+def _f_flag_count(friction, n):
+    """``n`` with the Stribeck law (its friction-law flags), else 0."""
+
+
+@overload(_f_flag_count, inline="always")
+def _ol_flag_count(friction, n):
+    if _absent(friction) or _absent(_slot(friction, "stribeck")):
+        return lambda friction, n: 0
+    return lambda friction, n: n
+
+
+# --- actuator: the net axial torque of one wheel before friction (docs/model.md §2.3, §2.5)
+def _f_wheel_torque(motor, x, xd, j, o_i, tc, h, Iwj, g0, g1, g2, w0, w1, w2, faulted, effj, biasj, bw):
+    """Net axial torque of wheel ``j`` (and ``xd[o_i + j] = di/dt`` with the DC motor)."""
+
+
+def _wheel_torque_ideal(motor, x, xd, j, o_i, tc, h, Iwj, g0, g1, g2, w0, w1, w2, faulted, effj, biasj, bw):
+    if faulted:
+        return effj * tc - biasj
+    return tc
+
+
+def _wheel_torque_dc(motor, x, xd, j, o_i, tc, h, Iwj, g0, g1, g2, w0, w1, w2, faulted, effj, biasj, bw):
+    R, La, Km, Kb = motor.R_a, motor.L_a, motor.K_m, motor.K_b
+    Om = h / Iwj - (g0 * w0 + g1 * w1 + g2 * w2)
+    ia = x[o_i + j]
+    e = _voltage(Om, ia, tc, R, La, Km, Kb, motor.b_hat, motor.tau_c, motor.e_max)
+    xd[o_i + j] = (e - R * ia - Kb * Om) / La
+    tm = Km * ia
+    if faulted:
+        tm = effj * tm - biasj
+    return tm - bw * Om
+
+
+@overload(_f_wheel_torque, inline="always")
+def _ol_wheel_torque(motor, x, xd, j, o_i, tc, h, Iwj, g0, g1, g2, w0, w1, w2, faulted, effj, biasj, bw):
+    return _pick(motor, {None: _wheel_torque_ideal, DCMotor: _wheel_torque_dc})
+
+
+# --- friction (docs/model.md §2.9)
+def _f_friction_pre(friction, x, xd, G, Iw, w0, w1, w2, o_h, o_f, nw):
+    """The friction torque of every wheel into ``xd[o_h:o_h + n]`` (and ``s_f_dot = 0``), before the wheel loop."""
+
+
+def _friction_pre_none(friction, x, xd, G, Iw, w0, w1, w2, o_h, o_f, nw):
+    pass
+
+
+def _friction_pre_on(friction, x, xd, G, Iw, w0, w1, w2, o_h, o_f, nw):
+    f_c, f_lc, law = friction.f_coulomb, friction.omega_lc, friction.stribeck
+    for j in range(nw):
+        Omf = x[o_h + j] / Iw[j] - (G[0, j] * w0 + G[1, j] * w1 + G[2, j] * w2)
+        xd[o_h + j] = _f_law_torque(law, Omf, x[o_f + j], f_c, f_lc)
+    _f_flags_zero(law, xd, o_f, nw)
+
+
+@overload(_f_friction_pre, inline="always")
+def _ol_friction_pre(friction, x, xd, G, Iw, w0, w1, w2, o_h, o_f, nw):
+    return _pick(friction, {None: _friction_pre_none, Friction: _friction_pre_on})
+
+
+def _f_law_torque(law, Om, flag, f_c, w_lc):
+    """One wheel's friction: the Coulomb law without a Stribeck law, else the law of its flag."""
+
+
+def _law_torque_coulomb(law, Om, flag, f_c, w_lc):
+    return _coulomb(Om, f_c, w_lc)
+
+
+def _law_torque_stribeck(law, Om, flag, f_c, w_lc):
+    if flag == 0.0:  # this wheel has slowed down since it was last near rest: the Coulomb law
+        return _coulomb(Om, f_c, w_lc)
+    return _stribeck_ramp(Om, f_c, law.f_static, law.beta_static, w_lc)
+
+
+@overload(_f_law_torque, inline="always")
+def _ol_law_torque(law, Om, flag, f_c, w_lc):
+    return _pick(law, {None: _law_torque_coulomb, StribeckLaw: _law_torque_stribeck})
+
+
+def _f_flags_zero(law, xd, o_f, nw):
+    """``s_f_dot = 0`` with the Stribeck law."""
+
+
+def _flags_zero_none(law, xd, o_f, nw):
+    pass
+
+
+def _flags_zero_on(law, xd, o_f, nw):
+    for j in range(nw):
+        xd[o_f + j] = 0.0
+
+
+@overload(_f_flags_zero, inline="always")
+def _ol_flags_zero(law, xd, o_f, nw):
+    return _pick(law, {None: _flags_zero_none, StribeckLaw: _flags_zero_on})
+
+
+def _f_friction_wheel(friction, motor, tw, fj, h, Iwj, g0, g1, g2, w0, w1, w2, bw):
+    """The wheel torque ``tw`` minus its friction ``fj`` (and the viscous ``b Omega`` with the ideal actuator)."""
+
+
+def _friction_wheel_none(friction, motor, tw, fj, h, Iwj, g0, g1, g2, w0, w1, w2, bw):
+    return tw
+
+
+def _friction_wheel_dc(friction, motor, tw, fj, h, Iwj, g0, g1, g2, w0, w1, w2, bw):
+    return tw - fj
+
+
+def _friction_wheel_ideal(friction, motor, tw, fj, h, Iwj, g0, g1, g2, w0, w1, w2, bw):
+    tw -= fj
+    tw -= bw * (h / Iwj - (g0 * w0 + g1 * w1 + g2 * w2))
+    return tw
+
+
+@overload(_f_friction_wheel, inline="always")
+def _ol_friction_wheel(friction, motor, tw, fj, h, Iwj, g0, g1, g2, w0, w1, w2, bw):
+    if _absent(friction):
+        return _friction_wheel_none
+    return _friction_wheel_ideal if _absent(motor) else _friction_wheel_dc
+
+
+# --- external torques: the disturbance (docs/model.md §2.6), the environment (§2.10), the imbalance
+def _f_disturbance_add(dist, t, d0, d1, d2):
+    """``(d0, d1, d2) + d(t)``."""
+
+
+def _disturbance_add_none(dist, t, d0, d1, d2):
+    return d0, d1, d2
+
+
+def _disturbance_add_constant(dist, t, d0, d1, d2):
+    c = dist.d
+    return d0 + c[0], d1 + c[1], d2 + c[2]
+
+
+def _disturbance_add_eq78(dist, t, d0, d1, d2):
+    a = dist.omega0 * t + dist.phase
+    A = dist.amplitude
+    ca = np.cos(a)
+    sa = np.sin(a)
+    return d0 + A * (ca + 1.0), d1 + A * (ca + sa), d2 + A * (sa + 1.0)
+
+
+@overload(_f_disturbance_add, inline="always")
+def _ol_disturbance_add(dist, t, d0, d1, d2):
+    return _pick(dist, {None: _disturbance_add_none, ConstantTorque: _disturbance_add_constant,
+                        Eq78Torque: _disturbance_add_eq78})
+
+
+def _f_disturbance_value(dist, t):
+    """``d(t)`` as a 3-tuple (zeros without a disturbance)."""
+
+
+def _disturbance_value_none(dist, t):
+    return 0.0, 0.0, 0.0
+
+
+def _disturbance_value_constant(dist, t):
+    c = dist.d
+    return c[0], c[1], c[2]
+
+
+def _disturbance_value_eq78(dist, t):
+    a = dist.omega0 * t + dist.phase
+    A = dist.amplitude
+    ca = np.cos(a)
+    sa = np.sin(a)
+    return A * (ca + 1.0), A * (ca + sa), A * (sa + 1.0)
+
+
+@overload(_f_disturbance_value, inline="always")
+def _ol_disturbance_value(dist, t):
+    return _pick(dist, {None: _disturbance_value_none, ConstantTorque: _disturbance_value_constant,
+                        Eq78Torque: _disturbance_value_eq78})
+
+
+def _f_env_torque_add(env, s0, s1, s2, ext, d0, d1, d2):
+    """``(d0, d1, d2)`` plus the gravity-gradient and magnetic torques at the attitude ``s`` (inputs ``ext``)."""
+
+
+def _env_torque_add_none(env, s0, s1, s2, ext, d0, d1, d2):
+    return d0, d1, d2
+
+
+def _env_torque_add_on(env, s0, s1, s2, ext, d0, d1, d2):
+    d0, d1, d2 = _f_gravity_add(env.gravity, env.mu, s0, s1, s2, ext, d0, d1, d2)
+    return _f_magnetic_add(env.field, s0, s1, s2, ext, d0, d1, d2)
+
+
+@overload(_f_env_torque_add, inline="always")
+def _ol_env_torque_add(env, s0, s1, s2, ext, d0, d1, d2):
+    return _pick(env, {None: _env_torque_add_none, EnvironmentModel: _env_torque_add_on})
+
+
+def _f_gravity_add(grav, mu, s0, s1, s2, ext, d0, d1, d2):
+    """``(d0, d1, d2)`` plus the gravity-gradient torque."""
+
+
+def _gravity_add_none(grav, mu, s0, s1, s2, ext, d0, d1, d2):
+    return d0, d1, d2
+
+
+def _gravity_add_on(grav, mu, s0, s1, s2, ext, d0, d1, d2):
+    rb = dcm_BN_apply(s0, s1, s2, ext[3], ext[4], ext[5])
+    g = gravity_gradient_torque(mu, grav.J, rb[0], rb[1], rb[2])
+    return d0 + g[0], d1 + g[1], d2 + g[2]
+
+
+@overload(_f_gravity_add, inline="always")
+def _ol_gravity_add(grav, mu, s0, s1, s2, ext, d0, d1, d2):
+    return _pick(grav, {None: _gravity_add_none, GravityGradient: _gravity_add_on})
+
+
+def _f_magnetic_add(field, s0, s1, s2, ext, d0, d1, d2):
+    """``(d0, d1, d2)`` plus the magnetic torque ``m_B x B_B``."""
+
+
+def _magnetic_add_none(field, s0, s1, s2, ext, d0, d1, d2):
+    return d0, d1, d2
+
+
+def _magnetic_add_on(field, s0, s1, s2, ext, d0, d1, d2):
+    bb = dcm_BN_apply(s0, s1, s2, ext[6], ext[7], ext[8])
+    q = magnetic_torque(ext[0], ext[1], ext[2], bb[0], bb[1], bb[2])
+    return d0 + q[0], d1 + q[1], d2 + q[2]
+
+
+@overload(_f_magnetic_add, inline="always")
+def _ol_magnetic_add(field, s0, s1, s2, ext, d0, d1, d2):
+    return _pick(field, {None: _magnetic_add_none, DipoleField: _magnetic_add_on, FieldTable: _magnetic_add_on})
+
+
+def _f_imbalance_add(imb, x, xd, G, Iw, o_h, o_t, w0, w1, w2, d0, d1, d2):
+    """With the imbalance: ``theta_dot = Omega`` into ``xd[o_t:]`` and ``(d0, d1, d2)`` plus its torque."""
+
+
+def _imbalance_add_none(imb, x, xd, G, Iw, o_h, o_t, w0, w1, w2, d0, d1, d2):
+    return d0, d1, d2
+
+
+def _imbalance_add_on(imb, x, xd, G, Iw, o_h, o_t, w0, w1, w2, d0, d1, d2):
     for j in range(G.shape[1]):
-        Om = xs[o_h + j] / Iw[j] - (G[0, j] * xs[3] + G[1, j] * xs[4] + G[2, j] * xs[5])
-        f = stribeck_flag(xs[o_f + j], Om, ob[j], w_lc)
-        xs[o_f + j] = f
-        x[o_f + j] = f
+        xd[o_t + j] = x[o_h + j] / Iw[j] - (G[0, j] * w0 + G[1, j] * w1 + G[2, j] * w2)
+    T = jitter_torque(x, G, Iw, imb.A, imb.B, o_h, o_t)
+    return d0 + T[0], d1 + T[1], d2 + T[2]
 
 
-@njit(**_JIT_BORROW)
-def speed_gate_into(x, tau_cmd, m, out):
-    """Wheel commands after the speed limit (Basilisk RW): ``0`` where ``|Omega| >= Omega_max`` and
-    ``Omega tau_cmd >= 0`` (the command would spin the wheel further up), else ``tau_cmd``; into ``out[:n]``."""
+@overload(_f_imbalance_add, inline="always")
+def _ol_imbalance_add(imb, x, xd, G, Iw, o_h, o_t, w0, w1, w2, d0, d1, d2):
+    return _pick(imb, {None: _imbalance_add_none, Imbalance: _imbalance_add_on})
+
+
+def _f_imbalance_torque(imb, x, m, o_h, o_t):
+    """:func:`imbalance_torque` of the imbalance slot."""
+
+
+def _imbalance_torque_none(imb, x, m, o_h, o_t):
+    return 0.0, 0.0, 0.0
+
+
+def _imbalance_torque_on(imb, x, m, o_h, o_t):
+    return jitter_torque(x, m.G, m.I_w, imb.A, imb.B, o_h, o_t)
+
+
+@overload(_f_imbalance_torque, inline="always")
+def _ol_imbalance_torque(imb, x, m, o_h, o_t):
+    return _pick(imb, {None: _imbalance_torque_none, Imbalance: _imbalance_torque_on})
+
+
+@njit(**_JIT)
+def imbalance_torque(x, m, o_h, o_t):
+    """The wheel-imbalance torque of the model ``m`` at the state ``x`` (:func:`jitter_torque`, wheel momenta at
+    ``o_h``, angles at ``o_t``), N m, a 3-tuple; zeros without the imbalance."""
+    return _f_imbalance_torque(m.imbalance, x, m, o_h, o_t)
+
+
+
+def _f_speed_gate(limit, x, tau_cmd, m, out):
+    """:func:`speed_gate_into` of the speed-limit slot (without a limit ``out`` is left as it is)."""
+
+
+def _speed_gate_none(limit, x, tau_cmd, m, out):
+    pass
+
+
+def _speed_gate_on(limit, x, tau_cmd, m, out):
     G = m.G
     Iw = m.I_w
-    wmax = m.Omega_max
+    wmax = limit.Omega_max
     nm = m.delta.shape[0]
     nw = G.shape[1]
     o_h = 6 + 2 * nm
@@ -439,66 +879,203 @@ def speed_gate_into(x, tau_cmd, m, out):
         out[j] = u
 
 
+@overload(_f_speed_gate, inline="always")
+def _ol_speed_gate(limit, x, tau_cmd, m, out):
+    return _pick(limit, {None: _speed_gate_none, SpeedLimit: _speed_gate_on})
+
+
+@njit(**_JIT_BORROW)
+def speed_gate_into(x, tau_cmd, m, out):
+    """Wheel commands after the speed limit (Basilisk RW): ``0`` where ``|Omega| >= Omega_max`` and
+    ``Omega tau_cmd >= 0`` (the command would spin the wheel further up), else ``tau_cmd``; into ``out[:n]``.
+    Without a speed limit (no :class:`SpeedLimit`) ``out`` is not written: the caller copies the commands."""
+    _f_speed_gate(m.speed_limit, x, tau_cmd, m, out)
+
+
+def _f_stribeck_step(friction, xs, x, ob, m, o_f, first):
+    """With the Stribeck law: at a step's first stage (``first``) the wheel speeds of ``x`` into ``ob``; then
+    :func:`_stribeck_update` of the stage state ``xs``. Nothing otherwise."""
+
+
+def _stribeck_step_none(friction, xs, x, ob, m, o_f, first):
+    pass
+
+
+def _stribeck_step_on(friction, xs, x, ob, m, o_f, first):
+    _f_stribeck_law_step(friction.stribeck, friction.omega_lc, xs, x, ob, m, o_f, first)
+
+
+@overload(_f_stribeck_step, inline="always")
+def _ol_stribeck_step(friction, xs, x, ob, m, o_f, first):
+    return _pick(friction, {None: _stribeck_step_none, Friction: _stribeck_step_on})
+
+
+def _f_stribeck_law_step(law, w_lc, xs, x, ob, m, o_f, first):
+    """:func:`_f_stribeck_step` of the Stribeck-law slot."""
+
+
+def _stribeck_law_step_none(law, w_lc, xs, x, ob, m, o_f, first):
+    pass
+
+
+def _stribeck_law_step_on(law, w_lc, xs, x, ob, m, o_f, first):
+    if first:
+        G = m.G
+        Iw = m.I_w
+        o_h = 6 + 2 * m.delta.shape[0]
+        for j in range(G.shape[1]):
+            ob[j] = x[o_h + j] / Iw[j] - (G[0, j] * x[3] + G[1, j] * x[4] + G[2, j] * x[5])
+    _stribeck_update(xs, x, ob, m.G, m.I_w, 6 + 2 * m.delta.shape[0], w_lc, o_f)
+
+
+@overload(_f_stribeck_law_step, inline="always")
+def _ol_stribeck_law_step(law, w_lc, xs, x, ob, m, o_f, first):
+    return _pick(law, {None: _stribeck_law_step_none, StribeckLaw: _stribeck_law_step_on})
+
+
+@njit(**_JIT_BORROW)
+def _stribeck_update(xs, x, ob, G, Iw, o_h, w_lc, o_f):
+    """:func:`stribeck_flag` of every wheel at the stage state ``xs`` (speeds at the step's start ``ob``), written
+    into ``xs`` and the step's state ``x`` at ``o_f`` (the stage's derivative then uses it, and it persists)."""
+    for j in range(G.shape[1]):
+        Om = xs[o_h + j] / Iw[j] - (G[0, j] * xs[3] + G[1, j] * xs[4] + G[2, j] * xs[5])
+        f = stribeck_flag(xs[o_f + j], Om, ob[j], w_lc)
+        xs[o_f + j] = f
+        x[o_f + j] = f
+
+
+
+def _f_field_at(field, t, r0, r1, r2):
+    """``B_N`` (T) at time ``t`` and position ``r`` (zeros without a field)."""
+
+
+def _field_at_none(field, t, r0, r1, r2):
+    return 0.0, 0.0, 0.0
+
+
+def _field_at_dipole(field, t, r0, r1, r2):
+    bn = dipole_field_N(r0, r1, r2, field.theta0 + field.omega_E * t, field.X, field.R_ref)
+    return bn[0], bn[1], bn[2]
+
+
+def _field_at_table(field, t, r0, r1, r2):
+    bn = table_field_N(t, field.t0, field.dt, field.B)
+    return bn[0], bn[1], bn[2]
+
+
+@overload(_f_field_at, inline="always")
+def _ol_field_at(field, t, r0, r1, r2):
+    return _pick(field, {None: _field_at_none, DipoleField: _field_at_dipole, FieldTable: _field_at_table})
+
+
 @njit(**_JIT)
-def orbit_and_field(t, m):
-    """``r_N`` (m) and ``B_N`` (T) at time ``t``: a 6-tuple (orbit of :func:`flexsat.environment.orbit.orbit_rv`;
-    field of :func:`flexsat.environment.field.dipole_field_N` for ``mag_kind`` 1, the table for 2, zero for 0)."""
-    r = orbit_rv(t, m.mu, m.orb_a, m.orb_e, m.orb_n, m.orb_M0, m.orb_P, m.orb_Q)
-    b0 = 0.0
-    b1 = 0.0
-    b2 = 0.0
-    if m.mag_kind == 1:
-        bn = dipole_field_N(r[0], r[1], r[2], m.theta0 + m.omega_E * t, m.mag_X, m.R_ref)
-        b0, b1, b2 = bn[0], bn[1], bn[2]
-    elif m.mag_kind == 2:
-        bn = table_field_N(t, m.B_t0, m.B_dt, m.B_tab)
-        b0, b1, b2 = bn[0], bn[1], bn[2]
-    return r[0], r[1], r[2], b0, b1, b2
+def orbit_and_field(t, env):
+    """``r_N`` (m) and ``B_N`` (T) at time ``t`` of the :class:`EnvironmentModel` ``env``: a 6-tuple (orbit of
+    :func:`flexsat.environment.orbit.orbit_rv`; field of :func:`flexsat.environment.field.dipole_field_N` for a
+    :class:`DipoleField`, the table for a :class:`FieldTable`, zero without a field)."""
+    r = orbit_rv(t, env.mu, env.a, env.e, env.n, env.M0, env.P, env.Q)
+    b = _f_field_at(env.field, t, r[0], r[1], r[2])
+    return r[0], r[1], r[2], b[0], b[1], b[2]
+
+
+def _f_env_inputs(env, t, mtb_B, ext):
+    """:func:`environment_inputs_into` of the environment slot."""
+
+
+def _env_inputs_none(env, t, mtb_B, ext):
+    for i in range(N_EXT):
+        ext[i] = 0.0
+
+
+def _env_inputs_on(env, t, mtb_B, ext):
+    v = orbit_and_field(t, env)
+    m_res = env.m_res
+    for i in range(3):
+        ext[i] = mtb_B[i] + m_res[i]
+    for i in range(6):
+        ext[3 + i] = v[i]
+
+
+@overload(_f_env_inputs, inline="always")
+def _ol_env_inputs(env, t, mtb_B, ext):
+    return _pick(env, {None: _env_inputs_none, EnvironmentModel: _env_inputs_on})
 
 
 @njit(**_JIT)
 def environment_inputs_into(t, mtb_B, m, ext):
     """The environment inputs of :func:`derivative_into` at time ``t`` into ``ext[:N_EXT]``:
-    ``[mtb_B + m_res (3) | r_N (3) | B_N (3)]`` (:func:`orbit_and_field`); zeros when ``env_on`` is false.
+    ``[mtb_B + m_res (3) | r_N (3) | B_N (3)]`` (:func:`orbit_and_field`); zeros without an environment.
 
     :func:`rk4_advance` evaluates ``r_N`` and ``B_N`` at every stage time, interpolated between exact evaluations
     every ``ENV_NODE_S`` (cubic Hermite, fourth order); the dipole ``mtb_B + m_res`` is held over the call.
     """
-    if not m.env_on:
-        for i in range(N_EXT):
-            ext[i] = 0.0
-        return
-    v = orbit_and_field(t, m)
+    _f_env_inputs(m.environment, t, mtb_B, ext)
+
+
+def _f_field_node(field, t, r0, r1, r2, v0, v1, v2, out):
+    """``B_N``, ``dB_N/dt`` of a dipole field into ``out[6:12]`` (the table and no field: zeros stay)."""
+
+
+def _field_node_none(field, t, r0, r1, r2, v0, v1, v2, out):
+    pass
+
+
+def _field_node_dipole(field, t, r0, r1, r2, v0, v1, v2, out):
+    th = field.theta0 + field.omega_E * t
+    b = dipole_field_N(r0, r1, r2, th, field.X, field.R_ref)
+    bd = dipole_field_rate_N(r0, r1, r2, v0, v1, v2, th, field.omega_E, field.X, field.R_ref)
     for i in range(3):
-        ext[i] = mtb_B[i] + m.m_res[i]
-    for i in range(6):
-        ext[3 + i] = v[i]
+        out[6 + i] = b[i]
+        out[9 + i] = bd[i]
+
+
+@overload(_f_field_node, inline="always")
+def _ol_field_node(field, t, r0, r1, r2, v0, v1, v2, out):
+    return _pick(field, {None: _field_node_none, DipoleField: _field_node_dipole, FieldTable: _field_node_none})
 
 
 @njit(**_JIT_BORROW)
-def _env_node(t, m, out):
+def _env_node(t, env, out):
     """An exact environment node at ``t`` into ``out[:N_NODE]``: ``r_N`` | ``v_N`` (:func:`orbit_rv`) | ``B_N`` |
-    ``dB_N/dt`` (:func:`dipole_field_N`, :func:`dipole_field_rate_N` for ``mag_kind`` 1; zeros otherwise: the
-    table field is evaluated at each stage, :func:`_env_stage`)."""
-    r = orbit_rv(t, m.mu, m.orb_a, m.orb_e, m.orb_n, m.orb_M0, m.orb_P, m.orb_Q)
+    ``dB_N/dt`` (:func:`dipole_field_N`, :func:`dipole_field_rate_N` for a :class:`DipoleField`; zeros otherwise:
+    the table field is evaluated at each stage, :func:`_env_stage`)."""
+    r = orbit_rv(t, env.mu, env.a, env.e, env.n, env.M0, env.P, env.Q)
     for i in range(6):
         out[i] = r[i]
     for i in range(6, N_NODE):
         out[i] = 0.0
-    if m.mag_kind == 1:
-        th = m.theta0 + m.omega_E * t
-        b = dipole_field_N(r[0], r[1], r[2], th, m.mag_X, m.R_ref)
-        bd = dipole_field_rate_N(r[0], r[1], r[2], r[3], r[4], r[5], th, m.omega_E, m.mag_X, m.R_ref)
-        for i in range(3):
-            out[6 + i] = b[i]
-            out[9 + i] = bd[i]
+    _f_field_node(env.field, t, r[0], r[1], r[2], r[3], r[4], r[5], out)
+
+
+def _f_field_stage(field, t, a0, a1, b0, b1, na, nb, ext):
+    """The field at a stage time into ``ext[6:9]``: Hermite for a dipole, the table itself for a table."""
+
+
+def _field_stage_none(field, t, a0, a1, b0, b1, na, nb, ext):
+    pass
+
+
+def _field_stage_dipole(field, t, a0, a1, b0, b1, na, nb, ext):
+    for i in range(3):
+        ext[6 + i] = a0 * na[6 + i] + a1 * na[9 + i] + b0 * nb[6 + i] + b1 * nb[9 + i]
+
+
+def _field_stage_table(field, t, a0, a1, b0, b1, na, nb, ext):
+    b = table_field_N(t, field.t0, field.dt, field.B)
+    for i in range(3):
+        ext[6 + i] = b[i]
+
+
+@overload(_f_field_stage, inline="always")
+def _ol_field_stage(field, t, a0, a1, b0, b1, na, nb, ext):
+    return _pick(field, {None: _field_stage_none, DipoleField: _field_stage_dipole, FieldTable: _field_stage_table})
 
 
 @njit(**_JIT_BORROW)
-def _env_stage(t, w, H, na, nb, m, ext):
+def _env_stage(t, w, H, na, nb, env, ext):
     """Position and field at the stage time ``t`` into ``ext[3:9]``: the cubic Hermite interpolant of the nodes
     ``na``, ``nb`` (:func:`_env_node`, ``H`` apart) at ``w = (t - t_a) / H`` (exactly the nodes at ``w = 0, 1``),
-    the field table itself for ``mag_kind`` 2 (:func:`table_field_N`)."""
+    the field table itself for a :class:`FieldTable` (:func:`table_field_N`)."""
     u = 1.0 - w
     a0 = (1.0 + 2.0 * w) * u * u
     a1 = H * w * u * u
@@ -506,41 +1083,84 @@ def _env_stage(t, w, H, na, nb, m, ext):
     b1 = H * w * w * (w - 1.0)
     for i in range(3):
         ext[3 + i] = a0 * na[i] + a1 * na[3 + i] + b0 * nb[i] + b1 * nb[3 + i]
-    if m.mag_kind == 1:
-        for i in range(3):
-            ext[6 + i] = a0 * na[6 + i] + a1 * na[9 + i] + b0 * nb[6 + i] + b1 * nb[9 + i]
-    elif m.mag_kind == 2:
-        b = table_field_N(t, m.B_t0, m.B_dt, m.B_tab)
-        for i in range(3):
-            ext[6 + i] = b[i]
+    _f_field_stage(env.field, t, a0, a1, b0, b1, na, nb, ext)
+
+
+def _f_env_torques(env, t, x, mtb_B, out):
+    """:func:`environment_into` of the environment slot (``out`` already zero)."""
+
+
+def _env_torques_none(env, t, x, mtb_B, out):
+    pass
+
+
+def _env_torques_on(env, t, x, mtb_B, out):
+    v = orbit_and_field(t, env)
+    s0, s1, s2 = x[0], x[1], x[2]
+    _f_gravity_out(env.gravity, env.mu, s0, s1, s2, v[0], v[1], v[2], out)
+    _f_magnetic_out(env.field, env.m_res, mtb_B, s0, s1, s2, v[3], v[4], v[5], out)
+
+
+@overload(_f_env_torques, inline="always")
+def _ol_env_torques(env, t, x, mtb_B, out):
+    return _pick(env, {None: _env_torques_none, EnvironmentModel: _env_torques_on})
+
+
+def _f_gravity_out(grav, mu, s0, s1, s2, r0, r1, r2, out):
+    """The gravity-gradient torque into ``out[0:3]``."""
+
+
+def _gravity_out_none(grav, mu, s0, s1, s2, r0, r1, r2, out):
+    pass
+
+
+def _gravity_out_on(grav, mu, s0, s1, s2, r0, r1, r2, out):
+    rb = dcm_BN_apply(s0, s1, s2, r0, r1, r2)
+    g = gravity_gradient_torque(mu, grav.J, rb[0], rb[1], rb[2])
+    out[0], out[1], out[2] = g[0], g[1], g[2]
+
+
+@overload(_f_gravity_out, inline="always")
+def _ol_gravity_out(grav, mu, s0, s1, s2, r0, r1, r2, out):
+    return _pick(grav, {None: _gravity_out_none, GravityGradient: _gravity_out_on})
+
+
+def _f_magnetic_out(field, m_res, mtb_B, s0, s1, s2, B0, B1, B2, out):
+    """The residual dipole's torque added to ``out[0:3]``, the rods' into ``out[3:6]``, ``B_B`` into ``out[6:9]``."""
+
+
+def _magnetic_out_none(field, m_res, mtb_B, s0, s1, s2, B0, B1, B2, out):
+    pass
+
+
+def _magnetic_out_on(field, m_res, mtb_B, s0, s1, s2, B0, B1, B2, out):
+    bb = dcm_BN_apply(s0, s1, s2, B0, B1, B2)
+    q = magnetic_torque(m_res[0], m_res[1], m_res[2], bb[0], bb[1], bb[2])
+    out[0] += q[0]
+    out[1] += q[1]
+    out[2] += q[2]
+    q = magnetic_torque(mtb_B[0], mtb_B[1], mtb_B[2], bb[0], bb[1], bb[2])
+    out[3], out[4], out[5] = q[0], q[1], q[2]
+    out[6], out[7], out[8] = bb[0], bb[1], bb[2]
+
+
+@overload(_f_magnetic_out, inline="always")
+def _ol_magnetic_out(field, m_res, mtb_B, s0, s1, s2, B0, B1, B2, out):
+    return _pick(field, {None: _magnetic_out_none, DipoleField: _magnetic_out_on, FieldTable: _magnetic_out_on})
 
 
 @njit(**_JIT)
 def environment_into(t, x, mtb_B, m, out):
     """The environment torques and field in B at ``(t, x)`` into ``out[:N_ENV]``:
-    ``T_env`` (gravity gradient + residual dipole) | ``T_mtb`` (``mtb_B x B_B``) | ``B_B``; zeros when ``env_on`` is false.
+    ``T_env`` (gravity gradient + residual dipole) | ``T_mtb`` (``mtb_B x B_B``) | ``B_B``; zeros without an
+    environment.
 
     The same terms as :func:`derivative_into` adds to the external torque (for the logs and :meth:`Plant.environment_torques`).
     """
     for i in range(N_ENV):
         out[i] = 0.0
-    if not m.env_on:
-        return
-    v = orbit_and_field(t, m)
-    s0, s1, s2 = x[0], x[1], x[2]
-    if m.gg_on:
-        rb = dcm_BN_apply(s0, s1, s2, v[0], v[1], v[2])
-        g = gravity_gradient_torque(m.mu, m.J_gg, rb[0], rb[1], rb[2])
-        out[0], out[1], out[2] = g[0], g[1], g[2]
-    if m.mag_kind != 0:
-        bb = dcm_BN_apply(s0, s1, s2, v[3], v[4], v[5])
-        q = magnetic_torque(m.m_res[0], m.m_res[1], m.m_res[2], bb[0], bb[1], bb[2])
-        out[0] += q[0]
-        out[1] += q[1]
-        out[2] += q[2]
-        q = magnetic_torque(mtb_B[0], mtb_B[1], mtb_B[2], bb[0], bb[1], bb[2])
-        out[3], out[4], out[5] = q[0], q[1], q[2]
-        out[6], out[7], out[8] = bb[0], bb[1], bb[2]
+    _f_env_torques(m.environment, t, x, mtb_B, out)
+
 
 
 @njit(**_JIT)
@@ -554,18 +1174,60 @@ def _voltage(Om, i_a, tau_cmd, R, L, Km, Kb, b_hat, tau_c, e_max):
     return _clip(v, e_max)
 
 
+
+
 @njit(**_JIT)
 def motor_voltage(Omega, i_a, tau_cmd, m):
     """Current-loop voltage (docs/model.md §2.3): ``e = sat(R i_c + K_b Omega + (L/tau_c)(i_c - i))``.
 
-    ``i_c = (sat_{tau_max}(tau_cmd) + b_hat Omega) / K_m``; allocates the result.
+    ``i_c = (sat_{tau_max}(tau_cmd) + b_hat Omega) / K_m``; allocates the result (zeros with the ideal actuator).
     """
     nw = Omega.shape[0]
     e = np.empty(nw)
-    for j in range(nw):
-        e[j] = _voltage(Omega[j], i_a[j], _clip(tau_cmd[j], m.tau_max), m.R_a, m.L_a, m.K_m, m.K_b, m.b_hat, m.tau_c,
-                        m.e_max)
+    _f_voltages(m.motor, Omega, i_a, tau_cmd, m.tau_max, e)
     return e
+
+
+def _f_voltages(motor, Omega, i_a, tau_cmd, tau_max, e):
+    """:func:`motor_voltage` of the motor slot."""
+
+
+def _voltages_none(motor, Omega, i_a, tau_cmd, tau_max, e):
+    for j in range(e.shape[0]):
+        e[j] = 0.0
+
+
+def _voltages_dc(motor, Omega, i_a, tau_cmd, tau_max, e):
+    for j in range(e.shape[0]):
+        e[j] = _voltage(Omega[j], i_a[j], _clip(tau_cmd[j], tau_max), motor.R_a, motor.L_a, motor.K_m, motor.K_b,
+                        motor.b_hat, motor.tau_c, motor.e_max)
+
+
+@overload(_f_voltages, inline="always")
+def _ol_voltages(motor, Omega, i_a, tau_cmd, tau_max, e):
+    return _pick(motor, {None: _voltages_none, DCMotor: _voltages_dc})
+
+
+def _f_magnetic_energy(motor, x, o_h, nw):
+    """``1/2 L_a sum_i i_i^2`` (0 with the ideal actuator)."""
+
+
+def _magnetic_energy_none(motor, x, o_h, nw):
+    return 0.0
+
+
+def _magnetic_energy_dc(motor, x, o_h, nw):
+    E = 0.0
+    for j in range(nw):
+        E += x[o_h + nw + j] * x[o_h + nw + j]
+    E *= 0.5 * motor.L_a
+    return E
+
+
+@overload(_f_magnetic_energy, inline="always")
+def _ol_magnetic_energy(motor, x, o_h, nw):
+    return _pick(motor, {None: _magnetic_energy_none, DCMotor: _magnetic_energy_dc})
+
 
 
 #: Columns of :func:`diagnostics_into` after the ``n`` wheel speeds: ``H_N`` (3), ``|H_N|``, ``E_kin``,
@@ -594,7 +1256,6 @@ def diagnostics_into(x, m, out):
     G = m.G
     Iw = m.I_w
     k_diag = m.k_diag
-    dc, L_a = m.dc_motor, m.L_a
     nm = delta.shape[0]
     nw = G.shape[1]
     o_h = 6 + 2 * nm
@@ -626,11 +1287,7 @@ def diagnostics_into(x, m, out):
     for j in range(nw):
         h = x[o_h + j]
         T += 0.5 * h * h / Iw[j]
-    E = 0.0
-    if dc:
-        for j in range(nw):
-            E += x[o_h + nw + j] * x[o_h + nw + j]
-        E *= 0.5 * L_a
+    E = _f_magnetic_energy(m.motor, x, o_h, nw)
     out[nw + 4] = T
     out[nw + 5] = V
     out[nw + 6] = E
@@ -646,33 +1303,12 @@ def diagnostics(X, m):
     return D
 
 
-@njit(inline=_inline_into_rk4, **_JIT_BORROW)
-def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
-    """Write the state derivative ``x_dot`` into ``xd`` (module docstring); allocates nothing.
 
-    Parameters
-    ----------
-    t : time, s (for the disturbance and the fault onset).
-    x : state (module layout).
-    tau_cmd : (n,) commanded wheel motor torques (Basilisk sign: + spins the wheel up), N m.
-    up_ext : (3,) external piezo inputs (added to the strain-rate feedback).
-    L_ext : (3,) external body torque, N m, added to ``d(t)``.
-    ext : (N_EXT,) environment inputs ``[m_B (3) | r_N (3) | B_N (3)]`` of :func:`environment_inputs_into`
-        (total magnetic dipole in B, A m^2; orbit position, m; field in N, T); unused unless ``env_on``.
-    m : the plant (:class:`PlantModel`).
-    xd : output, same length as ``x`` (must not alias ``x``).
+def _f_derivative(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
+    """The body of :func:`derivative_into`, inlined into its callers (:func:`rk4_advance`, :func:`derivative_into`)."""
 
-    The wheel command ``tau_cmd`` is used as given: the speed limit is applied by the callers at the
-    start of each step (:func:`speed_gate_into`, as Basilisk decides it once per update). With
-    ``friction = "stribeck"`` each wheel's law is its flag ``s_f`` in ``x`` (switched by the integrator,
-    :func:`rk4_advance`), and ``s_f_dot = 0``. The
-    external torque on the ledger is ``d(t) + L_ext`` plus the environment:
-    ``3 mu/|r|^5 (r_B x J r_B) + m_B x B_B`` with ``r_B = C_BN r_N``, ``B_B = C_BN B_N`` at this
-    stage's attitude (:mod:`flexsat.environment.torques`), plus the wheel imbalance torque
-    (:func:`jitter_torque`, with ``theta_dot = Omega``) when ``jit_on``.
-    """
-    # Every field is read here, once, and ``m`` is not used below: numba then drops the reference
-    # counts of ``m`` at entry and exit (a field used later keeps them alive, 24 atomic operations per call).
+
+def _derivative_body(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     J_b = m.J_b
     M_inv = m.M_inv
     delta = m.delta
@@ -684,28 +1320,20 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     Kp = m.K_p
     eff = m.eff
     bias = m.bias
-    d_const = m.d_const
-    R, La, Km, Kb, bw, bh, tcl, emax = m.R_a, m.L_a, m.K_m, m.K_b, m.b, m.b_hat, m.tau_c, m.e_max
+    bw = m.b
+    motor, friction, dist, env, imb = m.motor, m.friction, m.disturbance, m.environment, m.imbalance
     Nm = delta.shape[0]
     nw = G.shape[1]
-    dc = m.dc_motor
     faulted = t >= m.t_fault
     tmax = m.tau_max
     upm = m.up_max
-    kind = m.d_kind
-    w_d, ph_d, A_d = m.d_omega0, m.d_phase, m.d_amplitude
-    frk, f_c, f_s, f_beta, f_lc = m.fr_kind, m.f_coulomb, m.f_static, m.beta_static, m.omega_lc
-    env_on, gg_on, mag_on, mu, J_gg = m.env_on, m.gg_on, m.mag_kind != 0, m.mu, m.J_gg
-    # the fields used only by environment_inputs_into, read here too (see the note above)
-    o_P, o_Q, mag_X, B_tab, m_res = m.orb_P, m.orb_Q, m.mag_X, m.B_tab, m.m_res  # noqa: F841
-    jit_on, jA, jB = m.jit_on, m.jit_A, m.jit_B
     o_eta = 6
     o_psi = 6 + Nm
     o_h = 6 + 2 * Nm
     o_i = o_h + nw
-    o_l = o_i + nw if dc else o_i  # the ledger (3), the friction-law flags (stribeck only), the wheel angles (jitter)
+    o_l = o_i + _f_count(motor, nw)  # the ledger (3), the friction-law flags (Stribeck), the wheel angles (imbalance)
     o_f = o_l + 3
-    o_t = o_f + nw if frk == 2 else o_f
+    o_t = o_f + _f_flag_count(friction, nw)
 
     s0, s1, s2 = x[0], x[1], x[2]
     w0, w1, w2 = x[3], x[4], x[5]
@@ -717,40 +1345,15 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     Gh0 = 0.0
     Gh1 = 0.0
     Gh2 = 0.0
-    if frk != 0:  # the friction torques first, into xd (overwritten below): no call in the wheel loop
-        for j in range(nw):
-            Omf = x[o_h + j] / Iw[j] - (G[0, j] * w0 + G[1, j] * w1 + G[2, j] * w2)
-            kj = frk
-            if frk == 2:
-                if x[o_f + j] == 0.0:  # this wheel has slowed down since it was last near rest: the Coulomb law
-                    kj = 1
-            xd[o_h + j] = friction_torque(Omf, kj, f_c, f_s, f_beta, f_lc)
-        if frk == 2:
-            for j in range(nw):
-                xd[o_f + j] = 0.0
+    _f_friction_pre(friction, x, xd, G, Iw, w0, w1, w2, o_h, o_f, nw)  # into xd, overwritten below
     for j in range(nw):
         g0 = G[0, j]
         g1 = G[1, j]
         g2 = G[2, j]
         h = x[o_h + j]
         tc = _clip(tau_cmd[j], tmax)
-        if dc:
-            Om = h / Iw[j] - (g0 * w0 + g1 * w1 + g2 * w2)
-            ia = x[o_i + j]
-            e = _voltage(Om, ia, tc, R, La, Km, Kb, bh, tcl, emax)
-            xd[o_i + j] = (e - R * ia - Kb * Om) / La
-            tm = Km * ia
-            if faulted:
-                tm = eff[j] * tm - bias[j]
-            tw = tm - bw * Om
-        elif faulted:
-            tw = eff[j] * tc - bias[j]
-        else:
-            tw = tc
-        if frk != 0:
-            tw -= xd[o_h + j]
-            if not dc:
-                tw -= bw * (h / Iw[j] - (g0 * w0 + g1 * w1 + g2 * w2))
+        tw = _f_wheel_torque(motor, x, xd, j, o_i, tc, h, Iw[j], g0, g1, g2, w0, w1, w2, faulted, eff[j], bias[j], bw)
+        tw = _f_friction_wheel(friction, motor, tw, xd[o_h + j], h, Iw[j], g0, g1, g2, w0, w1, w2, bw)
         xd[o_h + j] = tw
         Gt0 += g0 * tw
         Gt1 += g1 * tw
@@ -794,42 +1397,13 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
         dp1 += dk1 * p
         dp2 += dk2 * p
 
-    # --- external torque d(t) + L_ext (body frame)
+    # --- external torque d(t) + L_ext (body frame), the environment's and the imbalance's torques
     d0 = L_ext[0]
     d1 = L_ext[1]
     d2 = L_ext[2]
-    if kind == 1:
-        d0 += d_const[0]
-        d1 += d_const[1]
-        d2 += d_const[2]
-    elif kind == 2:
-        a = w_d * t + ph_d
-        A = A_d
-        ca = np.cos(a)
-        sa = np.sin(a)
-        d0 += A * (ca + 1.0)
-        d1 += A * (ca + sa)
-        d2 += A * (sa + 1.0)
-    if env_on:
-        if gg_on:
-            rb = dcm_BN_apply(s0, s1, s2, ext[3], ext[4], ext[5])
-            g = gravity_gradient_torque(mu, J_gg, rb[0], rb[1], rb[2])
-            d0 += g[0]
-            d1 += g[1]
-            d2 += g[2]
-        if mag_on:
-            bb = dcm_BN_apply(s0, s1, s2, ext[6], ext[7], ext[8])
-            q = magnetic_torque(ext[0], ext[1], ext[2], bb[0], bb[1], bb[2])
-            d0 += q[0]
-            d1 += q[1]
-            d2 += q[2]
-    if jit_on:  # wheel imbalance: theta_dot = Omega, and the imbalance torque is external (jitter_torque)
-        for j in range(nw):
-            xd[o_t + j] = x[o_h + j] / Iw[j] - (G[0, j] * w0 + G[1, j] * w1 + G[2, j] * w2)
-        T = jitter_torque(x, G, Iw, jA, jB, o_h, o_t)
-        d0 += T[0]
-        d1 += T[1]
-        d2 += T[2]
+    d0, d1, d2 = _f_disturbance_add(dist, t, d0, d1, d2)
+    d0, d1, d2 = _f_env_torque_add(env, s0, s1, s2, ext, d0, d1, d2)
+    d0, d1, d2 = _f_imbalance_add(imb, x, xd, G, Iw, o_h, o_t, w0, w1, w2, d0, d1, d2)
 
     # --- H_B, N(x), omega_dot = M^-1 (N - G tau_w + d)
     H0 = J_b[0, 0] * w0 + J_b[0, 1] * w1 + J_b[0, 2] * w2 + dp0 + Gh0
@@ -864,6 +1438,43 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     xd[o_l] = d0 + q * (8.0 * (s0 * sd - ss * d0) + 4.0 * c1 * x0)
     xd[o_l + 1] = d1 + q * (8.0 * (s1 * sd - ss * d1) + 4.0 * c1 * x1)
     xd[o_l + 2] = d2 + q * (8.0 * (s2 * sd - ss * d2) + 4.0 * c1 * x2)
+
+
+@overload(_f_derivative, inline="always")
+def _ol_derivative(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
+    return _derivative_body
+
+
+
+@njit(**_JIT_BORROW)
+def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
+    """Write the state derivative ``x_dot`` into ``xd`` (module docstring); allocates nothing.
+
+    Parameters
+    ----------
+    t : time, s (for the disturbance and the fault onset).
+    x : state (module layout).
+    tau_cmd : (n,) commanded wheel motor torques (Basilisk sign: + spins the wheel up), N m.
+    up_ext : (3,) external piezo inputs (added to the strain-rate feedback).
+    L_ext : (3,) external body torque, N m, added to ``d(t)``.
+    ext : (N_EXT,) environment inputs ``[m_B (3) | r_N (3) | B_N (3)]`` of :func:`environment_inputs_into`
+        (total magnetic dipole in B, A m^2; orbit position, m; field in N, T); unused without an environment.
+    m : the plant (:class:`PlantModel`).
+    xd : output, same length as ``x`` (must not alias ``x``).
+
+    The wheel command ``tau_cmd`` is used as given: the speed limit is applied by the callers at the
+    start of each step (:func:`speed_gate_into`, as Basilisk decides it once per update). With
+    ``friction = "stribeck"`` each wheel's law is its flag ``s_f`` in ``x`` (switched by the integrator,
+    :func:`rk4_advance`), and ``s_f_dot = 0``. The
+    external torque on the ledger is ``d(t) + L_ext`` plus the environment:
+    ``3 mu/|r|^5 (r_B x J r_B) + m_B x B_B`` with ``r_B = C_BN r_N``, ``B_B = C_BN B_N`` at this
+    stage's attitude (:mod:`flexsat.environment.torques`), plus the wheel imbalance torque
+    (:func:`jitter_torque`, with ``theta_dot = Omega``) with the imbalance. Each feature's terms are
+    compiled only when the model has it (:class:`PlantModel`).
+    """
+    _f_derivative(t, x, tau_cmd, up_ext, L_ext, ext, m, xd)
+
+
 
 
 @njit(**_JIT)
@@ -931,11 +1542,10 @@ def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf):
     k4 = buf[3]
     xt = buf[4]
     nw = tau_cmd.shape[0]
-    gate = m.Omega_max < np.inf
-    env = m.env_on
-    strib = m.fr_kind == 2
+    env = m.environment
+    fr = m.friction
     tau = buf[5][:nw]
-    ob = buf[5][nw:2 * nw] if strib else buf[5][:0]  # the wheel speeds at the step's start
+    ob = buf[5][nw:2 * nw]  # the wheel speeds at the step's start (Stribeck friction)
     e_s = buf[6][:N_EXT]  # environment inputs at t, t + dt/2, t + dt
     e_m = buf[7][:N_EXT]
     e_e = buf[8][:N_EXT]
@@ -945,72 +1555,112 @@ def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf):
         tau[j] = tau_cmd[j]
     for i in range(N_EXT):
         e_s[i] = 0.0
-    o_f = 6 + 2 * m.delta.shape[0] + nw * (2 if m.dc_motor else 1) + 3
-    o_h = 6 + 2 * m.delta.shape[0]
-    G = m.G
-    Iw = m.I_w
-    seg = 1
+    o_f = 6 + 2 * m.delta.shape[0] + nw + _f_count(m.motor, nw) + 3
+    seg = _f_env_begin(env, mtb_B, dt, e_s, e_m, e_e)
     s_a = 0
     s_b = 0
     H = 0.0
-    if env:
-        seg = max(1, int(ENV_NODE_S / dt))
-        m_res = m.m_res
-        for i in range(3):
-            v = mtb_B[i] + m_res[i]
-            e_s[i] = v
-            e_m[i] = v
-            e_e[i] = v
     h2 = 0.5 * dt
     h6 = dt / 6.0
     nsw = 0
     for s in range(n_steps):
         t = t0 + s * dt
-        if gate:
-            speed_gate_into(x, tau_cmd, m, tau)
-        if env:
-            if s % seg == 0:  # exact nodes at this step and seg steps on (or the call's end), Hermite in between
-                s_a = s
-                s_b = min(s + seg, n_steps)
-                H = (t0 + s_b * dt) - t
-                if s == 0:
-                    _env_node(t, m, na)
-                    _env_stage(t, 0.0, H, na, na, m, e_s)
-                else:
-                    for i in range(N_NODE):
-                        na[i] = nb[i]
-                _env_node(t0 + s_b * dt, m, nb)
-            if s > 0:
-                for i in range(3, N_EXT):
-                    e_s[i] = e_e[i]
-            q = float(s_b - s_a)  # a division, so that the interval's last step ends at w = 1 exactly
-            _env_stage(t + h2, (s - s_a + 0.5) / q, H, na, nb, m, e_m)
-            _env_stage(t + dt, (s - s_a + 1.0) / q, H, na, nb, m, e_e)
-        if strib:
-            for j in range(nw):
-                ob[j] = x[o_h + j] / Iw[j] - (G[0, j] * x[3] + G[1, j] * x[4] + G[2, j] * x[5])
-            _stribeck_update(x, x, ob, m, o_f)
-        derivative_into(t, x, tau, up_ext, L_ext, e_s, m, k1)
-        for i in range(n):
-            xt[i] = x[i] + h2 * k1[i]
-        if strib:
-            _stribeck_update(xt, x, ob, m, o_f)
-        derivative_into(t + h2, xt, tau, up_ext, L_ext, e_m, m, k2)
-        for i in range(n):
-            xt[i] = x[i] + h2 * k2[i]
-        if strib:
-            _stribeck_update(xt, x, ob, m, o_f)
-        derivative_into(t + h2, xt, tau, up_ext, L_ext, e_m, m, k3)
-        for i in range(n):
-            xt[i] = x[i] + dt * k3[i]
-        if strib:
-            _stribeck_update(xt, x, ob, m, o_f)
-        derivative_into(t + dt, xt, tau, up_ext, L_ext, e_e, m, k4)
+        _f_speed_gate(m.speed_limit, x, tau_cmd, m, tau)
+        s_a, s_b, H = _f_env_step(env, s, t, t0, dt, h2, n_steps, seg, s_a, s_b, H, na, nb, e_s, e_m, e_e)
+        # the four stages in one loop: the derivative is compiled (inlined) once
+        for st in range(4):
+            if st == 0:
+                ts = t
+                e = e_s
+                k = k1
+                for i in range(n):
+                    xt[i] = x[i]
+            elif st == 1:
+                ts = t + h2
+                e = e_m
+                k = k2
+                for i in range(n):
+                    xt[i] = x[i] + h2 * k1[i]
+            elif st == 2:
+                ts = t + h2
+                e = e_m
+                k = k3
+                for i in range(n):
+                    xt[i] = x[i] + h2 * k2[i]
+            else:
+                ts = t + dt
+                e = e_e
+                k = k4
+                for i in range(n):
+                    xt[i] = x[i] + dt * k3[i]
+            _f_stribeck_step(fr, xt, x, ob, m, o_f, st == 0)
+            _f_derivative(ts, xt, tau, up_ext, L_ext, e, m, k)
         for i in range(n):
             x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
         if shadow_switch_state(x):
             nsw += 1
     return nsw
+
+
+def _f_env_begin(env, mtb_B, dt, e_s, e_m, e_e):
+    """:func:`rk4_advance`'s environment set-up: the held dipole ``mtb_B + m_res`` into the three input rows;
+    returns the steps between exact nodes (1 without an environment)."""
+
+
+def _env_begin_none(env, mtb_B, dt, e_s, e_m, e_e):
+    return 1
+
+
+def _env_begin_on(env, mtb_B, dt, e_s, e_m, e_e):
+    seg = max(1, int(ENV_NODE_S / dt))
+    m_res = env.m_res
+    for i in range(3):
+        v = mtb_B[i] + m_res[i]
+        e_s[i] = v
+        e_m[i] = v
+        e_e[i] = v
+    return seg
+
+
+@overload(_f_env_begin, inline="always")
+def _ol_env_begin(env, mtb_B, dt, e_s, e_m, e_e):
+    return _pick(env, {None: _env_begin_none, EnvironmentModel: _env_begin_on})
+
+
+def _f_env_step(env, s, t, t0, dt, h2, n_steps, seg, s_a, s_b, H, na, nb, e_s, e_m, e_e):
+    """:func:`rk4_advance`'s environment inputs of step ``s``: exact nodes every ``seg`` steps (and at the call's
+    end), Hermite in between; returns the node interval ``(s_a, s_b, H)``."""
+
+
+def _env_step_none(env, s, t, t0, dt, h2, n_steps, seg, s_a, s_b, H, na, nb, e_s, e_m, e_e):
+    return s_a, s_b, H
+
+
+def _env_step_on(env, s, t, t0, dt, h2, n_steps, seg, s_a, s_b, H, na, nb, e_s, e_m, e_e):
+    if s % seg == 0:  # exact nodes at this step and seg steps on (or the call's end), Hermite in between
+        s_a = s
+        s_b = min(s + seg, n_steps)
+        H = (t0 + s_b * dt) - t
+        if s == 0:
+            _env_node(t, env, na)
+            _env_stage(t, 0.0, H, na, na, env, e_s)
+        else:
+            for i in range(N_NODE):
+                na[i] = nb[i]
+        _env_node(t0 + s_b * dt, env, nb)
+    if s > 0:
+        for i in range(3, N_EXT):
+            e_s[i] = e_e[i]
+    q = float(s_b - s_a)  # a division, so that the interval's last step ends at w = 1 exactly
+    _env_stage(t + h2, (s - s_a + 0.5) / q, H, na, nb, env, e_m)
+    _env_stage(t + dt, (s - s_a + 1.0) / q, H, na, nb, env, e_e)
+    return s_a, s_b, H
+
+
+@overload(_f_env_step, inline="always")
+def _ol_env_step(env, s, t, t0, dt, h2, n_steps, seg, s_a, s_b, H, na, nb, e_s, e_m, e_e):
+    return _pick(env, {None: _env_step_none, EnvironmentModel: _env_step_on})
+
 
 
 @njit(**_JIT)

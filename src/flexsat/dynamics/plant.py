@@ -235,7 +235,8 @@ def plant_model(
             raise ParameterError("environment.magnetic_field", "igrf needs the run's t_final to tabulate the field")
         B_t0, B_dt, B_tab = field_table(orb, float(t_final), float(env.igrf_dt), env.igrf_epoch, float(env.theta0),
                                         float(env.omega_E))
-    env_on = bool(env.gravity_gradient or mag_kind != 0)
+    _c(disturbance.constant, (3,))  # validated whatever the kind (as the parameters' shapes are)
+    _c(env.residual_dipole, (3,))
     jit_A, jit_B = _imbalance_arrays(wheels, G)
     return K.PlantModel(
         J_b=J_b,
@@ -249,56 +250,57 @@ def plant_model(
         K_p=_c(piezo_gain_matrix(modes, piezo), (3, Nm)),
         eff=eff,
         bias=bias,
-        d_const=_c(disturbance.constant, (3,)),
-        dc_motor=bool(dc),
-        R_a=float(wheels.R_a),
-        L_a=float(wheels.L_a),
-        K_m=float(wheels.K_m),
-        K_b=float(wheels.K_b),
         b=float(wheels.b),
-        e_max=float(wheels.e_max),
-        tau_c=float(wheels.tau_c),
-        b_hat=float(wheels.b_hat),
         up_max=float(piezo.u_max),
         t_fault=float(faults.onset),
-        d_kind=int(K.DISTURBANCE_KINDS[disturbance.kind]),
-        d_amplitude=float(disturbance.amplitude),
-        d_omega0=float(disturbance.omega0),
-        d_phase=float(disturbance.phase),
         tau_max=float(wheels.tau_max),
-        Omega_max=float(wheels.Omega_max),
-        fr_kind=int(K.FRICTION_KINDS[wheels.friction]),
-        f_coulomb=float(wheels.f_coulomb),
-        f_static=float(wheels.f_static),
-        beta_static=float(wheels.beta_static),
-        omega_lc=float(wheels.omega_limit_cycle),
-        env_on=env_on,
-        gg_on=bool(env.gravity_gradient),
-        mu=float(orb.mu),
-        orb_a=float(orb.a),
-        orb_e=float(orb.e),
-        orb_n=float(orb.n),
-        orb_M0=float(orb.M0),
-        orb_P=_c(orb.P),
-        orb_Q=_c(orb.Q),
-        J_gg=_c(J_s),
-        mag_kind=int(mag_kind),
-        mag_X=_c(X),
-        R_ref=float(env.R_ref),
-        theta0=float(env.theta0),
-        omega_E=float(env.omega_E),
-        B_t0=float(B_t0),
-        B_dt=float(B_dt),
-        B_tab=_c(B_tab),
-        m_res=_c(env.residual_dipole, (3,)),
-        jit_on=wheels.imbalance != "none",
-        jit_A=jit_A,
-        jit_B=jit_B,
+        motor=K.DCMotor(R_a=float(wheels.R_a), L_a=float(wheels.L_a), K_m=float(wheels.K_m), K_b=float(wheels.K_b),
+                        e_max=float(wheels.e_max), tau_c=float(wheels.tau_c), b_hat=float(wheels.b_hat))
+        if dc else None,
+        speed_limit=K.SpeedLimit(Omega_max=float(wheels.Omega_max)) if np.isfinite(wheels.Omega_max) else None,
+        friction=_friction(wheels),
+        disturbance=_disturbance(disturbance),
+        environment=_environment(env, orb, mag_kind, X, B_t0, B_dt, B_tab, J_s),
+        imbalance=K.Imbalance(A=jit_A, B=jit_B) if wheels.imbalance != "none" else None,
     )
 
 
+def _friction(wheels: Wheels):
+    """The friction feature of :class:`~flexsat.dynamics.model.PlantModel` (``None`` for ``friction = "none"``)."""
+    if wheels.friction == "none":
+        return None
+    law = None
+    if wheels.friction == "stribeck":
+        law = K.StribeckLaw(f_static=float(wheels.f_static), beta_static=float(wheels.beta_static))
+    return K.Friction(f_coulomb=float(wheels.f_coulomb), omega_lc=float(wheels.omega_limit_cycle), stribeck=law)
+
+
+def _disturbance(disturbance: Disturbance):
+    """The disturbance feature (``None`` for ``kind = "none"``)."""
+    if disturbance.kind == "constant":
+        return K.ConstantTorque(d=_c(disturbance.constant, (3,)))
+    if disturbance.kind == "eq78":
+        return K.Eq78Torque(amplitude=float(disturbance.amplitude), omega0=float(disturbance.omega0),
+                            phase=float(disturbance.phase))
+    return None
+
+
+def _environment(env: Environment, orb, mag_kind: int, X, B_t0, B_dt, B_tab, J_s):
+    """The environment feature (``None`` without the gravity gradient and a magnetic field)."""
+    if not (env.gravity_gradient or mag_kind != 0):
+        return None
+    field = None
+    if mag_kind == 1:
+        field = K.DipoleField(X=_c(X), R_ref=float(env.R_ref), theta0=float(env.theta0), omega_E=float(env.omega_E))
+    elif mag_kind == 2:
+        field = K.FieldTable(t0=float(B_t0), dt=float(B_dt), B=_c(B_tab))
+    return K.EnvironmentModel(mu=float(orb.mu), a=float(orb.a), e=float(orb.e), n=float(orb.n), M0=float(orb.M0),
+                              P=_c(orb.P), Q=_c(orb.Q), m_res=_c(env.residual_dipole, (3,)),
+                              gravity=K.GravityGradient(J=_c(J_s)) if env.gravity_gradient else None, field=field)
+
+
 def _imbalance_arrays(wheels: Wheels, G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``PlantModel.jit_A``, ``jit_B`` (n, 3): ``U_s r_i x w_i + U_d w_i`` for ``w_i`` = W2, W3 of
+    """``Imbalance.A``, ``B`` (n, 3): ``U_s r_i x w_i + U_d w_i`` for ``w_i`` = W2, W3 of
     :func:`wheel_frame_axes` (zeros with ``imbalance = "none"``), validated."""
     nw = G.shape[1]
     if wheels.imbalance not in ("none", "jitter_simple"):
@@ -377,7 +379,7 @@ class Plant:
         self.faults = faults if faults is not None else Faults(np.ones(nw), np.zeros(nw), 0.0)
         self.disturbance_params = disturbance if disturbance is not None else Disturbance(kind="none")
         self.model = m
-        self.layout = StateLayout(spacecraft.modes.n_modes, nw, m.dc_motor, m.jit_on, m.fr_kind == 2)
+        self.layout = StateLayout(spacecraft.modes.n_modes, nw, m.dc_motor, m.jit_on, m.stribeck)
         self.G, self.I_w, self.J_b, self.M_inv, self.K_p = m.G, m.I_w, m.J_b, m.M_inv, m.K_p
         self.M = m.J_b - m.delta.T @ m.delta
         self._buf = np.empty((K.RK4_BUFFER_ROWS, self.layout.size))
@@ -425,7 +427,7 @@ class Plant:
         if L.dc_motor:
             x[L.i_a] = _check_len("initial.i_a", initial.i_a, L.n_wheels, "one per wheel")
         if L.stribeck:
-            x[L.stribeck_flags] = np.where(np.abs(Om) < K.STRIBECK_RESET * self.model.omega_lc, 1.0, 0.0)
+            x[L.stribeck_flags] = np.where(np.abs(Om) < K.STRIBECK_RESET * self.model.friction.omega_lc, 1.0, 0.0)
         if L.jitter:
             x[L.theta_w] = _check_len("initial.theta_w", initial.theta_w, L.n_wheels, "one per wheel")
         return x
@@ -512,7 +514,7 @@ class Plant:
             return np.zeros(3)
         L, m = self.layout, self.model
         x = _vec(x)
-        return np.array(K.jitter_torque(x, m.G, m.I_w, m.jit_A, m.jit_B, L.h_w.start, L.theta_w.start))
+        return np.array(K.jitter_torque(x, m.G, m.I_w, m.imbalance.A, m.imbalance.B, L.h_w.start, L.theta_w.start))
 
     def disturbance(self, t) -> np.ndarray:
         """External disturbance ``d(t)`` in B (docs/model.md §2.6), without any user torque."""
