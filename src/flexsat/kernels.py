@@ -27,7 +27,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-__all__ = ["KEY_KERNELS", "COLD_COMPILE_S", "cold_kernels", "cache_is_cold", "on_first_compile", "warm_up",
+__all__ = ["KEY_KERNELS", "REPRODUCE_SCENARIOS", "COLD_COMPILE_S", "cold_kernels", "cache_is_cold", "on_first_compile", "warm_up",
            "warmup_scenarios"]
 
 log = logging.getLogger(__name__)
@@ -42,6 +42,9 @@ KEY_KERNELS = (
     ("dynamics/model.py", "rk4_advance"),
     ("qp/active_set.py", "active_set_kernel"),
 )
+
+#: The built-in scenarios ``flexsat reproduce`` runs (with the hybrid controller; :func:`warmup_scenarios`).
+REPRODUCE_SCENARIOS = ("S0", "S1", "S2", "S3a", "S3b", "S4")
 
 #: Seconds of a cold compilation, as the first-run notice announces it: the first closed loop of a fresh
 #: install on the project's 2-core x86-64 machines compiles the hybrid loop's kernels in 160 to 200 s on an AMD
@@ -168,19 +171,26 @@ def on_first_compile(callback) -> None:
     event.register("numba:compile", state.listener)
 
 
-def warmup_scenarios(t_final: float = 0.05) -> dict:
-    """The closed loops :func:`warm_up` runs: every built-in scenario with the hybrid controller,
-    S2 with the ESO off and S4 with the ref[17]-style baseline (the runs of ``flexsat reproduce``),
-    each for ``t_final`` seconds with its own actuator and step, plus S2 with the ideal actuator at
-    10 ms (``reproduce --quick``) and that case on estimates (modelled sensors, ``navigation.mode =
-    "estimated"``). Name -> :class:`~flexsat.params.Scenario`."""
-    from flexsat.config import builtin_names, load_builtin
+def warmup_scenarios(t_final: float = 0.05, scenarios=None) -> dict:
+    """The closed loops :func:`warm_up` runs, each for ``t_final`` seconds with its own actuator and step.
+    Name -> :class:`~flexsat.params.Scenario`.
+
+    Default (``scenarios`` None): the runs of ``flexsat reproduce``: the paper's scenarios S0, S1, S2, S3a, S3b, S4
+    with the hybrid controller, S2 with the ESO off and S4 with the ref[17]-style baseline, plus S2 with the
+    ideal actuator at 10 ms (``reproduce --quick``) and that case on estimates (modelled sensors,
+    ``navigation.mode = "estimated"``). The other built-in scenarios use plant features the paper's do not
+    (the environment, friction, a speed limit, the imbalance: docs/model.md §2.11), each a plant type of its own
+    and a compilation of its own: they are compiled on their first run, or here when named. ``scenarios``: names
+    of built-in scenarios to run instead (each with the controller of its file)."""
+    from flexsat.config import load_builtin
 
     def short(scn, **ctrl):
         return replace(scn, sim=replace(scn.sim, t_final=t_final), controller=replace(scn.controller, **ctrl))
 
+    if scenarios is not None:
+        return {name: short(load_builtin(name)) for name in scenarios}
     out = {}
-    for name in builtin_names():
+    for name in REPRODUCE_SCENARIOS:
         out[name] = short(load_builtin(name), kind="hybrid")
     s2, s4 = load_builtin("S2"), load_builtin("S4")
     out["S2_eso_off"] = short(s2, kind="hybrid", eso=False)
@@ -193,12 +203,12 @@ def warmup_scenarios(t_final: float = 0.05) -> dict:
     return out
 
 
-def warm_up(t_final: float = 0.05) -> dict:
-    """Compile (or load) every kernel ``flexsat simulate``, ``propagate`` and ``reproduce`` use.
+def warm_up(t_final: float = 0.05, scenarios=None) -> dict:
+    """Compile (or load) every kernel ``flexsat reproduce`` and ``propagate`` use (or those of ``scenarios``).
 
-    Runs :func:`warmup_scenarios` through :func:`flexsat.sim.simulate` and a short open-loop
-    propagation of S2 with zero inputs. Returns the wall time of each, s (the first one carries the
-    compilation of the shared kernels), and ``"total"``.
+    Runs :func:`warmup_scenarios` (``scenarios``: built-in scenario names, default the runs of ``reproduce``)
+    through :func:`flexsat.sim.simulate` and a short open-loop propagation of S2 with zero inputs. Returns the
+    wall time of each, s (the first one carries the compilation of the shared kernels), and ``"total"``.
     """
     from flexsat.config import load_builtin
     from flexsat.dynamics.inputs import InputSchedule
@@ -207,7 +217,7 @@ def warm_up(t_final: float = 0.05) -> dict:
 
     times = {}
     t_all = time.perf_counter()
-    for name, scn in warmup_scenarios(t_final).items():
+    for name, scn in warmup_scenarios(t_final, scenarios).items():
         t0 = time.perf_counter()
         simulate(scn)
         times[name] = time.perf_counter() - t0

@@ -62,7 +62,6 @@ from flexsat.dynamics.model import (
     N_ENV,
     N_EXT,
     RK4_BUFFER_ROWS,
-    derivative_into,
     diagnostics_into,
     disturbance_torque,
     environment_inputs_into,
@@ -73,6 +72,7 @@ from flexsat.dynamics.model import (
     rk4_advance,
     speed_gate_into,
     wheel_speed,
+    wheel_torques_into,
 )
 from flexsat.dynamics.plant import Plant
 from flexsat.guidance.tracking import TRACKING_SIZE, mrp_set_switched, tracking_error_into
@@ -477,7 +477,7 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row,
     if env_on:
         ext = np.empty(N_EXT)
         environment_inputs_into(t, mtb, m, ext)
-    derivative_into(t, x, taug, zero3, zero3, ext, m, xd)
+    wheel_torques_into(t, x, taug, m, xd)  # tau_w = h_w_dot of the derivative
     if env_on:
         env = np.empty(N_ENV)
         environment_into(t, x, mtb, m, env)

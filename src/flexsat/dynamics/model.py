@@ -43,7 +43,10 @@ strain-rate feedback matrix (docs/model.md §2.4; zero when the loop is off). Th
 external torque is ``d(t) + L_ext`` (docs/model.md §2.6 plus a user torque).
 
 Every kernel takes the plant as one named argument, a :class:`PlantModel` built by
-:func:`flexsat.dynamics.plant.plant_model`. The diagnostics (:func:`wheel_speed`,
+:func:`flexsat.dynamics.plant.plant_model`: a core and one slot per optional feature (DC motor, speed limit,
+friction, disturbance, environment, imbalance), ``None`` when the run does not use it. Each feature's terms are
+chosen from the slot's numba type when a kernel is compiled (the ``_f_*`` functions, ``numba.extending.overload``),
+so a run compiles only the features it uses (docs/model.md §2.11). The diagnostics (:func:`wheel_speed`,
 :func:`motor_voltage`, and in :func:`diagnostics_into` the inertial momentum and the
 energies) are written once here and used by ``Plant``, the open-loop trajectory and
 the closed-loop log.
@@ -51,8 +54,10 @@ the closed-loop log.
 Performance notes: every kernel is written with explicit loops on small
 arrays (no ``@`` on 3-vectors, no temporaries). :func:`derivative_into` and
 :func:`rk4_advance` write into caller-owned buffers and allocate nothing; they
-are the hot path of the simulators, compiled without reference counting (``_JIT_BORROW``), and
-:func:`derivative_into` is inlined into its callers.
+are the hot path of the simulators, compiled without reference counting (``_JIT_BORROW``). The derivative's
+body (``_derivative_body``) is inlined by numba into :func:`derivative_into` and into :func:`rk4_advance`, whose
+four stages run in one loop around it (the body compiled once there, not four times); a log sample takes only
+its wheels' part (:func:`wheel_torques_into`).
 :func:`derivative` and :func:`rk4_steps` are allocating conveniences.
 """
 
@@ -542,7 +547,7 @@ def _slot(m, name: str):
 def _plant_flag(name: str, present):
     """Compile-time flag ``m.<name>`` of a :class:`PlantModel` in compiled code (a constant of the model's type)."""
 
-    @overload_attribute(types.NamedTuple, name)
+    @overload_attribute(types.NamedTuple, name, inline="always")
     def _ol(m):
         if getattr(m, "instance_class", None) is not PlantModel:
             return None
@@ -557,7 +562,7 @@ _plant_flag("env_on", lambda m: not _absent(_slot(m, "environment")))
 _plant_flag("jit_on", lambda m: not _absent(_slot(m, "imbalance")))
 
 
-@overload_attribute(types.NamedTuple, "Omega_max")
+@overload_attribute(types.NamedTuple, "Omega_max", inline="always")
 def _ol_omega_max(m):
     if getattr(m, "instance_class", None) is not PlantModel:
         return None
@@ -1230,6 +1235,27 @@ def _ol_magnetic_energy(motor, x, o_h, nw):
 
 
 
+@njit(**_JIT_BORROW)
+def _momentum(x, J, delta, G, nm, nw, o_h):
+    """:func:`total_momentum_B` at the state ``x``, a 3-tuple (the same sums in the same order)."""
+    H0 = 0.0
+    H1 = 0.0
+    H2 = 0.0
+    for r in range(3):
+        v = J[r, 0] * x[3] + J[r, 1] * x[4] + J[r, 2] * x[5]
+        for k in range(nm):
+            v += delta[k, r] * x[6 + nm + k]
+        for j in range(nw):
+            v += G[r, j] * x[o_h + j]
+        if r == 0:
+            H0 = v
+        elif r == 1:
+            H1 = v
+        else:
+            H2 = v
+    return H0, H1, H2
+
+
 #: Columns of :func:`diagnostics_into` after the ``n`` wheel speeds: ``H_N`` (3), ``|H_N|``, ``E_kin``,
 #: ``E_pot``, ``E_mag``.
 N_DIAG_EXTRA = 7
@@ -1259,18 +1285,18 @@ def diagnostics_into(x, m, out):
     nm = delta.shape[0]
     nw = G.shape[1]
     o_h = 6 + 2 * nm
-    Om = wheel_speed(x[3:6], x[o_h:o_h + nw], G, Iw)
-    H = total_momentum_B(x[3:6], x[6 + nm:o_h], x[o_h:o_h + nw], J, delta, G)
+    # wheel_speed and total_momentum_B written out (same arithmetic): no slices, no allocation to compile
     for j in range(nw):
-        out[j] = Om[j]
+        out[j] = x[o_h + j] / Iw[j] - (G[0, j] * x[3] + G[1, j] * x[4] + G[2, j] * x[5])
+    H0, H1, H2 = _momentum(x, J, delta, G, nm, nw, o_h)
     s0, s1, s2 = x[0], x[1], x[2]
     ss = s0 * s0 + s1 * s1 + s2 * s2
-    sh = s0 * H[0] + s1 * H[1] + s2 * H[2]
+    sh = s0 * H0 + s1 * H1 + s2 * H2
     c1 = 4.0 * (1.0 - ss)
     q = 1.0 / ((1.0 + ss) * (1.0 + ss))
-    HN0 = H[0] + q * (8.0 * (s0 * sh - ss * H[0]) + c1 * (s1 * H[2] - s2 * H[1]))
-    HN1 = H[1] + q * (8.0 * (s1 * sh - ss * H[1]) + c1 * (s2 * H[0] - s0 * H[2]))
-    HN2 = H[2] + q * (8.0 * (s2 * sh - ss * H[2]) + c1 * (s0 * H[1] - s1 * H[0]))
+    HN0 = H0 + q * (8.0 * (s0 * sh - ss * H0) + c1 * (s1 * H2 - s2 * H1))
+    HN1 = H1 + q * (8.0 * (s1 * sh - ss * H1) + c1 * (s2 * H0 - s0 * H2))
+    HN2 = H2 + q * (8.0 * (s2 * sh - ss * H2) + c1 * (s0 * H1 - s1 * H0))
     out[nw] = HN0
     out[nw + 1] = HN1
     out[nw + 2] = HN2
@@ -1304,41 +1330,24 @@ def diagnostics(X, m):
 
 
 
-def _f_derivative(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
-    """The body of :func:`derivative_into`, inlined into its callers (:func:`rk4_advance`, :func:`derivative_into`)."""
-
-
-def _derivative_body(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
-    J_b = m.J_b
-    M_inv = m.M_inv
-    delta = m.delta
-    delta_p = m.delta_p
-    c_diag = m.c_diag
-    k_diag = m.k_diag
+@njit(inline="always", **_JIT_BORROW)
+def _wheels_body(t, x, tau_cmd, m, xd):
+    """The wheels' part of the derivative (inlined by numba): the net axial torque of each wheel into
+    ``xd[o_h:o_h + n]`` (with the DC motor ``di/dt``, with the Stribeck law ``s_f_dot = 0``); returns ``G tau_w``
+    and ``G h_w`` (3 + 3)."""
     G = m.G
     Iw = m.I_w
-    Kp = m.K_p
     eff = m.eff
     bias = m.bias
     bw = m.b
-    motor, friction, dist, env, imb = m.motor, m.friction, m.disturbance, m.environment, m.imbalance
-    Nm = delta.shape[0]
+    motor, friction = m.motor, m.friction
     nw = G.shape[1]
     faulted = t >= m.t_fault
     tmax = m.tau_max
-    upm = m.up_max
-    o_eta = 6
-    o_psi = 6 + Nm
-    o_h = 6 + 2 * Nm
+    o_h = 6 + 2 * m.delta.shape[0]
     o_i = o_h + nw
-    o_l = o_i + _f_count(motor, nw)  # the ledger (3), the friction-law flags (Stribeck), the wheel angles (imbalance)
-    o_f = o_l + 3
-    o_t = o_f + _f_flag_count(friction, nw)
-
-    s0, s1, s2 = x[0], x[1], x[2]
+    o_f = o_i + _f_count(motor, nw) + 3
     w0, w1, w2 = x[3], x[4], x[5]
-
-    # --- wheels: net axial torque tau_w, accumulate G tau_w and G h_w
     Gt0 = 0.0
     Gt1 = 0.0
     Gt2 = 0.0
@@ -1361,6 +1370,51 @@ def _derivative_body(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
         Gh0 += g0 * h
         Gh1 += g1 * h
         Gh2 += g2 * h
+    return Gt0, Gt1, Gt2, Gh0, Gh1, Gh2
+
+
+
+
+@njit(**_JIT_BORROW)
+def wheel_torques_into(t, x, tau_cmd, m, xd):
+    """The net axial torque of each wheel, ``h_w_dot`` of :func:`derivative_into` (the same code), into
+    ``xd[o_h:o_h + n]`` (``o_h = 6 + 2N``; with the DC motor ``di/dt`` after it, and with the Stribeck law
+    ``s_f_dot = 0``; nothing else of ``xd`` is written). For a log sample: the wheels' part of the derivative
+    without compiling the rest of it a second time (:func:`rk4_advance` inlines the derivative)."""
+    _wheels_body(t, x, tau_cmd, m, xd)
+
+
+
+@njit(inline="always", **_JIT_BORROW)
+def _derivative_body(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
+    """The body of :func:`derivative_into`, inlined into its callers by numba (:func:`rk4_advance`,
+    :func:`derivative_into`): it reads no feature slot itself, it hands each to its feature's function."""
+    J_b = m.J_b
+    M_inv = m.M_inv
+    delta = m.delta
+    delta_p = m.delta_p
+    c_diag = m.c_diag
+    k_diag = m.k_diag
+    G = m.G
+    Iw = m.I_w
+    Kp = m.K_p
+    motor, friction, dist, env, imb = m.motor, m.friction, m.disturbance, m.environment, m.imbalance  # noqa: F841
+    Nm = delta.shape[0]
+    nw = G.shape[1]
+    upm = m.up_max
+    o_eta = 6
+    o_psi = 6 + Nm
+    o_h = 6 + 2 * Nm
+    o_i = o_h + nw
+    o_l = o_i + _f_count(motor, nw)  # the ledger (3), the friction-law flags (Stribeck), the wheel angles (imbalance)
+    o_f = o_l + 3
+    o_t = o_f + _f_flag_count(friction, nw)
+
+    s0, s1, s2 = x[0], x[1], x[2]
+    w0, w1, w2 = x[3], x[4], x[5]
+
+    # --- wheels: net axial torque tau_w, accumulate G tau_w and G h_w
+    Gt0, Gt1, Gt2, Gh0, Gh1, Gh2 = _wheels_body(t, x, tau_cmd, m, xd)
 
     # --- piezo inputs (3), saturated
     u0 = up_ext[0]
@@ -1440,9 +1494,6 @@ def _derivative_body(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     xd[o_l + 2] = d2 + q * (8.0 * (s2 * sd - ss * d2) + 4.0 * c1 * x2)
 
 
-@overload(_f_derivative, inline="always")
-def _ol_derivative(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
-    return _derivative_body
 
 
 
@@ -1472,7 +1523,7 @@ def derivative_into(t, x, tau_cmd, up_ext, L_ext, ext, m, xd):
     (:func:`jitter_torque`, with ``theta_dot = Omega``) with the imbalance. Each feature's terms are
     compiled only when the model has it (:class:`PlantModel`).
     """
-    _f_derivative(t, x, tau_cmd, up_ext, L_ext, ext, m, xd)
+    _derivative_body(t, x, tau_cmd, up_ext, L_ext, ext, m, xd)
 
 
 
@@ -1594,7 +1645,7 @@ def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf):
                 for i in range(n):
                     xt[i] = x[i] + dt * k3[i]
             _f_stribeck_step(fr, xt, x, ob, m, o_f, st == 0)
-            _f_derivative(ts, xt, tau, up_ext, L_ext, e, m, k)
+            _derivative_body(ts, xt, tau, up_ext, L_ext, e, m, k)
         for i in range(n):
             x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
         if shadow_switch_state(x):
