@@ -78,10 +78,16 @@ for name in sys.argv[1:]:
 print(json.dumps(out))
 """
 
-#: Kernels only an environment, a friction law, a speed limit or the imbalance call.
-_FEATURE_KERNELS = ("flexsat.environment.", "flexsat.dynamics.model._env_node", "flexsat.dynamics.model._env_stage",
-                    "flexsat.dynamics.model.orbit_and_field", "flexsat.dynamics.model._coulomb",
-                    "flexsat.dynamics.model._stribeck", "flexsat.dynamics.model.jitter_torque")
+#: Kernels only an environment, a friction law or the imbalance call (the ``..._none`` implementations of an
+#: absent feature, which do nothing, are left out).
+_FEATURE_KERNELS = ("flexsat.environment.", "flexsat.dynamics.model._env_", "flexsat.dynamics.model.orbit_and_field",
+                    "flexsat.dynamics.model._coulomb", "flexsat.dynamics.model._stribeck",
+                    "flexsat.dynamics.model._friction_", "flexsat.dynamics.model._speed_gate_",
+                    "flexsat.dynamics.model.jitter_torque", "flexsat.dynamics.model._imbalance_")
+
+
+def _feature_code(names):
+    return [k for k in names if k.startswith(_FEATURE_KERNELS) and not k.endswith("_none")]
 
 
 def test_s2_compiles_no_environment_friction_or_imbalance_code(tmp_path):
@@ -96,11 +102,13 @@ def test_s2_compiles_no_environment_friction_or_imbalance_code(tmp_path):
     compiled = json.loads(proc.stdout.strip().splitlines()[-1])
     s2 = compiled["S2"]
     assert "flexsat.dynamics.model.rk4_advance" in s2
-    assert [k for k in s2 if k.startswith(_FEATURE_KERNELS)] == []
+    assert _feature_code(s2) == []
+    assert "flexsat.dynamics.model._env_step_none" in s2  # the absent environment's no-op, nothing else
     dump = compiled["S2_dump"]
     for k in ("flexsat.environment.orbit.orbit_rv", "flexsat.environment.field.dipole_field_N",
               "flexsat.environment.torques.gravity_gradient_torque", "flexsat.dynamics.model._env_node",
-              "flexsat.dynamics.model._coulomb"):
+              "flexsat.dynamics.model._coulomb", "flexsat.dynamics.model._env_step_on",
+              "flexsat.dynamics.model._speed_gate_on"):
         assert k in dump, k
     assert "flexsat.dynamics.model.jitter_torque" not in dump
     assert "flexsat.dynamics.model.jitter_torque" in compiled["S2_jitter"]
@@ -156,3 +164,17 @@ def test_a_present_zero_feature_gives_the_bits_of_the_absent_one():
     np.testing.assert_array_equal(ya, yb[:n_common])
     np.testing.assert_array_equal(a.derivative(1.0, ya, tau), b.derivative(1.0, yb, tau)[:n_common])
     assert np.any(yb[n_common:] != 0.0)  # the wheel angles of the present imbalance did move
+
+
+def test_warmup_compiles_the_plant_types_of_reproduce_and_what_is_named():
+    """``flexsat warmup`` runs the runs of ``reproduce`` (three plant types: S0's, the paper's S1..S4 with the
+    Eq. 78 disturbance, and the quick variant's ideal wheels); other built-ins only when named."""
+    from flexsat.kernels import REPRODUCE_SCENARIOS, warmup_scenarios
+
+    default = warmup_scenarios()
+    assert set(REPRODUCE_SCENARIOS) <= set(default)
+    assert "S2_dump" not in default and "S2_jitter" not in default
+    types = {tuple(sorted(Plant.from_scenario(s).model.features())) for s in default.values()}
+    assert types == {("motor",), ("disturbance", "motor"), ("disturbance",)}
+    named = warmup_scenarios(0.1, ["S2_dump"])
+    assert list(named) == ["S2_dump"] and named["S2_dump"].sim.t_final == 0.1
