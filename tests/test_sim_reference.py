@@ -45,7 +45,7 @@ def reference_simulate(scenario, controller=None):
     rows = {k: [] for k in ("t", "sigma_BN", "omega_BN_B", "eta", "eta_dot", "h_w", "Omega", "i_a", "voltage",
                             "tau_cmd", "tau_w", "u_c", "u_c_raw", "u_delivered", "u_p", "v", "v_eff", "xi_hat", "d",
                             "H_N", "ledger_N", "H_norm", "E_kin", "E_pot", "E_mag", "P_elec", "T_env", "T_mtb",
-                            "B_B", "m_mtb", "theta_w", "T_jit")}
+                            "B_B", "m_mtb", "theta_w", "T_jit", "friction_stribeck")}
 
     def measure(x, switched):
         return Measurement(x[L.sigma].copy(), x[L.omega].copy(), x[L.eta].copy(), x[L.eta_dot].copy(),
@@ -81,6 +81,7 @@ def reference_simulate(scenario, controller=None):
                         v=out.v if out is not None else zero, v_eff=out.v_eff if out is not None else zero,
                         xi_hat=out.xi_hat if out is not None else zero,
                         theta_w=x[L.theta_w] if L.jitter else np.zeros(0),
+                        friction_stribeck=x[L.stribeck_flags] if L.stribeck else np.zeros(0),
                         T_jit=plant.jitter_torque(x) if L.jitter else np.zeros(0))
             for key, val in vals.items():
                 rows[key].append(np.array(val, dtype=float, copy=True))
