@@ -9,7 +9,9 @@ and the exclusive time (minus the nested compiles), and per kernel the number of
 signatures compiled, which flags specialisations that do not pay (the same kernel compiled for
 int and float arguments, C and A layouts, read-only arrays). The sum of the exclusive times is the
 compile share of the cold first run; the shares per module and the process CPU time follow (CPU
-time is the compile work whatever else shares the cores; wall times grow with the machine's load).
+time is the compile work whatever else shares the cores; wall times grow with the machine's load), and per
+scenario the plant's feature slots it compiled (each combination is a plant type of its own, docs/model.md §2.11:
+a second scenario with other features compiles the plant's kernels again).
 Not part of ``make bench`` (a cold compile of every kernel, about a minute on the 2-core machine).
 """
 
@@ -56,12 +58,17 @@ n_import = len(records)
 phases = {"import": {"wall_s": t_import, "compiles": n_import}}
 for name in sys.argv[1].split(","):
     scn = load_builtin(name)
-    scn = replace(scn, sim=replace(scn.sim, t_final=1.0))
+    scn = replace(scn, sim=replace(scn.sim, t_final=1.0, dt_log=min(scn.sim.dt_log, 1.0)))
     validate_scenario(scn)
     n0 = len(records)
     t0 = time.perf_counter()
     simulate(scn)
     phases[name] = {"wall_s": time.perf_counter() - t0, "compiles": len(records) - n0}
+    try:  # the plant type this scenario compiled: its feature slots (docs/model.md §2.11)
+        from flexsat.dynamics.plant import Plant
+        phases[name]["plant_features"] = sorted(Plant.from_scenario(scn).model.features())
+    except AttributeError:  # a flexsat before the plant's feature slots
+        pass
 import resource
 ru = resource.getrusage(resource.RUSAGE_SELF)
 print(json.dumps({"phases": phases, "records": records, "process_cpu_s": ru.ru_utime + ru.ru_stime}))
@@ -110,7 +117,8 @@ def format_table(out: dict) -> str:
         lines.append(f"  {mod:<56s} {t:8.2f}  ({100 * t / out['total_exclusive_s']:.0f} %)")
     lines.append(f"process CPU time {out['process_cpu_s']:.1f} s")
     for ph, v in out["phases"].items():
-        lines.append(f"phase {ph}: {v['wall_s']:.2f} s wall, {v['compiles']} compiles")
+        feats = f"; plant features {', '.join(v['plant_features']) or 'none'}" if "plant_features" in v else ""
+        lines.append(f"phase {ph}: {v['wall_s']:.2f} s wall, {v['compiles']} compiles{feats}")
     return "\n".join(lines)
 
 
