@@ -168,12 +168,14 @@ def test_a_present_zero_feature_gives_the_bits_of_the_absent_one():
 
 def test_warmup_compiles_the_plant_types_of_reproduce_and_what_is_named():
     """``flexsat warmup`` runs the runs of ``reproduce`` (three plant types: S0's, the paper's S1..S4 with the
-    Eq. 78 disturbance, and the quick variant's ideal wheels); other built-ins only when named."""
+    Eq. 78 disturbance, and the quick variant's ideal wheels) and the built-ins of those types; others only when
+    named."""
     from flexsat.kernels import REPRODUCE_SCENARIOS, warmup_scenarios
 
     default = warmup_scenarios()
     assert set(REPRODUCE_SCENARIOS) <= set(default)
     assert "S2_dump" not in default and "S2_jitter" not in default
+    assert "S2_planned" in default and "slew_sequence" in default  # same plant types: their guidance is warmed
     types = {tuple(sorted(Plant.from_scenario(s).model.features())) for s in default.values()}
     assert types == {("motor",), ("disturbance", "motor"), ("disturbance",)}
     named = warmup_scenarios(0.1, ["S2_dump"])

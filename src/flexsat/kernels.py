@@ -178,9 +178,10 @@ def warmup_scenarios(t_final: float = 0.05, scenarios=None) -> dict:
     Default (``scenarios`` None): the runs of ``flexsat reproduce``: the paper's scenarios S0, S1, S2, S3a, S3b, S4
     with the hybrid controller, S2 with the ESO off and S4 with the ref[17]-style baseline, plus S2 with the
     ideal actuator at 10 ms (``reproduce --quick``) and that case on estimates (modelled sensors,
-    ``navigation.mode = "estimated"``). The other built-in scenarios use plant features the paper's do not
-    (the environment, friction, a speed limit, the imbalance: docs/model.md §2.11), each a plant type of its own
-    and a compilation of its own: they are compiled on their first run, or here when named. ``scenarios``: names
+    ``navigation.mode = "estimated"``), and every other built-in scenario whose plant has the same features as
+    one of these (S2_planned, S2_shaped, slew_sequence: their guidance). The built-ins with other plant
+    features (the environment, friction, a speed limit, the imbalance: docs/model.md §2.11) are each a plant
+    type of its own and a compilation of its own: they are compiled on their first run, or here when named. ``scenarios``: names
     of built-in scenarios to run instead (each with the controller of its file)."""
     from flexsat.config import load_builtin
 
@@ -200,7 +201,21 @@ def warmup_scenarios(t_final: float = 0.05, scenarios=None) -> dict:
     # the controller on estimates (docs/navigation.md): sensors, MEKF, modal observer, compiled periods
     out["S2_estimated"] = replace(out["S2_ideal"], sensors=replace(s2.sensors, kind="modelled"),
                                   navigation=replace(s2.navigation, mode="estimated"))
+    # the other built-ins whose plant is of one of these types (guidance, tracking: their own controller kernels)
+    from flexsat.config import builtin_names
+    from flexsat.dynamics.plant import Plant
+
+    types = {_plant_type(Plant.from_scenario(scn)) for scn in out.values()}
+    for name in builtin_names():
+        scn = load_builtin(name)
+        if name not in out and _plant_type(Plant.from_scenario(scn)) in types:
+            out[name] = short(scn, kind="hybrid")
     return out
+
+
+def _plant_type(plant) -> tuple:
+    """The plant's feature slots (each combination is a compiled plant type of its own, docs/model.md §2.11)."""
+    return tuple(sorted(plant.model.features()))
 
 
 def warm_up(t_final: float = 0.05, scenarios=None) -> dict:
