@@ -66,17 +66,17 @@ from flexsat.dynamics.model import (
     N_ENV,
     N_EXT,
     RK4_BUFFER_ROWS,
-    derivative_into,
     diagnostics_into,
     disturbance_torque,
     environment_inputs_into,
     environment_into,
-    jitter_torque,
+    imbalance_torque,
     motor_voltage,
     piezo_input,
     rk4_advance,
     speed_gate_into,
     wheel_speed,
+    wheel_torques_into,
 )
 from flexsat.dynamics.plant import Plant
 from flexsat.guidance.tracking import TRACKING_SIZE, mrp_set_switched, tracking_error_into
@@ -503,7 +503,7 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row,
     if env_on:
         ext = np.empty(N_EXT)
         environment_inputs_into(t, mtb, m, ext)
-    derivative_into(t, x, taug, zero3, zero3, ext, m, xd)
+    wheel_torques_into(t, x, taug, m, xd)  # tau_w = h_w_dot of the derivative
     if env_on:
         env = np.empty(N_ENV)
         environment_into(t, x, mtb, m, env)
@@ -556,7 +556,7 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row,
             row[lay.T_mtb + i] = 0.0
             row[lay.B_B + i] = 0.0
     if m.jit_on:
-        T = jitter_torque(x, G, m.I_w, m.jit_A, m.jit_B, o_h, n - nw)
+        T = imbalance_torque(x, m, o_h, n - nw)
         for i in range(3):
             row[lay.T_jit + i] = T[i]
 
