@@ -133,7 +133,7 @@ def plant_state_point(plant: Plant, op: OperatingPoint) -> np.ndarray:
         raise ParameterError("analysis.Omega", f"needs {L.n_wheels} wheel speeds, got {Om.size}")
     x[L.h_w] = plant.I_w * Om
     if L.dc_motor:
-        x[L.i_a] = plant.model.b_hat * Om / plant.model.K_m
+        x[L.i_a] = plant.model.motor.b_hat * Om / plant.model.motor.K_m
     return x
 
 
@@ -186,13 +186,14 @@ def linearize_plant(plant: Plant, op: OperatingPoint = OperatingPoint()) -> Line
     Tx = np.zeros((n, nx))
     Tu = np.zeros((n, nu))
     if dc:
-        Tx[:, i_i:i_i + n] = m.K_m * np.diag(eff)
+        mot = m.motor
+        Tx[:, i_i:i_i + n] = mot.K_m * np.diag(eff)
         Tx -= m.b * Sh
-        rate = m.R_a / m.L_a + 1.0 / m.tau_c
+        rate = mot.R_a / mot.L_a + 1.0 / mot.tau_c
         # di/dt = rate ((tau_c + b_hat Omega)/K_m - i)
-        A[i_i:i_i + n] = rate * (m.b_hat / m.K_m) * Sh
+        A[i_i:i_i + n] = rate * (mot.b_hat / mot.K_m) * Sh
         A[i_i:i_i + n, i_i:i_i + n] -= rate * np.eye(n)
-        B[i_i:i_i + n, 0:n] = rate / m.K_m * np.eye(n)
+        B[i_i:i_i + n, 0:n] = rate / mot.K_m * np.eye(n)
     else:
         Tu[:, 0:n] = np.diag(eff)
         if m.fr_kind != 0:
