@@ -16,9 +16,10 @@ FORBIDDEN = {
     # the StructRef wrapper of the compiled boundary: the bottom floor, imports nothing of flexsat
     # the kernel cache key (numba locators keyed on import closures): imports nothing of flexsat
     "jit": ["handles", "workers", "signals", "blas", "attitude", "params", "config", "dynamics", "environment", "qp",
-            "guidance", "control", "navigation", "sim", "fused", "kernels", "metrics", "campaign", "report", "cli"],
+            "guidance", "control", "navigation", "loop", "sim", "fused", "kernels", "metrics", "campaign", "report",
+            "cli"],
     "handles": ["workers", "signals", "blas", "attitude", "params", "config", "dynamics", "environment", "qp",
-                "guidance", "control", "navigation", "sim", "fused", "kernels", "metrics", "campaign", "report",
+                "guidance", "control", "navigation", "loop", "sim", "fused", "kernels", "metrics", "campaign", "report",
                 "cli"],
     "workers": ["blas", "signals", "attitude", "params", "config", "dynamics", "control", "qp", "sim", "metrics",
                 "campaign", "report", "cli"],
@@ -27,16 +28,19 @@ FORBIDDEN = {
     "blas": ["attitude", "params", "config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "report", "cli"],
     "attitude": ["params", "config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "report", "cli"],
     "params": ["config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "report", "cli"],
-    "dynamics": ["control", "qp", "sim", "metrics", "campaign", "report", "cli", "config"],
+    "dynamics": ["control", "qp", "loop", "fused", "sim", "metrics", "campaign", "report", "cli", "config"],
     "environment": ["dynamics", "guidance", "control", "qp", "sim", "metrics", "campaign", "report", "cli", "config"],
-    "qp": ["dynamics", "control", "sim", "metrics", "campaign", "report", "cli", "config"],
-    "guidance": ["config", "dynamics", "qp", "control", "sim", "metrics", "campaign", "report", "cli"],
-    "control": ["sim", "metrics", "campaign", "report", "cli", "config"],
+    "qp": ["dynamics", "control", "loop", "fused", "sim", "metrics", "campaign", "report", "cli", "config"],
+    "guidance": ["config", "dynamics", "qp", "control", "loop", "fused", "sim", "metrics", "campaign", "report", "cli"],
+    "control": ["loop", "fused", "sim", "metrics", "campaign", "report", "cli", "config"],
     # sensor models (truth side, fed the truth state by sim) and estimators (flight software, nominal
     # parameters only): above dynamics, beside control, below sim
-    "navigation": ["control", "sim", "metrics", "campaign", "report", "cli", "config"],
+    "navigation": ["control", "loop", "fused", "sim", "metrics", "campaign", "report", "cli", "config"],
+    # the loop kernels (one period, the log layout, the reference grid): below both drivers of the loop
+    "loop": ["control", "navigation", "sim", "fused", "kernels", "metrics", "campaign", "report", "cli", "config"],
+    # the compiled periods: above the loop kernels and the controllers, below the Python driver
+    "fused": ["sim", "kernels", "metrics", "campaign", "report", "cli", "config"],
     "sim": ["campaign", "report", "cli"],
-    "fused": ["campaign", "report", "cli"],
     "kernels": ["campaign", "report", "cli"],
     "metrics": ["campaign", "report", "cli", "control"],
     "campaign": ["report", "cli"],

@@ -4,7 +4,7 @@ run in one compiled call instead of one Python iteration each (:func:`flexsat.si
 In such a period the Python loop only builds the measurement, calls
 :meth:`flexsat.control.hybrid.HybridController.update` (which runs the compiled LMPC step
 :func:`~flexsat.control.lmpc.lmpc_step_at_state` every ``t_s / dt_c`` updates and the compiled
-:func:`~flexsat.control.hybrid.inner_update`), and calls the compiled :func:`~flexsat.sim.loop_step`
+:func:`~flexsat.control.hybrid.inner_update`), and calls the compiled :func:`~flexsat.loop.loop_step`
 (and, on estimates, the compiled :func:`~flexsat.navigation.navigator.navigation_step` first).
 :func:`fused_periods` and :func:`fused_periods_nav` call the same kernels on the same arrays in the
 same order, so a run is bit-identical either way (``simulate(..., fused=False)`` is the reference,
@@ -24,7 +24,7 @@ from numba import njit
 from flexsat.control.hybrid import inner_update
 from flexsat.control.lmpc import lmpc_step_at_state
 from flexsat.navigation.navigator import navigation_step
-from flexsat.sim import loop_step
+from flexsat.loop import loop_step
 
 __all__ = ["fused_periods", "fused_periods_nav"]
 
@@ -37,7 +37,7 @@ def _hybrid_period(t, y_ctl, y, n_sub, k_ref, log_row, mtb, run, ctrl, v_real, r
     the controller's inner update on its measurement ``y_ctl`` (the truth ``y``, or the estimate) with
     :func:`flexsat.control.hybrid.inner_update` on the arrays :func:`flexsat.control.base.tracking_arrays`
     hands it, taken from the tracking block (with regulation it holds the same values as the attitude
-    and zeros), the robust variant's ``v_real = v_eff + xi_hat``, then :func:`~flexsat.sim.loop_step` with the truth
+    and zeros), the robust variant's ``v_real = v_eff + xi_hat``, then :func:`~flexsat.loop.loop_step` with the truth
     ``y`` as the previous measurement. Returns ``(packed output, next truth measurement, code)``."""
     m = run.payload.model
     nw = m.G.shape[1]

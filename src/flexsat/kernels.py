@@ -38,7 +38,7 @@ _PKG = Path(__file__).resolve().parent
 #: the loop step, the plant's RK4 (the derivative is inlined into it) and the QP kernel. The cache counts as cold when one of them
 #: has no fresh entry. ``tests/test_kernels.py`` checks that each names a cached numba dispatcher.
 KEY_KERNELS = (
-    ("sim.py", "loop_step"),
+    ("loop.py", "loop_step"),
     ("dynamics/model.py", "rk4_advance"),
     ("qp/active_set.py", "active_set_kernel"),
 )
