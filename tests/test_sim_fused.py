@@ -148,12 +148,33 @@ def test_a_divergence_inside_the_compiled_periods_is_reported_as_the_python_loop
     _assert_identical(a, b)
 
 
-def test_an_update_due_an_mpc_step_cannot_be_skipped():
+def test_the_compiled_periods_and_the_python_update_share_one_update_counter():
+    """The update number lives in the kernel's state (HybridKernelState.count): the compiled periods and
+    HybridController.update advance the same counter, one per period."""
     scn = _case("S2", 1.0)
     ctl = HybridController.from_scenario(scn)
-    res = simulate(scn, controller=ctl)  # the loop leaves the controller after its last update
+    res = simulate(scn, controller=ctl)
     assert res.status == "ok"
-    n = ctl._count
-    with pytest.raises(RuntimeError, match="skip an MPC step"):
-        ctl.advance_inner(ctl.ratio)
-    assert ctl._count == n
+    assert ctl.count == round(scn.sim.t_final / scn.controller.dt_c) + 1
+    ctl2 = HybridController.from_scenario(scn)
+    simulate(scn, controller=ctl2, fused=False)
+    assert ctl2.count == ctl.count
+
+
+def test_any_controller_with_a_compiled_update_runs_in_the_compiled_periods():
+    """Not the class but the protocol decides: a subclass of the hybrid (its compiled update inherited) runs its
+    periods compiled, with the numbers of the Python path."""
+    from flexsat.control.hybrid import hybrid_update
+
+    class Mine(HybridController):
+        pass
+
+    scn = _case("S2", 2.0)
+    ctl = Mine.from_scenario(scn)
+    assert ctl.compiled_update().kernel is hybrid_update
+    calls = []
+    update = ctl.update
+    ctl.update = lambda t, meas: (calls.append(t), update(t, meas))[1]
+    a = simulate(scn, controller=ctl)
+    assert len(calls) <= 3  # the first update and the last sample; the rest ran compiled
+    _assert_identical(a, simulate(scn, fused=False))

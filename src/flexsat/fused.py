@@ -1,19 +1,24 @@
-"""Compiled periods of the closed loop: the built-in hybrid controller's periods, MPC steps included,
-run in one compiled call instead of one Python iteration each (:func:`flexsat.sim.simulate`).
+"""Compiled periods of the closed loop: the periods of any controller with a compiled update
+(:mod:`flexsat.control.compiled`), its outer steps included, run in one compiled call instead of one Python
+iteration each (:func:`flexsat.sim.simulate`).
 
-In such a period the Python loop only builds the measurement, calls
-:meth:`flexsat.control.hybrid.HybridController.update` (which runs the compiled LMPC step
-:func:`~flexsat.control.lmpc.lmpc_step_at_state` every ``t_s / dt_c`` updates and the compiled
-:func:`~flexsat.control.hybrid.inner_update`), and calls the compiled :func:`~flexsat.loop.loop_step`
-(and, on estimates, the compiled :func:`~flexsat.navigation.navigator.navigation_step` first).
-:func:`fused_periods` and :func:`fused_periods_nav` call the same kernels on the same arrays in the
-same order, so a run is bit-identical either way (``simulate(..., fused=False)`` is the reference,
-``tests/test_sim_fused.py``); the MPC records go into a preallocated array (rows of
-:data:`~flexsat.control.lmpc.REC_SIZE`, :class:`~flexsat.control.lmpc.LMPCRun`) that the loop turns into
-the columns of ``SimResult.mpc``. The loop leaves them for whatever needs Python: a magnetorquer
-update, a switch of the MRP set (the controller's shadow-set handling), a used-up noise block, QP data
-the solver rejects (the Python path raises its error), an MPC step while the LMPC is not compiled
-(``record_qps``, another QP backend), the final sample or a stopped run.
+A period is the controller's compiled update (``controller_update``, the kernel of its
+:class:`~flexsat.control.compiled.CompiledUpdate`, on the views :func:`~flexsat.control.compiled.measurement_view`
+of the measurement) and the compiled :func:`~flexsat.loop.loop_step` (on estimates the compiled
+:func:`~flexsat.navigation.navigator.navigation_step` first): the kernels the Python driver calls for a
+controller's period, with the controller's update being the same kernel its Python ``update`` calls (the
+built-in hybrid: :func:`~flexsat.control.hybrid.hybrid_update`). The loop hands a period back to the Python
+driver for a magnetorquer update, a switch of the MRP set (the controller's shadow-set handling), a used-up
+noise block, an update the kernel returns ``UPDATE_PYTHON`` for (an MPC step while the LMPC is not compiled,
+QP data the solver rejected: the Python ``update`` raises its error), the final sample or a stopped run. The
+MPC records go into a preallocated array (rows of :data:`~flexsat.control.compiled.MPC_RECORD_FIELDS`) that
+the loop turns into the columns of ``SimResult.mpc``.
+
+One module per controller kernel: numba links the kernel a compiled function calls into that function's
+cache entry, so the periods of each kernel are their own functions. This file's functions call the built-in
+hybrid's kernel; :func:`periods_for` gives those of any other kernel from a copy of this file with the one
+import of ``controller_update`` replaced (written once into :func:`generated_dir`, named by a hash of the
+sources it depends on, so the copy and its numba cache entries are never stale; docs/model.md §8).
 """
 
 from __future__ import annotations
@@ -21,163 +26,204 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from flexsat.control.hybrid import inner_update
-from flexsat.control.lmpc import lmpc_step_at_state
+from flexsat.control.compiled import UPDATE_PYTHON, UPDATE_RECORDED, measurement_view
+from flexsat.control.hybrid import hybrid_update as controller_update
+from flexsat.loop import LOOP_STATUS_BIT, LOOP_STATUS_MASK, SWITCH_COUNT_MASK, loop_step
 from flexsat.navigation.navigator import navigation_step
-from flexsat.loop import loop_step
 
-__all__ = ["fused_periods", "fused_periods_nav"]
+__all__ = ["fused_periods", "fused_periods_nav", "periods_for", "generated_dir"]
 
 _JIT = dict(cache=True, error_model="numpy")
 
 
 @njit(**_JIT)
-def _hybrid_period(t, y_ctl, y, n_sub, k_ref, log_row, mtb, run, ctrl, v_real, robust):
-    """Period ``t = k dt_c`` of the hybrid controller without an MPC step, compiled (:func:`fused_periods`):
-    the controller's inner update on its measurement ``y_ctl`` (the truth ``y``, or the estimate) with
-    :func:`flexsat.control.hybrid.inner_update` on the arrays :func:`flexsat.control.base.tracking_arrays`
-    hands it, taken from the tracking block (with regulation it holds the same values as the attitude
-    and zeros), the robust variant's ``v_real = v_eff + xi_hat``, then :func:`~flexsat.loop.loop_step` with the truth
-    ``y`` as the previous measurement. Returns ``(packed output, next truth measurement, code)``."""
-    m = run.payload.model
-    nw = m.G.shape[1]
-    nm = m.delta.shape[0]
-    o_h = 6 + 2 * nm
-    o_e = o_h + 2 * nw
-    out = inner_update(ctrl, y_ctl[o_e:o_e + 3], y_ctl[3:6], y_ctl[6:6 + nm], y_ctl[6 + nm:o_h], y_ctl[o_h:o_h + nw],
-                       y_ctl[o_e + 6:o_e + 9], y_ctl[o_e + 9:o_e + 12])
-    if robust:
-        for i in range(3):
-            v_real[i] = out[nw + 9 + i] + out[nw + 12 + i]
-    y_next = np.empty(y.shape[0])
-    code = loop_step(t, out[0:nw], mtb, out[nw:nw + 3], out[nw + 3:nw + 6], out[nw + 6:nw + 9], out[nw + 9:nw + 12],
-                     out[nw + 12:nw + 15], log_row, n_sub, y, y_next, k_ref, run)
-    return out, y_next, code
+def _bad_output(tau):
+    for j in range(tau.shape[0]):
+        if not np.isfinite(tau[j]):
+            return True
+    return False
 
 
 @njit(**_JIT)
-def _hybrid_mpc(t, y_ctl, run, lrun, v_real, robust, recs, irec):
-    """The MPC step of :meth:`flexsat.control.hybrid.HybridController.update` at ``t``, compiled: ``v_prev``
-    (a copy of the robust variant's ``v_real`` or of the held ``v``),
-    :func:`~flexsat.control.lmpc.lmpc_step_at_state` on the measurement ``y_ctl`` (the arrays of
-    :func:`flexsat.control.base.tracking_arrays`, as :func:`_hybrid_period`), the new ``v`` held, the
-    record copied to row ``irec`` of ``recs``. Returns the step's input flags (0: done; otherwise
-    nothing was held or recorded)."""
-    p = run.payload
-    m, st = p.model, p.state
-    nw = m.G.shape[1]
-    nm = m.delta.shape[0]
-    o_h = 6 + 2 * nm
-    o_e = o_h + 2 * nw
-    v_prev = np.empty(3)
-    src = v_real if robust else st.v_hold
-    for i in range(3):
-        v_prev[i] = src[i]
-    flags = lmpc_step_at_state(lrun, t, m, y_ctl[o_e:o_e + 3], y_ctl[3:6], y_ctl[6:6 + nm], y_ctl[6 + nm:o_h],
-                               y_ctl[o_h:o_h + nw], v_prev, st.u_prev, st.eso, p.eso_on, y_ctl[o_e + 6:o_e + 9],
-                               y_ctl[o_e + 9:o_e + 12])
-    if flags == 0:
-        lp = lrun.payload
-        for i in range(3):
-            st.v_hold[i] = lp.v[i]
-        for i in range(recs.shape[1]):
-            recs[irec, i] = lp.rec[i]
-    return flags
+def fused_periods(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, state, out, check_out, recs, irec):
+    """Periods ``k0 .. k_stop - 1`` of the closed loop with truth feedback, in one compiled call: exactly what
+    :func:`~flexsat.sim.simulate`'s Python driver does in those periods (the same kernels in the same order),
+    when none of them has a magnetorquer update or the final sample (the caller chooses ``k_stop`` so) and the
+    measurement ``y`` of ``x_k0`` did not switch its MRP set.
 
-
-@njit(**_JIT)
-def fused_periods(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, ctrl, v_real, robust, lrun, count,
-                  ratio, mpc_ok, recs, irec):
-    """Periods ``k0 .. k_stop - 1`` of the closed loop with the built-in hybrid controller and truth
-    feedback, in one compiled call: exactly what :func:`simulate`'s Python loop of :func:`~flexsat.sim.simulate` does in those periods
-    when none of them has a magnetorquer update or the final sample (the caller chooses ``k_stop`` so),
-    and the measurement ``y`` of ``x_k0`` did not switch its MRP set (same kernels, same order, same
-    arithmetic: bit-identical; ``tests/test_sim_fused.py``).
-
-    ``j`` is the next log row (logged when ``k % log_every == 0``). The controller's update number of
-    period ``k0`` is ``count``; an update with ``count % ratio == 0`` starts with the MPC step
-    (:func:`_hybrid_mpc` on the :class:`~flexsat.control.lmpc.LMPCRun` handle ``lrun``, its record in row
-    ``irec`` of ``recs``, then ``irec + 1``); without ``mpc_ok`` the call stops before such a period.
-    Stops early after a period whose new state switched the regulated error's MRP set (the controller
-    handles a switch in Python) or is not finite / diverged, and before a period whose MPC step's QP
-    data the solver rejected (``mpc_err``: the caller runs it in Python). Returns ``(periods done, next
-    log row, shadow switches, last code of loop_step, last packed controller output, measurement of the
-    new state, next record row, mpc_err)``."""
+    ``j`` is the next log row (logged when ``k % log_every == 0``); ``state`` and ``out`` the controller's
+    kernel state and :class:`~flexsat.control.compiled.ControlArrays`; a record it writes goes into row ``irec``
+    of ``recs`` (then ``irec + 1``; a full array stops the call). With ``check_out`` (a user's kernel) a
+    non-finite wheel command stops the call after its period (``bad``). Stops early after a period whose new
+    state switched the regulated error's MRP set or is not finite / diverged, and before an update the kernel
+    hands back (``UPDATE_PYTHON``: ``handed``, the caller runs that period in Python). Returns ``(periods
+    done, next log row, shadow switches, last code of loop_step, measurement of the new state, next record
+    row, handed, bad)``."""
     n_sw = 0
     code = 0
-    out = np.empty(0)
-    mpc_err = False
+    bad = False
+    handed = False
+    nm = run.payload.model.delta.shape[0]
+    nw = out.tau_cmd.shape[0]
     k = k0
     while k < k_stop:
-        if (count + k - k0) % ratio == 0:
-            if not mpc_ok or irec >= recs.shape[0]:  # (a full record array: the Python path records it)
-                break
-            if _hybrid_mpc(k * dt_c, y, ctrl, lrun, v_real, robust, recs, irec) != 0:
-                mpc_err = True
-                break
+        if irec >= recs.shape[0]:
+            break
+        c = controller_update(state, k * dt_c, measurement_view(y, nm, nw, False), out, recs[irec])
+        if c == UPDATE_PYTHON:
+            handed = True
+            break
+        if c == UPDATE_RECORDED:
             irec += 1
         row = -1
         if k % log_every == 0:
             row = j
             j += 1
-        out, y, code = _hybrid_period(k * dt_c, y, y, n_sub, k + 1 if k < k_last else k_last, row, mtb, run, ctrl,
-                                      v_real, robust)
+        y_next = np.empty(y.shape[0])
+        code = loop_step(k * dt_c, out.tau_cmd, mtb, out.u_c, out.u_c_raw, out.v, out.v_eff, out.xi_hat, row,
+                         n_sub, y, y_next, k + 1 if k < k_last else k_last, run)
+        y = y_next
         k += 1
-        low = code & ((1 << 34) - 1)
-        n_sw += low & ((1 << 32) - 1)
-        if (low >> 32) != 0 or (code >> 34) != 0:
+        n_sw += code & SWITCH_COUNT_MASK
+        if check_out and _bad_output(out.tau_cmd):
+            bad = True
             break
-    return k - k0, j, n_sw, code, out, y, irec, mpc_err
+        if (code >> LOOP_STATUS_BIT) != 0:
+            break
+    return k - k0, j, n_sw, code, y, irec, handed, bad
 
 
 @njit(**_JIT)
-def fused_periods_nav(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, u_c, mtb, run, ctrl, v_real, robust,
-                      nav, lrun, count, ratio, mpc_ok, recs, irec):
-    """:func:`fused_periods` with the controller on estimates: each period starts with the navigation
-    step (:func:`flexsat.navigation.navigator.navigation_step` on the truth ``y`` and the previous
-    command ``u_c``, writing a fresh estimate) and the controller runs on the estimate. Also stops
-    after a period whose navigation step used up a noise block (the caller refills it), and *before*
-    the controller's update when the estimate switched its MRP set or the MPC step's QP data were
-    rejected: then the returned ``nav_done`` is true and the caller goes on with that period's update
-    (``mpc_err`` tells which). Returns ``(periods done, next log row, shadow switches, last code of
-    loop_step, last packed output, truth measurement, estimate, nav_done, refill, next record row,
-    mpc_err)``."""
+def fused_periods_nav(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, mtb, run, state, out, check_out,
+                      nav, recs, irec):
+    """:func:`fused_periods` with the controller on estimates: each period starts with the navigation step
+    (:func:`flexsat.navigation.navigator.navigation_step` on the truth ``y`` and the previous command
+    ``out.u_c``, writing a fresh estimate) and the controller runs on the estimate. Also stops after a period
+    whose navigation step used up a noise block (the caller refills it), and *before* the controller's update
+    when the estimate switched its MRP set or the kernel hands the update back: then the returned ``nav_done``
+    is true and the caller goes on with that period's update (``handed`` tells which). Returns ``(periods done,
+    next log row, shadow switches, last code of loop_step, truth measurement, estimate, nav_done, refill, next
+    record row, handed, bad)``."""
     n_sw = 0
     code = 0
-    out = np.empty(0)
-    nw = ctrl.payload.model.G.shape[1]
+    nm = run.payload.model.delta.shape[0]
+    nw = out.tau_cmd.shape[0]
     k = k0
     nav_done = False
     refill = False
-    mpc_err = False
+    handed = False
+    bad = False
     while k < k_stop:
-        due = (count + k - k0) % ratio == 0
-        if due and (not mpc_ok or irec >= recs.shape[0]):  # (a full record array: the Python path records it)
+        if irec >= recs.shape[0]:
             break
         row = -1
         if k % log_every == 0:
             row = j
         y_new = np.empty(y_est.shape[0])
-        c = navigation_step(k, y, u_c, k if k < k_last else k_last, y_est, y_new, row, nav)
+        c = navigation_step(k, y, out.u_c, k if k < k_last else k_last, y_est, y_new, row, nav)
         y_est = y_new
         refill = c > 1
         if (c & 1) == 1:
             nav_done = True
             break
-        if due:
-            if _hybrid_mpc(k * dt_c, y_est, ctrl, lrun, v_real, robust, recs, irec) != 0:
-                nav_done = True
-                mpc_err = True
-                break
+        u = controller_update(state, k * dt_c, measurement_view(y_est, nm, nw, False), out, recs[irec])
+        if u == UPDATE_PYTHON:
+            nav_done = True
+            handed = True
+            break
+        if u == UPDATE_RECORDED:
             irec += 1
         if row >= 0:
             j += 1
-        out, y, code = _hybrid_period(k * dt_c, y_est, y, n_sub, k + 1 if k < k_last else k_last, row, mtb, run,
-                                      ctrl, v_real, robust)
-        u_c = out[nw:nw + 3]
+        y_next = np.empty(y.shape[0])
+        code = loop_step(k * dt_c, out.tau_cmd, mtb, out.u_c, out.u_c_raw, out.v, out.v_eff, out.xi_hat, row,
+                         n_sub, y, y_next, k + 1 if k < k_last else k_last, run)
+        y = y_next
         k += 1
-        low = code & ((1 << 34) - 1)
-        n_sw += low & ((1 << 32) - 1)
-        if (low >> 32) != 0 or refill:
+        n_sw += code & SWITCH_COUNT_MASK
+        if check_out and _bad_output(out.tau_cmd):
+            bad = True
             break
-    return k - k0, j, n_sw, code, out, y, y_est, nav_done, refill, irec, mpc_err
+        if ((code >> LOOP_STATUS_BIT) & LOOP_STATUS_MASK) != 0 or refill:
+            break
+    return k - k0, j, n_sw, code, y, y_est, nav_done, refill, irec, handed, bad
+
+
+# ------------------------------------------------------------------------------------------------
+# the periods of other kernels: a copy of this file per kernel
+# ------------------------------------------------------------------------------------------------
+
+_THIS_IMPORT = "from flexsat.control.hybrid import hybrid_update as controller_update\n"
+_LOADED: dict = {}
+
+
+def generated_dir():
+    """The folder of the generated period modules: ``$FLEXSAT_PERIODS_DIR``, else ``flexsat-periods`` in
+    ``$NUMBA_CACHE_DIR`` if set, else in ``$XDG_CACHE_HOME`` (``~/.cache``)."""
+    import os
+    from pathlib import Path
+
+    d = os.environ.get("FLEXSAT_PERIODS_DIR", "").strip()
+    if d:
+        return Path(d)
+    base = os.environ.get("NUMBA_CACHE_DIR", "").strip() or os.environ.get("XDG_CACHE_HOME", "").strip()
+    return Path(base or Path.home() / ".cache") / "flexsat-periods"
+
+
+def _source_stamp(module) -> str:
+    """The stamp of the kernel's module: flexsat's import-closure stamp for a flexsat module, else the SHA-256 of
+    the module's file and of the flexsat closure of this file (what the copy imports besides the kernel)."""
+    import hashlib
+    from pathlib import Path
+
+    from flexsat import jit
+
+    f = Path(getattr(module, "__file__", "") or "")
+    if f.is_file() and jit._in_package(f):
+        return jit.closure_stamp(f.resolve())
+    return hashlib.sha256(f.read_bytes() if f.is_file() else repr(module).encode()).hexdigest()
+
+
+def periods_for(kernel):
+    """``(fused_periods, fused_periods_nav)`` calling ``kernel`` as the controller's update: this module's own
+    for the built-in hybrid's kernel, else those of a generated copy of this file (imported, and written first
+    if absent) whose name hashes this file's import closure, the kernel's module's sources and its name."""
+    if kernel is controller_update:
+        return fused_periods, fused_periods_nav
+    import hashlib
+    import importlib.util
+    import os
+    import sys
+    from pathlib import Path
+
+    from flexsat import jit
+
+    py = getattr(kernel, "py_func", None)
+    mod_name, name = getattr(py, "__module__", None), getattr(py, "__name__", None)
+    module = sys.modules.get(mod_name) if mod_name else None
+    if py is None or module is None or getattr(module, name, None) is not kernel:
+        raise TypeError(f"a compiled update must be a module-level numba @njit function, got {kernel!r}")
+    key = (mod_name, name)
+    if key in _LOADED:
+        return _LOADED[key]
+    this = Path(__file__).resolve()
+    src = this.read_text(encoding="utf-8")
+    stamps = f"{jit.closure_stamp(this)} {_source_stamp(module)} {mod_name}:{name}"
+    digest = hashlib.sha256(stamps.encode()).hexdigest()[:16]
+    text = (f"# generated by flexsat.fused.periods_for: the compiled periods of {mod_name}:{name} (do not edit)\n"
+            f"# stamps: {stamps}\n" + src.replace(_THIS_IMPORT, f"from {mod_name} import {name} as controller_update\n"))
+    safe = "".join(ch if ch.isalnum() else "_" for ch in f"{mod_name}_{name}")[:80]
+    folder = generated_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"flexsat_periods_{safe}_{digest}.py"
+    if not path.is_file() or path.read_text(encoding="utf-8") != text:
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    gen_name = path.stem
+    spec = importlib.util.spec_from_file_location(gen_name, path)
+    gen = importlib.util.module_from_spec(spec)
+    sys.modules[gen_name] = gen
+    spec.loader.exec_module(gen)
+    _LOADED[key] = (gen.fused_periods, gen.fused_periods_nav)
+    return _LOADED[key]

@@ -38,19 +38,45 @@ from flexsat.dynamics.model import (
 )
 from flexsat.guidance.tracking import TRACKING_SIZE, mrp_set_switched, tracking_error_into
 
-__all__ = ["DIVERGED_TURN_PER_STEP", "LOGGED_SIGNALS", "LogLayout", "log_layout", "ReferenceGrid", "measure_error",
+__all__ = ["DIVERGED_TURN_PER_STEP", "LOOP_OK", "LOOP_NONFINITE", "LOOP_DIVERGED", "LOOP_STATUS_NAMES",
+           "SWITCH_COUNT_MASK", "LOOP_STATUS_BIT", "LOOP_STATUS_MASK", "ERROR_SWITCH_BIT", "LoopCode",
+           "loop_code_fields", "LOGGED_SIGNALS", "LogLayout", "log_layout", "ReferenceGrid", "measure_error",
            "log_sample", "ERROR_BLOCK", "LoopRun", "loop_step", "attitude_columns"]
 
 #: A run has diverged when the hub turns more than this per RK4 step (``|omega| dt``, rad): the fixed
 #: step no longer resolves the motion, so nothing after that point means anything.
 DIVERGED_TURN_PER_STEP = 0.5
 
-# status codes of loop_step (bits 32-33 of its return value; the low bits count shadow switches,
-# bit 34 is the switch of the regulated error's MRP set)
-_LOOP_OK, _LOOP_NONFINITE, _LOOP_DIVERGED = 0, 1, 2
-_LOOP_STATUS = {_LOOP_NONFINITE: "nonfinite", _LOOP_DIVERGED: "diverged"}
-_SWITCH_MASK = (1 << 32) - 1
-_ERROR_SWITCH_BIT = 34
+# The code loop_step returns (one integer: a tuple would cost a boxing per call from Python), by name:
+# ``code & SWITCH_COUNT_MASK`` the shadow-set switches of its RK4 steps, ``(code >> LOOP_STATUS_BIT) &
+# LOOP_STATUS_MASK`` the status of the new state (LOOP_OK, LOOP_NONFINITE, LOOP_DIVERGED) and ``code >>
+# ERROR_SWITCH_BIT`` whether the regulated error switched its MRP set (loop_code_fields splits it in Python).
+LOOP_OK, LOOP_NONFINITE, LOOP_DIVERGED = 0, 1, 2
+#: The run status of each loop status but LOOP_OK (:data:`flexsat.sim.STATUSES`).
+LOOP_STATUS_NAMES = {LOOP_NONFINITE: "nonfinite", LOOP_DIVERGED: "diverged"}
+SWITCH_COUNT_MASK = (1 << 32) - 1
+LOOP_STATUS_BIT = 32
+LOOP_STATUS_MASK = 3
+ERROR_SWITCH_BIT = 34
+_LOOP_OK, _LOOP_NONFINITE, _LOOP_DIVERGED = LOOP_OK, LOOP_NONFINITE, LOOP_DIVERGED
+_LOOP_STATUS = LOOP_STATUS_NAMES
+_SWITCH_MASK = SWITCH_COUNT_MASK
+_ERROR_SWITCH_BIT = ERROR_SWITCH_BIT
+
+
+class LoopCode(NamedTuple):
+    """The fields of :func:`loop_step`'s code: ``switches`` (shadow-set switches of the RK4 steps),
+    ``status`` (:data:`LOOP_OK`, :data:`LOOP_NONFINITE`, :data:`LOOP_DIVERGED`), ``error_switched``."""
+
+    switches: int
+    status: int
+    error_switched: bool
+
+
+def loop_code_fields(code: int) -> LoopCode:
+    """The :class:`LoopCode` of a code of :func:`loop_step`."""
+    return LoopCode(code & SWITCH_COUNT_MASK, (code >> LOOP_STATUS_BIT) & LOOP_STATUS_MASK,
+                    (code >> ERROR_SWITCH_BIT) != 0)
 
 _JIT = dict(cache=True, error_model="numpy")
 
@@ -273,14 +299,14 @@ def loop_step(t, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, y_pre
     if n_sub > 0:
         zero3 = np.zeros(3)
         nsw = rk4_advance(t, x, dt, n_sub, tau, zero3, zero3, mtb, m, buf)
-    status = 0
+    status = LOOP_OK
     for i in range(n):
         if not np.isfinite(x[i]):
-            status = 1
+            status = LOOP_NONFINITE
     if status == 0:
         ww = x[3] * x[3] + x[4] * x[4] + x[5] * x[5]
         if ww * dt * dt > DIVERGED_TURN_PER_STEP * DIVERGED_TURN_PER_STEP:
-            status = 2
+            status = LOOP_DIVERGED
     o_h = 6 + 2 * nm
     for i in range(o_h + nw):
         y[i] = x[i]
@@ -290,7 +316,7 @@ def loop_step(t, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, y_pre
     sw = measure_error(x, ref, k_ref, y_prev, y, o_e)
     if not ref.on:
         sw = nsw > 0
-    return nsw + (status << 32) + ((1 if sw else 0) << 34)
+    return nsw + (status << LOOP_STATUS_BIT) + ((1 if sw else 0) << ERROR_SWITCH_BIT)
 
 
 @njit(**_JIT)

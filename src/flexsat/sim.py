@@ -64,6 +64,8 @@ from flexsat.loop import (
     DIVERGED_TURN_PER_STEP,
     ERROR_BLOCK,
     LOGGED_SIGNALS,
+    LOOP_STATUS_BIT,
+    LOOP_STATUS_MASK,
     LogLayout,
     LoopRun,
     ReferenceGrid,
@@ -750,21 +752,31 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
         empty = np.empty
         convert = None  # decided on the first output: pass its arrays as they are, or convert them every period
         low_bits = (1 << _ERROR_SWITCH_BIT) - 1  # switch count and status of loop_step's return value
+        fused_periods = fused_periods_nav = c_state = c_out = c_check = None
         switched = False
-        # the built-in hybrid controller's periods (MPC steps included when its LMPC is compiled) run compiled,
-        # several per call (flexsat.fused: the same kernels in the same order, bit-identical to this loop's own path)
-        from flexsat.control.hybrid import HybridController  # (the controllers' floor; at import it compiles the QP)
-
-        fused = fused_ok and type(controller) is HybridController
-        mpc_log, n_rec = None, 0  # the MPC records written by the compiled periods (rows of lmpc.REC_SIZE)
+        # a controller with a compiled update (flexsat.control.compiled: the built-in hybrid, a user's kernel) runs
+        # its periods compiled, several per call (flexsat.fused: its kernel and the loop's, in this loop's order)
+        compiled = getattr(controller, "compiled_update", None) if fused_ok and controller is not None else None
+        compiled = compiled() if compiled is not None else None
+        fused = compiled is not None
+        mpc_log, n_rec = None, 0  # the MPC records written by the compiled periods (rows of MPC_RECORD_FIELDS)
         if fused:
-            from flexsat.control.lmpc import REC_SIZE
-            from flexsat.fused import fused_periods, fused_periods_nav
+            from flexsat.control.compiled import MPC_RECORD_FIELDS, control_arrays
+            from flexsat.fused import periods_for
 
-            ctrl_run, lmpc_run, v_real, robust, ratio, mpc_ok = controller.compiled_periods()
-            mpc_log = np.empty((n_inner // ratio + 2, REC_SIZE))
+            if user:
+                try:  # the user's kernel: a module-level numba function (the copy of the periods imports it)
+                    fused_periods, fused_periods_nav = periods_for(compiled.kernel)
+                except TypeError as exc:
+                    raise _UserStop("controller_error", f"the controller {who}: compiled_update() {exc}", 0.0) \
+                        from None
+            else:
+                fused_periods, fused_periods_nav = periods_for(compiled.kernel)
+            every = int(compiled.record_every)
+            mpc_log = np.empty(((n_inner // every + 2) if every > 0 else 1, len(MPC_RECORD_FIELDS)))
+            c_state, c_out, c_check = compiled.state, control_arrays(nw), bool(compiled.user)
         nav_done = False  # the navigation step of period k already ran inside fused_periods_nav
-        python_next = False  # period k runs in Python (its MPC step's QP data were rejected: the error is raised there)
+        python_next = False  # period k runs in Python (the kernel handed its update back: UPDATE_PYTHON)
         while k < n_inner:
             if guard.hits:  # Ctrl-C: stop at this period boundary (the state and the log are those of period k)
                 status = "interrupted"
@@ -773,37 +785,57 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
                 break
             k += 1
             if (fused and not switched and not nav_done and not python_next and 0 < k < n_inner
-                    and (mpc_ok or k % ratio != 0) and (manager is None or k % mm_every != 0)):
-                k_stop = n_inner if mpc_ok else min(n_inner, k + ratio - k % ratio)
+                    and (manager is None or k % mm_every != 0)):
+                k_stop = n_inner
                 if manager is not None:
                     k_stop = min(k_stop, k + mm_every - k % mm_every)
                 k_stop = min(k_stop, k + chunk)  # back to Python every CHUNK_WALL_S or so: Ctrl-C is handled there
-                mpc_err = False
+                handed = bad = False
                 t_chunk = time.perf_counter()
-                if nav is None:
-                    done, j, nsw, code, out_pack, y, n_rec1, mpc_err = fused_periods(
-                        k, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, ctrl_run, v_real, robust, lmpc_run,
-                        controller._count, ratio, mpc_ok, mpc_log, n_rec)
-                else:
-                    done, j, nsw, code, out_pack, y, y_est, nav_done, refill, n_rec1, mpc_err = fused_periods_nav(
-                        k, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, ctl[0], mtb, run, ctrl_run, v_real,
-                        robust, nav.run, lmpc_run, controller._count, ratio, mpc_ok, mpc_log, n_rec)
-                    if refill:
-                        nav.refill()
+                try:
+                    if nav is None:
+                        done, j, nsw, code, y, n_rec1, handed, bad = fused_periods(
+                            k, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, c_state, c_out, c_check,
+                            mpc_log, n_rec)
+                    else:
+                        c_out.u_c[:] = ctl[0]  # the last command, the navigation step's input (then the kernel's)
+                        done, j, nsw, code, y, y_est, nav_done, refill, n_rec1, handed, bad = fused_periods_nav(
+                            k, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, mtb, run, c_state, c_out, c_check,
+                            nav.run, mpc_log, n_rec)
+                        if refill:
+                            nav.refill()
+                except Exception as exc:  # a user's kernel raised (numba: an explicit raise, a bounds check)
+                    if not user:
+                        raise
+                    raise _UserStop("controller_error", f"the controller {who}: its compiled update in the periods "
+                                                        f"from t = {k * dt_c:.6g} s raised {_exc_line(exc)}",
+                                    k * dt_c) from None
                 if done == k_stop - k and done == chunk:  # a full chunk: adapt its length to the wall-time aim
                     wall = time.perf_counter() - t_chunk
                     chunk = max(16, min(1 << 20, int(chunk * CHUNK_WALL_S / max(wall, 1e-6))))
                 if n_rec1 > n_rec:
                     mpc_rows.append((n_rec, n_rec1))
                     n_rec = n_rec1
-                python_next = mpc_err
+                python_next = handed and nav is None
                 if done:
-                    controller.advance_inner(done, mpc=mpc_ok)
-                    tau, ctl = out_pack[0:nw], (out_pack[nw:nw + 3], out_pack[nw + 3:nw + 6], out_pack[nw + 6:nw + 9],
-                                                out_pack[nw + 9:nw + 12], out_pack[nw + 12:nw + 15])
-                    n_switches += nsw
+                    tau, ctl = c_out.tau_cmd.copy(), (c_out.u_c.copy(), c_out.u_c_raw.copy(), c_out.v.copy(),
+                                                      c_out.v_eff.copy(), c_out.xi_hat.copy())
+                    n_switches += nsw & _SWITCH_MASK
                     switched = (code >> _ERROR_SWITCH_BIT) > 0
-                    status_code = (code & low_bits) >> 32
+                    status_code = (code >> LOOP_STATUS_BIT) & LOOP_STATUS_MASK
+                    if bad:  # the user's kernel returned a non-finite wheel command: as the Python path reports it
+                        k += done - 1
+                        t = k * dt_c
+                        status = "nonfinite"
+                        i_bad = int(np.flatnonzero(~np.isfinite(tau))[0])
+                        bad_signal = f"taucmd{i_bad + 1} (the controller's wheel command)"
+                        t_stop = t + dt_c
+                        message = (f"the controller {who}: update(t = {t:.6g} s) returned a non-finite wheel command "
+                                   f"(taucmd{i_bad + 1} = {float(tau[i_bad])!r}); the run stopped at t = "
+                                   f"{t_stop:.6g} s; the log stops at t = {(j - 1) * log_every * dt_c:.6g} s "
+                                   "(partial output)")
+                        log.info("%s: %s", scenario.name, message)
+                        break
                     if status_code:
                         k += done - 1
                         t = k * dt_c
@@ -812,7 +844,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
                         break
                 k += done
                 if nav_done:
-                    switched = not mpc_err  # the estimate switched its MRP set (else: the step's data were rejected)
+                    switched = not handed  # the estimate switched its MRP set (else: the kernel handed the update)
                 else:
                     k -= 1
                     continue
@@ -941,14 +973,15 @@ MPC_COLUMNS = ("t", "status", "iterations", "active_set_size", "branch", "solve_
 
 def _mpc_columns(rows, log=None) -> dict:
     """The columns of :attr:`SimResult.mpc` from the run's records in order: :class:`MPCRecord` objects
-    (the Python path) and ``(start, stop)`` row ranges of ``log``, the compiled periods' records
-    (:data:`flexsat.control.lmpc.REC_SIZE` columns ``[t, status code, iterations, n_active, branch,
-    solve_time, V, lyapunov_active]``; every entry a float holding the record's value exactly)."""
+    (the Python path) and ``(start, stop)`` row ranges of ``log``, the compiled periods' records (the columns
+    :data:`flexsat.control.compiled.MPC_RECORD_FIELDS`, read by name through
+    :data:`~flexsat.control.compiled.REC`; every entry a float holding the record's value exactly)."""
     if not rows:
         out = {k: np.zeros(0) for k in MPC_COLUMNS}
         out["status"] = np.zeros(0, dtype=str)
         return out
     if any(type(r) is tuple for r in rows):
+        from flexsat.control.compiled import REC
         from flexsat.qp.active_set import STATUS_CODES
 
         parts, status = [], []
@@ -956,16 +989,21 @@ def _mpc_columns(rows, log=None) -> dict:
             if type(r) is tuple:
                 blk = log[r[0]:r[1]]
                 parts.append(blk)
-                status.extend(STATUS_CODES[int(c)] for c in blk[:, 1])
+                status.extend(STATUS_CODES[int(c)] for c in blk[:, REC.status])
             else:
-                parts.append(np.array([[r.t, 0.0, r.iterations, r.active_set_size, r.branch, r.solve_time, r.V,
-                                        1.0 if r.lyapunov_active else 0.0]], dtype=float))
+                row = np.zeros((1, len(REC)))
+                for name, value in (("t", r.t), ("iterations", r.iterations), ("active_set_size", r.active_set_size),
+                                    ("branch", r.branch), ("solve_time", r.solve_time), ("V", r.V),
+                                    ("lyapunov_active", 1.0 if r.lyapunov_active else 0.0)):
+                    row[0, getattr(REC, name)] = value
+                parts.append(row)
                 status.append(str(r.status))
         M = np.concatenate(parts)
         return dict(
-            t=M[:, 0].copy(), status=np.array(status, dtype=str), iterations=M[:, 2].astype(np.int64),
-            active_set_size=M[:, 3].astype(np.int64), branch=M[:, 4].astype(np.int64), solve_time=M[:, 5].copy(),
-            V=M[:, 6].copy(), lyapunov_active=M[:, 7] != 0.0,
+            t=M[:, REC.t].copy(), status=np.array(status, dtype=str), iterations=M[:, REC.iterations].astype(np.int64),
+            active_set_size=M[:, REC.active_set_size].astype(np.int64), branch=M[:, REC.branch].astype(np.int64),
+            solve_time=M[:, REC.solve_time].copy(), V=M[:, REC.V].copy(),
+            lyapunov_active=M[:, REC.lyapunov_active] != 0.0,
         )
     return dict(
         t=np.array([r.t for r in rows], float),

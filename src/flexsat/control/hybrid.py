@@ -65,19 +65,28 @@ from flexsat.control.base import (
     ControlOutput,
     Measurement,
     ResolvedKernels,
+    make_control_output,
     pack_output,
     resolve_kernel,
-    split_output,
     tracking_arrays,
+)
+from flexsat.control.compiled import (
+    UPDATE_OK,
+    UPDATE_PYTHON,
+    UPDATE_RECORDED,
+    CompiledUpdate,
+    control_arrays,
+    measurement_arrays_of,
 )
 from flexsat.control.eso import ESO_STATE_SIZE, eso_estimate, eso_parameters, eso_reset, eso_step
 from flexsat.control.fbl import NominalModel, fbl_tracking_terms, matvec
-from flexsat.control.lmpc import LMPC, braking_authority, discretize
+from flexsat.control.lmpc import LMPC, REC_SIZE, braking_authority, discretize, lmpc_step_at_state
 from flexsat.handles import make_handle
 from flexsat.control.mpc_core import cost_matrices, prediction_matrices
 from flexsat.params import ControllerConfig, ParameterError, Piezo, Spacecraft, Wheels, integer_multiple
 
-__all__ = ["HybridController", "HybridRun", "HybridState", "inner_update", "mpc_ratio", "small_signal_loop",
+__all__ = ["HybridController", "HybridRun", "HybridState", "HybridKernelState", "inner_update", "hybrid_update",
+           "hybrid_inner", "mpc_ratio", "small_signal_loop",
            "small_signal_radius", "unconstrained_mpc_gain"]
 
 
@@ -248,6 +257,84 @@ def inner_update(run, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B):
     return pack_output(tau, u_c, u_raw, state.v_hold, v_eff, xi, u_p)
 
 
+class HybridKernelState(NamedTuple):
+    """The state of the hybrid's compiled update (:func:`hybrid_update`), passed as one
+    :class:`~flexsat.handles.RunHandle`: the inner update's :class:`HybridRun` handle ``inner``, the LMPC's
+    :class:`~flexsat.control.lmpc.LMPCRun` handle ``lmpc``, the robust variant's realised virtual input
+    ``v_real`` (3,) and switch ``robust``, the inner updates per MPC step ``ratio``, whether the MPC step runs
+    compiled ``mpc_compiled`` (:attr:`LMPC.compiled <flexsat.control.lmpc.LMPC.compiled>`) and the update
+    counter ``count`` (1,) int64 (the first update after ``reset`` is number 0; an MPC step every ``ratio``)."""
+
+    inner: object
+    lmpc: object
+    v_real: np.ndarray
+    robust: bool
+    ratio: int
+    mpc_compiled: bool
+    count: np.ndarray
+
+
+@njit(cache=True)
+def hybrid_inner(h, meas, out):
+    """The inner update of :func:`hybrid_update` (no MPC step): :func:`inner_update` on the tracking error of
+    ``meas`` (a :class:`~flexsat.control.compiled.MeasurementArrays`), its outputs written into ``out`` (a
+    :class:`~flexsat.control.compiled.ControlArrays`), the robust variant's ``v_real = v_eff + xi_hat`` and the
+    update counter advanced."""
+    p = h.payload
+    r = inner_update(p.inner, meas.sigma_BR, meas.omega_BN_B, meas.eta, meas.eta_dot, meas.h_w, meas.omega_RN_B,
+                     meas.domega_RN_B)
+    nw = out.tau_cmd.shape[0]
+    for j in range(nw):
+        out.tau_cmd[j] = r[j]
+    for i in range(3):
+        out.u_c[i] = r[nw + i]
+        out.u_c_raw[i] = r[nw + 3 + i]
+        out.v[i] = r[nw + 6 + i]
+        out.v_eff[i] = r[nw + 9 + i]
+        out.xi_hat[i] = r[nw + 12 + i]
+        out.u_p[i] = r[nw + 15 + i]
+    if p.robust:
+        for i in range(3):
+            p.v_real[i] = out.v_eff[i] + out.xi_hat[i]
+    p.count[0] += 1
+    return UPDATE_OK
+
+
+@njit(cache=True)
+def hybrid_update(h, t, meas, out, rec):
+    """The hybrid controller's update (module docstring) as one compiled call, the one implementation that
+    :meth:`HybridController.update` and the closed loop's compiled periods (:mod:`flexsat.fused`) run: every
+    ``ratio``-th update first the MPC step (:func:`~flexsat.control.lmpc.lmpc_step_at_state` from ``v_prev``, a
+    copy of the robust variant's ``v_real`` or of the held ``v``; the new ``v`` held, the step's record copied
+    into ``rec``), then :func:`hybrid_inner`. ``h`` is the :class:`HybridKernelState` handle; the calling
+    convention is that of :mod:`flexsat.control.compiled`. Returns ``UPDATE_RECORDED`` after an MPC step,
+    ``UPDATE_OK`` without one, and ``UPDATE_PYTHON`` (nothing but the QP buffers changed) when the step is due but
+    cannot run here: the LMPC is not compiled (``record_qps``, another QP backend), or the solver rejected the
+    QP data (its input flags in the LMPC's ``info[8]``; the Python ``update`` raises the solver's error)."""
+    p = h.payload
+    due = p.count[0] % p.ratio == 0
+    if due:
+        if not p.mpc_compiled:
+            return UPDATE_PYTHON
+        ip = p.inner.payload
+        st = ip.state
+        v_prev = np.empty(3)
+        src = p.v_real if p.robust else st.v_hold
+        for i in range(3):
+            v_prev[i] = src[i]
+        flags = lmpc_step_at_state(p.lmpc, t, ip.model, meas.sigma_BR, meas.omega_BN_B, meas.eta, meas.eta_dot,
+                                   meas.h_w, v_prev, st.u_prev, st.eso, ip.eso_on, meas.omega_RN_B, meas.domega_RN_B)
+        if flags != 0:
+            return UPDATE_PYTHON
+        lp = p.lmpc.payload
+        for i in range(3):
+            st.v_hold[i] = lp.v[i]
+        for i in range(REC_SIZE):
+            rec[i] = lp.rec[i]
+    hybrid_inner(h, meas, out)
+    return UPDATE_RECORDED if due else UPDATE_OK
+
+
 class HybridController(ResolvedKernels):
     """LMPC + FBL + cascade ESO (+ piezo) controller of the paper, as fixed by the spec.
 
@@ -285,8 +372,9 @@ class HybridController(ResolvedKernels):
         self.ratio = mpc_ratio(float(config.t_s), float(config.dt_c))
         self._state = HybridState(eso=np.zeros(ESO_STATE_SIZE), u_prev=np.zeros(3), v_hold=np.zeros(3))
         self._nw = self.model.n_wheels
+        self._counter = np.zeros(1, dtype=np.int64)  # the update number (HybridKernelState.count)
+        self._rec = np.zeros(REC_SIZE)  # the record row of the Python update's compiled call
         self._resolve_kernels()
-        self._count = 0
         self._ready = False
 
     @classmethod
@@ -316,37 +404,30 @@ class HybridController(ResolvedKernels):
     def _resolve_kernels(self) -> None:
         """The inner update's entry point (:func:`~flexsat.control.base.resolve_kernel`) and its run handle
         (:class:`HybridRun`; a handle does not pickle, so it is rebuilt here as the entry points are)."""
-        N, n = self.model.n_modes, self.model.n_wheels
         self._k_run = make_handle(HybridRun(self.model.data, self.eso, self.eso_on, self._state))
-        self._k_inner = resolve_kernel(inner_update, self._k_run, np.zeros(3), np.zeros(3), np.zeros(N),
-                                       np.zeros(N), np.zeros(n), np.zeros(3), np.zeros(3))
+        self._k_state = make_handle(HybridKernelState(self._k_run, self.lmpc.handle, self._v_real, self._robust,
+                                                      self.ratio, self.lmpc.compiled, self._counter))
+        self._k_update = None  # resolved on the first update (it needs the measurement's types)
+        self._k_inner = None
 
     _arrays = staticmethod(tracking_arrays)
 
-    def compiled_periods(self):
-        """``(run handle, LMPC handle, v_real, robust, ratio, mpc_ok)``: what the closed loop's compiled
-        periods (:func:`flexsat.fused.fused_periods`) need to do this controller's updates themselves: the
-        :class:`HybridRun` handle, the LMPC's :class:`~flexsat.control.lmpc.LMPCRun` handle (its step is
-        :func:`~flexsat.control.lmpc.lmpc_step_at_state`, the one :meth:`update` runs), the robust
-        variant's realised virtual input (written in place), whether the variant is robust, the inner
-        updates per MPC step, and whether the compiled periods may run the MPC steps too
-        (:attr:`LMPC.compiled <flexsat.control.lmpc.LMPC.compiled>`: not while recording QPs or with
-        another QP backend). The loop then calls :meth:`advance_inner` with the number of updates it did."""
-        return self._k_run, self.lmpc.handle, self._v_real, self._robust, self.ratio, self.lmpc.compiled
+    def compiled_update(self) -> CompiledUpdate:
+        """The compiled update (:mod:`flexsat.control.compiled`): :func:`hybrid_update` on the
+        :class:`HybridKernelState` handle, one record per MPC step. :meth:`update` calls the same kernel; the
+        closed loop's compiled periods call it in place of :meth:`update` between the periods it hands back."""
+        if self._k_state_compiled != self.lmpc.compiled:  # record_qps was set after the build: a fresh handle
+            self._resolve_kernels()
+        return CompiledUpdate(hybrid_update, self._k_state, self.ratio, False)
 
-    def advance_inner(self, n: int, *, mpc: bool = False) -> None:
-        """Count ``n`` updates done by the compiled loop (:meth:`compiled_periods`): inner updates only
-        (``mpc`` false: none of them may have been due an MPC step), or with the MPC steps due among them
-        (``mpc`` true, a compiled LMPC only)."""
-        if not self._ready:
-            raise RuntimeError("HybridController.advance_inner called before reset")
-        c = self._count
-        if mpc:
-            if not self.lmpc.compiled:
-                raise RuntimeError("advance_inner(mpc=True) needs the compiled LMPC step (no record_qps, own solver)")
-        elif (c % self.ratio) == 0 or (c % self.ratio) + n > self.ratio:
-            raise RuntimeError(f"advance_inner({n}) at update {c} would skip an MPC step (every {self.ratio})")
-        self._count = c + n
+    @property
+    def _k_state_compiled(self) -> bool:
+        return self._k_state.payload.mpc_compiled
+
+    @property
+    def count(self) -> int:
+        """The number of updates since :meth:`reset` (the compiled periods count theirs in the same counter)."""
+        return int(self._counter[0])
 
     @property
     def xi_hat(self) -> np.ndarray:
@@ -377,7 +458,9 @@ class HybridController(ResolvedKernels):
         eso_reset(st.eso, ydot, np.zeros(3))
         st.v_hold[:] = E
         self._v_real[:] = E
-        self._count = 0
+        self._counter[0] = 0
+        if self._k_state_compiled != self.lmpc.compiled:
+            self._resolve_kernels()
         self.lmpc.reset()
         self._ready = True
 
@@ -400,22 +483,32 @@ class HybridController(ResolvedKernels):
         self.lmpc.invalidate_warm_start()
 
     def update(self, t: float, meas: Measurement) -> ControlOutput:
-        """One inner update (and the MPC step every ``ratio`` calls); see the module docstring."""
+        """One inner update (and the MPC step every ``ratio`` calls); see the module docstring: the shadow
+        switch here, then the compiled :func:`hybrid_update` (the Python MPC step of
+        :meth:`LMPC.step_at_state <flexsat.control.lmpc.LMPC.step_at_state>` and :func:`hybrid_inner` where the
+        LMPC is not compiled)."""
         if not self._ready:
             raise RuntimeError("HybridController.update called before reset")
-        arr = self._arrays(meas)
         if meas.switched:
-            self._on_switch(arr)
+            self._on_switch(self._arrays(meas))
+        ma = measurement_arrays_of(meas)
+        out = control_arrays(self._nw)
+        if self._k_update is None:
+            self._k_update = resolve_kernel(hybrid_update, self._k_state, float(t), ma, out, self._rec)
+        code = self._k_update(self._k_state, float(t), ma, out, self._rec)
         rec = None
-        st = self._state
-        data = self.model.data
-        if self._count % self.ratio == 0:
+        if code == UPDATE_RECORDED:
+            rec = self.lmpc._compiled_result(0, t, self.lmpc.lyap.z.copy())[1]
+        elif code == UPDATE_PYTHON:
+            if self.lmpc.compiled:  # the solver rejected the QP data: its error
+                self.lmpc._compiled_result(int(self.lmpc._run.info[8]), t, self.lmpc.lyap.z.copy())
+            st = self._state
             v_prev = self._v_real.copy() if self._robust else st.v_hold.copy()
-            v, rec = self.lmpc.step_at_state(t, data, *arr[:5], v_prev, st.u_prev, st.eso, self.eso_on,
-                                             arr[5], arr[6])
+            v, rec = self.lmpc.step_at_state(t, self.model.data, ma.sigma_BR, ma.omega_BN_B, ma.eta, ma.eta_dot,
+                                             ma.h_w, v_prev, st.u_prev, st.eso, self.eso_on, ma.omega_RN_B,
+                                             ma.domega_RN_B)
             st.v_hold[:] = v
-        self._count += 1
-        out = split_output(self._k_inner(self._k_run, *arr), self._nw, rec)
-        if self._robust:
-            np.add(out.v_eff, out.xi_hat, out=self._v_real)
-        return out
+            if self._k_inner is None:
+                self._k_inner = resolve_kernel(hybrid_inner, self._k_state, ma, out)
+            self._k_inner(self._k_state, ma, out)
+        return make_control_output(out.tau_cmd, out.u_c, out.u_c_raw, out.v, out.v_eff, out.xi_hat, out.u_p, rec)
