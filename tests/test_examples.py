@@ -26,6 +26,10 @@ EXAMPLES = [
     ("own_controller.py", ["--quick"],
      [r"PD from Python: +final attitude error [\d.]+ deg after 10 s",
       r"PD from scenario file: final attitude error [\d.]+ deg \(same trajectory: True\)"]),
+    ("own_compiled_controller.py", ["--quick"],
+     [r"compiled PD in the compiled periods: [\d.]+ s wall for 10 s \(ok\), final attitude error [\d.]+ deg",
+      r"compiled PD through its Python update: [\d.]+ s wall \(same trajectory: True\)",
+      r"Python PD \(examples/own_controller.py\): [\d.]+ s wall"]),
     ("campaign_user_controller.py", ["--quick"],
      [r"^4 rows in [\d.]+ s$", r"hybrid +ok 2/2", r"own_pd +ok 2/2"]),
 ]

@@ -732,7 +732,8 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
                                  omega_BR_B=om, omega_RN_B=z, domega_RN_B=z, **checked)
         return meas
 
-    builtin = controller is not None and type(controller).__module__.startswith("flexsat.control.")
+    builtin = (controller is not None and type(controller).__module__.startswith("flexsat.control.")
+               and not getattr(controller, "user_code", False))  # (a CompiledController runs the user's kernel)
     user = controller is not None and not builtin  # a user's controller: every call guarded (_Guard)
     who = _controller_name(scenario, controller) if user else ""
     guard = _Guard(controller_timeout() if user else 0.0)

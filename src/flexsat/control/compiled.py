@@ -157,6 +157,9 @@ class CompiledController:
     reset : optional ``reset(state, t0, meas)`` in Python (e.g. zero the memory arrays); default: nothing.
     """
 
+    #: The closed loop guards it as a user's controller (its calls, its output, its kernel's exceptions).
+    user_code = True
+
     def __init__(self, kernel, state, n_wheels: int, reset=None):
         self.kernel, self.state, self.n_wheels, self._reset = kernel, state, int(n_wheels), reset
 
