@@ -28,7 +28,7 @@ from flexsat.sim import build_controller, simulate
 
 from .common import clock, s2_variant, stats_s
 
-__all__ = ["run", "first_call"]
+__all__ = ["run", "first_call", "controllers"]
 
 _FIRST_CALL_SCRIPT = r"""
 import json, time
@@ -147,5 +147,47 @@ def run(*, t_final: float = 100.0, reps: int = 5, cold_compile: bool = True) -> 
             split={"wall_s": wall_split, "controller_s": proxy.time_s, "simulator_s": wall_split - proxy.time_s,
                    "inner_periods": int(round(t_final / scn.controller.dt_c)) + 1},
         )
+    out["controllers"] = controllers(t_final=t_final, reps=reps)
     out["first_call"] = first_call(cold=cold_compile)
+    return out
+
+
+def controllers(*, t_final: float = 100.0, reps: int = 5) -> dict:
+    """The S2 loop (dc_motor wheels, RK4 at 1 ms) with each kind of controller, interleaved, after a warm-up run
+    each: the built-in hybrid, the ref[17]-style baseline, the compiled MRP PD of
+    ``examples/own_compiled_controller.py`` (its update inside the compiled periods) and the Python PD of
+    ``examples/own_controller.py`` (one Python call per update). Reports each median wall time and its ratio to
+    the hybrid's (docs/controllers.md quotes them)."""
+    import sys
+    from dataclasses import replace
+    from pathlib import Path
+
+    examples = str(Path(__file__).resolve().parents[1] / "examples")
+    if examples not in sys.path:
+        sys.path.insert(0, examples)
+    import own_compiled_controller
+    import own_controller
+
+    base = s2_variant(actuator="dc_motor", t_final=t_final)
+    kinds = {
+        "hybrid": (base, lambda: None),
+        "baseline": (replace(base, controller=replace(base.controller, kind="baseline")), lambda: None),
+        "compiled_pd": (base, lambda: own_compiled_controller.build(base)),
+        "python_pd": (base, lambda: own_controller.MrpPD.from_scenario(base)),
+    }
+    for scn, make in kinds.values():  # warm-up: compilation / cache loading excluded
+        simulate(replace(scn, sim=replace(scn.sim, t_final=min(1.0, t_final))), controller=make())
+    walls = {k: [] for k in kinds}
+    for _ in range(reps):
+        for k, (scn, make) in kinds.items():
+            ctl = make()
+            t0 = clock()
+            res = simulate(scn, controller=ctl)
+            walls[k].append(clock() - t0)
+            if res.status != "ok":
+                walls[k][-1] = float("nan")
+    out = {k: stats_s(v) for k, v in walls.items()}
+    h = out["hybrid"]["median_s"]
+    for k in out:
+        out[k]["ratio_to_hybrid"] = out[k]["median_s"] / h
     return out

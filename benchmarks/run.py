@@ -175,6 +175,11 @@ def format_table(results: dict) -> str:
             L.append(f"    {k:<9} dt = {c['dt']:g}: median {c['median_s']:.3f} s  min {c['min_s']:.3f} s  "
                      f"p95 {c['p95_s']:.3f} s  real-time x{c['real_time_factor']:.0f}  "
                      f"(controller {sp['controller_s']:.3f} s + simulator {sp['simulator_s']:.3f} s)")
+        cc = r.get("controllers")
+        if cc:
+            L.append("    by controller (dc_motor, medians; ratio to the hybrid's):")
+            for k, c in cc.items():
+                L.append(f"      {k:<12} {c['median_s']:.3f} s  min {c['min_s']:.3f} s  x{c['ratio_to_hybrid']:.2f}")
         fc = r["first_call"]
         L.append("    first run in a fresh process (1 s S2, then 1 s S4, then S2 again), cold vs warm numba cache:")
         for k in ("cold_cache", "warm_cache"):

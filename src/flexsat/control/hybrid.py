@@ -66,7 +66,6 @@ from flexsat.control.base import (
     Measurement,
     ResolvedKernels,
     make_control_output,
-    pack_output,
     resolve_kernel,
     tracking_arrays,
 )
@@ -223,16 +222,15 @@ class HybridRun(NamedTuple):
 
 
 @njit(cache=True)
-def inner_update(run, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B):
+def inner_update(run, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B, out):
     """The inner update (module docstring) as one compiled call, on the tracking error: ``sigma`` is
     ``sigma_BR``, ``omega`` the body rate, ``omega_RN_B``, ``domega_RN_B`` the reference
     feed-forward (:func:`~flexsat.control.fbl.fbl_tracking_terms`; zero when regulating).
 
     ``run`` is the :class:`~flexsat.handles.RunHandle` of the controller's :class:`HybridRun`: the
     model ``model``, the ESO gains ``eso`` and switch ``eso_on``, the state ``state``, updated in
-    place (ESO propagated, ``u_prev <- u_c``). Returns one fresh array
-    ``[tau_cmd (n) | u_c | u_c_raw | v | v_eff | xi_hat | u_p]`` (one array: boxing seven would cost
-    about 4 us per call), split into :class:`~flexsat.control.base.ControlOutput` by :func:`~flexsat.control.base.split_output`.
+    place (ESO propagated, ``u_prev <- u_c``). Writes ``tau_cmd``, ``u_c``, ``u_c_raw``, ``v``, ``v_eff``,
+    ``xi_hat`` and ``u_p`` into ``out`` (a :class:`~flexsat.control.compiled.ControlArrays`, the named outputs).
     """
     p = run.payload
     model, eso, eso_on, state = p.model, p.eso, p.eso_on, p.state
@@ -254,7 +252,16 @@ def inner_update(run, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B):
         eso_step(state.eso, ydot, v_eff, eso)
     for k in range(3):
         state.u_prev[k] = u_c[k]
-    return pack_output(tau, u_c, u_raw, state.v_hold, v_eff, xi, u_p)
+    nw = tau.shape[0]
+    for j in range(nw):
+        out.tau_cmd[j] = tau[j]
+    for k in range(3):
+        out.u_c[k] = u_c[k]
+        out.u_c_raw[k] = u_raw[k]
+        out.v[k] = state.v_hold[k]
+        out.v_eff[k] = v_eff[k]
+        out.xi_hat[k] = xi[k]
+        out.u_p[k] = u_p[k]
 
 
 class HybridKernelState(NamedTuple):
@@ -281,18 +288,8 @@ def hybrid_inner(h, meas, out):
     :class:`~flexsat.control.compiled.ControlArrays`), the robust variant's ``v_real = v_eff + xi_hat`` and the
     update counter advanced."""
     p = h.payload
-    r = inner_update(p.inner, meas.sigma_BR, meas.omega_BN_B, meas.eta, meas.eta_dot, meas.h_w, meas.omega_RN_B,
-                     meas.domega_RN_B)
-    nw = out.tau_cmd.shape[0]
-    for j in range(nw):
-        out.tau_cmd[j] = r[j]
-    for i in range(3):
-        out.u_c[i] = r[nw + i]
-        out.u_c_raw[i] = r[nw + 3 + i]
-        out.v[i] = r[nw + 6 + i]
-        out.v_eff[i] = r[nw + 9 + i]
-        out.xi_hat[i] = r[nw + 12 + i]
-        out.u_p[i] = r[nw + 15 + i]
+    inner_update(p.inner, meas.sigma_BR, meas.omega_BN_B, meas.eta, meas.eta_dot, meas.h_w, meas.omega_RN_B,
+                 meas.domega_RN_B, out)
     if p.robust:
         for i in range(3):
             p.v_real[i] = out.v_eff[i] + out.xi_hat[i]
