@@ -88,14 +88,6 @@ def test_mpc_memory_is_the_realised_input_in_the_robust_variant(variant):
     inside the torque box, so the inner loop saturates when ``xi_hat`` moves between MPC steps (as when the
     ESO picks up a fault): here the ESO's ``z2`` is pushed by 0.05 mid-period."""
     ctl = _controller(variant)
-    seen = []
-    step = ctl.lmpc.step_at_state
-
-    def spy(t, model, sigma, omega, eta, eta_dot, h_w, v_prev, *rest):
-        seen.append((v_prev.copy(), ctl.v_hold))
-        return step(t, model, sigma, omega, eta, eta_dot, h_w, v_prev, *rest)
-
-    ctl.lmpc.step_at_state = spy
     rng = np.random.default_rng(2)
     ms = [_meas([0.4, -0.3, 0.2] + rng.normal(0, 1e-3, 3), [0.02, 0.0, -0.01] + rng.normal(0, 1e-3, 3))
           for _ in range(25)]
@@ -106,9 +98,10 @@ def test_mpc_memory_is_the_realised_input_in_the_robust_variant(variant):
             ctl._state.eso[3:6] += 0.05  # z2 (control/eso.py layout [z1 | z2 | s1 | s2])
         if k % ctl.ratio == 0 and k > 0:
             expect_real = last.v_eff + last.xi_hat
+        v_hold = ctl.v_hold  # (the held v before this update's MPC step)
         out = ctl.update(0.01 * k, m)
         if k % ctl.ratio == 0 and k > 0:
-            v_prev, v_hold = seen[-1]
+            v_prev = ctl.mpc_v_prev  # what the step planned from
             assert np.max(np.abs(expect_real - v_hold)) > 1e-6  # saturated: realised != held
             assert_close_to_signal(v_prev, expect_real if variant == "robust" else v_hold, IDENTITY_RTOL, "v_prev")
         last = out

@@ -269,8 +269,9 @@ class HybridKernelState(NamedTuple):
     :class:`~flexsat.handles.RunHandle`: the inner update's :class:`HybridRun` handle ``inner``, the LMPC's
     :class:`~flexsat.control.lmpc.LMPCRun` handle ``lmpc``, the robust variant's realised virtual input
     ``v_real`` (3,) and switch ``robust``, the inner updates per MPC step ``ratio``, whether the MPC step runs
-    compiled ``mpc_compiled`` (:attr:`LMPC.compiled <flexsat.control.lmpc.LMPC.compiled>`) and the update
-    counter ``count`` (1,) int64 (the first update after ``reset`` is number 0; an MPC step every ``ratio``)."""
+    compiled ``mpc_compiled`` (:attr:`LMPC.compiled <flexsat.control.lmpc.LMPC.compiled>`), the update
+    counter ``count`` (1,) int64 (the first update after ``reset`` is number 0; an MPC step every ``ratio``) and
+    ``v_prev`` (3,), the MPC memory of the last step (``v_real`` or the held ``v``, as the step got it)."""
 
     inner: object
     lmpc: object
@@ -279,6 +280,7 @@ class HybridKernelState(NamedTuple):
     ratio: int
     mpc_compiled: bool
     count: np.ndarray
+    v_prev: np.ndarray
 
 
 @njit(cache=True)
@@ -315,7 +317,7 @@ def hybrid_update(h, t, meas, out, rec):
             return UPDATE_PYTHON
         ip = p.inner.payload
         st = ip.state
-        v_prev = np.empty(3)
+        v_prev = p.v_prev
         src = p.v_real if p.robust else st.v_hold
         for i in range(3):
             v_prev[i] = src[i]
@@ -370,6 +372,7 @@ class HybridController(ResolvedKernels):
         self._state = HybridState(eso=np.zeros(ESO_STATE_SIZE), u_prev=np.zeros(3), v_hold=np.zeros(3))
         self._nw = self.model.n_wheels
         self._counter = np.zeros(1, dtype=np.int64)  # the update number (HybridKernelState.count)
+        self._v_prev = np.zeros(3)  # the MPC memory of the last step (HybridKernelState.v_prev)
         self._rec = np.zeros(REC_SIZE)  # the record row of the Python update's compiled call
         self._resolve_kernels()
         self._ready = False
@@ -403,7 +406,7 @@ class HybridController(ResolvedKernels):
         (:class:`HybridRun`; a handle does not pickle, so it is rebuilt here as the entry points are)."""
         self._k_run = make_handle(HybridRun(self.model.data, self.eso, self.eso_on, self._state))
         self._k_state = make_handle(HybridKernelState(self._k_run, self.lmpc.handle, self._v_real, self._robust,
-                                                      self.ratio, self.lmpc.compiled, self._counter))
+                                                      self.ratio, self.lmpc.compiled, self._counter, self._v_prev))
         self._k_update = None  # resolved on the first update (it needs the measurement's types)
         self._k_inner = None
 
@@ -420,6 +423,12 @@ class HybridController(ResolvedKernels):
     @property
     def _k_state_compiled(self) -> bool:
         return self._k_state.payload.mpc_compiled
+
+    @property
+    def mpc_v_prev(self) -> np.ndarray:
+        """The MPC memory ``v_prev`` the last MPC step planned its increment from (a copy): the robust variant's
+        realised ``v_real``, the paper's held ``v``."""
+        return self._v_prev.copy()
 
     @property
     def count(self) -> int:
@@ -500,7 +509,8 @@ class HybridController(ResolvedKernels):
             if self.lmpc.compiled:  # the solver rejected the QP data: its error
                 self.lmpc._compiled_result(int(self.lmpc._run.info[8]), t, self.lmpc.lyap.z.copy())
             st = self._state
-            v_prev = self._v_real.copy() if self._robust else st.v_hold.copy()
+            self._v_prev[:] = self._v_real if self._robust else st.v_hold
+            v_prev = self._v_prev.copy()
             v, rec = self.lmpc.step_at_state(t, self.model.data, ma.sigma_BR, ma.omega_BN_B, ma.eta, ma.eta_dot,
                                              ma.h_w, v_prev, st.u_prev, st.eso, self.eso_on, ma.omega_RN_B,
                                              ma.domega_RN_B)
