@@ -87,3 +87,12 @@ def test_the_controller_of_the_docs_is_the_example_and_it_runs():
     res = simulate(scn, controller=ns["MrpPD"].from_scenario(scn, omega_n=0.1))
     assert res.success and res.att_error_deg[-1] < 0.5 * res.att_error_deg[0]
     assert np.all(np.abs(res.tau_cmd) <= scn.wheels.tau_max)
+
+
+def test_the_compiled_controller_of_the_docs_is_the_example():
+    text = (REPO / "docs" / "controllers.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```python\n(.*?)```", text, re.DOTALL)
+    (block,) = [b for b in blocks if "def pd_update" in b]
+    example = (EXAMPLES_DIR / "own_compiled_controller.py").read_text(encoding="utf-8")
+    code = block[block.index("class PDState"):].strip()
+    assert code in example, "docs/controllers.md and examples/own_compiled_controller.py disagree on pd_update"
