@@ -104,7 +104,7 @@ from flexsat.control.mpc_core import (
 from flexsat.handles import make_handle
 from flexsat.params import ControllerConfig, ParameterError
 from flexsat.qp import WarmStart
-from flexsat.qp.active_set import INFO_SIZE, STATUS_CODES, ActiveSetSolver, _raise_input_flags, active_set_kernel
+from flexsat.qp.active_set import INFO_SIZE, STATUS_CODES, ActiveSetSolver, _raise_input_flags, certified_solve
 from flexsat.qp.timing import monotonic_ns
 
 __all__ = [
@@ -443,33 +443,14 @@ REC_SIZE = 8
 
 @njit(cache=True)
 def _certified_solve(p, f, A, b, rs, x0, use_x0, W0):
-    """The certified active-set solve of :meth:`flexsat.qp.active_set.ActiveSetSolver.solve`, compiled: the
-    same :func:`~flexsat.qp.active_set.active_set_kernel` calls on the same data (a warm solve that ends
-    uncertified, status 2 or 3, solved again cold; a status-3 verdict refined once from its own point and
-    working set), the iterations of all summed in ``p.info[1]``. Returns the kernel's input flags
-    (``info[8]``; 0: solved)."""
+    """:func:`~flexsat.qp.active_set.certified_solve` on the workspace of the :class:`LMPCRun` payload ``p``
+    (the one compiled door to the QP, as :meth:`flexsat.qp.active_set.ActiveSetSolver.solve`). Returns the
+    kernel's input flags (0: solved)."""
     n = f.shape[0]
     m = b.shape[0]
     mi = p.max_iter if p.max_iter > 0 else 10 * (n + m)
-    x, lam, active, info = p.x, p.lam, p.active, p.info
-    active_set_kernel(p.Hdata, f, A, b, rs, x0, use_x0, W0, p.params, mi, x, lam, active, info, p.fw, p.fm, p.iw)
-    if info[0] >= 2.0 and info[8] == 0.0 and (use_x0 or W0.shape[0] > 0):
-        it_warm = info[1]
-        active_set_kernel(p.Hdata, f, A, b, rs, p.x0_none, False, W0[:0], p.params, mi, x, lam, active, info,
-                          p.fw, p.fm, p.iw)
-        info[1] += it_warm
-    if info[0] == 3.0 and info[8] == 0.0:
-        it_first = info[1]
-        q = int(info[2])
-        x_ref, w_ref = p.x_ref, p.w_ref
-        for i in range(n):
-            x_ref[i] = x[i]
-        for i in range(q):
-            w_ref[i] = active[i]
-        active_set_kernel(p.Hdata, f, A, b, rs, x_ref, True, w_ref[:q], p.params, mi, x, lam, active, info,
-                          p.fw, p.fm, p.iw)
-        info[1] += it_first
-    return int(info[8])
+    return certified_solve(p.Hdata, f, A, b, rs, x0, use_x0, W0, p.params, mi, p.x, p.lam, p.active, p.info, p.fw,
+                           p.fm, p.iw, p.x0_none, p.x_ref, p.w_ref)
 
 
 @njit(cache=True)

@@ -151,6 +151,7 @@ from flexsat.qp.problem import QPSolution, WarmStart, _as_matrix, check_qp_data
 __all__ = [
     "ActiveSetSolver",
     "active_set_kernel",
+    "certified_solve",
     "factor_hessian",
     "stack_hessian",
     "make_workspace",
@@ -1185,6 +1186,43 @@ _F8 = np.dtype(np.float64)
 _I8 = np.dtype(np.int64)
 
 
+CERTIFIED_SIGNATURE = (
+    "int64(float64[:, :, ::1], float64[::1], float64[:, ::1], float64[::1], int64[:, ::1], float64[::1], boolean,"
+    " int64[::1], float64[::1], int64, float64[::1], float64[::1], int64[::1], float64[::1], float64[::1],"
+    " float64[:, ::1], int64[::1], float64[::1], float64[::1], int64[::1])"
+)
+
+
+@njit(CERTIFIED_SIGNATURE, cache=True)
+def certified_solve(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw, x0_none,
+                    x_ref, w_ref):
+    """The certified solve (module docstring, "Certified verdicts"): the one compiled door to the QP, which
+    :meth:`ActiveSetSolver.solve` and the MPC steps (:mod:`flexsat.control.lmpc`) call. The arguments of
+    :func:`active_set_kernel` (the workspace ``Hdata, params, fw, fm, iw`` and the outputs ``x, lam, active,
+    info``), then ``x0_none`` (n,) zeros (the start of a cold solve) and ``x_ref`` (n,), ``w_ref`` (n,) int64, the
+    refinement's scratch. A warm solve that ends uncertified (status 2 or 3) is solved again cold; a status-3
+    verdict is refined once from its own point and working set; ``info[1]`` sums the iterations of all.
+    Returns the kernel's input flags (``info[8]``; 0: the data were accepted)."""
+    n = f.shape[0]
+    active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw)
+    if info[0] >= 2.0 and info[8] == 0.0 and (use_x0 or W0.shape[0] > 0):
+        it_warm = info[1]
+        active_set_kernel(Hdata, f, A, b, rs, x0_none, False, W0[:0], params, max_iter, x, lam, active, info,
+                          fw, fm, iw)
+        info[1] += it_warm
+    if info[0] == 3.0 and info[8] == 0.0:
+        it_first = info[1]
+        q = int(info[2])
+        for i in range(n):
+            x_ref[i] = x[i]
+        for i in range(q):
+            w_ref[i] = active[i]
+        active_set_kernel(Hdata, f, A, b, rs, x_ref, True, w_ref[:q], params, max_iter, x, lam, active, info,
+                          fw, fm, iw)
+        info[1] += it_first
+    return int(info[8])
+
+
 def _c_float(name, value, n):
     """``value`` as a writeable C-contiguous float64 ``(n,)`` array (slow path of ``solve``)."""
     try:
@@ -1267,6 +1305,8 @@ class ActiveSetSolver:
         self._converting = False
         self._info = np.zeros(INFO_SIZE)
         self._x0 = np.zeros(self.n)
+        self._x_ref = np.zeros(self.n)  # the refinement's scratch (certified_solve)
+        self._w_ref = np.zeros(self.n, dtype=np.int64)
         self._ensure(0)
 
     def _ensure(self, m):
@@ -1345,36 +1385,15 @@ class ActiveSetSolver:
         lam = _empty(m)
         active = _empty(n, _I8)
         max_iter = self.max_iter
-        try:
-            active_set_kernel(
-                Hdata, f, A, b, rs, x0, use_x0, W0, params, 10 * (n + m) if max_iter is None else max_iter,
-                x, lam, active, info, fw, fm, iw,
-            )
+        try:  # the certified solve (warm, cold again if uncertified, one refinement): the one compiled door
+            certified_solve(Hdata, f, A, b, rs, x0, use_x0, W0, params, 10 * (n + m) if max_iter is None else max_iter,
+                            x, lam, active, info, fw, fm, iw, x0_none, self._x_ref, self._w_ref)
         except TypeError:
-            # the dispatcher found another type than KERNEL_SIGNATURE's (float32, a read-only f, ...;
+            # the dispatcher found another type than CERTIFIED_SIGNATURE's (float32, a read-only f, ...;
             # slow: numba explains the mismatch first); converted inputs cannot fail this way again
             if self._converting:
                 raise
             return self._solve_converted(f, A, b, warm, row_support)
-        if info[0] >= 2.0 and info[8] == 0.0 and (use_x0 or W0.shape[0] > 0):
-            # a warm start never changes the verdict: an uncertified warm solve is solved again cold
-            # ("Certified verdicts" in the module docstring); the iterations of both count
-            it_warm = info[1]
-            active_set_kernel(
-                Hdata, f, A, b, rs, x0_none, False, _EMPTY_INT, params,
-                10 * (n + m) if max_iter is None else max_iter, x, lam, active, info, fw, fm, iw,
-            )
-            info[1] += it_warm
-        if info[0] == 3.0 and info[8] == 0.0:
-            # an uncertified verdict (cold, or cold again): one refinement pass from its own point and
-            # working set; a certified result of it cannot contradict any other certified verdict
-            it_first = info[1]
-            x_ref, w_ref = x.copy(), active[: int(info[2])].copy()
-            active_set_kernel(
-                Hdata, f, A, b, rs, x_ref, True, w_ref, params,
-                10 * (n + m) if max_iter is None else max_iter, x, lam, active, info, fw, fm, iw,
-            )
-            info[1] += it_first
         st, its, q, primal, dual, comp, gap, _, flags = info.tolist()
         if flags != 0.0:
             if flags == 8.0:  # inconsistent shapes: the converting path names the offending argument
