@@ -178,3 +178,27 @@ def test_any_controller_with_a_compiled_update_runs_in_the_compiled_periods():
     a = simulate(scn, controller=ctl)
     assert len(calls) <= 3  # the first update and the last sample; the rest ran compiled
     _assert_identical(a, simulate(scn, fused=False))
+
+
+@pytest.mark.parametrize("record_qps", [False, True])
+def test_the_baseline_runs_its_compiled_update_in_the_compiled_periods(record_qps):
+    """The ref[17]-style baseline offers a compiled update too (baseline_update: the kinematic MPC's outer step,
+    certified solve included, and the SMC): its periods run compiled with the numbers of its Python update; with
+    ``record_qps`` its outer steps go back to the Python step (the QPs recorded), same numbers."""
+    from flexsat.control.baseline_smc import BaselineController, baseline_update
+
+    scn = _case("S4", 6.0)
+    scn = replace(scn, controller=replace(scn.controller, kind="baseline"))
+    validate_scenario(scn)
+    ctl = BaselineController.from_scenario(scn, record_qps=record_qps)
+    assert ctl.compiled_update().kernel is baseline_update
+    calls = []
+    update = ctl.update
+    ctl.update = lambda t, meas: (calls.append(t), update(t, meas))[1]
+    a = simulate(scn, controller=ctl)
+    assert a.status == "ok" and a.mpc["t"].size == round(scn.sim.t_final / scn.baseline.t_s) + 1
+    n_out = a.mpc["t"].size if record_qps else 0
+    assert len(calls) <= 3 + n_out  # the first update, the last sample (and the recorded outer steps)
+    if record_qps:
+        assert len(ctl.recorded_qps) >= n_out  # every outer step's QP, recorded by the Python step
+    _assert_identical(a, simulate(scn, fused=False))

@@ -88,6 +88,7 @@ from flexsat.control.base import (
     ControlOutput,
     Measurement,
     ResolvedKernels,
+    make_control_output,
     make_mpc_record,
     pack_output,
     resolve_kernel,
@@ -95,6 +96,15 @@ from flexsat.control.base import (
     tracking_arrays,
 )
 from flexsat.control.fbl import NominalModel, fbl_tracking_terms, matvec
+from flexsat.control.compiled import (
+    REC,
+    UPDATE_OK,
+    UPDATE_PYTHON,
+    UPDATE_RECORDED,
+    CompiledUpdate,
+    control_arrays,
+    measurement_arrays_of,
+)
 from flexsat.control.hybrid import mpc_ratio
 from flexsat.control.mpc_core import (
     CondensedMPC,
@@ -103,8 +113,12 @@ from flexsat.control.mpc_core import (
     fill_move_bounds,
     fill_move_rows,
     prediction_matrices,
+    shift_warm_start_into,
 )
 from flexsat.dynamics.model import nonlinear_term
+from flexsat.handles import make_handle
+from flexsat.qp.active_set import INFO_SIZE, STATUS_CODES, ActiveSetSolver, _raise_input_flags, certified_solve
+from flexsat.qp.timing import monotonic_ns
 from flexsat.params import BaselineConfig, ControllerConfig, ParameterError, Piezo, Spacecraft, Wheels
 
 __all__ = [
@@ -115,6 +129,10 @@ __all__ = [
     "KinematicMPC",
     "smc_inner_update",
     "assemble_kinematic_qp",
+    "kinematic_step",
+    "baseline_update",
+    "KinematicRun",
+    "BaselineKernelState",
     "kinematic_prediction",
     "acceleration_limits",
     "spec_literal_baseline",
@@ -322,6 +340,89 @@ def assemble_kinematic_qp(qp, data, sigma, omega_d_prev):
     return Ginv, w_prev
 
 
+class KinematicRun(NamedTuple):
+    """Everything the compiled outer step (:func:`kinematic_step`) reads and writes, passed as one
+    :class:`~flexsat.handles.RunHandle` (built by :class:`KinematicMPC`; the arrays are its own).
+
+    qp, data : the :class:`~flexsat.control.mpc_core.QPBuffers` and :class:`KinematicMPCData`.   Hdata, params,
+    max_iter, fw, fm, iw, x0_none, x, lam, active, info, x_ref, w_ref : the certified solve's workspace and
+    outputs (:func:`~flexsat.qp.active_set.certified_solve`).   row_support, shift : the layout.   warm_x,
+    warm_act, warm_n : the warm start (as :class:`~flexsat.control.lmpc.LMPCRun`).   omega_max : the rate box.
+    omega_d (3,) : the step's body-rate command.   solve_ns (1,) int64 : the certified solve's time.
+    """
+
+    qp: object
+    data: object
+    Hdata: np.ndarray
+    params: np.ndarray
+    max_iter: int
+    fw: np.ndarray
+    fm: np.ndarray
+    iw: np.ndarray
+    x0_none: np.ndarray
+    x: np.ndarray
+    lam: np.ndarray
+    active: np.ndarray
+    info: np.ndarray
+    x_ref: np.ndarray
+    w_ref: np.ndarray
+    row_support: np.ndarray
+    shift: np.ndarray
+    warm_x: np.ndarray
+    warm_act: np.ndarray
+    warm_n: np.ndarray
+    omega_max: float
+    omega_d: np.ndarray
+    solve_ns: np.ndarray
+
+
+@njit(cache=True)
+def kinematic_step(h, sigma, omega_d_prev):
+    """One outer step of the kinematic MPC, compiled (:meth:`KinematicMPC.step` with the own solver): the
+    assembly (:func:`assemble_kinematic_qp`), the certified solve warm-started from the shifted last plan, and
+    on "optimal" ``omega_d = G(sigma)^-1 (w_prev + dw_0)`` with the warm start shifted; otherwise ``omega_d`` the
+    previous command clipped to ``omega_max`` and the warm start dropped. ``omega_d`` goes into
+    ``h.payload.omega_d``; status, iterations and active rows stay in ``info``. Returns the solver's input
+    flags (0; otherwise nothing but the QP buffers and ``info`` changed)."""
+    p = h.payload
+    qp = p.qp
+    Ginv, w_prev = assemble_kinematic_qp(qp, p.data, sigma, omega_d_prev)
+    f, A, b = qp.f, qp.A, qp.b
+    wn = p.warm_n
+    warm = wn[0] != 0
+    has_x = warm and wn[1] != 0
+    q0 = wn[2] if warm else 0
+    x0 = p.warm_x if has_x else p.x0_none
+    n = f.shape[0]
+    m = b.shape[0]
+    mi = p.max_iter if p.max_iter > 0 else 10 * (n + m)
+    t0 = monotonic_ns()
+    flags = certified_solve(p.Hdata, f, A, b, p.row_support, x0, has_x, p.warm_act[:q0], p.params, mi, p.x, p.lam,
+                            p.active, p.info, p.fw, p.fm, p.iw, p.x0_none, p.x_ref, p.w_ref)
+    p.solve_ns[0] = monotonic_ns() - t0
+    if flags != 0:
+        return flags
+    wd = p.omega_d
+    if p.info[0] == 0.0:
+        x = p.x
+        w0 = np.empty(3)
+        for k in range(3):
+            w0[k] = w_prev[k] + x[k]
+        q = shift_warm_start_into(x, p.active, int(p.info[2]), p.shift, p.warm_x, p.warm_act)
+        wn[0] = 1
+        wn[1] = 1
+        wn[2] = q
+        wn[3] = 1
+        od = Ginv @ w0  # (numpy's product in the Python path: the same BLAS dgemv)
+        for k in range(3):
+            wd[k] = od[k]
+    else:
+        wn[0] = 0
+        for k in range(3):
+            wd[k] = min(max(omega_d_prev[k], -p.omega_max), p.omega_max)
+    return 0
+
+
 class KinematicMPC(CondensedMPC, ResolvedKernels):
     """Outer kinematic MPC of the baseline (module docstring).
 
@@ -377,8 +478,37 @@ class KinematicMPC(CondensedMPC, ResolvedKernels):
         self._resolve_kernels()
 
     def _resolve_kernels(self) -> None:
-        """The assembly's entry point (:func:`~flexsat.control.base.resolve_kernel`)."""
+        """The assembly's entry point (:func:`~flexsat.control.base.resolve_kernel`) and the handle of the compiled
+        step (:class:`KinematicRun`; a handle does not pickle, so it is rebuilt here)."""
         self._k_assemble = resolve_kernel(assemble_kinematic_qp, self.qp, self.data, np.zeros(3), np.zeros(3))
+        self._k_handle = make_handle(self._make_run())
+
+    def _make_run(self) -> KinematicRun:
+        """The :class:`KinematicRun` on this MPC's buffers and its solver's data (another backend's MPC gets an own
+        active-set factor: the compiled periods take the handle's type, the step itself then runs in Python)."""
+        own = isinstance(self.solver, ActiveSetSolver)
+        sv = self.solver if own else ActiveSetSolver(self.H)
+        n, m = 3 * self.N_u, self.layout.n_rows
+        sv._ensure(m)
+        return KinematicRun(
+            qp=self.qp, data=self.data, Hdata=sv._Hdata, params=sv._params,
+            max_iter=-1 if sv.max_iter is None else int(sv.max_iter), fw=sv._fw, fm=sv._fm, iw=sv._iw,
+            x0_none=np.zeros(n), x=np.zeros(n), lam=np.zeros(m), active=np.zeros(n, dtype=np.int64),
+            info=np.zeros(INFO_SIZE), x_ref=np.zeros(n), w_ref=np.zeros(n, dtype=np.int64),
+            row_support=np.ascontiguousarray(self._row_support, dtype=np.int64),
+            shift=np.ascontiguousarray(self._shift, dtype=np.int64), warm_x=self._warm_x, warm_act=self._warm_act,
+            warm_n=self._warm_n, omega_max=float(self.omega_max), omega_d=np.zeros(3),
+            solve_ns=np.zeros(1, dtype=np.int64))
+
+    @property
+    def compiled(self) -> bool:
+        """Whether a step runs compiled (:func:`kinematic_step`): the own active-set solver, no QP recording."""
+        return isinstance(self.solver, ActiveSetSolver) and not self.record_qps
+
+    @property
+    def handle(self):
+        """The :class:`~flexsat.handles.RunHandle` of :class:`KinematicRun`."""
+        return self._k_handle
 
     def step(self, sigma, omega_d_prev, t: float = 0.0):
         """One outer step from ``sigma`` and the previous body-rate command.
@@ -401,6 +531,75 @@ class KinematicMPC(CondensedMPC, ResolvedKernels):
         self._warm = None
         omega_d = np.clip(wd_prev, -self.omega_max, self.omega_max)
         return omega_d, mrp_G(sigma) @ omega_d, sol.status, int(sol.iterations), 0, 2, solve_time
+
+
+class BaselineKernelState(NamedTuple):
+    """The state of the baseline's compiled update (:func:`baseline_update`), passed as one
+    :class:`~flexsat.handles.RunHandle`: the nominal model ``model``, the SMC ``gains``, the memory ``state``
+    (:class:`BaselineState`), the outer step's :class:`KinematicRun` handle ``mpc``, whether it runs compiled
+    ``mpc_compiled``, the outer updates' ratio ``ratio``, its period ``t_s``, the output weights ``Q_o`` (3,),
+    the last outer command ``wd_cmd`` (3,) and the update counter ``count`` (1,) int64."""
+
+    model: object
+    gains: object
+    state: BaselineState
+    mpc: object
+    mpc_compiled: bool
+    ratio: int
+    t_s: float
+    Q_o: np.ndarray
+    wd_cmd: np.ndarray
+    count: np.ndarray
+
+
+@njit(cache=True)
+def baseline_update(h, t, meas, out, rec):
+    """The baseline's update as one compiled call (the calling convention of :mod:`flexsat.control.compiled`),
+    the one implementation :meth:`BaselineController.update` and the compiled periods run: every ``ratio``-th
+    update first the outer step (:func:`kinematic_step` from the last command ``wd_cmd``; ``foh``: the ramp
+    restarts at the previous command, else the new one is held; ``omega_d_dot_raw`` the difference quotient; the
+    record with ``V = sigma_BR' diag(Q_o) sigma_BR``), then :func:`smc_inner_update`. Returns
+    ``UPDATE_RECORDED`` after an outer step, ``UPDATE_OK`` without, ``UPDATE_PYTHON`` (nothing but the QP buffers
+    changed) when the outer step cannot run here (recording QPs, another backend, rejected QP data)."""
+    p = h.payload
+    st = p.state
+    due = p.count[0] % p.ratio == 0
+    if due:
+        if not p.mpc_compiled:
+            return UPDATE_PYTHON
+        sigma = meas.sigma_BR
+        wd_old = p.wd_cmd.copy()
+        if kinematic_step(p.mpc, sigma, wd_old) != 0:
+            return UPDATE_PYTHON
+        mp = p.mpc.payload
+        od = mp.omega_d
+        for k in range(3):
+            st.omega_d[k] = wd_old[k] if p.gains.foh else od[k]
+            st.omega_d_dot_raw[k] = (od[k] - wd_old[k]) / p.t_s
+            p.wd_cmd[k] = od[k]
+        info = mp.info
+        rec[REC.t] = t
+        rec[REC.status] = info[0]
+        rec[REC.iterations] = info[1]
+        rec[REC.active_set_size] = info[2] if info[0] == 0.0 else 0.0
+        rec[REC.branch] = 0.0 if info[0] == 0.0 else 2.0
+        rec[REC.solve_time] = mp.solve_ns[0] * 1e-9
+        rec[REC.V] = np.dot(sigma, p.Q_o * sigma)  # (numpy's product in the Python path: the same BLAS ddot)
+        rec[REC.lyapunov_active] = 0.0
+    r = smc_inner_update(p.model, p.gains, st, meas.sigma_BR, meas.omega_BN_B, meas.eta, meas.eta_dot, meas.h_w,
+                         meas.omega_RN_B, meas.domega_RN_B)
+    nw = out.tau_cmd.shape[0]
+    for j in range(nw):
+        out.tau_cmd[j] = r[j]
+    for i in range(3):
+        out.u_c[i] = r[nw + i]
+        out.u_c_raw[i] = r[nw + 3 + i]
+        out.v[i] = r[nw + 6 + i]
+        out.v_eff[i] = r[nw + 9 + i]
+        out.xi_hat[i] = r[nw + 12 + i]
+        out.u_p[i] = r[nw + 15 + i]
+    p.count[0] += 1
+    return UPDATE_RECORDED if due else UPDATE_OK
 
 
 class BaselineController(ResolvedKernels):
@@ -426,8 +625,9 @@ class BaselineController(ResolvedKernels):
             self._setup(spacecraft, wheels, piezo, config, baseline, record_qps)
         self._state = BaselineState(omega_d=np.zeros(3), omega_d_dot_raw=np.zeros(3), omega_d_dot=np.zeros(3),
                                     u_prev=np.zeros(3))
-        self._wd_cmd = np.zeros(3)
-        self._count = 0
+        self._wd_cmd = np.zeros(3)  # the last outer command (BaselineKernelState.wd_cmd)
+        self._counter = np.zeros(1, dtype=np.int64)  # the update number (BaselineKernelState.count)
+        self._rec = np.zeros(len(REC))
         self._ready = False
         self._nw = self.model.n_wheels
         self._resolve_kernels()
@@ -438,6 +638,22 @@ class BaselineController(ResolvedKernels):
         self._k_inner = resolve_kernel(smc_inner_update, self.model.data, self.gains, self._state,
                                        np.zeros(3), np.zeros(3), np.zeros(N), np.zeros(N), np.zeros(n),
                                        np.zeros(3), np.zeros(3))
+        self._k_state = make_handle(BaselineKernelState(
+            self.model.data, self.gains, self._state, self.mpc.handle, self.mpc.compiled, self.ratio,
+            float(self.mpc.t_s), np.ascontiguousarray(self.mpc.Q_o, dtype=float), self._wd_cmd, self._counter))
+        self._k_update = None  # resolved on the first update (it needs the measurement's types)
+
+    def compiled_update(self) -> CompiledUpdate:
+        """The compiled update (:mod:`flexsat.control.compiled`): :func:`baseline_update` on the
+        :class:`BaselineKernelState` handle, one record per outer step."""
+        if self._k_state.payload.mpc_compiled != self.mpc.compiled:  # record_qps set after the build
+            self._resolve_kernels()
+        return CompiledUpdate(baseline_update, self._k_state, self.ratio, False)
+
+    @property
+    def count(self) -> int:
+        """The number of updates since :meth:`reset` (the compiled periods count theirs in the same counter)."""
+        return int(self._counter[0])
 
     def _setup(self, spacecraft, wheels, piezo, config, baseline, record_qps) -> None:
         """Validate the gains and build the nominal model, the outer MPC and the SMC gains."""
@@ -497,28 +713,47 @@ class BaselineController(ResolvedKernels):
         """``omega_d = 0``, filter and ``omega_d_dot`` zero, counter and warm start cleared."""
         for a in self._state:
             a[:] = 0.0
-        self._wd_cmd = np.zeros(3)
-        self._count = 0
+        self._wd_cmd[:] = 0.0
+        self._counter[0] = 0
         self.mpc.reset()
+        if self._k_state.payload.mpc_compiled != self.mpc.compiled:
+            self._resolve_kernels()
         self._ready = True
 
     def update(self, t: float, meas: Measurement) -> ControlOutput:
+        """One update: the compiled :func:`baseline_update` (the Python outer step of :meth:`KinematicMPC.step`
+        and :func:`smc_inner_update` where the outer step cannot run compiled)."""
         if not self._ready:
             raise RuntimeError("BaselineController.update called before reset")
-        arr = tracking_arrays(meas)
-        sigma = arr[0]  # sigma_BR (= sigma_BN when regulating)
         if meas.switched:  # the QP data jump with the MRP set; omega_d (body frame) is unchanged
             self.mpc.invalidate_warm_start()
+        ma = measurement_arrays_of(meas)
+        out = control_arrays(self._nw)
+        if self._k_update is None:
+            self._k_update = resolve_kernel(baseline_update, self._k_state, float(t), ma, out, self._rec)
+        code = self._k_update(self._k_state, float(t), ma, out, self._rec)
+        sigma = ma.sigma_BR  # (= sigma_BN when regulating)
         rec = None
-        if self._count % self.ratio == 0:
-            wd_old = self._wd_cmd
+        if code == UPDATE_RECORDED:
+            r = self._rec
+            rec = make_mpc_record(float(t), STATUS_CODES[int(r[REC.status])], int(r[REC.iterations]),
+                                  int(r[REC.active_set_size]), int(r[REC.branch]), float(r[REC.solve_time]),
+                                  float(r[REC.V]), False, self._wd_cmd.copy(),
+                                  np.concatenate([sigma, mrp_G(sigma) @ (ma.omega_BN_B - ma.omega_RN_B)]))
+        elif code == UPDATE_PYTHON:
+            if self.mpc.compiled:  # the solver rejected the QP data: its error
+                _raise_input_flags(int(self.mpc.handle.payload.info[8]), self.mpc.layout.n_rows)
+            wd_old = self._wd_cmd.copy()
             omega_d, w0, status, iters, n_act, branch, solve_time = self.mpc.step(sigma, wd_old, t)
-            self._wd_cmd = np.asarray(omega_d, dtype=float)
+            omega_d = np.asarray(omega_d, dtype=float)
+            self._wd_cmd[:] = omega_d
             # foh: the ramp restarts exactly at the previous command; zoh: the new command is held
             self._state.omega_d[:] = wd_old if self.foh else omega_d
             self._state.omega_d_dot_raw[:] = (omega_d - wd_old) / self.mpc.t_s
-            z = np.concatenate([sigma, mrp_G(sigma) @ (arr[1] - arr[5])])
+            z = np.concatenate([sigma, mrp_G(sigma) @ (ma.omega_BN_B - ma.omega_RN_B)])
             rec = make_mpc_record(float(t), str(status), iters, n_act, branch, solve_time,
                                   float(sigma @ (self.mpc.Q_o * sigma)), False, omega_d.copy(), z)
-        self._count += 1
-        return split_output(self._k_inner(self.model.data, self.gains, self._state, *arr), self._nw, rec)
+            self._counter[0] += 1
+            packed = self._k_inner(self.model.data, self.gains, self._state, *tracking_arrays(meas))
+            return split_output(packed, self._nw, rec)
+        return make_control_output(out.tau_cmd, out.u_c, out.u_c_raw, out.v, out.v_eff, out.xi_hat, out.u_p, rec)

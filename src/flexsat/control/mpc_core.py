@@ -318,6 +318,40 @@ class CondensedMPC:
         self.records: list[QPRecord] = []
         self._warm: WarmStart | None = None
 
+    # ------------------------------------------------------------- warm start (in arrays: the compiled steps)
+    @property
+    def _warm(self) -> WarmStart | None:
+        """The warm start of the next step, kept in the arrays of :class:`LMPCRun` (the compiled steps
+        write them); a fresh :class:`~flexsat.qp.WarmStart` of copies, ``None`` when cold."""
+        wn = self._warm_n
+        if wn[0] == 0:
+            return None
+        return WarmStart(x=self._warm_x.copy() if wn[1] else None,
+                         active=self._warm_act[:wn[2]].copy() if wn[3] else None)
+
+    @_warm.setter
+    def _warm(self, warm: WarmStart | None) -> None:
+        if "_warm_n" not in self.__dict__:  # first set (CondensedMPC.__init__): the buffers
+            n = 3 * self.layout.N_u
+            self._warm_x = np.zeros(n)
+            self._warm_act = np.zeros(max(n, self.layout.n_rows), dtype=np.int64)
+            self._warm_n = np.zeros(4, dtype=np.int64)
+        wn = self._warm_n
+        if warm is None:
+            wn[0] = 0
+            return
+        x, act = warm.x, warm.active
+        if x is not None:
+            self._warm_x[:] = np.asarray(x, dtype=float).reshape(self._warm_x.shape)
+        q = 0
+        if act is not None:
+            act = np.asarray(act, dtype=np.int64).reshape(-1)
+            if act.size > self._warm_act.size:
+                raise ValueError(f"warm.active holds {act.size} rows, more than the {self._warm_act.size} of the QP")
+            q = act.size
+            self._warm_act[:q] = act
+        wn[:] = (1, x is not None, q, act is not None)
+
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Forget the warm start (and the recorded QPs)."""
