@@ -32,8 +32,9 @@ def test_closure_follows_module_level_imports():
     fused = _rel(jit.import_closure(PKG / "fused.py"))
     # the compiled periods link the QP kernel, the plant, the controllers and the estimators
     for dep in ("qp/active_set.py", "dynamics/model.py", "control/lmpc.py", "control/hybrid.py",
-                "navigation/navigator.py", "attitude.py", "sim.py"):
+                "navigation/navigator.py", "attitude.py", "loop.py"):
         assert dep in fused
+    assert "sim.py" not in fused  # the loop kernels sit below both drivers: the compiled periods never import sim
     # a lazy import inside a function is not followed (sim.py draws with the report floor lazily)
     assert not any(p.startswith(("report/", "cli/", "campaign/")) for p in _rel(jit.import_closure(PKG / "sim.py")))
 
