@@ -41,7 +41,8 @@ from flexsat.guidance.tracking import TRACKING_SIZE, mrp_set_switched, tracking_
 __all__ = ["DIVERGED_TURN_PER_STEP", "LOOP_OK", "LOOP_NONFINITE", "LOOP_DIVERGED", "LOOP_STATUS_NAMES",
            "SWITCH_COUNT_MASK", "LOOP_STATUS_BIT", "LOOP_STATUS_MASK", "ERROR_SWITCH_BIT", "LoopCode",
            "loop_code_fields", "LOGGED_SIGNALS", "LogLayout", "log_layout", "ReferenceGrid", "measure_error",
-           "log_sample", "ERROR_BLOCK", "LoopRun", "loop_step", "attitude_columns"]
+           "log_sample", "ERROR_BLOCK", "MeasurementLayout", "measurement_layout", "LoopRun", "loop_step",
+           "attitude_columns"]
 
 #: A run has diverged when the hub turns more than this per RK4 step (``|omega| dt``, rad): the fixed
 #: step no longer resolves the motion, so nothing after that point means anything.
@@ -147,7 +148,7 @@ def measure_error(x, ref, k, y_prev, y, o):
 
 
 @njit(**_JIT)
-def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row, xd):
+def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row, xd, ml):
     """Write the logged signals of one sample into ``row`` (offsets ``lay``, a :class:`LogLayout`).
 
     At time ``t``, state ``x`` and held wheel command ``tau``: the state, the plant diagnostics
@@ -163,10 +164,9 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row,
     finite. With the wheel imbalance the wheel angles (in the state block) and its torque ``T_jit``
     (:func:`~flexsat.dynamics.model.jitter_torque`).
     """
-    nm = m.delta.shape[0]
-    nw = m.G.shape[1]
+    nw = ml.n_wheels
     n = x.shape[0]
-    o_h = 6 + 2 * nm
+    o_h = ml.h_w  # (the state's blocks: ml, a MeasurementLayout)
     zero3 = np.zeros(3)
     # the calls that take the model first, in one block (its reference counts then cancel)
     diagnostics_into(x, m, row[lay.Omega:lay.Omega + nw + N_DIAG_EXTRA])
@@ -184,17 +184,17 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row,
     if env_on:
         env = np.empty(N_ENV)
         environment_into(t, x, mtb, m, env)
-    up = piezo_input(x[6 + nm:o_h], zero3, m.K_p, m.up_max)
+    up = piezo_input(x[ml.eta_dot:o_h], zero3, m.K_p, m.up_max)
     d = disturbance_torque(t, m)
     G = m.G
     if m.dc_motor:
-        Om = wheel_speed(x[3:6], x[o_h:o_h + nw], G, m.I_w)
-        e = motor_voltage(Om, x[o_h + nw:o_h + 2 * nw], tau, m)
+        Om = wheel_speed(x[ml.omega_BN_B:ml.omega_BN_B + 3], x[o_h:o_h + nw], G, m.I_w)
+        e = motor_voltage(Om, x[ml.i_a:ml.i_a + nw], tau, m)
         oe = lay.voltage
         P = 0.0
         for j in range(nw):
             row[oe + j] = e[j]
-            P += e[j] * x[o_h + nw + j]  # electrical power sum_i e_i i_i
+            P += e[j] * x[ml.i_a + j]  # electrical power sum_i e_i i_i
         row[lay.P_elec] = P
     else:
         row[lay.P_elec] = 0.0
@@ -242,13 +242,43 @@ def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row,
 ERROR_BLOCK = TRACKING_SIZE + 6
 
 
+class MeasurementLayout(NamedTuple):
+    """Offsets of the blocks of the loop's measurement vector ``y`` (built with the plant by
+    :func:`measurement_layout` from its modes and wheels; a numba-compatible NamedTuple the kernels read by name):
+    ``[sigma_BN (3) | omega_BN_B (3) | eta (N) | eta_dot (N) | h_w (n) | Omega (n) | error block
+    (:data:`ERROR_BLOCK`: sigma_BR | omega_BR_B | omega_RN_B | domega_RN_B | sigma_RN | omega_RN_N)]``, ``size``
+    its length. The first five blocks are those of the plant state ``x`` (docs/model.md §2.8, the state table),
+    whose motor currents follow at ``i_a``; ``n_modes``, ``n_wheels`` the block widths."""
+
+    sigma_BN: int
+    omega_BN_B: int
+    eta: int
+    eta_dot: int
+    h_w: int
+    Omega: int
+    error: int
+    size: int
+    i_a: int
+    n_modes: int
+    n_wheels: int
+
+
+def measurement_layout(n_modes: int, n_wheels: int) -> MeasurementLayout:
+    """The :class:`MeasurementLayout` of a plant with ``n_modes`` modes and ``n_wheels`` wheels."""
+    nm, nw = int(n_modes), int(n_wheels)
+    h_w = 6 + 2 * nm
+    error = h_w + 2 * nw
+    return MeasurementLayout(sigma_BN=0, omega_BN_B=3, eta=6, eta_dot=6 + nm, h_w=h_w, Omega=h_w + nw, error=error,
+                             size=error + ERROR_BLOCK, i_a=h_w + nw, n_modes=nm, n_wheels=nw)
+
+
 class LoopRun(NamedTuple):
     """The per-run data of :func:`loop_step`, passed as one :class:`~flexsat.handles.RunHandle`.
 
     model : the truth :class:`~flexsat.dynamics.model.PlantModel`.   layout : the :class:`LogLayout`.
     log : (n_log, layout.width) the log matrix, written in place.   rk4_buffer : (``RK4_BUFFER_ROWS``, n)
     RK4 scratch.   reference : the :class:`ReferenceGrid`.   x : (n,) the plant state, advanced in
-    place.   dt : the RK4 step, s.
+    place.   dt : the RK4 step, s.   meas_layout : the :class:`MeasurementLayout` of ``y``.
     """
 
     model: object
@@ -258,6 +288,7 @@ class LoopRun(NamedTuple):
     reference: object
     x: np.ndarray
     dt: float
+    meas_layout: object
 
 
 @njit(**_JIT)
@@ -286,15 +317,14 @@ def loop_step(t, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, y_pre
     (``RK4_BUFFER_ROWS`` rows); its first row doubles as the scratch of :func:`log_sample`.
     """
     p = run.payload
-    m, lay, R, buf, ref, x, dt = p.model, p.layout, p.log, p.rk4_buffer, p.reference, p.x, p.dt
+    m, lay, R, buf, ref, x, dt, ml = p.model, p.layout, p.log, p.rk4_buffer, p.reference, p.x, p.dt, p.meas_layout
     G = m.G
-    nm = m.delta.shape[0]
-    nw = G.shape[1]
+    nw = ml.n_wheels
     n = x.shape[0]
-    o_e = 6 + 2 * nm + 2 * nw
+    o_e = ml.error
     if log_row >= 0:
         log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, y_prev[o_e:o_e + ERROR_BLOCK], m, lay, R[log_row],
-                   buf[0])
+                   buf[0], ml)
     nsw = 0
     if n_sub > 0:
         zero3 = np.zeros(3)
@@ -307,12 +337,12 @@ def loop_step(t, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, y_pre
         ww = x[3] * x[3] + x[4] * x[4] + x[5] * x[5]
         if ww * dt * dt > DIVERGED_TURN_PER_STEP * DIVERGED_TURN_PER_STEP:
             status = LOOP_DIVERGED
-    o_h = 6 + 2 * nm
-    for i in range(o_h + nw):
+    o_h, o_w = ml.h_w, ml.omega_BN_B
+    for i in range(ml.Omega):  # sigma | omega | eta | eta_dot | h_w: the state's first blocks
         y[i] = x[i]
-    Om = wheel_speed(x[3:6], x[o_h:o_h + nw], G, m.I_w)
+    Om = wheel_speed(x[o_w:o_w + 3], x[o_h:o_h + nw], G, m.I_w)
     for j in range(nw):
-        y[o_h + nw + j] = Om[j]
+        y[ml.Omega + j] = Om[j]
     sw = measure_error(x, ref, k_ref, y_prev, y, o_e)
     if not ref.on:
         sw = nsw > 0

@@ -72,6 +72,7 @@ from flexsat.loop import (
     attitude_columns,
     log_layout,
     loop_step,
+    measurement_layout,
 )
 from flexsat.params import Scenario
 
@@ -688,21 +689,23 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     x = np.ascontiguousarray(plant.initial_state(scenario.initial), dtype=float)
     # measurement slices of the vector that loop_step fills
     s_sig, s_om, s_eta, s_psi, s_hw = L.sigma, L.omega, L.eta, L.eta_dot, L.h_w
-    s_Om = slice(L.h_w.stop, L.h_w.stop + nw)
-    o_e = L.h_w.stop + nw  # the flight-software block (measure_error)
+    ml = measurement_layout(nm, nw)  # the measurement vector's blocks (the plant's modes and wheels)
+    assert (ml.h_w, ml.i_a) == (L.h_w.start, L.h_w.stop), "the measurement layout and the plant's state disagree"
+    s_Om = slice(ml.Omega, ml.Omega + nw)
+    o_e = ml.error  # the flight-software block (measure_error)
     s_sBR, s_wBR, s_wRB, s_dwRB, s_sRN, s_wRN = (slice(o_e + 3 * i, o_e + 3 * i + 3) for i in range(6))
     tracking, checked = ref.on, {CHECKED_ARRAYS: True}
 
     tau = np.zeros(nw)
     zero3 = np.zeros(3)
     ctl = (zero3, zero3, zero3, zero3, zero3)  # u_c, u_c_raw, v, v_eff, xi_hat
-    n_y = o_e + ERROR_BLOCK
+    n_y = ml.size
     y = np.empty(n_y)
     y_prev = np.zeros(n_y)
     mtb = np.zeros(3)  # magnetorquer dipole in B, held between momentum-management updates
     manager = build_momentum_manager(scenario)
     mm_every = _ratio(scenario.momentum.dt, dt_c, "momentum.dt") if manager is not None else 0
-    run = make_handle(LoopRun(model=m, layout=lay, log=R, rk4_buffer=buf, reference=ref, x=x, dt=dt))
+    run = make_handle(LoopRun(model=m, layout=lay, log=R, rk4_buffer=buf, reference=ref, x=x, dt=dt, meas_layout=ml))
     loop_step(0.0, tau, mtb, *ctl, -1, 0, y_prev, y, 0, run)
     step = _entry_point(loop_step, (0.0, tau, mtb, *ctl, -1, 0, y_prev, y, 0, run))
     k_last = ref.sigma_RN.shape[0] - 1 if ref.on else 0

@@ -118,15 +118,15 @@ class CompiledUpdate(NamedTuple):
 
 
 @njit(cache=True)
-def measurement_view(y, nm, nw, switched):
-    """The :class:`MeasurementArrays` of the loop's measurement vector ``y`` (:func:`flexsat.loop.loop_step`'s
-    layout ``[sigma | omega | eta | eta_dot | h_w | Omega | sigma_BR | omega_BR_B | omega_RN_B | domega_RN_B |
-    sigma_RN | omega_RN_N]``; ``nm`` modes, ``nw`` wheels): views, no copy."""
-    o_h = 6 + 2 * nm
-    o_e = o_h + 2 * nw
-    return MeasurementArrays(y[0:3], y[3:6], y[6:6 + nm], y[6 + nm:o_h], y[o_h:o_h + nw], y[o_h + nw:o_e],
-                             y[o_e:o_e + 3], y[o_e + 3:o_e + 6], y[o_e + 6:o_e + 9], y[o_e + 9:o_e + 12],
-                             y[o_e + 12:o_e + 15], y[o_e + 15:o_e + 18], switched)
+def measurement_view(y, ml, switched):
+    """The :class:`MeasurementArrays` of the loop's measurement vector ``y`` with the block offsets ``ml`` (a
+    :class:`flexsat.loop.MeasurementLayout`: ``[sigma | omega | eta | eta_dot | h_w | Omega | sigma_BR | omega_BR_B
+    | omega_RN_B | domega_RN_B | sigma_RN | omega_RN_N]``): views, no copy."""
+    o_e = ml.error
+    return MeasurementArrays(y[ml.sigma_BN:ml.sigma_BN + 3], y[ml.omega_BN_B:ml.omega_BN_B + 3], y[ml.eta:ml.eta_dot],
+                             y[ml.eta_dot:ml.h_w], y[ml.h_w:ml.Omega], y[ml.Omega:o_e], y[o_e:o_e + 3],
+                             y[o_e + 3:o_e + 6], y[o_e + 6:o_e + 9], y[o_e + 9:o_e + 12], y[o_e + 12:o_e + 15],
+                             y[o_e + 15:o_e + 18], switched)
 
 
 def measurement_arrays_of(meas) -> MeasurementArrays:

@@ -89,6 +89,7 @@ from numba import njit
 from flexsat.blas import single_threaded_blas
 from flexsat.control.allocation import WheelAllocation, box_saturate
 from flexsat.control.base import MPCRecord, ResolvedKernels, make_mpc_record, resolve_kernel
+from flexsat.control.compiled import MPC_RECORD_FIELDS, REC
 from flexsat.control.eso import eso_estimate
 from flexsat.control.fbl import fbl_tracking_terms
 from flexsat.control.mpc_core import (
@@ -437,8 +438,8 @@ class LMPCRun(NamedTuple):
     rec: np.ndarray
 
 
-#: Length of :attr:`LMPCRun.rec`.
-REC_SIZE = 8
+#: Length of :attr:`LMPCRun.rec` (the fields :data:`flexsat.control.compiled.MPC_RECORD_FIELDS`).
+REC_SIZE = len(MPC_RECORD_FIELDS)
 
 
 @njit(cache=True)
@@ -546,15 +547,15 @@ def lmpc_solve_step(h, t, v_prev, rhs, V):
         a = lyap.a
         slack = rhs - (a[0] * (v[0] - v_prev[0]) + a[1] * (v[1] - v_prev[1]) + a[2] * (v[2] - v_prev[2]))
         lyap_active = slack <= 1e-9 * (1.0 + abs(rhs) + abs(a[0]) + abs(a[1]) + abs(a[2]))
-    rec = p.rec
-    rec[0] = t
-    rec[1] = status
-    rec[2] = iters
-    rec[3] = nact
-    rec[4] = branch
-    rec[5] = solve_ns * 1e-9
-    rec[6] = V
-    rec[7] = 1.0 if lyap_active else 0.0
+    rec = p.rec  # the structured record (flexsat.control.compiled.REC names its columns)
+    rec[REC.t] = t
+    rec[REC.status] = status
+    rec[REC.iterations] = iters
+    rec[REC.active_set_size] = nact
+    rec[REC.branch] = branch
+    rec[REC.solve_time] = solve_ns * 1e-9
+    rec[REC.V] = V
+    rec[REC.lyapunov_active] = 1.0 if lyap_active else 0.0
     return 0
 
 
@@ -755,7 +756,9 @@ class LMPC(CondensedMPC, ResolvedKernels):
         ``ValueError`` if the QP data were rejected (``flags``, :func:`~flexsat.qp.active_set.active_set_kernel`)."""
         if flags:
             _raise_input_flags(int(flags), self.layout.n_rows)
-        _, st, its, na, br, st_time, V, la = self._run.rec.tolist()
+        r = self._run.rec.tolist()
+        st, its, na, br, st_time, V, la = (r[REC.status], r[REC.iterations], r[REC.active_set_size], r[REC.branch],
+                                           r[REC.solve_time], r[REC.V], r[REC.lyapunov_active])
         v = self._run.v.copy()
         rec = make_mpc_record(float(t), STATUS_CODES[int(st)], int(its), int(na), int(br), st_time, V, bool(la),
                               v.copy(), z)
