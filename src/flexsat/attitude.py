@@ -26,6 +26,8 @@ import math
 import numpy as np
 from numba import njit
 
+from flexsat.jit import KERNEL
+
 __all__ = [
     "skew",
     "mrp_G",
@@ -49,7 +51,7 @@ __all__ = [
 ]
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def skew(a):
     """Skew-symmetric matrix ``a×`` with ``skew(a) @ b == cross(a, b)``."""
     S = np.zeros((3, 3))
@@ -62,7 +64,7 @@ def skew(a):
     return S
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mrp_G(sigma):
     """MRP kinematic matrix, ``sigma_dot = G(sigma) omega_BN_B`` (docs/model.md §2.1).
 
@@ -86,7 +88,7 @@ def mrp_G(sigma):
     return G
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mrp_G_inv(sigma):
     """Inverse of ``G(sigma)``: ``G^-1 = 16 / (1 + sigma.sigma)^2 G^T`` (never singular; Schaub & Junkins
     §3.5). The one implementation in flexsat; returns a new C-contiguous (3, 3) array."""
@@ -100,7 +102,7 @@ def mrp_G_inv(sigma):
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mrp_G_dot(sigma, sigma_dot):
     """Time derivative of ``G`` along ``sigma_dot`` (docs/model.md §2.1).
 
@@ -118,7 +120,7 @@ def mrp_G_dot(sigma, sigma_dot):
     return Gd
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mrp_to_dcm(sigma):
     """DCM ``C_BN`` from the MRP ``sigma_BN``.
 
@@ -136,7 +138,7 @@ def mrp_to_dcm(sigma):
     return C
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def quat_to_mrp(q):
     """MRP from a scalar-first unit quaternion; returns the set with ``|sigma| <= 1``."""
     n = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])  # x * x: as compiled, also in Python
@@ -148,7 +150,7 @@ def quat_to_mrp(q):
     return sigma
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mrp_to_quat(sigma):
     """Scalar-first unit quaternion from an MRP (``q0 >= 0`` when ``|sigma| <= 1``)."""
     s2 = sigma[0] ** 2 + sigma[1] ** 2 + sigma[2] ** 2
@@ -159,7 +161,7 @@ def mrp_to_quat(sigma):
     return q
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def quat_to_dcm(q):
     """DCM ``C_BN`` from a scalar-first quaternion (normalised first)."""
     n = np.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
@@ -177,7 +179,7 @@ def quat_to_dcm(q):
     return C
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def dcm_to_quat(C):
     """Scalar-first quaternion (``q0 >= 0``) from a DCM, Sheppard's method."""
     tr = C[0, 0] + C[1, 1] + C[2, 2]
@@ -216,13 +218,13 @@ def dcm_to_quat(C):
     return q
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def dcm_to_mrp(C):
     """MRP with ``|sigma| <= 1`` from a DCM (through the quaternion)."""
     return quat_to_mrp(dcm_to_quat(C))
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def euler321_to_dcm(phi, theta, psi):
     """``C_BN = R1(phi) R2(theta) R3(psi)`` for 3-2-1 Euler angles in radians (scalars).
 
@@ -245,7 +247,7 @@ def euler321_to_dcm(phi, theta, psi):
     return C
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def dcm_to_euler321(C):
     """3-2-1 Euler angles ``(phi, theta, psi)`` in radians from ``C_BN`` (docs/model.md §2.1).
 
@@ -271,20 +273,20 @@ def euler321_to_mrp(phi, theta, psi):
     return quat_to_mrp.py_func(dcm_to_quat.py_func(C))
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mrp_to_euler321(sigma):
     """3-2-1 Euler angles ``(phi, theta, psi)`` in radians from an MRP."""
     return dcm_to_euler321(mrp_to_dcm(sigma))
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mrp_shadow(sigma):
     """Shadow MRP ``-sigma / (sigma.sigma)``: the same attitude (same DCM)."""
     s2 = sigma[0] ** 2 + sigma[1] ** 2 + sigma[2] ** 2
     return -sigma / s2
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mrp_switch(sigma):
     """Return ``(sigma', switched)`` with ``|sigma'| <= 1`` (docs/model.md §2.1 shadow-set rule)."""
     s2 = sigma[0] ** 2 + sigma[1] ** 2 + sigma[2] ** 2
@@ -293,7 +295,7 @@ def mrp_switch(sigma):
     return sigma.copy(), False
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mrp_add(sigma1, sigma2):
     """Compose MRPs: ``C(result) = C(sigma2) C(sigma1)``.
 
@@ -316,7 +318,7 @@ def mrp_add(sigma1, sigma2):
     return res
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mrp_subtract(sigma, sigma_ref):
     """Attitude error ``sigma_BR`` of ``sigma = sigma_BN`` relative to ``sigma_ref = sigma_RN``.
 
@@ -325,7 +327,7 @@ def mrp_subtract(sigma, sigma_ref):
     return mrp_add(-sigma_ref, sigma)
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mrp_principal_angle(sigma):
     """Principal rotation angle in radians, in [0, pi] for the short set."""
     n = np.sqrt(sigma @ sigma)

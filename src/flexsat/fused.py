@@ -28,15 +28,14 @@ from numba import njit
 
 from flexsat.control.compiled import UPDATE_PYTHON, UPDATE_RECORDED, measurement_view
 from flexsat.control.hybrid import hybrid_update as controller_update
+from flexsat.jit import KERNEL
 from flexsat.loop import LOOP_STATUS_BIT, LOOP_STATUS_MASK, SWITCH_COUNT_MASK, loop_step
 from flexsat.navigation.navigator import navigation_step
 
 __all__ = ["fused_periods", "fused_periods_nav", "periods_for", "generated_dir"]
 
-_JIT = dict(cache=True, error_model="numpy")
 
-
-@njit(**_JIT)
+@njit(**KERNEL)
 def _bad_output(tau):
     for j in range(tau.shape[0]):
         if not np.isfinite(tau[j]):
@@ -44,7 +43,7 @@ def _bad_output(tau):
     return False
 
 
-@njit(**_JIT)
+@njit(**KERNEL)
 def fused_periods(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, state, out, check_out, recs, irec):
     """Periods ``k0 .. k_stop - 1`` of the closed loop with truth feedback, in one compiled call: exactly what
     :func:`~flexsat.sim.simulate`'s Python driver does in those periods (the same kernels in the same order),
@@ -92,7 +91,7 @@ def fused_periods(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, st
     return k - k0, j, n_sw, code, y, irec, handed, bad
 
 
-@njit(**_JIT)
+@njit(**KERNEL)
 def fused_periods_nav(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, mtb, run, state, out, check_out,
                       nav, recs, irec):
     """:func:`fused_periods` with the controller on estimates: each period starts with the navigation step

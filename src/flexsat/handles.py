@@ -19,6 +19,8 @@ from __future__ import annotations
 from numba import njit, types
 from numba.experimental import structref
 
+from flexsat.jit import KERNEL
+
 __all__ = ["RunHandle", "RunHandleType", "make_handle"]
 
 
@@ -43,12 +45,12 @@ class RunHandle(structref.StructRefProxy):
 structref.define_proxy(RunHandle, RunHandleType, ["payload"])
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def make_handle(payload):
     """A :class:`RunHandle` holding ``payload`` (a named tuple; its arrays are referenced, not copied)."""
     return RunHandle(payload)
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def _payload(handle):
     return handle.payload

@@ -33,7 +33,21 @@ import logging
 from functools import lru_cache
 from pathlib import Path
 
-__all__ = ["PACKAGE_DIR", "import_closure", "closure_stamp", "install", "install_when_numba_loads", "installed"]
+__all__ = ["PACKAGE_DIR", "ERROR_MODEL", "KERNEL", "HELPER", "import_closure", "closure_stamp", "install",
+           "install_when_numba_loads", "installed"]
+
+# ------------------------------------------------------------------------------------------------
+# the JIT policy: every flexsat kernel is decorated with one of these presets (``@njit(**KERNEL)``)
+# ------------------------------------------------------------------------------------------------
+
+#: The one error model of flexsat's kernels: numpy's (a float division by zero gives inf or NaN, as numpy's own
+#: arithmetic, without a check per division; a kernel that must not divide by zero tests it itself, and the loop's
+#: finiteness checks catch what follows). Results of every division by a non-zero number are the same in both models.
+ERROR_MODEL = "numpy"
+#: A kernel: called from Python or from other kernels, cached on disk (with the import-closure stamp below).
+KERNEL = dict(cache=True, error_model=ERROR_MODEL)
+#: A helper called from kernels only: no CPython wrapper (a tenth of the QP's compile time).
+HELPER = dict(cache=True, no_cpython_wrapper=True, error_model=ERROR_MODEL)
 
 log = logging.getLogger(__name__)
 

@@ -37,6 +37,7 @@ from flexsat.dynamics.model import (
     wheel_speed,
 )
 from flexsat.guidance.tracking import TRACKING_SIZE, mrp_set_switched, tracking_error_into
+from flexsat.jit import KERNEL
 
 __all__ = ["DIVERGED_TURN_PER_STEP", "LOOP_OK", "LOOP_NONFINITE", "LOOP_DIVERGED", "LOOP_STATUS_NAMES",
            "SWITCH_COUNT_MASK", "LOOP_STATUS_BIT", "LOOP_STATUS_MASK", "ERROR_SWITCH_BIT", "LoopCode",
@@ -78,8 +79,6 @@ def loop_code_fields(code: int) -> LoopCode:
     """The :class:`LoopCode` of a code of :func:`loop_step`."""
     return LoopCode(code & SWITCH_COUNT_MASK, (code >> LOOP_STATUS_BIT) & LOOP_STATUS_MASK,
                     (code >> ERROR_SWITCH_BIT) != 0)
-
-_JIT = dict(cache=True, error_model="numpy")
 
 #: The signals the compiled loop logs (all of :data:`flexsat.signals.SIM_SIGNALS` but the Euler
 #: angles and the attitude error, computed from ``sigma_BN`` and ``sigma_BR`` afterwards), in the
@@ -124,7 +123,7 @@ class ReferenceGrid(NamedTuple):
     on: bool
 
 
-@njit(**_JIT)
+@njit(**KERNEL)
 def measure_error(x, ref, k, y_prev, y, o):
     """Write the flight-software block ``[sigma_BR | omega_BR_B | omega_RN_B | domega_RN_B | sigma_RN |
     omega_RN_N]`` of the state ``x`` at grid index ``k`` into ``y[o:o + 18]``
@@ -147,7 +146,7 @@ def measure_error(x, ref, k, y_prev, y, o):
     return False
 
 
-@njit(**_JIT)
+@njit(**KERNEL)
 def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row, xd, ml):
     """Write the logged signals of one sample into ``row`` (offsets ``lay``, a :class:`LogLayout`).
 
@@ -291,7 +290,7 @@ class LoopRun(NamedTuple):
     meas_layout: object
 
 
-@njit(**_JIT)
+@njit(**KERNEL)
 def loop_step(t, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, y_prev, y, k_ref, run):
     """One inner period of the closed loop after the controller update, in one compiled call.
 
@@ -349,7 +348,7 @@ def loop_step(t, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, y_pre
     return nsw + (status << LOOP_STATUS_BIT) + ((1 if sw else 0) << ERROR_SWITCH_BIT)
 
 
-@njit(**_JIT)
+@njit(**KERNEL)
 def attitude_columns(sigma, sigma_err):
     """3-2-1 Euler angles of each row of ``sigma`` (``(n, 3)``) and the principal angle (radians) of each
     row of ``sigma_err`` (``(n,)``; the tracking error ``sigma_BR``, ``sigma_BN`` when regulating)."""

@@ -28,6 +28,7 @@ import numpy as np
 from numba import njit
 
 from flexsat.blas import single_threaded_blas
+from flexsat.jit import KERNEL
 from flexsat.params import ParameterError, Wheels
 
 __all__ = [
@@ -60,7 +61,7 @@ def wheel_space_map(G_pinv: np.ndarray, D_inv: np.ndarray) -> np.ndarray:
     return G_pinv @ D_inv
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def allocate_saturate(u_raw, G, G_pinv, tau_max):
     """Minimum-norm allocation with per-wheel saturation (module docstring).
 
@@ -88,7 +89,7 @@ def allocate_saturate(u_raw, G, G_pinv, tau_max):
     return tau, u
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def box_saturate(u, G, G_pinv, tau_max):
     """Project a body torque into the QP's torque box ``{u : |G^+ u|_inf <= tau_max}``.
 

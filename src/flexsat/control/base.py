@@ -23,6 +23,8 @@ import numba
 import numpy as np
 from numba import njit
 
+from flexsat.jit import HELPER
+
 __all__ = ["Measurement", "MPCRecord", "ControlOutput", "Controller", "make_control_output", "make_mpc_record",
            "measurement_arrays", "tracking_arrays", "pack_output", "split_output", "resolve_kernel", "ResolvedKernels"]
 
@@ -168,7 +170,7 @@ def make_control_output(tau_cmd, u_c=None, u_c_raw=None, v=None, v_eff=None, xi_
     return o
 
 
-@njit(cache=True, no_cpython_wrapper=True)  # called from kernels only
+@njit(**HELPER)  # called from kernels only
 def pack_output(tau, u_c, u_c_raw, v, v_eff, xi_hat, u_p):
     """One fresh array ``[tau_cmd (n) | u_c | u_c_raw | v | v_eff | xi_hat | u_p]`` (inside a kernel)."""
     nw = tau.shape[0]

@@ -117,6 +117,7 @@ from flexsat.control.mpc_core import (
 )
 from flexsat.dynamics.model import nonlinear_term
 from flexsat.handles import make_handle
+from flexsat.jit import KERNEL
 from flexsat.qp.active_set import INFO_SIZE, STATUS_CODES, ActiveSetSolver, _raise_input_flags, certified_solve
 from flexsat.qp.timing import monotonic_ns
 from flexsat.params import BaselineConfig, ControllerConfig, ParameterError, Piezo, Spacecraft, Wheels
@@ -193,12 +194,12 @@ class SMCParameters(NamedTuple):
     dt_c: float
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def _sig(s, p):
     return abs(s) ** p * (1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0))
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def _sig_bl(s, p, phi):
     """``sig^p(s)`` outside ``|s| < phi``, the continuous linear ``s phi^(p-1)`` inside (``phi = 0``: pure)."""
     if abs(s) < phi:
@@ -206,7 +207,7 @@ def _sig_bl(s, p, phi):
     return _sig(s, p)
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def smc_inner_update(model, gains, state, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B):
     """Fixed-time SMC inner update (module docstring), in place on the :class:`BaselineState` ``state``.
 
@@ -315,7 +316,7 @@ class KinematicMPCData(NamedTuple):
     accel_rows: bool
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def assemble_kinematic_qp(qp, data, sigma, omega_d_prev):
     """Fill the :class:`~flexsat.control.mpc_core.QPBuffers` ``qp`` of the kinematic MPC in place for the
     :class:`KinematicMPCData` ``data``; returns ``(G(sigma)^-1, w_prev)``.
@@ -376,7 +377,7 @@ class KinematicRun(NamedTuple):
     solve_ns: np.ndarray
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def kinematic_step(h, sigma, omega_d_prev):
     """One outer step of the kinematic MPC, compiled (:meth:`KinematicMPC.step` with the own solver): the
     assembly (:func:`assemble_kinematic_qp`), the certified solve warm-started from the shifted last plan, and
@@ -552,7 +553,7 @@ class BaselineKernelState(NamedTuple):
     count: np.ndarray
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def baseline_update(h, t, meas, out, rec):
     """The baseline's update as one compiled call (the calling convention of :mod:`flexsat.control.compiled`),
     the one implementation :meth:`BaselineController.update` and the compiled periods run: every ``ratio``-th

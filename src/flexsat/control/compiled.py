@@ -39,6 +39,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from flexsat.jit import KERNEL
+
 __all__ = ["MeasurementArrays", "ControlArrays", "CompiledUpdate", "CompiledController", "MPC_RECORD_FIELDS",
            "REC", "UPDATE_OK", "UPDATE_RECORDED", "UPDATE_PYTHON", "measurement_view", "control_arrays",
            "measurement_arrays_of"]
@@ -117,7 +119,7 @@ class CompiledUpdate(NamedTuple):
     user: bool = True
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def measurement_view(y, ml, switched):
     """The :class:`MeasurementArrays` of the loop's measurement vector ``y`` with the block offsets ``ml`` (a
     :class:`flexsat.loop.MeasurementLayout`: ``[sigma | omega | eta | eta_dot | h_w | Omega | sigma_BR | omega_BR_B

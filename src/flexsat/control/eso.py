@@ -62,6 +62,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from flexsat.jit import HELPER, KERNEL
 from flexsat.params import ControllerConfig, ParameterError
 
 __all__ = [
@@ -109,7 +110,7 @@ def bandwidth_gains(omega1: float, omega2: float, alpha_fal=(0.1, 0.1), delta_fa
     return np.array([2.0 * w[0], g[0], 2.0 * w[1], g[1]])
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def fal(e, alpha, delta):
     """``fal(e, alpha, delta)``: linear ``e / delta^(1-alpha)`` inside ``|e| < delta``, ``|e|^alpha sign(e)`` outside."""
     if abs(e) < delta:
@@ -158,7 +159,7 @@ def eso_parameters(config: ControllerConfig, dt: float | None = None) -> ESOPara
                          *(float(x) for x in dfal), *(float(x) for x in lin))
 
 
-@njit(cache=True, no_cpython_wrapper=True)  # called from kernels only
+@njit(**HELPER)  # called from kernels only
 def _fal_lin(e, alpha, delta, lin):
     """``fal`` with the linear-region slope ``lin = delta^(alpha - 1)`` precomputed."""
     if abs(e) < delta:
@@ -166,7 +167,7 @@ def _fal_lin(e, alpha, delta, lin):
     return abs(e) ** alpha * (1.0 if e > 0.0 else -1.0)
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def eso_step(x, ydot, v_eff, p):
     """One forward-Euler step of both layers, in place on the flat state ``x`` (module docstring);
     ``p`` is :class:`ESOParameters`."""
@@ -188,7 +189,7 @@ def eso_step(x, ydot, v_eff, p):
         x[9 + i] = s2 + dt * ds2
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def eso_estimate(x):
     """``xi_hat = z2 + s2`` (3,)."""
     out = np.empty(3)
@@ -197,7 +198,7 @@ def eso_estimate(x):
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def eso_reset(x, ydot, xi):
     """``z1 = s1 = y_dot``, ``z2 = xi``, ``s2 = 0`` (initialisation: ``xi = 0``; shadow switch: mapped estimate)."""
     for i in range(3):

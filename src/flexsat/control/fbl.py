@@ -38,6 +38,7 @@ from flexsat.blas import single_threaded_blas
 from flexsat.control.allocation import WheelAllocation, allocate_saturate
 from flexsat.dynamics.model import nonlinear_term, piezo_input
 from flexsat.dynamics.plant import piezo_gain_matrix
+from flexsat.jit import HELPER, KERNEL
 from flexsat.params import ParameterError, Piezo, Spacecraft, Wheels
 
 __all__ = ["NominalModel", "NominalModelData", "nominal_model", "FBLTerms", "FBLResult", "fbl_terms",
@@ -111,7 +112,7 @@ def nominal_model(spacecraft: Spacecraft, wheels: Wheels, piezo: Piezo, piezo_on
             tau_max=float(alloc.tau_max), piezo_on=bool(piezo_on))
 
 
-@njit(cache=True, no_cpython_wrapper=True)  # called from kernels only
+@njit(**HELPER)  # called from kernels only
 def matvec(A, x):
     """``A x`` with explicit loops (no BLAS call for tiny matrices)."""
     m, n = A.shape
@@ -124,7 +125,7 @@ def matvec(A, x):
     return out
 
 
-@njit(cache=True, no_cpython_wrapper=True)  # called from kernels only
+@njit(**HELPER)  # called from kernels only
 def matmul(A, B):
     """``A B`` with explicit loops (no BLAS call for tiny matrices)."""
     m, n = A.shape
@@ -139,7 +140,7 @@ def matmul(A, B):
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def fbl_terms(model, sigma, omega, eta, eta_dot, h_w):
     """``(E, D, D_inv, y_dot, u_p)`` of the nominal model (:class:`NominalModelData`) at the measured state
     (docs/model.md §3.2); ``u_p = clip(K_p eta_dot, +-u_p,max)`` when the piezo switch is on, else 0.
@@ -148,7 +149,7 @@ def fbl_terms(model, sigma, omega, eta, eta_dot, h_w):
     return fbl_tracking_terms(model, sigma, omega, eta, eta_dot, h_w, zero3, zero3)
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def fbl_tracking_terms(model, sigma_BR, omega_BN, eta, eta_dot, h_w, omega_RN_B, domega_RN_B):
     """``(E, D, D_inv, y_dot, u_p)`` of the nominal model on the tracking error ``y = sigma_BR``
     (:class:`~flexsat.control.base.Measurement`, :mod:`flexsat.guidance.tracking`)::
@@ -195,7 +196,7 @@ def fbl_tracking_terms(model, sigma_BR, omega_BN, eta, eta_dot, h_w, omega_RN_B,
     return E, D, D_inv, ydot, u_p
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def fbl_control(model, E, D, D_inv, v, xi_hat):
     """Control law of docs/model.md §3.3 with per-wheel saturation.
 

@@ -103,6 +103,7 @@ from flexsat.control.mpc_core import (
     shift_warm_start_into,
 )
 from flexsat.handles import make_handle
+from flexsat.jit import KERNEL
 from flexsat.params import ControllerConfig, ParameterError
 from flexsat.qp import WarmStart
 from flexsat.qp.active_set import INFO_SIZE, STATUS_CODES, ActiveSetSolver, _raise_input_flags, certified_solve
@@ -193,7 +194,7 @@ def unconstrained_move_ratio(H: np.ndarray, K_z: np.ndarray, K_v: np.ndarray, ax
     return float(K[axis] / K[3 + axis])
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def shape_error(z, brake_alpha, kappa):
     """``z_s = [e_s; e_dot]`` of the braking-distance shaping (module docstring); a fresh array."""
     zs = np.empty(6)
@@ -267,7 +268,7 @@ class LyapunovTerms(NamedTuple):
     V: float
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def assemble_qp(qp, lyap, data, z, v_prev, u_prev, E_eff, D):
     """Fill the :class:`~flexsat.control.mpc_core.QPBuffers` ``qp`` and ``lyap.v_aux_sat``, ``lyap.a``
     (:class:`LyapunovBuffers`) in place (module docstring) for the :class:`LMPCData` ``data``.
@@ -365,7 +366,7 @@ def assemble_qp(qp, lyap, data, z, v_prev, u_prev, E_eff, D):
     return rhs, V
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def assemble_qp_at_state(qp, lyap, data, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state, with_xi,
                          omega_RN_B, domega_RN_B):
     """FBL terms on the tracking error (:func:`~flexsat.control.fbl.fbl_tracking_terms` of the
@@ -442,7 +443,7 @@ class LMPCRun(NamedTuple):
 REC_SIZE = len(MPC_RECORD_FIELDS)
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def _certified_solve(p, f, A, b, rs, x0, use_x0, W0):
     """:func:`~flexsat.qp.active_set.certified_solve` on the workspace of the :class:`LMPCRun` payload ``p``
     (the one compiled door to the QP, as :meth:`flexsat.qp.active_set.ActiveSetSolver.solve`). Returns the
@@ -454,7 +455,7 @@ def _certified_solve(p, f, A, b, rs, x0, use_x0, W0):
                            p.fm, p.iw, p.x0_none, p.x_ref, p.w_ref)
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def lmpc_solve_step(h, t, v_prev, rhs, V):
     """Solve the QP in ``qp``, run the fallback chain (docs/model.md §4.6) and shift the warm start, in one
     compiled call on the :class:`LMPCRun` handle ``h`` (:meth:`LMPC.step`; the arithmetic of the Python
@@ -559,7 +560,7 @@ def lmpc_solve_step(h, t, v_prev, rhs, V):
     return 0
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def lmpc_step_at_state(h, t, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state, with_xi, omega_RN_B,
                        domega_RN_B):
     """One whole LMPC step from a measured state, compiled: :func:`assemble_qp_at_state` into the

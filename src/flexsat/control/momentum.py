@@ -33,10 +33,9 @@ from numba import njit
 from flexsat.environment.field import dipole_field_N
 from flexsat.environment.orbit import Orbit, orbit_from_params, orbit_rv
 from flexsat.environment.torques import dcm_BN_apply
+from flexsat.jit import KERNEL
 
 __all__ = ["MomentumManager", "DumpingLaw", "cross_product_dipole", "dumping_dipole_into"]
-
-_JIT = dict(cache=True, error_model="numpy")
 
 
 def cross_product_dipole(dh_B, B_B, gain: float) -> np.ndarray:
@@ -72,7 +71,7 @@ class DumpingLaw(NamedTuple):
     h_target: np.ndarray
 
 
-@njit(**_JIT)
+@njit(**KERNEL)
 def dumping_dipole_into(t, sigma_BN, Omega, law, rods, m_B):
     """The law of the module docstring at time ``t`` for the measured ``sigma_BN`` and wheel speeds ``Omega``:
     the rod dipoles ``sat_{m_max}(A^+ k (dh x B_B) / |B_B|^2)`` into ``rods`` (n_rods,) and the body dipole

@@ -32,6 +32,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from flexsat.jit import HELPER, KERNEL
 from flexsat.params import ParameterError
 from flexsat.qp import WarmStart, make_solver
 
@@ -175,7 +176,7 @@ class QPBuffers(NamedTuple):
     f: np.ndarray
 
 
-@njit(cache=True, no_cpython_wrapper=True)  # called from kernels only
+@njit(**HELPER)  # called from kernels only
 def fill_move_rows(A, M, N_u, rate_on):
     """Write the structurally nonzero entries of the move-constraint rows into ``A`` (in place).
 
@@ -204,7 +205,7 @@ def fill_move_rows(A, M, N_u, rate_on):
                     A[qm, 3 * i + k] = -M[j, k]
 
 
-@njit(cache=True, no_cpython_wrapper=True)  # called from kernels only
+@njit(**HELPER)  # called from kernels only
 def fill_move_bounds(b, box_limit, box_offset, rate_limit, rate_offset0, N_u, rate_on):
     """Write the right-hand sides of the rows of :func:`fill_move_rows` into ``b`` (in place).
 
@@ -228,7 +229,7 @@ def fill_move_bounds(b, box_limit, box_offset, rate_limit, rate_offset0, N_u, ra
                     b[3 * blk + rp] = rate_limit[j]
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def shift_warm_start_into(x, active, n_active, shift, xs, out):
     """:func:`shift_warm_start` into caller-owned arrays: ``x`` shifted one move into ``xs`` (same length) and
     the first ``n_active`` rows of ``active`` mapped through ``shift`` into ``out`` (at least ``n_active``
@@ -251,7 +252,7 @@ def shift_warm_start_into(x, active, n_active, shift, xs, out):
     return q
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def shift_warm_start(x, active, shift):
     """Warm start of the next step: ``x`` shifted one move (``[dv_1, ..., dv_{N_u-1}, 0]``) and the
     active rows mapped through ``shift`` (rows leaving the horizon dropped), ascending

@@ -37,6 +37,7 @@ import numpy as np
 from numba import njit
 
 from flexsat.attitude import mrp_subtract, mrp_to_dcm
+from flexsat.jit import KERNEL
 
 __all__ = ["TrackingError", "TRACKING_SIZE", "tracking_error", "tracking_error_into", "mrp_set_switched",
            "tracking_errors"]
@@ -58,7 +59,7 @@ class TrackingError(NamedTuple):
     domega_RN_B: np.ndarray
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def tracking_error_into(sigma_BN, omega_BN_B, sigma_RN, omega_RN_N, domega_RN_N, out):
     """Write ``[sigma_BR | omega_BR_B | omega_RN_B | domega_RN_B]`` (module docstring) into ``out[0:12]``."""
     s = mrp_subtract(sigma_BN, sigma_RN)
@@ -72,7 +73,7 @@ def tracking_error_into(sigma_BN, omega_BN_B, sigma_RN, omega_RN_N, domega_RN_N,
         out[9 + i] = dw
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mrp_set_switched(sigma_prev, sigma):
     """Whether ``sigma`` lies on the other sheet of the double cover than ``sigma_prev``
     (``q(sigma) . q(sigma_prev) < 0``; module docstring)."""
@@ -90,7 +91,7 @@ def tracking_error(sigma_BN, omega_BN_B, sigma_RN, omega_RN_N, domega_RN_N) -> T
     return TrackingError(out[0:3].copy(), out[3:6].copy(), out[6:9].copy(), out[9:12].copy())
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def _tracking_rows(sigma_BN, omega_BN_B, sigma_RN, omega_RN_N, domega_RN_N, out):
     for k in range(sigma_BN.shape[0]):
         tracking_error_into(sigma_BN[k], omega_BN_B[k], sigma_RN[k], omega_RN_N[k], domega_RN_N[k], out[k])

@@ -31,6 +31,7 @@ import numpy as np
 from numba import njit
 
 from flexsat.attitude import dcm_to_mrp, mrp_switch, mrp_to_dcm
+from flexsat.jit import KERNEL
 from flexsat.navigation.sensors import dcm_small_angle, rotation_dcm
 from flexsat.navigation.small import inv3, mm, mm_bt, mv, sym_into
 
@@ -54,7 +55,7 @@ def measurement_covariance(sigma_cross: float, sigma_about: float, C_SB: np.ndar
     return np.ascontiguousarray(C_SB.T @ np.diag([sigma_cross**2, sigma_cross**2, sigma_about**2]) @ C_SB)
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mekf_propagate(C, beta, P, omega_m, dt, tun):
     """Propagate ``C`` (3, 3), ``P`` (6, 6) in place over ``dt`` with the gyro output ``omega_m`` (module doc)."""
     w = np.empty(3)
@@ -89,7 +90,7 @@ def mekf_propagate(C, beta, P, omega_m, dt, tun):
     sym_into(Pn, P)
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mekf_update(C, beta, P, C_SN_m, omega_hat, tun, out):
     """Star-tracker update of ``C``, ``beta``, ``P`` in place (Joseph form); ``out`` (3,) receives the
     residual ``z``; returns the NIS ``z^T S^-1 z``."""
@@ -125,7 +126,7 @@ def mekf_update(C, beta, P, C_SN_m, omega_hat, tun, out):
     return z[0] * v[0] + z[1] * v[1] + z[2] * v[2]
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def run_mekf(C0, beta0, P0, omega_m, dt, st_index, C_SN_m, tun):
     """The filter over a gyro series ``omega_m`` (n, 3) of period ``dt`` with star-tracker measurements
     ``C_SN_m`` (m, 3, 3) applied after gyro sample ``st_index[i]`` (sorted).

@@ -19,13 +19,14 @@ import numpy as np
 from numba import njit
 
 from flexsat.attitude import mrp_principal_angle, mrp_to_dcm
+from flexsat.jit import KERNEL
 from flexsat.navigation.sensors import ARCSEC, rotation_vector
 
 __all__ = ["ape_arcsec", "rpe_arcsec", "knowledge_error_arcsec", "nees", "chi2_band", "percentile_stats", "pointing_summary",
            "attitude_error_vectors"]
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def _angles(sigma):
     out = np.empty(sigma.shape[0])
     for k in range(sigma.shape[0]):
@@ -56,7 +57,7 @@ def rpe_arcsec(t, err_axes_arcsec, window: float) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def attitude_error_vectors(sigma_true, sigma_est):
     """Rotation vector ``a`` of ``C(sigma_true) C(sigma_est)^T = exp(-[a x])`` per row (rad)."""
     n = sigma_true.shape[0]

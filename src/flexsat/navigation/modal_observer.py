@@ -39,6 +39,7 @@ import numpy as np
 import scipy.linalg
 from numba import njit
 
+from flexsat.jit import KERNEL
 from flexsat.navigation.small import inv3, mm, mm_bt, mv, sym_into
 
 __all__ = ["ModalModel", "modal_model", "modal_step", "run_modal_observer", "ModalObserver", "STEADY_RTOL"]
@@ -127,7 +128,7 @@ def modal_model(spacecraft, wheels, piezo, dt: float, *, torque_sigma: float, mo
 STEADY_RTOL = 1e-13
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def modal_step(x, P, u, y, m, gain, steady):
     """One filter period in place on ``x`` (n,), ``P`` (n, n): predict with ``u`` (3,) held, then update
     with the strain measurement ``y`` (3,) taken at the end of the period (Joseph form). Returns the NIS.
@@ -177,7 +178,7 @@ def modal_step(x, P, u, y, m, gain, steady):
     return r[0] * v[0] + r[1] * v[1] + r[2] * v[2]
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def run_modal_observer(x0, P0, U, Y, m):
     """The filter over inputs ``U`` (n, 3) and measurements ``Y`` (n, 3); returns the estimates after each
     period (n, n_x), the covariances (n, n_x, n_x) and the NIS (n,)."""

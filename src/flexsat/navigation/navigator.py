@@ -40,6 +40,7 @@ from numba import njit
 from flexsat.attitude import dcm_to_mrp, mrp_switch, mrp_to_dcm
 from flexsat.guidance.tracking import mrp_set_switched, tracking_error_into
 from flexsat.handles import make_handle
+from flexsat.jit import KERNEL
 from flexsat.navigation.mekf import MEKFTuning, measurement_covariance, mekf_propagate, mekf_update
 from flexsat.navigation.modal_observer import modal_model, modal_step
 from flexsat.navigation.sensors import (
@@ -62,10 +63,8 @@ __all__ = ["Navigator", "NavigationRun", "sensors_step", "nav_step", "navigation
 #: Samples per block of pre-drawn normals of each sensor.
 CHUNK = 4096
 
-_JIT = dict(cache=True, error_model="numpy")
 
-
-@njit(**_JIT)
+@njit(**KERNEL)
 def sensors_step(k, y, nm, nw, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, cnt, n_g, n_st, n_lat, dt_c,
                  models, msg):
     """The truth side of update ``k`` (module docstring); returns 1 when a noise block is used up
@@ -111,7 +110,7 @@ def sensors_step(k, y, nm, nw, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, 
     return full
 
 
-@njit(**_JIT)
+@njit(**KERNEL)
 def nav_step(k, u_prev, k_ref, y_prev, y, log_row, msg, C, beta, P, om_held, dt_g, tun, xm, Pm, gain, steady, mm, I_w,
              G, nm, nw, ref, nis, R):
     """The flight side of update ``k`` (module docstring); returns whether the MRP set of the regulated
@@ -230,7 +229,7 @@ class NavigationRun(NamedTuple):
     R: np.ndarray
 
 
-@njit(**_JIT)
+@njit(**KERNEL)
 def navigation_step(k, y, u_prev, k_ref, y_prev, y_est, log_row, run):
     """:func:`sensors_step` then :func:`nav_step` in one compiled call (the loop's per-update entry);
     ``run`` is the :class:`~flexsat.handles.RunHandle` of the run's :class:`NavigationRun`.

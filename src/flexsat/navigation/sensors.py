@@ -40,6 +40,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from flexsat.jit import KERNEL
 from flexsat.navigation.small import mm
 
 __all__ = [
@@ -193,7 +194,7 @@ def sensor_models(scenario) -> SensorModels:
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def rotation_dcm(phi):
     """``exp(-[phi x]) = I - sin(a)/a [phi x] + (1 - cos a)/a^2 [phi x]^2``, ``a = |phi|`` (Rodrigues):
     the DCM of a frame turned by the rotation vector ``phi`` (``C_B'N = rotation_dcm(phi) C_BN``)."""
@@ -217,7 +218,7 @@ def rotation_dcm(phi):
     return C
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def dcm_small_angle(E):
     """``a`` with ``E ~ I - [a x]``: ``a = 1/2 [E23 - E32, E31 - E13, E12 - E21]`` (exact to first order;
     ``sin|phi| phi/|phi|`` for ``E = exp(-[phi x])``)."""
@@ -228,7 +229,7 @@ def dcm_small_angle(E):
     return a
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def rotation_vector(E):
     """``phi`` with ``E = exp(-[phi x])`` (the inverse of :func:`rotation_dcm`, for ``|phi| < pi``)."""
     a = dcm_small_angle(E)
@@ -244,7 +245,7 @@ def rotation_vector(E):
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def star_tracker_available(t, model):
     """Whether a star-tracker sample taken at ``t`` lies outside every outage window ``[start, end)``."""
     o = model.outages
@@ -254,7 +255,7 @@ def star_tracker_available(t, model):
     return True
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def star_tracker_sample(C_BN, model, z):
     """Measured sensor attitude ``C_SN,m = exp(-[v x]) C_SB C_BN`` with ``v = [s_c z0, s_c z1, s_a z2]``."""
     v = np.empty(3)
@@ -264,7 +265,7 @@ def star_tracker_sample(C_BN, model, z):
     return mm(rotation_dcm(v), mm(model.C_SB, C_BN))
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def gyro_sample(phi, state, model, z):
     """One gyro output (rad/s) from the true rotation vector ``phi`` over the last period.
 
@@ -299,7 +300,7 @@ def gyro_sample(phi, state, model, z):
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def gyro_series(phis, model, Z, state):
     """:func:`gyro_sample` over rows of ``phis`` (n, 3) with normals ``Z`` (n, 9); returns the outputs
     (n, 3) and the total bias (RRW + Gauss-Markov + constant) after each sample (n, 3)."""
@@ -314,7 +315,7 @@ def gyro_series(phis, model, Z, state):
     return out, bias
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def tachometer_sample(Omega, model, z):
     """``Omega_m = q round((Omega + s z) / q)`` (``q = 0``: no quantisation), rad/s."""
     n = Omega.shape[0]
@@ -327,7 +328,7 @@ def tachometer_sample(Omega, model, z):
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def strain_sample(eta, model, z):
     """``y = delta_p^T eta + s z`` (3,)."""
     dp = model.delta_p

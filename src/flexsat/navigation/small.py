@@ -6,10 +6,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from flexsat.jit import KERNEL
+
 __all__ = ["mm", "mm_bt", "mv", "inv3", "sym_into"]
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mm(A, B):
     """``A @ B``."""
     n, p = A.shape
@@ -24,7 +26,7 @@ def mm(A, B):
     return C
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mm_bt(A, B):
     """``A @ B.T``."""
     n, p = A.shape
@@ -39,7 +41,7 @@ def mm_bt(A, B):
     return C
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mv(A, x):
     """``A @ x``."""
     n, p = A.shape
@@ -52,7 +54,7 @@ def mv(A, x):
     return y
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def inv3(S):
     """Inverse of a 3x3 matrix by cofactors (``S`` symmetric positive definite in the filters)."""
     a, b, c = S[0, 0], S[0, 1], S[0, 2]
@@ -75,7 +77,7 @@ def inv3(S):
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def sym_into(Pn, P):
     """``P <- (Pn + Pn^T) / 2``."""
     n = P.shape[0]

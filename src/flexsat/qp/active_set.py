@@ -146,6 +146,7 @@ import numpy as np
 from numba import njit
 from scipy.linalg import solve_triangular
 
+from flexsat.jit import HELPER, KERNEL
 from flexsat.qp.problem import QPSolution, WarmStart, _as_matrix, check_qp_data
 
 __all__ = [
@@ -169,7 +170,7 @@ _ORTH_TOL = 1e-13
 # compile time; benchmarks/compile_profile.py). Integer and boolean arguments that the kernel would
 # pass as constants are spelt np.int64(...) / np.bool_(...): a literal argument makes numba compile
 # the helper once more for ``Literal[int](0)`` beside ``int64`` (nine such duplicates before).
-_HELPER = dict(cache=True, no_cpython_wrapper=True)
+_HELPER = HELPER
 # after this many iteration mat-vecs A p in row form, build A' once (column-form
 # mat-vecs are ~1.6x faster at n = 30, the transpose costs ~3 of them)
 _MV_ROWS = 4
@@ -704,7 +705,7 @@ KERNEL_SIGNATURE = (
 )
 
 
-@njit(KERNEL_SIGNATURE, cache=True, fastmath=_FASTMATH)
+@njit(KERNEL_SIGNATURE, **KERNEL, fastmath=_FASTMATH)
 def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw):
     """Solve ``min 1/2 x'Hx + f'x  s.t.  A x <= b`` (module docstring; docs/model.md §5).
 
@@ -1193,7 +1194,7 @@ CERTIFIED_SIGNATURE = (
 )
 
 
-@njit(CERTIFIED_SIGNATURE, cache=True)
+@njit(CERTIFIED_SIGNATURE, **KERNEL)
 def certified_solve(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw, x0_none,
                     x_ref, w_ref):
     """The certified solve (module docstring, "Certified verdicts"): the one compiled door to the QP, which
