@@ -444,18 +444,6 @@ REC_SIZE = len(MPC_RECORD_FIELDS)
 
 
 @njit(**KERNEL)
-def _certified_solve(p, f, A, b, rs, x0, use_x0, W0):
-    """:func:`~flexsat.qp.active_set.certified_solve` on the workspace of the :class:`LMPCRun` payload ``p``
-    (the one compiled door to the QP, as :meth:`flexsat.qp.active_set.ActiveSetSolver.solve`). Returns the
-    kernel's input flags (0: solved)."""
-    n = f.shape[0]
-    m = b.shape[0]
-    mi = p.max_iter if p.max_iter > 0 else 10 * (n + m)
-    return certified_solve(p.Hdata, f, A, b, rs, x0, use_x0, W0, p.params, mi, p.x, p.lam, p.active, p.info, p.fw,
-                           p.fm, p.iw, p.x0_none, p.x_ref, p.w_ref)
-
-
-@njit(**KERNEL)
 def lmpc_solve_step(h, t, v_prev, rhs, V):
     """Solve the QP in ``qp``, run the fallback chain (docs/model.md §4.6) and shift the warm start, in one
     compiled call on the :class:`LMPCRun` handle ``h`` (:meth:`LMPC.step`; the arithmetic of the Python
@@ -466,7 +454,8 @@ def lmpc_solve_step(h, t, v_prev, rhs, V):
     warm-started with the same point and the mapped rows; if that fails too, branch 2 applies
     ``v_aux,sat`` and drops the warm start. Writes ``p.v`` (``v_prev + dv_0`` or ``v_aux,sat``), the record
     ``p.rec`` (:class:`LMPCRun`; the solve time is the ``CLOCK_MONOTONIC`` time of the certified solves,
-    :func:`_certified_solve`, the branch-1 copy of the rows excluded) and the warm start. ``v_aux,sat`` and
+    :func:`~flexsat.qp.active_set.certified_solve` on the handle's workspace, the branch-1 copy of the rows
+    excluded) and the warm start. ``v_aux,sat`` and
     the Lyapunov row ``a`` are read from ``lyap``. Returns the QP kernel's input flags (0; otherwise
     nothing but ``qp`` and ``info`` was changed and :class:`LMPC` raises the solver's ``ValueError``).
     """
@@ -480,8 +469,12 @@ def lmpc_solve_step(h, t, v_prev, rhs, V):
     q0 = wn[2] if warm else 0
     x0 = warm_x if has_x else p.x0_none
     info = p.info
+    n = f.shape[0]
+    m = b.shape[0]
     t0 = monotonic_ns()
-    flags = _certified_solve(p, f, A, b, p.row_support, x0, has_x, warm_act[:q0])
+    flags = certified_solve(p.Hdata, f, A, b, p.row_support, x0, has_x, warm_act[:q0], p.params,
+                            p.max_iter if p.max_iter > 0 else 10 * (n + m), p.x, p.lam, p.active, info, p.fw, p.fm,
+                            p.iw, p.x0_none, p.x_ref, p.w_ref)
     solve_ns = monotonic_ns() - t0
     if flags != 0:
         return flags
@@ -514,7 +507,10 @@ def lmpc_solve_step(h, t, v_prev, rhs, V):
                 w1[q1] = mm
                 q1 += 1
         t0 = monotonic_ns()
-        flags = _certified_solve(p, f, A1, b1, p.rs1, x0, has_x, w1[:q1])
+        m1 = b1.shape[0]
+        flags = certified_solve(p.Hdata, f, A1, b1, p.rs1, x0, has_x, w1[:q1], p.params,
+                                p.max_iter if p.max_iter > 0 else 10 * (n + m1), p.x, p.lam, p.active, info, p.fw,
+                                p.fm, p.iw, p.x0_none, p.x_ref, p.w_ref)
         solve_ns += monotonic_ns() - t0
         if flags != 0:
             return flags
