@@ -132,7 +132,15 @@ def measurement_view(y, ml, switched):
 
 
 def measurement_arrays_of(meas) -> MeasurementArrays:
-    """The :class:`MeasurementArrays` of a :class:`~flexsat.control.base.Measurement` (C-contiguous float64)."""
+    """The :class:`MeasurementArrays` of a :class:`~flexsat.control.base.Measurement` (C-contiguous float64; the
+    closed loop's own measurements, marked :data:`~flexsat.control.base.CHECKED_ARRAYS`, as they are)."""
+    from flexsat.control.base import CHECKED_ARRAYS
+
+    d = meas.__dict__
+    if CHECKED_ARRAYS in d:
+        return MeasurementArrays(d["sigma_BN"], d["omega_BN_B"], d["eta"], d["eta_dot"], d["h_w"], d["Omega"],
+                                 d["sigma_BR"], d["omega_BR_B"], d["omega_RN_B"], d["domega_RN_B"], d["sigma_RN"],
+                                 d["omega_RN_N"], bool(d["switched"]))
     a = np.ascontiguousarray
     return MeasurementArrays(a(meas.sigma_BN, float), a(meas.omega_BN_B, float), a(meas.eta, float),
                              a(meas.eta_dot, float), a(meas.h_w, float), a(meas.Omega, float),
@@ -142,9 +150,12 @@ def measurement_arrays_of(meas) -> MeasurementArrays:
 
 
 def control_arrays(nw: int) -> ControlArrays:
-    """Fresh :class:`ControlArrays` for ``nw`` wheels: ``tau_cmd`` and ``u_p`` zeros, the FBL signals NaN."""
-    nan3 = np.full(3, np.nan)
-    return ControlArrays(np.zeros(nw), np.zeros(3), np.zeros(3), nan3.copy(), nan3.copy(), nan3.copy(), np.zeros(3))
+    """Fresh :class:`ControlArrays` for ``nw`` wheels (views of one new array): ``tau_cmd``, ``u_c``, ``u_c_raw``
+    and ``u_p`` zeros, the FBL signals ``v``, ``v_eff``, ``xi_hat`` NaN."""
+    buf = np.zeros(nw + 18)
+    buf[nw + 6:nw + 15] = np.nan
+    return ControlArrays(buf[0:nw], buf[nw:nw + 3], buf[nw + 3:nw + 6], buf[nw + 6:nw + 9], buf[nw + 9:nw + 12],
+                         buf[nw + 12:nw + 15], buf[nw + 15:nw + 18])
 
 
 class CompiledController:
