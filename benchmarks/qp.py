@@ -264,16 +264,18 @@ def _make_callables(H, qps, patterns):
 def _own_kernel(H, row_counts):
     """``active_set`` with the duration of its kernel call as the result's time.
 
-    The module global ``flexsat.qp.active_set.active_set_kernel`` is replaced, for the duration of one
-    call, by a proxy that times the real kernel (numba's argument unboxing included); so this works
-    whatever the kernel's signature (replacing a module global for one call costs nothing measurable:
-    0.05 us on a 9 us solve).
+    The module global that ``ActiveSetSolver.solve`` calls, ``flexsat.qp.active_set.certified_solve`` (the one
+    compiled door: the kernel, its cold re-solve and refinement when uncertified; ``active_set_kernel`` in older
+    versions), is replaced, for the duration of one call, by a proxy that times the real one (numba's argument
+    unboxing included); so this works whatever the kernel's signature (replacing a module global for one call
+    costs nothing measurable: 0.05 us on a 9 us solve).
     """
     import flexsat.qp.active_set as AS
 
-    if not hasattr(AS, "active_set_kernel"):  # pragma: no cover
+    name = "certified_solve" if hasattr(AS, "certified_solve") else "active_set_kernel"
+    if not hasattr(AS, name):  # pragma: no cover
         return None
-    real = AS.active_set_kernel
+    real = getattr(AS, name)
     solvers = {m: make_solver("active_set", H) for m in row_counts}
     box = [float("nan")]
 
@@ -284,11 +286,11 @@ def _own_kernel(H, row_counts):
         return r
 
     def call(p):
-        AS.active_set_kernel = timed
+        setattr(AS, name, timed)
         try:
             s = solvers[p.m].solve(p.f, p.A, p.b, p.warm, p.rs)
         finally:
-            AS.active_set_kernel = real
+            setattr(AS, name, real)
         return s.x, s.status == "optimal", int(s.iterations), s.status, box[0]
 
     return call
