@@ -28,7 +28,9 @@ def _rel(paths):
 
 
 def test_closure_follows_module_level_imports():
-    assert _rel(jit.import_closure(PKG / "guidance" / "tracking.py")) == {"guidance/tracking.py", "attitude.py"}
+    # (every kernel file imports the JIT policy, flexsat.jit: editing it recompiles every kernel, as it should)
+    assert _rel(jit.import_closure(PKG / "guidance" / "tracking.py")) == {"guidance/tracking.py", "attitude.py",
+                                                                          "jit.py"}
     fused = _rel(jit.import_closure(PKG / "fused.py"))
     # the compiled periods link the QP kernel, the plant, the controllers and the estimators
     for dep in ("qp/active_set.py", "dynamics/model.py", "control/lmpc.py", "control/hybrid.py",
