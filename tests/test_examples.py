@@ -26,6 +26,10 @@ EXAMPLES = [
     ("own_controller.py", ["--quick"],
      [r"PD from Python: +final attitude error [\d.]+ deg after 10 s",
       r"PD from scenario file: final attitude error [\d.]+ deg \(same trajectory: True\)"]),
+    ("own_compiled_controller.py", ["--quick"],
+     [r"compiled PD in the compiled periods: [\d.]+ s wall for 10 s \(ok\), final attitude error [\d.]+ deg",
+      r"compiled PD through its Python update: [\d.]+ s wall \(same trajectory: True\)",
+      r"Python PD \(examples/own_controller.py\): [\d.]+ s wall"]),
     ("campaign_user_controller.py", ["--quick"],
      [r"^4 rows in [\d.]+ s$", r"hybrid +ok 2/2", r"own_pd +ok 2/2"]),
     ("design_any_spacecraft.py", ["--quick"],
@@ -86,3 +90,12 @@ def test_the_controller_of_the_docs_is_the_example_and_it_runs():
     res = simulate(scn, controller=ns["MrpPD"].from_scenario(scn, omega_n=0.1))
     assert res.success and res.att_error_deg[-1] < 0.5 * res.att_error_deg[0]
     assert np.all(np.abs(res.tau_cmd) <= scn.wheels.tau_max)
+
+
+def test_the_compiled_controller_of_the_docs_is_the_example():
+    text = (REPO / "docs" / "controllers.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```python\n(.*?)```", text, re.DOTALL)
+    (block,) = [b for b in blocks if "def pd_update" in b]
+    example = (EXAMPLES_DIR / "own_compiled_controller.py").read_text(encoding="utf-8")
+    code = block[block.index("class PDState"):].strip()
+    assert code in example, "docs/controllers.md and examples/own_compiled_controller.py disagree on pd_update"

@@ -89,6 +89,7 @@ from numba import njit
 from flexsat.blas import single_threaded_blas
 from flexsat.control.allocation import WheelAllocation, box_saturate
 from flexsat.control.base import MPCRecord, ResolvedKernels, make_mpc_record, resolve_kernel
+from flexsat.control.compiled import MPC_RECORD_FIELDS, REC
 from flexsat.control.eso import eso_estimate
 from flexsat.control.fbl import fbl_tracking_terms
 from flexsat.control.mpc_core import (
@@ -102,9 +103,10 @@ from flexsat.control.mpc_core import (
     shift_warm_start_into,
 )
 from flexsat.handles import make_handle
+from flexsat.jit import KERNEL
 from flexsat.params import ControllerConfig, ParameterError
 from flexsat.qp import WarmStart
-from flexsat.qp.active_set import INFO_SIZE, STATUS_CODES, ActiveSetSolver, _raise_input_flags, active_set_kernel
+from flexsat.qp.active_set import INFO_SIZE, STATUS_CODES, ActiveSetSolver, _raise_input_flags, certified_solve
 from flexsat.qp.timing import monotonic_ns
 
 __all__ = [
@@ -192,7 +194,7 @@ def unconstrained_move_ratio(H: np.ndarray, K_z: np.ndarray, K_v: np.ndarray, ax
     return float(K[axis] / K[3 + axis])
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def shape_error(z, brake_alpha, kappa):
     """``z_s = [e_s; e_dot]`` of the braking-distance shaping (module docstring); a fresh array."""
     zs = np.empty(6)
@@ -266,7 +268,7 @@ class LyapunovTerms(NamedTuple):
     V: float
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def assemble_qp(qp, lyap, data, z, v_prev, u_prev, E_eff, D):
     """Fill the :class:`~flexsat.control.mpc_core.QPBuffers` ``qp`` and ``lyap.v_aux_sat``, ``lyap.a``
     (:class:`LyapunovBuffers`) in place (module docstring) for the :class:`LMPCData` ``data``.
@@ -364,7 +366,7 @@ def assemble_qp(qp, lyap, data, z, v_prev, u_prev, E_eff, D):
     return rhs, V
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def assemble_qp_at_state(qp, lyap, data, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state, with_xi,
                          omega_RN_B, domega_RN_B):
     """FBL terms on the tracking error (:func:`~flexsat.control.fbl.fbl_tracking_terms` of the
@@ -437,42 +439,11 @@ class LMPCRun(NamedTuple):
     rec: np.ndarray
 
 
-#: Length of :attr:`LMPCRun.rec`.
-REC_SIZE = 8
+#: Length of :attr:`LMPCRun.rec` (the fields :data:`flexsat.control.compiled.MPC_RECORD_FIELDS`).
+REC_SIZE = len(MPC_RECORD_FIELDS)
 
 
-@njit(cache=True)
-def _certified_solve(p, f, A, b, rs, x0, use_x0, W0):
-    """The certified active-set solve of :meth:`flexsat.qp.active_set.ActiveSetSolver.solve`, compiled: the
-    same :func:`~flexsat.qp.active_set.active_set_kernel` calls on the same data (a warm solve that ends
-    uncertified, status 2 or 3, solved again cold; a status-3 verdict refined once from its own point and
-    working set), the iterations of all summed in ``p.info[1]``. Returns the kernel's input flags
-    (``info[8]``; 0: solved)."""
-    n = f.shape[0]
-    m = b.shape[0]
-    mi = p.max_iter if p.max_iter > 0 else 10 * (n + m)
-    x, lam, active, info = p.x, p.lam, p.active, p.info
-    active_set_kernel(p.Hdata, f, A, b, rs, x0, use_x0, W0, p.params, mi, x, lam, active, info, p.fw, p.fm, p.iw)
-    if info[0] >= 2.0 and info[8] == 0.0 and (use_x0 or W0.shape[0] > 0):
-        it_warm = info[1]
-        active_set_kernel(p.Hdata, f, A, b, rs, p.x0_none, False, W0[:0], p.params, mi, x, lam, active, info,
-                          p.fw, p.fm, p.iw)
-        info[1] += it_warm
-    if info[0] == 3.0 and info[8] == 0.0:
-        it_first = info[1]
-        q = int(info[2])
-        x_ref, w_ref = p.x_ref, p.w_ref
-        for i in range(n):
-            x_ref[i] = x[i]
-        for i in range(q):
-            w_ref[i] = active[i]
-        active_set_kernel(p.Hdata, f, A, b, rs, x_ref, True, w_ref[:q], p.params, mi, x, lam, active, info,
-                          p.fw, p.fm, p.iw)
-        info[1] += it_first
-    return int(info[8])
-
-
-@njit(cache=True)
+@njit(**KERNEL)
 def lmpc_solve_step(h, t, v_prev, rhs, V):
     """Solve the QP in ``qp``, run the fallback chain (docs/model.md §4.6) and shift the warm start, in one
     compiled call on the :class:`LMPCRun` handle ``h`` (:meth:`LMPC.step`; the arithmetic of the Python
@@ -483,7 +454,8 @@ def lmpc_solve_step(h, t, v_prev, rhs, V):
     warm-started with the same point and the mapped rows; if that fails too, branch 2 applies
     ``v_aux,sat`` and drops the warm start. Writes ``p.v`` (``v_prev + dv_0`` or ``v_aux,sat``), the record
     ``p.rec`` (:class:`LMPCRun`; the solve time is the ``CLOCK_MONOTONIC`` time of the certified solves,
-    :func:`_certified_solve`, the branch-1 copy of the rows excluded) and the warm start. ``v_aux,sat`` and
+    :func:`~flexsat.qp.active_set.certified_solve` on the handle's workspace, the branch-1 copy of the rows
+    excluded) and the warm start. ``v_aux,sat`` and
     the Lyapunov row ``a`` are read from ``lyap``. Returns the QP kernel's input flags (0; otherwise
     nothing but ``qp`` and ``info`` was changed and :class:`LMPC` raises the solver's ``ValueError``).
     """
@@ -497,8 +469,12 @@ def lmpc_solve_step(h, t, v_prev, rhs, V):
     q0 = wn[2] if warm else 0
     x0 = warm_x if has_x else p.x0_none
     info = p.info
+    n = f.shape[0]
+    m = b.shape[0]
     t0 = monotonic_ns()
-    flags = _certified_solve(p, f, A, b, p.row_support, x0, has_x, warm_act[:q0])
+    flags = certified_solve(p.Hdata, f, A, b, p.row_support, x0, has_x, warm_act[:q0], p.params,
+                            p.max_iter if p.max_iter > 0 else 10 * (n + m), p.x, p.lam, p.active, info, p.fw, p.fm,
+                            p.iw, p.x0_none, p.x_ref, p.w_ref)
     solve_ns = monotonic_ns() - t0
     if flags != 0:
         return flags
@@ -531,7 +507,10 @@ def lmpc_solve_step(h, t, v_prev, rhs, V):
                 w1[q1] = mm
                 q1 += 1
         t0 = monotonic_ns()
-        flags = _certified_solve(p, f, A1, b1, p.rs1, x0, has_x, w1[:q1])
+        m1 = b1.shape[0]
+        flags = certified_solve(p.Hdata, f, A1, b1, p.rs1, x0, has_x, w1[:q1], p.params,
+                                p.max_iter if p.max_iter > 0 else 10 * (n + m1), p.x, p.lam, p.active, info, p.fw,
+                                p.fm, p.iw, p.x0_none, p.x_ref, p.w_ref)
         solve_ns += monotonic_ns() - t0
         if flags != 0:
             return flags
@@ -565,19 +544,19 @@ def lmpc_solve_step(h, t, v_prev, rhs, V):
         a = lyap.a
         slack = rhs - (a[0] * (v[0] - v_prev[0]) + a[1] * (v[1] - v_prev[1]) + a[2] * (v[2] - v_prev[2]))
         lyap_active = slack <= 1e-9 * (1.0 + abs(rhs) + abs(a[0]) + abs(a[1]) + abs(a[2]))
-    rec = p.rec
-    rec[0] = t
-    rec[1] = status
-    rec[2] = iters
-    rec[3] = nact
-    rec[4] = branch
-    rec[5] = solve_ns * 1e-9
-    rec[6] = V
-    rec[7] = 1.0 if lyap_active else 0.0
+    rec = p.rec  # the structured record (flexsat.control.compiled.REC names its columns)
+    rec[REC.t] = t
+    rec[REC.status] = status
+    rec[REC.iterations] = iters
+    rec[REC.active_set_size] = nact
+    rec[REC.branch] = branch
+    rec[REC.solve_time] = solve_ns * 1e-9
+    rec[REC.V] = V
+    rec[REC.lyapunov_active] = 1.0 if lyap_active else 0.0
     return 0
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def lmpc_step_at_state(h, t, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state, with_xi, omega_RN_B,
                        domega_RN_B):
     """One whole LMPC step from a measured state, compiled: :func:`assemble_qp_at_state` into the
@@ -690,40 +669,6 @@ class LMPC(CondensedMPC, ResolvedKernels):
         """The :class:`~flexsat.handles.RunHandle` of :class:`LMPCRun` (for :func:`lmpc_step_at_state`)."""
         return self._k_handle
 
-    # ------------------------------------------------------------- warm start
-    @property
-    def _warm(self) -> WarmStart | None:
-        """The warm start of the next step, kept in the arrays of :class:`LMPCRun` (the compiled step
-        writes them); a fresh :class:`~flexsat.qp.WarmStart` of copies, ``None`` when cold."""
-        wn = self._warm_n
-        if wn[0] == 0:
-            return None
-        return WarmStart(x=self._warm_x.copy() if wn[1] else None,
-                         active=self._warm_act[:wn[2]].copy() if wn[3] else None)
-
-    @_warm.setter
-    def _warm(self, warm: WarmStart | None) -> None:
-        if "_warm_n" not in self.__dict__:  # first set (CondensedMPC.__init__): the buffers
-            n = 3 * self.layout.N_u
-            self._warm_x = np.zeros(n)
-            self._warm_act = np.zeros(max(n, self.layout.n_rows), dtype=np.int64)
-            self._warm_n = np.zeros(4, dtype=np.int64)
-        wn = self._warm_n
-        if warm is None:
-            wn[0] = 0
-            return
-        x, act = warm.x, warm.active
-        if x is not None:
-            self._warm_x[:] = np.asarray(x, dtype=float).reshape(self._warm_x.shape)
-        q = 0
-        if act is not None:
-            act = np.asarray(act, dtype=np.int64).reshape(-1)
-            if act.size > self._warm_act.size:
-                raise ValueError(f"warm.active holds {act.size} rows, more than the {self._warm_act.size} of the QP")
-            q = act.size
-            self._warm_act[:q] = act
-        wn[:] = (1, x is not None, q, act is not None)
-
     @property
     def P_L(self) -> np.ndarray:
         return self.data.P_L
@@ -808,7 +753,9 @@ class LMPC(CondensedMPC, ResolvedKernels):
         ``ValueError`` if the QP data were rejected (``flags``, :func:`~flexsat.qp.active_set.active_set_kernel`)."""
         if flags:
             _raise_input_flags(int(flags), self.layout.n_rows)
-        _, st, its, na, br, st_time, V, la = self._run.rec.tolist()
+        r = self._run.rec.tolist()
+        st, its, na, br, st_time, V, la = (r[REC.status], r[REC.iterations], r[REC.active_set_size], r[REC.branch],
+                                           r[REC.solve_time], r[REC.V], r[REC.lyapunov_active])
         v = self._run.v.copy()
         rec = make_mpc_record(float(t), STATUS_CODES[int(st)], int(its), int(na), int(br), st_time, V, bool(la),
                               v.copy(), z)

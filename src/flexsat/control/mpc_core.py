@@ -32,6 +32,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from flexsat.jit import HELPER, KERNEL
 from flexsat.params import ParameterError
 from flexsat.qp import WarmStart, make_solver
 
@@ -175,7 +176,7 @@ class QPBuffers(NamedTuple):
     f: np.ndarray
 
 
-@njit(cache=True, no_cpython_wrapper=True)  # called from kernels only
+@njit(**HELPER)  # called from kernels only
 def fill_move_rows(A, M, N_u, rate_on):
     """Write the structurally nonzero entries of the move-constraint rows into ``A`` (in place).
 
@@ -204,7 +205,7 @@ def fill_move_rows(A, M, N_u, rate_on):
                     A[qm, 3 * i + k] = -M[j, k]
 
 
-@njit(cache=True, no_cpython_wrapper=True)  # called from kernels only
+@njit(**HELPER)  # called from kernels only
 def fill_move_bounds(b, box_limit, box_offset, rate_limit, rate_offset0, N_u, rate_on):
     """Write the right-hand sides of the rows of :func:`fill_move_rows` into ``b`` (in place).
 
@@ -228,7 +229,7 @@ def fill_move_bounds(b, box_limit, box_offset, rate_limit, rate_offset0, N_u, ra
                     b[3 * blk + rp] = rate_limit[j]
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def shift_warm_start_into(x, active, n_active, shift, xs, out):
     """:func:`shift_warm_start` into caller-owned arrays: ``x`` shifted one move into ``xs`` (same length) and
     the first ``n_active`` rows of ``active`` mapped through ``shift`` into ``out`` (at least ``n_active``
@@ -251,7 +252,7 @@ def shift_warm_start_into(x, active, n_active, shift, xs, out):
     return q
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def shift_warm_start(x, active, shift):
     """Warm start of the next step: ``x`` shifted one move (``[dv_1, ..., dv_{N_u-1}, 0]``) and the
     active rows mapped through ``shift`` (rows leaving the horizon dropped), ascending
@@ -317,6 +318,40 @@ class CondensedMPC:
         self.record_qps = bool(record_qps)
         self.records: list[QPRecord] = []
         self._warm: WarmStart | None = None
+
+    # ------------------------------------------------------------- warm start (in arrays: the compiled steps)
+    @property
+    def _warm(self) -> WarmStart | None:
+        """The warm start of the next step, kept in the arrays of :class:`LMPCRun` (the compiled steps
+        write them); a fresh :class:`~flexsat.qp.WarmStart` of copies, ``None`` when cold."""
+        wn = self._warm_n
+        if wn[0] == 0:
+            return None
+        return WarmStart(x=self._warm_x.copy() if wn[1] else None,
+                         active=self._warm_act[:wn[2]].copy() if wn[3] else None)
+
+    @_warm.setter
+    def _warm(self, warm: WarmStart | None) -> None:
+        if "_warm_n" not in self.__dict__:  # first set (CondensedMPC.__init__): the buffers
+            n = 3 * self.layout.N_u
+            self._warm_x = np.zeros(n)
+            self._warm_act = np.zeros(max(n, self.layout.n_rows), dtype=np.int64)
+            self._warm_n = np.zeros(4, dtype=np.int64)
+        wn = self._warm_n
+        if warm is None:
+            wn[0] = 0
+            return
+        x, act = warm.x, warm.active
+        if x is not None:
+            self._warm_x[:] = np.asarray(x, dtype=float).reshape(self._warm_x.shape)
+        q = 0
+        if act is not None:
+            act = np.asarray(act, dtype=np.int64).reshape(-1)
+            if act.size > self._warm_act.size:
+                raise ValueError(f"warm.active holds {act.size} rows, more than the {self._warm_act.size} of the QP")
+            q = act.size
+            self._warm_act[:q] = act
+        wn[:] = (1, x is not None, q, act is not None)
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
