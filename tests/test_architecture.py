@@ -16,9 +16,10 @@ FORBIDDEN = {
     # the StructRef wrapper of the compiled boundary: the bottom floor, imports nothing of flexsat
     # the kernel cache key (numba locators keyed on import closures): imports nothing of flexsat
     "jit": ["handles", "workers", "signals", "blas", "attitude", "params", "config", "dynamics", "environment", "qp",
-            "guidance", "control", "navigation", "sim", "fused", "kernels", "metrics", "campaign", "report", "cli"],
+            "guidance", "control", "navigation", "loop", "sim", "fused", "kernels", "metrics", "campaign", "report",
+            "cli"],
     "handles": ["workers", "signals", "blas", "attitude", "params", "config", "dynamics", "environment", "qp",
-                "guidance", "control", "navigation", "sim", "fused", "kernels", "metrics", "campaign", "verification", "report",
+                "guidance", "control", "navigation", "loop", "sim", "fused", "kernels", "metrics", "campaign", "verification", "report",
                 "cli"],
     "workers": ["blas", "signals", "attitude", "params", "config", "dynamics", "control", "qp", "sim", "metrics",
                 "campaign", "verification", "report", "cli"],
@@ -27,18 +28,22 @@ FORBIDDEN = {
     "blas": ["attitude", "params", "config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "verification", "report", "cli"],
     "attitude": ["params", "config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "verification", "report", "cli"],
     "params": ["config", "dynamics", "control", "qp", "sim", "metrics", "campaign", "verification", "report", "cli"],
-    "dynamics": ["control", "qp", "sim", "metrics", "campaign", "verification", "report", "cli", "config"],
+    "dynamics": ["control", "qp", "loop", "fused", "sim", "metrics", "campaign", "verification", "report", "cli", "config"],
     "environment": ["dynamics", "guidance", "control", "qp", "sim", "metrics", "campaign", "verification", "report", "cli", "config"],
-    "qp": ["dynamics", "control", "sim", "metrics", "campaign", "verification", "report", "cli", "config"],
-    "guidance": ["config", "dynamics", "qp", "control", "sim", "metrics", "campaign", "verification", "report", "cli"],
-    "control": ["sim", "metrics", "campaign", "verification", "report", "cli", "config"],
+    "qp": ["dynamics", "control", "loop", "fused", "sim", "metrics", "campaign", "verification", "report", "cli", "config"],
+    "guidance": ["config", "dynamics", "qp", "control", "loop", "fused", "sim", "metrics", "campaign", "verification", "report", "cli"],
+    "control": ["loop", "fused", "sim", "metrics", "campaign", "verification", "report", "cli", "config"],
     # sensor models (truth side, fed the truth state by sim) and estimators (flight software, nominal
     # parameters only): above dynamics, beside control, below sim
-    "navigation": ["control", "sim", "metrics", "campaign", "verification", "report", "cli", "config"],
+    "navigation": ["control", "loop", "fused", "sim", "metrics", "campaign", "verification", "report", "cli", "config"],
     # the frequency-domain tools (docs/analysis.md): linear models of the plant and the controllers, margins
     "analysis": ["campaign", "verification", "report", "cli"],
+    # the loop kernels (one period, the log layout, the reference grid): below both drivers of the loop
+    "loop": ["control", "navigation", "sim", "fused", "kernels", "metrics", "campaign", "verification", "report", "cli",
+             "config"],
+    # the compiled periods: above the loop kernels and the controllers, below the Python driver
+    "fused": ["sim", "kernels", "metrics", "campaign", "verification", "report", "cli", "config"],
     "sim": ["campaign", "verification", "report", "cli"],
-    "fused": ["campaign", "verification", "report", "cli"],
     "kernels": ["campaign", "verification", "report", "cli"],
     "metrics": ["campaign", "verification", "report", "cli", "control"],
     # campaign files' [requirements] use the requirement language (verification.stl, .requirements), which
@@ -48,7 +53,7 @@ FORBIDDEN = {
     "report": ["cli", "campaign", "verification"],
     "verification": ["report", "cli"],
     "verification/stl": ["campaign", "report", "cli", "handles", "workers", "signals", "blas", "attitude", "params",
-                         "config", "dynamics", "environment", "qp", "guidance", "control", "navigation", "sim",
+                         "config", "dynamics", "environment", "qp", "guidance", "control", "navigation", "loop", "sim",
                          "fused", "kernels", "metrics", "errors"],
     "verification/requirements": ["campaign", "report", "cli", "control", "verification.space",
                                   "verification.falsify", "verification.rare", "verification.plots",
