@@ -27,6 +27,7 @@ import numpy as np
 from numba import njit
 
 from flexsat.control.compiled import UPDATE_PYTHON, UPDATE_RECORDED, measurement_view
+from flexsat.control.fdir import fdir_step
 from flexsat.control.hybrid import hybrid_update as controller_update
 from flexsat.loop import LOOP_STATUS_BIT, LOOP_STATUS_MASK, SWITCH_COUNT_MASK, loop_step
 from flexsat.navigation.navigator import navigation_step
@@ -45,7 +46,8 @@ def _bad_output(tau):
 
 
 @njit(**_JIT)
-def fused_periods(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, state, out, check_out, recs, irec):
+def fused_periods(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, state, out, check_out, recs, irec,
+                  fd=None):
     """Periods ``k0 .. k_stop - 1`` of the closed loop with truth feedback, in one compiled call: exactly what
     :func:`~flexsat.sim.simulate`'s Python driver does in those periods (the same kernels in the same order),
     when none of them has a magnetorquer update or the final sample (the caller chooses ``k_stop`` so) and the
@@ -56,7 +58,8 @@ def fused_periods(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, st
     of ``recs`` (then ``irec + 1``; a full array stops the call). With ``check_out`` (a user's kernel) a
     non-finite wheel command stops the call after its period (``bad``). Stops early after a period whose new
     state switched the regulated error's MRP set or is not finite / diverged, and before an update the kernel
-    hands back (``UPDATE_PYTHON``: ``handed``, the caller runs that period in Python). Returns ``(periods
+    hands back (``UPDATE_PYTHON``: ``handed``, the caller runs that period in Python). ``fd``: the FDIR step's
+    :class:`~flexsat.control.fdir.FdirModel` (after each update, on the command; ``None``: none). Returns ``(periods
     done, next log row, shadow switches, last code of loop_step, measurement of the new state, next record
     row, handed, bad)``."""
     n_sw = 0
@@ -75,6 +78,7 @@ def fused_periods(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, st
             break
         if c == UPDATE_RECORDED:
             irec += 1
+        fdir_step(fd, k * dt_c, y[3:6], y[6 + 2 * nm + nw:6 + 2 * nm + 2 * nw], out.tau_cmd)
         row = -1
         if k % log_every == 0:
             row = j
@@ -95,7 +99,7 @@ def fused_periods(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, st
 
 @njit(**_JIT)
 def fused_periods_nav(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, mtb, run, state, out, check_out,
-                      nav, recs, irec):
+                      nav, recs, irec, fd=None):
     """:func:`fused_periods` with the controller on estimates: each period starts with the navigation step
     (:func:`flexsat.navigation.navigator.navigation_step` on the truth ``y`` and the previous command
     ``out.u_c``, writing a fresh estimate) and the controller runs on the estimate. Also stops after a period
@@ -133,6 +137,7 @@ def fused_periods_nav(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, m
             break
         if u == UPDATE_RECORDED:
             irec += 1
+        fdir_step(fd, k * dt_c, y[3:6], y[6 + 2 * nm + nw:6 + 2 * nm + 2 * nw], out.tau_cmd)
         if row >= 0:
             j += 1
         y_next = np.empty(y.shape[0])

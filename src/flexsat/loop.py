@@ -26,6 +26,7 @@ from flexsat.dynamics.model import (
     N_EXT,
     diagnostics_into,
     disturbance_torque,
+    tachometer_into,
     environment_inputs_into,
     environment_into,
     imbalance_torque,
@@ -311,6 +312,8 @@ def loop_step(t, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, y_pre
     for i in range(o_h + nw):
         y[i] = x[i]
     Om = wheel_speed(x[3:6], x[o_h:o_h + nw], G, m.I_w)
+    if m.wheel_faults is not None:  # the tachometers' readings (a tachometer fault, docs/fdir.md §1)
+        tachometer_into(t + n_sub * dt, Om, m, Om)
     for j in range(nw):
         y[o_h + nw + j] = Om[j]
     sw = measure_error(x, ref, k_ref, y_prev, y, o_e)

@@ -67,6 +67,9 @@ __all__ = [
     "wheel_momentum_capacity",
     "PYRAMID_ISOTROPIC_DEG",
     "Faults",
+    "WheelFaults",
+    "WHEEL_FAULT_KINDS",
+    "Fdir",
     "Disturbance",
     "Uncertainty",
     "InitialState",
@@ -603,6 +606,69 @@ class Faults(_Section):
     onset: float = param(0.0, "s", "Fault onset time t_f.", "C", range=_GE0)
 
 
+#: ``wheel_faults.kind`` codes (docs/fdir.md): one per wheel, a number so that a campaign can draw it (``choice``).
+WHEEL_FAULT_KINDS = {0: "none", 1: "loss_of_effectiveness", 2: "dead", 3: "runaway", 4: "stuck", 5: "friction_rise",
+                     6: "dropout", 7: "tachometer"}
+
+
+@dataclass(frozen=True)
+class WheelFaults(_Section):
+    """Per-wheel faults of the truth plant, each wheel with its own kind and window ``[onset, end)``
+    (docs/fdir.md §1). Beside :class:`Faults` (the paper's one-onset model, unchanged); all ``none`` by default:
+    the plant then compiles nothing of it."""
+
+    kind: np.ndarray = param(
+        (0.0,) * 3, "-", "Fault kind of each wheel: 0 none, 1 loss of effectiveness (motor torque times "
+        "effectiveness), 2 dead (no motor torque), 3 runaway (uncommanded motor torque runaway_torque), 4 stuck "
+        "(seized bearing: friction up to seize_torque), 5 friction rising at friction_rate, 6 intermittent dropout "
+        "(dead inside the window only), 7 tachometer bias (the plant is healthy, the measured speed is off).", "C",
+        shape=("n_wheels",), range=between(0.0, 7.0), fill=0.0)
+    onset: np.ndarray = param((0.0,) * 3, "s", "Onset of each wheel's fault.", "C", shape=("n_wheels",),
+                              range=_GE0, fill=0.0)
+    end: np.ndarray = param((math.inf,) * 3, "s", "End of each wheel's fault (inf: permanent; the dropout's "
+                            "window end).", "C", shape=("n_wheels",), range=Range(lo=0.0, allow_inf=True),
+                            fill=math.inf)
+    effectiveness: np.ndarray = param((0.0,) * 3, "-", "Remaining fraction of the motor torque (kind 1).", "C",
+                                      shape=("n_wheels",), range=between(0.0, 1.0), fill=0.0)
+    runaway_torque: np.ndarray = param((0.0,) * 3, "N m", "Uncommanded motor torque of a runaway (kind 3), signed, "
+                                       "clipped to wheels.tau_max; it stops when the wheel is commanded off.", "C",
+                                       shape=("n_wheels",), fill=0.0)
+    seize_torque: np.ndarray = param((1.0,) * 3, "N m", "Friction limit of a seized bearing (kind 4): "
+                                     "-seize_torque sat(Omega / seize_omega).", "C", shape=("n_wheels",), range=_GE0,
+                                     fill=1.0)
+    seize_omega: float = param(1.0, "rad/s", "Speed half-width of the seized bearing's friction ramp (kind 4).", "C",
+                               range=_GT0)
+    friction_rate: np.ndarray = param((0.01,) * 3, "N m/s", "Growth of the bearing's Coulomb friction after onset "
+                                      "(kind 5), ramped over |Omega| < 1 rad/s.", "C", shape=("n_wheels",),
+                                      range=_GE0, fill=0.01)
+    tach_bias: np.ndarray = param((1.0,) * 3, "rad/s", "Bias of the tachometer's speed (kind 7).", "C",
+                                  shape=("n_wheels",), fill=1.0)
+
+    @property
+    def any(self) -> bool:
+        """Whether any wheel has a fault."""
+        return bool(np.any(np.asarray(self.kind) != 0.0))
+
+
+@dataclass(frozen=True)
+class Fdir(_Section):
+    """Wheel fault detection, isolation and recovery, flight software (docs/fdir.md §2, §3): per-wheel torque
+    residuals from the commands, the tachometers and the gyro, a two-sided CUSUM per wheel, isolation of the
+    wheel whose test fires, then that wheel commanded off and the command re-allocated on the others."""
+
+    enabled: bool = param(False, "-", "Run the FDIR step in the loop (off: bit-identical to a run without it).", "C")
+    false_alarms_per_hour: float = param(
+        1e-3, "1/h", "Design false-alarm rate of the whole wheel set (sets the CUSUM threshold h through Siegmund's "
+        "ARL approximation for Gaussian residuals of std sigma_residual).", "C", range=_GT0)
+    sigma_residual: float = param(0.02, "N m", "Standard deviation of a wheel's torque residual in health "
+                                  "(tachometer noise over dt_c, current-loop and friction model errors).", "C",
+                                  range=_GT0)
+    min_fault: float = param(0.2, "N m", "Smallest torque error the test is tuned for (CUSUM drift k = min_fault / "
+                             "(2 sigma_residual)).", "C", range=_GT0)
+    reconfigure: bool = param(True, "-", "After isolation: command the wheel off and re-allocate over the others "
+                              "(false: detect and isolate only).", "C")
+
+
 @dataclass(frozen=True)
 class Disturbance(_Section):
     """External body torque ``d(t)``; ``eq78`` is paper Eq. 78:
@@ -1117,6 +1183,8 @@ class Scenario:
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
     sensors: Sensors = field(default_factory=Sensors)
     navigation: Navigation = field(default_factory=Navigation)
+    wheel_faults: WheelFaults = field(default_factory=WheelFaults)
+    fdir: Fdir = field(default_factory=Fdir)
 
     def truth_spacecraft(self) -> Spacecraft:
         """The plant's spacecraft: ``J_true = scale J_s + delta_J``, modes scaled by

@@ -221,6 +221,7 @@ class SimResult:
     theta_w: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     friction_stribeck: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     T_jit: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    events: list = field(default_factory=list)
 
     @property
     def partial(self) -> bool:
@@ -324,6 +325,8 @@ class SimResult:
         meta.update(status=self.status, success=self.success, partial=self.partial, message=self.message)
         if not self.success:
             meta.update(bad_signal=self.bad_signal, t_stop=self.t_stop)
+        if self.events:  # fault and FDIR events (docs/fdir.md)
+            meta.update(events=self.events)
         meta.update(n_switches=self.n_switches, wall_time=self.wall_time, scenario_toml=dumps_scenario(self.scenario))
         (d / "result.json").write_text(json.dumps(meta, indent=2, default=float))
         return d
@@ -360,8 +363,8 @@ class SimResult:
             navigation=navigation,
             bad_signal=str(meta.pop("bad_signal", "")), t_stop=float(meta.pop("t_stop", float("nan"))),
             scenario=scn, mpc=mpc, status=str(meta.pop("status", "ok")), message=str(meta.pop("message", "")),
-            n_switches=int(meta.pop("n_switches", 0)), wall_time=float(meta.pop("wall_time", 0.0)), provenance=meta,
-            **arrays,
+            n_switches=int(meta.pop("n_switches", 0)), wall_time=float(meta.pop("wall_time", 0.0)),
+            events=list(meta.pop("events", [])), provenance=meta, **arrays,
         )
 
 
@@ -703,6 +706,11 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     manager = build_momentum_manager(scenario)
     mm_every = _ratio(scenario.momentum.dt, dt_c, "momentum.dt") if manager is not None else 0
     run = make_handle(LoopRun(model=m, layout=lay, log=R, rk4_buffer=buf, reference=ref, x=x, dt=dt))
+    fd = None  # the FDIR step (docs/fdir.md; fdir.enabled), sharing the plant's power switches
+    if scenario.fdir.enabled and m.wheel_faults is not None:
+        from flexsat.control.fdir import fdir_model, fdir_step_py
+
+        fd = fdir_model(scenario, m.wheel_faults.off)
     loop_step(0.0, tau, mtb, *ctl, -1, 0, y_prev, y, 0, run)
     step = _entry_point(loop_step, (0.0, tau, mtb, *ctl, -1, 0, y_prev, y, 0, run))
     k_last = ref.sigma_RN.shape[0] - 1 if ref.on else 0
@@ -797,12 +805,12 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
                     if nav is None:
                         done, j, nsw, code, y, n_rec1, handed, bad = fused_periods(
                             k, k_stop, j, log_every, dt_c, k_last, n_sub, y, mtb, run, c_state, c_out, c_check,
-                            mpc_log, n_rec)
+                            mpc_log, n_rec, fd)
                     else:
                         c_out.u_c[:] = ctl[0]  # the last command, the navigation step's input (then the kernel's)
                         done, j, nsw, code, y, y_est, nav_done, refill, n_rec1, handed, bad = fused_periods_nav(
                             k, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, mtb, run, c_state, c_out, c_check,
-                            nav.run, mpc_log, n_rec)
+                            nav.run, mpc_log, n_rec, fd)
                         if refill:
                             nav.refill()
                 except Exception as exc:  # a user's kernel raised (numba: an explicit raise, a bounds check)
@@ -876,6 +884,9 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
                     tau, ctl, convert = _controller_signals(out, nw, G_nom, nan3, convert is None and builtin)
                 if out.mpc is not None:
                     mpc_rows.append(out.mpc)
+            if fd is not None and controller is not None:  # the FDIR step on the new command (docs/fdir.md)
+                tau = np.array(tau, dtype=float)
+                fdir_step_py(fd, t, y[s_om], y[s_Om], tau)
             if manager is not None and k % mm_every == 0:  # the flight software's data, as the controller's
                 yy = y if nav is None else y_est
                 mtb = manager.update(t, yy[s_sig], yy[s_Om])
@@ -944,7 +955,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
         qps=list(qps) if qps is not None else None, n_switches=n_switches,
         wall_time=time.perf_counter() - t_wall0, bad_signal=bad_signal, t_stop=t_stop,
         provenance=dict(flexsat_version=__version__, scenario_name=scenario.name, created_unix=time.time()),
-        navigation=navigation, **rec,
+        navigation=navigation, events=_events(scenario, fd, t_stop if status != "ok" else simc.t_final), **rec,
     )
     log.info("simulated %s: %.1f s in %.2f s wall (%s)", scenario.name, simc.t_final, res.wall_time, status)
     if status == "interrupted":
@@ -952,6 +963,28 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
 
         raise Interrupted(res, message)
     return res
+
+
+def _events(scenario: Scenario, fd, t_end: float) -> list[dict]:
+    """The run's fault and FDIR events in time order: each wheel fault's onset (and end) from the scenario (the
+    truth), then the FDIR step's detections, isolations and reconfigurations (docs/fdir.md)."""
+    from flexsat.params import WHEEL_FAULT_KINDS
+
+    wf = scenario.wheel_faults
+    ev = []
+    for j, kind in enumerate(np.asarray(wf.kind, float)):
+        if kind != 0.0:
+            name = WHEEL_FAULT_KINDS[int(kind)]
+            if wf.onset[j] <= t_end:
+                ev.append(dict(t=float(wf.onset[j]), event="onset", wheel=j + 1, kind=name))
+            if np.isfinite(wf.end[j]) and wf.end[j] <= t_end:
+                ev.append(dict(t=float(wf.end[j]), event="end", wheel=j + 1, kind=name))
+    if fd is not None:
+        from flexsat.control.fdir import fdir_events
+
+        ev.extend(dict(e, kind="") for e in fdir_events(fd))
+    ev.sort(key=lambda e: e["t"])
+    return ev
 
 
 def _contract_breach(exc) -> str:

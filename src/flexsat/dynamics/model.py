@@ -179,6 +179,28 @@ class Imbalance(NamedTuple):
     B: np.ndarray
 
 
+class WheelFaultModel(NamedTuple):
+    """Per-wheel faults (``[wheel_faults]``, docs/fdir.md §1) and the flight software's power switch of each wheel.
+
+    ``kind`` (n,) codes of :data:`flexsat.params.WHEEL_FAULT_KINDS` (as floats); ``onset``, ``end`` (n,) the
+    window ``[onset, end)``, s; ``eff`` (n,) remaining fraction (kind 1); ``runaway`` (n,) uncommanded motor
+    torque, N m (kind 3); ``seize`` (n,) seized-bearing friction limit, N m, over ``seize_omega`` rad/s (kind 4);
+    ``rate`` (n,) friction growth, N m/s (kind 5); ``tach_bias`` (n,) rad/s (kind 7); ``off`` (n,) the wheels'
+    power switches (1.0: commanded off by the flight software, no motor torque; written by the FDIR step, so
+    mutable: the one array the loop shares between the flight software's command and the plant)."""
+
+    kind: np.ndarray
+    onset: np.ndarray
+    end: np.ndarray
+    eff: np.ndarray
+    runaway: np.ndarray
+    seize: np.ndarray
+    seize_omega: float
+    rate: np.ndarray
+    tach_bias: np.ndarray
+    off: np.ndarray
+
+
 class PlantModel(NamedTuple):
     """Everything the compiled kernels know about the truth plant (built by :func:`flexsat.dynamics.plant.plant_model`):
     a core that every run uses and one slot per optional feature, holding the feature's own named tuple when the
@@ -228,6 +250,7 @@ class PlantModel(NamedTuple):
     disturbance: object
     environment: object
     imbalance: object
+    wheel_faults: object = None  # WheelFaultModel (docs/fdir.md §1), last so that every other builder is unchanged
 
     @property
     def dc_motor(self) -> bool:
@@ -277,7 +300,7 @@ class PlantModel(NamedTuple):
 
 
 #: The feature slots of :class:`PlantModel` (every other field is the core).
-_FEATURE_SLOTS = ("motor", "speed_limit", "friction", "disturbance", "environment", "imbalance")
+_FEATURE_SLOTS = ("motor", "speed_limit", "friction", "disturbance", "environment", "imbalance", "wheel_faults")
 
 
 #: ``PlantModel.d_kind`` of each ``Disturbance.kind``.
@@ -619,6 +642,109 @@ def _wheel_torque_dc(motor, x, xd, j, o_i, tc, h, Iwj, g0, g1, g2, w0, w1, w2, f
 @overload(_f_wheel_torque, inline="always")
 def _ol_wheel_torque(motor, x, xd, j, o_i, tc, h, Iwj, g0, g1, g2, w0, w1, w2, faulted, effj, biasj, bw):
     return _pick(motor, {None: _wheel_torque_ideal, DCMotor: _wheel_torque_dc})
+
+
+# --- per-wheel faults and the power switch (docs/fdir.md §1)
+def _f_wheel_fault(wf, t, j, tw, tm, Om, tmax):
+    """The net axial torque of wheel ``j`` under its fault: ``tw`` (with the motor torque ``tm`` in it) with the
+    motor torque replaced as the fault and the power switch say, plus a fault's friction; ``tw`` unchanged
+    without the feature."""
+
+
+def _wheel_fault_none(wf, t, j, tw, tm, Om, tmax):
+    return tw
+
+
+def _wheel_fault_on(wf, t, j, tw, tm, Om, tmax):
+    kind = wf.kind[j]
+    active = kind != 0.0 and t >= wf.onset[j] and t < wf.end[j]
+    off = wf.off[j] >= 0.5
+    if not active and not off:
+        return tw
+    tm_new = tm
+    fr = 0.0
+    if active:
+        if kind == 1.0:
+            tm_new = wf.eff[j] * tm
+        elif kind == 2.0 or kind == 6.0:
+            tm_new = 0.0
+        elif kind == 3.0:
+            tm_new = _clip(wf.runaway[j], tmax)
+        elif kind == 4.0:
+            fr = wf.seize[j] * _clip(Om / wf.seize_omega, 1.0)
+        elif kind == 5.0:
+            fr = wf.rate[j] * (t - wf.onset[j]) * _clip(Om, 1.0)
+    if off:
+        tm_new = 0.0
+    return tw - tm + tm_new - fr
+
+
+@overload(_f_wheel_fault, inline="always")
+def _ol_wheel_fault(wf, t, j, tw, tm, Om, tmax):
+    return _pick(wf, {None: _wheel_fault_none, WheelFaultModel: _wheel_fault_on})
+
+
+def _f_tach(wf, t, j, Om):
+    """The tachometer's reading of wheel ``j``'s speed ``Om`` (a biased one under kind 7)."""
+
+
+def _tach_none(wf, t, j, Om):
+    return Om
+
+
+def _tach_on(wf, t, j, Om):
+    if wf.kind[j] == 7.0 and t >= wf.onset[j] and t < wf.end[j]:
+        return Om + wf.tach_bias[j]
+    return Om
+
+
+@overload(_f_tach, inline="always")
+def _ol_tach(wf, t, j, Om):
+    return _pick(wf, {None: _tach_none, WheelFaultModel: _tach_on})
+
+
+@njit(**_JIT)
+def tachometer_into(t, Om, m, out):
+    """The tachometers' readings of the wheel speeds ``Om`` at ``t`` into ``out`` (``Om`` itself but under a
+    tachometer fault of :class:`WheelFaultModel`)."""
+    for j in range(Om.shape[0]):
+        out[j] = _f_tach(m.wheel_faults, t, j, Om[j])
+
+
+def _f_wheel_fault_of(wf, motor, t, j, tw, h, Iwj, g0, g1, g2, w0, w1, w2, bw, tmax):
+    """:func:`_f_wheel_fault` of wheel ``j`` (its speed and motor torque from the state; nothing without faults)."""
+
+
+def _wheel_fault_of_none(wf, motor, t, j, tw, h, Iwj, g0, g1, g2, w0, w1, w2, bw, tmax):
+    return tw
+
+
+def _wheel_fault_of_on(wf, motor, t, j, tw, h, Iwj, g0, g1, g2, w0, w1, w2, bw, tmax):
+    Om = h / Iwj - (g0 * w0 + g1 * w1 + g2 * w2)
+    tm = _f_motor_part(motor, tw, Om, bw)
+    return _f_wheel_fault(wf, t, j, tw, tm, Om, tmax)
+
+
+@overload(_f_wheel_fault_of, inline="always")
+def _ol_wheel_fault_of(wf, motor, t, j, tw, h, Iwj, g0, g1, g2, w0, w1, w2, bw, tmax):
+    return _pick(wf, {None: _wheel_fault_of_none, WheelFaultModel: _wheel_fault_of_on})
+
+
+def _f_motor_part(motor, tw, Om, bw):
+    """The motor torque in ``tw`` (the DC motor's ``tw = tm - b Omega``; the ideal actuator's ``tw = tm``)."""
+
+
+def _motor_part_ideal(motor, tw, Om, bw):
+    return tw
+
+
+def _motor_part_dc(motor, tw, Om, bw):
+    return tw + bw * Om
+
+
+@overload(_f_motor_part, inline="always")
+def _ol_motor_part(motor, tw, Om, bw):
+    return _pick(motor, {None: _motor_part_ideal, DCMotor: _motor_part_dc})
 
 
 # --- friction (docs/model.md §2.9)
@@ -1362,6 +1488,7 @@ def _wheels_body(t, x, tau_cmd, m, xd):
         h = x[o_h + j]
         tc = _clip(tau_cmd[j], tmax)
         tw = _f_wheel_torque(motor, x, xd, j, o_i, tc, h, Iw[j], g0, g1, g2, w0, w1, w2, faulted, eff[j], bias[j], bw)
+        tw = _f_wheel_fault_of(m.wheel_faults, motor, t, j, tw, h, Iw[j], g0, g1, g2, w0, w1, w2, bw, tmax)
         tw = _f_friction_wheel(friction, motor, tw, xd[o_h + j], h, Iw[j], g0, g1, g2, w0, w1, w2, bw)
         xd[o_h + j] = tw
         Gt0 += g0 * tw

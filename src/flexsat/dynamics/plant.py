@@ -165,6 +165,8 @@ def plant_model(
     disturbance: Disturbance | None = None,
     environment: Environment | None = None,
     t_final: float | None = None,
+    wheel_faults=None,
+    power_switch: bool = False,
 ) -> K.PlantModel:
     """The compiled kernels' view of a plant (:class:`flexsat.dynamics.model.PlantModel`), validated.
 
@@ -262,7 +264,42 @@ def plant_model(
         disturbance=_disturbance(disturbance),
         environment=_environment(env, orb, mag_kind, X, B_t0, B_dt, B_tab, J_s),
         imbalance=K.Imbalance(A=jit_A, B=jit_B) if wheels.imbalance != "none" else None,
+        wheel_faults=wheel_fault_model(wheel_faults, nw, power_switch),
     )
+
+
+def wheel_fault_model(wheel_faults, nw: int, power_switch: bool = False):
+    """The per-wheel fault feature (:class:`~flexsat.dynamics.model.WheelFaultModel`, docs/fdir.md §1) of the
+    ``[wheel_faults]`` section, validated; ``None`` (nothing compiled) when no wheel has a fault and the flight
+    software has no power switch to command (``power_switch``: the FDIR step is on)."""
+    from flexsat.params import WheelFaults
+
+    wf = wheel_faults if wheel_faults is not None else WheelFaults(*(np.zeros(nw),) * 2)
+    kind = np.asarray(wf.kind, float)
+    if not np.any(kind != 0.0) and not power_switch:
+        return None
+    arrs = {}
+    for name in ("kind", "onset", "end", "effectiveness", "runaway_torque", "seize_torque", "friction_rate",
+                 "tach_bias"):
+        a = np.asarray(getattr(wf, name), dtype=float).reshape(-1)
+        if a.shape[0] != nw:
+            raise ParameterError(f"wheel_faults.{name}", f"has {a.shape[0]} entries, expected {nw} (one per wheel)")
+        if np.any(np.isnan(a)) or (name != "end" and not np.all(np.isfinite(a))):
+            raise ParameterError(f"wheel_faults.{name}", "must be finite" + (" or inf" if name == "end" else ""))
+        arrs[name] = _c(a)
+    bad = [int(i) + 1 for i in np.flatnonzero((kind != np.round(kind)) | (kind < 0) | (kind > 7))]
+    if bad:
+        raise ParameterError("wheel_faults.kind", f"wheel {bad[0]}: {kind[bad[0] - 1]!r} is not a fault code "
+                             "(an integer 0 to 7, docs/fdir.md)")
+    late = np.flatnonzero(arrs["end"] <= arrs["onset"])
+    late = [int(i) for i in late if kind[i] != 0.0]
+    if late:
+        raise ParameterError("wheel_faults.end", f"wheel {late[0] + 1}: end {arrs['end'][late[0]]:g} s is not after "
+                             f"its onset {arrs['onset'][late[0]]:g} s")
+    return K.WheelFaultModel(kind=arrs["kind"], onset=arrs["onset"], end=arrs["end"], eff=arrs["effectiveness"],
+                             runaway=arrs["runaway_torque"], seize=arrs["seize_torque"],
+                             seize_omega=float(wf.seize_omega), rate=arrs["friction_rate"],
+                             tach_bias=arrs["tach_bias"], off=np.zeros(nw))
 
 
 def _friction(wheels: Wheels):
@@ -369,9 +406,12 @@ class Plant:
         disturbance: Disturbance | None = None,
         environment: Environment | None = None,
         t_final: float | None = None,
+        wheel_faults=None,
+        power_switch: bool = False,
     ):
         piezo = piezo if piezo is not None else Piezo(mode="off")
-        m = plant_model(spacecraft, wheels, piezo, faults, disturbance, environment, t_final)
+        m = plant_model(spacecraft, wheels, piezo, faults, disturbance, environment, t_final, wheel_faults,
+                        power_switch)
         self.environment = environment if environment is not None else Environment()
         nw = m.G.shape[1]
         self.spacecraft, self.wheels, self.piezo = spacecraft, wheels, piezo
@@ -395,7 +435,7 @@ class Plant:
         if piezo is None:
             piezo = truth_piezo(scenario)
         return cls(scenario.truth_spacecraft(), scenario.wheels, piezo, scenario.faults, scenario.disturbance,
-                   scenario.environment, scenario.sim.t_final)
+                   scenario.environment, scenario.sim.t_final, scenario.wheel_faults, scenario.fdir.enabled)
 
     # ------------------------------------------------------------------ state
     @property
