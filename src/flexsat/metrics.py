@@ -613,6 +613,10 @@ def metric_unit(name: str) -> str:
     ``""`` for a name flexsat does not define (a user run function's own metric)."""
     if name in METRIC_UNITS:
         return METRIC_UNITS[name]
+    from flexsat.fdir_metrics import FDIR_METRIC_UNITS
+
+    if name in FDIR_METRIC_UNITS:
+        return FDIR_METRIC_UNITS[name]
     stem, _, idx = name.rpartition("_")
     if idx.isdigit() and stem in METRIC_UNITS:
         return METRIC_UNITS[stem]
@@ -681,4 +685,8 @@ def run_metrics(result, scenario: Scenario | None = None) -> dict[str, float]:
         track = tracking_metrics_of(result).as_dict() if ok else None
         out.update({f"track_{f.name}": (track[f.name] if track is not None else float("nan"))
                     for f in fields(TrackingMetrics)})
+    if scn.fdir.enabled or scn.wheel_faults.any:  # the injected wheel fault and the FDIR step's answer
+        from flexsat.fdir_metrics import fdir_metrics
+
+        out.update(fdir_metrics(result, scn))
     return out

@@ -621,26 +621,30 @@ class WheelFaults(_Section):
         (0.0,) * 3, "-", "Fault kind of each wheel: 0 none, 1 loss of effectiveness (motor torque times "
         "effectiveness), 2 dead (no motor torque), 3 runaway (uncommanded motor torque runaway_torque), 4 stuck "
         "(seized bearing: friction up to seize_torque), 5 friction rising at friction_rate, 6 intermittent dropout "
-        "(dead inside the window only), 7 tachometer bias (the plant is healthy, the measured speed is off).", "C",
+        "(dead for dropout_duty of every dropout_period), 7 tachometer bias (the plant is healthy, the measured speed is off).", "C",
         shape=("n_wheels",), range=between(0.0, 7.0), fill=0.0)
     onset: np.ndarray = param((0.0,) * 3, "s", "Onset of each wheel's fault.", "C", shape=("n_wheels",),
                               range=_GE0, fill=0.0)
-    end: np.ndarray = param((math.inf,) * 3, "s", "End of each wheel's fault (inf: permanent; the dropout's "
-                            "window end).", "C", shape=("n_wheels",), range=Range(lo=0.0, allow_inf=True),
+    end: np.ndarray = param((math.inf,) * 3, "s", "End of each wheel's fault (inf: permanent; an "
+                            "intermittent fault's last window).", "C", shape=("n_wheels",), range=Range(lo=0.0, allow_inf=True),
                             fill=math.inf)
     effectiveness: np.ndarray = param((0.0,) * 3, "-", "Remaining fraction of the motor torque (kind 1).", "C",
                                       shape=("n_wheels",), range=between(0.0, 1.0), fill=0.0)
     runaway_torque: np.ndarray = param((0.0,) * 3, "N m", "Uncommanded motor torque of a runaway (kind 3), signed, "
                                        "clipped to wheels.tau_max; it stops when the wheel is commanded off.", "C",
                                        shape=("n_wheels",), fill=0.0)
-    seize_torque: np.ndarray = param((1.0,) * 3, "N m", "Friction limit of a seized bearing (kind 4): "
+    seize_torque: np.ndarray = param((10.0,) * 3, "N m", "Friction limit of a seized bearing (kind 4; above "
+                                     "wheels.tau_max, the motor cannot turn it): "
                                      "-seize_torque sat(Omega / seize_omega).", "C", shape=("n_wheels",), range=_GE0,
-                                     fill=1.0)
+                                     fill=10.0)
     seize_omega: float = param(1.0, "rad/s", "Speed half-width of the seized bearing's friction ramp (kind 4).", "C",
                                range=_GT0)
     friction_rate: np.ndarray = param((0.01,) * 3, "N m/s", "Growth of the bearing's Coulomb friction after onset "
                                       "(kind 5), ramped over |Omega| < 1 rad/s.", "C", shape=("n_wheels",),
                                       range=_GE0, fill=0.01)
+    dropout_period: float = param(2.0, "s", "Period of an intermittent dropout (kind 6).", "C", range=_GT0)
+    dropout_duty: float = param(0.5, "-", "Fraction of each dropout period the wheel is dead (kind 6), from the "
+                                "period's start.", "C", range=between(0.0, 1.0, lo_open=True))
     tach_bias: np.ndarray = param((1.0,) * 3, "rad/s", "Bias of the tachometer's speed (kind 7).", "C",
                                   shape=("n_wheels",), fill=1.0)
 

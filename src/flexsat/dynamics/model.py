@@ -185,7 +185,8 @@ class WheelFaultModel(NamedTuple):
     ``kind`` (n,) codes of :data:`flexsat.params.WHEEL_FAULT_KINDS` (as floats); ``onset``, ``end`` (n,) the
     window ``[onset, end)``, s; ``eff`` (n,) remaining fraction (kind 1); ``runaway`` (n,) uncommanded motor
     torque, N m (kind 3); ``seize`` (n,) seized-bearing friction limit, N m, over ``seize_omega`` rad/s (kind 4);
-    ``rate`` (n,) friction growth, N m/s (kind 5); ``tach_bias`` (n,) rad/s (kind 7); ``off`` (n,) the wheels'
+    ``rate`` (n,) friction growth, N m/s (kind 5); ``drop_period`` (s), ``drop_duty`` the intermittent dropout
+    (kind 6: dead for the first ``drop_duty`` of every period from the onset); ``tach_bias`` (n,) rad/s (kind 7); ``off`` (n,) the wheels'
     power switches (1.0: commanded off by the flight software, no motor torque; written by the FDIR step, so
     mutable: the one array the loop shares between the flight software's command and the plant)."""
 
@@ -199,6 +200,8 @@ class WheelFaultModel(NamedTuple):
     rate: np.ndarray
     tach_bias: np.ndarray
     off: np.ndarray
+    drop_period: float = 2.0
+    drop_duty: float = 0.5
 
 
 class PlantModel(NamedTuple):
@@ -666,8 +669,12 @@ def _wheel_fault_on(wf, t, j, tw, tm, Om, tmax):
     if active:
         if kind == 1.0:
             tm_new = wf.eff[j] * tm
-        elif kind == 2.0 or kind == 6.0:
+        elif kind == 2.0:
             tm_new = 0.0
+        elif kind == 6.0:
+            ph = (t - wf.onset[j]) / wf.drop_period
+            if ph - np.floor(ph) < wf.drop_duty:
+                tm_new = 0.0
         elif kind == 3.0:
             tm_new = _clip(wf.runaway[j], tmax)
         elif kind == 4.0:

@@ -299,7 +299,8 @@ def wheel_fault_model(wheel_faults, nw: int, power_switch: bool = False):
     return K.WheelFaultModel(kind=arrs["kind"], onset=arrs["onset"], end=arrs["end"], eff=arrs["effectiveness"],
                              runaway=arrs["runaway_torque"], seize=arrs["seize_torque"],
                              seize_omega=float(wf.seize_omega), rate=arrs["friction_rate"],
-                             tach_bias=arrs["tach_bias"], off=np.zeros(nw))
+                             tach_bias=arrs["tach_bias"], off=np.zeros(nw), drop_period=float(wf.dropout_period),
+                             drop_duty=float(wf.dropout_duty))
 
 
 def _friction(wheels: Wheels):

@@ -1,0 +1,162 @@
+"""Wheel faults of the truth plant and the FDIR step (docs/fdir.md): the fault torques, the power switch, the
+CUSUM threshold against its false-alarm design, detection / isolation / recovery of the runaway, bit-identity
+when no alarm fires, the events in the result and in ``flexsat simulate``, one-line errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flexsat.config import load_builtin
+from flexsat.control.fdir import cusum_threshold, fdir_model
+from flexsat.dynamics.plant import Plant
+from flexsat.params import ParameterError
+from flexsat.sim import simulate
+
+
+def _plant(**wf):
+    sc = load_builtin("S2_runaway").with_({"fdir.enabled": False, **{f"wheel_faults.{k}": v for k, v in wf.items()}})
+    return sc, Plant.from_scenario(sc)
+
+
+def _wheel_torques(plant, sc, t, tau):
+    x = plant.initial_state(sc.initial)
+    L = plant.layout
+    x[L.h_w] += 30.0  # the wheels spinning, so that friction terms are not zero
+    xd = plant.derivative(t, x, np.asarray(tau, float))
+    Om = x[L.h_w] / plant.I_w - plant.G.T @ x[3:6]
+    return xd[L.h_w], Om, x
+
+
+def test_no_wheel_fault_compiles_no_feature():
+    sc = load_builtin("S2")
+    assert Plant.from_scenario(sc).model.wheel_faults is None
+    assert "wheel_faults" not in Plant.from_scenario(sc).model.features()
+
+
+@pytest.mark.parametrize("kind", [2.0, 3.0, 6.0])
+def test_motor_torque_of_dead_runaway_dropout_and_the_off_switch(kind):
+    sc, p = _plant(kind=[kind, 0, 0, 0], onset=[1.0, 0, 0, 0], runaway_torque=[-1.5, 0, 0, 0])
+    # the DC motor's net torque at a state with zero current is -b Omega; compare the faulty wheel's motor part
+    tau = [0.7, -0.4, 0.2, 0.1]
+    before, Om, _ = _wheel_torques(p, sc, 0.5, tau)
+    after, _, _ = _wheel_torques(p, sc, 1.5, tau)
+    b = sc.wheels.b
+    np.testing.assert_array_equal(after[1:], before[1:])  # the healthy wheels do not see it
+    # i_a = 0 in the initial state: the healthy motor torque is 0 too, so compare the replaced motor torque
+    expect = {2.0: 0.0, 3.0: -1.5, 6.0: 0.0}[kind]
+    assert after[0] + b * Om[0] == pytest.approx(expect, abs=1e-12)
+    p.model.wheel_faults.off[0] = 1.0  # commanded off: the runaway stops pushing, friction only
+    off, _, _ = _wheel_torques(p, sc, 1.5, tau)
+    assert off[0] == pytest.approx(-b * Om[0], rel=1e-12)
+    if kind == 6.0:  # intermittent: alive in the second half of each 2 s period
+        p.model.wheel_faults.off[0] = 0.0
+        alive, _, _ = _wheel_torques(p, sc, 1.0 + 1.5, tau)
+        np.testing.assert_array_equal(alive, before)
+
+
+def test_seized_and_rising_friction_oppose_the_speed():
+    sc, p = _plant(kind=[4.0, 5.0, 0, 0], onset=[0.0, 10.0, 0, 0], friction_rate=[0.0, 0.02, 0, 0])
+    base_sc, base = _plant(kind=[0.0, 0, 0, 0])
+    tau = np.zeros(4)
+    f, Om, _ = _wheel_torques(p, sc, 30.0, tau)
+    f0, _, _ = _wheel_torques(base, base_sc, 30.0, tau)
+    assert np.all(Om[:2] > 1.0)  # beyond the ramps
+    assert f[0] - f0[0] == pytest.approx(-10.0, rel=1e-12)  # seize_torque, saturated
+    assert f[1] - f0[1] == pytest.approx(-0.02 * 20.0, rel=1e-12)  # rate (t - onset)
+
+
+def test_cusum_threshold_meets_its_average_run_length():
+    # Siegmund's approximation against a Monte Carlo of the one-sided CUSUM on N(0, 1) samples
+    k, arl0 = 0.5, 200.0
+    h = cusum_threshold(k, arl0)
+    rng = np.random.default_rng(1)
+    n_seq, n = 400, 4000
+    z = rng.standard_normal((n_seq, n))
+    g = np.zeros(n_seq)
+    rl = np.full(n_seq, n)
+    for i in range(n):
+        g = np.maximum(0.0, g + z[:, i] - k)
+        hit = (g > h) & (rl == n)
+        rl[hit] = i + 1
+    assert np.all(rl < n)
+    assert np.mean(rl) == pytest.approx(arl0, rel=0.15)
+    assert cusum_threshold(k, 10 * arl0) > h
+
+
+def test_runaway_detected_isolated_and_recovered():
+    sc = load_builtin("S2_runaway").with_({"sim.t_final": 20.0})
+    r = simulate(sc)
+    ev = [(e["event"], e["wheel"]) for e in r.events]
+    assert ev == [("onset", 1), ("detection", 1), ("isolation", 1), ("reconfiguration", 1)]
+    t_iso = r.events[2]["t"]
+    assert 10.0 < t_iso <= 10.05
+    after = r.t > t_iso + 1e-9
+    assert np.all(r.tau_cmd[after, 0] == 0.0)  # wheel 1 out of the allocation
+    # off: its net torque is the viscous friction alone, no more -1.5 N m
+    assert np.max(np.abs(r.tau_w[r.t > t_iso + 0.05, 0])) < 0.05
+    # the re-allocated command keeps the body torque the controller asked for (unsaturated samples)
+    u = -(np.asarray(sc.wheels.axes) @ r.tau_cmd[after].T).T
+    ok = np.max(np.abs(r.tau_cmd[after]), axis=1) < sc.wheels.tau_max * 0.999
+    np.testing.assert_allclose(u[ok], r.u_c[after][ok], rtol=1e-9, atol=1e-9)
+    no = simulate(sc.with_({"fdir.enabled": False}))
+    assert [e["event"] for e in no.events] == ["onset"]
+    # momentum: without FDIR the runaway keeps loading wheel 1 at -1.5 N m (minus its viscous friction)
+    i0 = np.searchsorted(r.t, 10.5)
+    dh_no = no.h_w[-1, 0] - no.h_w[i0, 0]
+    dh_on = r.h_w[-1, 0] - r.h_w[i0, 0]
+    assert dh_no == pytest.approx(-1.5 * (r.t[-1] - r.t[i0]), rel=0.1)
+    assert abs(dh_on) < 0.1 * abs(dh_no)
+
+
+def test_fdir_without_alarm_is_bit_identical_and_drivers_agree():
+    sc = load_builtin("S2_runaway").with_({"sim.t_final": 12.0, "wheel_faults.kind": [0.0, 0, 0, 0]})
+    on = simulate(sc)
+    off = simulate(sc.with_({"fdir.enabled": False}))
+    assert on.events == []
+    for name in ("sigma_BN", "omega_BN_B", "h_w", "tau_cmd", "tau_w", "eta"):
+        np.testing.assert_array_equal(getattr(on, name), getattr(off, name))
+    faulty = load_builtin("S2_runaway").with_({"sim.t_final": 12.0})
+    a, b = simulate(faulty), simulate(faulty, fused=False)
+    assert a.events == b.events
+    for name in ("sigma_BN", "h_w", "tau_cmd"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+def test_events_saved_and_printed(tmp_path, capsys):
+    from flexsat.cli import main
+
+    rc = main(["simulate", "S2_runaway", "--out", str(tmp_path / "r"), "--t-final", "11"])
+    text = capsys.readouterr().out
+    assert rc == 0
+    assert "event t =   10.010 s: isolation wheel 1" in text
+    assert "onset wheel 1 (runaway)" in text
+    from flexsat.sim import SimResult
+
+    back = SimResult.load(tmp_path / "r")
+    assert [e["event"] for e in back.events] == ["onset", "detection", "isolation", "reconfiguration"]
+
+
+def test_reallocation_matrices_keep_the_body_torque():
+    sc = load_builtin("S2_runaway")
+    fd = fdir_model(sc, np.zeros(4))
+    G = np.asarray(sc.wheels.axes)
+    tau = np.array([0.3, -1.2, 0.8, 0.5])
+    for j in range(4):
+        t2 = fd.P[j] @ tau
+        assert t2[j] == 0.0
+        np.testing.assert_allclose(G @ t2, G @ tau, atol=1e-12)
+
+
+@pytest.mark.parametrize("change, where", [
+    ({"wheel_faults.kind": [8.0, 0, 0, 0]}, "wheel_faults.kind"),
+    ({"wheel_faults.kind": [1.5, 0, 0, 0]}, "wheel_faults.kind"),
+    ({"wheel_faults.end": [5.0, np.inf, np.inf, np.inf]}, "wheel_faults.end"),
+])
+def test_bad_fault_is_one_line(change, where):
+    from flexsat.params import ScenarioErrors
+
+    with pytest.raises((ParameterError, ScenarioErrors)) as exc:
+        sc = load_builtin("S2_runaway").with_(change)
+        Plant.from_scenario(sc)
+    assert where in str(exc.value) and "\n" not in str(exc.value)
