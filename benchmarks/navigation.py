@@ -6,6 +6,7 @@
 * Per inner update: the time of the navigation step (sensors + MEKF + modal observer,
   :meth:`flexsat.navigation.navigator.Navigator.step`) plus the controller's ``update``, measured in
   one more run with timing wrappers around both; reported as median and 95th percentile.
+* The same with the FDIR step on (docs/fdir.md): controller + navigation + FDIR step per inner update.
 """
 
 from __future__ import annotations
@@ -64,6 +65,28 @@ def _step_times(scn) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(nav_times[:n]), np.asarray(ctrl.times[1:n + 1])
 
 
+def _fdir_step_times(scn) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-update navigation, controller and FDIR step times (s) of one estimated run of ``scn`` with
+    ``fdir.enabled`` (docs/fdir.md; the FDIR step called from the Python driver, its call overhead included)."""
+    import flexsat.control.fdir as fdmod
+
+    fd_times: list = []
+    base = fdmod.fdir_step_py
+
+    def timed(*a):
+        t0 = clock()
+        base(*a)
+        fd_times.append(clock() - t0)
+
+    fdmod.fdir_step_py = timed
+    try:
+        tn, tc = _step_times(replace(scn, fdir=replace(scn.fdir, enabled=True)))
+    finally:
+        fdmod.fdir_step_py = base
+    n = min(len(tn), len(fd_times) - 1)
+    return tn[:n], tc[:n], np.asarray(fd_times[1:n + 1])
+
+
 def run(*, t_final: float = 100.0, reps: int = 3) -> dict:
     """Benchmark 1f; returns a JSON-ready dict."""
     cases = {}
@@ -86,6 +109,8 @@ def run(*, t_final: float = 100.0, reps: int = 3) -> dict:
                       "nav_step": stats_us(tn), "controller_step": stats_us(tc),
                       "controller_plus_nav_step": stats_us(tn + tc),
                       "knowledge_error_rms_arcsec": float(np.sqrt(np.mean(ke**2)))}
+        fn, fc, ff = _fdir_step_times(est)
+        cases[act].update(fdir_step=stats_us(ff), controller_plus_nav_fdir_step=stats_us(fn + fc + ff))
     return {"t_final": t_final, "reps": reps, "cases": cases}
 
 
@@ -98,4 +123,6 @@ def format_lines(r: dict) -> list[str]:
                  f"{c['controller_plus_nav_step']['median_us']:.1f} us, p95 {c['controller_plus_nav_step']['p95_us']:.1f}"
                  f" us (navigation {c['nav_step']['median_us']:.1f} us); knowledge error rms "
                  f"{c['knowledge_error_rms_arcsec']:.2f} arcsec")
+        L.append(f"              with FDIR: controller + navigation + FDIR step median "
+                 f"{c['controller_plus_nav_fdir_step']['median_us']:.1f} us (FDIR {c['fdir_step']['median_us']:.1f} us)")
     return L

@@ -57,6 +57,7 @@ TARGETS = {
     "wall_orbit_s": 15.0,           # one orbit (5700 s) of S2_dump: environment, dumping, dc_motor at 1 ms
     "wall_estimated_ideal_s": 0.5,  # 100 s S2 on estimates (sensors, MEKF, modal observer), ideal, RK4 at 10 ms
     "nav_ctrl_step_median_us": 100.0,  # controller update + navigation step per inner update
+    "nav_ctrl_fdir_step_median_us": 100.0,  # controller update + navigation step + FDIR step per inner update
 }
 
 
@@ -332,6 +333,9 @@ def evaluate_targets(b: dict, *, full: bool = True) -> dict:
     put("100 s S2 ideal on estimates wall, s", v or None, "<= 0.5", v and v <= TARGETS["wall_estimated_ideal_s"])
     v = nv and nv_100 and nv["cases"]["ideal"]["controller_plus_nav_step"]["median_us"]
     put("controller + navigation step, median us", v or None, "<= 100", v and v <= TARGETS["nav_ctrl_step_median_us"])
+    v = nv and nv_100 and nv["cases"]["ideal"].get("controller_plus_nav_fdir_step", {}).get("median_us")
+    put("controller + navigation + FDIR step, median us", v or None, "<= 100",
+        v and v <= TARGETS["nav_ctrl_fdir_step_median_us"])
     return out
 
 

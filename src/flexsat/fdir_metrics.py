@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-__all__ = ["fdir_metrics", "FDIR_METRIC_UNITS"]
+__all__ = ["fdir_metrics", "FDIR_METRIC_UNITS", "clopper_pearson", "fdir_campaign_table"]
 
 FDIR_METRIC_UNITS = {"fault_kind": "-", "fault_wheel": "-", "fault_onset": "s", "fdir_detected": "-",
                      "fdir_wheel": "-", "fdir_isolation_correct": "-", "fdir_delay": "s", "fdir_false_alarm": "-",
@@ -35,7 +35,7 @@ def fdir_metrics(result, scenario) -> dict[str, float]:
         t_on = float(wf.onset[j])
         out.update(fault_kind=float(kind[j]), fault_wheel=float(j + 1), fault_onset=t_on)
     iso = [e for e in getattr(result, "events", []) if e["event"] == "isolation"]
-    early = [e for e in iso if e["t"] < t_on]
+    early = [e for e in iso if e["t"] < t_on]  # (every isolation of a fault-free run: t_on = inf)
     late = [e for e in iso if e["t"] >= t_on]
     first = late[0] if late else None
     out.update(
@@ -48,3 +48,42 @@ def fdir_metrics(result, scenario) -> dict[str, float]:
         fdir_isolations=float(len(iso)),
     )
     return out
+
+
+def clopper_pearson(k: int, n: int) -> tuple[float, float]:
+    """The exact (Clopper-Pearson) two-sided 95 % interval of a proportion ``k / n``."""
+    from scipy import stats
+
+    lo = float(stats.beta.ppf(0.025, k, n - k + 1)) if k > 0 else 0.0
+    hi = float(stats.beta.ppf(0.975, k + 1, n - k)) if k < n else 1.0
+    return lo, hi
+
+
+def fdir_campaign_table(folder) -> str:
+    """The FDIR figures of a campaign's ``summary.parquet`` in ``folder`` (docs/fdir.md §4), as text: success per
+    variant with its 95 % interval, runs with a false alarm (an isolation before the onset, or in a fault-free
+    run), and per failure kind the detections, the correct isolations and the detection delay p50 / p95::
+
+        python -c "from flexsat.fdir_metrics import fdir_campaign_table as t; print(t('runs/wheel_fdir'))"
+    """
+    import pandas as pd
+
+    from flexsat.params import WHEEL_FAULT_KINDS
+
+    d = pd.read_parquet(f"{folder}/summary.parquet")
+    lines = []
+    for v, g in d.groupby("variant"):
+        n, k = len(g), int(g.success.sum())
+        lo, hi = clopper_pearson(k, n)
+        lines.append(f"{v}: success {k}/{n} = {100 * k / n:.1f} % (95 % CI {100 * lo:.1f} to {100 * hi:.1f} %)")
+        fa = int((g["metric.fdir_false_alarm"] > 0).sum())
+        iso = int((g["metric.fdir_isolations"] > 0).sum())
+        lines.append(f"   runs with a false alarm: {fa}/{n}; runs with any isolation: {iso}/{n}")
+        lines.append("   kind                    runs  success  detected  isolation correct  delay p50 / p95 (s)")
+        for kc, gk in g.groupby("metric.fault_kind"):
+            dl = gk["metric.fdir_delay"].dropna()
+            p = f"{dl.quantile(.5):.3f} / {dl.quantile(.95):.3f}" if len(dl) else "-"
+            lines.append(f"   {WHEEL_FAULT_KINDS[int(kc)]:22s} {len(gk):4d}  {int(gk.success.sum()):6d}  "
+                         f"{int(gk['metric.fdir_detected'].sum()):8d}  "
+                         f"{int(gk['metric.fdir_isolation_correct'].fillna(0).sum()):17d}  {p}")
+    return "\n".join(lines)
