@@ -160,3 +160,13 @@ def test_bad_fault_is_one_line(change, where):
         sc = load_builtin("S2_runaway").with_(change)
         Plant.from_scenario(sc)
     assert where in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_overview_marks_the_events():
+    from flexsat.report.quicklook import plot_overview
+
+    r = simulate(load_builtin("S2_runaway").with_({"sim.t_final": 11.0}))
+    fig, ax = plot_overview(r)
+    labels = [ln.get_label() for ln in ax[0, 0].get_lines()]
+    assert "onset (wheel 1)" in labels and "reconfiguration (wheel 1)" in labels
+    assert "detection (wheel 1)" in labels

@@ -155,7 +155,8 @@ FIGURES = {
 
 @F._styled
 def plot_overview(result, ax=None, **style):
-    """Attitude error (deg, log), delivered body torque (N m), wheel momentum G h_w (N m s) and η_j.
+    """Attitude error (deg, log), delivered body torque (N m), wheel momentum G h_w (N m s) and η_j; the run's
+    fault and FDIR events (:attr:`flexsat.sim.SimResult.events`) as vertical lines on the attitude error.
 
     ``ax``: ``None`` or 2 x 2 axes. ``style`` as for every plot of :mod:`flexsat.report.figures`.
     """
@@ -198,6 +199,18 @@ def plot_overview(result, ax=None, **style):
     if not nm:
         a.text(0.5, 0.5, "no flexible modes", transform=a.transAxes, ha="center")
     a.set_ylabel("modal coordinate η (kg$^{1/2}$ m)")
+    # fault and FDIR events (docs/fdir.md): a vertical line each on the attitude error, named once
+    _EV_STYLE = {"onset": ("0.2", ":"), "end": ("0.2", ":"), "detection": ("C3", "--"), "isolation": ("C3", "--"),
+                 "reconfiguration": ("C2", "-.")}
+    seen = set()
+    for e in getattr(result, "events", None) or ():
+        col, ls = _EV_STYLE.get(e["event"], ("0.4", ":"))
+        name = f"{e['event']} (wheel {e['wheel']})"
+        key = (e["t"], col)
+        if key in seen:
+            continue
+        seen.add(key)
+        axes[0, 0].axvline(e["t"], color=col, linestyle=ls, linewidth=0.9, label=name)
     t_end = float(t[-1]) if len(t) else float(result.scenario.sim.t_final)
     for a in axes.flat:
         a.set_xlim(0.0, t_end or 1.0)
