@@ -6,7 +6,8 @@ what the FDIR step made of it (from :attr:`flexsat.sim.SimResult.events`), as nu
 a wheel at or after the onset), ``fdir_wheel`` (the first isolated wheel, 0 none), ``fdir_isolation_correct``
 (1 if that is the faulty wheel; NaN without a fault), ``fdir_delay`` (s, first isolation minus onset; NaN if
 none), ``fdir_false_alarm`` (1 if a wheel was isolated before any fault's onset or in a fault-free run), and
-``fdir_isolations`` (count).
+``fdir_isolations`` (count), ``fdir_peak_ratio`` (the largest CUSUM statistic over the threshold, < 1 for a
+run without an alarm: how close a healthy run came to one).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ __all__ = ["fdir_metrics", "FDIR_METRIC_UNITS", "clopper_pearson", "fdir_campaig
 
 FDIR_METRIC_UNITS = {"fault_kind": "-", "fault_wheel": "-", "fault_onset": "s", "fdir_detected": "-",
                      "fdir_wheel": "-", "fdir_isolation_correct": "-", "fdir_delay": "s", "fdir_false_alarm": "-",
-                     "fdir_isolations": "-"}
+                     "fdir_isolations": "-", "fdir_peak_ratio": "-"}
 
 
 def fdir_metrics(result, scenario) -> dict[str, float]:
@@ -46,8 +47,17 @@ def fdir_metrics(result, scenario) -> dict[str, float]:
         fdir_delay=float(first["t"] - t_on) if first is not None else nan,
         fdir_false_alarm=1.0 if early else 0.0,
         fdir_isolations=float(len(iso)),
+        fdir_peak_ratio=_peak_ratio(result),
     )
     return out
+
+
+def _peak_ratio(result) -> float:
+    """The largest CUSUM statistic of the run over its threshold ``h`` (NaN without the FDIR step)."""
+    f = (getattr(result, "provenance", None) or {}).get("fdir")
+    if not f:
+        return math.nan
+    return max(f["peak_statistic"]) / f["h"]
 
 
 def clopper_pearson(k: int, n: int) -> tuple[float, float]:

@@ -957,6 +957,10 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
         provenance=dict(flexsat_version=__version__, scenario_name=scenario.name, created_unix=time.time()),
         navigation=navigation, events=_events(scenario, fd, t_stop if status != "ok" else simc.t_final), **rec,
     )
+    if fd is not None:  # the FDIR test's design and its largest statistics (docs/fdir.md §2)
+        from flexsat.control.fdir import fdir_summary
+
+        res.provenance["fdir"] = fdir_summary(fd)
     log.info("simulated %s: %.1f s in %.2f s wall (%s)", scenario.name, simc.t_final, res.wall_time, status)
     if status == "interrupted":
         from flexsat.errors import Interrupted

@@ -34,7 +34,7 @@ from numba import njit
 from numba.core import types
 from numba.extending import overload
 
-__all__ = ["FdirModel", "EVENT_NAMES", "fdir_model", "fdir_step", "fdir_events", "cusum_threshold",
+__all__ = ["FdirModel", "EVENT_NAMES", "fdir_model", "fdir_step", "fdir_events", "fdir_summary", "cusum_threshold",
            "MAX_EVENTS"]
 
 #: Event codes of the FDIR log (column 1 of ``FdirModel.events``).
@@ -52,7 +52,7 @@ class FdirModel(NamedTuple):
     ``motor`` (8,) the nominal DC motor ``[R_a, L_a, K_m, K_b, e_max, tau_c, b_hat, dc]`` (``dc`` 0 for the ideal
     actuator) integrated in ``n_m`` Euler sub-steps a period; ``P`` (n, n, n) the re-allocation of each isolated wheel; ``sigma`` N m, ``k``, ``h``
     the CUSUM's scale, drift and threshold; ``reconfigure``; memory: ``h_prev``, ``tau_prev``, ``i_hat`` (the nominal model's currents),
-    ``g_pos``, ``g_neg``, ``isolated`` (n,), ``st`` (3,) ``[initialised, events, reallocated wheel or -1]``,
+    ``g_pos``, ``g_neg``, ``g_peak`` (the largest statistic so far), ``isolated`` (n,), ``st`` (3,) ``[initialised, events, reallocated wheel or -1]``,
     ``events`` (MAX_EVENTS, 3) rows ``[t, code, wheel]``, ``residual`` (n,) the last residuals, N m;
     ``off`` (n,) the plant's power switches (the same array as the plant's, the command channel)."""
 
@@ -73,6 +73,7 @@ class FdirModel(NamedTuple):
     i_hat: np.ndarray
     g_pos: np.ndarray
     g_neg: np.ndarray
+    g_peak: np.ndarray
     isolated: np.ndarray
     st: np.ndarray
     events: np.ndarray
@@ -128,7 +129,7 @@ def fdir_model(scenario, off: np.ndarray) -> FdirModel | None:
     z = np.zeros
     return FdirModel(G=G, I_w=np.ascontiguousarray(w.I_w, dtype=float), tau_max=float(w.tau_max), dt_c=dt_c,
                      motor=motor, n_m=n_m, P=P, sigma=float(f.sigma_residual), k=k, h=h, reconfigure=bool(f.reconfigure),
-                     h_prev=z(nw), Om_prev=z(nw), tau_prev=z(nw), i_hat=z(nw), g_pos=z(nw), g_neg=z(nw), isolated=z(nw),
+                     h_prev=z(nw), Om_prev=z(nw), tau_prev=z(nw), i_hat=z(nw), g_pos=z(nw), g_neg=z(nw), g_peak=z(nw), isolated=z(nw),
                      st=np.array([0.0, 0.0, -1.0]), events=z((MAX_EVENTS, 3)), residual=z(nw), off=off)
 
 
@@ -191,6 +192,10 @@ def _fdir_on(fd, t, omega, Omega, tau):
                 gm = fd.g_neg[j] - z - fd.k
                 fd.g_pos[j] = gp if gp > 0.0 else 0.0
                 fd.g_neg[j] = gm if gm > 0.0 else 0.0
+                if fd.g_pos[j] > fd.g_peak[j]:
+                    fd.g_peak[j] = fd.g_pos[j]
+                if fd.g_neg[j] > fd.g_peak[j]:
+                    fd.g_peak[j] = fd.g_neg[j]
                 if fd.g_pos[j] > fd.h or fd.g_neg[j] > fd.h:
                     fd.isolated[j] = 1.0
                     _log_event_jit(fd, t, 1.0, j)
@@ -243,6 +248,13 @@ def _ol_fdir_step(fd, t, omega, Omega, tau):
 def fdir_step_py(fd, t, omega, Omega, tau):
     """:func:`fdir_step` callable from Python (the Python driver of the loop)."""
     fdir_step(fd, t, omega, Omega, tau)
+
+
+def fdir_summary(fd: FdirModel) -> dict:
+    """The test's design and how close each wheel's statistic came to it: ``{"h", "k", "sigma_residual",
+    "peak_statistic"}`` (the largest ``max(g+, g-)`` of each wheel while it was monitored)."""
+    return dict(h=float(fd.h), k=float(fd.k), sigma_residual=float(fd.sigma),
+                peak_statistic=[float(v) for v in fd.g_peak])
 
 
 def fdir_events(fd: FdirModel | None) -> list[dict]:
