@@ -170,3 +170,11 @@ def test_overview_marks_the_events():
     labels = [ln.get_label() for ln in ax[0, 0].get_lines()]
     assert "onset (wheel 1)" in labels and "reconfiguration (wheel 1)" in labels
     assert "detection (wheel 1)" in labels
+
+
+def test_three_wheels_isolate_but_keep_the_wheel():
+    sc = load_builtin("S2").with_({"sim.t_final": 11.0, "fdir.enabled": True, "wheel_faults.kind": [3.0, 0, 0],
+                                   "wheel_faults.onset": [10.0, 0, 0], "wheel_faults.runaway_torque": [-1.5, 0, 0]})
+    r = simulate(sc)
+    assert [(e["event"], e["wheel"]) for e in r.events] == [("onset", 1), ("detection", 1), ("isolation", 1)]
+    assert np.any(r.tau_cmd[r.t > 10.1, 0] != 0.0)  # still commanded: the other two cannot span 3-D

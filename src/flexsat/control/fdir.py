@@ -50,7 +50,8 @@ class FdirModel(NamedTuple):
 
     ``G`` (3, n) nominal spin axes; ``I_w`` (n,) nominal axial inertias, kg m^2; ``tau_max`` N m; ``dt_c`` s;
     ``motor`` (8,) the nominal DC motor ``[R_a, L_a, K_m, K_b, e_max, tau_c, b_hat, dc]`` (``dc`` 0 for the ideal
-    actuator) integrated in ``n_m`` Euler sub-steps a period; ``P`` (n, n, n) the re-allocation of each isolated wheel; ``sigma`` N m, ``k``, ``h``
+    actuator) integrated in ``n_m`` Euler sub-steps a period; ``P`` (n, n, n) the re-allocation of each isolated wheel; ``spans`` (n,) 1.0 where the other wheels
+    still span 3-D (else that wheel is isolated but kept); ``sigma`` N m, ``k``, ``h``
     the CUSUM's scale, drift and threshold; ``reconfigure``; memory: ``h_prev``, ``tau_prev``, ``i_hat`` (the nominal model's currents),
     ``g_pos``, ``g_neg``, ``g_peak`` (the largest statistic so far), ``isolated`` (n,), ``st`` (3,) ``[initialised, events, reallocated wheel or -1]``,
     ``events`` (MAX_EVENTS, 3) rows ``[t, code, wheel]``, ``residual`` (n,) the last residuals, N m;
@@ -63,6 +64,7 @@ class FdirModel(NamedTuple):
     motor: np.ndarray
     n_m: int
     P: np.ndarray
+    spans: np.ndarray
     sigma: float
     k: float
     h: float
@@ -117,9 +119,11 @@ def fdir_model(scenario, off: np.ndarray) -> FdirModel | None:
     tau_i = 1.0 / (float(w.R_a) / float(w.L_a) + 1.0 / float(w.tau_c))
     n_m = max(1, int(math.ceil(dt_c / (0.1 * tau_i)))) if dc else 1
     P = np.zeros((nw, nw, nw))
+    spans = np.zeros(nw)
     for j in range(nw):
         Gr = G.copy()
         Gr[:, j] = 0.0
+        spans[j] = 1.0 if np.linalg.svd(Gr, compute_uv=False)[2] >= 1e-3 else 0.0
         P[j] = np.linalg.pinv(Gr) @ G
         P[j][j, :] = 0.0
     k = float(f.min_fault) / (2.0 * float(f.sigma_residual))
@@ -128,7 +132,7 @@ def fdir_model(scenario, off: np.ndarray) -> FdirModel | None:
     h = cusum_threshold(k, arl0)
     z = np.zeros
     return FdirModel(G=G, I_w=np.ascontiguousarray(w.I_w, dtype=float), tau_max=float(w.tau_max), dt_c=dt_c,
-                     motor=motor, n_m=n_m, P=P, sigma=float(f.sigma_residual), k=k, h=h, reconfigure=bool(f.reconfigure),
+                     motor=motor, n_m=n_m, P=P, spans=spans, sigma=float(f.sigma_residual), k=k, h=h, reconfigure=bool(f.reconfigure),
                      h_prev=z(nw), Om_prev=z(nw), tau_prev=z(nw), i_hat=z(nw), g_pos=z(nw), g_neg=z(nw), g_peak=z(nw), isolated=z(nw),
                      st=np.array([0.0, 0.0, -1.0]), events=z((MAX_EVENTS, 3)), residual=z(nw), off=off)
 
@@ -200,7 +204,7 @@ def _fdir_on(fd, t, omega, Omega, tau):
                     fd.isolated[j] = 1.0
                     _log_event_jit(fd, t, 1.0, j)
                     _log_event_jit(fd, t, 2.0, j)
-                    if fd.reconfigure and fd.st[2] < 0.0:  # one wheel out: the other three still span 3-D
+                    if fd.reconfigure and fd.st[2] < 0.0 and fd.spans[j] == 1.0:  # one wheel out, the rest span 3-D
                         fd.st[2] = j
                         fd.off[j] = 1.0
                         _log_event_jit(fd, t, 3.0, j)
