@@ -174,6 +174,7 @@ def test_overview_marks_the_events():
 
 def test_three_wheels_isolate_but_keep_the_wheel():
     sc = load_builtin("S2").with_({"sim.t_final": 11.0, "fdir.enabled": True, "wheel_faults.kind": [3.0, 0, 0],
+                                   "faults.effectiveness": [1.0, 1.0, 1.0],
                                    "wheel_faults.onset": [10.0, 0, 0], "wheel_faults.runaway_torque": [-1.5, 0, 0]})
     r = simulate(sc)
     assert [(e["event"], e["wheel"]) for e in r.events] == [("onset", 1), ("detection", 1), ("isolation", 1)]
