@@ -179,3 +179,25 @@ def test_three_wheels_isolate_but_keep_the_wheel():
     r = simulate(sc)
     assert [(e["event"], e["wheel"]) for e in r.events] == [("onset", 1), ("detection", 1), ("isolation", 1)]
     assert np.any(r.tau_cmd[r.t > 10.1, 0] != 0.0)  # still commanded: the other two cannot span 3-D
+
+
+def test_shipped_campaigns_draw_single_failures(tmp_path):
+    from flexsat.campaign import builtin_campaign_path
+    from flexsat.campaign.runner import run_campaign
+    from flexsat.campaign.spec import load_campaign
+    from flexsat.fdir_metrics import fdir_campaign_table
+
+    nominal = load_campaign(builtin_campaign_path("wheel_fdir_nominal"))
+    assert nominal.runs >= 1000
+    c = load_campaign(builtin_campaign_path("wheel_fdir"))
+    assert c.runs >= 300 and set(c.variant_names) == {"fdir", "no_fdir"}
+    out = run_campaign(c.with_runs(3), tmp_path / "c", trajectories=False)
+    df = out.summary
+    assert len(df) == 6 and (df["status"] == "ok").all()
+    kinds = df["metric.fault_kind"]
+    assert ((kinds >= 1) & (kinds <= 7)).all()
+    onset = df["metric.fault_onset"]
+    assert ((onset >= 0.0) & (onset <= 60.0)).all()
+    assert (df[df.variant == "no_fdir"]["metric.fdir_detected"] == 0).all()
+    text = fdir_campaign_table(tmp_path / "c")
+    assert "fdir: success" in text and "no_fdir: success" in text
