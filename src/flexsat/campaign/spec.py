@@ -17,7 +17,7 @@ A campaign file::
     name = "hybrid"
     [[variant]]
     name = "hybrid_no_eso"
-    controller = { eso = false }    # overrides of [controller], [baseline] or [piezo]
+    controller = { eso = false }    # overrides of [controller], [baseline], [piezo] or [fdir]
     [[variant]]
     name = "baseline"
     kind = "baseline"               # shorthand for controller = { kind = "baseline" }
