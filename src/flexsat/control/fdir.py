@@ -137,7 +137,9 @@ def fdir_model(scenario, off: np.ndarray) -> FdirModel | None:
                      st=np.array([0.0, 0.0, -1.0]), events=z((MAX_EVENTS, 3)), residual=z(nw), off=off)
 
 
+@njit(**_JIT)
 def _log_event(fd, t, code, j):
+    """Append the event ``(t, code, wheel j)`` to the log (dropped when it is full)."""
     n = int(fd.st[1])
     if n < fd.events.shape[0]:
         fd.events[n, 0] = t
@@ -145,8 +147,6 @@ def _log_event(fd, t, code, j):
         fd.events[n, 2] = j
         fd.st[1] = n + 1
 
-
-_log_event_jit = njit(**_JIT)(_log_event)
 
 
 @njit(**_JIT)
@@ -202,12 +202,12 @@ def _fdir_on(fd, t, omega, Omega, tau):
                     fd.g_peak[j] = fd.g_neg[j]
                 if fd.g_pos[j] > fd.h or fd.g_neg[j] > fd.h:
                     fd.isolated[j] = 1.0
-                    _log_event_jit(fd, t, 1.0, j)
-                    _log_event_jit(fd, t, 2.0, j)
+                    _log_event(fd, t, 1.0, j)
+                    _log_event(fd, t, 2.0, j)
                     if fd.reconfigure and fd.st[2] < 0.0 and fd.spans[j] == 1.0:  # one wheel out, the rest span 3-D
                         fd.st[2] = j
                         fd.off[j] = 1.0
-                        _log_event_jit(fd, t, 3.0, j)
+                        _log_event(fd, t, 3.0, j)
         fd.h_prev[j] = hj
         fd.Om_prev[j] = Omega[j]
     fd.st[0] = 1.0
