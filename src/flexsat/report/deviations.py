@@ -616,6 +616,23 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "`tuning.mode = \"auto\"` (default) leaves the hybrid's printed gains, so S0..S4 are unchanged.",
        "The issue asks for margins and tuning from the user's spacecraft; these are the choices that make the "
        "numbers reproducible and the paper's scenarios untouched."),
+    _d("I32", "Wheel FDIR (fdir.enabled, off by default)",
+       "dynamics/model.py (`WheelFaultModel`), dynamics/plant.py, control/fdir.py, fused.py, sim.py, docs/fdir.md",
+       "— (the paper's faults are one effectiveness and bias per wheel from one onset; no detection or recovery).",
+       "Per-wheel faults with their own windows (`[wheel_faults]`, seven kinds) as a plant feature sub-model with "
+       "the flight software's power switch (an off wheel has no motor torque, its friction stays). The FDIR step "
+       "runs after the controller's update in every inner period: per-wheel residuals of the measured axial "
+       "momentum rate (tachometer and gyro) against the nominal current loop's torque, a two-sided CUSUM per wheel "
+       "with the drift from `min_fault` and the threshold from `false_alarms_per_hour` by Siegmund's "
+       "approximation, isolation of the wheel whose test fires, then that wheel off and the command re-allocated "
+       "by `pinv(G_-j) G` (scaled down as a whole above `tau_max`). The controller is not told: its allocation, "
+       "MPC torque box and braking authority (I24) stay those of the full wheel set and the ESO absorbs the "
+       "difference; only the first isolated wheel is reconfigured. The step reads the loop's noise-free "
+       "tachometers (but for a tachometer fault) also on estimates.",
+       "Recovery at the command level works for any controller (the compiled-controller protocol) without "
+       "rebuilding its QP online; with it the issue's runaway case settles (0.0000 deg after 60 s against 18.09 "
+       "deg) and 300 random single failures succeed in 300 runs. A re-built MPC box and the noisy-tachometer "
+       "residual are left for later (docs/fdir.md §5)."),
 )
 
 GROUPS = (
