@@ -48,6 +48,10 @@ ERROR_MODEL = "numpy"
 KERNEL = dict(cache=True, error_model=ERROR_MODEL)
 #: A helper called from kernels only: no CPython wrapper (a tenth of the QP's compile time).
 HELPER = dict(cache=True, no_cpython_wrapper=True, error_model=ERROR_MODEL)
+#: A hot kernel that allocates nothing and keeps no reference (the plant's RK4 path): compiled without numba's
+#: reference counting (its private ``_nrt=False`` option, which numba uses for its own hot helpers); every array it
+#: touches is borrowed from the caller for the call, and numba refuses to compile an allocation in it.
+BORROW = dict(KERNEL, _nrt=False)
 
 log = logging.getLogger(__name__)
 

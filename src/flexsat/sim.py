@@ -33,7 +33,11 @@ navigation step, the controller's MPC step (the compiled
 :func:`~flexsat.loop.loop_step` in the order of the Python loop, so the result is bit-identical to it
 (``simulate(..., fused=False)``, ``tests/test_sim_fused.py``); the loop returns to Python for a
 magnetorquer update, a switch of the MRP set, a used-up noise block, the last sample or a stopped
-run, and for every MPC step when the LMPC is not compiled (``record_qps``, another QP backend).
+run, and for every MPC step when the LMPC is not compiled (``record_qps``, another QP backend); and
+every :data:`CHUNK_WALL_S` or so of wall time (the number of periods per call adapts; the result does not
+depend on it), so that Ctrl-C stops a run within a fraction of a second (:class:`flexsat.errors.Interrupted`
+carries the partial result). A user controller's calls are guarded: its failure is a failed result naming
+its entry, the method and the time (docs/controllers.md).
 The plant equations and diagnostics are those of :mod:`flexsat.dynamics.model`
 (the same kernels ``Plant.step`` and the ``Plant`` diagnostics run), so the
 trajectory is bit-identical to the plain loop over ``Plant`` methods; what is
@@ -129,8 +133,13 @@ def build_controller(scenario: Scenario):
     kind = scenario.controller.kind
     if kind == "hybrid":
         from flexsat.control.hybrid import HybridController
+        from flexsat.control.tuning import tuned_scenario
 
-        return HybridController.from_scenario(scenario)
+        return HybridController.from_scenario(tuned_scenario(scenario))  # tuning.mode = "spacecraft" (docs/analysis.md)
+    if kind in ("pd", "lqr"):  # the standard controllers (flexsat.control.standard, docs/analysis.md)
+        from flexsat.control.standard import LQRController, PDController
+
+        return (PDController if kind == "pd" else LQRController).from_scenario(scenario)
     if kind == "baseline":
         from flexsat.control.baseline_smc import BaselineController
 
@@ -926,7 +935,10 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
             else f"{stop.message}; nothing was logged"
         bad_signal, t_stop = "", stop.t
         log.info("%s: %s", scenario.name, message)
-    except KeyboardInterrupt:  # Ctrl-C where no handler of ours runs (not the main thread), or a second one
+    except (KeyboardInterrupt, SystemError) as exc:  # Ctrl-C where no handler of ours runs (not the main
+        # thread), or a second one; inside a compiled call CPython reports it as a SystemError caused by it
+        if isinstance(exc, SystemError) and not isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
+            raise
         status = "interrupted"
         t_stop = (k + 1) * dt_c if k >= 0 else 0.0
         message, bad_signal = _interrupted_message(t_stop, j, log_every, dt_c), ""

@@ -20,11 +20,14 @@ Both allocate with :func:`saturating_allocation`: ``scale`` (``standard.allocati
 whole torque until every wheel is within ``tau_max`` (the direction is kept, control/allocation.py
 :func:`~flexsat.control.allocation.box_saturate`), ``clip`` clips each wheel.
 
-The update of both is one compiled kernel on plain arrays (:func:`pd_update`, :func:`lqr_update`): the form the
-compiled-controller protocol runs inside the compiled periods (docs/controllers.md).
+The update of each is one compiled kernel of the compiled-controller protocol (:mod:`flexsat.control.compiled`,
+docs/controllers.md "A compiled controller"): :func:`pd_update` and :func:`lqr_update` run inside the compiled
+periods, and the controllers' Python ``update`` calls the same kernel (one implementation).
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg as sla
@@ -32,14 +35,23 @@ from numba import njit
 
 from flexsat.blas import single_threaded_blas
 from flexsat.control.allocation import WheelAllocation, allocate_saturate, box_saturate
-from flexsat.control.base import ControlOutput, Measurement, pack_output, split_output, tracking_arrays
+from flexsat.control.base import ControlOutput, Measurement, make_control_output
+from flexsat.control.compiled import (
+    MPC_RECORD_FIELDS,
+    UPDATE_OK,
+    CompiledUpdate,
+    control_arrays,
+    measurement_arrays_of,
+)
+from flexsat.jit import KERNEL
 
-__all__ = ["PDController", "LQRController", "pd_update", "lqr_update", "pd_law_into", "lqr_law_into",
+__all__ = ["PDController", "LQRController", "PDState", "LQRState", "pd_update", "lqr_update", "pd_law_into",
+           "lqr_law_into",
            "saturating_allocation", "design_model",
            "lqr_gain", "lqr_weights", "lqr_tuning", "standard_gains"]
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def saturating_allocation(u_raw, G, G_pinv, tau_max, scale):
     """``(tau_cmd, u_c)``: the wheel commands and the body torque they give (module docstring)."""
     if scale:
@@ -66,7 +78,7 @@ def saturating_allocation(u_raw, G, G_pinv, tau_max, scale):
     return allocate_saturate(u_raw, G, G_pinv, tau_max)
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def _gyro_ff(J_b, G, h_w, omega, omega_RN_B, domega_RN_B):
     """``omega x (J_b omega + G h_w) + J_b (domega_RN_B - omega x omega_RN_B)``."""
     H = np.empty(3)
@@ -91,7 +103,7 @@ def _gyro_ff(J_b, G, h_w, omega, omega_RN_B, domega_RN_B):
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def _write(tau, uc, u, tau_out, uc_out, uraw_out):
     for j in range(tau.shape[0]):
         tau_out[j] = tau[j]
@@ -100,7 +112,7 @@ def _write(tau, uc, u, tau_out, uc_out, uraw_out):
         uraw_out[k] = u[k]
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def pd_law_into(K, P, K_i, i_lim, dt, J_b, G, G_pinv, tau_max, scale, z, sigma, omega, h_w, omega_RN_B, domega_RN_B,
                 tau_out, uc_out, uraw_out):
     """One PD/PID update (module docstring) on plain arrays, written in place: ``tau_out`` (n,) the wheel
@@ -123,21 +135,47 @@ def pd_law_into(K, P, K_i, i_lim, dt, J_b, G, G_pinv, tau_max, scale, z, sigma, 
     _write(tau, uc, u, tau_out, uc_out, uraw_out)
 
 
-@njit(cache=True)
-def pd_update(K, P, K_i, i_lim, dt, J_b, G, G_pinv, tau_max, scale, z, sigma, omega, h_w, omega_RN_B,
-              domega_RN_B):
-    """:func:`pd_law_into` returning ``[tau_cmd (n) | u_c | u_c_raw | v | v_eff | xi_hat | u_p]``
-    (:func:`~flexsat.control.base.pack_output`; ``v``, ``v_eff`` NaN and ``xi_hat``, ``u_p`` zero: no feedback
-    linearisation)."""
-    n = G.shape[1]
-    tau, uc, u = np.empty(n), np.empty(3), np.empty(3)
-    pd_law_into(K, P, K_i, i_lim, dt, J_b, G, G_pinv, tau_max, scale, z, sigma, omega, h_w, omega_RN_B, domega_RN_B,
-                tau, uc, u)
-    nan3 = np.full(3, np.nan)
-    return pack_output(tau, uc, u, nan3, nan3, np.zeros(3), np.zeros(3))
+class PDState(NamedTuple):
+    """The state of :func:`pd_update`: the gains, the nominal ``J_b`` and allocation, and the integral ``z`` (3,),
+    updated in place (:meth:`PDController.kernel_args` gives the leading fields)."""
+
+    K: np.ndarray
+    P: np.ndarray
+    K_i: float
+    i_lim: float
+    dt: float
+    J_b: np.ndarray
+    G: np.ndarray
+    G_pinv: np.ndarray
+    tau_max: object
+    scale: bool
+    z: np.ndarray
 
 
-@njit(cache=True)
+@njit(**KERNEL)
+def _no_feedback_linearisation(out):
+    """The logged FBL signals of a controller without feedback linearisation: ``v``, ``v_eff`` NaN, ``xi_hat`` and
+    ``u_p`` zero."""
+    for i in range(3):
+        out.v[i] = np.nan
+        out.v_eff[i] = np.nan
+        out.xi_hat[i] = 0.0
+        out.u_p[i] = 0.0
+
+
+@njit(**KERNEL)
+def pd_update(state, t, meas, out, rec):
+    """The PD/PID's compiled update (:mod:`flexsat.control.compiled` calling convention): :func:`pd_law_into` on
+    the named measurement, the commands into ``out``; returns ``UPDATE_OK``."""
+    st = state
+    pd_law_into(st.K, st.P, st.K_i, st.i_lim, st.dt, st.J_b, st.G, st.G_pinv, st.tau_max, st.scale, st.z,
+                meas.sigma_BR, meas.omega_BN_B, meas.h_w, meas.omega_RN_B, meas.domega_RN_B, out.tau_cmd, out.u_c,
+                out.u_c_raw)
+    _no_feedback_linearisation(out)
+    return UPDATE_OK
+
+
+@njit(**KERNEL)
 def lqr_law_into(K_lqr, J_b, G, G_pinv, tau_max, scale, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B,
                  tau_out, uc_out, uraw_out):
     """One LQR update (module docstring) on plain arrays, written in place as :func:`pd_law_into`;
@@ -156,15 +194,25 @@ def lqr_law_into(K_lqr, J_b, G, G_pinv, tau_max, scale, sigma, omega, eta, eta_d
     _write(tau, uc, u, tau_out, uc_out, uraw_out)
 
 
-@njit(cache=True)
-def lqr_update(K_lqr, J_b, G, G_pinv, tau_max, scale, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B):
-    """:func:`lqr_law_into` returning the packed output of :func:`pd_update`."""
-    n = G.shape[1]
-    tau, uc, u = np.empty(n), np.empty(3), np.empty(3)
-    lqr_law_into(K_lqr, J_b, G, G_pinv, tau_max, scale, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B,
-                 tau, uc, u)
-    nan3 = np.full(3, np.nan)
-    return pack_output(tau, uc, u, nan3, nan3, np.zeros(3), np.zeros(3))
+class LQRState(NamedTuple):
+    """The state of :func:`lqr_update` (no memory): ``K_lqr`` (3, 6 + 2N), the nominal ``J_b`` and allocation."""
+
+    K_lqr: np.ndarray
+    J_b: np.ndarray
+    G: np.ndarray
+    G_pinv: np.ndarray
+    tau_max: object
+    scale: bool
+
+
+@njit(**KERNEL)
+def lqr_update(state, t, meas, out, rec):
+    """The LQR's compiled update (as :func:`pd_update`): :func:`lqr_law_into` on the named measurement."""
+    st = state
+    lqr_law_into(st.K_lqr, st.J_b, st.G, st.G_pinv, st.tau_max, st.scale, meas.sigma_BR, meas.omega_BN_B, meas.eta,
+                 meas.eta_dot, meas.h_w, meas.omega_RN_B, meas.domega_RN_B, out.tau_cmd, out.u_c, out.u_c_raw)
+    _no_feedback_linearisation(out)
+    return UPDATE_OK
 
 
 # ----------------------------------------------------------------------------------------------- design
@@ -317,9 +365,10 @@ def standard_gains(scenario) -> dict:
 
 # ----------------------------------------------------------------------------------------- controllers
 class _StandardBase:
-    """Shared set-up: nominal ``J_b``, the allocation, the tracking arrays (control/base.py)."""
+    """Shared set-up: nominal ``J_b``, the allocation; the compiled update (:meth:`compiled_update`) and the Python
+    ``update`` that calls the same kernel."""
 
-    _arrays = staticmethod(tracking_arrays)
+    _kernel = None  # the compiled update of the subclass
 
     def __init__(self, scenario):
         sc, wh = scenario.spacecraft, scenario.wheels
@@ -332,6 +381,7 @@ class _StandardBase:
         self.gains = standard_gains(scenario)
         self._nw = self.allocation.n_wheels
         self._ready = False
+        self._rec = np.zeros(len(MPC_RECORD_FIELDS))
 
     @classmethod
     def from_scenario(cls, scn):
@@ -339,12 +389,31 @@ class _StandardBase:
         ``standard``, ``tuning``); faults, disturbance and uncertainty are never read."""
         return cls(scn)
 
+    def kernel_state(self):
+        raise NotImplementedError
+
+    def compiled_update(self) -> CompiledUpdate:
+        """The compiled-controller protocol (:mod:`flexsat.control.compiled`): the kernel and its state; never
+        records (no MPC); a built-in, so not guarded as user code."""
+        return CompiledUpdate(type(self)._kernel, self.kernel_state(), 0, False)
+
+    def update(self, t: float, meas: Measurement) -> ControlOutput:
+        """One update: the compiled kernel on the measurement (the one implementation)."""
+        if not self._ready:
+            raise RuntimeError(f"{type(self).__name__}.update called before reset")
+        out = control_arrays(self._nw)
+        type(self)._kernel(self.kernel_state(), float(t), measurement_arrays_of(meas), out, self._rec)
+        return make_control_output(out.tau_cmd, out.u_c, out.u_c_raw, out.v, out.v_eff, out.xi_hat, out.u_p)
+
 
 class PDController(_StandardBase):
-    """MRP PD/PID with reference feed-forward (module docstring); ``controller.kind = "pd"``.
+    """MRP PD/PID with reference feed-forward (module docstring); ``controller.kind = "pd"``; its update is
+    :func:`pd_update`.
 
     Attributes: ``K``, ``P`` (3,) gains, ``K_i``, ``integral_limit``, ``z`` (3,) the integral state.
     """
+
+    _kernel = pd_update
 
     def __init__(self, scenario):
         super().__init__(scenario)
@@ -354,32 +423,35 @@ class PDController(_StandardBase):
         self.K_i = float(g["K_i"])
         self.integral_limit = float(g["integral_limit"])
         self.z = np.zeros(3)
+        self._state = None
 
     def kernel_args(self):
-        """The constant leading arguments of :func:`pd_update` (then ``z`` and the measurement arrays)."""
+        """The constant leading fields of :class:`PDState` (then ``z``)."""
         al = self.allocation
         return (self.K, self.P, self.K_i, self.integral_limit, self.dt_c, self.J_b, al.G, al.G_pinv, al.tau_max,
                 self.scale)
+
+    def kernel_state(self) -> PDState:
+        """The :class:`PDState` of :func:`pd_update` (built once; it holds ``z`` itself)."""
+        if self._state is None:
+            self._state = PDState(*self.kernel_args(), self.z)
+        return self._state
 
     def reset(self, t0: float, meas: Measurement) -> None:
         """Integral state to zero."""
         self.z[:] = 0.0
         self._ready = True
 
-    def update(self, t: float, meas: Measurement) -> ControlOutput:
-        """One update (:func:`pd_update`)."""
-        if not self._ready:
-            raise RuntimeError("PDController.update called before reset")
-        sig, w, eta, eta_dot, h, wr, dwr = self._arrays(meas)
-        return split_output(pd_update(*self.kernel_args(), self.z, sig, w, h, wr, dwr), self._nw)
-
 
 class LQRController(_StandardBase):
-    """LQR on the nominal flexible model (module docstring); ``controller.kind = "lqr"``.
+    """LQR on the nominal flexible model (module docstring); ``controller.kind = "lqr"``; its update is
+    :func:`lqr_update`.
 
     Attributes: ``K_lqr`` (3, 6 + 2N) the gain on ``[sigma_BR; delta_omega; eta; eta_dot]``, ``omega_c`` the
     design bandwidth, ``Q``, ``R`` the weights (:func:`lqr_weights`).
     """
+
+    _kernel = lqr_update
 
     def __init__(self, scenario):
         super().__init__(scenario)
@@ -391,19 +463,19 @@ class LQRController(_StandardBase):
                                          float(g["q_modes"]), float(g["r_torque"]))
             K, _, _ = lqr_gain(A, B, self.Q, self.R, self.dt_c)
         self.K_lqr = np.ascontiguousarray(K)
+        self._state = None
 
     def kernel_args(self):
-        """The constant leading arguments of :func:`lqr_update` (then the measurement arrays)."""
+        """The fields of :class:`LQRState`."""
         al = self.allocation
         return (self.K_lqr, self.J_b, al.G, al.G_pinv, al.tau_max, self.scale)
+
+    def kernel_state(self) -> LQRState:
+        """The :class:`LQRState` of :func:`lqr_update`."""
+        if self._state is None:
+            self._state = LQRState(*self.kernel_args())
+        return self._state
 
     def reset(self, t0: float, meas: Measurement) -> None:
         """No internal state."""
         self._ready = True
-
-    def update(self, t: float, meas: Measurement) -> ControlOutput:
-        """One update (:func:`lqr_update`)."""
-        if not self._ready:
-            raise RuntimeError("LQRController.update called before reset")
-        sig, w, eta, eta_dot, h, wr, dwr = self._arrays(meas)
-        return split_output(lqr_update(*self.kernel_args(), sig, w, eta, eta_dot, h, wr, dwr), self._nw)

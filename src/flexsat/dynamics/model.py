@@ -72,6 +72,7 @@ from numba.extending import overload, overload_attribute
 from flexsat.environment.field import dipole_field_N, dipole_field_rate_N, table_field_N
 from flexsat.environment.orbit import orbit_rv
 from flexsat.environment.torques import dcm_BN_apply, gravity_gradient_torque, magnetic_torque
+from flexsat.jit import BORROW, KERNEL
 
 
 class DCMotor(NamedTuple):
@@ -334,15 +335,15 @@ N_ENV = 9
 #: Width of the environment inputs of :func:`derivative_into`: ``m_B`` (3) | ``r_N`` (3) | ``B_N`` (3).
 N_EXT = 9
 
-_JIT = dict(cache=True, error_model="numpy")
+_JIT = KERNEL
 #: The hot path (:func:`derivative_into`, :func:`rk4_advance`, :func:`speed_gate_into`, :func:`_env_node`) is
 #: compiled without numba's reference counting (its private ``_nrt=False`` option, which numba uses for its own
 #: hot helpers, ``numba/cpython/unicode.py``). These kernels allocate nothing, return no array and keep no
 #: reference: their arrays are borrowed from the caller for the call. Without it every call made about 24
 #: atomic reference-count operations, for the model's arrays and the arguments: 490 against 300 ns per
 #: derivative on a 2-core AMD EPYC, with the same arithmetic. (A kernel compiled so cannot allocate: numba
-#: refuses to compile ``np.empty`` there.)
-_JIT_BORROW = dict(_JIT, _nrt=False)
+#: refuses to compile ``np.empty`` there.) The presets are those of :mod:`flexsat.jit`.
+_JIT_BORROW = BORROW
 
 
 

@@ -27,10 +27,12 @@ import math
 import numpy as np
 from numba import njit
 
+from flexsat.jit import KERNEL
+
 __all__ = ["planet_angle", "dipole_field_N", "dipole_field_rate_N", "dipole_field_series", "field_table", "table_field_N",
            "igrf_field_N"]
 
-_JIT = dict(cache=True, error_model="numpy")
+_JIT = KERNEL  # the JIT policy (flexsat.jit)
 
 
 @njit(**_JIT)

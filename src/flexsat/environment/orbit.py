@@ -22,9 +22,11 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from flexsat.jit import KERNEL
+
 __all__ = ["Orbit", "kepler_E", "orbit_rv", "orbit_from_params", "perifocal_axes", "KEPLER_TOL", "KEPLER_MAX_ITER"]
 
-_JIT = dict(cache=True, error_model="numpy")
+_JIT = KERNEL  # the JIT policy (flexsat.jit)
 
 #: Kepler's equation is solved to ``|E - e sin E - M| <= KEPLER_TOL (1 + |M|)`` (a few ulps of the angle).
 KEPLER_TOL = 4e-16

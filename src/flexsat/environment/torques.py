@@ -17,9 +17,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from flexsat.jit import KERNEL
+
 __all__ = ["gravity_gradient_torque", "magnetic_torque", "dcm_BN_apply"]
 
-_JIT = dict(cache=True, error_model="numpy")
+_JIT = KERNEL  # the JIT policy (flexsat.jit)
 
 
 @njit(**_JIT)
