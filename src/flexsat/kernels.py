@@ -46,13 +46,12 @@ KEY_KERNELS = (
 #: The built-in scenarios ``flexsat reproduce`` runs (with the hybrid controller; :func:`warmup_scenarios`).
 REPRODUCE_SCENARIOS = ("S0", "S1", "S2", "S3a", "S3b", "S4")
 
-#: Seconds of a cold compilation, as the first-run notice announces it: the first closed loop of a fresh
-#: install on the project's 2-core x86-64 machines compiles the hybrid loop's kernels in 160 to 200 s on an AMD
-#: EPYC (the compiled MPC step and the plant's inlined RK4 included; 105 s before them, and about 60 s on an Intel
-#: Xeon 2.6 GHz then); ``flexsat warmup`` compiles every kernel of ``flexsat reproduce`` and the loop on
-#: estimates too, more again (``python -m benchmarks.compile_profile`` splits it by kernel). More when other
-#: work shares the cores.
-COLD_COMPILE_S = 180
+#: Seconds of a cold compilation, as the first-run notice announces it before this machine has measured one (the
+#: CLI then says the figure it measured at its last cold compile): the first closed loop of a fresh install (S2, the
+#: hybrid with DC-motor wheels) compiled in 46 s of CPU, 47 to 63 s wall, on the project's 2-core AMD EPYC
+#: (``python -m benchmarks.compile_profile --scenarios S2``, which splits it by kernel); ``flexsat warmup``, every
+#: kernel of ``flexsat reproduce`` and the loop on estimates, about 100 s of CPU. More when other work shares the cores.
+COLD_COMPILE_S = 60
 
 
 def _kernel_lineno(path: Path, name: str) -> int | None:
