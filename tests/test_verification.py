@@ -78,7 +78,8 @@ def test_every_shipped_campaign_states_its_success_criteria_as_requirements():
         c = load_campaign(builtin_campaign_path(name))
         assert c.requirements, name
         assert {cr.metric for cr in c.success} == {f"met_{r.name}" for r in c.requirements}
-        assert any(r.name == "torque" and not r.falsify for r in c.requirements)
+        if not any(d.name.startswith("wheel_faults") for d in c.dispersions):  # (an injected runaway pushes past
+            assert any(r.name == "torque" and not r.falsify for r in c.requirements), name  # tau_max by design)
 
 
 #: the cube coordinates of paper_faults_s4 run #157 (rounded to 6 digits), which the robust hybrid fails by 0.86 s
