@@ -200,7 +200,7 @@ def test_tune_prints_a_commented_section_that_loads_back(tmp_path, capsys):
 
 
 def test_simulate_names_the_controller_and_where_its_variant_came_from():
-    from flexsat.cli.analyze_cmd import controller_line
+    from flexsat.cli.origin import controller_line
 
     line = controller_line(str(BUS), load_scenario(BUS))
     assert "variant paper (from S0.toml (the base of bus_150kg.toml))" in line

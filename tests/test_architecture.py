@@ -1,4 +1,4 @@
-"""The layered house (STYLE.md): lower floors never import upper ones.
+"""The layered house: lower floors never import upper ones (docs/model.md, the package layout in the README).
 
 Checked statically with ``ast`` on every module of the package, so that a new
 import that breaks the layering fails here rather than in review.

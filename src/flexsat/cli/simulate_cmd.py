@@ -151,7 +151,7 @@ def _write(args, scn, res, out: Path, reqs=()) -> int:
     (out / "metrics.json").write_text(json.dumps(m, indent=2, default=float, allow_nan=True))
     (out / "metric_units.json").write_text(json.dumps(metric_units(m), indent=2))
     print(f"scenario {scn.name}: {scn.sim.t_final:g} s simulated in {res.wall_time:.2f} s wall ({res.status})")
-    from flexsat.cli.analyze_cmd import controller_line
+    from flexsat.cli.origin import controller_line
 
     print(controller_line(args.scenario, scn))
     for e in res.events:  # fault onsets and the FDIR step's detections, isolations, reconfigurations

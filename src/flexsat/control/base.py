@@ -6,7 +6,7 @@ Every flexsat controller (:class:`~flexsat.control.hybrid.HybridController`,
 exchange only the two frozen records below: the controller keeps its own
 *nominal* copy of the spacecraft parameters and never sees the truth plant,
 its faults, its disturbance or its inertia uncertainty (Basilisk-style
-separation of plant and flight software, STYLE.md).
+separation of plant and flight software, docs/model.md).
 
 Sign convention (Basilisk, docs/model.md §16): a positive wheel motor torque spins the
 wheel up and pushes the hub by ``-tau g``; the body torque of the controller is
