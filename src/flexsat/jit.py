@@ -27,14 +27,16 @@ unnoticed).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import importlib
 import re
 import logging
 from functools import lru_cache
 from pathlib import Path
 
-__all__ = ["PACKAGE_DIR", "ERROR_MODEL", "KERNEL", "HELPER", "import_closure", "closure_stamp", "install",
-           "install_when_numba_loads", "installed"]
+__all__ = ["PACKAGE_DIR", "ERROR_MODEL", "KERNEL", "HELPER", "BORROW", "by_reference", "import_closure",
+           "closure_stamp", "install", "install_when_numba_loads", "installed"]
 
 # ------------------------------------------------------------------------------------------------
 # the JIT policy: every flexsat kernel is decorated with one of these presets (``@njit(**KERNEL)``)
@@ -45,15 +47,102 @@ __all__ = ["PACKAGE_DIR", "ERROR_MODEL", "KERNEL", "HELPER", "import_closure", "
 #: finiteness checks catch what follows). Results of every division by a non-zero number are the same in both models.
 ERROR_MODEL = "numpy"
 #: A kernel: called from Python or from other kernels, cached on disk (with the import-closure stamp below).
-KERNEL = dict(cache=True, error_model=ERROR_MODEL)
+KERNEL = dict(cache=True, no_cfunc_wrapper=True, error_model=ERROR_MODEL)
 #: A helper called from kernels only: no CPython wrapper (a tenth of the QP's compile time).
-HELPER = dict(cache=True, no_cpython_wrapper=True, error_model=ERROR_MODEL)
+HELPER = dict(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True, error_model=ERROR_MODEL)
 #: A hot kernel that allocates nothing and keeps no reference (the plant's RK4 path): compiled without numba's
 #: reference counting (its private ``_nrt=False`` option, which numba uses for its own hot helpers); every array it
 #: touches is borrowed from the caller for the call, and numba refuses to compile an allocation in it.
 BORROW = dict(KERNEL, _nrt=False)
 
 log = logging.getLogger(__name__)
+
+
+# ------------------------------------------------------------------------------------------------
+# compiled units: a large kernel's callers call its machine code instead of re-optimising a copy of it
+# ------------------------------------------------------------------------------------------------
+
+
+def by_reference(dispatcher):
+    """Make a large kernel a compiled unit of its own: its callers call its machine code, they do not copy it.
+
+    numba links the optimised LLVM module of every kernel a kernel calls into the caller's module and optimises and
+    emits the whole again, at every level of the call tree: the QP's code was optimised and emitted six times on
+    the way up to the compiled periods (issue 22's measurement, ``benchmarks.compile_profile``). A kernel decorated
+    ``@by_reference`` above its ``@njit(**KERNEL)`` is compiled once; a caller's module only *declares* its entry
+    symbol, and the JIT engine resolves the call to the one copy already loaded. The arithmetic is the same code,
+    so results are bit-identical; only the inlining of that one call is lost, which is why this is for large
+    kernels called a few times per step (the QP, the MPC step, the loop step), not for small helpers.
+
+    A caller's disk-cache entry then has an unresolved symbol; the entry records the callee (:class:`_Callee`)
+    among numba's ``reload_init`` actions, which numba runs before it loads the entry, so the callee is loaded (or
+    compiled) first and its symbol known. Where numba lacks the internals, this is a no-op (plain linking).
+    """
+    original = dispatcher.add_overload
+
+    def add_overload(cres):
+        _mark(dispatcher, cres)
+        original(cres)
+
+    dispatcher.add_overload = add_overload
+    for cres in list(dispatcher.overloads.values()):  # kernels compiled at decoration (an explicit signature)
+        _mark(dispatcher, cres)
+    return dispatcher
+
+
+def _mark(dispatcher, cres) -> None:
+    py = dispatcher.py_func
+    cres.library._flexsat_callee = _Callee(py.__module__, py.__qualname__, tuple(cres.signature.args),
+                                           cres.fndesc.mangled_name)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Callee:
+    """A by-reference callee as a caller's cache entry records it: module, name, argument types, entry symbol.
+
+    Called (numba's ``reload_init``) before the caller's machine code is loaded: loads or compiles the callee for
+    those types and, where this process gave its entry another symbol (numba's names carry a per-process id),
+    binds the recorded symbol to the loaded entry's address.
+    """
+
+    module: str
+    qualname: str
+    args: tuple
+    symbol: str
+
+    def __call__(self) -> None:
+        import llvmlite.binding as llvm
+
+        dispatcher = getattr(importlib.import_module(self.module), self.qualname)
+        cres = dispatcher.overloads.get(self.args)
+        if cres is None:
+            dispatcher.compile(self.args)
+            cres = dispatcher.overloads[self.args]
+        if cres.fndesc.mangled_name != self.symbol:
+            llvm.add_symbol(self.symbol, cres.library.get_pointer_to_function(cres.fndesc.mangled_name))
+
+
+def _install_by_reference() -> bool:
+    """Make numba's code libraries declare, not link, the by-reference callees (:func:`by_reference`)."""
+    try:
+        from numba.core.codegen import CPUCodeLibrary
+    except ImportError as exc:  # pragma: no cover - numba internals changed
+        log.warning("numba's code library not found (%s); kernels link their callees' code", exc)
+        return False
+    link = CPUCodeLibrary.add_linking_library
+    if getattr(link, "_flexsat", False):
+        return True
+
+    def add_linking_library(self, library):
+        callee = getattr(library, "_flexsat_callee", None)
+        if callee is None:
+            return link(self, library)
+        library._ensure_finalized()  # its machine code is in the JIT engine before the caller's is
+        self._reload_init.add(callee)
+
+    add_linking_library._flexsat = True
+    CPUCodeLibrary.add_linking_library = add_linking_library
+    return True
 
 #: The flexsat package directory whose files get closure stamps.
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -200,6 +289,7 @@ def install() -> bool:
                           "__doc__": f"numba's {base.__name__} with the import-closure source stamp "
                                      f"(:mod:`flexsat.jit`)."}))
     impl._locator_classes = [*ours, *[c for c in impl._locator_classes if not c.__name__.startswith("FlexsatClosure")]]
+    _install_by_reference()
     _STATE["installed"] = True
     return True
 

@@ -38,7 +38,7 @@ from flexsat.dynamics.model import (
     wheel_torques_into,
 )
 from flexsat.guidance.tracking import TRACKING_SIZE, mrp_set_switched, tracking_error_into
-from flexsat.jit import KERNEL
+from flexsat.jit import KERNEL, by_reference
 
 __all__ = ["DIVERGED_TURN_PER_STEP", "LOOP_OK", "LOOP_NONFINITE", "LOOP_DIVERGED", "LOOP_STATUS_NAMES",
            "SWITCH_COUNT_MASK", "LOOP_STATUS_BIT", "LOOP_STATUS_MASK", "ERROR_SWITCH_BIT", "LoopCode",
@@ -124,6 +124,7 @@ class ReferenceGrid(NamedTuple):
     on: bool
 
 
+@by_reference
 @njit(**KERNEL)
 def measure_error(x, ref, k, y_prev, y, o):
     """Write the flight-software block ``[sigma_BR | omega_BR_B | omega_RN_B | domega_RN_B | sigma_RN |
@@ -147,6 +148,7 @@ def measure_error(x, ref, k, y_prev, y, o):
     return False
 
 
+@by_reference
 @njit(**KERNEL)
 def log_sample(t, x, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, trk, m, lay, row, xd, ml):
     """Write the logged signals of one sample into ``row`` (offsets ``lay``, a :class:`LogLayout`).
@@ -291,6 +293,7 @@ class LoopRun(NamedTuple):
     meas_layout: object
 
 
+@by_reference
 @njit(**KERNEL)
 def loop_step(t, tau, mtb, u_c, u_c_raw, v, v_eff, xi_hat, log_row, n_sub, y_prev, y, k_ref, run):
     """One inner period of the closed loop after the controller update, in one compiled call.

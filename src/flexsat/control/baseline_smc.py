@@ -117,7 +117,7 @@ from flexsat.control.mpc_core import (
 )
 from flexsat.dynamics.model import nonlinear_term
 from flexsat.handles import make_handle
-from flexsat.jit import KERNEL
+from flexsat.jit import KERNEL, by_reference
 from flexsat.qp.active_set import INFO_SIZE, STATUS_CODES, ActiveSetSolver, _raise_input_flags, certified_solve
 from flexsat.qp.timing import monotonic_ns
 from flexsat.params import BaselineConfig, ControllerConfig, ParameterError, Piezo, Spacecraft, Wheels
@@ -553,6 +553,7 @@ class BaselineKernelState(NamedTuple):
     count: np.ndarray
 
 
+@by_reference
 @njit(**KERNEL)
 def baseline_update(h, t, meas, out, rec):
     """The baseline's update as one compiled call (the calling convention of :mod:`flexsat.control.compiled`),

@@ -38,7 +38,7 @@ from flexsat.blas import single_threaded_blas
 from flexsat.control.allocation import WheelAllocation, allocate_saturate
 from flexsat.dynamics.model import nonlinear_term, piezo_input
 from flexsat.dynamics.plant import piezo_gain_matrix
-from flexsat.jit import HELPER, KERNEL
+from flexsat.jit import HELPER, KERNEL, by_reference
 from flexsat.params import ParameterError, Piezo, Spacecraft, Wheels
 
 __all__ = ["NominalModel", "NominalModelData", "nominal_model", "FBLTerms", "FBLResult", "fbl_terms",
@@ -149,6 +149,7 @@ def fbl_terms(model, sigma, omega, eta, eta_dot, h_w):
     return fbl_tracking_terms(model, sigma, omega, eta, eta_dot, h_w, zero3, zero3)
 
 
+@by_reference
 @njit(**KERNEL)
 def fbl_tracking_terms(model, sigma_BR, omega_BN, eta, eta_dot, h_w, omega_RN_B, domega_RN_B):
     """``(E, D, D_inv, y_dot, u_p)`` of the nominal model on the tracking error ``y = sigma_BR``

@@ -82,7 +82,7 @@ from flexsat.control.fbl import NominalModel, fbl_tracking_terms, matvec
 from flexsat.control.lmpc import LMPC, REC_SIZE, braking_authority, discretize, lmpc_step_at_state
 from flexsat.handles import make_handle
 from flexsat.control.mpc_core import cost_matrices, prediction_matrices
-from flexsat.jit import KERNEL
+from flexsat.jit import KERNEL, by_reference
 from flexsat.params import ControllerConfig, ParameterError, Piezo, Spacecraft, Wheels, integer_multiple
 
 __all__ = ["HybridController", "HybridRun", "HybridState", "HybridKernelState", "inner_update", "hybrid_update",
@@ -222,6 +222,7 @@ class HybridRun(NamedTuple):
     state: HybridState
 
 
+@by_reference
 @njit(**KERNEL)
 def inner_update(run, sigma, omega, eta, eta_dot, h_w, omega_RN_B, domega_RN_B, out):
     """The inner update (module docstring) as one compiled call, on the tracking error: ``sigma`` is
@@ -284,6 +285,7 @@ class HybridKernelState(NamedTuple):
     v_prev: np.ndarray
 
 
+@by_reference
 @njit(**KERNEL)
 def hybrid_inner(h, meas, out):
     """The inner update of :func:`hybrid_update` (no MPC step): :func:`inner_update` on the tracking error of
@@ -300,6 +302,7 @@ def hybrid_inner(h, meas, out):
     return UPDATE_OK
 
 
+@by_reference
 @njit(**KERNEL)
 def hybrid_update(h, t, meas, out, rec):
     """The hybrid controller's update (module docstring) as one compiled call, the one implementation that

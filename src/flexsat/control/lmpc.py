@@ -103,7 +103,7 @@ from flexsat.control.mpc_core import (
     shift_warm_start_into,
 )
 from flexsat.handles import make_handle
-from flexsat.jit import KERNEL
+from flexsat.jit import KERNEL, by_reference
 from flexsat.params import ControllerConfig, ParameterError
 from flexsat.qp import WarmStart
 from flexsat.qp.active_set import INFO_SIZE, STATUS_CODES, ActiveSetSolver, _raise_input_flags, certified_solve
@@ -268,6 +268,7 @@ class LyapunovTerms(NamedTuple):
     V: float
 
 
+@by_reference
 @njit(**KERNEL)
 def assemble_qp(qp, lyap, data, z, v_prev, u_prev, E_eff, D):
     """Fill the :class:`~flexsat.control.mpc_core.QPBuffers` ``qp`` and ``lyap.v_aux_sat``, ``lyap.a``
@@ -366,6 +367,7 @@ def assemble_qp(qp, lyap, data, z, v_prev, u_prev, E_eff, D):
     return rhs, V
 
 
+@by_reference
 @njit(**KERNEL)
 def assemble_qp_at_state(qp, lyap, data, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state, with_xi,
                          omega_RN_B, domega_RN_B):
@@ -443,6 +445,7 @@ class LMPCRun(NamedTuple):
 REC_SIZE = len(MPC_RECORD_FIELDS)
 
 
+@by_reference
 @njit(**KERNEL)
 def lmpc_solve_step(h, t, v_prev, rhs, V):
     """Solve the QP in ``qp``, run the fallback chain (docs/model.md §4.6) and shift the warm start, in one
@@ -556,6 +559,7 @@ def lmpc_solve_step(h, t, v_prev, rhs, V):
     return 0
 
 
+@by_reference
 @njit(**KERNEL)
 def lmpc_step_at_state(h, t, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state, with_xi, omega_RN_B,
                        domega_RN_B):

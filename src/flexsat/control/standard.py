@@ -43,7 +43,7 @@ from flexsat.control.compiled import (
     control_arrays,
     measurement_arrays_of,
 )
-from flexsat.jit import KERNEL
+from flexsat.jit import KERNEL, by_reference
 
 __all__ = ["PDController", "LQRController", "PDState", "LQRState", "pd_update", "lqr_update", "pd_law_into",
            "lqr_law_into",
@@ -163,6 +163,7 @@ def _no_feedback_linearisation(out):
         out.u_p[i] = 0.0
 
 
+@by_reference
 @njit(**KERNEL)
 def pd_update(state, t, meas, out, rec):
     """The PD/PID's compiled update (:mod:`flexsat.control.compiled` calling convention): :func:`pd_law_into` on
@@ -205,6 +206,7 @@ class LQRState(NamedTuple):
     scale: bool
 
 
+@by_reference
 @njit(**KERNEL)
 def lqr_update(state, t, meas, out, rec):
     """The LQR's compiled update (as :func:`pd_update`): :func:`lqr_law_into` on the named measurement."""

@@ -72,7 +72,7 @@ from numba.extending import overload, overload_attribute
 from flexsat.environment.field import dipole_field_N, dipole_field_rate_N, table_field_N
 from flexsat.environment.orbit import orbit_rv
 from flexsat.environment.torques import dcm_BN_apply, gravity_gradient_torque, magnetic_torque
-from flexsat.jit import BORROW, KERNEL
+from flexsat.jit import BORROW, KERNEL, by_reference
 
 
 class DCMotor(NamedTuple):
@@ -1395,6 +1395,7 @@ def _momentum(x, J, delta, G, nm, nw, o_h):
 N_DIAG_EXTRA = 7
 
 
+@by_reference
 @njit(**_JIT)
 def diagnostics_into(x, m, out):
     """Plant diagnostics of the state ``x`` into ``out``: ``[Omega (n) | H_N (3) | |H_N| | E_kin | E_pot | E_mag]``.
@@ -1696,6 +1697,7 @@ def shadow_switch_state(x):
     return False
 
 
+@by_reference
 @njit(**_JIT_BORROW)
 def rk4_advance(t0, x, dt, n_steps, tau_cmd, up_ext, L_ext, mtb_B, m, buf):
     """``n_steps`` classical RK4 steps **in place** on ``x``; allocates nothing.

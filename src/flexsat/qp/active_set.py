@@ -146,7 +146,7 @@ import numpy as np
 from numba import njit
 from scipy.linalg import solve_triangular
 
-from flexsat.jit import HELPER, KERNEL
+from flexsat.jit import HELPER, KERNEL, by_reference
 from flexsat.qp.problem import QPSolution, WarmStart, _as_matrix, check_qp_data
 
 __all__ = [
@@ -705,6 +705,7 @@ KERNEL_SIGNATURE = (
 )
 
 
+@by_reference
 @njit(KERNEL_SIGNATURE, **KERNEL, fastmath=_FASTMATH)
 def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw):
     """Solve ``min 1/2 x'Hx + f'x  s.t.  A x <= b`` (module docstring; docs/model.md §5).
@@ -1194,6 +1195,7 @@ CERTIFIED_SIGNATURE = (
 )
 
 
+@by_reference
 @njit(CERTIFIED_SIGNATURE, **KERNEL)
 def certified_solve(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw, x0_none,
                     x_ref, w_ref):
