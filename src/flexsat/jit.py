@@ -122,6 +122,132 @@ class _Callee:
             llvm.add_symbol(self.symbol, cres.library.get_pointer_to_function(cres.fndesc.mangled_name))
 
 
+def _install_index_lock() -> bool:
+    """Serialise numba's cache-index updates between processes (an exclusive ``flock`` per index file).
+
+    numba saves a new cache entry by reading the index, adding the entry under the next free data-file number
+    and writing the index back. Two processes compiling different signatures of one kernel at the same moment
+    (the two halves of :func:`flexsat.kernels.compile_ahead`, campaign workers on a cold cache) could both take
+    number 1, and the index of one would then name the other's machine code. The lock makes the
+    read-modify-write atomic. Where ``fcntl`` is missing (Windows) nothing changes, and flexsat compiles in one
+    process only there.
+    """
+    try:
+        import fcntl
+        from numba.core.caching import IndexDataCacheFile
+    except ImportError:
+        return False
+    save = IndexDataCacheFile.save
+    if getattr(save, "_flexsat", False):
+        return True
+
+    def locked_save(self, key, data):
+        try:
+            lock = open(self._index_path + ".lock", "a")  # noqa: SIM115 - closed below
+        except OSError:  # a read-only cache folder: numba's own save reports it
+            return save(self, key, data)
+        with lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                return save(self, key, data)
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
+
+    locked_save._flexsat = True
+    IndexDataCacheFile.save = locked_save
+    return True
+
+
+#: Longest wait for another process compiling the same kernel, s (then this one compiles it too).
+COMPILE_WAIT_S = 300.0
+_HELD: dict = {}  # id(FunctionCache) -> (pid, open lock file) while this process compiles that kernel (a signature)
+
+
+def _install_compile_lock() -> bool:
+    """Processes on one cache compile each flexsat kernel once: one compiles, the others wait and load it.
+
+    On a cache miss of a flexsat kernel, the process takes an exclusive ``flock`` on ``<index>.<signature
+    hash>.compiling`` before compiling, and lets it go once the entry is saved (or the compilation failed). A process that finds the
+    lock taken waits for it (at most :data:`COMPILE_WAIT_S`), then loads what the other saved. The two halves of
+    :func:`flexsat.kernels.compile_ahead` and campaign workers on a cold cache so share the work instead of
+    repeating it. A process that dies lets its locks go with it. The call graph of the kernels has no cycle, so
+    no two processes can wait for each other. Where ``fcntl`` is missing, nothing changes.
+    """
+    try:
+        import fcntl
+        from numba.core import caching, event
+    except ImportError:
+        return False
+    load, save = caching.Cache.load_overload, caching.Cache.save_overload
+    if getattr(load, "_flexsat", False):
+        return True
+    import os
+    import time
+
+    def release(cache) -> None:
+        held = _HELD.pop(id(cache), None)
+        if held is not None and held[0] == os.getpid():
+            try:
+                fcntl.flock(held[1], fcntl.LOCK_UN)
+            finally:
+                held[1].close()
+
+    def load_overload(self, sig, target_context):
+        cres = load(self, sig, target_context)
+        locator = getattr(getattr(self, "_impl", None), "locator", None)
+        if cres is not None or id(self) in _HELD or not type(locator).__name__.startswith("FlexsatClosure"):
+            return cres
+        try:
+            locator.ensure_cache_path()
+            tag = hashlib.sha1(str(sig).encode("utf-8")).hexdigest()[:16]  # one lock per signature
+            lock = open(f"{self._cache_file._index_path}.{tag}.compiling", "a")  # noqa: SIM115 - held while compiling
+        except (OSError, AttributeError):
+            return None
+        t_end = time.monotonic() + COMPILE_WAIT_S
+        while True:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except OSError:  # another process compiles this kernel
+                if time.monotonic() > t_end:
+                    log.warning("waited %.0f s for another process compiling %s; compiling it here",
+                                COMPILE_WAIT_S, self._name)
+                    lock.close()
+                    return None
+                time.sleep(0.05)
+        cres = load(self, sig, target_context)  # what the other process saved meanwhile
+        if cres is not None:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+            lock.close()
+            return cres
+        _HELD[id(self)] = (os.getpid(), lock)
+        return None
+
+    def save_overload(self, sig, data):
+        try:
+            return save(self, sig, data)
+        finally:
+            release(self)
+
+    class _Failed(event.Listener):
+        """Lets the lock go when a compilation raised (no entry is saved then)."""
+
+        def on_start(self, ev):
+            pass
+
+        def on_end(self, ev):
+            if getattr(ev, "_exc_details", None) is not None:
+                cache = getattr(ev.data.get("dispatcher"), "_cache", None)
+                if cache is not None:
+                    release(cache)
+
+    load_overload._flexsat = True
+    caching.Cache.load_overload = load_overload
+    caching.Cache.save_overload = save_overload
+    event.register("numba:compile", _Failed())
+    return True
+
+
 def _install_by_reference() -> bool:
     """Make numba's code libraries declare, not link, the by-reference callees (:func:`by_reference`)."""
     try:
@@ -290,6 +416,8 @@ def install() -> bool:
                                      f"(:mod:`flexsat.jit`)."}))
     impl._locator_classes = [*ours, *[c for c in impl._locator_classes if not c.__name__.startswith("FlexsatClosure")]]
     _install_by_reference()
+    _install_index_lock()
+    _install_compile_lock()
     _STATE["installed"] = True
     return True
 

@@ -23,12 +23,16 @@ from __future__ import annotations
 
 import ast
 import logging
+import os
+import subprocess
+import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
 
 __all__ = ["KEY_KERNELS", "REPRODUCE_SCENARIOS", "COLD_COMPILE_S", "cold_kernels", "cache_is_cold", "on_first_compile", "warm_up",
-           "warmup_scenarios"]
+           "warmup_scenarios", "compile_ahead", "compile_jobs"]
 
 log = logging.getLogger(__name__)
 
@@ -231,7 +235,11 @@ def warm_up(t_final: float = 0.05, scenarios=None) -> dict:
 
     times = {}
     t_all = time.perf_counter()
-    for name, scn in warmup_scenarios(t_final, scenarios).items():
+    runs = warmup_scenarios(t_final, scenarios)
+    ahead = compile_ahead(list(runs.values()))  # on two cores: the plants in a helper, the controllers here
+    if ahead is not None:
+        times["ahead"] = ahead["total_s"]
+    for name, scn in runs.items():
         t0 = time.perf_counter()
         simulate(scn)
         times[name] = time.perf_counter() - t0
@@ -244,3 +252,158 @@ def warm_up(t_final: float = 0.05, scenarios=None) -> dict:
     log.info("warm-up done in %.2f s", times["total"])
     return times
 
+
+
+# ------------------------------------------------------------------------------------------------
+# a cold compilation on two cores: the plant's kernels in a helper process, the controller's here
+# ------------------------------------------------------------------------------------------------
+
+#: Longest wait for the helper process of :func:`compile_ahead`, s (then it is stopped and this process compiles
+#: what it did not finish).
+HELPER_TIMEOUT_S = 300.0
+
+
+def compile_jobs() -> int:
+    """Processes a cold compilation may use: ``$FLEXSAT_COMPILE_JOBS`` (1 turns the helper off), else 2 where the
+    machine has at least 2 CPUs and the platform can lock numba's cache index (POSIX), else 1."""
+    raw = os.environ.get("FLEXSAT_COMPILE_JOBS", "").strip()
+    if raw:
+        try:
+            return max(1, int(raw))
+        except ValueError:
+            log.warning("FLEXSAT_COMPILE_JOBS=%r is not an integer; compiling in one process", raw)
+            return 1
+    return 2 if os.name == "posix" and (os.cpu_count() or 1) >= 2 else 1
+
+
+def compile_ahead(scenarios, jobs: int | None = None) -> dict | None:
+    """Compile the kernels of the closed loops of ``scenarios`` (a :class:`~flexsat.params.Scenario` or several)
+    on two cores when the cache is cold; ``None`` otherwise.
+
+    numba compiles in one thread, and a cold first run spends its time in two independent trees of kernels: the
+    plant's (the loop step, RK4, the log; the navigation and FDIR kernels when on) and the controller's (the
+    QP, the MPC step, the controller update). Here a helper process (``python -m flexsat.kernels``, the scenarios
+    on its standard input as TOML) runs each scenario open loop (``controller.kind = "none"``) for a few periods,
+    which compiles the plants' trees into the cache, while this process compiles the controllers' by one update
+    on a zero measurement each. The runs that follow load both and compile only the periods that join them. The
+    helper's results are machine code in numba's cache, nothing else: a run's results are those of a run
+    without it (bit for bit). Each index update is locked (:func:`flexsat.jit._install_index_lock`).
+
+    Does nothing (returns ``None``) with a warm cache, with one job (:func:`compile_jobs`), or for a user's
+    controller (``controller.kind = "python"``: the user's code runs in one process only). A helper that fails
+    or outlives :data:`HELPER_TIMEOUT_S` is stopped, and the runs compile what is missing themselves. Returns
+    the wall times, s: the controllers' half (here) and the total.
+    """
+    from flexsat.params import Scenario
+
+    scns = [scenarios] if isinstance(scenarios, Scenario) else list(scenarios)
+    scns = [s for s in scns if s.controller.kind != "python"]
+    jobs = compile_jobs() if jobs is None else int(jobs)
+    if jobs < 2 or not scns or not cache_is_cold():
+        return None
+    import json
+
+    from flexsat.config import dumps_scenario
+
+    t0 = time.perf_counter()
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(_PKG.parent), *filter(None, [env.get("PYTHONPATH")])])
+    env["FLEXSAT_COMPILE_JOBS"] = "1"
+    err = tempfile.TemporaryFile()  # the helper's stderr (a pipe could fill while this process compiles)
+    try:
+        helper = subprocess.Popen([sys.executable, "-m", "flexsat.kernels"], stdin=subprocess.PIPE,
+                                  stdout=subprocess.DEVNULL, stderr=err, env=env)
+    except OSError as exc:
+        err.close()
+        log.info("no helper process for the compilation (%s); compiling in this one", exc)
+        return None
+    times = {}
+    try:
+        try:
+            with helper.stdin:
+                helper.stdin.write(json.dumps([dumps_scenario(s) for s in scns]).encode("utf-8"))
+        except OSError:  # the helper died at once: this process compiles everything
+            pass
+        t1 = time.perf_counter()
+        for scn in scns:
+            try:
+                _compile_controller(scn)
+            except Exception as exc:  # the run itself reports what is wrong with the controller, in its own words
+                log.debug("compiling the controller of %s ahead failed (%s)", scn.name, exc)
+        times["controller_s"] = time.perf_counter() - t1
+        # then the plants the helper has not come to: it goes forward, this process backward, the runs on
+        # estimates first (the navigation's kernels are the largest share of a plant's)
+        for scn in sorted(reversed(scns), key=lambda s: s.navigation.mode != "estimated"):
+            if helper.poll() is not None:
+                break
+            try:
+                _open_loop(scn)
+            except Exception as exc:
+                log.debug("compiling the plant of %s ahead failed (%s)", scn.name, exc)
+            log.debug("plant of %s compiled or loaded here at %.1f s", scn.name, time.perf_counter() - t0)
+        try:
+            helper.wait(timeout=max(1.0, HELPER_TIMEOUT_S - (time.perf_counter() - t0)))
+        except subprocess.TimeoutExpired:
+            log.warning("the compile helper took over %.0f s; stopped, this process compiles the rest",
+                        HELPER_TIMEOUT_S)
+        if helper.returncode not in (0, None):
+            err.seek(0)
+            last = err.read().decode("utf-8", "replace").strip().splitlines()[-1:] or [""]
+            log.info("the compile helper stopped with code %s (%s); this process compiles the rest",
+                     helper.returncode, last[0])
+    finally:
+        if helper.poll() is None:  # timed out, interrupted (Ctrl-C) or failed here: no process left behind
+            helper.kill()
+            helper.wait()
+        err.close()
+    times["total_s"] = time.perf_counter() - t0
+    log.info("compiled ahead in two processes: %.1f s (controller %.1f s here)", times["total_s"],
+             times["controller_s"])
+    return times
+
+
+def _compile_controller(scenario) -> None:
+    """Compile (into the cache) the controller of ``scenario``: one reset and one update on a zero measurement."""
+    import numpy as np
+
+    from flexsat.control.base import Measurement
+    from flexsat.sim import build_controller, build_plant
+
+    layout = build_plant(scenario).layout
+    controller = build_controller(scenario)
+    if controller is None:
+        return
+    z3, zm, zw = np.zeros(3), np.zeros(layout.n_modes), np.zeros(layout.n_wheels)
+    meas = Measurement(sigma_BN=z3, omega_BN_B=z3.copy(), eta=zm, eta_dot=zm.copy(), h_w=zw, Omega=zw.copy())
+    controller.reset(0.0, meas)
+    controller.update(0.0, meas)
+
+
+def _open_loop(scn) -> None:
+    """``scn`` open loop (``controller.kind = "none"``) for three controller periods: its plant's kernels."""
+    from flexsat.sim import simulate
+
+    simulate(scn.with_(**{"controller.kind": "none", "sim.t_final": 3 * scn.controller.dt_c}))
+
+
+def _compile_plants(texts: list[str]) -> None:
+    """The helper's half of :func:`compile_ahead`: each scenario (TOML) open loop for three controller periods
+    (the plants' kernels), then each closed loop for three periods, last first (the periods that join a plant and
+    a controller). This process meanwhile goes through the controllers, then the plants and the closed loops the
+    other way: whichever process comes to a kernel first compiles it (:func:`flexsat.jit._install_compile_lock`).
+    """
+    from flexsat.config import loads_scenario
+    from flexsat.sim import simulate
+
+    scns = [loads_scenario(text, source="<compile helper>") for text in texts]
+    for scn in scns:
+        _open_loop(scn)
+    for scn in reversed(scns):
+        simulate(scn.with_(**{"sim.t_final": 3 * scn.controller.dt_c}))
+
+
+if __name__ == "__main__":  # the helper process of compile_ahead
+    import json
+
+    logging.basicConfig(level=logging.WARNING)
+    _compile_plants(json.loads(sys.stdin.read()))

@@ -114,6 +114,9 @@ def run(args) -> int:
     validate_scenario(scn)
     with output_folder(args.out) as out:  # an unusable --out fails now, not after the run; no empty one is left
         try:
+            from flexsat.kernels import compile_ahead
+
+            compile_ahead(scn)  # a cold kernel cache: the plant's and the controller's kernels on two cores
             res = simulate(scn)
         except Interrupted as exc:  # Ctrl-C: the partial result, marked so, then exit 130
             return _interrupted(exc.result, out)

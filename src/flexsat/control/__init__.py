@@ -18,14 +18,38 @@ controller, named by ``controller.entry`` in a scenario, is built by :mod:`~flex
 (docs/controllers.md).
 """
 
-from flexsat.control.allocation import WheelAllocation, pyramid_axes
-from flexsat.control.base import Controller, ControlOutput, Measurement, MPCRecord
-from flexsat.control.baseline_smc import BaselineController
-from flexsat.control.eso import CascadeESO
-from flexsat.control.fbl import NominalModel
-from flexsat.control.hybrid import HybridController
-from flexsat.control.lmpc import LMPC
-from flexsat.control.mpc_core import QPRecord
+from importlib import import_module
+
+#: Where each public name lives. The package imports them when first named (PEP 562), so that a run imports, and
+#: compiles, only the controllers it uses: a PD run or the open loop never imports the QP (:mod:`flexsat.kernels`).
+_EXPORTS = {
+    "WheelAllocation": "allocation",
+    "pyramid_axes": "allocation",
+    "Controller": "base",
+    "ControlOutput": "base",
+    "Measurement": "base",
+    "MPCRecord": "base",
+    "BaselineController": "baseline_smc",
+    "CascadeESO": "eso",
+    "NominalModel": "fbl",
+    "HybridController": "hybrid",
+    "LMPC": "lmpc",
+    "QPRecord": "mpc_core",
+}
+
+
+def __getattr__(name):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'flexsat.control' has no attribute {name!r}")
+    value = getattr(import_module(f"flexsat.control.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted([*globals(), *_EXPORTS])
+
 
 __all__ = [
     "Controller",
