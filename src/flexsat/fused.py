@@ -100,7 +100,8 @@ def fused_periods_nav(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, m
                       nav, recs, irec, fd=None):
     """:func:`fused_periods` with the controller on estimates: each period starts with the navigation step
     (:func:`flexsat.navigation.navigator.navigation_step` on the truth ``y`` and the previous command
-    ``out.u_c``, writing a fresh estimate) and the controller runs on the estimate. Also stops after a period
+    ``out.u_c``, writing a fresh estimate) and the controller runs on the estimate, the FDIR step on the estimate's
+gyro and tachometers (the navigation's noisy ones). Also stops after a period
     whose navigation step used up a noise block (the caller refills it), and *before* the controller's update
     when the estimate switched its MRP set or the kernel hands the update back: then the returned ``nav_done``
     is true and the caller goes on with that period's update (``handed`` tells which). Returns ``(periods done,
@@ -134,7 +135,7 @@ def fused_periods_nav(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, m
             break
         if u == UPDATE_RECORDED:
             irec += 1
-        fdir_step(fd, k * dt_c, y[ml.omega_BN_B:ml.omega_BN_B + 3], y[ml.Omega:ml.error], out.tau_cmd)
+        fdir_step(fd, k * dt_c, y_est[ml.omega_BN_B:ml.omega_BN_B + 3], y_est[ml.Omega:ml.error], out.tau_cmd)
         if row >= 0:
             j += 1
         y_next = np.empty(y.shape[0])

@@ -671,6 +671,15 @@ class Fdir(_Section):
                              "(2 sigma_residual)).", "C", range=_GT0)
     reconfigure: bool = param(True, "-", "After isolation: command the wheel off and re-allocate over the others "
                               "(false: detect and isolate only).", "C")
+    effectiveness_window: float = param(5.0, "s", "Forgetting time of each wheel's effectiveness estimate (least "
+                                        "squares of measured on expected motor torque, docs/fdir.md §2).", "C",
+                                        range=_GT0)
+    effectiveness_gate: float = param(0.1, "N m", "Smallest expected motor torque the effectiveness estimate "
+                                      "uses (smaller commands carry too little of the wheel's gain).", "C",
+                                      range=_GT0)
+    min_effectiveness: float = param(0.0, "-", "Isolate a wheel whose estimated effectiveness falls below this "
+                                     "(after half a window of samples; 0: never, the CUSUM alone isolates).", "C",
+                                     range=between(0.0, 1.0))
 
 
 @dataclass(frozen=True)

@@ -720,9 +720,9 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     run = make_handle(LoopRun(model=m, layout=lay, log=R, rk4_buffer=buf, reference=ref, x=x, dt=dt, meas_layout=ml))
     fd = None  # the FDIR step (docs/fdir.md; fdir.enabled), sharing the plant's power switches
     if scenario.fdir.enabled and m.wheel_faults is not None:
-        from flexsat.control.fdir import fdir_model, fdir_step_py
+        from flexsat.control.fdir import allocation_inverses, fdir_model, fdir_step_py
 
-        fd = fdir_model(scenario, m.wheel_faults.off)
+        fd = fdir_model(scenario, m.wheel_faults.off, allocation_inverses(controller))
     loop_step(0.0, tau, mtb, *ctl, -1, 0, y_prev, y, 0, run)
     step = _entry_point(loop_step, (0.0, tau, mtb, *ctl, -1, 0, y_prev, y, 0, run))
     k_last = ref.sigma_RN.shape[0] - 1 if ref.on else 0
@@ -898,7 +898,8 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
                     mpc_rows.append(out.mpc)
             if fd is not None and controller is not None:  # the FDIR step on the new command (docs/fdir.md)
                 tau = np.array(tau, dtype=float)
-                fdir_step_py(fd, t, y[s_om], y[s_Om], tau)
+                yf = y if nav is None else y_est  # flight software's gyro and tachometers (docs/fdir.md §2)
+                fdir_step_py(fd, t, yf[s_om], yf[s_Om], tau)
             if manager is not None and k % mm_every == 0:  # the flight software's data, as the controller's
                 yy = y if nav is None else y_est
                 mtb = manager.update(t, yy[s_sig], yy[s_Om])
@@ -944,6 +945,10 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
         message, bad_signal = _interrupted_message(t_stop, j, log_every, dt_c), ""
     finally:
         guard.restore()
+        if fd is not None:  # the controller's allocation as it was (the FDIR step may have reduced it)
+            from flexsat.control.fdir import restore_allocation
+
+            restore_allocation(fd)
 
     R = R[:j]
     rec = {}
@@ -975,7 +980,9 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     if fd is not None:  # the FDIR test's design and its largest statistics (docs/fdir.md §2)
         from flexsat.control.fdir import fdir_summary
 
-        res.provenance["fdir"] = fdir_summary(fd)
+        from flexsat.params import wheel_momentum_capacity
+
+        res.provenance["fdir"] = fdir_summary(fd, wheel_momentum_capacity(scenario.wheels))
     log.info("simulated %s: %.1f s in %.2f s wall (%s)", scenario.name, simc.t_final, res.wall_time, status)
     if status == "interrupted":
         from flexsat.errors import Interrupted

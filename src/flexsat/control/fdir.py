@@ -9,16 +9,23 @@ commands it issued, the tachometers (``Omega``) and the gyro (``omega``), with t
 Residual of wheel ``j`` over the period ``[t_{k-1}, t_k]`` (docs/fdir.md §2)::
 
     h_j(k)  = I_w,j (g_j . omega(k) + Omega_j(k))          absolute axial momentum, measured
-    r_j(k)  = (h_j(k) - h_j(k-1)) / dt_c - tbar_j(k-1)     measured minus expected axial torque
+    h^-     = h^(k-1) + dt_c tbar_j(k-1)                    predicted by the nominal wheel
+    nu_j(k) = h_j(k) - h^-,   S = P^- + R_j,   z = nu / sqrt(S)   (a scalar Kalman filter per wheel)
 
 with ``tbar`` the mean over the period of the nominal first-order current loop driven by the held command
-(time constant ``1 / (R_a / L_a + 1 / tau_c)`` of the analog loop's linear range; the friction feed-forward cancels the viscous friction nominally). A two-sided CUSUM
-on ``z = r / sigma`` per wheel, ``g+ = max(0, g+ + z - k)``, ``g- = max(0, g- - z - k)``, alarms at ``h``;
-``k = min_fault / (2 sigma)`` and ``h`` from the configured false-alarm rate (:func:`cusum_threshold`).
-The wheel whose test fires is isolated (each residual involves one tachometer and the common gyro only);
-recovery commands it off (the plant's power switch) and re-allocates every later command on the others:
-``tau <- P_j tau`` with ``P_j = pinv(G_-j) G`` (the same body torque ``-G tau`` from the remaining
-columns), scaled down as a whole if a wheel would exceed ``tau_max`` (direction kept).
+(time constant ``1 / (R_a / L_a + 1 / tau_c)`` of the analog loop's linear range; the friction feed-forward
+cancels the viscous friction nominally), ``R_j = I_w,j^2 (sigma_tach^2 + q^2 / 12)`` the tachometer noise
+(0 with noise-free tachometers: then ``z = r / sigma`` with ``r = (h(k) - h(k-1)) / dt_c - tbar``) and
+``Q = (sigma dt_c)^2`` the model error. A two-sided CUSUM on ``z`` per wheel, ``g+ = max(0, g+ + z - k)``,
+``g- = max(0, g- - z - k)``, alarms at ``h``; ``k = min_fault / (2 sigma)`` and ``h`` from the configured
+false-alarm rate (:func:`cusum_threshold`). The wheel whose test fires is isolated (each residual involves one
+tachometer and the common gyro only); recovery commands it off (the plant's power switch) and re-allocates every
+later command on the others: ``tau <- P_m tau`` with ``P_m = pinv(G_m) G`` for the set ``m`` of wheels still on
+(the same body torque ``-G tau`` from the remaining columns), scaled down as a whole if a wheel would exceed
+``tau_max`` (direction kept), and writes ``pinv(G_m)`` into the controller's allocation (its MPC's torque box),
+after each isolation while the wheels on still span 3-D. An online estimate of each wheel's effectiveness (the
+ratio of measured to expected motor torque, least squares with forgetting, gated on the command's size) is kept
+and, below ``fdir.min_effectiveness``, isolates the wheel too.
 
 ``fd`` is ``None`` when ``fdir.enabled`` is false: :func:`fdir_step` then compiles to nothing and the run is
 bit-identical to a run without FDIR.
@@ -34,15 +41,19 @@ from numba import njit
 from numba.core import types
 from numba.extending import overload
 
+from flexsat.jit import HELPER, KERNEL
+
 __all__ = ["FdirModel", "EVENT_NAMES", "fdir_model", "fdir_step", "fdir_events", "fdir_summary", "cusum_threshold",
-           "MAX_EVENTS"]
+           "MAX_EVENTS", "MAX_WHEELS", "allocation_inverses", "restore_allocation", "effectiveness_estimate",
+           "remaining_authority"]
 
 #: Event codes of the FDIR log (column 1 of ``FdirModel.events``).
-EVENT_NAMES = {1: "detection", 2: "isolation", 3: "reconfiguration"}
+EVENT_NAMES = {1: "detection", 2: "isolation", 3: "reconfiguration", 4: "no_spare"}
 #: Rows of the event log of one run.
 MAX_EVENTS = 64
+#: The most wheels the FDIR step handles (it keeps the re-allocation of every set of wheels off: 2^n of them).
+MAX_WHEELS = 10
 
-_JIT = dict(cache=True, error_model="numpy")
 
 
 class FdirModel(NamedTuple):
@@ -50,12 +61,22 @@ class FdirModel(NamedTuple):
 
     ``G`` (3, n) nominal spin axes; ``I_w`` (n,) nominal axial inertias, kg m^2; ``tau_max`` N m; ``dt_c`` s;
     ``motor`` (8,) the nominal DC motor ``[R_a, L_a, K_m, K_b, e_max, tau_c, b_hat, dc]`` (``dc`` 0 for the ideal
-    actuator) integrated in ``n_m`` Euler sub-steps a period; ``P`` (n, n, n) the re-allocation of each isolated wheel; ``spans`` (n,) 1.0 where the other wheels
-    still span 3-D (else that wheel is isolated but kept); ``sigma`` N m, ``k``, ``h``
-    the CUSUM's scale, drift and threshold; ``reconfigure``; memory: ``h_prev``, ``tau_prev``, ``i_hat`` (the nominal model's currents),
-    ``g_pos``, ``g_neg``, ``g_peak`` (the largest statistic so far), ``isolated`` (n,), ``st`` (3,) ``[initialised, events, reallocated wheel or -1]``,
-    ``events`` (MAX_EVENTS, 3) rows ``[t, code, wheel]``, ``residual`` (n,) the last residuals, N m;
-    ``off`` (n,) the plant's power switches (the same array as the plant's, the command channel)."""
+    actuator) integrated in ``n_m`` Euler sub-steps a period; for every set of wheels switched off (a bit mask
+    ``m``, bit ``j`` for wheel ``j``): ``P`` (2^n, n, n) the re-allocation ``pinv(G_m) G`` (rows of off wheels
+    zero), ``Gp`` (2^n, n, 3) ``pinv(G_m)`` and ``spans`` (2^n,) 1.0 where the wheels on span 3-D;
+    ``ctl_pinv`` the controller's allocation inverses (a tuple of (n, 3) arrays it reads every update: the
+    FDIR step writes ``Gp[m]`` into them at a reconfiguration; a private array for a controller without one;
+    ``ctl_orig`` their values before the run, :func:`restore_allocation`);
+    ``sigma`` N m, ``k``, ``h`` the CUSUM's scale, drift and threshold; ``R`` (n,) the tachometer noise of each
+    wheel's measured momentum, (N m s)^2, ``Q`` the model error per period, (N m s)^2; ``reconfigure``;
+    ``lam`` the effectiveness estimate's forgetting factor a period, ``gate`` N m the smallest expected torque it
+    uses, ``min_eff`` (isolate below it; 0 never), ``n_eff`` the weighted samples it needs first;
+    memory: ``h_prev``, ``Om_prev``, ``tau_prev``, ``i_hat`` (the nominal model's currents), ``h_hat``,
+    ``P_kf`` (the filter's momentum and its variance), ``g_pos``, ``g_neg``, ``g_peak`` (the largest statistic
+    so far), ``isolated`` (n,), ``eff`` (n, 3) ``[sum c m, sum c^2, weighted count]`` of the estimate,
+    ``st`` (3,) ``[initialised, events, mask of the wheels off]``, ``events`` (MAX_EVENTS, 3) rows
+    ``[t, code, wheel]``, ``residual`` (n,) the last residuals ``z sigma``, N m; ``off`` (n,) the plant's power
+    switches (the same array as the plant's, the command channel)."""
 
     G: np.ndarray
     I_w: np.ndarray
@@ -64,19 +85,31 @@ class FdirModel(NamedTuple):
     motor: np.ndarray
     n_m: int
     P: np.ndarray
+    Gp: np.ndarray
     spans: np.ndarray
+    ctl_pinv: tuple
+    ctl_orig: tuple
     sigma: float
     k: float
     h: float
+    R: np.ndarray
+    Q: float
     reconfigure: bool
+    lam: float
+    gate: float
+    min_eff: float
+    n_eff: float
     h_prev: np.ndarray
     Om_prev: np.ndarray
     tau_prev: np.ndarray
     i_hat: np.ndarray
+    h_hat: np.ndarray
+    P_kf: np.ndarray
     g_pos: np.ndarray
     g_neg: np.ndarray
     g_peak: np.ndarray
     isolated: np.ndarray
+    eff: np.ndarray
     st: np.ndarray
     events: np.ndarray
     residual: np.ndarray
@@ -103,41 +136,86 @@ def cusum_threshold(k: float, arl0: float) -> float:
     return hi
 
 
-def fdir_model(scenario, off: np.ndarray) -> FdirModel | None:
-    """The :class:`FdirModel` of a scenario (nominal data only), sharing ``off`` with the plant; ``None`` when
-    ``fdir.enabled`` is false."""
+def fdir_model(scenario, off: np.ndarray, ctl_pinv=()) -> FdirModel | None:
+    """The :class:`FdirModel` of a scenario (nominal data only), sharing ``off`` with the plant and ``ctl_pinv``
+    (the controller's allocation inverses, :func:`allocation_inverses`) with the controller; ``None`` when
+    ``fdir.enabled`` is false. The tachometer noise ``R`` is that of ``sensors.tachometer`` when the loop's
+    measurement carries it (``navigation.mode = "estimated"``: the FDIR step reads the navigation's
+    tachometers), else 0."""
     f = scenario.fdir
     if not f.enabled:
         return None
     w = scenario.wheels
     G = np.ascontiguousarray(w.axes, dtype=float)
     nw = G.shape[1]
+    if nw > MAX_WHEELS:
+        from flexsat.params import ParameterError
+
+        raise ParameterError("fdir.enabled", f"the FDIR step handles up to {MAX_WHEELS} wheels, got {nw}")
     dt_c = float(scenario.controller.dt_c)
     dc = w.actuator == "dc_motor"
     motor = np.array([w.R_a, w.L_a, w.K_m, w.K_b, w.e_max, w.tau_c, w.b_hat, 1.0 if dc else 0.0], dtype=float)
     # Euler sub-steps of at most a tenth of the analog loop's time constant 1 / (R_a / L_a + 1 / tau_c)
     tau_i = 1.0 / (float(w.R_a) / float(w.L_a) + 1.0 / float(w.tau_c))
     n_m = max(1, int(math.ceil(dt_c / (0.1 * tau_i)))) if dc else 1
-    P = np.zeros((nw, nw, nw))
-    spans = np.zeros(nw)
-    for j in range(nw):
+    nm = 1 << nw
+    P = np.zeros((nm, nw, nw))
+    Gp = np.zeros((nm, nw, 3))
+    spans = np.zeros(nm)
+    for m in range(nm):  # every set of wheels switched off (bit j: wheel j off)
         Gr = G.copy()
-        Gr[:, j] = 0.0
-        spans[j] = 1.0 if np.linalg.svd(Gr, compute_uv=False)[2] >= 1e-3 else 0.0
-        P[j] = np.linalg.pinv(Gr) @ G
-        P[j][j, :] = 0.0
+        gone = [j for j in range(nw) if (m >> j) & 1]
+        Gr[:, gone] = 0.0
+        spans[m] = 1.0 if np.linalg.svd(Gr, compute_uv=False)[2] >= 1e-3 else 0.0
+        Gp[m] = np.linalg.pinv(Gr)
+        Gp[m][gone, :] = 0.0
+        P[m] = Gp[m] @ G
     k = float(f.min_fault) / (2.0 * float(f.sigma_residual))
     # 2 n one-sided tests; ARL0 in samples so that their alarms add up to the configured rate
     arl0 = 2.0 * nw * 3600.0 / (float(f.false_alarms_per_hour) * dt_c)
     h = cusum_threshold(k, arl0)
+    I_w = np.ascontiguousarray(w.I_w, dtype=float)
+    R = np.zeros(nw)
+    if scenario.navigation.mode == "estimated":  # the navigation's tachometers: noise and quantisation
+        ta = scenario.sensors.tachometer
+        R = I_w**2 * (float(ta.sigma)**2 + float(ta.quantization)**2 / 12.0)
+    targets, seen = [], set()
+    for a in ctl_pinv:
+        if id(a) not in seen and isinstance(a, np.ndarray) and a.shape == (nw, 3) and a.dtype == np.float64:
+            seen.add(id(a))
+            targets.append(a)
+    if not targets:
+        targets = [np.zeros((nw, 3))]
+    window = float(f.effectiveness_window)
     z = np.zeros
-    return FdirModel(G=G, I_w=np.ascontiguousarray(w.I_w, dtype=float), tau_max=float(w.tau_max), dt_c=dt_c,
-                     motor=motor, n_m=n_m, P=P, spans=spans, sigma=float(f.sigma_residual), k=k, h=h, reconfigure=bool(f.reconfigure),
-                     h_prev=z(nw), Om_prev=z(nw), tau_prev=z(nw), i_hat=z(nw), g_pos=z(nw), g_neg=z(nw), g_peak=z(nw), isolated=z(nw),
-                     st=np.array([0.0, 0.0, -1.0]), events=z((MAX_EVENTS, 3)), residual=z(nw), off=off)
+    return FdirModel(G=G, I_w=I_w, tau_max=float(w.tau_max), dt_c=dt_c,
+                     motor=motor, n_m=n_m, P=P, Gp=Gp, spans=spans, ctl_pinv=tuple(targets),
+                     ctl_orig=tuple(a.copy() for a in targets),
+                     sigma=float(f.sigma_residual), k=k, h=h, R=R, Q=(float(f.sigma_residual) * dt_c)**2,
+                     reconfigure=bool(f.reconfigure), lam=math.exp(-dt_c / window),
+                     gate=float(f.effectiveness_gate), min_eff=float(f.min_effectiveness),
+                     n_eff=0.5 * window / dt_c,
+                     h_prev=z(nw), Om_prev=z(nw), tau_prev=z(nw), i_hat=z(nw), h_hat=z(nw), P_kf=z(nw),
+                     g_pos=z(nw), g_neg=z(nw), g_peak=z(nw), isolated=z(nw), eff=z((nw, 3)),
+                     st=np.array([0.0, 0.0, 0.0]), events=z((MAX_EVENTS, 3)), residual=z(nw), off=off)
 
 
-@njit(**_JIT)
+def allocation_inverses(controller) -> tuple:
+    """The controller's allocation inverses the FDIR step rewrites at a reconfiguration: what its
+    ``allocation_inverses()`` returns (the built-in hybrid: its allocation's and its MPC's ``G^+``), else ``()``."""
+    get = getattr(controller, "allocation_inverses", None)
+    return tuple(get()) if callable(get) else ()
+
+
+def restore_allocation(fd: FdirModel | None) -> None:
+    """Put the controller's allocation inverses back as they were before the run (a controller object may fly
+    again)."""
+    if fd is not None:
+        for a, a0 in zip(fd.ctl_pinv, fd.ctl_orig):
+            a[:, :] = a0
+
+
+@njit(**HELPER)
 def _log_event(fd, t, code, j):
     """Append the event ``(t, code, wheel j)`` to the log (dropped when it is full)."""
     n = int(fd.st[1])
@@ -149,7 +227,7 @@ def _log_event(fd, t, code, j):
 
 
 
-@njit(**_JIT)
+@njit(**HELPER)
 def _expected_torque(fd, j, tc, Om):
     """The nominal mean net axial torque of wheel ``j`` over the last period under the held command ``tc``
     (the plant's analog current loop, docs/model.md §2.3, with the nominal constants and the measured speed
@@ -178,7 +256,31 @@ def _expected_torque(fd, j, tc, Om):
     return Km * acc / fd.n_m - bh * Om
 
 
-@njit(**_JIT)
+@njit(**HELPER)
+def _isolate(fd, t, j):
+    """Isolate wheel ``j`` at ``t`` (events ``detection`` and ``isolation``) and, with ``reconfigure``, switch it
+    off and hand the wheels still on to the re-allocation and the controller's allocation when they span 3-D
+    (event ``reconfiguration``); else keep it in use (event ``no_spare``)."""
+    fd.isolated[j] = 1.0
+    _log_event(fd, t, 1.0, j)
+    _log_event(fd, t, 2.0, j)
+    if not fd.reconfigure:
+        return
+    m = int(fd.st[2]) | (1 << j)
+    if fd.spans[m] == 1.0:
+        fd.st[2] = m
+        fd.off[j] = 1.0
+        Gp = fd.Gp[m]
+        for a in fd.ctl_pinv:
+            for i in range(a.shape[0]):
+                for c in range(3):
+                    a[i, c] = Gp[i, c]
+        _log_event(fd, t, 3.0, j)
+    else:
+        _log_event(fd, t, 4.0, j)
+
+
+@njit(**HELPER)
 def _fdir_on(fd, t, omega, Omega, tau):
     G, Iw = fd.G, fd.I_w
     nw = G.shape[1]
@@ -186,12 +288,32 @@ def _fdir_on(fd, t, omega, Omega, tau):
     first = fd.st[0] == 0.0
     for j in range(nw):
         hj = Iw[j] * (G[0, j] * omega[0] + G[1, j] * omega[1] + G[2, j] * omega[2] + Omega[j])
-        if not first:
+        if first:  # the filter starts on the first measurement (its error: the tachometer's noise)
+            fd.h_hat[j] = hj
+            fd.P_kf[j] = fd.R[j]
+        else:
             tbar = _expected_torque(fd, j, fd.tau_prev[j], fd.Om_prev[j])
-            r = (hj - fd.h_prev[j]) / fd.dt_c - tbar
-            fd.residual[j] = r
+            # the scalar Kalman filter of the axial momentum: innovation nu, its variance S
+            h_pred = fd.h_hat[j] + fd.dt_c * tbar
+            Pp = fd.P_kf[j] + fd.Q
+            S = Pp + fd.R[j]
+            nu = hj - h_pred
+            K = Pp / S
+            fd.h_hat[j] = h_pred + K * nu
+            fd.P_kf[j] = (1.0 - K) * Pp
+            z = nu / math.sqrt(S)
+            fd.residual[j] = z * fd.sigma
+            # effectiveness: measured against expected motor torque (viscous feed-forward added back)
+            if fd.off[j] < 0.5:
+                fr = fd.motor[6] * fd.Om_prev[j] if fd.motor[7] != 0.0 else 0.0
+                c = tbar + fr
+                if abs(c) >= fd.gate:
+                    mt = (hj - fd.h_prev[j]) / fd.dt_c + fr
+                    e = fd.eff[j]
+                    e[0] = fd.lam * e[0] + c * mt
+                    e[1] = fd.lam * e[1] + c * c
+                    e[2] = fd.lam * e[2] + 1.0
             if fd.isolated[j] == 0.0:
-                z = r / fd.sigma
                 gp = fd.g_pos[j] + z - fd.k
                 gm = fd.g_neg[j] - z - fd.k
                 fd.g_pos[j] = gp if gp > 0.0 else 0.0
@@ -200,19 +322,15 @@ def _fdir_on(fd, t, omega, Omega, tau):
                     fd.g_peak[j] = fd.g_pos[j]
                 if fd.g_neg[j] > fd.g_peak[j]:
                     fd.g_peak[j] = fd.g_neg[j]
-                if fd.g_pos[j] > fd.h or fd.g_neg[j] > fd.h:
-                    fd.isolated[j] = 1.0
-                    _log_event(fd, t, 1.0, j)
-                    _log_event(fd, t, 2.0, j)
-                    if fd.reconfigure and fd.st[2] < 0.0 and fd.spans[j] == 1.0:  # one wheel out, the rest span 3-D
-                        fd.st[2] = j
-                        fd.off[j] = 1.0
-                        _log_event(fd, t, 3.0, j)
+                low = (fd.min_eff > 0.0 and fd.eff[j, 2] >= fd.n_eff
+                       and fd.eff[j, 0] < fd.min_eff * fd.eff[j, 1])
+                if fd.g_pos[j] > fd.h or fd.g_neg[j] > fd.h or low:
+                    _isolate(fd, t, j)
         fd.h_prev[j] = hj
         fd.Om_prev[j] = Omega[j]
     fd.st[0] = 1.0
     a = int(fd.st[2])
-    if a >= 0:  # re-allocate: the same body torque from the remaining wheels, the direction kept under the limit
+    if a > 0:  # re-allocate: the same body torque from the wheels on, the direction kept under the limit
         P = fd.P[a]
         new = np.empty(nw)
         big = 0.0
@@ -248,17 +366,42 @@ def _ol_fdir_step(fd, t, omega, Omega, tau):
     return lambda fd, t, omega, Omega, tau: _fdir_on(fd, t, omega, Omega, tau)
 
 
-@njit(**_JIT)
+@njit(**KERNEL)
 def fdir_step_py(fd, t, omega, Omega, tau):
     """:func:`fdir_step` callable from Python (the Python driver of the loop)."""
     fdir_step(fd, t, omega, Omega, tau)
 
 
-def fdir_summary(fd: FdirModel) -> dict:
+def effectiveness_estimate(fd: FdirModel) -> np.ndarray:
+    """Each wheel's estimated effectiveness (measured over expected motor torque, docs/fdir.md §2); NaN for a
+    wheel whose expected torque never reached ``fdir.effectiveness_gate``."""
+    e = fd.eff
+    return np.where(e[:, 1] > 0.0, e[:, 0] / np.where(e[:, 1] > 0.0, e[:, 1], 1.0), np.nan)
+
+
+def remaining_authority(fd: FdirModel, tau_max: float, h_max: float) -> tuple[list, list]:
+    """The per-axis body torque and momentum the minimum-norm allocation of the wheels still on delivers inside
+    the per-wheel limits (``tau_max / max_j |G_m^+_ji|``, the same with the wheels' capacity ``h_max``): the
+    axis-aligned box inside the MPC's torque set, and the momentum authority, after the run's reconfigurations."""
+    Gp = fd.Gp[int(fd.st[2])]
+    col = np.max(np.abs(Gp), axis=0)
+    return [float(tau_max / c) for c in col], [float(h_max / c) if math.isfinite(h_max) else math.inf for c in col]
+
+
+def fdir_summary(fd: FdirModel, h_max: float = math.inf) -> dict:
     """The test's design and how close each wheel's statistic came to it: ``{"h", "k", "sigma_residual",
-    "peak_statistic"}`` (the largest ``max(g+, g-)`` of each wheel while it was monitored)."""
+    "peak_statistic"}`` (the largest ``max(g+, g-)`` of each wheel while it was monitored), the tachometer
+    noise ``R`` the filter used, each wheel's ``effectiveness`` estimate (NaN: never exercised), the wheels
+    ``off`` at the end (1-based) and the per-axis ``torque_authority`` (N m) and ``momentum_authority`` (N m s,
+    from the wheels' capacity ``h_max``) of the wheels still on."""
+    tq, hm = remaining_authority(fd, fd.tau_max, h_max)
+    m = int(fd.st[2])
     return dict(h=float(fd.h), k=float(fd.k), sigma_residual=float(fd.sigma),
-                peak_statistic=[float(v) for v in fd.g_peak])
+                peak_statistic=[float(v) for v in fd.g_peak],
+                tach_R=[float(v) for v in fd.R],
+                effectiveness=[float(v) for v in effectiveness_estimate(fd)],
+                off=[j + 1 for j in range(fd.G.shape[1]) if (m >> j) & 1],
+                torque_authority=tq, momentum_authority=hm)
 
 
 def fdir_events(fd: FdirModel | None) -> list[dict]:

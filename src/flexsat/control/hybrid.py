@@ -413,6 +413,11 @@ class HybridController(ResolvedKernels):
 
     _arrays = staticmethod(tracking_arrays)
 
+    def allocation_inverses(self) -> tuple:
+        """The ``G^+`` arrays the update reads (the allocation's and the MPC's torque box, docs/fdir.md §3): the
+        FDIR step writes the remaining wheels' ``G^+`` into them at a reconfiguration."""
+        return (self.model.data.G_pinv, self.lmpc.data.G_pinv)
+
     def compiled_update(self) -> CompiledUpdate:
         """The compiled update (:mod:`flexsat.control.compiled`): :func:`hybrid_update` on the
         :class:`HybridKernelState` handle, one record per MPC step. :meth:`update` calls the same kernel; the
