@@ -143,7 +143,7 @@ def test_reallocation_matrices_keep_the_body_torque():
     G = np.asarray(sc.wheels.axes)
     tau = np.array([0.3, -1.2, 0.8, 0.5])
     for j in range(4):
-        t2 = fd.P[j] @ tau
+        t2 = fd.P[1 << j] @ tau  # (indexed by the mask of the wheels off)
         assert t2[j] == 0.0
         np.testing.assert_allclose(G @ t2, G @ tau, atol=1e-12)
 
@@ -177,7 +177,8 @@ def test_three_wheels_isolate_but_keep_the_wheel():
                                    "faults.effectiveness": [1.0, 1.0, 1.0],
                                    "wheel_faults.onset": [10.0, 0, 0], "wheel_faults.runaway_torque": [-1.5, 0, 0]})
     r = simulate(sc)
-    assert [(e["event"], e["wheel"]) for e in r.events] == [("onset", 1), ("detection", 1), ("isolation", 1)]
+    assert [(e["event"], e["wheel"]) for e in r.events] == [("onset", 1), ("detection", 1), ("isolation", 1),
+                                                            ("no_spare", 1)]
     assert np.any(r.tau_cmd[r.t > 10.1, 0] != 0.0)  # still commanded: the other two cannot span 3-D
 
 

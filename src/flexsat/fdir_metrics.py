@@ -7,7 +7,9 @@ a wheel at or after the onset), ``fdir_wheel`` (the first isolated wheel, 0 none
 (1 if that is the faulty wheel; NaN without a fault), ``fdir_delay`` (s, first isolation minus onset; NaN if
 none), ``fdir_false_alarm`` (1 if a wheel was isolated before any fault's onset or in a fault-free run), and
 ``fdir_isolations`` (count), ``fdir_peak_ratio`` (the largest CUSUM statistic over the threshold, < 1 for a
-run without an alarm: how close a healthy run came to one).
+run without an alarm: how close a healthy run came to one), ``fdir_reconfigurations`` and ``fdir_no_spare``
+(counts of those events), ``fdir_eff_fault`` (the effectiveness estimate of the faulty wheel at the end, NaN
+without a fault or when never exercised) and ``fdir_eff_min`` (the smallest estimate of any wheel).
 """
 
 from __future__ import annotations
@@ -20,7 +22,8 @@ __all__ = ["fdir_metrics", "FDIR_METRIC_UNITS", "clopper_pearson", "fdir_campaig
 
 FDIR_METRIC_UNITS = {"fault_kind": "-", "fault_wheel": "-", "fault_onset": "s", "fdir_detected": "-",
                      "fdir_wheel": "-", "fdir_isolation_correct": "-", "fdir_delay": "s", "fdir_false_alarm": "-",
-                     "fdir_isolations": "-", "fdir_peak_ratio": "-"}
+                     "fdir_isolations": "-", "fdir_peak_ratio": "-", "fdir_reconfigurations": "-",
+                     "fdir_no_spare": "-", "fdir_eff_fault": "-", "fdir_eff_min": "-"}
 
 
 def fdir_metrics(result, scenario) -> dict[str, float]:
@@ -48,7 +51,13 @@ def fdir_metrics(result, scenario) -> dict[str, float]:
         fdir_false_alarm=1.0 if early else 0.0,
         fdir_isolations=float(len(iso)),
         fdir_peak_ratio=_peak_ratio(result),
+        fdir_reconfigurations=float(sum(e["event"] == "reconfiguration" for e in getattr(result, "events", []))),
+        fdir_no_spare=float(sum(e["event"] == "no_spare" for e in getattr(result, "events", []))),
     )
+    f = (getattr(result, "provenance", None) or {}).get("fdir") or {}
+    eff = np.asarray(f.get("effectiveness", []), float)
+    out["fdir_eff_fault"] = float(eff[int(out["fault_wheel"]) - 1]) if faulty.size and eff.size else nan
+    out["fdir_eff_min"] = float(np.nanmin(eff)) if eff.size and np.isfinite(eff).any() else nan
     return out
 
 
