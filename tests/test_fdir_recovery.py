@@ -138,3 +138,17 @@ def test_noisy_tachometers_no_alarm_and_runaway_isolated():
     b = simulate(faulty, fused=False)  # the Python driver reads the same noisy tachometers
     assert a.events == b.events
     np.testing.assert_array_equal(a.tau_cmd, b.tau_cmd)
+
+
+def test_low_effectiveness_estimate_isolates_the_wheel():
+    """With the CUSUM made blind (min_fault 1000 N m), a wheel at 30 % effectiveness from 0 s is isolated by its
+    estimate below fdir.min_effectiveness = 0.5 and taken out; without the threshold it is not."""
+    base = {"sim.t_final": 12.0, "fdir.min_fault": 1000.0, "wheel_faults.kind": [0.0, 1.0, 0.0, 0.0],
+            "wheel_faults.onset": [0.0, 0.0, 0.0, 0.0], "wheel_faults.effectiveness": [0.0, 0.3, 0.0, 0.0]}
+    blind = simulate(load_builtin("S2_runaway").with_(base))
+    assert [e["event"] for e in blind.events] == ["onset"]
+    assert blind.provenance["fdir"]["effectiveness"][1] == pytest.approx(0.3, abs=0.01)
+    r = simulate(load_builtin("S2_runaway").with_({**base, "fdir.min_effectiveness": 0.5}))
+    ev = [(e["event"], e["wheel"]) for e in r.events]
+    assert ev == [("onset", 2), ("detection", 2), ("isolation", 2), ("reconfiguration", 2)]
+    assert 0.5 * 5.0 <= r.events[1]["t"] < 8.0  # after half a window of gated samples

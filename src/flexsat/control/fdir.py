@@ -122,6 +122,8 @@ def cusum_threshold(k: float, arl0: float) -> float:
     ``ARL0 = (exp(2 k b) - 2 k b - 1) / (2 k^2)``), by bisection."""
     def arl(h):
         b = h + 1.166
+        if 2.0 * k * b > 700.0:  # beyond any run length a float holds (a drift k far above the noise)
+            return math.inf
         return (math.expm1(2.0 * k * b) - 2.0 * k * b) / (2.0 * k * k)
 
     lo, hi = 0.0, 1.0
