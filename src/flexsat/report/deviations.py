@@ -617,7 +617,8 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "The issue asks for margins and tuning from the user's spacecraft; these are the choices that make the "
        "numbers reproducible and the paper's scenarios untouched."),
     _d("I32", "Wheel FDIR (fdir.enabled, off by default)",
-       "dynamics/model.py (`WheelFaultModel`), dynamics/plant.py, control/fdir.py, fused.py, sim.py, docs/fdir.md",
+       "dynamics/model.py (`WheelFaultModel`), dynamics/plant.py, control/fdir.py, control/hybrid.py, fused.py, sim.py, "
+       "docs/fdir.md",
        "— (the paper's faults are one effectiveness and bias per wheel from one onset; no detection or recovery).",
        "Per-wheel faults with their own windows (`[wheel_faults]`, seven kinds) as a plant feature sub-model with "
        "the flight software's power switch (an off wheel has no motor torque, its friction stays). The FDIR step "
@@ -625,14 +626,28 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "momentum rate (tachometer and gyro) against the nominal current loop's torque, a two-sided CUSUM per wheel "
        "with the drift from `min_fault` and the threshold from `false_alarms_per_hour` by Siegmund's "
        "approximation, isolation of the wheel whose test fires, then that wheel off and the command re-allocated "
-       "by `pinv(G_-j) G` (scaled down as a whole above `tau_max`). The controller is not told: its allocation, "
-       "MPC torque box and braking authority (I24) stay those of the full wheel set and the ESO absorbs the "
-       "difference; only the first isolated wheel is reconfigured. The step reads the loop's noise-free "
-       "tachometers (but for a tachometer fault) also on estimates.",
-       "Recovery at the command level works for any controller (the compiled-controller protocol) without "
-       "rebuilding its QP online; with it the issue's runaway case settles (0.0000 deg after 60 s against 18.09 "
-       "deg) and 300 random single failures succeed in 300 runs. A re-built MPC box and the noisy-tachometer "
-       "residual are left for later (docs/fdir.md §5)."),
+       "by `pinv(G_m) G` for the set `m` of wheels still on (scaled down as a whole above `tau_max`), after every "
+       "isolation while the wheels on span 3-D (else the event `no_spare` and the wheel kept in use). The "
+       "controller is told through its allocation inverses (`allocation_inverses()`; the built-in hybrid: its "
+       "allocation's and its MPC's `G^+`): the FDIR step writes `pinv(G_m)` into them, so the MPC's torque box "
+       "becomes `|pinv(G_m) v|_inf <= tau_max`, the minimum-norm allocation of the wheels on inside their limits "
+       "(a polytope inside their zonotope; not an axis-aligned box, which would throw away authority). The braking "
+       "authority of the robust variant (I24) stays that of the full set. The LMPC has no momentum constraint "
+       "(the paper's MPC constrains torque and rate), so the reduced momentum capacity (`I_w Omega_max` through "
+       "`pinv(G_m)`, per axis) is reported, not constrained. The residual is the innovation of a scalar Kalman "
+       "filter of each wheel's axial momentum (the tachometer noise `R` of `sensors.tachometer` on estimates, 0 on "
+       "the truth, where it is the measured minus the nominal torque), so the CUSUM sees white standardised "
+       "residuals on noisy tachometers; its steady response to a torque error `f` is `f / sigma_residual` at any "
+       "noise, reached after about `1 / K` periods. Each wheel's effectiveness is estimated online (least squares "
+       "of measured on expected motor torque, forgetting `effectiveness_window`, gated at `effectiveness_gate`); "
+       "isolation by it (`min_effectiveness`) is off by default.",
+       "Recovery at the command level works for any controller (the compiled-controller protocol) and the "
+       "allocation inverses hand the reduced set to the MPC without rebuilding its QP (its box rows are written "
+       "from `G^+` at every step); with it the issue's runaway case settles (0.0000 deg after 60 s against 18.09 "
+       "deg). A Kalman innovation keeps the false-alarm design of the CUSUM (white, unit variance in health) where "
+       "differencing noisy tachometers would not (14 N m of noise for 0.01 rad/s over 10 ms). The effectiveness "
+       "estimate is off as an isolation test by default because the CUSUM isolates the losses the estimate can "
+       "see first (docs/fdir.md §4)."),
 )
 
 GROUPS = (
