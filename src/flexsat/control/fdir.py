@@ -69,11 +69,13 @@ class FdirModel(NamedTuple):
     ``ctl_orig`` their values before the run, :func:`restore_allocation`);
     ``sigma`` N m, ``k``, ``h`` the CUSUM's scale, drift and threshold; ``R`` (n,) the tachometer noise of each
     wheel's measured momentum, (N m s)^2, ``Q`` the model error per period, (N m s)^2; ``reconfigure``;
-    ``lam`` the effectiveness estimate's forgetting factor a period, ``gate`` N m the smallest expected torque it
-    uses, ``min_eff`` (isolate below it; 0 never), ``n_eff`` the weighted samples it needs first;
+    ``lam`` the effectiveness estimate's forgetting factor a stride of ``n_stride`` periods, ``gate`` N m the
+    smallest mean expected torque of a stride it uses, ``min_eff`` (isolate below it; 0 never), ``n_eff`` the
+    weighted periods it needs first;
     memory: ``h_prev``, ``Om_prev``, ``tau_prev``, ``i_hat`` (the nominal model's currents), ``h_hat``,
     ``P_kf`` (the filter's momentum and its variance), ``g_pos``, ``g_neg``, ``g_peak`` (the largest statistic
-    so far), ``isolated`` (n,), ``eff`` (n, 3) ``[sum c m, sum c^2, weighted count]`` of the estimate,
+    so far), ``isolated`` (n,), ``eff`` (n, 7) ``[sum c m, sum c^2, weighted periods, stride's sum of c, its sum of the friction
+    feed-forward, its periods, h at its start]`` of the estimate,
     ``st`` (3,) ``[initialised, events, mask of the wheels off]``, ``events`` (MAX_EVENTS, 3) rows
     ``[t, code, wheel]``, ``residual`` (n,) the last residuals ``z sigma``, N m; ``off`` (n,) the plant's power
     switches (the same array as the plant's, the command channel)."""
@@ -99,6 +101,7 @@ class FdirModel(NamedTuple):
     gate: float
     min_eff: float
     n_eff: float
+    n_stride: int
     h_prev: np.ndarray
     Om_prev: np.ndarray
     tau_prev: np.ndarray
@@ -189,16 +192,19 @@ def fdir_model(scenario, off: np.ndarray, ctl_pinv=()) -> FdirModel | None:
     if not targets:
         targets = [np.zeros((nw, 3))]
     window = float(f.effectiveness_window)
+    # the effectiveness estimate's stride: long enough that the momentum noise over it, sqrt(2 R) / (N dt_c), is
+    # at most the gate (1 period with noise-free tachometers)
+    n_stride = max(1, int(math.ceil(math.sqrt(2.0 * float(np.max(R))) / (float(f.effectiveness_gate) * dt_c))))
     z = np.zeros
     return FdirModel(G=G, I_w=I_w, tau_max=float(w.tau_max), dt_c=dt_c,
                      motor=motor, n_m=n_m, P=P, Gp=Gp, spans=spans, ctl_pinv=tuple(targets),
                      ctl_orig=tuple(a.copy() for a in targets),
                      sigma=float(f.sigma_residual), k=k, h=h, R=R, Q=(float(f.sigma_residual) * dt_c)**2,
-                     reconfigure=bool(f.reconfigure), lam=math.exp(-dt_c / window),
+                     reconfigure=bool(f.reconfigure), lam=math.exp(-n_stride * dt_c / window),
                      gate=float(f.effectiveness_gate), min_eff=float(f.min_effectiveness),
-                     n_eff=0.5 * window / dt_c,
+                     n_eff=0.5 * window / dt_c, n_stride=n_stride,
                      h_prev=z(nw), Om_prev=z(nw), tau_prev=z(nw), i_hat=z(nw), h_hat=z(nw), P_kf=z(nw),
-                     g_pos=z(nw), g_neg=z(nw), g_peak=z(nw), isolated=z(nw), eff=z((nw, 3)),
+                     g_pos=z(nw), g_neg=z(nw), g_peak=z(nw), isolated=z(nw), eff=z((nw, 7)),
                      st=np.array([0.0, 0.0, 0.0]), events=z((MAX_EVENTS, 3)), residual=z(nw), off=off)
 
 
@@ -305,16 +311,30 @@ def _fdir_on(fd, t, omega, Omega, tau):
             fd.P_kf[j] = (1.0 - K) * Pp
             z = nu / math.sqrt(S)
             fd.residual[j] = z * fd.sigma
-            # effectiveness: measured against expected motor torque (viscous feed-forward added back)
+            # effectiveness: measured against expected motor torque (viscous feed-forward added back), over
+            # strides of n_stride periods (1 on noise-free tachometers; longer on noisy ones: docs/fdir.md §2)
+            e = fd.eff[j]
             if fd.off[j] < 0.5:
                 fr = fd.motor[6] * fd.Om_prev[j] if fd.motor[7] != 0.0 else 0.0
-                c = tbar + fr
-                if abs(c) >= fd.gate:
-                    mt = (hj - fd.h_prev[j]) / fd.dt_c + fr
-                    e = fd.eff[j]
-                    e[0] = fd.lam * e[0] + c * mt
-                    e[1] = fd.lam * e[1] + c * c
-                    e[2] = fd.lam * e[2] + 1.0
+                if e[5] == 0.0:
+                    e[6] = fd.h_prev[j]
+                e[3] += tbar + fr
+                e[4] += fr
+                e[5] += 1.0
+                if e[5] >= fd.n_stride:
+                    c = e[3] / e[5]
+                    if abs(c) >= fd.gate:
+                        mt = (hj - e[6]) / (e[5] * fd.dt_c) + e[4] / e[5]
+                        e[0] = fd.lam * e[0] + c * mt
+                        e[1] = fd.lam * e[1] + c * c
+                        e[2] = fd.lam * e[2] + e[5]
+                    e[3] = 0.0
+                    e[4] = 0.0
+                    e[5] = 0.0
+            else:
+                e[5] = 0.0
+                e[3] = 0.0
+                e[4] = 0.0
             if fd.isolated[j] == 0.0:
                 gp = fd.g_pos[j] + z - fd.k
                 gm = fd.g_neg[j] - z - fd.k
