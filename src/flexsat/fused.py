@@ -100,9 +100,9 @@ def fused_periods_nav(k0, k_stop, j, log_every, dt_c, k_last, n_sub, y, y_est, m
                       nav, recs, irec, fd=None):
     """:func:`fused_periods` with the controller on estimates: each period starts with the navigation step
     (:func:`flexsat.navigation.navigator.navigation_step` on the truth ``y`` and the previous command
-    ``out.u_c``, writing a fresh estimate) and the controller runs on the estimate, the FDIR step on the estimate's
-gyro and tachometers (the navigation's noisy ones). Also stops after a period
-    whose navigation step used up a noise block (the caller refills it), and *before* the controller's update
+    ``out.u_c``, writing a fresh estimate) and the controller runs on the estimate, the FDIR step on the
+    estimate's gyro and tachometers (the navigation's noisy ones). Also stops after a period whose navigation
+    step used up a noise block (the caller refills it), and *before* the controller's update
     when the estimate switched its MRP set or the kernel hands the update back: then the returned ``nav_done``
     is true and the caller goes on with that period's update (``handed`` tells which). Returns ``(periods done,
     next log row, shadow switches, last code of loop_step, truth measurement, estimate, nav_done, refill, next

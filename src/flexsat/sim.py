@@ -979,7 +979,6 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     )
     if fd is not None:  # the FDIR test's design and its largest statistics (docs/fdir.md §2)
         from flexsat.control.fdir import fdir_summary
-
         from flexsat.params import wheel_momentum_capacity
 
         res.provenance["fdir"] = fdir_summary(fd, wheel_momentum_capacity(scenario.wheels))
