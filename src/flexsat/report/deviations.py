@@ -645,9 +645,10 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "allocation inverses hand the reduced set to the MPC without rebuilding its QP (its box rows are written "
        "from `G^+` at every step); with it the issue's runaway case settles (0.0000 deg after 60 s against 18.09 "
        "deg). A Kalman innovation keeps the false-alarm design of the CUSUM (white, unit variance in health) where "
-       "differencing noisy tachometers would not (14 N m of noise for 0.01 rad/s over 10 ms). The effectiveness "
-       "estimate is off as an isolation test by default because the CUSUM isolates the losses the estimate can "
-       "see first (docs/fdir.md §4)."),
+       "differencing noisy tachometers would not (14 N m of noise for 0.01 rad/s over 10 ms; 0 false alarms in "
+       "1000 noisy runs). The effectiveness estimate is off as an isolation test by default: in `wheel_fdir` it "
+       "would have isolated 2 of the 14 losses the CUSUM missed (sized exactly), none of which cost a "
+       "requirement, and the other 12 never commanded the wheel enough to be seen (docs/fdir.md §4)."),
 )
 
 GROUPS = (
