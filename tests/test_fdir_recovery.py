@@ -105,14 +105,16 @@ def test_second_failure_reconfigured_and_controller_restored():
 
 
 def test_pyramid_second_failure_has_no_spare():
-    sc = load_builtin("S2_runaway").with_({"sim.t_final": 12.0, "wheel_faults.kind": [3.0, 2.0, 0.0, 0.0],
-                                           "wheel_faults.onset": [10.0, 11.0, 0.0, 0.0]})
-    r = simulate(sc, fused=True)
-    names = [(e["event"], e["wheel"]) for e in r.events if e["event"] in ("reconfiguration", "no_spare")]
-    assert names[0] == ("reconfiguration", 1)
-    if len(names) > 1:  # a dead wheel is detected when it is commanded: then no spare is left to take it out
-        assert names[1] == ("no_spare", 2)
+    """A second runaway on the pyramid: two wheels left cannot span 3-D, so it is isolated and kept in use."""
+    sc = load_builtin("S2_runaway").with_({"sim.t_final": 12.0, "wheel_faults.kind": [3.0, 3.0, 0.0, 0.0],
+                                           "wheel_faults.onset": [10.0, 11.0, 0.0, 0.0],
+                                           "wheel_faults.runaway_torque": [-1.5, 1.0, 0.0, 0.0]})
+    r = simulate(sc)
+    names = [(e["event"], e["wheel"]) for e in r.events if e["event"] in ("isolation", "reconfiguration", "no_spare")]
+    assert names == [("isolation", 1), ("reconfiguration", 1), ("isolation", 2), ("no_spare", 2)]
     assert r.provenance["fdir"]["off"] == [1]
+    t2 = [e["t"] for e in r.events if e["event"] == "no_spare"][0]
+    assert np.any(r.tau_cmd[r.t > t2 + 0.05, 1] != 0.0)  # wheel 2 still in the allocation
 
 
 def test_effectiveness_estimate_converges_to_the_injected_loss():
