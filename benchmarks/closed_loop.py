@@ -12,6 +12,10 @@
   S2 (compile or load + run), first ``simulate`` of S4 after it (the kernels S2 did not need), the
   second S2, and the process wall and CPU time (CPU time is the compile work, whatever else shares
   the cores). In quick mode only the warm process runs, on the normal cache.
+* Cold start of the CLI (:func:`cold_start`): ``flexsat simulate S2`` and ``flexsat warmup``, each in a fresh
+  process on an empty ``NUMBA_CACHE_DIR``, as a user's first commands after an install: with the default
+  ``FLEXSAT_COMPILE_JOBS`` (two processes, :func:`flexsat.kernels.compile_ahead`) and, for ``simulate``, with one
+  process beside it. Wall and CPU time (the process and its helper together).
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from flexsat.sim import build_controller, simulate
 
 from .common import clock, s2_variant, stats_s
 
-__all__ = ["run", "first_call", "controllers"]
+__all__ = ["run", "first_call", "controllers", "cold_start"]
 
 _FIRST_CALL_SCRIPT = r"""
 import json, time
@@ -105,6 +109,41 @@ def first_call(*, cold: bool, timeout: float = 900.0) -> dict:
     return out
 
 
+def _cli_cold(args: list[str], jobs: int | None, timeout: float) -> dict:
+    """``python -m flexsat ARGS`` in a fresh process on an empty numba cache: wall and CPU (children included)."""
+    env = dict(os.environ)
+    root = Path(__file__).resolve().parents[1]
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(root / "src"), env.get("PYTHONPATH", "")) if p)
+    if jobs is not None:
+        env["FLEXSAT_COMPILE_JOBS"] = str(jobs)
+    with tempfile.TemporaryDirectory(prefix="flexsat-numba-cache-") as tmp, \
+            tempfile.TemporaryDirectory(prefix="flexsat-out-") as out:
+        env["NUMBA_CACHE_DIR"] = tmp
+        argv = [a.replace("{out}", str(Path(out) / "run")) for a in args]
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = clock()
+        try:
+            proc = subprocess.run([sys.executable, "-m", "flexsat", *argv], env=env, capture_output=True, text=True,
+                                  timeout=timeout, check=False)
+        except subprocess.TimeoutExpired:
+            return {"error": f"timed out after {timeout:g} s", "wall_s": clock() - t0}
+        wall = clock() - t0
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if proc.returncode != 0:
+        return {"error": (proc.stderr.strip().splitlines() or [f"rc {proc.returncode}"])[-1]}
+    return {"wall_s": wall, "cpu_s": (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime),
+            "jobs": jobs if jobs is not None else "default"}
+
+
+def cold_start(*, timeout: float = 900.0) -> dict:
+    """The CLI's cold start (module docstring): ``simulate_S2`` (default jobs), ``simulate_S2_one_process`` and
+    ``warmup`` (default jobs), each ``{"wall_s", "cpu_s", "jobs"}`` or ``{"error": ...}``."""
+    sim = ["simulate", "S2", "--out", "{out}"]
+    return {"simulate_S2": _cli_cold(sim, None, timeout),
+            "simulate_S2_one_process": _cli_cold(sim, 1, timeout),
+            "warmup": _cli_cold(["warmup"], None, timeout)}
+
+
 class _TimedController:
     """Forwards to a controller and accumulates the wall time of its ``update`` calls."""
 
@@ -149,6 +188,8 @@ def run(*, t_final: float = 100.0, reps: int = 5, cold_compile: bool = True) -> 
         )
     out["controllers"] = controllers(t_final=t_final, reps=reps)
     out["first_call"] = first_call(cold=cold_compile)
+    if cold_compile:
+        out["cold_start"] = cold_start()
     return out
 
 

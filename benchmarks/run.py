@@ -58,6 +58,8 @@ TARGETS = {
     "wall_estimated_ideal_s": 0.5,  # 100 s S2 on estimates (sensors, MEKF, modal observer), ideal, RK4 at 10 ms
     "nav_ctrl_step_median_us": 100.0,  # controller update + navigation step per inner update
     "nav_ctrl_fdir_step_median_us": 100.0,  # controller update + navigation step + FDIR step per inner update
+    "cold_simulate_S2_s": 20.0,     # first `flexsat simulate S2` on an empty kernel cache, wall
+    "cold_warmup_s": 40.0,          # `flexsat warmup` on an empty kernel cache, wall
 }
 
 
@@ -199,6 +201,14 @@ def format_table(results: dict) -> str:
         if "cold_minus_warm" in fc:
             d = fc["cold_minus_warm"]
             L.append(f"      compilation (cold - warm): {d['wall_s']:.1f} s wall, {d['cpu_s']:.1f} s CPU")
+        cs = r.get("cold_start")
+        if cs:
+            L.append("    CLI on an empty kernel cache (fresh process; CPU includes the compile helper):")
+            for k, c in cs.items():
+                if "error" in c:
+                    L.append(f"      {k:<24} error: {c['error']}")
+                else:
+                    L.append(f"      {k:<24} {c['wall_s']:6.1f} s wall {c['cpu_s']:6.1f} s CPU (jobs {c['jobs']})")
 
     if "scaling" in b:
         r = b["scaling"]
@@ -336,6 +346,12 @@ def evaluate_targets(b: dict, *, full: bool = True) -> dict:
     v = nv and nv_100 and nv["cases"]["ideal"].get("controller_plus_nav_fdir_step", {}).get("median_us")
     put("controller + navigation + FDIR step, median us", v or None, "<= 100",
         v and v <= TARGETS["nav_ctrl_fdir_step_median_us"])
+    cs = (b.get("closed_loop") or {}).get("cold_start") or {}
+    v = cs.get("simulate_S2", {}).get("wall_s")
+    put("first flexsat simulate S2, empty cache, wall s", v, "<= 20",
+        v is not None and v <= TARGETS["cold_simulate_S2_s"], "{:.1f}")
+    v = cs.get("warmup", {}).get("wall_s")
+    put("flexsat warmup, empty cache, wall s", v, "<= 40", v is not None and v <= TARGETS["cold_warmup_s"], "{:.1f}")
     return out
 
 
