@@ -1581,6 +1581,34 @@ def _estimated_needs_sensors(scn, sizes):
         yield "navigation.mode", "\"estimated\" needs sensors.kind = \"modelled\" (the filters run on sensor data)"
 
 
+@_rule("sensor_faults.gyro_kind", "sensor_faults.star_tracker_kind", "sensor_faults.strain_kind",
+       "sensor_faults.gyro_end", "sensor_faults.star_tracker_end", "sensor_faults.strain_end",
+       "sensor_fdir.enabled", "navigation.mode", block=False)
+def _sensor_faults(scn, sizes):
+    """Each `sensor_faults` kind is one of its codes (docs/fdir.md §6), each fault ends after its onset; sensor
+    faults and `sensor_fdir.enabled` need `navigation.mode = "estimated"` (the sensors are sampled for the
+    estimators only)."""
+    f = scn.sensor_faults
+    for unit in ("gyro", "star_tracker", "strain"):
+        kind = np.atleast_1d(np.asarray(getattr(f, f"{unit}_kind"), dtype=float))
+        bad = np.flatnonzero(kind != np.round(kind))
+        if bad.size:
+            yield f"sensor_faults.{unit}_kind", (f"{_first_bad(kind, kind != np.round(kind))} is not a fault code "
+                                                 "(a whole number, docs/fdir.md §6)")
+        on = np.atleast_1d(np.asarray(getattr(f, f"{unit}_onset"), dtype=float))
+        end = np.atleast_1d(np.asarray(getattr(f, f"{unit}_end"), dtype=float))
+        late = (kind != 0.0) & (end <= on)
+        if late.any():
+            i = int(np.flatnonzero(late)[0])
+            yield f"sensor_faults.{unit}_end", f"{end[i]!r} s is not after its onset {on[i]!r} s"
+    if scn.navigation.mode != "estimated":
+        if f.any:
+            unit = next(u for u in ("gyro", "star_tracker", "strain") if np.any(np.asarray(getattr(f, f"{u}_kind"))))
+            yield f"sensor_faults.{unit}_kind", "sensor faults need navigation.mode = \"estimated\" (the sensors feed the estimators)"
+        if scn.sensor_fdir.enabled:
+            yield "sensor_fdir.enabled", "needs navigation.mode = \"estimated\" (it runs in the navigation step)"
+
+
 @_rule("sim.t_final", "sim.dt_log", block=False)
 def _last_sample_logged(scn, sizes):
     """`sim.dt_log` divides `sim.t_final` (the last sample is logged)."""

@@ -35,7 +35,7 @@ def fdir_metrics(result, scenario) -> dict[str, float]:
         j = int(faulty[np.argmin(np.asarray(wf.onset)[faulty])])
         t_on = float(wf.onset[j])
         out.update(fault_kind=float(kind[j]), fault_wheel=float(j + 1), fault_onset=t_on)
-    iso = [e for e in getattr(result, "events", []) if e["event"] == "isolation"]
+    iso = [e for e in getattr(result, "events", []) if e["event"] == "isolation" and "wheel" in e]  # (wheels only)
     early = [e for e in iso if e["t"] < t_on]  # (every isolation of a fault-free run: t_on = inf)
     late = [e for e in iso if e["t"] >= t_on]
     first = late[0] if late else None

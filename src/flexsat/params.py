@@ -90,6 +90,9 @@ __all__ = [
     "StrainSensor",
     "Sensors",
     "Navigation",
+    "SensorFaults",
+    "SENSOR_FAULT_KINDS",
+    "SensorFdir",
     "Scenario",
     "OptionsTable",
     "CONTROLLER_ENTRY_RE",
@@ -1085,6 +1088,75 @@ class Navigation(_Section):
     rpe_window: float = param(1.0, "s", "Window of the relative performance error (RPE).", "C", range=_GT0)
 
 
+#: ``sensor_faults`` kind codes per sensor (docs/fdir.md §6): numbers, so that a campaign can draw them (``choice``).
+SENSOR_FAULT_KINDS = {"gyro": {0: "none", 1: "dead", 2: "bias_jump", 3: "stuck"},
+                      "star_tracker": {0: "none", 1: "frozen", 2: "blinded"},
+                      "strain": {0: "none", 1: "dead"}}
+
+
+@dataclass(frozen=True)
+class SensorFaults(_Section):
+    """Sensor faults on the truth side (flexsat.navigation.sensor_faults; docs/fdir.md §6): each gyro axis, the
+    star tracker and each strain channel with its own kind and window ``[onset, end)``. All ``none`` by default:
+    the sensors then compile nothing of it. Needs ``navigation.mode = "estimated"`` (the sensors are sampled only
+    for the estimators)."""
+
+    gyro_kind: np.ndarray = param((0.0,) * 3, "-", "Fault of each gyro axis: 0 none, 1 dead (the axis outputs "
+                                  "0), 2 bias jump (gyro_bias_jump added), 3 stuck (the axis repeats its output at "
+                                  "the onset).", "C", shape=(3,), range=between(0.0, 3.0))
+    gyro_onset: np.ndarray = param((0.0,) * 3, "s", "Onset of each gyro axis's fault.", "C", shape=(3,), range=_GE0)
+    gyro_end: np.ndarray = param((math.inf,) * 3, "s", "End of each gyro axis's fault (inf: permanent).", "C",
+                                 shape=(3,), range=Range(lo=0.0, allow_inf=True))
+    gyro_bias_jump: np.ndarray = param((0.05,) * 3, "deg/s", "Bias added to each gyro axis from its onset "
+                                       "(gyro_kind 2), signed.", "C", shape=(3,))
+    star_tracker_kind: float = param(0.0, "-", "Fault of the star tracker: 0 none, 1 frozen (it repeats its sample "
+                                     "of the onset, flagged valid), 2 blinded (no valid output, as an outage).", "C",
+                                     range=between(0.0, 2.0))
+    star_tracker_onset: float = param(1.0, "s", "Onset of the star tracker's fault (after t = 0, where the MEKF "
+                                      "takes its first sample).", "C", range=_GT0)
+    star_tracker_end: float = param(math.inf, "s", "End of the star tracker's fault (inf: permanent).", "C",
+                                    range=Range(lo=0.0, allow_inf=True))
+    strain_kind: np.ndarray = param((0.0,) * 3, "-", "Fault of each strain channel: 0 none, 1 dead (the channel "
+                                    "outputs 0).", "C", shape=(3,), range=between(0.0, 1.0))
+    strain_onset: np.ndarray = param((0.0,) * 3, "s", "Onset of each strain channel's fault.", "C", shape=(3,),
+                                     range=_GE0)
+    strain_end: np.ndarray = param((math.inf,) * 3, "s", "End of each strain channel's fault (inf: permanent).",
+                                   "C", shape=(3,), range=Range(lo=0.0, allow_inf=True))
+
+    @property
+    def any(self) -> bool:
+        """Whether any sensor has a fault."""
+        return bool(np.any(np.asarray(self.gyro_kind) != 0.0) or self.star_tracker_kind != 0.0
+                    or np.any(np.asarray(self.strain_kind) != 0.0))
+
+
+@dataclass(frozen=True)
+class SensorFdir(_Section):
+    """Sensor fault detection, isolation and recovery, flight software inside the navigation step
+    (flexsat.navigation.sensor_fdir; docs/fdir.md §6): a variance (stale-output) test per gyro axis and strain
+    channel, a stale test of the star tracker, a gyro-against-star-tracker increment test per axis, a timeout
+    of the star tracker; the isolated unit is excluded from the estimators."""
+
+    enabled: bool = param(False, "-", "Run the sensor FDIR in the navigation step (off: bit-identical to a run "
+                          "without it; needs navigation.mode = estimated).", "C")
+    false_alarms_per_hour: float = param(1e-3, "1/h", "Design false-alarm rate of all the sensor tests together "
+                                         "(split equally over the ten tests; each test's threshold is the "
+                                         "chi-square quantile of its per-evaluation share).", "C", range=_GT0)
+    stale_window: float = param(0.1, "s", "Length of a block of the variance (stale-output) tests of the gyro "
+                                "axes and the strain channels; at least 3 samples.", "C", range=_GT0)
+    increment_window: int = param(8, "-", "Star-tracker samples in the moving window of the gyro-against-star-"
+                                  "tracker increment test (its mean-shift statistic).", "C", range=between(1.0, 64.0))
+    star_tracker_timeout: float = param(1.0, "s", "Time without a valid star-tracker sample after which the "
+                                        "star tracker is declared unavailable (blinded; an outage reads the "
+                                        "same).", "C", range=_GT0)
+    rate_model_sigma: float = param(2e-3, "rad/s^(3/2)", "Random walk of the rate-model error of an excluded gyro "
+                                    "axis (the momentum-exchange rate prediction: inertia error, flexible and "
+                                    "external torques), the process noise of that axis's MEKF bias state.", "C",
+                                    range=_GT0)
+    recover: bool = param(True, "-", "Exclude an isolated sensor from the estimators (false: detect and isolate "
+                          "only).", "C")
+
+
 @dataclass(frozen=True)
 class OrbitParams(_Section):
     """The run's orbit, two-body from minimal elements (flexsat.environment.orbit; docs/momentum.md): the one
@@ -1189,6 +1261,8 @@ class Scenario:
     navigation: Navigation = field(default_factory=Navigation)
     wheel_faults: WheelFaults = field(default_factory=WheelFaults)
     fdir: Fdir = field(default_factory=Fdir)
+    sensor_faults: SensorFaults = field(default_factory=SensorFaults)
+    sensor_fdir: SensorFdir = field(default_factory=SensorFdir)
 
     def truth_spacecraft(self) -> Spacecraft:
         """The plant's spacecraft: ``J_true = scale J_s + delta_J``, modes scaled by

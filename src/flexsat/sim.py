@@ -970,12 +970,16 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
         qps=list(qps) if qps is not None else None, n_switches=n_switches,
         wall_time=time.perf_counter() - t_wall0, bad_signal=bad_signal, t_stop=t_stop,
         provenance=dict(flexsat_version=__version__, scenario_name=scenario.name, created_unix=time.time()),
-        navigation=navigation, events=_events(scenario, fd, t_stop if status != "ok" else simc.t_final), **rec,
+        navigation=navigation, events=_events(scenario, fd, t_stop if status != "ok" else simc.t_final, nav), **rec,
     )
     if fd is not None:  # the FDIR test's design and its largest statistics (docs/fdir.md §2)
         from flexsat.control.fdir import fdir_summary
 
         res.provenance["fdir"] = fdir_summary(fd)
+    if nav is not None and nav.sfd is not None:  # the sensor tests' thresholds and closest approach (docs/fdir.md §6)
+        from flexsat.navigation.sensor_fdir import sensor_fdir_summary
+
+        res.provenance["sensor_fdir"] = sensor_fdir_summary(nav.sfd)
     log.info("simulated %s: %.1f s in %.2f s wall (%s)", scenario.name, simc.t_final, res.wall_time, status)
     if status == "interrupted":
         from flexsat.errors import Interrupted
@@ -984,9 +988,10 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     return res
 
 
-def _events(scenario: Scenario, fd, t_end: float) -> list[dict]:
+def _events(scenario: Scenario, fd, t_end: float, nav=None) -> list[dict]:
     """The run's fault and FDIR events in time order: each wheel fault's onset (and end) from the scenario (the
-    truth), then the FDIR step's detections, isolations and reconfigurations (docs/fdir.md)."""
+    truth), then the FDIR step's detections, isolations and reconfigurations (docs/fdir.md); the sensor faults'
+    onsets and the sensor FDIR's events (``unit`` instead of ``wheel``, docs/fdir.md §6) when flying on estimates."""
     from flexsat.params import WHEEL_FAULT_KINDS
 
     wf = scenario.wheel_faults
@@ -1002,6 +1007,11 @@ def _events(scenario: Scenario, fd, t_end: float) -> list[dict]:
         from flexsat.control.fdir import fdir_events
 
         ev.extend(dict(e, kind="") for e in fdir_events(fd))
+    if nav is not None:
+        from flexsat.navigation.sensor_faults import sensor_fault_events
+        from flexsat.navigation.sensor_fdir import sensor_fdir_events
+
+        ev.extend(sensor_fault_events(scenario, t_end) + sensor_fdir_events(nav.sfd))
     ev.sort(key=lambda e: e["t"])
     return ev
 

@@ -156,7 +156,8 @@ def _write(args, scn, res, out: Path, reqs=()) -> int:
     print(controller_line(args.scenario, scn))
     for e in res.events:  # fault onsets and the FDIR step's detections, isolations, reconfigurations
         kind = f" ({e['kind']})" if e.get("kind") else ""
-        print(f"  event t = {e['t']:8.3f} s: {e['event']} wheel {e['wheel']}{kind}")
+        unit = e["unit"] if "unit" in e else f"wheel {e['wheel']}"  # (a sensor's event names its unit)
+        print(f"  event t = {e['t']:8.3f} s: {e['event']} {unit}{kind}")
     if getattr(args, "plots", False):
         from flexsat.cli.plot_cmd import write_quicklook
 

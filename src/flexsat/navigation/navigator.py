@@ -43,6 +43,22 @@ from flexsat.handles import make_handle
 from flexsat.jit import KERNEL
 from flexsat.navigation.mekf import MEKFTuning, measurement_covariance, mekf_propagate, mekf_update
 from flexsat.navigation.modal_observer import modal_model, modal_step
+from flexsat.navigation.sensor_faults import (
+    gyro_faults,
+    sensor_fault_model,
+    star_tracker_blinded,
+    star_tracker_frozen,
+    strain_faults,
+)
+from flexsat.navigation.sensor_fdir import (
+    fdir_after_propagate,
+    fdir_after_update,
+    fdir_gyro,
+    fdir_no_star,
+    fdir_star,
+    fdir_strain,
+    sensor_fdir_model,
+)
 from flexsat.navigation.sensors import (
     DEG_PER_H,
     gyro_sample,
@@ -66,11 +82,13 @@ CHUNK = 4096
 
 @njit(**KERNEL)
 def sensors_step(k, y, nm, nw, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, cnt, n_g, n_st, n_lat, dt_c,
-                 models, msg):
+                 models, msg, faults=None):
     """The truth side of update ``k`` (module docstring); returns 1 when a noise block is used up
     (the caller refills it), else 0. ``ipend[0]`` is the update index of the pending star-tracker
-    sample (``-1``: none), ``cnt`` the next row of each block ``[gyro, star tracker, strain, tach]``."""
+    sample (``-1``: none), ``cnt`` the next row of each block ``[gyro, star tracker, strain, tach]``.
+    ``faults``: the sensor faults (:mod:`flexsat.navigation.sensor_faults`; ``None``: none)."""
     C_BN = mrp_to_dcm(y[0:3])
+    t = k * dt_c
     msg[0] = 0.0
     msg[4] = 0.0
     if k == 0 or k % n_g == 0:
@@ -79,14 +97,16 @@ def sensors_step(k, y, nm, nw, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, 
         else:
             phi = rotation_vector(mm_bt(C_BN, C_last))
         w = gyro_sample(phi, gstate, models.gyro, Zg[cnt[0]])
+        gyro_faults(faults, t, w)
         cnt[0] += 1
         C_last[:, :] = C_BN
         msg[0] = 1.0
         for i in range(3):
             msg[1 + i] = w[i]
-    t = k * dt_c
-    if k % n_st == 0 and star_tracker_available(t, models.star_tracker):
-        st_pend[:, :] = star_tracker_sample(C_BN, models.star_tracker, Zst[cnt[1]])
+    if k % n_st == 0 and star_tracker_available(t, models.star_tracker) and not star_tracker_blinded(faults, t):
+        C_st = star_tracker_sample(C_BN, models.star_tracker, Zst[cnt[1]])
+        star_tracker_frozen(faults, t, C_st)
+        st_pend[:, :] = C_st
         cnt[1] += 1
         ipend[0] = k
     if ipend[0] >= 0 and k == ipend[0] + n_lat:
@@ -96,6 +116,7 @@ def sensors_step(k, y, nm, nw, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, 
                 msg[5 + 3 * i + j] = st_pend[i, j]
         ipend[0] = -1
     ys = strain_sample(y[6:6 + nm], models.strain, Zs[cnt[2]])
+    strain_faults(faults, t, ys)
     cnt[2] += 1
     for i in range(3):
         msg[14 + i] = ys[i]
@@ -112,29 +133,40 @@ def sensors_step(k, y, nm, nw, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, 
 
 @njit(**KERNEL)
 def nav_step(k, u_prev, k_ref, y_prev, y, log_row, msg, C, beta, P, om_held, dt_g, tun, xm, Pm, gain, steady, mm, I_w,
-             G, nm, nw, ref, nis, R):
+             G, nm, nw, ref, nis, R, sfd=None):
     """The flight side of update ``k`` (module docstring); returns whether the MRP set of the regulated
     error (``sigma_BR`` of the estimate; ``sigma_hat`` when regulating) switched against ``y_prev``.
     ``nis`` (2,) receives the NIS of a star-tracker update and of the modal update (NaN when none).
-    If ``log_row >= 0`` the estimates are written into ``R[log_row]`` (:data:`NAV_LOG_NAMES` layout)."""
+    If ``log_row >= 0`` the estimates are written into ``R[log_row]`` (:data:`NAV_LOG_NAMES` layout).
+    ``sfd``: the sensor FDIR (:mod:`flexsat.navigation.sensor_fdir`; ``None``: none)."""
     nis[0] = np.nan
     nis[1] = np.nan
     if msg[0] > 0.5:
+        om_new = msg[1:4].copy()
+        fdir_gyro(sfd, k, om_new, om_held, beta, P, msg[17:17 + nw], xm[nm:2 * nm])
         if k > 0:
-            mekf_propagate(C, beta, P, msg[1:4].copy(), dt_g, tun)
+            mekf_propagate(C, beta, P, om_new, dt_g, tun)
+            fdir_after_propagate(sfd, P)
         for i in range(3):
-            om_held[i] = msg[1 + i]
+            om_held[i] = om_new[i]
     w_hat = om_held - beta
     if msg[4] > 0.5:
         C_m = np.empty((3, 3))
         for i in range(3):
             for j in range(3):
                 C_m[i, j] = msg[5 + 3 * i + j]
-        z = np.empty(3)
-        nis[0] = mekf_update(C, beta, P, C_m, w_hat, tun, z)
+        if fdir_star(sfd, k, C_m, C, P, om_held, beta):
+            w_hat = om_held - beta
+            z = np.empty(3)
+            nis[0] = mekf_update(C, beta, P, C_m, w_hat, tun, z)
+            fdir_after_update(sfd, C)
         w_hat = om_held - beta
+    else:
+        fdir_no_star(sfd, k)
     if k > 0:
-        nis[1] = modal_step(xm, Pm, u_prev, msg[14:17].copy(), mm, gain, steady)
+        ys = msg[14:17].copy()
+        fdir_strain(sfd, k, ys, mm.R, steady)
+        nis[1] = modal_step(xm, Pm, u_prev, ys, mm, gain, steady)
     s, _ = mrp_switch(dcm_to_mrp(C))
     for i in range(3):
         y[i] = s[i]
@@ -227,6 +259,8 @@ class NavigationRun(NamedTuple):
     ref: object
     nis: np.ndarray
     R: np.ndarray
+    faults: object = None
+    sfd: object = None
 
 
 @njit(**KERNEL)
@@ -238,9 +272,9 @@ def navigation_step(k, y, u_prev, k_ref, y_prev, y_est, log_row, run):
     used up (the caller refills it)."""
     p = run.payload
     full = sensors_step(k, y, p.nm, p.nw, p.C_last, p.gstate, p.st_pend, p.ipend, p.Zg, p.Zst, p.Zs, p.Zt, p.cnt,
-                        p.n_g, p.n_st, p.n_lat, p.dt_c, p.models, p.msg)
+                        p.n_g, p.n_st, p.n_lat, p.dt_c, p.models, p.msg, p.faults)
     sw = nav_step(k, u_prev, k_ref, y_prev, y_est, log_row, p.msg, p.C, p.beta, p.P, p.om_held, p.dt_g, p.tun, p.xm,
-                  p.Pm, p.gain, p.steady, p.mm, p.I_w, p.G, p.nm, p.nw, p.ref, p.nis, p.R)
+                  p.Pm, p.gain, p.steady, p.mm, p.I_w, p.G, p.nm, p.nw, p.ref, p.nis, p.R, p.sfd)
     return (1 if sw else 0) + 2 * full
 
 
@@ -318,11 +352,13 @@ class Navigator:
         self.width = sum(nav_log_widths(self.nm))
         self.R = np.full((n_log, self.width), np.nan)
         self._bias_sigma0 = float(nv.bias_sigma0) * DEG_PER_H
+        self.faults = sensor_fault_model(scenario)  # the truth's sensor faults (None: none)
+        self.sfd = sensor_fdir_model(scenario, self.models, self.tuning, self.dt_g, self.n_st)  # (None: off)
 
     def reset(self, y, ref, y_est) -> None:
         """Sample the sensors at ``k = 0`` (truth ``y``), initialise the filters and write ``y_est``."""
         args = (0, y, self.nm, self.nw, self.C_last, self.gstate, self.st_pend, self.ipend, *self.Z, self.cnt,
-                self.n_g, self.n_st, self.n_lat, self.dt_c, self.models, self.msg)
+                self.n_g, self.n_st, self.n_lat, self.dt_c, self.models, self.msg, self.faults)
         self._k_sensors = _entry(sensors_step, args)
         self._k_sensors(*args)
         if self.ipend[0] != 0 and self.msg[4] < 0.5:
@@ -338,12 +374,13 @@ class Navigator:
         self._s_args = (self.nm, self.nw, self.C_last, self.gstate, self.st_pend, self.ipend, *self.Z, self.cnt,
                         self.n_g, self.n_st, self.n_lat, self.dt_c, self.models, self.msg)
         self._n_args = (self.msg, self.C, self.beta, self.P, self.om_held, self.dt_g, self.tuning, self.xm, self.Pm,
-                        self.gain, self.steady, self.mm, self.I_w, self.G, self.nm, self.nw, ref, self.nis, self.R)
+                        self.gain, self.steady, self.mm, self.I_w, self.G, self.nm, self.nw, ref, self.nis, self.R,
+                        self.sfd)
         args = (0, np.zeros(3), 0, y_est, y_est, 0) + self._n_args
         _entry(nav_step, args)(*args)
         self.run = make_handle(NavigationRun(*self._s_args, self.C, self.beta, self.P, self.om_held, self.dt_g,
                                               self.tuning, self.xm, self.Pm, self.gain, self.steady, self.mm,
-                                              self.I_w, self.G, ref, self.nis, self.R))
+                                              self.I_w, self.G, ref, self.nis, self.R, self.faults, self.sfd))
         self._k_step = _entry(navigation_step, (1, y, np.zeros(3), 0, y_est, y_est, -1, self.run))
 
     def step(self, k: int, y, u_prev, k_ref: int, y_prev, y_est, log_row: int) -> bool:

@@ -205,7 +205,7 @@ def plot_overview(result, ax=None, **style):
     seen = set()
     for e in getattr(result, "events", None) or ():
         col, ls = _EV_STYLE.get(e["event"], ("0.4", ":"))
-        name = f"{e['event']} (wheel {e['wheel']})"
+        name = f"{e['event']} ({e['unit'] if 'unit' in e else 'wheel ' + str(e['wheel'])})"
         key = (e["t"], col)
         if key in seen:
             continue
