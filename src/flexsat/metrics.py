@@ -617,6 +617,10 @@ def metric_unit(name: str) -> str:
 
     if name in FDIR_METRIC_UNITS:
         return FDIR_METRIC_UNITS[name]
+    from flexsat.sensor_fdir_metrics import SENSOR_FDIR_METRIC_UNITS
+
+    if name in SENSOR_FDIR_METRIC_UNITS:
+        return SENSOR_FDIR_METRIC_UNITS[name]
     stem, _, idx = name.rpartition("_")
     if idx.isdigit() and stem in METRIC_UNITS:
         return METRIC_UNITS[stem]
@@ -689,4 +693,8 @@ def run_metrics(result, scenario: Scenario | None = None) -> dict[str, float]:
         from flexsat.fdir_metrics import fdir_metrics
 
         out.update(fdir_metrics(result, scn))
+    if scn.sensor_fdir.enabled or scn.sensor_faults.any:  # the injected sensor fault and the sensor FDIR's answer
+        from flexsat.sensor_fdir_metrics import sensor_fdir_metrics
+
+        out.update(sensor_fdir_metrics(result, scn))
     return out

@@ -1,0 +1,61 @@
+"""The sensor FDIR figures of one run (docs/fdir.md §6): the injected sensor fault (from the scenario, the truth) and
+what the sensor FDIR made of it (from :attr:`flexsat.sim.SimResult.events`), as numbers a campaign can count.
+
+``sensor_fault_unit`` (1 + the index in :data:`flexsat.navigation.sensor_fdir.SENSOR_UNITS` of the first faulty
+unit, 0 none), ``sensor_fault_onset`` (s, NaN none); ``sensor_fdir_detected`` (1 if that unit was isolated at or
+after its onset), ``sensor_fdir_isolation_correct`` (1 if the first isolation at or after the onset names it; NaN
+without a fault), ``sensor_fdir_delay`` (s, that isolation minus the onset; NaN if none), ``sensor_fdir_false_alarm``
+(1 if a unit was isolated before the first onset, or at all in a fault-free run), ``sensor_fdir_isolations``
+(count) and ``sensor_fdir_peak_ratio`` (the largest healthy statistic over its threshold among the tests, < 1 for
+a run without an alarm: how close a healthy run came to one).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["sensor_fdir_metrics", "SENSOR_FDIR_METRIC_UNITS"]
+
+SENSOR_FDIR_METRIC_UNITS = {"sensor_fault_unit": "-", "sensor_fault_onset": "s", "sensor_fdir_detected": "-",
+                            "sensor_fdir_isolation_correct": "-", "sensor_fdir_delay": "s",
+                            "sensor_fdir_false_alarm": "-", "sensor_fdir_isolations": "-",
+                            "sensor_fdir_peak_ratio": "-"}
+
+
+def _first_fault(scenario) -> tuple[str | None, float]:
+    f = scenario.sensor_faults
+    units = [(f"gyro {'xyz'[i]}", f.gyro_kind[i], f.gyro_onset[i]) for i in range(3)]
+    units.append(("star tracker", f.star_tracker_kind, f.star_tracker_onset))
+    units += [(f"strain {i + 1}", f.strain_kind[i], f.strain_onset[i]) for i in range(3)]
+    faulty = [(float(on), u) for u, kind, on in units if float(kind) != 0.0]
+    if not faulty:
+        return None, math.inf
+    on, u = min(faulty)
+    return u, on
+
+
+def sensor_fdir_metrics(result, scenario) -> dict[str, float]:
+    """The :data:`SENSOR_FDIR_METRIC_UNITS` figures of ``result`` (module docstring)."""
+    from flexsat.navigation.sensor_fdir import SENSOR_UNITS
+
+    unit, t_on = _first_fault(scenario)
+    nan = math.nan
+    iso = [e for e in getattr(result, "events", []) if e["event"] == "isolation" and "unit" in e]
+    early = [e for e in iso if e["t"] < t_on]
+    late = [e for e in iso if e["t"] >= t_on]
+    first = late[0] if late else None
+    hit = [e for e in late if e["unit"] == unit]
+    peak = ((getattr(result, "provenance", None) or {}).get("sensor_fdir") or {}).get("peak") or {}
+    return dict(
+        sensor_fault_unit=float(SENSOR_UNITS.index(unit) + 1) if unit else 0.0,
+        sensor_fault_onset=t_on if unit else nan,
+        sensor_fdir_detected=1.0 if hit else 0.0,
+        sensor_fdir_isolation_correct=(nan if unit is None else
+                                       (1.0 if first is not None and first["unit"] == unit else 0.0)),
+        sensor_fdir_delay=float(hit[0]["t"] - t_on) if hit else nan,
+        sensor_fdir_false_alarm=1.0 if early else 0.0,
+        sensor_fdir_isolations=float(len(iso)),
+        sensor_fdir_peak_ratio=float(np.max(list(peak.values()))) if peak else nan,
+    )
