@@ -142,6 +142,11 @@ RULE_CASES = [
      "outage_end = [2.0, 4.0]\n",
      [("sensors.star_tracker.outage_end", "window 1 ends"), ("sensors.star_tracker.outage_start", "covers t = 0"),
       ("navigation.mode", "needs sensors.kind")]),
+    (["sensor_faults"], '[sensor_faults]\ngyro_kind = [1.5, 0.0, 0.0]\nstrain_kind = [1.0, 0.0, 0.0]\n'
+     "strain_onset = [5.0, 0.0, 0.0]\nstrain_end = [4.0, 1.0, 1.0]\n[sensor_fdir]\nenabled = true\n",
+     [("sensor_faults.gyro_kind", "is not a fault code"), ("sensor_faults.strain_end", "is not after its onset"),
+      ("sensor_faults.gyro_kind", 'need navigation.mode = "estimated"'),
+      ("sensor_fdir.enabled", 'needs navigation.mode = "estimated"')]),
     (["orbit_frames_circular"], '[reference]\nkind = "nadir"\n[environment.orbit]\nkind = "keplerian"\ne = 0.01\n'
      + OTHER, [("environment.orbit.e", "needs a circular orbit"), OTHER_HIT]),
     (["igrf_epoch"], '[environment]\nmagnetic_field = "igrf"\nigrf_epoch = "1899-12-31"\n' + OTHER,

@@ -136,11 +136,11 @@ def test_no_alarm_on_a_fault_free_run():
 @pytest.mark.parametrize("name", ["S2_gyro_fail", "S2_st_frozen"])
 def test_excluding_the_failed_sensor_keeps_the_pointing(name):
     """With the failed unit excluded the slew settles as the healthy one does; without, the estimate is lost."""
-    on = simulate(load_builtin(name).with_({"sim.t_final": 30.0}))
-    off = simulate(load_builtin(name).with_({"sim.t_final": 30.0, "sensor_fdir.enabled": False}))
-    late_on, late_off = on.att_error_deg[on.t >= 25.0], off.att_error_deg[off.t >= 25.0]
-    assert late_on.max() < 1.0
-    assert late_off.max() > 10.0 * late_on.max()
+    on = simulate(load_builtin(name).with_({"sim.t_final": 45.0}))
+    off = simulate(load_builtin(name).with_({"sim.t_final": 45.0, "sensor_fdir.enabled": False}))
+    late_on, late_off = on.att_error_deg[on.t >= 40.0], off.att_error_deg[off.t >= 40.0]
+    assert late_on.max() < 0.05  # deg (the healthy run: 0.002 deg)
+    assert late_off.max() > 1.0
 
 
 def test_the_compiled_periods_and_the_python_driver_give_the_same_run():
