@@ -6,7 +6,8 @@
 * Per inner update: the time of the navigation step (sensors + MEKF + modal observer,
   :meth:`flexsat.navigation.navigator.Navigator.step`) plus the controller's ``update``, measured in
   one more run with timing wrappers around both; reported as median and 95th percentile.
-* The same with the FDIR step on (docs/fdir.md): controller + navigation + FDIR step per inner update.
+* The same with the FDIR step on (docs/fdir.md): controller + navigation + FDIR step per inner update, the
+  navigation step with the sensor FDIR's tests in it (docs/fdir.md §6).
 """
 
 from __future__ import annotations
@@ -67,7 +68,8 @@ def _step_times(scn) -> tuple[np.ndarray, np.ndarray]:
 
 def _fdir_step_times(scn) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-update navigation, controller and FDIR step times (s) of one estimated run of ``scn`` with
-    ``fdir.enabled`` (docs/fdir.md; the FDIR step called from the Python driver, its call overhead included)."""
+    ``fdir.enabled`` (docs/fdir.md; the FDIR step called from the Python driver, its call overhead included) and
+    ``sensor_fdir.enabled`` (its tests inside the navigation step, docs/fdir.md §6)."""
     import flexsat.control.fdir as fdmod
 
     fd_times: list = []
@@ -80,7 +82,8 @@ def _fdir_step_times(scn) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
     fdmod.fdir_step_py = timed
     try:
-        tn, tc = _step_times(replace(scn, fdir=replace(scn.fdir, enabled=True)))
+        tn, tc = _step_times(replace(scn, fdir=replace(scn.fdir, enabled=True),
+                                     sensor_fdir=replace(scn.sensor_fdir, enabled=True)))  # (in the navigation step)
     finally:
         fdmod.fdir_step_py = base
     n = min(len(tn), len(fd_times) - 1)

@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-__all__ = ["sensor_fdir_metrics", "SENSOR_FDIR_METRIC_UNITS"]
+__all__ = ["sensor_fdir_metrics", "SENSOR_FDIR_METRIC_UNITS", "sensor_fdir_comparison"]
 
 SENSOR_FDIR_METRIC_UNITS = {"sensor_fault_unit": "-", "sensor_fault_onset": "s", "sensor_fdir_detected": "-",
                             "sensor_fdir_isolation_correct": "-", "sensor_fdir_delay": "s",
@@ -59,3 +59,32 @@ def sensor_fdir_metrics(result, scenario) -> dict[str, float]:
         sensor_fdir_isolations=float(len(iso)),
         sensor_fdir_peak_ratio=float(np.max(list(peak.values()))) if peak else nan,
     )
+
+
+def sensor_fdir_comparison(name: str, times=(4.9, 30.0, 40.0, 60.0), t_final: float = 60.0) -> str:
+    """The pointing error of built-in scenario ``name`` (a sensor fault on estimates, e.g. ``S2_gyro_fail``) at
+    ``times`` and its largest value from 40 s on, with the sensor FDIR, without it, and without the fault, plus the
+    sensor FDIR's isolation (docs/fdir.md §6), as text::
+
+        python -c "from flexsat.sensor_fdir_metrics import sensor_fdir_comparison as c; print(c('S2_gyro_fail'))"
+    """
+    from flexsat.config import load_builtin
+    from flexsat.sim import simulate
+
+    base = load_builtin(name).with_({"sim.t_final": t_final})
+    healthy = {"sensor_faults.gyro_kind": [0.0, 0.0, 0.0], "sensor_faults.star_tracker_kind": 0.0,
+               "sensor_faults.strain_kind": [0.0, 0.0, 0.0]}
+    cases = (("sensor FDIR on", {}), ("sensor FDIR off", {"sensor_fdir.enabled": False}), ("no fault", healthy))
+    head = " | ".join(f"error at {t:g} s" for t in times)
+    lines = [f"{name} (deg) | {head} | max error from 40 s | knowledge error p95 after the onset | isolation",
+             "|".join(["---"] * (len(times) + 4))]
+    unit, t_on = _first_fault(base)
+    for label, ov in cases:
+        r = simulate(base.with_(ov))
+        t, e = r.t, r.att_error_deg
+        kn = r.navigation["knowledge_error_arcsec"]
+        iso = [f"{ev['unit']} at {ev['t']:.3f} s ({ev['kind']})" for ev in r.events if ev["event"] == "isolation"]
+        vals = " | ".join(f"{float(np.interp(x, t, e)):.4g}" for x in times)
+        lines.append(f"{label} | {vals} | {float(e[t >= 40.0].max()):.4g} | "
+                     f"{float(np.percentile(kn[t >= t_on], 95)):.1f} arcsec | {', '.join(iso) or 'none'}")
+    return "\n".join(lines)

@@ -633,6 +633,25 @@ IMPLEMENTATION_DECISIONS: tuple[Deviation, ...] = (
        "rebuilding its QP online; with it the issue's runaway case settles (0.0000 deg after 60 s against 18.09 "
        "deg) and 300 random single failures succeed in 300 runs. A re-built MPC box and the noisy-tachometer "
        "residual are left for later (docs/fdir.md §5)."),
+    _d("I33", "Sensor FDIR (sensor_fdir.enabled, off by default)",
+       "navigation/sensor_faults.py, navigation/sensor_fdir.py, navigation/navigator.py, params.py "
+       "([sensor_faults], [sensor_fdir]), docs/fdir.md §6",
+       "— (the paper's controller measures the truth; no sensor failures).",
+       "Sensor faults on the truth side per unit (gyro axis dead, bias jump, stuck; star tracker frozen, blinded; "
+       "strain channel dead) with their own windows, applied to the healthy samples. The flight software's tests "
+       "run in the navigation step: a variance (stale-output) test per gyro axis and strain channel and a stale "
+       "test of the star tracker (lower chi-square tails: a healthy sensor's noise can never vanish), a "
+       "gyro-against-star-tracker increment test per axis over a moving window of star-tracker samples (upper "
+       "chi-square tail) and a star-tracker timeout; each gets a tenth of `false_alarms_per_hour`. An excluded "
+       "gyro axis is replaced by a momentum-exchange rate prediction from the tachometers and the nominal inertia, "
+       "the axis's MEKF bias state taking that model's error with `rate_model_sigma` as its random walk; an excluded "
+       "star tracker gives gyro-only propagation; a dead strain channel's variance is inflated 1e12 times in the "
+       "modal observer. A blinded star tracker (no data) is reported and used again when its samples return; a "
+       "frozen one stays excluded.",
+       "One star tracker and one three-axis gyro have no redundancy to vote with: the faults are isolated by their "
+       "signatures (an output without noise, a residual along one gyro axis), which is what the stated tests can "
+       "do; a fault that keeps the noise (a star tracker with a bias, a gyro with a scale-factor jump) would be "
+       "blamed on a gyro axis or missed (docs/fdir.md §6)."),
 )
 
 GROUPS = (
