@@ -160,3 +160,25 @@ def test_bad_sensor_faults_are_one_line_errors(changes, field):
     with pytest.raises(ParameterError) as err:
         load_builtin("S2_gyro_fail").with_(changes)
     assert field in str(err.value) and "\n" not in str(err.value)
+
+
+def test_sensor_events_are_saved_printed_drawn_and_counted(tmp_path, capsys):
+    from flexsat.cli import main
+    from flexsat.metrics import run_metrics
+    from flexsat.report.quicklook import plot_overview
+    from flexsat.sim import SimResult
+
+    rc = main(["simulate", "S2_st_frozen", "--out", str(tmp_path / "r"), "--t-final", "6"])
+    text = capsys.readouterr().out
+    assert rc == 0
+    assert "event t =    5.000 s: onset star tracker (frozen)" in text
+    assert "event t =    5.250 s: exclusion star tracker (star_tracker_stale)" in text
+    back = SimResult.load(tmp_path / "r")
+    assert [e["event"] for e in back.events] == ["onset", "detection", "isolation", "exclusion"]
+    fig, ax = plot_overview(back)
+    labels = [ln.get_label() for ln in ax[0, 0].get_lines()]
+    assert "exclusion (star tracker)" in labels
+    m = run_metrics(back, back.scenario)
+    assert (m["sensor_fdir_detected"], m["sensor_fdir_isolation_correct"], m["sensor_fdir_false_alarm"]) == (1, 1, 0)
+    assert m["sensor_fdir_delay"] == pytest.approx(0.25)
+    assert m["sensor_fdir_isolations"] == 1.0

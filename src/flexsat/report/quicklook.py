@@ -201,7 +201,7 @@ def plot_overview(result, ax=None, **style):
     a.set_ylabel("modal coordinate η (kg$^{1/2}$ m)")
     # fault and FDIR events (docs/fdir.md): a vertical line each on the attitude error, named once
     _EV_STYLE = {"onset": ("0.2", ":"), "end": ("0.2", ":"), "detection": ("C3", "--"), "isolation": ("C3", "--"),
-                 "reconfiguration": ("C2", "-.")}
+                 "reconfiguration": ("C2", "-."), "exclusion": ("C2", "-."), "readmission": ("C0", ":")}
     seen = set()
     for e in getattr(result, "events", None) or ():
         col, ls = _EV_STYLE.get(e["event"], ("0.4", ":"))
