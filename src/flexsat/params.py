@@ -1144,7 +1144,7 @@ class SensorFdir(_Section):
                                          "chi-square quantile of its per-evaluation share).", "C", range=_GT0)
     stale_window: float = param(0.1, "s", "Length of a block of the variance (stale-output) tests of the gyro "
                                 "axes and the strain channels; at least 3 samples.", "C", range=_GT0)
-    increment_window: int = param(8, "-", "Star-tracker samples in the moving window of the gyro-against-star-"
+    increment_window: int = param(32, "-", "Star-tracker samples in the moving window of the gyro-against-star-"
                                   "tracker increment test (its mean-shift statistic).", "C", range=between(1.0, 64.0))
     star_tracker_timeout: float = param(1.0, "s", "Time without a valid star-tracker sample after which the "
                                         "star tracker is declared unavailable (blinded; an outage reads the "
