@@ -182,3 +182,25 @@ def test_sensor_events_are_saved_printed_drawn_and_counted(tmp_path, capsys):
     assert (m["sensor_fdir_detected"], m["sensor_fdir_isolation_correct"], m["sensor_fdir_false_alarm"]) == (1, 1, 0)
     assert m["sensor_fdir_delay"] == pytest.approx(0.25)
     assert m["sensor_fdir_isolations"] == 1.0
+
+
+def test_the_shipped_sensor_campaigns_draw_single_gyro_failures_and_none(tmp_path):
+    from flexsat.campaign import builtin_campaign_path
+    from flexsat.campaign.runner import run_campaign
+    from flexsat.campaign.spec import load_campaign
+    from flexsat.sensor_fdir_metrics import sensor_fdir_campaign_table
+
+    nominal = load_campaign(builtin_campaign_path("sensor_fdir_nominal"))
+    assert nominal.runs >= 500 and tuple(nominal.variant_names) == ("sensor_fdir",)
+    c = load_campaign(builtin_campaign_path("sensor_fdir"))
+    assert c.runs >= 200 and set(c.variant_names) == {"sensor_fdir", "no_sensor_fdir"}
+    out = run_campaign(c.with_runs(2), tmp_path / "c", trajectories=False)
+    df = out.summary
+    assert len(df) == 4 and (df["status"] == "ok").all()
+    units, kinds = df["metric.sensor_fault_unit"], df["metric.sensor_fault_kind"]
+    assert ((units >= 1) & (units <= 3)).all() and ((kinds >= 1) & (kinds <= 3)).all()
+    onset = df["metric.sensor_fault_onset"]
+    assert ((onset >= 1.0) & (onset <= 60.0)).all()
+    assert (df[df.variant == "no_sensor_fdir"]["metric.sensor_fdir_isolations"] == 0).all()
+    text = sensor_fdir_campaign_table(tmp_path / "c")
+    assert "sensor_fdir: success" in text and "no_sensor_fdir: success" in text
