@@ -57,7 +57,7 @@ TARGETS = {
     "wall_orbit_s": 15.0,           # one orbit (5700 s) of S2_dump: environment, dumping, dc_motor at 1 ms
     "wall_estimated_ideal_s": 0.5,  # 100 s S2 on estimates (sensors, MEKF, modal observer), ideal, RK4 at 10 ms
     "nav_ctrl_step_median_us": 100.0,  # controller update + navigation step per inner update
-    "nav_ctrl_fdir_step_median_us": 100.0,  # controller update + navigation step + FDIR step per inner update
+    "nav_ctrl_fdir_step_median_us": 100.0,  # controller update + navigation step (its sensor FDIR in) + FDIR step
 }
 
 

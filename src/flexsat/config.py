@@ -1604,7 +1604,8 @@ def _sensor_faults(scn, sizes):
     if scn.navigation.mode != "estimated":
         if f.any:
             unit = next(u for u in ("gyro", "star_tracker", "strain") if np.any(np.asarray(getattr(f, f"{u}_kind"))))
-            yield f"sensor_faults.{unit}_kind", "sensor faults need navigation.mode = \"estimated\" (the sensors feed the estimators)"
+            yield f"sensor_faults.{unit}_kind", ("sensor faults need navigation.mode = \"estimated\" (the sensors feed "
+                                                 "the estimators)")
         if scn.sensor_fdir.enabled:
             yield "sensor_fdir.enabled", "needs navigation.mode = \"estimated\" (it runs in the navigation step)"
 

@@ -2,7 +2,8 @@
 what the sensor FDIR made of it (from :attr:`flexsat.sim.SimResult.events`), as numbers a campaign can count.
 
 ``sensor_fault_unit`` (1 + the index in :data:`flexsat.navigation.sensor_fdir.SENSOR_UNITS` of the first faulty
-unit, 0 none), ``sensor_fault_kind`` (its kind code, :data:`flexsat.params.SENSOR_FAULT_KINDS`), ``sensor_fault_onset`` (s, NaN none); ``sensor_fdir_detected`` (1 if that unit was isolated at or
+unit, 0 none), ``sensor_fault_kind`` (its kind code, :data:`flexsat.params.SENSOR_FAULT_KINDS`),
+``sensor_fault_onset`` (s, NaN none); ``sensor_fdir_detected`` (1 if that unit was isolated at or
 after its onset), ``sensor_fdir_isolation_correct`` (1 if the first isolation at or after the onset names it; NaN
 without a fault), ``sensor_fdir_delay`` (s, that isolation minus the onset; NaN if none), ``sensor_fdir_false_alarm``
 (1 if a unit was isolated before the first onset, or at all in a fault-free run), ``sensor_fdir_isolations``
@@ -18,7 +19,8 @@ import numpy as np
 
 __all__ = ["sensor_fdir_metrics", "SENSOR_FDIR_METRIC_UNITS", "sensor_fdir_comparison", "sensor_fdir_campaign_table"]
 
-SENSOR_FDIR_METRIC_UNITS = {"sensor_fault_unit": "-", "sensor_fault_kind": "-", "sensor_fault_onset": "s", "sensor_fdir_detected": "-",
+SENSOR_FDIR_METRIC_UNITS = {"sensor_fault_unit": "-", "sensor_fault_kind": "-", "sensor_fault_onset": "s",
+                            "sensor_fdir_detected": "-",
                             "sensor_fdir_isolation_correct": "-", "sensor_fdir_delay": "s",
                             "sensor_fdir_false_alarm": "-", "sensor_fdir_isolations": "-",
                             "sensor_fdir_peak_ratio": "-"}
@@ -100,7 +102,7 @@ def sensor_fdir_campaign_table(folder) -> str:
     per variant with its 95 % interval, runs with a false alarm, and per faulty unit kind (the gyro's for
     ``sensor_fdir``) the runs, detections, correct isolations and the delay p50 / p95::
 
-        python -c "from flexsat.sensor_fdir_metrics import sensor_fdir_campaign_table as t; print(t('runs/sensor_fdir'))"
+        python -c "from flexsat.sensor_fdir_metrics import sensor_fdir_campaign_table as t; print(t('runs/x'))"
     """
     from pathlib import Path
 

@@ -93,7 +93,8 @@ __all__ = [
 ]
 
 #: Scenario sections a variant may override: what the controller is, never what the plant is.
-VARIANT_SECTIONS = ("controller", "baseline", "piezo", "fdir", "sensor_fdir")  # fdir, sensor_fdir: flight software too (docs/fdir.md)
+#: (fdir, sensor_fdir: flight software too, docs/fdir.md)
+VARIANT_SECTIONS = ("controller", "baseline", "piezo", "fdir", "sensor_fdir")
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 _OPS = {"le": "<=", "lt": "<", "ge": ">=", "gt": ">", "eq": "=="}
 DEFAULT_PERCENTILES_OF = ("settle_time", "peak_torque", "peak_eta", "final_error_deg")

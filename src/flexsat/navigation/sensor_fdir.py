@@ -83,7 +83,8 @@ class SensorFdirModel(NamedTuple):
     ``n_timeout`` updates; ``J`` (3, 3), ``J_inv``, ``G`` (3, n), ``I_w`` (n,), ``delta`` (N, 3) nominal;
     ``q_r`` (rad^2/s^3); ``recover``.
     Memory: ``st`` (9,) ``[gyro block count, have star sample, (unused), star timed out, updates since the last
-    star sample, events, strain block count, window count, initialised]``; ``g_ref``, ``g_s1``, ``g_s2`` (3,) block sums;
+    star sample, events, strain block count, window count, initialised]``; ``g_ref``, ``g_s1``, ``g_s2`` (3,) block
+    sums;
     ``anc_w``, ``anc_M`` (2, 3) rate anchors; ``M`` (3,) the model's integrated rate change; ``Om_prev`` (n,),
     ``psi_prev`` (N,) at the last gyro sample; ``excl`` (7,) 1 for an excluded unit (:data:`SENSOR_UNITS`);
     ``C_prev`` (3, 3) the last star sample in B, ``C_post`` (3, 3) the MEKF's estimate after it; ``ebuf``
