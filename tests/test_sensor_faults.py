@@ -204,3 +204,22 @@ def test_the_shipped_sensor_campaigns_draw_single_gyro_failures_and_none(tmp_pat
     assert (df[df.variant == "no_sensor_fdir"]["metric.sensor_fdir_isolations"] == 0).all()
     text = sensor_fdir_campaign_table(tmp_path / "c")
     assert "sensor_fdir: success" in text and "no_sensor_fdir: success" in text
+
+
+def test_the_variance_statistic_of_a_healthy_gyro_is_chi_square_with_n_minus_1_degrees():
+    """The gyro variance test's scale ``s_w`` is the integrating gyro's per-sample noise: on a gyro at rest the block
+    statistic has the mean ``n - 1`` and the variance ``2 (n - 1)`` of its chi-square law (docs/fdir.md §6.2)."""
+    from flexsat.navigation.navigator import Navigator
+    from flexsat.navigation.sensors import gyro_series
+
+    nav = Navigator(_base(), 1)
+    f, g = nav.sfd, nav.models.gyro
+    rng = np.random.default_rng(7)
+    blocks = 4000
+    w, _ = gyro_series(np.zeros((blocks * f.n_g, 3)), g, rng.standard_normal((blocks * f.n_g, 9)), np.zeros(9))
+    W = w[:, 0].reshape(blocks, f.n_g)
+    V = ((W - W.mean(axis=1, keepdims=True)) ** 2).sum(axis=1) / f.s_w**2
+    dof = f.n_g - 1
+    assert V.mean() == pytest.approx(dof, rel=4.0 * math.sqrt(2.0 / (dof * blocks)))  # 4 sigma of the mean
+    assert V.var() == pytest.approx(2.0 * dof, rel=0.15)
+    assert f.c_g < 0.01 * dof  # the alarm sits far in the lower tail
