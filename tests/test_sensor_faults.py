@@ -127,8 +127,10 @@ def test_each_sensor_failure_is_detected_and_isolated_to_its_unit(changes, unit,
         assert "readmission" in events
 
 
-def test_no_alarm_on_a_fault_free_run():
-    res = simulate(_base(t_final=20.0))
+@pytest.mark.parametrize("latency", [0.0, 0.05])
+def test_no_alarm_on_a_fault_free_run(latency):
+    """Also with a star-tracker latency (the increment test compares the gyro's rotation between the sample times)."""
+    res = simulate(_base(t_final=20.0, **{"sensors.star_tracker.latency": latency}))
     assert _isolations(res) == []
     assert max(res.provenance["sensor_fdir"]["peak"].values()) < 1.0
 

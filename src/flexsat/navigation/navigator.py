@@ -52,7 +52,6 @@ from flexsat.navigation.sensor_faults import (
 )
 from flexsat.navigation.sensor_fdir import (
     fdir_after_propagate,
-    fdir_after_update,
     fdir_gyro,
     fdir_no_star,
     fdir_star,
@@ -146,7 +145,7 @@ def nav_step(k, u_prev, k_ref, y_prev, y, log_row, msg, C, beta, P, om_held, dt_
         fdir_gyro(sfd, k, om_new, om_held, beta, P, msg[17:17 + nw], xm[nm:2 * nm])
         if k > 0:
             mekf_propagate(C, beta, P, om_new, dt_g, tun)
-            fdir_after_propagate(sfd, P)
+            fdir_after_propagate(sfd, P, om_new, beta)
         for i in range(3):
             om_held[i] = om_new[i]
     w_hat = om_held - beta
@@ -159,7 +158,6 @@ def nav_step(k, u_prev, k_ref, y_prev, y, log_row, msg, C, beta, P, om_held, dt_
             w_hat = om_held - beta
             z = np.empty(3)
             nis[0] = mekf_update(C, beta, P, C_m, w_hat, tun, z)
-            fdir_after_update(sfd, C)
         w_hat = om_held - beta
     else:
         fdir_no_star(sfd, k)

@@ -12,7 +12,8 @@ Tests (each with its share ``p`` of the configured false-alarm rate per evaluati
    non-centrality), a dead or stuck axis gives 0: alarm when ``V_i < chi2.ppf(p, n_g - 1)``.
 2. **gyro against star tracker** (bias jump; any axis fault while the body turns): for consecutive star-tracker
    samples the increment residual ``e = a(D_st D_g^T)`` with ``D_st = C_m(k) C_m(k-1)^T`` (the star tracker's
-   rotation) and ``D_g = C_hat^-(k) C_hat^+(k-1)^T`` (the MEKF's gyro-only propagation between them), ``e ~
+   rotation) and ``D_g = Q(k) Q(k-1)^T`` the gyro's rotation between the two sample times (``Q`` the rotation the
+   MEKF's propagation integrates, kept over the latency), ``e ~
    (omega - omega_hat) T``; over a moving window of ``n_w`` samples the sum ``E_i = sum e_i`` (the star-tracker
    noise telescopes) with variance ``V_i = 2 R_B,ii + T_w s_v^2 + T_w^2 P_beta,ii``: alarm when ``E_i^2 / V_i >
    chi2.isf(p, 1)``; the axis whose statistic is largest is isolated.
@@ -51,7 +52,7 @@ from numba.core import types
 from numba.extending import overload
 
 from flexsat.jit import KERNEL
-from flexsat.navigation.sensors import dcm_small_angle
+from flexsat.navigation.sensors import dcm_small_angle, rotation_dcm
 from flexsat.navigation.small import mm, mm_bt
 
 __all__ = ["SensorFdirModel", "sensor_fdir_model", "SENSOR_EVENT_NAMES", "SENSOR_UNITS", "SENSOR_TESTS",
@@ -80,14 +81,16 @@ class SensorFdirModel(NamedTuple):
     lower threshold, ``g_test`` (whether the gyro variance test runs: not with a quantum above the noise);
     ``n_s``, ``s_s``, ``c_s`` the strain blocks; ``c_st`` the stale threshold, ``R2_inv`` (3, 3) ``(2 R_B)^-1``,
     ``R_B`` (3, 3), ``C_BS`` (3, 3); ``n_w``, ``h_inc`` the increment window and threshold, ``s_v`` rad/sqrt(s);
-    ``n_timeout`` updates; ``J`` (3, 3), ``J_inv``, ``G`` (3, n), ``I_w`` (n,), ``delta`` (N, 3) nominal;
+    ``n_timeout`` updates; ``n_lat`` the star tracker's latency in updates; ``J`` (3, 3), ``J_inv``, ``G`` (3, n), ``I_w`` (n,), ``delta`` (N, 3) nominal;
     ``q_r`` (rad^2/s^3); ``recover``.
     Memory: ``st`` (9,) ``[gyro block count, have star sample, (unused), star timed out, updates since the last
     star sample, events, strain block count, window count, initialised]``; ``g_ref``, ``g_s1``, ``g_s2`` (3,) block
     sums;
     ``anc_w``, ``anc_M`` (2, 3) rate anchors; ``M`` (3,) the model's integrated rate change; ``Om_prev`` (n,),
     ``psi_prev`` (N,) at the last gyro sample; ``excl`` (7,) 1 for an excluded unit (:data:`SENSOR_UNITS`);
-    ``C_prev`` (3, 3) the last star sample in B, ``C_post`` (3, 3) the MEKF's estimate after it; ``ebuf``
+    ``C_prev`` (3, 3) the last star sample in B, ``C_post`` (3, 3) ``Q`` at its sample time; ``Q`` (3, 3) the
+    gyro's integrated rotation (``Q <- exp(-[omega_hat dt x]) Q`` per gyro sample, as the MEKF propagates) and
+    ``Q_ring`` (n_lat + 1, 3, 3) its values over the latency; ``ebuf``
     (n_w, 3), ``tbuf`` (n_w,) the window, ``esum`` (3,), ``tsum`` (1,); ``s_ref``, ``s_s1``, ``s_s2`` (3,) strain
     blocks; ``peak`` (N_TESTS,) the largest statistic over its threshold (a lower-tail test: threshold over
     statistic) seen in health; ``events`` (MAX_SENSOR_EVENTS, 4)."""
@@ -109,6 +112,7 @@ class SensorFdirModel(NamedTuple):
     h_inc: float
     s_v: float
     n_timeout: int
+    n_lat: int
     J: np.ndarray
     J_inv: np.ndarray
     G: np.ndarray
@@ -128,6 +132,8 @@ class SensorFdirModel(NamedTuple):
     excl: np.ndarray
     C_prev: np.ndarray
     C_post: np.ndarray
+    Q: np.ndarray
+    Q_ring: np.ndarray
     ebuf: np.ndarray
     tbuf: np.ndarray
     esum: np.ndarray
@@ -179,12 +185,14 @@ def sensor_fdir_model(scenario, models, tuning, dt_g: float, n_st: int) -> Senso
         dt_c=dt_c, dt_g=float(dt_g), n_g=n_g, s_w=s_w, c_g=c_g, g_test=g_test, n_s=n_s, s_s=s_s, c_s=c_s, c_st=c_st,
         R2_inv=np.ascontiguousarray(np.linalg.inv(2.0 * R_B)), R_B=R_B, C_BS=np.ascontiguousarray(tuning.C_BS),
         n_w=n_w, h_inc=h_inc, s_v=float(tuning.sigma_v),
-        n_timeout=max(1, int(round(float(f.star_tracker_timeout) / dt_c))), J=J,
+        n_timeout=max(1, int(round(float(f.star_tracker_timeout) / dt_c))), n_lat=int(round(float(tuning.latency) / dt_c)), J=J,
         J_inv=np.ascontiguousarray(np.linalg.inv(J)), G=G,
         I_w=np.ascontiguousarray(np.asarray(scenario.wheels.I_w, dtype=float)), delta=delta,
         q_r=float(f.rate_model_sigma) ** 2, recover=bool(f.recover),
         st=z(9), g_ref=z(3), g_s1=z(3), g_s2=z(3), anc_w=z((2, 3)), anc_M=z((2, 3)), M=z(3), Om_prev=z(nw),
-        psi_prev=z(nm), excl=z(len(SENSOR_UNITS)), C_prev=np.eye(3), C_post=np.eye(3), ebuf=z((max(n_w, 1), 3)),
+        psi_prev=z(nm), excl=z(len(SENSOR_UNITS)), C_prev=np.eye(3), C_post=np.eye(3), Q=np.eye(3),
+        Q_ring=np.repeat(np.eye(3)[None], int(round(float(tuning.latency) / dt_c)) + 1, axis=0),
+        ebuf=z((max(n_w, 1), 3)),
         tbuf=z(max(n_w, 1)), esum=z(3), tsum=z(1), s_ref=z(3), s_s1=z(3), s_s2=z(3), peak=z(N_TESTS),
         events=z((MAX_SENSOR_EVENTS, 4)))
 
@@ -331,8 +339,12 @@ def _ol_fdir_gyro(f, k, om, om_held, beta, P, Om, psi):
 
 
 @njit(**KERNEL)
-def _after_propagate_on(f, P):
+def _after_propagate_on(f, P, om, beta):
     dt = f.dt_g
+    w = np.empty(3)
+    for a in range(3):
+        w[a] = (om[a] - beta[a]) * dt
+    f.Q[:, :] = mm(rotation_dcm(w), f.Q)
     q = f.q_r
     for i in range(3):
         if f.excl[i] == 1.0:
@@ -342,15 +354,24 @@ def _after_propagate_on(f, P):
             P[3 + i, 3 + i] += q * dt
 
 
-def fdir_after_propagate(f, P):
-    """The rate model's process noise on each excluded gyro axis, added to the propagated MEKF covariance ``P``."""
+def fdir_after_propagate(f, P, om, beta):
+    """After the MEKF's propagation on the gyro sample ``om`` with the bias ``beta``: the gyro's integrated rotation
+    ``Q``, and the rate model's process noise on each excluded gyro axis added to the covariance ``P``."""
 
 
 @overload(fdir_after_propagate, inline="always")
-def _ol_after_propagate(f, P):
+def _ol_after_propagate(f, P, om, beta):
     if _none(f):
-        return lambda f, P: None
-    return lambda f, P: _after_propagate_on(f, P)
+        return lambda f, P, om, beta: None
+    return lambda f, P, om, beta: _after_propagate_on(f, P, om, beta)
+
+
+@njit(**KERNEL)
+def _keep_q(f, k):
+    """``Q`` of update ``k`` into the ring; returns ``Q`` at update ``k - n_lat`` (a sample's time)."""
+    n = f.Q_ring.shape[0]
+    f.Q_ring[k % n] = f.Q
+    return f.Q_ring[(k - f.n_lat) % n].copy()
 
 
 @njit(**KERNEL)
@@ -358,6 +379,7 @@ def _star_on(f, k, C_m, C, P, om_held, beta):
     """Tests 3 and 2 on the delivered sample ``C_m`` (C_SN,m) before it is used; returns whether to use it."""
     t = k * f.dt_c
     T = (f.st[4] + 1.0) * f.dt_c  # the time since the last sample
+    Q_s = _keep_q(f, k)
     if f.st[3] == 1.0:  # back after a timeout
         f.st[3] = 0.0
         if f.excl[_ST] != 1.0:
@@ -381,7 +403,7 @@ def _star_on(f, k, C_m, C, P, om_held, beta):
             if ratio > f.peak[6]:
                 f.peak[6] = ratio
             # test 2: the increment residual against the gyro's propagation since the last sample
-            e = dcm_small_angle(mm_bt(D_st, mm_bt(C, f.C_post)))
+            e = dcm_small_angle(mm_bt(D_st, mm_bt(Q_s, f.C_post)))
             nwin = int(f.st[7])
             pos = nwin % f.n_w
             if nwin >= f.n_w:
@@ -416,6 +438,7 @@ def _star_on(f, k, C_m, C, P, om_held, beta):
     if f.excl[_ST] == 1.0:
         return False
     f.C_prev[:, :] = C_B
+    f.C_post[:, :] = Q_s
     f.st[1] = 1.0
     return use
 
@@ -433,24 +456,9 @@ def _ol_fdir_star(f, k, C_m, C, P, om_held, beta):
 
 
 @njit(**KERNEL)
-def _after_update_on(f, C):
-    f.C_post[:, :] = C
-
-
-def fdir_after_update(f, C):
-    """Keep the MEKF's estimate ``C`` after a star-tracker sample (the start of the next increment)."""
-
-
-@overload(fdir_after_update, inline="always")
-def _ol_after_update(f, C):
-    if _none(f):
-        return lambda f, C: None
-    return lambda f, C: _after_update_on(f, C)
-
-
-@njit(**KERNEL)
 def _no_star_on(f, k):
     t = k * f.dt_c
+    _keep_q(f, k)
     f.st[4] += 1.0
     if f.st[4] > f.n_timeout and f.st[3] == 0.0 and f.excl[_ST] == 0.0:
         f.st[3] = 1.0
