@@ -429,9 +429,9 @@ def _star_on(f, k, C_m, C, P, om_held, beta):
                     f.peak[3 + i] = r
             if ib >= 0:
                 if _isolate(f, t, float(ib), 2.0):
-                    k = min(int(f.st[7]), f.n_w)
+                    n_in = min(int(f.st[7]), f.n_w)  # samples in the window
                     rate = om_held[ib] - beta[ib] + f.esum[ib] / Tw if Tw > 0.0 else om_held[ib] - beta[ib]
-                    _exclude_axis(f, ib, rate, om_held, beta, P, Tw / max(k, 1))
+                    _exclude_axis(f, ib, rate, om_held, beta, P, Tw / max(n_in, 1))
                 f.st[7] = 0.0
                 f.esum[:] = 0.0
                 f.tsum[0] = 0.0
