@@ -57,7 +57,7 @@ TARGETS = {
     "wall_orbit_s": 15.0,           # one orbit (5700 s) of S2_dump: environment, dumping, dc_motor at 1 ms
     "wall_estimated_ideal_s": 0.5,  # 100 s S2 on estimates (sensors, MEKF, modal observer), ideal, RK4 at 10 ms
     "nav_ctrl_step_median_us": 100.0,  # controller update + navigation step per inner update
-    "nav_ctrl_fdir_step_median_us": 100.0,  # controller update + navigation step + FDIR step per inner update
+    "nav_ctrl_fdir_step_median_us": 100.0,  # controller update + navigation step (its sensor FDIR in) + FDIR step
     "cold_simulate_S2_s": 20.0,     # first `flexsat simulate S2` on an empty kernel cache, wall
     "cold_warmup_s": 40.0,          # `flexsat warmup` on an empty kernel cache, wall
 }
