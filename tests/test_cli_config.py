@@ -95,7 +95,8 @@ def test_scenarios_lists_builtins(capsys):
     assert rc == 0
     lines = out.strip().splitlines()
     assert [ln.split()[0] for ln in lines] == ["S0", "S1", "S2", "S2_Ad2_rods", "S2_dump", "S2_gyro_fail", "S2_jitter",
-                                              "S2_nodump", "S2_planned", "S2_runaway", "S2_shaped", "S2_st_frozen", "S3a", "S3b", "S4", "nadir_orbit",
+                                              "S2_nodump", "S2_planned", "S2_runaway", "S2_shaped", "S2_st_frozen",
+                                              "S2_wheel_dead", "S2_wheel_dropout", "S2_wheel_friction", "S2_wheel_loss", "S2_wheel_stuck", "S2_wheel_tach", "S3a", "S3b", "S4", "nadir_orbit",
                                               "slew_sequence"]
     for (name, desc), ln in zip(cfg.list_builtin(), lines):
         assert ln.endswith(desc)
@@ -129,7 +130,8 @@ def test_missing_file_and_unknown_builtin(capsys, tmp_path):
     assert_clean_error(*run(capsys, "config", "check", str(tmp_path / "none.toml")), "neither a built-in")
     assert_clean_error(*run(capsys, "config", "dump", "S9"),
                        "S0, S1, S2, S2_Ad2_rods, S2_dump, S2_gyro_fail, S2_jitter, S2_nodump, S2_planned, S2_runaway, S2_shaped, "
-                       "S2_st_frozen, S3a, S3b, S4")
+                       "S2_st_frozen, S2_wheel_dead, S2_wheel_dropout, S2_wheel_friction, S2_wheel_loss, S2_wheel_stuck, "
+                       "S2_wheel_tach, S3a, S3b, S4")
 
 
 def test_unreadable_path_is_clean(capsys, tmp_path):

@@ -21,7 +21,7 @@ from flexsat.errors import ConfigError
 from flexsat.params import ParameterError, Scenario, ScenarioErrors
 
 BUILTINS = ["S0", "S1", "S2", "S2_Ad2_rods", "S2_dump", "S2_gyro_fail", "S2_jitter", "S2_nodump", "S2_planned", "S2_runaway", "S2_shaped",
-            "S2_st_frozen", "S3a", "S3b",
+            "S2_st_frozen", "S2_wheel_dead", "S2_wheel_dropout", "S2_wheel_friction", "S2_wheel_loss", "S2_wheel_stuck", "S2_wheel_tach", "S3a", "S3b",
             "S4", "nadir_orbit", "slew_sequence"]
 
 

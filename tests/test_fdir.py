@@ -202,3 +202,20 @@ def test_shipped_campaigns_draw_single_failures(tmp_path):
     assert (df[df.variant == "no_fdir"]["metric.fdir_detected"] == 0).all()
     text = fdir_campaign_table(tmp_path / "c")
     assert "fdir: success" in text and "no_fdir: success" in text
+
+
+@pytest.mark.parametrize("name, kind, by", [("S2_wheel_loss", "loss_of_effectiveness", 6.0),
+                                            ("S2_wheel_dead", "dead", 6.0), ("S2_wheel_stuck", "stuck", 5.1),
+                                            ("S2_wheel_friction", "friction_rise", 12.0),
+                                            ("S2_wheel_dropout", "dropout", 6.0), ("S2_wheel_tach", "tachometer", 5.1)])
+def test_each_shipped_wheel_fault_scenario_isolates_wheel_1(name, kind, by):
+    """The shipped scenario of each failure kind (docs/fdir.md §1): onset at 5 s during the slew, wheel 1 isolated
+    and reconfigured before ``by`` s, no other wheel named, and the attitude held afterwards."""
+    sc = load_builtin(name).with_({"sim.t_final": 40.0})
+    r = simulate(sc)
+    assert r.status == "ok"
+    assert r.events[0]["event"] == "onset" and r.events[0]["kind"] == kind and r.events[0]["t"] == 5.0
+    named = [(e["event"], e["wheel"]) for e in r.events[1:]]
+    assert named == [("detection", 1), ("isolation", 1), ("reconfiguration", 1)]
+    assert 5.0 <= r.events[2]["t"] < by
+    assert np.max(r.att_error_deg[r.t > 35.0]) < 0.1  # settled (S2's slew takes about 25 s)

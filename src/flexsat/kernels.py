@@ -17,6 +17,12 @@ that the CLI can say so exactly when it happens, and never when the kernels are 
 command fails before reaching them. :func:`warm_up` runs every variant of the closed loop
 that ``flexsat reproduce`` runs, plus an open-loop propagation, for a few controller periods, so
 that every kernel lands in the cache. The library only logs; the CLI prints the announcement.
+
+On two cores a cold compilation runs in two processes (:func:`compile_ahead`, used by ``flexsat simulate``, by
+:func:`warm_up` and so ``flexsat warmup``): a helper process compiles the plants' kernels while this one compiles
+the controllers'; the runs then load both. ``FLEXSAT_COMPILE_JOBS=1`` keeps it to one process
+(:func:`compile_jobs`). The processes share the cache safely: each index update is locked and each kernel is
+compiled by one process while the others wait for it (:mod:`flexsat.jit`).
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ from dataclasses import replace
 from pathlib import Path
 
 __all__ = ["KEY_KERNELS", "REPRODUCE_SCENARIOS", "COLD_COMPILE_S", "cold_kernels", "cache_is_cold", "on_first_compile", "warm_up",
-           "warmup_scenarios", "compile_ahead", "compile_jobs"]
+           "warmup_scenarios", "compile_ahead", "compile_jobs", "ahead_state"]
 
 log = logging.getLogger(__name__)
 
@@ -263,6 +269,19 @@ def warm_up(t_final: float = 0.05, scenarios=None) -> dict:
 HELPER_TIMEOUT_S = 300.0
 
 
+class _Ahead:
+    """This process's :func:`compile_ahead` calls: whether one is running, and their wall time in all, s."""
+
+    active = False
+    total_s = 0.0
+
+
+def ahead_state() -> tuple[bool, float]:
+    """``(running, seconds)``: whether :func:`compile_ahead` is running in this process, and the wall time its calls
+    took in all (the CLI adds it to the compilation time it measures for the first-run notice)."""
+    return _Ahead.active, _Ahead.total_s
+
+
 def compile_jobs() -> int:
     """Processes a cold compilation may use: ``$FLEXSAT_COMPILE_JOBS`` (1 turns the helper off), else 2 where the
     machine has at least 2 CPUs and the platform can lock numba's cache index (POSIX), else 1."""
@@ -318,6 +337,7 @@ def compile_ahead(scenarios, jobs: int | None = None) -> dict | None:
         log.info("no helper process for the compilation (%s); compiling in this one", exc)
         return None
     times = {}
+    _Ahead.active = True
     try:
         try:
             with helper.stdin:
@@ -352,6 +372,8 @@ def compile_ahead(scenarios, jobs: int | None = None) -> dict | None:
             log.info("the compile helper stopped with code %s (%s); this process compiles the rest",
                      helper.returncode, last[0])
     finally:
+        _Ahead.active = False
+        _Ahead.total_s += time.perf_counter() - t0
         if helper.poll() is None:  # timed out, interrupted (Ctrl-C) or failed here: no process left behind
             helper.kill()
             helper.wait()

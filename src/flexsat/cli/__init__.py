@@ -162,7 +162,9 @@ def announce_compilation(command: str) -> None:
     on_first_compile(lambda: print(compile_notice(_CompileTimer.cold, measured_compile_s()), file=sys.stderr,
                                    flush=True))
 
-    class _Timer(event.Listener):
+    from flexsat.kernels import ahead_state
+
+    class _Timer(event.Listener):  # (the compilations inside compile_ahead are counted by its wall time instead)
         def on_start(self, ev):
             if _CompileTimer.depth == 0:
                 _CompileTimer.t0 = time.perf_counter()
@@ -170,7 +172,7 @@ def announce_compilation(command: str) -> None:
 
         def on_end(self, ev):
             _CompileTimer.depth -= 1
-            if _CompileTimer.depth == 0:
+            if _CompileTimer.depth == 0 and not ahead_state()[0]:
                 _CompileTimer.total += time.perf_counter() - _CompileTimer.t0
 
     if _CompileTimer.cold and not _CompileTimer.listening:  # once per process (main() may run several times)
@@ -182,12 +184,15 @@ def record_compile_time() -> None:
     """After a command that compiled a cold cache (more than 10 s of compilation): write the measured time."""
     import json
 
-    if not (_CompileTimer.cold and _CompileTimer.total > 10.0):
+    from flexsat.kernels import ahead_state
+
+    total = _CompileTimer.total + ahead_state()[1]  # this process's compilations and the two-process ones
+    if not (_CompileTimer.cold and total > 10.0):
         return
     try:
         path = _compile_time_path()
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({"seconds": round(_CompileTimer.total, 1)}), encoding="utf-8")
+        path.write_text(json.dumps({"seconds": round(total, 1)}), encoding="utf-8")
     except OSError:  # a read-only install: the documented figure stays
         pass
 
