@@ -214,7 +214,10 @@ def test_the_variance_statistic_of_a_healthy_gyro_is_chi_square_with_n_minus_1_d
     from flexsat.navigation.navigator import Navigator
     from flexsat.navigation.sensors import gyro_series
 
-    nav = Navigator(_base(), 1)
+    from flexsat.loop import measurement_layout
+
+    scn = _base()
+    nav = Navigator(scn, 1, measurement_layout(scn.spacecraft.modes.n_modes, scn.wheels.n_wheels))
     f, g = nav.sfd, nav.models.gyro
     rng = np.random.default_rng(7)
     blocks = 4000

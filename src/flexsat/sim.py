@@ -730,7 +730,7 @@ def _run(scenario: Scenario, plant: Plant, controller, t_wall0: float, ref: Refe
     if scenario.navigation.mode == "estimated":  # the controller flies on estimates (flexsat.navigation)
         from flexsat.navigation.navigator import Navigator
 
-        nav = Navigator(scenario, n_log)
+        nav = Navigator(scenario, n_log, ml)
         y_est = np.empty(n_y)
         nav.reset(y, ref, y_est)
 

@@ -78,30 +78,37 @@ __all__ = ["Navigator", "NavigationRun", "sensors_step", "nav_step", "navigation
 #: Samples per block of pre-drawn normals of each sensor.
 CHUNK = 4096
 
+#: Offsets of the blocks of the sensor message ``msg`` (module docstring; written by :func:`sensors_step`, read by
+#: :func:`nav_step`): a new gyro sample (flag), its increments (3), a star-tracker sample due (flag), its attitude
+#: C_SN,m (9, row-major), the strain samples (3), the tachometer speeds (n), :data:`MSG_TACH` + n in all.
+MSG_GYRO_NEW, MSG_GYRO, MSG_ST_NEW, MSG_ST, MSG_STRAIN, MSG_TACH = 0, 1, 4, 5, 14, 17
+
 
 @njit(**KERNEL)
-def sensors_step(k, y, nm, nw, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, cnt, n_g, n_st, n_lat, dt_c,
+def sensors_step(k, y, ml, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, cnt, n_g, n_st, n_lat, dt_c,
                  models, msg, faults=None):
     """The truth side of update ``k`` (module docstring); returns 1 when a noise block is used up
     (the caller refills it), else 0. ``ipend[0]`` is the update index of the pending star-tracker
     sample (``-1``: none), ``cnt`` the next row of each block ``[gyro, star tracker, strain, tach]``.
-    ``faults``: the sensor faults (:mod:`flexsat.navigation.sensor_faults`; ``None``: none)."""
-    C_BN = mrp_to_dcm(y[0:3])
+    ``faults``: the sensor faults (:mod:`flexsat.navigation.sensor_faults`; ``None``: none). ``y`` is the truth
+    measurement vector, read by the block offsets of ``ml`` (the loop's ``MeasurementLayout``)."""
+    nw = ml.n_wheels
+    C_BN = mrp_to_dcm(y[ml.sigma_BN:ml.sigma_BN + 3])
     t = k * dt_c
-    msg[0] = 0.0
-    msg[4] = 0.0
+    msg[MSG_GYRO_NEW] = 0.0
+    msg[MSG_ST_NEW] = 0.0
     if k == 0 or k % n_g == 0:
         if k == 0:
-            phi = y[3:6] * models.gyro.period  # the instantaneous rate at the first sample
+            phi = y[ml.omega_BN_B:ml.omega_BN_B + 3] * models.gyro.period  # the instantaneous rate, first sample
         else:
             phi = rotation_vector(mm_bt(C_BN, C_last))
         w = gyro_sample(phi, gstate, models.gyro, Zg[cnt[0]])
         gyro_faults(faults, t, w)
         cnt[0] += 1
         C_last[:, :] = C_BN
-        msg[0] = 1.0
+        msg[MSG_GYRO_NEW] = 1.0
         for i in range(3):
-            msg[1 + i] = w[i]
+            msg[MSG_GYRO + i] = w[i]
     if k % n_st == 0 and star_tracker_available(t, models.star_tracker) and not star_tracker_blinded(faults, t):
         C_st = star_tracker_sample(C_BN, models.star_tracker, Zst[cnt[1]])
         star_tracker_frozen(faults, t, C_st)
@@ -109,20 +116,20 @@ def sensors_step(k, y, nm, nw, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, 
         cnt[1] += 1
         ipend[0] = k
     if ipend[0] >= 0 and k == ipend[0] + n_lat:
-        msg[4] = 1.0
+        msg[MSG_ST_NEW] = 1.0
         for i in range(3):
             for j in range(3):
-                msg[5 + 3 * i + j] = st_pend[i, j]
+                msg[MSG_ST + 3 * i + j] = st_pend[i, j]
         ipend[0] = -1
-    ys = strain_sample(y[6:6 + nm], models.strain, Zs[cnt[2]])
+    ys = strain_sample(y[ml.eta:ml.eta_dot], models.strain, Zs[cnt[2]])
     strain_faults(faults, t, ys)
     cnt[2] += 1
     for i in range(3):
-        msg[14 + i] = ys[i]
-    om = tachometer_sample(y[6 + 2 * nm + nw:6 + 2 * nm + 2 * nw], models.tachometer, Zt[cnt[3]])
+        msg[MSG_STRAIN + i] = ys[i]
+    om = tachometer_sample(y[ml.Omega:ml.Omega + nw], models.tachometer, Zt[cnt[3]])
     cnt[3] += 1
     for j in range(nw):
-        msg[17 + j] = om[j]
+        msg[MSG_TACH + j] = om[j]
     full = 0
     for i in range(4):
         if cnt[i] >= Zg.shape[0]:
@@ -132,28 +139,30 @@ def sensors_step(k, y, nm, nw, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, 
 
 @njit(**KERNEL)
 def nav_step(k, u_prev, k_ref, y_prev, y, log_row, msg, C, beta, P, om_held, dt_g, tun, xm, Pm, gain, steady, mm, I_w,
-             G, nm, nw, ref, nis, R, sfd=None):
+             G, ml, ref, nis, R, sfd=None):
     """The flight side of update ``k`` (module docstring); returns whether the MRP set of the regulated
     error (``sigma_BR`` of the estimate; ``sigma_hat`` when regulating) switched against ``y_prev``.
     ``nis`` (2,) receives the NIS of a star-tracker update and of the modal update (NaN when none).
     If ``log_row >= 0`` the estimates are written into ``R[log_row]`` (:data:`NAV_LOG_NAMES` layout).
-    ``sfd``: the sensor FDIR (:mod:`flexsat.navigation.sensor_fdir`; ``None``: none)."""
+    ``sfd``: the sensor FDIR (:mod:`flexsat.navigation.sensor_fdir`; ``None``: none). The estimate ``y`` is written
+    by the block offsets of ``ml`` (the loop's ``MeasurementLayout``)."""
+    nm, nw = ml.n_modes, ml.n_wheels
     nis[0] = np.nan
     nis[1] = np.nan
-    if msg[0] > 0.5:
-        om_new = msg[1:4].copy()
-        fdir_gyro(sfd, k, om_new, om_held, beta, P, msg[17:17 + nw], xm[nm:2 * nm])
+    if msg[MSG_GYRO_NEW] > 0.5:
+        om_new = msg[MSG_GYRO:MSG_GYRO + 3].copy()
+        fdir_gyro(sfd, k, om_new, om_held, beta, P, msg[MSG_TACH:MSG_TACH + nw], xm[nm:2 * nm])
         if k > 0:
             mekf_propagate(C, beta, P, om_new, dt_g, tun)
             fdir_after_propagate(sfd, P, om_new, beta)
         for i in range(3):
             om_held[i] = om_new[i]
     w_hat = om_held - beta
-    if msg[4] > 0.5:
+    if msg[MSG_ST_NEW] > 0.5:
         C_m = np.empty((3, 3))
         for i in range(3):
             for j in range(3):
-                C_m[i, j] = msg[5 + 3 * i + j]
+                C_m[i, j] = msg[MSG_ST + 3 * i + j]
         if fdir_star(sfd, k, C_m, C, P, om_held, beta):
             w_hat = om_held - beta
             z = np.empty(3)
@@ -162,38 +171,39 @@ def nav_step(k, u_prev, k_ref, y_prev, y, log_row, msg, C, beta, P, om_held, dt_
     else:
         fdir_no_star(sfd, k)
     if k > 0:
-        ys = msg[14:17].copy()
+        ys = msg[MSG_STRAIN:MSG_STRAIN + 3].copy()
         fdir_strain(sfd, k, ys, mm.R, steady)
         nis[1] = modal_step(xm, Pm, u_prev, ys, mm, gain, steady)
     s, _ = mrp_switch(dcm_to_mrp(C))
+    o_s, o_w = ml.sigma_BN, ml.omega_BN_B
     for i in range(3):
-        y[i] = s[i]
-        y[3 + i] = w_hat[i]
-    for j in range(2 * nm):
-        y[6 + j] = xm[j]
-    o_h = 6 + 2 * nm
+        y[o_s + i] = s[i]
+        y[o_w + i] = w_hat[i]
+    for j in range(nm):
+        y[ml.eta + j] = xm[j]
+        y[ml.eta_dot + j] = xm[nm + j]
     for j in range(nw):
         gw = G[0, j] * w_hat[0] + G[1, j] * w_hat[1] + G[2, j] * w_hat[2]
-        y[o_h + j] = I_w[j] * (gw + msg[17 + j])
-        y[o_h + nw + j] = msg[17 + j]
-    o = o_h + 2 * nw
+        y[ml.h_w + j] = I_w[j] * (gw + msg[MSG_TACH + j])
+        y[ml.Omega + j] = msg[MSG_TACH + j]
+    o = ml.error
     if ref.on:
-        tracking_error_into(y[0:3], y[3:6], ref.sigma_RN[k_ref], ref.omega_RN_N[k_ref], ref.domega_RN_N[k_ref],
-                            y[o:o + 12])
+        tracking_error_into(y[o_s:o_s + 3], y[o_w:o_w + 3], ref.sigma_RN[k_ref], ref.omega_RN_N[k_ref],
+                            ref.domega_RN_N[k_ref], y[o:o + 12])
         for i in range(3):
             y[o + 12 + i] = ref.sigma_RN[k_ref, i]
             y[o + 15 + i] = ref.omega_RN_N[k_ref, i]
     else:
         for i in range(3):
-            y[o + i] = y[i]
-            y[o + 3 + i] = y[3 + i]
+            y[o + i] = y[o_s + i]
+            y[o + 3 + i] = y[o_w + i]
         for i in range(6, 18):
             y[o + i] = 0.0
     sw = mrp_set_switched(y_prev[o:o + 3], y[o:o + 3]) if k > 0 else False
     if log_row >= 0:
         row = R[log_row]
         for i in range(3):
-            row[i] = y[i]
+            row[i] = y[o_s + i]
             row[3 + i] = w_hat[i]
             row[6 + i] = beta[i]
         for i in range(6):
@@ -213,7 +223,8 @@ class NavigationRun(NamedTuple):
     """The per-run data of :func:`navigation_step` (built in :meth:`Navigator.reset`), passed as one
     :class:`~flexsat.handles.RunHandle`; the arrays are the :class:`Navigator`'s own, updated in place.
 
-    Truth side (:func:`sensors_step`): ``nm``, ``nw`` mode and wheel counts; ``C_last`` (3, 3) attitude at
+    Truth side (:func:`sensors_step`): ``ml`` the loop's ``MeasurementLayout`` (the blocks of the measurement
+    vectors, their mode and wheel counts); ``C_last`` (3, 3) attitude at
     the previous gyro sample; ``gstate`` (9,) gyro model state; ``st_pend`` (3, 3) pending star-tracker
     sample and ``ipend`` (1,) its update index; ``Zg``, ``Zst``, ``Zs``, ``Zt`` pre-drawn normals of
     each sensor and ``cnt`` (4,) their next rows; ``n_g``, ``n_st``, ``n_lat`` gyro and star-tracker
@@ -224,8 +235,7 @@ class NavigationRun(NamedTuple):
     nominal ``I_w``, ``G``; the reference grid ``ref``; ``nis`` (2,); the navigation log ``R``.
     """
 
-    nm: int
-    nw: int
+    ml: object
     C_last: np.ndarray
     gstate: np.ndarray
     st_pend: np.ndarray
@@ -269,10 +279,10 @@ def navigation_step(k, y, u_prev, k_ref, y_prev, y_est, log_row, run):
     Returns ``switched + 2 * refill``: the switch flag of :func:`nav_step` and whether a noise block is
     used up (the caller refills it)."""
     p = run.payload
-    full = sensors_step(k, y, p.nm, p.nw, p.C_last, p.gstate, p.st_pend, p.ipend, p.Zg, p.Zst, p.Zs, p.Zt, p.cnt,
+    full = sensors_step(k, y, p.ml, p.C_last, p.gstate, p.st_pend, p.ipend, p.Zg, p.Zst, p.Zs, p.Zt, p.cnt,
                         p.n_g, p.n_st, p.n_lat, p.dt_c, p.models, p.msg, p.faults)
     sw = nav_step(k, u_prev, k_ref, y_prev, y_est, log_row, p.msg, p.C, p.beta, p.P, p.om_held, p.dt_g, p.tun, p.xm,
-                  p.Pm, p.gain, p.steady, p.mm, p.I_w, p.G, p.nm, p.nw, p.ref, p.nis, p.R, p.sfd)
+                  p.Pm, p.gain, p.steady, p.mm, p.I_w, p.G, p.ml, p.ref, p.nis, p.R, p.sfd)
     return (1 if sw else 0) + 2 * full
 
 
@@ -300,10 +310,13 @@ class Navigator:
     scenario : the run's scenario; the sensors use its ``[sensors]`` section, the estimators the nominal
         ``spacecraft``, ``wheels``, ``piezo``, ``sensors`` (noise levels) and ``navigation`` sections.
     n_log : number of log rows.
+    meas_layout : the loop's ``MeasurementLayout`` (:func:`flexsat.loop.measurement_layout` of the plant): the
+        blocks of the truth measurement the sensors read and of the estimate the estimators write.
     """
 
-    def __init__(self, scenario, n_log: int):
+    def __init__(self, scenario, n_log: int, meas_layout):
         self.scn = scenario
+        self.ml = meas_layout
         ctl, sn, nv = scenario.controller, scenario.sensors, scenario.navigation
         self.dt_c = float(ctl.dt_c)
         self.models = sensor_models(scenario)
@@ -314,6 +327,9 @@ class Navigator:
         self.dt_g = self.n_g * self.dt_c
         self.nm = scenario.spacecraft.modes.n_modes
         self.nw = scenario.wheels.n_wheels
+        if (meas_layout.n_modes, meas_layout.n_wheels) != (self.nm, self.nw):
+            raise ValueError(f"navigation: the measurement layout has {meas_layout.n_modes} modes and "
+                             f"{meas_layout.n_wheels} wheels, the scenario {self.nm} and {self.nw}")
         self.G = np.ascontiguousarray(scenario.wheels.axes, dtype=float)
         self.I_w = np.ascontiguousarray(scenario.wheels.I_w, dtype=float)
         st = self.models.star_tracker
@@ -334,7 +350,7 @@ class Navigator:
         self.gstate = np.zeros(9)
         self.st_pend = np.eye(3)
         self.ipend = np.full(1, -1, dtype=np.int64)
-        self.msg = np.zeros(17 + self.nw)
+        self.msg = np.zeros(MSG_TACH + self.nw)
         self.C = np.eye(3)
         self.beta = np.zeros(3)
         self.P = np.zeros((6, 6))
@@ -355,24 +371,24 @@ class Navigator:
 
     def reset(self, y, ref, y_est) -> None:
         """Sample the sensors at ``k = 0`` (truth ``y``), initialise the filters and write ``y_est``."""
-        args = (0, y, self.nm, self.nw, self.C_last, self.gstate, self.st_pend, self.ipend, *self.Z, self.cnt,
+        args = (0, y, self.ml, self.C_last, self.gstate, self.st_pend, self.ipend, *self.Z, self.cnt,
                 self.n_g, self.n_st, self.n_lat, self.dt_c, self.models, self.msg, self.faults)
         self._k_sensors = _entry(sensors_step, args)
         self._k_sensors(*args)
-        if self.ipend[0] != 0 and self.msg[4] < 0.5:
+        if self.ipend[0] != 0 and self.msg[MSG_ST_NEW] < 0.5:
             raise ValueError("navigation: no star-tracker sample at t = 0 to initialise the MEKF (an outage at t = 0)")
         C_SN = self.st_pend.copy()
         self.C[:, :] = self.tuning.C_BS @ C_SN
         self.ipend[0] = -1
-        self.msg[4] = 0.0  # the initial sample is not used again as an update
+        self.msg[MSG_ST_NEW] = 0.0  # the initial sample is not used again as an update
         self.P[:, :] = 0.0
         self.P[:3, :3] = self.tuning.R_B
         self.P[3:, 3:] = np.eye(3) * self._bias_sigma0**2
         # the arguments that stay the same objects for the whole run, after the per-update ones
-        self._s_args = (self.nm, self.nw, self.C_last, self.gstate, self.st_pend, self.ipend, *self.Z, self.cnt,
+        self._s_args = (self.ml, self.C_last, self.gstate, self.st_pend, self.ipend, *self.Z, self.cnt,
                         self.n_g, self.n_st, self.n_lat, self.dt_c, self.models, self.msg)
         self._n_args = (self.msg, self.C, self.beta, self.P, self.om_held, self.dt_g, self.tuning, self.xm, self.Pm,
-                        self.gain, self.steady, self.mm, self.I_w, self.G, self.nm, self.nw, ref, self.nis, self.R,
+                        self.gain, self.steady, self.mm, self.I_w, self.G, self.ml, ref, self.nis, self.R,
                         self.sfd)
         args = (0, np.zeros(3), 0, y_est, y_est, 0) + self._n_args
         _entry(nav_step, args)(*args)
