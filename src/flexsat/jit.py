@@ -78,7 +78,9 @@ def by_reference(dispatcher):
     among numba's ``reload_init`` actions, which numba runs before it loads the entry, so the callee is loaded (or
     compiled) first and its symbol known. Where numba lacks the internals, this is a no-op (plain linking).
     """
-    original = dispatcher.add_overload
+    original = getattr(dispatcher, "add_overload", None)
+    if original is None:  # NUMBA_DISABLE_JIT: the plain Python function
+        return dispatcher
 
     def add_overload(cres):
         _mark(dispatcher, cres)
