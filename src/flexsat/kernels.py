@@ -410,12 +410,17 @@ def _open_loop(scn) -> None:
 
 def _compile_plants(texts: list[str]) -> None:
     """The helper's half of :func:`compile_ahead`: each scenario (TOML) open loop for three controller periods (the
-    plants' kernels). This process meanwhile compiles the controllers, then goes through the plants the other way:
-    whichever process comes to a kernel first compiles it, the other loads it (:mod:`flexsat.jit`)."""
+    plants' kernels), then each closed loop for three periods, last first (the periods that join a plant and a
+    controller). This process meanwhile compiles the controllers, then goes through the plants and the closed loops
+    the other way: whichever process comes to a kernel first compiles it, the other loads it (:mod:`flexsat.jit`)."""
     from flexsat.config import loads_scenario
+    from flexsat.sim import simulate
 
-    for text in texts:
-        _open_loop(loads_scenario(text, source="<compile helper>"))
+    scns = [loads_scenario(text, source="<compile helper>") for text in texts]
+    for scn in scns:
+        _open_loop(scn)
+    for scn in reversed(scns):
+        simulate(scn.with_(**{"sim.t_final": 3 * scn.controller.dt_c}))
 
 
 if __name__ == "__main__":  # the helper process of compile_ahead
