@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-__all__ = ["sensor_fdir_metrics", "SENSOR_FDIR_METRIC_UNITS", "sensor_fdir_comparison", "sensor_fdir_campaign_table"]
+__all__ = ["sensor_fdir_metrics", "SENSOR_FDIR_METRIC_UNITS", "sensor_fdir_campaign_table", "first_fault"]
 
 SENSOR_FDIR_METRIC_UNITS = {"sensor_fault_unit": "-", "sensor_fault_kind": "-", "sensor_fault_onset": "s",
                             "sensor_fdir_detected": "-",
@@ -26,7 +26,7 @@ SENSOR_FDIR_METRIC_UNITS = {"sensor_fault_unit": "-", "sensor_fault_kind": "-", 
                             "sensor_fdir_peak_ratio": "-"}
 
 
-def _first_fault(scenario, with_kind: bool = False):
+def first_fault(scenario, with_kind: bool = False):
     """``(unit, onset)`` of the scenario's first sensor fault (``(None, inf)`` none); with ``with_kind`` also its
     kind's name (:data:`flexsat.params.SENSOR_FAULT_KINDS`) and code."""
     from flexsat.params import SENSOR_FAULT_KINDS
@@ -46,7 +46,7 @@ def sensor_fdir_metrics(result, scenario) -> dict[str, float]:
     """The :data:`SENSOR_FDIR_METRIC_UNITS` figures of ``result`` (module docstring)."""
     from flexsat.navigation.sensor_fdir import SENSOR_UNITS
 
-    unit, t_on, _, code = _first_fault(scenario, with_kind=True)
+    unit, t_on, _, code = first_fault(scenario, with_kind=True)
     nan = math.nan
     iso = [e for e in getattr(result, "events", []) if e["event"] == "isolation" and "unit" in e]
     early = [e for e in iso if e["t"] < t_on]
@@ -66,35 +66,6 @@ def sensor_fdir_metrics(result, scenario) -> dict[str, float]:
         sensor_fdir_isolations=float(len(iso)),
         sensor_fdir_peak_ratio=float(np.max(list(peak.values()))) if peak else nan,
     )
-
-
-def sensor_fdir_comparison(name: str, times=(4.9, 30.0, 40.0, 60.0), t_final: float = 60.0) -> str:
-    """The pointing error of built-in scenario ``name`` (a sensor fault on estimates, e.g. ``S2_gyro_fail``) at
-    ``times`` and its largest value from 40 s on, with the sensor FDIR, without it, and without the fault, plus the
-    sensor FDIR's isolation (docs/fdir.md §6), as text::
-
-        python -c "from flexsat.sensor_fdir_metrics import sensor_fdir_comparison as c; print(c('S2_gyro_fail'))"
-    """
-    from flexsat.config import load_builtin
-    from flexsat.sim import simulate
-
-    base = load_builtin(name).with_({"sim.t_final": t_final})
-    healthy = {"sensor_faults.gyro_kind": [0.0, 0.0, 0.0], "sensor_faults.star_tracker_kind": 0.0,
-               "sensor_faults.strain_kind": [0.0, 0.0, 0.0]}
-    cases = (("sensor FDIR on", {}), ("sensor FDIR off", {"sensor_fdir.enabled": False}), ("no fault", healthy))
-    head = " | ".join(f"error at {t:g} s" for t in times)
-    lines = [f"{name} (deg) | {head} | max error from 40 s | knowledge error p95 after the onset | isolation",
-             "|".join(["---"] * (len(times) + 4))]
-    unit, t_on = _first_fault(base)
-    for label, ov in cases:
-        r = simulate(base.with_(ov))
-        t, e = r.t, r.att_error_deg
-        kn = r.navigation["knowledge_error_arcsec"]
-        iso = [f"{ev['unit']} at {ev['t']:.3f} s ({ev['kind']})" for ev in r.events if ev["event"] == "isolation"]
-        vals = " | ".join(f"{float(np.interp(x, t, e)):.4g}" for x in times)
-        lines.append(f"{label} | {vals} | {float(e[t >= 40.0].max()):.4g} | "
-                     f"{float(np.percentile(kn[t >= t_on], 95)):.1f} arcsec | {', '.join(iso) or 'none'}")
-    return "\n".join(lines)
 
 
 def sensor_fdir_campaign_table(folder) -> str:
