@@ -393,19 +393,26 @@ def assemble_qp_at_state(qp, lyap, data, model, sigma, omega, eta, eta_dot, h_w,
 
 
 class LMPCRun(NamedTuple):
-    """Everything the compiled MPC step (:func:`lmpc_solve_step`, :func:`lmpc_step_at_state`) reads and
-    writes, passed as one :class:`~flexsat.handles.RunHandle` (built by :class:`LMPC`; the arrays are its own).
+    """Everything the MPC step's compiled kernels (:func:`lmpc_solve_step`, :func:`lmpc_step_at_state` and the
+    fallback chain's :func:`lmpc_branch0_done`, :func:`lmpc_branch1_done`, :func:`lmpc_finish_step`) read and
+    write, passed as one :class:`~flexsat.handles.RunHandle` (built by :class:`LMPC`; the arrays are its own).
 
     qp, lyap, data : :class:`~flexsat.control.mpc_core.QPBuffers`, :class:`LyapunovBuffers`, :class:`LMPCData`.
     Hdata, params, max_iter : the active-set solver's ``[H, L^-1, L^-T]``, tolerances and iteration cap
     (``-1``: ``10 (n + m)``, :class:`~flexsat.qp.active_set.ActiveSetSolver`).   fw, fm, iw : its work arrays.
-    x0_none (n,) : zeros (the start point of a cold solve, not read).   x (n,), lam (m,), active (n,) int64,
-    info : the kernel's outputs.   x_ref (n,), w_ref (n,) int64 : the refinement pass's start.
+    x0_none (n,) : zeros (the start point of a cold solve, not read).   x (n,), lam (m,), info : the last
+    solve's point, multipliers and ``info`` (``[status code, iterations, rows, ...]``,
+    :func:`~flexsat.qp.active_set.active_set_kernel`).   active (max(n, m),) int64 : its rows (``active[:info[2]]``;
+    the certified solve writes at most ``n``, another backend's answer may hold more).   x_ref (n,),
+    w_ref (n,) int64 : the refinement pass's start.
     row_support (m, 2), keep1 (m1,), rs1 (m1, 2), full_to_1 (m,), shift (m,) int64 : the layout
-    (:class:`~flexsat.control.mpc_core.ConstraintLayout`; branch 1 keeps the rows ``keep1``).
-    A1 (m1, n), b1 (m1,), w1 (m,) int64 : the branch-1 QP and its warm rows.   act_full (n,) int64 : the
-    applied solution's active rows.   warm_x (n,), warm_act (m,) int64, warm_n (4,) int64 : the warm start
-    (``warm_n = [present, has x, rows, has rows]``).   v (3,) : the step's virtual input.
+    (:class:`~flexsat.control.mpc_core.ConstraintLayout`; branch 1 keeps the rows ``keep1``, ``full_to_1`` maps a
+    row to its branch-1 index or -1).   A1 (m1, n), b1 (m1,), w1 (m,) int64 : the branch-1 QP and its warm rows.
+    act_full (max(n, m),) int64 : the applied solution's active rows.   chain (5,) int64 : the fallback chain's
+    state ``[branch, accepted, n_active, iterations, branch-1 warm rows]`` (:data:`CHAIN_BRANCH` ...).
+    warm_x (n,), warm_act (m,) int64, warm_n (4,) int64 : the warm start, the only copy of it (``warm_n =
+    [present, has x, rows, has rows]``; :class:`~flexsat.control.mpc_core.CondensedMPC` builds its
+    :class:`~flexsat.qp.WarmStart` from them).   v (3,) : the step's virtual input.
     rec (8,) : its record ``[t, status code, iterations, n_active, branch, solve time s, V, lyapunov_active]``.
     """
 
@@ -434,6 +441,7 @@ class LMPCRun(NamedTuple):
     b1: np.ndarray
     w1: np.ndarray
     act_full: np.ndarray
+    chain: np.ndarray
     warm_x: np.ndarray
     warm_act: np.ndarray
     warm_n: np.ndarray
@@ -444,94 +452,100 @@ class LMPCRun(NamedTuple):
 #: Length of :attr:`LMPCRun.rec` (the fields :data:`flexsat.control.compiled.MPC_RECORD_FIELDS`).
 REC_SIZE = len(MPC_RECORD_FIELDS)
 
+#: The entries of :attr:`LMPCRun.chain`: the branch of the step (0, 1, 2), whether a QP solution was accepted,
+#: the applied solution's active rows (in ``act_full``), the iterations of the step's solves and how many warm
+#: rows of ``w1`` branch 1 starts from.
+CHAIN_BRANCH, CHAIN_ACCEPTED, CHAIN_N_ACTIVE, CHAIN_ITERATIONS, CHAIN_Q1 = 0, 1, 2, 3, 4
+CHAIN_SIZE = 5
 
-@by_reference
+
 @njit(**KERNEL)
-def lmpc_solve_step(h, t, v_prev, rhs, V):
-    """Solve the QP in ``qp``, run the fallback chain (docs/model.md §4.6) and shift the warm start, in one
-    compiled call on the :class:`LMPCRun` handle ``h`` (:meth:`LMPC.step`; the arithmetic of the Python
-    reference path :meth:`LMPC._solve_step`).
+def lmpc_branch0_done(h):
+    """The fallback chain (docs/model.md §4.6) after branch 0, the full QP, was solved into the handle ``h``
+    (:class:`LMPCRun`: ``x``, ``active`` and ``info``'s status code, iterations and rows, by the certified
+    solve of :func:`lmpc_solve_step` or by :meth:`LMPC._solve_chain` from another backend's answer).
 
-    Branch 0 solves the full QP warm (the shifted solution and active set of the last step, or cold); if
-    it is not "optimal" and the layout has rate rows, branch 1 solves it without the rate rows of move 0,
-    warm-started with the same point and the mapped rows; if that fails too, branch 2 applies
-    ``v_aux,sat`` and drops the warm start. Writes ``p.v`` (``v_prev + dv_0`` or ``v_aux,sat``), the record
-    ``p.rec`` (:class:`LMPCRun`; the solve time is the ``CLOCK_MONOTONIC`` time of the certified solves,
-    :func:`~flexsat.qp.active_set.certified_solve` on the handle's workspace, the branch-1 copy of the rows
-    excluded) and the warm start. ``v_aux,sat`` and
-    the Lyapunov row ``a`` are read from ``lyap``. Returns the QP kernel's input flags (0; otherwise
-    nothing but ``qp`` and ``info`` was changed and :class:`LMPC` raises the solver's ``ValueError``).
-    """
+    Optimal (status code 0): the solution is accepted (its rows into ``act_full``). Else, if the layout has rate
+    rows, branch 1 is prepared: ``A1``, ``b1`` = the rows ``keep1`` of ``qp`` (the move-0 rate rows dropped) and
+    ``w1[:chain[CHAIN_Q1]]`` = the warm start's rows mapped through ``full_to_1`` (rows of move 0's rate blocks
+    dropped; the same start point ``warm_x``). Returns whether branch 1 is to be solved."""
     p = h.payload
-    qp, data, lyap = p.qp, p.data, p.lyap
-    f, A, b = qp.f, qp.A, qp.b
-    wn = p.warm_n
-    warm_x, warm_act = p.warm_x, p.warm_act
-    warm = wn[0] != 0
-    has_x = warm and wn[1] != 0
-    q0 = wn[2] if warm else 0
-    x0 = warm_x if has_x else p.x0_none
-    info = p.info
-    n = f.shape[0]
-    m = b.shape[0]
-    t0 = monotonic_ns()
-    flags = certified_solve(p.Hdata, f, A, b, p.row_support, x0, has_x, warm_act[:q0], p.params,
-                            p.max_iter if p.max_iter > 0 else 10 * (n + m), p.x, p.lam, p.active, info, p.fw, p.fm,
-                            p.iw, p.x0_none, p.x_ref, p.w_ref)
-    solve_ns = monotonic_ns() - t0
-    if flags != 0:
-        return flags
-    status = int(info[0])
-    iters = int(info[1])
-    branch = 0
-    accepted = False
-    nact = 0
-    act_full = p.act_full
-    active = p.active
-    if status == 0:
-        accepted = True
+    info, ch = p.info, p.chain
+    ch[CHAIN_BRANCH] = 0
+    ch[CHAIN_ACCEPTED] = 0
+    ch[CHAIN_N_ACTIVE] = 0
+    ch[CHAIN_ITERATIONS] = int(info[1])
+    ch[CHAIN_Q1] = 0
+    if int(info[0]) == 0:
         nact = int(info[2])
+        act_full, active = p.act_full, p.active
         for i in range(nact):
             act_full[i] = active[i]
-    elif data.rate_rows:
-        keep = p.keep1
-        A1, b1, w1 = p.A1, p.b1, p.w1
-        ncol = A.shape[1]
-        for r in range(keep.shape[0]):
-            row = keep[r]
-            for c in range(ncol):
-                A1[r, c] = A[row, c]
-            b1[r] = b[row]
-        q1 = 0
-        f1 = p.full_to_1
-        for i in range(q0):
-            mm = f1[warm_act[i]]
-            if mm >= 0:
-                w1[q1] = mm
-                q1 += 1
-        t0 = monotonic_ns()
-        m1 = b1.shape[0]
-        flags = certified_solve(p.Hdata, f, A1, b1, p.rs1, x0, has_x, w1[:q1], p.params,
-                                p.max_iter if p.max_iter > 0 else 10 * (n + m1), p.x, p.lam, p.active, info, p.fw,
-                                p.fm, p.iw, p.x0_none, p.x_ref, p.w_ref)
-        solve_ns += monotonic_ns() - t0
-        if flags != 0:
-            return flags
-        status = int(info[0])
-        iters += int(info[1])
-        branch = 1
-        if status == 0:
-            accepted = True
-            nact = int(info[2])
-            for i in range(nact):
-                act_full[i] = keep[active[i]]
+        ch[CHAIN_ACCEPTED] = 1
+        ch[CHAIN_N_ACTIVE] = nact
+        return False
+    if not p.data.rate_rows:
+        return False
+    A, b = p.qp.A, p.qp.b
+    keep = p.keep1
+    A1, b1, w1 = p.A1, p.b1, p.w1
+    ncol = A.shape[1]
+    for r in range(keep.shape[0]):
+        row = keep[r]
+        for c in range(ncol):
+            A1[r, c] = A[row, c]
+        b1[r] = b[row]
+    wn = p.warm_n
+    q0 = wn[2] if wn[0] != 0 else 0
+    warm_act = p.warm_act
+    f1 = p.full_to_1
+    q1 = 0
+    for i in range(q0):
+        mm = f1[warm_act[i]]
+        if mm >= 0:
+            w1[q1] = mm
+            q1 += 1
+    ch[CHAIN_Q1] = q1
+    return True
+
+
+@njit(**KERNEL)
+def lmpc_branch1_done(h):
+    """The fallback chain after branch 1 (the QP ``A1``, ``b1`` of :func:`lmpc_branch0_done`) was solved into
+    ``h`` (as branch 0): its iterations are added; optimal, its rows mapped back to the full QP's
+    (``keep1``) are accepted."""
+    p = h.payload
+    info, ch = p.info, p.chain
+    ch[CHAIN_ITERATIONS] += int(info[1])
+    ch[CHAIN_BRANCH] = 1
+    if int(info[0]) == 0:
+        nact = int(info[2])
+        act_full, active, keep = p.act_full, p.active, p.keep1
+        for i in range(nact):
+            act_full[i] = keep[active[i]]
+        ch[CHAIN_ACCEPTED] = 1
+        ch[CHAIN_N_ACTIVE] = nact
+
+
+@njit(**KERNEL)
+def lmpc_finish_step(h, t, v_prev, rhs, V, solve_time):
+    """The end of the step on ``h`` after the chain's last solve: ``v = v_prev + dv_0`` of the accepted solution
+    and the warm start of the next step (the solution and its rows shifted one move,
+    :func:`~flexsat.control.mpc_core.shift_warm_start_into`), or branch 2: ``v = v_aux,sat`` (read from ``lyap``)
+    and no warm start; then whether the Lyapunov row is active at ``v`` (``rhs`` and ``a`` of the assembly) and
+    the record ``rec`` (:class:`LMPCRun`; the status is the last solve's, ``solve_time`` in s)."""
+    p = h.payload
+    data, lyap, ch = p.data, p.lyap, p.chain
+    wn = p.warm_n
     v = p.v
-    if accepted:
+    branch = ch[CHAIN_BRANCH]
+    nact = ch[CHAIN_N_ACTIVE]
+    if ch[CHAIN_ACCEPTED] != 0:
         x = p.x
         for k in range(3):
             v[k] = v_prev[k] + x[k]
         # the warm start of the next step
-        q = shift_warm_start_into(x, act_full, nact, p.shift, warm_x, warm_act)
+        q = shift_warm_start_into(x, p.act_full, nact, p.shift, p.warm_x, p.warm_act)
         wn[0] = 1
         wn[1] = 1
         wn[2] = q
@@ -542,6 +556,8 @@ def lmpc_solve_step(h, t, v_prev, rhs, V):
             v[k] = lyap.v_aux_sat[k]
         wn[0] = 0
         nact = 0
+    ch[CHAIN_BRANCH] = branch
+    ch[CHAIN_N_ACTIVE] = nact
     lyap_active = False
     if data.lyapunov:
         a = lyap.a
@@ -549,13 +565,62 @@ def lmpc_solve_step(h, t, v_prev, rhs, V):
         lyap_active = slack <= 1e-9 * (1.0 + abs(rhs) + abs(a[0]) + abs(a[1]) + abs(a[2]))
     rec = p.rec  # the structured record (flexsat.control.compiled.REC names its columns)
     rec[REC.t] = t
-    rec[REC.status] = status
-    rec[REC.iterations] = iters
+    rec[REC.status] = p.info[0]
+    rec[REC.iterations] = ch[CHAIN_ITERATIONS]
     rec[REC.active_set_size] = nact
     rec[REC.branch] = branch
-    rec[REC.solve_time] = solve_ns * 1e-9
+    rec[REC.solve_time] = solve_time
     rec[REC.V] = V
     rec[REC.lyapunov_active] = 1.0 if lyap_active else 0.0
+
+
+@by_reference
+@njit(**KERNEL)
+def lmpc_solve_step(h, t, v_prev, rhs, V):
+    """Solve the QP in ``qp``, run the fallback chain (docs/model.md §4.6) and shift the warm start, in one
+    compiled call on the :class:`LMPCRun` handle ``h`` (:meth:`LMPC.step`).
+
+    The certified solve (:func:`~flexsat.qp.active_set.certified_solve` on the handle's workspace) of branch 0,
+    the full QP, warm from the shifted solution and active set of the last step (or cold); then the chain's
+    kernels, the one implementation that the Python path of another backend or ``record_qps``
+    (:meth:`LMPC._solve_chain`) runs too: :func:`lmpc_branch0_done` (accept, or prepare branch 1: the QP without
+    the rate rows of move 0, warm-started with the same point and the mapped rows), the certified solve of
+    branch 1 and :func:`lmpc_branch1_done` (accept, or branch 2), and :func:`lmpc_finish_step` (``p.v`` =
+    ``v_prev + dv_0`` or ``v_aux,sat`` with the warm start dropped, the warm start, the Lyapunov-activity test,
+    the record ``p.rec``; the solve time is the ``CLOCK_MONOTONIC`` time of the certified solves, the
+    branch-1 copy of the rows excluded). ``v_aux,sat`` and the Lyapunov row ``a`` are read from ``lyap``.
+    Returns the QP kernel's input flags (0; otherwise nothing but ``qp`` and ``info`` was changed and
+    :class:`LMPC` raises the solver's ``ValueError``).
+    """
+    p = h.payload
+    qp = p.qp
+    f, A, b = qp.f, qp.A, qp.b
+    wn = p.warm_n
+    warm = wn[0] != 0
+    has_x = warm and wn[1] != 0
+    q0 = wn[2] if warm else 0
+    x0 = p.warm_x if has_x else p.x0_none
+    n = f.shape[0]
+    m = b.shape[0]
+    t0 = monotonic_ns()
+    flags = certified_solve(p.Hdata, f, A, b, p.row_support, x0, has_x, p.warm_act[:q0], p.params,
+                            p.max_iter if p.max_iter > 0 else 10 * (n + m), p.x, p.lam, p.active, p.info, p.fw, p.fm,
+                            p.iw, p.x0_none, p.x_ref, p.w_ref)
+    solve_ns = monotonic_ns() - t0
+    if flags != 0:
+        return flags
+    if lmpc_branch0_done(h):
+        b1 = p.b1
+        m1 = b1.shape[0]
+        t0 = monotonic_ns()
+        flags = certified_solve(p.Hdata, f, p.A1, b1, p.rs1, x0, has_x, p.w1[:p.chain[CHAIN_Q1]], p.params,
+                                p.max_iter if p.max_iter > 0 else 10 * (n + m1), p.x, p.lam, p.active, p.info, p.fw,
+                                p.fm, p.iw, p.x0_none, p.x_ref, p.w_ref)
+        solve_ns += monotonic_ns() - t0
+        if flags != 0:
+            return flags
+        lmpc_branch1_done(h)
+    lmpc_finish_step(h, t, v_prev, rhs, V, solve_ns * 1e-9)
     return 0
 
 
@@ -624,11 +689,6 @@ class LMPC(CondensedMPC, ResolvedKernels):
             eps_L=float(config.eps_L), shape=brake_alpha is not None,
             brake_alpha=np.ascontiguousarray(np.zeros(3) if brake_alpha is None else brake_alpha, dtype=float),
             kappa=unconstrained_move_ratio(H, K_z, K_v) if brake_alpha is not None else 1.0)
-        self._keep1 = layout.keep_branch1
-        self._rs1 = np.ascontiguousarray(self._row_support[self._keep1])
-        full_to_1 = np.full(layout.n_rows, -1, dtype=np.int64)
-        full_to_1[self._keep1] = np.arange(self._keep1.size)
-        self._full_to_1 = full_to_1
         self.lyap = LyapunovBuffers(z=np.zeros(6), v_aux_sat=np.zeros(3), a=np.zeros(3))
         self._compiled = isinstance(self.solver, ActiveSetSolver)
         self._run = self._make_run()
@@ -641,16 +701,19 @@ class LMPC(CondensedMPC, ResolvedKernels):
         s = self.solver if self._compiled else ActiveSetSolver(self.H)
         n, m = 3 * self.N_u, self.layout.n_rows
         s._ensure(m)  # the workspace the solver's first solve would size (for m rows)
-        keep = np.ascontiguousarray(self._keep1, dtype=np.int64)
+        keep = np.ascontiguousarray(self.layout.keep_branch1, dtype=np.int64)
+        row_support = np.ascontiguousarray(self._row_support, dtype=np.int64)
+        full_to_1 = np.full(m, -1, dtype=np.int64)
+        full_to_1[keep] = np.arange(keep.size)
         return LMPCRun(
             qp=self.qp, lyap=self.lyap, data=self.data, Hdata=s._Hdata, params=s._params,
             max_iter=-1 if s.max_iter is None else int(s.max_iter), fw=s._fw, fm=s._fm, iw=s._iw,
-            x0_none=np.zeros(n), x=np.zeros(n), lam=np.zeros(m), active=np.zeros(n, dtype=np.int64),
+            x0_none=np.zeros(n), x=np.zeros(n), lam=np.zeros(m), active=np.zeros(max(n, m), dtype=np.int64),
             info=np.zeros(INFO_SIZE), x_ref=np.zeros(n), w_ref=np.zeros(n, dtype=np.int64),
-            row_support=np.ascontiguousarray(self._row_support, dtype=np.int64), keep1=keep, rs1=self._rs1,
-            full_to_1=self._full_to_1, shift=np.ascontiguousarray(self._shift, dtype=np.int64),
-            A1=np.zeros((keep.size, n)), b1=np.zeros(keep.size), w1=np.zeros(m, dtype=np.int64),
-            act_full=np.zeros(n, dtype=np.int64), warm_x=self._warm_x, warm_act=self._warm_act,
+            row_support=row_support, keep1=keep, rs1=np.ascontiguousarray(row_support[keep]), full_to_1=full_to_1,
+            shift=np.ascontiguousarray(self._shift, dtype=np.int64), A1=np.zeros((keep.size, n)),
+            b1=np.zeros(keep.size), w1=np.zeros(m, dtype=np.int64), act_full=np.zeros(max(n, m), dtype=np.int64),
+            chain=np.zeros(CHAIN_SIZE, dtype=np.int64), warm_x=self._warm_x, warm_act=self._warm_act,
             warm_n=self._warm_n, v=np.zeros(3), rec=np.zeros(REC_SIZE))
 
     def _resolve_kernels(self) -> None:
@@ -660,12 +723,13 @@ class LMPC(CondensedMPC, ResolvedKernels):
         self._k_at_state = None
         self._k_step = None
         self._k_solve = None
+        self._k_chain = None  # the chain's kernels on the handle (the Python path, _solve_chain)
 
     @property
     def compiled(self) -> bool:
         """Whether a step runs compiled (:func:`lmpc_step_at_state`): the own active-set solver and no QP
-        recording (with ``record_qps`` or another backend the step runs the Python path, same numbers
-        with the own solver)."""
+        recording (with ``record_qps`` or another backend the QPs are solved in Python through :attr:`solver`
+        and the rest of the step runs the same compiled kernels, :meth:`_solve_chain`)."""
         return self._compiled and not self.record_qps
 
     @property
@@ -719,7 +783,7 @@ class LMPC(CondensedMPC, ResolvedKernels):
             if self._k_solve is None:
                 self._k_solve = resolve_kernel(lmpc_solve_step, *args)
             return self._compiled_result(self._k_solve(*args), t, z)
-        return self._solve_step(t, z, v_prev, terms.v_aux_sat, terms.a, terms.rhs, terms.V)
+        return self._solve_chain(t, z, v_prev, terms.rhs, terms.V)
 
     def step_at_state(self, t: float, model, sigma, omega, eta, eta_dot, h_w, v_prev, u_prev, eso_state,
                       with_xi: bool, omega_RN_B=None, domega_RN_B=None) -> tuple[np.ndarray, MPCRecord]:
@@ -750,65 +814,69 @@ class LMPC(CondensedMPC, ResolvedKernels):
         if self._k_at_state is None:
             self._k_at_state = resolve_kernel(assemble_qp_at_state, *args)
         rhs, V = self._k_at_state(*args)
-        return self._solve_step(t, lyap.z.copy(), v_prev, lyap.v_aux_sat, lyap.a, rhs, V)
+        return self._solve_chain(t, lyap.z.copy(), v_prev, rhs, V)
 
     def _compiled_result(self, flags: int, t: float, z: np.ndarray):
         """``(v, record)`` of a compiled step from :attr:`LMPCRun.v` and :attr:`LMPCRun.rec`; the solver's
         ``ValueError`` if the QP data were rejected (``flags``, :func:`~flexsat.qp.active_set.active_set_kernel`)."""
         if flags:
             _raise_input_flags(int(flags), self.layout.n_rows)
+        return self._result(t, z, None)
+
+    def _result(self, t: float, z: np.ndarray, status: str | None):
+        """``(v, record)`` of the step from :attr:`LMPCRun.v` and :attr:`LMPCRun.rec`; the record's status is
+        ``status`` (the Python path: the backend's own string) or, ``None``, the name of the code in the record."""
         r = self._run.rec.tolist()
         st, its, na, br, st_time, V, la = (r[REC.status], r[REC.iterations], r[REC.active_set_size], r[REC.branch],
                                            r[REC.solve_time], r[REC.V], r[REC.lyapunov_active])
         v = self._run.v.copy()
-        rec = make_mpc_record(float(t), STATUS_CODES[int(st)], int(its), int(na), int(br), st_time, V, bool(la),
-                              v.copy(), z)
+        rec = make_mpc_record(float(t), STATUS_CODES[int(st)] if status is None else status, int(its), int(na),
+                              int(br), st_time, V, bool(la), v.copy(), z)
         return v, rec
 
-    def _solve_step(self, t: float, z: np.ndarray, v_prev: np.ndarray, v_aux_sat: np.ndarray, a: np.ndarray,
-                    rhs: float, V: float):
-        """Solve the QP in :attr:`qp`, run the fallback chain (docs/model.md §4.6), update the warm start: the
-        Python path through :attr:`solver` (``record_qps`` or another backend; :func:`lmpc_solve_step` is the
-        compiled one, the same arithmetic with the own solver)."""
+    def _put_solution(self, sol) -> None:
+        """Write a backend's :class:`~flexsat.qp.QPSolution` into the handle's arrays as the certified solve
+        writes its own: ``x``, ``active[:q]`` and ``info[:3] = [status code, iterations, q]`` (the code of
+        :data:`~flexsat.qp.active_set.STATUS_CODES`; a status outside them counts as not optimal, code 2)."""
+        p = self._run
+        if sol.x is not None:
+            p.x[:] = sol.x
+        act = np.asarray(sol.active, dtype=np.int64).reshape(-1)
+        p.active[:act.size] = act
+        p.info[0] = _STATUS_CODE.get(str(sol.status), 2)
+        p.info[1] = int(sol.iterations)
+        p.info[2] = act.size
+
+    def _solve_chain(self, t: float, z: np.ndarray, v_prev: np.ndarray, rhs: float, V: float):
+        """The step after the assembly when the QPs are solved in Python (``record_qps`` or another backend):
+        each QP of the fallback chain through :attr:`solver` (:meth:`_solve`, timed with
+        ``time.perf_counter`` and recorded when recording), its answer written into the handle
+        (:meth:`_put_solution`), and between and after the solves the chain's compiled kernels that
+        :func:`lmpc_solve_step` runs (:func:`lmpc_branch0_done`, :func:`lmpc_branch1_done`,
+        :func:`lmpc_finish_step`): one implementation of the chain, the warm start and the record. The
+        warm start passed to the backend is built from the handle's arrays."""
+        p = self._run
+        h = self._k_handle
+        if self._k_chain is None:
+            self._k_chain = (resolve_kernel(lmpc_branch0_done, h), resolve_kernel(lmpc_branch1_done, h),
+                             resolve_kernel(lmpc_finish_step, h, 0.0, p.v, 0.0, 0.0, 0.0))
+        k_branch0, k_branch1, k_finish = self._k_chain
         f, A, b = self.qp.f, self.qp.A, self.qp.b
-        warm = self._warm
-        sol, solve_time = self._solve(t, 0, f, A, b, warm, self._row_support)
-        iters = int(sol.iterations)
-        branch = 0
-        active_full = None
-        if sol.status == "optimal":
-            active_full = np.asarray(sol.active, dtype=np.int64)
-        elif self.layout.rate_rows:
-            keep = self._keep1
-            w1 = None
-            if warm is not None:
-                act = None
-                if warm.active is not None:
-                    m = self._full_to_1[np.asarray(warm.active, dtype=np.int64)]
-                    act = m[m >= 0]
-                w1 = WarmStart(x=warm.x, active=act)
-            sol, dt = self._solve(t, 1, f, A[keep], b[keep], w1, self._rs1)
-            iters += int(sol.iterations)
+        warm = self._warm  # a WarmStart of copies of the handle's warm start (None: cold)
+        sol, solve_time = self._solve(t, 0, f, A, b, warm, p.row_support)
+        self._put_solution(sol)
+        if k_branch0(h):
+            warm1 = None
+            if warm is not None:  # the same point, the rows mapped by lmpc_branch0_done
+                warm1 = WarmStart(x=warm.x, active=None if warm.active is None else p.w1[:p.chain[CHAIN_Q1]].copy())
+            sol, dt = self._solve(t, 1, f, p.A1, p.b1, warm1, p.rs1)
             solve_time += dt
-            branch = 1
-            if sol.status == "optimal":
-                active_full = keep[np.asarray(sol.active, dtype=np.int64)]
-        if active_full is not None:
-            x = np.asarray(sol.x, dtype=float)
-            v = v_prev + x[0:3]
-            self._accept(x, active_full)
-            n_active = int(active_full.size)
-        else:
-            branch = 2
-            v = v_aux_sat.copy()
-            self._warm = None
-            n_active = 0
-        rhs = float(rhs)
-        if self.layout.lyapunov:
-            slack = rhs - float(a[0] * (v[0] - v_prev[0]) + a[1] * (v[1] - v_prev[1]) + a[2] * (v[2] - v_prev[2]))
-            lyap_active = slack <= 1e-9 * (1.0 + abs(rhs) + abs(a[0]) + abs(a[1]) + abs(a[2]))
-        else:
-            lyap_active = False
-        rec = make_mpc_record(float(t), str(sol.status), iters, n_active, branch, solve_time,
-                              float(V), bool(lyap_active), v.copy(), z)
-        return v, rec
+            self._put_solution(sol)
+            k_branch1(h)
+        # (a fresh float64 array: the resolved entry point does not check its argument types)
+        k_finish(h, float(t), np.array(v_prev, dtype=float), float(rhs), float(V), float(solve_time))
+        return self._result(t, z, str(sol.status))
+
+
+#: The status code of each name of :data:`~flexsat.qp.active_set.STATUS_CODES` (the Python path's answers).
+_STATUS_CODE = {name: code for code, name in STATUS_CODES.items()}
