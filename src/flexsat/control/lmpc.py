@@ -103,7 +103,7 @@ from flexsat.control.mpc_core import (
     shift_warm_start_into,
 )
 from flexsat.handles import make_handle
-from flexsat.jit import KERNEL, by_reference
+from flexsat.jit import HELPER, KERNEL, by_reference
 from flexsat.params import ControllerConfig, ParameterError
 from flexsat.qp import WarmStart
 from flexsat.qp.active_set import INFO_SIZE, STATUS_CODES, ActiveSetSolver, _raise_input_flags, certified_solve
@@ -458,18 +458,24 @@ REC_SIZE = len(MPC_RECORD_FIELDS)
 CHAIN_BRANCH, CHAIN_ACCEPTED, CHAIN_N_ACTIVE, CHAIN_ITERATIONS, CHAIN_Q1 = 0, 1, 2, 3, 4
 CHAIN_SIZE = 5
 
+#: The chain's steps (:func:`_branch0_done`, :func:`_branch1_done`, :func:`_finish_step`): helpers called from
+#: kernels, compiled without reference counting (numba's private ``_nrt=False``, as
+#: :data:`flexsat.jit.BORROW`): they allocate nothing and only borrow the caller's payload, and passing the
+#: payload to a reference-counted helper costs the MPC step about 0.5 us in increments and decrements of
+#: its arrays.
+_CHAIN = dict(HELPER, _nrt=False)
 
-@njit(**KERNEL)
-def lmpc_branch0_done(h):
-    """The fallback chain (docs/model.md §4.6) after branch 0, the full QP, was solved into the handle ``h``
-    (:class:`LMPCRun`: ``x``, ``active`` and ``info``'s status code, iterations and rows, by the certified
+
+@njit(**_CHAIN)
+def _branch0_done(p):
+    """The fallback chain (docs/model.md §4.6) after branch 0, the full QP, was solved into the
+    :class:`LMPCRun` ``p`` (``x``, ``active`` and ``info``'s status code, iterations and rows, by the certified
     solve of :func:`lmpc_solve_step` or by :meth:`LMPC._solve_chain` from another backend's answer).
 
     Optimal (status code 0): the solution is accepted (its rows into ``act_full``). Else, if the layout has rate
     rows, branch 1 is prepared: ``A1``, ``b1`` = the rows ``keep1`` of ``qp`` (the move-0 rate rows dropped) and
     ``w1[:chain[CHAIN_Q1]]`` = the warm start's rows mapped through ``full_to_1`` (rows of move 0's rate blocks
     dropped; the same start point ``warm_x``). Returns whether branch 1 is to be solved."""
-    p = h.payload
     info, ch = p.info, p.chain
     ch[CHAIN_BRANCH] = 0
     ch[CHAIN_ACCEPTED] = 0
@@ -509,12 +515,11 @@ def lmpc_branch0_done(h):
     return True
 
 
-@njit(**KERNEL)
-def lmpc_branch1_done(h):
-    """The fallback chain after branch 1 (the QP ``A1``, ``b1`` of :func:`lmpc_branch0_done`) was solved into
-    ``h`` (as branch 0): its iterations are added; optimal, its rows mapped back to the full QP's
+@njit(**_CHAIN)
+def _branch1_done(p):
+    """The fallback chain after branch 1 (the QP ``A1``, ``b1`` of :func:`_branch0_done`) was solved into
+    ``p`` (as branch 0): its iterations are added; optimal, its rows mapped back to the full QP's
     (``keep1``) are accepted."""
-    p = h.payload
     info, ch = p.info, p.chain
     ch[CHAIN_ITERATIONS] += int(info[1])
     ch[CHAIN_BRANCH] = 1
@@ -527,14 +532,13 @@ def lmpc_branch1_done(h):
         ch[CHAIN_N_ACTIVE] = nact
 
 
-@njit(**KERNEL)
-def lmpc_finish_step(h, t, v_prev, rhs, V, solve_time):
-    """The end of the step on ``h`` after the chain's last solve: ``v = v_prev + dv_0`` of the accepted solution
+@njit(**_CHAIN)
+def _finish_step(p, t, v_prev, rhs, V, solve_time):
+    """The end of the step on ``p`` after the chain's last solve: ``v = v_prev + dv_0`` of the accepted solution
     and the warm start of the next step (the solution and its rows shifted one move,
     :func:`~flexsat.control.mpc_core.shift_warm_start_into`), or branch 2: ``v = v_aux,sat`` (read from ``lyap``)
     and no warm start; then whether the Lyapunov row is active at ``v`` (``rhs`` and ``a`` of the assembly) and
     the record ``rec`` (:class:`LMPCRun`; the status is the last solve's, ``solve_time`` in s)."""
-    p = h.payload
     data, lyap, ch = p.data, p.lyap, p.chain
     wn = p.warm_n
     v = p.v
@@ -574,6 +578,25 @@ def lmpc_finish_step(h, t, v_prev, rhs, V, solve_time):
     rec[REC.lyapunov_active] = 1.0 if lyap_active else 0.0
 
 
+@njit(**KERNEL)
+def lmpc_branch0_done(h):
+    """:func:`_branch0_done` on the payload of the :class:`LMPCRun` handle ``h`` (the Python path,
+    :meth:`LMPC._solve_chain`; :func:`lmpc_solve_step` calls it on its payload)."""
+    return _branch0_done(h.payload)
+
+
+@njit(**KERNEL)
+def lmpc_branch1_done(h):
+    """:func:`_branch1_done` on the payload of the :class:`LMPCRun` handle ``h`` (as :func:`lmpc_branch0_done`)."""
+    _branch1_done(h.payload)
+
+
+@njit(**KERNEL)
+def lmpc_finish_step(h, t, v_prev, rhs, V, solve_time):
+    """:func:`_finish_step` on the payload of the :class:`LMPCRun` handle ``h`` (as :func:`lmpc_branch0_done`)."""
+    _finish_step(h.payload, t, v_prev, rhs, V, solve_time)
+
+
 @by_reference
 @njit(**KERNEL)
 def lmpc_solve_step(h, t, v_prev, rhs, V):
@@ -609,7 +632,7 @@ def lmpc_solve_step(h, t, v_prev, rhs, V):
     solve_ns = monotonic_ns() - t0
     if flags != 0:
         return flags
-    if lmpc_branch0_done(h):
+    if _branch0_done(p):
         b1 = p.b1
         m1 = b1.shape[0]
         t0 = monotonic_ns()
@@ -619,8 +642,8 @@ def lmpc_solve_step(h, t, v_prev, rhs, V):
         solve_ns += monotonic_ns() - t0
         if flags != 0:
             return flags
-        lmpc_branch1_done(h)
-    lmpc_finish_step(h, t, v_prev, rhs, V, solve_ns * 1e-9)
+        _branch1_done(p)
+    _finish_step(p, t, v_prev, rhs, V, solve_ns * 1e-9)
     return 0
 
 
