@@ -422,9 +422,10 @@ def test_row_support_covers_the_assembled_rows_and_changes_nothing(s2_qp_sequenc
 
 @pytest.mark.parametrize("over", [{}, {"eps_L": 10.0}, {"eps_L": 10.0, "rate_rows": False}, {"lyapunov": False}])
 def test_compiled_step_is_the_python_reference_path_bit_for_bit(over):
-    """:func:`lmpc_solve_step` (the compiled step) against :meth:`LMPC._solve_step` through the solver's Python
-    wrapper (``record_qps``): the same v, record (but the solve time), warm start and branch on a closed
-    loop of the linear model with every branch taken (a Lyapunov margin the box cannot always meet)."""
+    """:func:`lmpc_solve_step` (the compiled step) against the Python path :meth:`LMPC._solve_chain`
+    (``record_qps``: the QPs through the solver's Python wrapper, its answers written into the handle, then
+    the same compiled chain kernels): the same v, record (but the solve time), warm start and branch on a
+    closed loop of the linear model with every branch taken (a Lyapunov margin the box cannot always meet)."""
     fast, cfg = _linear_lmpc(**over)
     ref, _ = _linear_lmpc(**over)
     ref.record_qps = True
@@ -458,3 +459,61 @@ def test_compiled_step_is_the_python_reference_path_bit_for_bit(over):
             v = vf
     if over.get("eps_L"):
         assert branches >= ({0, 1, 2} if cfg.rate_rows else {0, 2})
+
+
+@pytest.mark.parametrize("backend", ["daqp", "quadprog"])
+@pytest.mark.parametrize("rate_rows", [True, False])
+def test_another_backend_runs_the_one_fallback_chain(backend, rate_rows):
+    """Another QP backend solves the QPs in Python and the compiled chain kernels do the rest
+    (:meth:`LMPC._solve_chain`): on a linear closed loop that takes every branch (a Lyapunov margin the box
+    cannot always meet), each step's recorded QPs are branch 0 then branch 1 exactly when branch 0 was not
+    optimal and the layout has rate rows; the record holds the last QP's own status string, the summed
+    iterations and the accepted rows; ``v`` is ``v_prev + dv_0`` of the accepted solution (the same
+    addition) or ``v_aux,sat``; each warm start passed to the backend is the last accepted solution shifted
+    one move (cold after branch 2), branch 1's its rows mapped to the reduced QP."""
+    pytest.importorskip(backend)
+    lm, cfg = _linear_lmpc(eps_L=10.0, rate_rows=rate_rows, qp_backend=backend)
+    assert not lm.compiled
+    lm.record_qps = True
+    lay = lm.layout
+    keep1 = lay.keep_branch1
+    full_to_1 = np.full(lay.n_rows, -1)
+    full_to_1[keep1] = np.arange(keep1.size)
+    rng = np.random.default_rng(5)
+    branches = set()
+    for trial in range(3):
+        z = np.concatenate([rng.uniform(-0.5, 0.5, 3), rng.uniform(-0.3, 0.3, 3)]) * (10.0 ** -trial)
+        v = np.zeros(3)
+        lm.reset()
+        expect_warm = None  # (x, rows) the next branch 0 must start from
+        for k in range(30):
+            E = rng.normal(0.0, 0.05, 3)
+            D = np.eye(3) + rng.normal(0.0, 0.02, (3, 3))
+            aux = lm.build(z, v, v, E, D)[3]
+            n0 = len(lm.records)
+            v_new, rec = lm.step(z, v, v, E, D, t=0.1 * k)
+            qs = lm.records[n0:]
+            assert [q.branch for q in qs] == ([0, 1] if qs[0].status != "optimal" and rate_rows else [0])
+            if expect_warm is None:
+                assert all(q.warm_x is None and q.warm_active is None for q in qs)
+            else:
+                mapped = [expect_warm[1], full_to_1[expect_warm[1]][full_to_1[expect_warm[1]] >= 0]]
+                for q in qs:
+                    np.testing.assert_array_equal(q.warm_x, expect_warm[0])
+                    np.testing.assert_array_equal(q.warm_active, mapped[q.branch])
+            last = qs[-1]
+            assert rec.status == last.status and rec.iterations == sum(q.iterations for q in qs)
+            if last.status == "optimal":
+                rows = last.active if last.branch == 0 else keep1[last.active]
+                assert rec.branch == last.branch and rec.active_set_size == rows.size
+                np.testing.assert_array_equal(v_new, v + last.x[:3])
+                sh = lay.shift[rows]
+                expect_warm = (np.concatenate([last.x[3:], np.zeros(3)]), np.sort(sh[sh >= 0]))
+            else:
+                assert rec.branch == 2 and rec.active_set_size == 0 and lm.warm_start is None
+                np.testing.assert_array_equal(v_new, aux.v_aux_sat)
+                expect_warm = None
+            branches.add(rec.branch)
+            z = lm.A_d @ z + lm.B_d @ v_new
+            v = v_new
+    assert branches == ({0, 1, 2} if rate_rows else {0, 2})

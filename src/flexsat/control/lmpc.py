@@ -73,9 +73,16 @@ the certified active-set solve of :class:`~flexsat.qp.active_set.ActiveSetSolver
 cold re-solve and refinement, the fallback chain, the Lyapunov-activity test, the warm-start
 shift and the record, on the buffers of one :class:`LMPCRun` handle); :meth:`LMPC.step_at_state`
 (the controller's update) and the closed loop's compiled periods (:mod:`flexsat.fused`) call
-the same kernel. With ``record_qps`` or another QP backend the step runs the Python path
-:meth:`LMPC._solve_step` through :attr:`LMPC.solver` (the same numbers with the own solver,
-``tests/test_lmpc.py``).
+the same kernel. The fallback chain has one implementation, three compiled steps on the handle
+(:func:`lmpc_branch0_done`: accept branch 0 or prepare branch 1; :func:`lmpc_branch1_done`: accept
+branch 1 or fall to branch 2; :func:`lmpc_finish_step`: ``v``, the warm-start shift, the
+Lyapunov-activity test and the record), which :func:`lmpc_solve_step` runs around its certified
+solves. With ``record_qps`` or another QP backend the QPs are solved in Python through
+:attr:`LMPC.solver` (:meth:`LMPC._solve_chain`: recorded there, the backend's status string kept for
+the record), each answer written into the handle's arrays, and the same three steps run on it; the
+warm start lives only in the handle's arrays (the backends' :class:`~flexsat.qp.WarmStart` is built
+from them). The own solver through its Python wrapper gives the compiled step's numbers bit for bit
+(``tests/test_lmpc.py``).
 """
 
 from __future__ import annotations
@@ -124,6 +131,9 @@ __all__ = [
     "QPRecord",
     "LMPC",
     "LMPCRun",
+    "lmpc_branch0_done",
+    "lmpc_branch1_done",
+    "lmpc_finish_step",
     "lmpc_solve_step",
     "lmpc_step_at_state",
 ]
@@ -394,7 +404,7 @@ def assemble_qp_at_state(qp, lyap, data, model, sigma, omega, eta, eta_dot, h_w,
 
 class LMPCRun(NamedTuple):
     """Everything the MPC step's compiled kernels (:func:`lmpc_solve_step`, :func:`lmpc_step_at_state` and the
-    fallback chain's :func:`lmpc_branch0_done`, :func:`lmpc_branch1_done`, :func:`lmpc_finish_step`) read and
+    fallback chain's steps :func:`lmpc_branch0_done`, :func:`lmpc_branch1_done`, :func:`lmpc_finish_step`) read and
     write, passed as one :class:`~flexsat.handles.RunHandle` (built by :class:`LMPC`; the arrays are its own).
 
     qp, lyap, data : :class:`~flexsat.control.mpc_core.QPBuffers`, :class:`LyapunovBuffers`, :class:`LMPCData`.
@@ -605,10 +615,11 @@ def lmpc_solve_step(h, t, v_prev, rhs, V):
 
     The certified solve (:func:`~flexsat.qp.active_set.certified_solve` on the handle's workspace) of branch 0,
     the full QP, warm from the shifted solution and active set of the last step (or cold); then the chain's
-    kernels, the one implementation that the Python path of another backend or ``record_qps``
-    (:meth:`LMPC._solve_chain`) runs too: :func:`lmpc_branch0_done` (accept, or prepare branch 1: the QP without
-    the rate rows of move 0, warm-started with the same point and the mapped rows), the certified solve of
-    branch 1 and :func:`lmpc_branch1_done` (accept, or branch 2), and :func:`lmpc_finish_step` (``p.v`` =
+    steps, the one implementation that the Python path of another backend or ``record_qps``
+    (:meth:`LMPC._solve_chain`) runs too (through :func:`lmpc_branch0_done`, :func:`lmpc_branch1_done`,
+    :func:`lmpc_finish_step`; here on the payload directly): :func:`_branch0_done` (accept, or prepare branch 1:
+    the QP without the rate rows of move 0, warm-started with the same point and the mapped rows), the certified
+    solve of branch 1 and :func:`_branch1_done` (accept, or branch 2), and :func:`_finish_step` (``p.v`` =
     ``v_prev + dv_0`` or ``v_aux,sat`` with the warm start dropped, the warm start, the Lyapunov-activity test,
     the record ``p.rec``; the solve time is the ``CLOCK_MONOTONIC`` time of the certified solves, the
     branch-1 copy of the rows excluded). ``v_aux,sat`` and the Lyapunov row ``a`` are read from ``lyap``.
