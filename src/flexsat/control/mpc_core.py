@@ -303,7 +303,8 @@ class CondensedMPC:
     the QP records.
 
     Subclasses (:class:`~flexsat.control.lmpc.LMPC`, :class:`~flexsat.control.baseline_smc.KinematicMPC`)
-    assemble :attr:`qp` in their compiled kernels and call :meth:`_solve` and :meth:`_accept`.
+    assemble :attr:`qp` in their compiled kernels; their Python paths solve through :meth:`_solve` (the LMPC's
+    compiled chain kernels then shift the warm start in its arrays; the kinematic MPC calls :meth:`_accept`).
     """
 
     def __init__(self, H: np.ndarray, K_z: np.ndarray, K_v: np.ndarray, layout: ConstraintLayout, qp_backend: str,
