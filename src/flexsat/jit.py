@@ -35,7 +35,7 @@ import logging
 from functools import lru_cache
 from pathlib import Path
 
-__all__ = ["PACKAGE_DIR", "ERROR_MODEL", "KERNEL", "HELPER", "BORROW", "by_reference", "import_closure",
+__all__ = ["PACKAGE_DIR", "ERROR_MODEL", "KERNEL", "HELPER", "BORROW", "BORROW_HELPER", "by_reference", "import_closure",
            "closure_stamp", "install", "install_when_numba_loads", "installed"]
 
 # ------------------------------------------------------------------------------------------------
@@ -54,6 +54,9 @@ HELPER = dict(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True, error_
 #: reference counting (its private ``_nrt=False`` option, which numba uses for its own hot helpers); every array it
 #: touches is borrowed from the caller for the call, and numba refuses to compile an allocation in it.
 BORROW = dict(KERNEL, _nrt=False)
+#: A helper that borrows its arrays (as :data:`BORROW`) and is called from kernels only (as :data:`HELPER`): the steps
+#: of the MPC's fallback chain, which read a handle's payload once per MPC step (no reference counts to keep).
+BORROW_HELPER = dict(HELPER, _nrt=False)
 
 log = logging.getLogger(__name__)
 

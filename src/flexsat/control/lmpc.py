@@ -110,7 +110,7 @@ from flexsat.control.mpc_core import (
     shift_warm_start_into,
 )
 from flexsat.handles import make_handle
-from flexsat.jit import HELPER, KERNEL, by_reference
+from flexsat.jit import BORROW_HELPER, KERNEL, by_reference
 from flexsat.params import ControllerConfig, ParameterError
 from flexsat.qp import WarmStart
 from flexsat.qp.active_set import INFO_SIZE, STATUS_CODES, ActiveSetSolver, _raise_input_flags, certified_solve
@@ -468,15 +468,7 @@ REC_SIZE = len(MPC_RECORD_FIELDS)
 CHAIN_BRANCH, CHAIN_ACCEPTED, CHAIN_N_ACTIVE, CHAIN_ITERATIONS, CHAIN_Q1 = 0, 1, 2, 3, 4
 CHAIN_SIZE = 5
 
-#: The chain's steps (:func:`_branch0_done`, :func:`_branch1_done`, :func:`_finish_step`): helpers called from
-#: kernels, compiled without reference counting (numba's private ``_nrt=False``, as
-#: :data:`flexsat.jit.BORROW`): they allocate nothing and only borrow the caller's payload, and passing the
-#: payload to a reference-counted helper costs the MPC step about 0.5 us in increments and decrements of
-#: its arrays.
-_CHAIN = dict(HELPER, _nrt=False)
-
-
-@njit(**_CHAIN)
+@njit(**BORROW_HELPER)  # (passing the payload to a reference-counted helper: +0.5 us per MPC step)
 def _branch0_done(p):
     """The fallback chain (docs/model.md §4.6) after branch 0, the full QP, was solved into the
     :class:`LMPCRun` ``p`` (``x``, ``active`` and ``info``'s status code, iterations and rows, by the certified
@@ -525,7 +517,7 @@ def _branch0_done(p):
     return True
 
 
-@njit(**_CHAIN)
+@njit(**BORROW_HELPER)
 def _branch1_done(p):
     """The fallback chain after branch 1 (the QP ``A1``, ``b1`` of :func:`_branch0_done`) was solved into
     ``p`` (as branch 0): its iterations are added; optimal, its rows mapped back to the full QP's
@@ -542,7 +534,7 @@ def _branch1_done(p):
         ch[CHAIN_N_ACTIVE] = nact
 
 
-@njit(**_CHAIN)
+@njit(**BORROW_HELPER)
 def _finish_step(p, t, v_prev, rhs, V, solve_time):
     """The end of the step on ``p`` after the chain's last solve: ``v = v_prev + dv_0`` of the accepted solution
     and the warm start of the next step (the solution and its rows shifted one move,
