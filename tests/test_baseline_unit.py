@@ -339,3 +339,32 @@ def test_row_supports_cover_the_kinematic_qp_rows():
         assert_iterations_close(sparse.iterations, dense.iterations, "supports vs dense")
         assert_iterations_close(sparse.iterations, q.iterations, "re-solve vs recorded")
         assert_close_to_signal(sparse.x, dense.x, PATH_RTOL, "supports vs dense", floor=1.0)
+
+
+def test_kinematic_mpc_one_step_end_for_the_compiled_and_the_python_path():
+    """The outer step ends in one kernel (``_kinematic_finish``) whether the QP was solved compiled
+    (:func:`~flexsat.control.baseline_smc.kinematic_step`) or in Python (:meth:`KinematicMPC.step`): the same
+    command, warm start and counts on every step, and on a failed solve the previous command clipped to
+    ``omega_max`` with the warm start dropped."""
+    scn = _baseline_scenario("S4")
+    a = BaselineController.from_scenario(scn).mpc  # its step() solves in Python
+    b = BaselineController.from_scenario(scn).mpc  # kinematic_step on its handle
+    rng = np.random.default_rng(3)
+    wd_a = wd_b = np.zeros(3)
+    for k in range(40):
+        sigma = np.ascontiguousarray(0.3 * rng.standard_normal(3) / (1 + k))
+        wd_a, w0, status, its, nact, branch, _ = a.step(sigma, wd_a)
+        assert bsmc.kinematic_step(b.handle, sigma, np.ascontiguousarray(wd_b)) == 0
+        wd_b = b.handle.payload.omega_d.copy()
+        assert status == "optimal" and branch == 0
+        np.testing.assert_array_equal(wd_a, wd_b)
+        assert a.warm_start is not None and b.warm_start is not None
+        np.testing.assert_array_equal(a.warm_start.x, b.warm_start.x)
+        np.testing.assert_array_equal(a.warm_start.active, b.warm_start.active)
+    failed = SimpleNamespace(status="infeasible", x=None, active=np.zeros(0, dtype=np.int64), iterations=7, lam=None)
+    a.solver.solve = lambda *args, **kw: failed
+    big = np.array([10.0, -10.0, 0.01])
+    wd, w0, status, its, nact, branch, _ = a.step(np.array([0.1, 0.0, 0.0]), big)
+    np.testing.assert_array_equal(wd, np.clip(big, -a.omega_max, a.omega_max))
+    assert (status, its, nact, branch) == ("infeasible", 7, 0, 2)
+    assert a.warm_start is None

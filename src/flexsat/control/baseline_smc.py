@@ -117,7 +117,7 @@ from flexsat.control.mpc_core import (
 )
 from flexsat.dynamics.model import nonlinear_term
 from flexsat.handles import make_handle
-from flexsat.jit import KERNEL, by_reference
+from flexsat.jit import HELPER, KERNEL, by_reference
 from flexsat.qp.active_set import INFO_SIZE, STATUS_CODES, ActiveSetSolver, _raise_input_flags, certified_solve
 from flexsat.qp.timing import monotonic_ns
 from flexsat.params import BaselineConfig, ControllerConfig, ParameterError, Piezo, Spacecraft, Wheels
@@ -403,6 +403,17 @@ def kinematic_step(h, sigma, omega_d_prev):
     p.solve_ns[0] = monotonic_ns() - t0
     if flags != 0:
         return flags
+    _kinematic_finish(p, Ginv, w_prev, omega_d_prev)
+    return 0
+
+
+@njit(**HELPER)
+def _kinematic_finish(p, Ginv, w_prev, omega_d_prev):
+    """The end of an outer step after its QP (solved compiled, or in Python and written into the payload ``p`` by
+    :meth:`KinematicMPC.step`: ``x``, ``active``, ``info[0]`` the status code, ``info[2]`` the active rows): on
+    "optimal" ``omega_d = G(sigma)^-1 (w_prev + dw_0)`` and the warm start shifted; otherwise ``omega_d`` the previous
+    command clipped to ``omega_max`` and the warm start dropped. The one implementation of both paths."""
+    wn = p.warm_n
     wd = p.omega_d
     if p.info[0] == 0.0:
         x = p.x
@@ -414,14 +425,20 @@ def kinematic_step(h, sigma, omega_d_prev):
         wn[1] = 1
         wn[2] = q
         wn[3] = 1
-        od = Ginv @ w0  # (numpy's product in the Python path: the same BLAS dgemv)
+        od = Ginv @ w0
         for k in range(3):
             wd[k] = od[k]
     else:
         wn[0] = 0
         for k in range(3):
             wd[k] = min(max(omega_d_prev[k], -p.omega_max), p.omega_max)
-    return 0
+
+
+@njit(**KERNEL)
+def kinematic_finish(h, Ginv, w_prev, omega_d_prev):
+    """:func:`_kinematic_finish` on the :class:`KinematicRun` handle ``h`` (the Python path of
+    :meth:`KinematicMPC.step`, after another backend's or a recorded solve)."""
+    _kinematic_finish(h.payload, Ginv, w_prev, omega_d_prev)
 
 
 class KinematicMPC(CondensedMPC, ResolvedKernels):
@@ -482,7 +499,9 @@ class KinematicMPC(CondensedMPC, ResolvedKernels):
         """The assembly's entry point (:func:`~flexsat.control.base.resolve_kernel`) and the handle of the compiled
         step (:class:`KinematicRun`; a handle does not pickle, so it is rebuilt here)."""
         self._k_assemble = resolve_kernel(assemble_kinematic_qp, self.qp, self.data, np.zeros(3), np.zeros(3))
-        self._k_handle = make_handle(self._make_run())
+        self._run = self._make_run()
+        self._k_handle = make_handle(self._run)
+        self._k_finish = None
 
     def _make_run(self) -> KinematicRun:
         """The :class:`KinematicRun` on this MPC's buffers and its solver's data (another backend's MPC gets an own
@@ -494,7 +513,7 @@ class KinematicMPC(CondensedMPC, ResolvedKernels):
         return KinematicRun(
             qp=self.qp, data=self.data, Hdata=sv._Hdata, params=sv._params,
             max_iter=-1 if sv.max_iter is None else int(sv.max_iter), fw=sv._fw, fm=sv._fm, iw=sv._iw,
-            x0_none=np.zeros(n), x=np.zeros(n), lam=np.zeros(m), active=np.zeros(n, dtype=np.int64),
+            x0_none=np.zeros(n), x=np.zeros(n), lam=np.zeros(m), active=np.zeros(max(n, m), dtype=np.int64),
             info=np.zeros(INFO_SIZE), x_ref=np.zeros(n), w_ref=np.zeros(n, dtype=np.int64),
             row_support=np.ascontiguousarray(self._row_support, dtype=np.int64),
             shift=np.ascontiguousarray(self._shift, dtype=np.int64), warm_x=self._warm_x, warm_act=self._warm_act,
@@ -523,14 +542,23 @@ class KinematicMPC(CondensedMPC, ResolvedKernels):
             raise ValueError("KinematicMPC.step: sigma and omega_d_prev must have shape (3,)")
         Ginv, w_prev = self._k_assemble(self.qp, self.data, sigma, wd_prev)
         sol, solve_time = self._solve(t, 0, self.qp.f, self.qp.A, self.qp.b, self._warm, self._row_support)
-        if sol.status == "optimal":
-            x = np.asarray(sol.x, dtype=float)
-            w0 = w_prev + x[0:3]
-            self._accept(x, np.asarray(sol.active, dtype=np.int64))
-            omega_d = Ginv @ w0
-            return omega_d, w0, sol.status, int(sol.iterations), int(len(sol.active)), 0, solve_time
-        self._warm = None
-        omega_d = np.clip(wd_prev, -self.omega_max, self.omega_max)
+        # the answer into the handle, then the compiled end of the step (kinematic_finish, as kinematic_step)
+        p = self._run
+        ok = sol.status == "optimal"
+        p.info[0] = 0.0 if ok else 1.0
+        nact = 0
+        if ok:
+            p.x[:] = np.asarray(sol.x, dtype=float)
+            act = np.asarray(sol.active, dtype=np.int64).reshape(-1)
+            nact = act.size
+            p.active[:nact] = act
+        p.info[2] = nact
+        if self._k_finish is None:
+            self._k_finish = resolve_kernel(kinematic_finish, self._k_handle, Ginv, w_prev, wd_prev)
+        self._k_finish(self._k_handle, Ginv, w_prev, wd_prev)
+        omega_d = p.omega_d.copy()
+        if ok:
+            return omega_d, w_prev + p.x[0:3], sol.status, int(sol.iterations), nact, 0, solve_time
         return omega_d, mrp_G(sigma) @ omega_d, sol.status, int(sol.iterations), 0, 2, solve_time
 
 
