@@ -464,8 +464,18 @@ def test_first_run_notice_gives_a_figure_only_for_a_cold_cache_and_the_measured_
     assert cli.compile_notice(True, None).endswith(f"about {COLD_COMPILE_S:.0f} s")
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
     assert cli.measured_compile_s() is None
+    from flexsat import kernels
+
     monkeypatch.setattr(cli._CompileTimer, "cold", True)
     monkeypatch.setattr(cli._CompileTimer, "total", 97.4)
+    monkeypatch.setattr(kernels._Ahead, "total_s", 0.0)  # (no two-process compilation in this process)
     cli.record_compile_time()
     assert cli.measured_compile_s() == 97.4
+    monkeypatch.setattr(cli._CompileTimer, "total", 2.5)  # a cold run compiled mostly in two processes: both counted
+    monkeypatch.setattr(kernels._Ahead, "total_s", 15.0)
+    cli.record_compile_time()
+    assert cli.measured_compile_s() == 17.5
+    monkeypatch.setattr(cli._CompileTimer, "total", 97.4)
+    monkeypatch.setattr(kernels._Ahead, "total_s", 0.0)
+    cli.record_compile_time()
     assert cli.compile_notice(True, cli.measured_compile_s()).endswith("about 97 s")
