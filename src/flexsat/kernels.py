@@ -57,11 +57,12 @@ KEY_KERNELS = (
 REPRODUCE_SCENARIOS = ("S0", "S1", "S2", "S3a", "S3b", "S4")
 
 #: Seconds of a cold compilation, as the first-run notice announces it before this machine has measured one (the
-#: CLI then says the figure it measured at its last cold compile): the first closed loop of a fresh install (S2, the
-#: hybrid with DC-motor wheels) compiled in 46 s of CPU, 47 to 63 s wall, on the project's 2-core AMD EPYC
-#: (``python -m benchmarks.compile_profile --scenarios S2``, which splits it by kernel); ``flexsat warmup``, every
-#: kernel of ``flexsat reproduce`` and the loop on estimates, about 100 s of CPU. More when other work shares the cores.
-COLD_COMPILE_S = 60
+#: CLI then says the figure it measured at its last cold compile): the first ``flexsat simulate S2`` of a fresh
+#: install (the hybrid with DC-motor wheels) took 25 s wall on the project's 2-core AMD EPYC, its kernels compiled in
+#: two processes (39 s of CPU in both; 35 s wall in one process); ``flexsat warmup``, every kernel of
+#: ``flexsat reproduce`` and the loop on estimates, 55 s wall (``python -m benchmarks.run --only closed_loop``, the
+#: "CLI on an empty kernel cache" lines). More when other work shares the cores.
+COLD_COMPILE_S = 30
 
 
 def _kernel_lineno(path: Path, name: str) -> int | None:
@@ -187,8 +188,8 @@ def warmup_scenarios(t_final: float = 0.05, scenarios=None) -> dict:
     Default (``scenarios`` None): the runs of ``flexsat reproduce``: the paper's scenarios S0, S1, S2, S3a, S3b, S4
     with the hybrid controller, S2 with the ESO off and S4 with the ref[17]-style baseline, plus S2 with the
     ideal actuator at 10 ms (``reproduce --quick``) and that case on estimates (modelled sensors,
-    ``navigation.mode = "estimated"``), and every other built-in scenario whose plant has the same features as
-    one of these (S2_planned, S2_shaped, slew_sequence: their guidance). The built-ins with other plant
+    ``navigation.mode = "estimated"``), and every other built-in scenario whose loop is of the same type as one of
+    these (plant features, navigation, FDIR: S2_planned, S2_shaped, slew_sequence, for their guidance). The built-ins with other plant
     features (the environment, friction, a speed limit, the imbalance: docs/model.md §2.11) are each a plant
     type of its own and a compilation of its own: they are compiled on their first run, or here when named. ``scenarios``: names
     of built-in scenarios to run instead (each with the controller of its file)."""
@@ -214,10 +215,10 @@ def warmup_scenarios(t_final: float = 0.05, scenarios=None) -> dict:
     from flexsat.config import builtin_names
     from flexsat.dynamics.plant import Plant
 
-    types = {_plant_type(Plant.from_scenario(scn)) for scn in out.values()}
+    types = {_loop_type(scn) for scn in out.values()}
     for name in builtin_names():
         scn = load_builtin(name)
-        if name not in out and _plant_type(Plant.from_scenario(scn)) in types:
+        if name not in out and _loop_type(scn) in types:
             out[name] = short(scn, kind="hybrid")
     return out
 
@@ -225,6 +226,15 @@ def warmup_scenarios(t_final: float = 0.05, scenarios=None) -> dict:
 def _plant_type(plant) -> tuple:
     """The plant's feature slots (each combination is a compiled plant type of its own, docs/model.md §2.11)."""
     return tuple(sorted(plant.model.features()))
+
+
+def _loop_type(scn) -> tuple:
+    """What makes a closed loop's kernels types of their own besides the controller: the plant's features, the
+    navigation and its sensor faults and tests (docs/fdir.md §6), the wheel FDIR step (docs/fdir.md §2)."""
+    from flexsat.dynamics.plant import Plant
+
+    return (_plant_type(Plant.from_scenario(scn)), scn.navigation.mode, scn.sensor_faults.any,
+            bool(scn.sensor_fdir.enabled), bool(scn.fdir.enabled))
 
 
 def warm_up(t_final: float = 0.05, scenarios=None) -> dict:
@@ -351,9 +361,9 @@ def compile_ahead(scenarios, jobs: int | None = None) -> dict | None:
             except Exception as exc:  # the run itself reports what is wrong with the controller, in its own words
                 log.debug("compiling the controller of %s ahead failed (%s)", scn.name, exc)
         times["controller_s"] = time.perf_counter() - t1
-        # then the plants the helper has not come to: it goes forward, this process backward, the runs on
-        # estimates first (the navigation's kernels are the largest share of a plant's)
-        for scn in sorted(reversed(scns), key=lambda s: s.navigation.mode != "estimated"):
+        # then the plants the helper has not come to: it goes forward (the runs on estimates first, the
+        # navigation's kernels are the largest share of a plant's), this process backward
+        for scn in reversed(_plant_order(scns)):
             if helper.poll() is not None:
                 break
             try:
@@ -401,6 +411,16 @@ def _compile_controller(scenario) -> None:
     controller.update(0.0, meas)
 
 
+def _plant_order(scns) -> list:
+    """The plants to compile, one scenario per loop type (:func:`_loop_type`; the others load its kernels), in the
+    helper's order (this process goes the other way): the runs on estimates first, the navigation's kernels being
+    the largest share of a plant's, then as given."""
+    first = {}
+    for scn in scns:
+        first.setdefault(_loop_type(scn), scn)
+    return sorted(first.values(), key=lambda s: s.navigation.mode != "estimated")
+
+
 def _open_loop(scn) -> None:
     """``scn`` open loop (``controller.kind = "none"``) for three controller periods: its plant's kernels."""
     from flexsat.sim import simulate
@@ -417,7 +437,7 @@ def _compile_plants(texts: list[str]) -> None:
     from flexsat.sim import simulate
 
     scns = [loads_scenario(text, source="<compile helper>") for text in texts]
-    for scn in scns:
+    for scn in _plant_order(scns):
         _open_loop(scn)
     for scn in reversed(scns):
         simulate(scn.with_(**{"sim.t_final": 3 * scn.controller.dt_c}))

@@ -40,7 +40,7 @@ from numba import njit
 from flexsat.attitude import dcm_to_mrp, mrp_switch, mrp_to_dcm
 from flexsat.guidance.tracking import mrp_set_switched, tracking_error_into
 from flexsat.handles import make_handle
-from flexsat.jit import KERNEL
+from flexsat.jit import KERNEL, by_reference
 from flexsat.navigation.mekf import MEKFTuning, measurement_covariance, mekf_propagate, mekf_update
 from flexsat.navigation.modal_observer import modal_model, modal_step
 from flexsat.navigation.sensor_faults import (
@@ -84,6 +84,7 @@ CHUNK = 4096
 MSG_GYRO_NEW, MSG_GYRO, MSG_ST_NEW, MSG_ST, MSG_STRAIN, MSG_TACH = 0, 1, 4, 5, 14, 17
 
 
+@by_reference
 @njit(**KERNEL)
 def sensors_step(k, y, ml, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, cnt, n_g, n_st, n_lat, dt_c,
                  models, msg, faults=None):
@@ -137,6 +138,7 @@ def sensors_step(k, y, ml, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, cnt,
     return full
 
 
+@by_reference
 @njit(**KERNEL)
 def nav_step(k, u_prev, k_ref, y_prev, y, log_row, msg, C, beta, P, om_held, dt_g, tun, xm, Pm, gain, steady, mm, I_w,
              G, ml, ref, nis, R, sfd=None):
@@ -271,6 +273,7 @@ class NavigationRun(NamedTuple):
     sfd: object = None
 
 
+@by_reference
 @njit(**KERNEL)
 def navigation_step(k, y, u_prev, k_ref, y_prev, y_est, log_row, run):
     """:func:`sensors_step` then :func:`nav_step` in one compiled call (the loop's per-update entry);
