@@ -1,7 +1,8 @@
 """The sensor FDIR's must-show (docs/fdir.md §6.4): the pointing error of ``S2_gyro_fail`` (gyro x dead) and
 ``S2_st_frozen`` (star tracker frozen), each with the sensor FDIR, without it and without the fault::
 
-    python examples/sensor_fdir_comparison.py
+    python examples/sensor_fdir_comparison.py            # both scenarios, 60 s each
+    python examples/sensor_fdir_comparison.py --quick    # S2_gyro_fail only, 45 s (the test suite's run)
 """
 
 from __future__ import annotations
@@ -40,6 +41,11 @@ def sensor_fdir_comparison(name: str, times=(4.9, 30.0, 40.0, 60.0), t_final: fl
 
 
 if __name__ == "__main__":
-    for name in ("S2_gyro_fail", "S2_st_frozen"):
-        print(sensor_fdir_comparison(name))
-        print()
+    import sys
+
+    if "--quick" in sys.argv[1:]:
+        print(sensor_fdir_comparison("S2_gyro_fail", times=(4.9, 30.0, 40.0), t_final=45.0))
+    else:
+        for name in ("S2_gyro_fail", "S2_st_frozen"):
+            print(sensor_fdir_comparison(name))
+            print()
