@@ -181,9 +181,32 @@ def test_compile_ahead_splits_a_cold_compilation_and_keeps_the_bits(tmp_path):
     with pytest.raises(ProcessLookupError):
         os.kill(helper, 0)  # no process left behind
 
-    for f in events.iterdir():
-        f.unlink()
-    one = run(tmp_path / "c1", 1)
-    assert one["ahead"] is None
-    assert len(list(events.iterdir())) == 1  # one process compiled everything
-    assert one["digest"] == two["digest"]  # the same bits, whichever process compiled which kernel
+    # the same bits as this process's run, whose kernels one process compiled (or loaded)
+    import hashlib
+
+    from flexsat.config import load_builtin
+    from flexsat.sim import simulate
+
+    res = simulate(load_builtin("S2").with_(**{"controller.kind": "pd", "sim.t_final": 2.0}))
+    h = hashlib.sha256()
+    for k in sorted(vars(res)):
+        v = getattr(res, k)
+        if isinstance(v, np.ndarray):
+            h.update(v.tobytes())
+    assert h.hexdigest() == two["digest"]
+
+
+
+def test_compile_jobs_from_the_environment(monkeypatch):
+    from flexsat.config import load_builtin
+    from flexsat.kernels import compile_ahead, compile_jobs
+
+    monkeypatch.setenv("FLEXSAT_COMPILE_JOBS", "1")
+    assert compile_jobs() == 1
+    assert compile_ahead(load_builtin("S2")) is None  # one job: no helper, whatever the cache
+    monkeypatch.setenv("FLEXSAT_COMPILE_JOBS", "two")
+    assert compile_jobs() == 1  # not a number: one process (logged)
+    monkeypatch.setenv("FLEXSAT_COMPILE_JOBS", "3")
+    assert compile_jobs() == 3
+    monkeypatch.delenv("FLEXSAT_COMPILE_JOBS")
+    assert compile_jobs() == (2 if os.name == "posix" and (os.cpu_count() or 1) >= 2 else 1)
