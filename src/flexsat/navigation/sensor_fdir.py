@@ -51,7 +51,7 @@ from numba import njit
 from numba.core import types
 from numba.extending import overload
 
-from flexsat.jit import KERNEL
+from flexsat.jit import HELPER, KERNEL
 from flexsat.navigation.sensors import dcm_small_angle, rotation_dcm
 from flexsat.navigation.small import mm, mm_bt
 
@@ -241,6 +241,31 @@ def _exclude_axis(f, i, rate, om_held, beta, P, dt_guess):
     P[i, i] += (jump * dt_guess) ** 2
 
 
+
+@njit(**HELPER)
+def _block_sums(vals, ref, s1, s2, n):
+    """Add the sample ``vals`` (3,) to the sums of a variance block (the stale-output tests 1 and 5): at a block's
+    first sample (``n = 0``) the sample becomes the reference ``ref`` and the sums restart; the sums are of the
+    deviations from ``ref``, ``s1 = sum x``, ``s2 = sum x^2`` (shifted sums, exact for a constant signal). Returns
+    the block's sample count."""
+    for i in range(3):
+        x = vals[i] - ref[i] if n > 0 else 0.0
+        if n == 0:
+            ref[i] = vals[i]
+            s1[i] = 0.0
+            s2[i] = 0.0
+        s1[i] += x
+        s2[i] += x * x
+    return n + 1
+
+
+@njit(**HELPER)
+def _block_variance(s1, s2, n, scale):
+    """The block's sum of squared deviations from its mean, ``s2 - s1^2 / n``, over the noise variance ``scale^2``
+    (chi-square with ``n - 1`` degrees in health)."""
+    return (s2 - s1 * s1 / n) / (scale * scale)
+
+
 @njit(**KERNEL)
 def _gyro_on(f, k, om, om_held, beta, P, Om, psi):
     t = k * f.dt_c
@@ -288,22 +313,13 @@ def _gyro_on(f, k, om, om_held, beta, P, Om, psi):
         if f.excl[i] == 1.0:
             om[i] = om_held[i] + dw[i]
     # test 1: the variance of each monitored axis over a block
-    n = int(f.st[0])
-    for i in range(3):
-        x = om[i] - f.g_ref[i] if n > 0 else 0.0
-        if n == 0:
-            f.g_ref[i] = om[i]
-            f.g_s1[i] = 0.0
-            f.g_s2[i] = 0.0
-        f.g_s1[i] += x
-        f.g_s2[i] += x * x
-    n += 1
+    n = _block_sums(om, f.g_ref, f.g_s1, f.g_s2, int(f.st[0]))
     if n >= f.n_g:
         if f.g_test:
             for i in range(3):
                 if f.excl[i] != 0.0:
                     continue
-                v = (f.g_s2[i] - f.g_s1[i] * f.g_s1[i] / n) / (f.s_w * f.s_w)
+                v = _block_variance(f.g_s1[i], f.g_s2[i], n, f.s_w)
                 ratio = f.c_g / v if v > 0.0 else math.inf
                 if ratio >= 1.0:
                     if _isolate(f, t, float(i), 1.0):
@@ -480,21 +496,12 @@ def _ol_no_star(f, k):
 @njit(**KERNEL)
 def _strain_on(f, k, y, mm_R, steady):
     t = k * f.dt_c
-    n = int(f.st[6])
-    for i in range(3):
-        x = y[i] - f.s_ref[i] if n > 0 else 0.0
-        if n == 0:
-            f.s_ref[i] = y[i]
-            f.s_s1[i] = 0.0
-            f.s_s2[i] = 0.0
-        f.s_s1[i] += x
-        f.s_s2[i] += x * x
-    n += 1
+    n = _block_sums(y, f.s_ref, f.s_s1, f.s_s2, int(f.st[6]))
     if n >= f.n_s:
         for i in range(3):
             if f.excl[4 + i] != 0.0:
                 continue
-            v = (f.s_s2[i] - f.s_s1[i] * f.s_s1[i] / n) / (f.s_s * f.s_s)
+            v = _block_variance(f.s_s1[i], f.s_s2[i], n, f.s_s)
             ratio = f.c_s / v if v > 0.0 else math.inf
             if ratio >= 1.0:
                 if _isolate(f, t, float(4 + i), 5.0):
