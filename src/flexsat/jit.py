@@ -32,6 +32,8 @@ import hashlib
 import importlib
 import re
 import logging
+import threading
+import types
 from functools import lru_cache
 from pathlib import Path
 
@@ -253,6 +255,58 @@ def _install_compile_lock() -> bool:
     return True
 
 
+#: Slots of the frame that a compilation runs on (:func:`_install_deep_frame`): 2.4 MB, so CPython gives it a 4 MB
+#: chunk of its frame stack and numba's whole recursion fits in the 1.6 MB above it.
+DEEP_FRAME_SLOTS = 300_000
+_DEPTH = threading.local()
+
+
+def _install_deep_frame() -> bool:
+    """Run each outermost numba compilation on one large Python frame, so that its recursion never frees and maps
+    again a chunk of the interpreter's frame stack.
+
+    CPython >= 3.11 keeps Python frames in 16 KB chunks that it maps (``mmap``) when a call needs room and
+    unmaps as soon as the call that needed it returns. numba's compiler recurses deeply and back, again and again
+    across one such chunk boundary: on a cold compile of S2's plant, 270 000 page faults and about 2 s of system
+    time (about 15 % of its compilation; ``strace -c`` shows the ``mmap``/``munmap`` pairs). A frame much larger than
+    a chunk gets a chunk of its own sized to the next power of two, with the room above it for every frame the
+    compilation pushes; pages of it that the compilation never reaches are never touched. Nothing but where the
+    interpreter keeps its frames changes: the compiled code is the same.
+    """
+    try:
+        from numba.core.dispatcher import Dispatcher
+    except ImportError as exc:  # pragma: no cover - numba internals changed
+        log.debug("numba's dispatcher not found (%s); compilations on ordinary frames", exc)
+        return False
+    compile_ = Dispatcher.compile
+    if getattr(compile_, "_flexsat", False):
+        return True
+
+    def call(fn, a, b):
+        return fn(a, b)
+
+    try:
+        code = call.__code__
+        deep = types.FunctionType(code.replace(co_stacksize=code.co_stacksize + DEEP_FRAME_SLOTS), {}, "deep_call")
+    except (AttributeError, TypeError, ValueError) as exc:  # pragma: no cover - an interpreter without code.replace
+        log.debug("no large frame for compilations (%s)", exc)
+        return False
+
+    def compile_on_deep_frame(self, sig):
+        if getattr(_DEPTH, "inside", False):
+            return compile_(self, sig)
+        _DEPTH.inside = True
+        try:
+            return deep(compile_, self, sig)
+        finally:
+            _DEPTH.inside = False
+
+    compile_on_deep_frame._flexsat = True
+    compile_on_deep_frame.__wrapped__ = compile_
+    Dispatcher.compile = compile_on_deep_frame
+    return True
+
+
 def _install_by_reference() -> bool:
     """Make numba's code libraries declare, not link, the by-reference callees (:func:`by_reference`)."""
     try:
@@ -423,6 +477,7 @@ def install() -> bool:
     _install_by_reference()
     _install_index_lock()
     _install_compile_lock()
+    _install_deep_frame()
     _STATE["installed"] = True
     return True
 
