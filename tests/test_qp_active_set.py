@@ -10,7 +10,17 @@ from conftest import PATH_RTOL, assert_close_to_signal, assert_iterations_close
 from test_qp_cases import random_feasible_qp, random_infeasible_qp, random_spd
 
 from flexsat.qp import QPProblem, QPSolution, WarmStart, make_solver
-from flexsat.qp.active_set import INFO_SIZE, ActiveSetSolver, active_set_kernel, make_workspace, stack_hessian
+from flexsat.qp.active_set import (
+    CERTIFIED_SIGNATURE,
+    INFO_SIZE,
+    KERNEL_SIGNATURE,
+    ActiveSetSolver,
+    active_set_kernel,
+    certified_solve,
+    compile_certified_solve,
+    make_workspace,
+    stack_hessian,
+)
 
 X_TOL = 1e-7  # docs/model.md §5 Q1
 KKT_TOL = 1e-8  # docs/model.md §5 Q1
@@ -414,6 +424,7 @@ def test_bad_call_leaves_the_workspace_as_it_was():
 
 def test_kernel_rejects_inconsistent_shapes():
     # the compiled kernel checks every array length itself (flag 8, only info written)
+    compile_certified_solve()  # its one signature, as a solve or a calling kernel compiles it
     rng = np.random.default_rng(22)
     H, f, A, b, _ = random_feasible_qp(rng, n=6, m=12)
     n, m = 6, 12
@@ -547,3 +558,30 @@ def test_row_support_validation():
     assert_close_to_signal(solver.solve(f, A, b, row_support=ro).x, dense, PATH_RTOL, "read-only supports", floor=1.0)
     ok = solver.solve(f, A, b, row_support=rs.astype(np.int32).tolist())
     assert_close_to_signal(ok.x, dense, PATH_RTOL, "int32 list supports", floor=1.0)
+
+
+def test_qp_kernels_compile_on_first_use_for_one_signature():
+    # importing the controllers compiles no QP kernel (the compile helper of a cold start relies on it) ...
+    import subprocess
+    import sys
+
+    code = ("import flexsat.sim, flexsat.control.hybrid, flexsat.control.baseline_smc\n"
+            "from flexsat.qp.active_set import active_set_kernel, certified_solve\n"
+            "assert not active_set_kernel.signatures and not certified_solve.signatures\n"
+            "assert active_set_kernel._can_compile and certified_solve._can_compile\n")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+    # ... and every caller (a solve, the MPC step of the hybrid, the baseline's outer step) gets the same one
+    from numba.core.sigutils import normalize_signature
+
+    from flexsat.config import load_builtin
+    from flexsat.sim import simulate
+
+    for name, kind in (("S2", "hybrid"), ("S4", "baseline")):
+        res = simulate(load_builtin(name).with_(**{"sim.t_final": 0.05, "controller.kind": kind}))
+        assert res.status == "ok"
+    rng = np.random.default_rng(3)
+    H, f, A, b, _ = random_feasible_qp(rng, n=5, m=9)
+    assert ActiveSetSolver(H).solve(f, A, b).status == "optimal"
+    assert active_set_kernel.signatures == [normalize_signature(KERNEL_SIGNATURE)[0]]
+    assert certified_solve.signatures == [normalize_signature(CERTIFIED_SIGNATURE)[0]]
+    assert not active_set_kernel._can_compile and not certified_solve._can_compile

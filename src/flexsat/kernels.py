@@ -1,7 +1,7 @@
 """The compiled kernels' on-disk cache: is it cold, and warming it (``flexsat warmup``).
 
-Every flexsat kernel is ``@njit(cache=True)``: numba compiles it on its first call (the QP kernel
-at the import of :mod:`flexsat.qp`, it has an explicit signature) and stores the machine code in its
+Every flexsat kernel is ``@njit(cache=True)``: numba compiles it on its first call (the QP's kernels for their
+one signature, :func:`flexsat.qp.active_set.compile_certified_solve`) and stores the machine code in its
 cache (``__pycache__`` beside the source, or ``$NUMBA_CACHE_DIR``); later processes load it in
 milliseconds. The first closed loop in a fresh environment therefore pays the compilation
 (:data:`COLD_COMPILE_S`), every later one does not.
@@ -394,8 +394,8 @@ def compile_ahead(scenarios, jobs: int | None = None) -> dict | None:
     return times
 
 
-def _compile_controller(scenario) -> None:
-    """Compile (into the cache) the controller of ``scenario``: one reset and one update on a zero measurement."""
+def _controller_and_measurement(scenario):
+    """The controller of ``scenario`` (``None`` for none) and a zero :class:`~flexsat.control.base.Measurement`."""
     import numpy as np
 
     from flexsat.control.base import Measurement
@@ -403,12 +403,34 @@ def _compile_controller(scenario) -> None:
 
     layout = build_plant(scenario).layout
     controller = build_controller(scenario)
+    z3, zm, zw = np.zeros(3), np.zeros(layout.n_modes), np.zeros(layout.n_wheels)
+    return controller, Measurement(sigma_BN=z3, omega_BN_B=z3.copy(), eta=zm, eta_dot=zm.copy(), h_w=zw,
+                                   Omega=zw.copy())
+
+
+def _compile_controller(scenario) -> None:
+    """Compile (into the cache) the controller of ``scenario``: the QP's kernels first where it solves QPs with the
+    compiled active-set solver (``compiled_qp``; :func:`~flexsat.qp.active_set.compile_certified_solve`: the
+    longest chain of a cold start, the helper meanwhile compiles what does not depend on it), then one reset and
+    one update on a zero measurement."""
+    controller, meas = _controller_and_measurement(scenario)
     if controller is None:
         return
-    z3, zm, zw = np.zeros(3), np.zeros(layout.n_modes), np.zeros(layout.n_wheels)
-    meas = Measurement(sigma_BN=z3, omega_BN_B=z3.copy(), eta=zm, eta_dot=zm.copy(), h_w=zw, Omega=zw.copy())
+    if getattr(controller, "compiled_qp", False):
+        from flexsat.qp.active_set import compile_certified_solve
+
+        compile_certified_solve()
     controller.reset(0.0, meas)
     controller.update(0.0, meas)
+
+
+def _precompile_controller(scenario) -> None:
+    """The helper's share of a controller: its ``precompile(meas)`` (the kernels that do not call the QP solver:
+    :meth:`HybridController.precompile <flexsat.control.hybrid.HybridController.precompile>`), where it has one."""
+    controller, meas = _controller_and_measurement(scenario)
+    precompile = getattr(controller, "precompile", None)
+    if precompile is not None:
+        precompile(meas)
 
 
 def _plant_order(scns) -> list:
@@ -429,7 +451,8 @@ def _open_loop(scn) -> None:
 
 
 def _compile_plants(texts: list[str]) -> None:
-    """The helper's half of :func:`compile_ahead`: each scenario (TOML) open loop for three controller periods (the
+    """The helper's half of :func:`compile_ahead`: the kernels of each kind of controller that do not call the QP
+    solver (:func:`_precompile_controller`), each scenario (TOML) open loop for three controller periods (the
     plants' kernels), then each closed loop for three periods, last first (the periods that join a plant and a
     controller). This process meanwhile compiles the controllers, then goes through the plants and the closed loops
     the other way: whichever process comes to a kernel first compiles it, the other loads it (:mod:`flexsat.jit`)."""
@@ -437,6 +460,11 @@ def _compile_plants(texts: list[str]) -> None:
     from flexsat.sim import simulate
 
     scns = [loads_scenario(text, source="<compile helper>") for text in texts]
+    kinds = {}
+    for scn in scns:  # first the controllers' kernels that do not wait for the QP's (compiled in the other process)
+        kinds.setdefault(scn.controller.kind, scn)
+    for scn in kinds.values():
+        _precompile_controller(scn)
     for scn in _plant_order(scns):
         _open_loop(scn)
     for scn in reversed(scns):

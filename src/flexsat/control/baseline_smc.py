@@ -681,6 +681,12 @@ class BaselineController(ResolvedKernels):
         return CompiledUpdate(baseline_update, self._k_state, self.ratio, False)
 
     @property
+    def compiled_qp(self) -> bool:
+        """Whether the outer steps solve their QPs with the compiled active-set solver
+        (:func:`~flexsat.qp.active_set.certified_solve`; :attr:`KinematicQP.compiled`)."""
+        return self.mpc.compiled
+
+    @property
     def count(self) -> int:
         """The number of updates since :meth:`reset` (the compiled periods count theirs in the same counter)."""
         return int(self._counter[0])

@@ -430,6 +430,22 @@ class HybridController(ResolvedKernels):
         return CompiledUpdate(hybrid_update, self._k_state, self.ratio, False)
 
     @property
+    def compiled_qp(self) -> bool:
+        """Whether the MPC steps solve their QPs with the compiled active-set solver
+        (:func:`~flexsat.qp.active_set.certified_solve`; :attr:`LMPC.compiled <flexsat.control.lmpc.LMPC.compiled>`)."""
+        return self.lmpc.compiled
+
+    def precompile(self, meas: Measurement) -> None:
+        """Compile (or load) the kernels of the update that do not call the QP solver: the FBL terms
+        (:func:`~flexsat.control.fbl.fbl_tracking_terms`, as :meth:`reset` calls them) and :func:`hybrid_inner`,
+        for the types of ``meas``; nothing is run or changed. The compile helper of
+        :func:`flexsat.kernels.compile_ahead` calls it while the other process compiles the QP's kernels, which
+        the MPC step (:func:`~flexsat.control.lmpc.lmpc_step_at_state`) and :func:`hybrid_update` then join."""
+        ma = measurement_arrays_of(meas)
+        resolve_kernel(fbl_tracking_terms, self.model.data, *self._arrays(meas))
+        resolve_kernel(hybrid_inner, self._k_state, ma, control_arrays(self._nw))
+
+    @property
     def _k_state_compiled(self) -> bool:
         return self._k_state.payload.mpc_compiled
 

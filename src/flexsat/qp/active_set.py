@@ -153,6 +153,7 @@ __all__ = [
     "ActiveSetSolver",
     "active_set_kernel",
     "certified_solve",
+    "compile_certified_solve",
     "factor_hessian",
     "stack_hessian",
     "make_workspace",
@@ -694,8 +695,8 @@ def _factor_rows(A, lo, hi, b, u, LinvT, QT, RT, dinv, W, inW, cW, lamW, nW, W0,
     return nW
 
 
-#: The kernel's one compiled signature. Fixing it (instead of compiling lazily per argument type)
-#: makes a call with anything else (a list, float32, a strided or read-only view) raise ``TypeError``
+#: The kernel's one compiled signature (:func:`compile_certified_solve`). Fixing it (instead of compiling per
+#: argument type) makes a call with anything else (a list, float32, a strided or read-only view) raise ``TypeError``
 #: in the dispatcher, which :meth:`ActiveSetSolver.solve` catches to convert and retry; the hot path
 #: then needs no Python-side checks at all.
 KERNEL_SIGNATURE = (
@@ -706,7 +707,7 @@ KERNEL_SIGNATURE = (
 
 
 @by_reference
-@njit(KERNEL_SIGNATURE, **KERNEL, fastmath=_FASTMATH)
+@njit(**KERNEL, fastmath=_FASTMATH)
 def active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw):
     """Solve ``min 1/2 x'Hx + f'x  s.t.  A x <= b`` (module docstring; docs/model.md §5).
 
@@ -1196,7 +1197,7 @@ CERTIFIED_SIGNATURE = (
 
 
 @by_reference
-@njit(CERTIFIED_SIGNATURE, **KERNEL)
+@njit(**KERNEL)
 def certified_solve(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw, x0_none,
                     x_ref, w_ref):
     """The certified solve (module docstring, "Certified verdicts"): the one compiled door to the QP, which
@@ -1210,8 +1211,8 @@ def certified_solve(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam
     active_set_kernel(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam, active, info, fw, fm, iw)
     if info[0] >= 2.0 and info[8] == 0.0 and (use_x0 or W0.shape[0] > 0):
         it_warm = info[1]
-        active_set_kernel(Hdata, f, A, b, rs, x0_none, False, W0[:0], params, max_iter, x, lam, active, info,
-                          fw, fm, iw)
+        active_set_kernel(Hdata, f, A, b, rs, x0_none, np.bool_(False), W0[:0], params, max_iter, x, lam, active,
+                          info, fw, fm, iw)
         info[1] += it_warm
     if info[0] == 3.0 and info[8] == 0.0:
         it_first = info[1]
@@ -1220,10 +1221,29 @@ def certified_solve(Hdata, f, A, b, rs, x0, use_x0, W0, params, max_iter, x, lam
             x_ref[i] = x[i]
         for i in range(q):
             w_ref[i] = active[i]
-        active_set_kernel(Hdata, f, A, b, rs, x_ref, True, w_ref[:q], params, max_iter, x, lam, active, info,
-                          fw, fm, iw)
+        active_set_kernel(Hdata, f, A, b, rs, x_ref, np.bool_(True), w_ref[:q], params, max_iter, x, lam, active,
+                          info, fw, fm, iw)
         info[1] += it_first
     return int(info[8])
+
+
+def compile_certified_solve() -> None:
+    """Compile (or load from the cache) :func:`certified_solve` and :func:`active_set_kernel` for their one
+    signature (:data:`CERTIFIED_SIGNATURE`, :data:`KERNEL_SIGNATURE`), then let them compile nothing else: a call
+    with other types raises ``TypeError``. Idempotent and cheap once done.
+
+    Done on first use, not at import (:meth:`ActiveSetSolver.solve` calls it; the MPC steps' kernels compile the
+    same signature when they are compiled): a process that imports the controllers without solving a QP, such as
+    the compile helper of :func:`flexsat.kernels.compile_ahead`, does not compile the QP's kernels, the largest
+    share of a cold start."""
+    from numba.core.sigutils import normalize_signature
+
+    # by the argument types alone, as a calling kernel's compilation asks for them: one cache entry, whichever
+    # comes first (numba keys its cache index on the signature as asked)
+    for kernel, signature in ((active_set_kernel, KERNEL_SIGNATURE), (certified_solve, CERTIFIED_SIGNATURE)):
+        if kernel._can_compile:
+            kernel.compile(normalize_signature(signature)[0])
+            kernel.disable_compile()
 
 
 def _c_float(name, value, n):
@@ -1388,6 +1408,8 @@ class ActiveSetSolver:
         lam = _empty(m)
         active = _empty(n, _I8)
         max_iter = self.max_iter
+        if certified_solve._can_compile:
+            compile_certified_solve()
         try:  # the certified solve (warm, cold again if uncertified, one refinement): the one compiled door
             certified_solve(Hdata, f, A, b, rs, x0, use_x0, W0, params, 10 * (n + m) if max_iter is None else max_iter,
                             x, lam, active, info, fw, fm, iw, x0_none, self._x_ref, self._w_ref)
