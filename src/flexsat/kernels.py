@@ -181,7 +181,7 @@ def on_first_compile(callback) -> None:
     event.register("numba:compile", state.listener)
 
 
-def warmup_scenarios(t_final: float = 0.05, scenarios=None) -> dict:
+def warmup_scenarios(t_final: float = 0.05, scenarios=None, *, same_type: bool = True) -> dict:
     """The closed loops :func:`warm_up` runs, each for ``t_final`` seconds with its own actuator and step.
     Name -> :class:`~flexsat.params.Scenario`.
 
@@ -192,7 +192,8 @@ def warmup_scenarios(t_final: float = 0.05, scenarios=None) -> dict:
     these (plant features, navigation, FDIR: S2_planned, S2_shaped, slew_sequence, for their guidance). The built-ins with other plant
     features (the environment, friction, a speed limit, the imbalance: docs/model.md §2.11) are each a plant
     type of its own and a compilation of its own: they are compiled on their first run, or here when named. ``scenarios``: names
-    of built-in scenarios to run instead (each with the controller of its file)."""
+    of built-in scenarios to run instead (each with the controller of its file). ``same_type`` false leaves out
+    the other built-ins of the same loop types (:func:`warm_up` adds them while its kernels compile)."""
     from flexsat.config import load_builtin
 
     def short(scn, **ctrl):
@@ -211,15 +212,26 @@ def warmup_scenarios(t_final: float = 0.05, scenarios=None) -> dict:
     # the controller on estimates (docs/navigation.md): sensors, MEKF, modal observer, compiled periods
     out["S2_estimated"] = replace(out["S2_ideal"], sensors=replace(s2.sensors, kind="modelled"),
                                   navigation=replace(s2.navigation, mode="estimated"))
-    # the other built-ins whose plant is of one of these types (guidance, tracking: their own controller kernels)
-    from flexsat.config import builtin_names
-    from flexsat.dynamics.plant import Plant
+    if same_type:
+        out.update(_same_type_builtins(out, t_final))
+    return out
 
-    types = {_loop_type(scn) for scn in out.values()}
+
+def _same_type_builtins(runs: dict, t_final: float) -> dict:
+    """The other built-ins whose loop is of the type of one of ``runs`` (:func:`_loop_type`), with the hybrid,
+    each for ``t_final`` seconds (their guidance: loading those with slews plans them, which compiles the
+    guidance's kernels)."""
+    from flexsat.config import builtin_names, load_builtin
+
+    types = {_loop_type(scn) for scn in runs.values()}
+    out = {}
     for name in builtin_names():
+        if name in runs:
+            continue
         scn = load_builtin(name)
-        if name not in out and _loop_type(scn) in types:
-            out[name] = short(scn, kind="hybrid")
+        if _loop_type(scn) in types:
+            out[name] = replace(scn, sim=replace(scn.sim, t_final=t_final),
+                                controller=replace(scn.controller, kind="hybrid"))
     return out
 
 
@@ -251,10 +263,20 @@ def warm_up(t_final: float = 0.05, scenarios=None) -> dict:
 
     times = {}
     t_all = time.perf_counter()
-    runs = warmup_scenarios(t_final, scenarios)
-    ahead = compile_ahead(list(runs.values()))  # on two cores: the plants in a helper, the controllers here
+    runs = warmup_scenarios(t_final, scenarios, same_type=False)
+    more = {}
+
+    def load_more():
+        if scenarios is None:
+            more.update(_same_type_builtins(runs, t_final))
+
+    # on two cores: the plants in a helper, the controllers here, then the other built-ins loaded here
+    ahead = compile_ahead(list(runs.values()), meanwhile=load_more)
     if ahead is not None:
         times["ahead"] = ahead["total_s"]
+    else:
+        load_more()
+    runs.update(more)
     for name, scn in runs.items():
         t0 = time.perf_counter()
         simulate(scn)
@@ -305,7 +327,7 @@ def compile_jobs() -> int:
     return 2 if os.name == "posix" and (os.cpu_count() or 1) >= 2 else 1
 
 
-def compile_ahead(scenarios, jobs: int | None = None) -> dict | None:
+def compile_ahead(scenarios, jobs: int | None = None, *, meanwhile=None) -> dict | None:
     """Compile the kernels of the closed loops of ``scenarios`` (a :class:`~flexsat.params.Scenario` or several)
     on two cores when the cache is cold; ``None`` otherwise.
 
@@ -320,8 +342,10 @@ def compile_ahead(scenarios, jobs: int | None = None) -> dict | None:
 
     Does nothing (returns ``None``) with a warm cache, with one job (:func:`compile_jobs`), or for a user's
     controller (``controller.kind = "python"``: the user's code runs in one process only). A helper that fails
-    or outlives :data:`HELPER_TIMEOUT_S` is stopped, and the runs compile what is missing themselves. Returns
-    the wall times, s: the controllers' half (here) and the total.
+    or outlives :data:`HELPER_TIMEOUT_S` is stopped, and the runs compile what is missing themselves.
+    ``meanwhile``: a callable this process runs after the controllers' kernels, while the helper compiles
+    (:func:`warm_up` loads the other built-ins there); it runs only when the helper does. Returns the wall times,
+    s: the controllers' half (here) and the total.
     """
     from flexsat.params import Scenario
 
@@ -361,6 +385,8 @@ def compile_ahead(scenarios, jobs: int | None = None) -> dict | None:
             except Exception as exc:  # the run itself reports what is wrong with the controller, in its own words
                 log.debug("compiling the controller of %s ahead failed (%s)", scn.name, exc)
         times["controller_s"] = time.perf_counter() - t1
+        if meanwhile is not None:
+            meanwhile()
         # then the plants the helper has not come to: it goes forward (the runs on estimates first, the
         # navigation's kernels are the largest share of a plant's), this process backward
         for scn in reversed(_plant_order(scns)):
