@@ -210,3 +210,42 @@ def test_compile_jobs_from_the_environment(monkeypatch):
     assert compile_jobs() == 3
     monkeypatch.delenv("FLEXSAT_COMPILE_JOBS")
     assert compile_jobs() == (2 if os.name == "posix" and (os.cpu_count() or 1) >= 2 else 1)
+
+
+def test_compilations_run_on_one_large_frame():
+    # every outermost numba compilation runs on one large Python frame (flexsat.jit._install_deep_frame), so that
+    # CPython never unmaps and maps again a chunk of its frame stack in numba's recursion; nested ones do not
+    # stack another; the compiled code is the ordinary one
+    import numba
+    from numba.core.dispatcher import Dispatcher
+    from numba.extending import overload
+
+    assert getattr(Dispatcher.compile, "_flexsat", False)
+    seen = []
+
+    def probe():
+        pass
+
+    @overload(probe)
+    def _probe_typing():
+        frame, deep = sys._getframe(), 0
+        while frame is not None:
+            if frame.f_code.co_name == "deep_call":
+                assert frame.f_code.co_stacksize >= jit.DEEP_FRAME_SLOTS
+                deep += 1
+            frame = frame.f_back
+        seen.append(deep)
+        return lambda: None
+
+    @numba.njit
+    def inner(x):
+        probe()
+        return 2.0 * x
+
+    @numba.njit
+    def outer(x):
+        probe()
+        return inner(x) + 1.0
+
+    assert outer(1.5) == 4.0
+    assert seen and all(d == 1 for d in seen)  # one large frame under outer's compilation and inner's nested one

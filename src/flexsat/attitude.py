@@ -30,6 +30,7 @@ from flexsat.jit import KERNEL
 
 __all__ = [
     "skew",
+    "cross",
     "mrp_G",
     "mrp_G_inv",
     "mrp_G_dot",
@@ -296,6 +297,17 @@ def mrp_switch(sigma):
 
 
 @njit(**KERNEL)
+def cross(a, b):
+    """``a x b`` for 3-vectors (allocates). numba's ``np.cross`` computes the same products and differences, but
+    also compiles its shape checks' error messages (about a second of a cold start)."""
+    out = np.empty(3)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
+
+
+@njit(**KERNEL)
 def mrp_add(sigma1, sigma2):
     """Compose MRPs: ``C(result) = C(sigma2) C(sigma1)``.
 
@@ -312,7 +324,7 @@ def mrp_add(sigma1, sigma2):
         s1 = -s1 / s12
         s12 = s1 @ s1
         den = 1.0 + s12 * s22 - 2.0 * (s1 @ sigma2)
-    num = (1.0 - s12) * sigma2 + (1.0 - s22) * s1 - 2.0 * np.cross(sigma2, s1)
+    num = (1.0 - s12) * sigma2 + (1.0 - s22) * s1 - 2.0 * cross(sigma2, s1)
     out = num / den
     res, _ = mrp_switch(out)
     return res

@@ -23,6 +23,11 @@ place right after numba's own import, before any kernel is decorated (the locato
 release lacks these internals, :func:`install` logs it and leaves numba's own per-file stamp
 (the cache then behaves as plain numba; ``tests/test_jit_cache.py`` fails, so it cannot go
 unnoticed).
+
+:func:`install` also puts in place what makes a cold compilation short and safe in several processes: large kernels
+compiled once and called by reference (:func:`by_reference`), a lock on each index update and on each kernel being
+compiled (:func:`_install_index_lock`, :func:`_install_compile_lock`), and each outermost compilation run on one
+large Python frame (:func:`_install_deep_frame`).
 """
 
 from __future__ import annotations

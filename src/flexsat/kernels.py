@@ -266,26 +266,26 @@ def warm_up(t_final: float = 0.05, scenarios=None) -> dict:
     runs = warmup_scenarios(t_final, scenarios, same_type=False)
     more = {}
 
-    def load_more():
+    def meanwhile():
+        t0 = time.perf_counter()
+        scn = load_builtin("S2")
+        propagate(scn, InputSchedule.zeros(scn.wheels.n_wheels), t_final=10 * scn.sim.dt, method="rk4")
+        times["propagate"] = time.perf_counter() - t0
         if scenarios is None:
             more.update(_same_type_builtins(runs, t_final))
 
-    # on two cores: the plants in a helper, the controllers here, then the other built-ins loaded here
-    ahead = compile_ahead(list(runs.values()), meanwhile=load_more)
+    # on two cores: the plants in a helper, the controllers here, then the propagation and the other built-ins
+    ahead = compile_ahead(list(runs.values()), meanwhile=meanwhile)
     if ahead is not None:
         times["ahead"] = ahead["total_s"]
     else:
-        load_more()
+        meanwhile()
     runs.update(more)
     for name, scn in runs.items():
         t0 = time.perf_counter()
         simulate(scn)
         times[name] = time.perf_counter() - t0
         log.info("warm-up %s: %.2f s", name, times[name])
-    t0 = time.perf_counter()
-    scn = load_builtin("S2")
-    propagate(scn, InputSchedule.zeros(scn.wheels.n_wheels), t_final=10 * scn.sim.dt, method="rk4")
-    times["propagate"] = time.perf_counter() - t0
     times["total"] = time.perf_counter() - t_all
     log.info("warm-up done in %.2f s", times["total"])
     return times
@@ -335,8 +335,10 @@ def compile_ahead(scenarios, jobs: int | None = None, *, meanwhile=None) -> dict
     plant's (the loop step, RK4, the log; the navigation and FDIR kernels when on) and the controller's (the
     QP, the MPC step, the controller update). Here a helper process (``python -m flexsat.kernels``, the scenarios
     on its standard input as TOML) runs each scenario open loop (``controller.kind = "none"``) for a few periods,
-    which compiles the plants' trees into the cache, while this process compiles the controllers' by one update
-    on a zero measurement each. The runs that follow load both and compile only the periods that join them. The
+    which compiles the plants' trees into the cache, after the controllers' kernels that do not call the QP solver
+    (``precompile``), while this process compiles the QP and the controllers' by one update on a zero measurement
+    each, then the plants and the closed loops (three periods each) in the other order than the helper's. The
+    runs that follow load what both compiled. The
     helper's results are machine code in numba's cache, nothing else: a run's results are those of a run
     without it (bit for bit). Each index update is locked (:func:`flexsat.jit._install_index_lock`).
 
@@ -344,7 +346,8 @@ def compile_ahead(scenarios, jobs: int | None = None, *, meanwhile=None) -> dict
     controller (``controller.kind = "python"``: the user's code runs in one process only). A helper that fails
     or outlives :data:`HELPER_TIMEOUT_S` is stopped, and the runs compile what is missing themselves.
     ``meanwhile``: a callable this process runs after the controllers' kernels, while the helper compiles
-    (:func:`warm_up` loads the other built-ins there); it runs only when the helper does. Returns the wall times,
+    (:func:`warm_up` propagates S2 open loop and loads the other built-ins there); it runs only when the helper
+    does. Returns the wall times,
     s: the controllers' half (here) and the total.
     """
     from flexsat.params import Scenario
@@ -397,6 +400,13 @@ def compile_ahead(scenarios, jobs: int | None = None, *, meanwhile=None) -> dict
             except Exception as exc:
                 log.debug("compiling the plant of %s ahead failed (%s)", scn.name, exc)
             log.debug("plant of %s compiled or loaded here at %.1f s", scn.name, time.perf_counter() - t0)
+        for scn in scns:  # then the closed loops, forward (the helper goes backward)
+            if helper.poll() is not None:
+                break
+            try:
+                _closed_loop(scn)
+            except Exception as exc:
+                log.debug("compiling the closed loop of %s ahead failed (%s)", scn.name, exc)
         try:
             helper.wait(timeout=max(1.0, HELPER_TIMEOUT_S - (time.perf_counter() - t0)))
         except subprocess.TimeoutExpired:
@@ -476,6 +486,13 @@ def _open_loop(scn) -> None:
     simulate(scn.with_(**{"controller.kind": "none", "sim.t_final": 3 * scn.controller.dt_c}))
 
 
+def _closed_loop(scn) -> None:
+    """``scn`` closed loop for three controller periods: the compiled periods that join its plant and controller."""
+    from flexsat.sim import simulate
+
+    simulate(scn.with_(**{"sim.t_final": 3 * scn.controller.dt_c}))
+
+
 def _compile_plants(texts: list[str]) -> None:
     """The helper's half of :func:`compile_ahead`: the kernels of each kind of controller that do not call the QP
     solver (:func:`_precompile_controller`), each scenario (TOML) open loop for three controller periods (the
@@ -483,7 +500,6 @@ def _compile_plants(texts: list[str]) -> None:
     controller). This process meanwhile compiles the controllers, then goes through the plants and the closed loops
     the other way: whichever process comes to a kernel first compiles it, the other loads it (:mod:`flexsat.jit`)."""
     from flexsat.config import loads_scenario
-    from flexsat.sim import simulate
 
     scns = [loads_scenario(text, source="<compile helper>") for text in texts]
     kinds = {}
@@ -494,7 +510,7 @@ def _compile_plants(texts: list[str]) -> None:
     for scn in _plant_order(scns):
         _open_loop(scn)
     for scn in reversed(scns):
-        simulate(scn.with_(**{"sim.t_final": 3 * scn.controller.dt_c}))
+        _closed_loop(scn)
 
 
 if __name__ == "__main__":  # the helper process of compile_ahead

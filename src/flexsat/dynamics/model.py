@@ -347,16 +347,6 @@ _JIT_BORROW = BORROW
 
 
 
-@njit(**_JIT)
-def cross(a, b):
-    """``a x b`` for 3-vectors (allocates)."""
-    out = np.empty(3)
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
-    return out
-
-
 def state_size(n_modes: int, n_wheels: int, dc_motor: bool, jitter: bool = False, stribeck: bool = False) -> int:
     """Length of the state vector, ``6 + 2N + n (+ n) + 3 (+ n) (+ n)`` (the friction-law flags with ``stribeck``,
     then the wheel angles with ``jitter``)."""

@@ -33,7 +33,7 @@ from numba import njit
 from flexsat.attitude import dcm_to_mrp, mrp_switch, mrp_to_dcm
 from flexsat.jit import KERNEL
 from flexsat.navigation.sensors import dcm_small_angle, rotation_dcm
-from flexsat.navigation.small import inv3, mm, mm_bt, mv, sym_into
+from flexsat.navigation.small import copy_into, inv3, mm, mm_bt, mv, sym_into
 
 __all__ = ["MEKFTuning", "MEKF", "mekf_propagate", "mekf_update", "measurement_covariance", "run_mekf"]
 
@@ -63,7 +63,7 @@ def mekf_propagate(C, beta, P, omega_m, dt, tun):
         w[i] = (omega_m[i] - beta[i]) * dt
     R = rotation_dcm(w)
     Cn = mm(R, C)
-    C[:, :] = Cn
+    copy_into(Cn, C)
     Phi = np.eye(6)
     for i in range(3):
         for j in range(3):
@@ -118,7 +118,7 @@ def mekf_update(C, beta, P, C_SN_m, omega_hat, tun, out):
     Cn = mm(rotation_dcm(dx[0:3]), C)
     # re-orthonormalise through the MRP (C_hat stays a rotation to rounding)
     s, _ = mrp_switch(dcm_to_mrp(Cn))
-    C[:, :] = mrp_to_dcm(s)
+    copy_into(mrp_to_dcm(s), C)
     for i in range(3):
         beta[i] += dx[3 + i]
         out[i] = z[i]

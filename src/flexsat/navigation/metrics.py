@@ -64,7 +64,9 @@ def attitude_error_vectors(sigma_true, sigma_est):
     out = np.empty((n, 3))
     for k in range(n):
         E = mrp_to_dcm(sigma_true[k]) @ mrp_to_dcm(sigma_est[k]).T
-        out[k] = rotation_vector(E)
+        a = rotation_vector(E)
+        for i in range(3):  # (a loop: a row assignment compiles numba's shape-mismatch messages)
+            out[k, i] = a[i]
     return out
 
 

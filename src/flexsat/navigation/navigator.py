@@ -69,7 +69,7 @@ from flexsat.navigation.sensors import (
     strain_sample,
     tachometer_sample,
 )
-from flexsat.navigation.small import mm_bt
+from flexsat.navigation.small import copy_into, mm_bt
 from flexsat.params import Piezo
 
 __all__ = ["Navigator", "NavigationRun", "sensors_step", "nav_step", "navigation_step", "CHUNK", "NAV_LOG_NAMES",
@@ -106,14 +106,14 @@ def sensors_step(k, y, ml, C_last, gstate, st_pend, ipend, Zg, Zst, Zs, Zt, cnt,
         w = gyro_sample(phi, gstate, models.gyro, Zg[cnt[0]])
         gyro_faults(faults, t, w)
         cnt[0] += 1
-        C_last[:, :] = C_BN
+        copy_into(C_BN, C_last)
         msg[MSG_GYRO_NEW] = 1.0
         for i in range(3):
             msg[MSG_GYRO + i] = w[i]
     if k % n_st == 0 and star_tracker_available(t, models.star_tracker) and not star_tracker_blinded(faults, t):
         C_st = star_tracker_sample(C_BN, models.star_tracker, Zst[cnt[1]])
         star_tracker_frozen(faults, t, C_st)
-        st_pend[:, :] = C_st
+        copy_into(C_st, st_pend)
         cnt[1] += 1
         ipend[0] = k
     if ipend[0] >= 0 and k == ipend[0] + n_lat:

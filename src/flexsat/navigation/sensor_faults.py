@@ -26,6 +26,7 @@ from numba.core import types
 from numba.extending import overload
 
 from flexsat.jit import KERNEL
+from flexsat.navigation.small import copy_into
 
 __all__ = ["SensorFaultModel", "sensor_fault_model", "gyro_faults", "star_tracker_blinded", "star_tracker_frozen",
            "strain_faults", "sensor_fault_events"]
@@ -117,10 +118,10 @@ def _ol_st_blinded(f, t):
 def _st_frozen_on(f, t, C):
     if f.st[0] == 1.0 and f.st[1] <= t < f.st[2]:
         if f.st_latched[0] == 0.0:
-            f.st_held[:, :] = C
+            copy_into(C, f.st_held)
             f.st_latched[0] = 1.0
         else:
-            C[:, :] = f.st_held
+            copy_into(f.st_held, C)
 
 
 def star_tracker_frozen(f, t, C):

@@ -8,7 +8,7 @@ from numba import njit
 
 from flexsat.jit import KERNEL
 
-__all__ = ["mm", "mm_bt", "mv", "inv3", "sym_into"]
+__all__ = ["mm", "mm_bt", "mv", "inv3", "sym_into", "copy_into"]
 
 
 @njit(**KERNEL)
@@ -84,3 +84,13 @@ def sym_into(Pn, P):
     for i in range(n):
         for j in range(n):
             P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
+
+
+@njit(**KERNEL)
+def copy_into(A, out):
+    """``out[:, :] <- A`` (same shape; a loop: numba's slice assignment compiles the error messages of its
+    shape check, about a second of a cold start)."""
+    n, m = out.shape
+    for i in range(n):
+        for j in range(m):
+            out[i, j] = A[i, j]
