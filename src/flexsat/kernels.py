@@ -375,10 +375,12 @@ def compile_ahead(scenarios, jobs: int | None = None, *, meanwhile=None) -> dict
         return None
     times = {}
     _Ahead.active = True
+    claims = _Claims(tempfile.mkdtemp(prefix="flexsat-compile-"))
     try:
         try:
             with helper.stdin:
-                helper.stdin.write(json.dumps([dumps_scenario(s) for s in scns]).encode("utf-8"))
+                helper.stdin.write(json.dumps({"scenarios": [dumps_scenario(s) for s in scns],
+                                               "claims": claims.folder}).encode("utf-8"))
         except OSError:  # the helper died at once: this process compiles everything
             pass
         t1 = time.perf_counter()
@@ -395,6 +397,8 @@ def compile_ahead(scenarios, jobs: int | None = None, *, meanwhile=None) -> dict
         for scn in reversed(_plant_order(scns)):
             if helper.poll() is not None:
                 break
+            if not claims.take(scn):  # the helper compiles it: on to the next
+                continue
             try:
                 _open_loop(scn)
             except Exception as exc:
@@ -424,10 +428,54 @@ def compile_ahead(scenarios, jobs: int | None = None, *, meanwhile=None) -> dict
             helper.kill()
             helper.wait()
         err.close()
+        claims.close(remove=True)
     times["total_s"] = time.perf_counter() - t0
     log.info("compiled ahead in two processes: %.1f s (controller %.1f s here)", times["total_s"],
              times["controller_s"])
     return times
+
+
+class _Claims:
+    """Which process of :func:`compile_ahead` compiles which plant: an exclusive ``flock`` on one file per plant type
+    (:func:`_plant_type`) in ``folder``, taken without waiting and held until the process closes it (or ends). The
+    process that does not get a plant's claim goes on to the next plant instead of waiting for numba's lock on it
+    (:mod:`flexsat.jit`) while the other compiles it."""
+
+    def __init__(self, folder: str):
+        self.folder = folder
+        self._held = {}
+
+    def take(self, scn) -> bool:
+        """Claim the plant of ``scn``: True if this process has it (or claims cannot be taken here)."""
+        import fcntl
+        import hashlib
+
+        from flexsat.dynamics.plant import Plant
+
+        key = hashlib.sha1(repr(_plant_type(Plant.from_scenario(scn))).encode("utf-8")).hexdigest()[:16]
+        if key in self._held:
+            return True
+        try:
+            f = open(os.path.join(self.folder, key), "a")  # noqa: SIM115 - held until close()
+        except OSError:
+            return True
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            return False
+        self._held[key] = f
+        return True
+
+    def close(self, remove: bool = False) -> None:
+        """Let the claims go (and remove their folder)."""
+        for f in self._held.values():
+            f.close()
+        self._held.clear()
+        if remove:
+            import shutil
+
+            shutil.rmtree(self.folder, ignore_errors=True)
 
 
 def _controller_and_measurement(scenario):
@@ -493,7 +541,7 @@ def _closed_loop(scn) -> None:
     simulate(scn.with_(**{"sim.t_final": 3 * scn.controller.dt_c}))
 
 
-def _compile_plants(texts: list[str]) -> None:
+def _compile_plants(texts: list[str], claims: str) -> None:
     """The helper's half of :func:`compile_ahead`: the kernels of each kind of controller that do not call the QP
     solver (:func:`_precompile_controller`), each scenario (TOML) open loop for three controller periods (the
     plants' kernels), then each closed loop for three periods, last first (the periods that join a plant and a
@@ -507,14 +555,18 @@ def _compile_plants(texts: list[str]) -> None:
         kinds.setdefault(scn.controller.kind, scn)
     for scn in kinds.values():
         _precompile_controller(scn)
+    held = _Claims(claims)
     for scn in _plant_order(scns):
-        _open_loop(scn)
+        if held.take(scn):  # else the other process compiles it
+            _open_loop(scn)
     for scn in reversed(scns):
         _closed_loop(scn)
+    held.close()
 
 
 if __name__ == "__main__":  # the helper process of compile_ahead
     import json
 
     logging.basicConfig(level=logging.WARNING)
-    _compile_plants(json.loads(sys.stdin.read()))
+    _job = json.loads(sys.stdin.read())
+    _compile_plants(_job["scenarios"], _job["claims"])
