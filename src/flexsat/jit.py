@@ -292,7 +292,8 @@ def _install_deep_frame() -> bool:
 
     try:
         code = call.__code__
-        deep = types.FunctionType(code.replace(co_stacksize=code.co_stacksize + DEEP_FRAME_SLOTS), {}, "deep_call")
+        deep = types.FunctionType(code.replace(co_stacksize=code.co_stacksize + DEEP_FRAME_SLOTS, co_name="deep_call"),
+                                  {}, "deep_call")
     except (AttributeError, TypeError, ValueError) as exc:  # pragma: no cover - an interpreter without code.replace
         log.debug("no large frame for compilations (%s)", exc)
         return False

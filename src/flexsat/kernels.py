@@ -337,8 +337,8 @@ def compile_ahead(scenarios, jobs: int | None = None, *, meanwhile=None) -> dict
     on its standard input as TOML) runs each scenario open loop (``controller.kind = "none"``) for a few periods,
     which compiles the plants' trees into the cache, after the controllers' kernels that do not call the QP solver
     (``precompile``), while this process compiles the QP and the controllers' by one update on a zero measurement
-    each, then the plants and the closed loops (three periods each) in the other order than the helper's. The
-    runs that follow load what both compiled. The
+    each, then the plants the helper has not claimed (:class:`_Claims`). The runs that follow load what both
+    compiled and compile only the periods that join plant and controller. The
     helper's results are machine code in numba's cache, nothing else: a run's results are those of a run
     without it (bit for bit). Each index update is locked (:func:`flexsat.jit._install_index_lock`).
 
@@ -404,13 +404,6 @@ def compile_ahead(scenarios, jobs: int | None = None, *, meanwhile=None) -> dict
             except Exception as exc:
                 log.debug("compiling the plant of %s ahead failed (%s)", scn.name, exc)
             log.debug("plant of %s compiled or loaded here at %.1f s", scn.name, time.perf_counter() - t0)
-        for scn in scns:  # then the closed loops, forward (the helper goes backward)
-            if helper.poll() is not None:
-                break
-            try:
-                _closed_loop(scn)
-            except Exception as exc:
-                log.debug("compiling the closed loop of %s ahead failed (%s)", scn.name, exc)
         try:
             helper.wait(timeout=max(1.0, HELPER_TIMEOUT_S - (time.perf_counter() - t0)))
         except subprocess.TimeoutExpired:
@@ -543,10 +536,11 @@ def _closed_loop(scn) -> None:
 
 def _compile_plants(texts: list[str], claims: str) -> None:
     """The helper's half of :func:`compile_ahead`: the kernels of each kind of controller that do not call the QP
-    solver (:func:`_precompile_controller`), each scenario (TOML) open loop for three controller periods (the
-    plants' kernels), then each closed loop for three periods, last first (the periods that join a plant and a
-    controller). This process meanwhile compiles the controllers, then goes through the plants and the closed loops
-    the other way: whichever process comes to a kernel first compiles it, the other loads it (:mod:`flexsat.jit`)."""
+    solver (:func:`_precompile_controller`), each scenario (TOML) open loop for three controller periods where it
+    claims the plant (:class:`_Claims`, in the folder ``claims``; the plants' kernels), then each closed loop for
+    three periods, last first (the periods that join a plant and a controller). The other process meanwhile
+    compiles the controllers, then the plants the other way round: whichever process comes to a kernel first
+    compiles it, the other loads it (:mod:`flexsat.jit`)."""
     from flexsat.config import loads_scenario
 
     scns = [loads_scenario(text, source="<compile helper>") for text in texts]
