@@ -1236,14 +1236,22 @@ def compile_certified_solve() -> None:
     same signature when they are compiled): a process that imports the controllers without solving a QP, such as
     the compile helper of :func:`flexsat.kernels.compile_ahead`, does not compile the QP's kernels, the largest
     share of a cold start."""
+    if _DOOR["ready"]:
+        return
     from numba.core.sigutils import normalize_signature
 
     # by the argument types alone, as a calling kernel's compilation asks for them: one cache entry, whichever
     # comes first (numba keys its cache index on the signature as asked)
-    for kernel, signature in ((active_set_kernel, KERNEL_SIGNATURE), (certified_solve, CERTIFIED_SIGNATURE)):
+    for kernel, signature in _DOOR["kernels"]:
         if kernel._can_compile:
             kernel.compile(normalize_signature(signature)[0])
             kernel.disable_compile()
+    _DOOR["ready"] = True
+
+
+#: The dispatchers :func:`compile_certified_solve` compiles (bound here: a caller may wrap the module's names, as the
+#: QP benchmark's timing proxy does) and whether it has.
+_DOOR = {"kernels": ((active_set_kernel, KERNEL_SIGNATURE), (certified_solve, CERTIFIED_SIGNATURE)), "ready": False}
 
 
 def _c_float(name, value, n):
@@ -1408,7 +1416,7 @@ class ActiveSetSolver:
         lam = _empty(m)
         active = _empty(n, _I8)
         max_iter = self.max_iter
-        if certified_solve._can_compile:
+        if not _DOOR["ready"]:
             compile_certified_solve()
         try:  # the certified solve (warm, cold again if uncertified, one refinement): the one compiled door
             certified_solve(Hdata, f, A, b, rs, x0, use_x0, W0, params, 10 * (n + m) if max_iter is None else max_iter,
