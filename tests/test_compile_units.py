@@ -114,6 +114,40 @@ def test_by_reference_caller_declares_the_callee_and_reloads_it_first(tmp_path):
     assert again["value"] == cold["value"] and again["out"] == cold["out"]
 
 
+CHAIN = textwrap.dedent('''
+    import flexsat
+    from numba import njit
+    from flexsat.jit import KERNEL, by_reference
+
+    @by_reference
+    @njit(**KERNEL)
+    def callee(x):
+        return 2.0 * x + 1.0
+
+    @njit(**KERNEL)
+    def middle(x):  # a plain kernel that calls a by-reference one (as the baseline's outer step calls the QP)
+        return callee(x) * 3.0
+
+    @njit(**KERNEL)
+    def top(x):
+        return middle(x) - 1.0
+''')
+
+
+def test_a_caller_compiled_over_a_loaded_callee_records_its_by_reference_callees(tmp_path):
+    # middle (and callee) compiled and cached by one process; top compiled by a second, which loads middle from
+    # the cache and links it: top's entry must still record callee (numba leaves a loaded library's reload_init
+    # empty), or a third process that loads top first calls an unresolved symbol (a segfault before the fix)
+    (tmp_path / "chain.py").write_text(CHAIN, encoding="utf-8")
+    cache = tmp_path / "cache"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), SRC]), "NUMBA_CACHE_DIR": str(cache)}
+    for call, expected in (("middle(1.0)", 9.0), ("top(1.0)", 8.0), ("top(2.0)", 14.0)):
+        p = subprocess.run([sys.executable, "-c", f"import chain; print(chain.{call})"], cwd=tmp_path, env=env,
+                           capture_output=True, text=True, timeout=300)
+        assert p.returncode == 0, (call, p.returncode, p.stderr[-2000:])
+        assert float(p.stdout.split()[-1]) == expected
+
+
 HOOK = textwrap.dedent('''
     import atexit, json, os
     from numba.core import event

@@ -333,7 +333,34 @@ def _install_by_reference() -> bool:
 
     add_linking_library._flexsat = True
     CPUCodeLibrary.add_linking_library = add_linking_library
+    _install_reload_init_of_loaded()
     return True
+
+
+def _install_reload_init_of_loaded() -> None:
+    """A kernel loaded from the cache keeps its ``reload_init`` on its code library, as a compiled one does.
+
+    numba runs a cached entry's ``reload_init`` when it loads it but leaves the loaded library's own set empty; a
+    kernel compiled later in that process that links it (a plain callee, such as the baseline's outer step, which
+    calls the QP by reference) then inherits nothing, and its own cache entry would miss the by-reference callees
+    of that callee (:class:`_Callee`): a later process loading it before anything loaded those callees would call
+    an unresolved symbol. Here the loaded library gets the entry's set back."""
+    from numba.core.compiler import CompileResult
+
+    rebuild = CompileResult.__dict__["_rebuild"].__func__
+    if getattr(rebuild, "_flexsat", False):
+        return
+
+    def _rebuild(cls, target_context, libdata, fndesc, env, signature, objectmode, lifted, typeann, reload_init,
+                 referenced_envs):
+        cres = rebuild(cls, target_context, libdata, fndesc, env, signature, objectmode, lifted, typeann,
+                       reload_init, referenced_envs)
+        if reload_init:
+            cres.library._reload_init.update(reload_init)
+        return cres
+
+    _rebuild._flexsat = True
+    CompileResult._rebuild = classmethod(_rebuild)
 
 #: The flexsat package directory whose files get closure stamps.
 PACKAGE_DIR = Path(__file__).resolve().parent
