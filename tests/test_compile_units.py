@@ -283,3 +283,22 @@ def test_compilations_run_on_one_large_frame():
 
     assert outer(1.5) == 4.0
     assert seen and all(d == 1 for d in seen)  # one large frame under outer's compilation and inner's nested one
+
+
+@pytest.mark.skipif(os.name != "posix", reason="claims are POSIX file locks")
+def test_plant_claims_go_to_one_process_at_a_time(tmp_path):
+    # compile_ahead's two processes claim each plant type without waiting (kernels._Claims): a claim held by one
+    # (here: another open file of this process, as flock sees it) is refused to the other until it is let go;
+    # another plant type is free, and the same type again is the holder's
+    from flexsat.config import load_builtin
+    from flexsat.kernels import _Claims
+
+    s2, s0, s4 = load_builtin("S2"), load_builtin("S0"), load_builtin("S4")  # S4's plant is S2's type
+    a, b = _Claims(str(tmp_path)), _Claims(str(tmp_path))
+    assert a.take(s2) and a.take(s4)
+    assert not b.take(s2) and not b.take(s4)
+    assert b.take(s0) and not a.take(s0)
+    a.close()
+    assert b.take(s2)
+    b.close(remove=True)
+    assert not tmp_path.exists()
