@@ -345,9 +345,14 @@ def _install_reload_init_of_loaded() -> None:
     calls the QP by reference) then inherits nothing, and its own cache entry would miss the by-reference callees
     of that callee (:class:`_Callee`): a later process loading it before anything loaded those callees would call
     an unresolved symbol. Here the loaded library gets the entry's set back."""
-    from numba.core.compiler import CompileResult
+    try:
+        from numba.core.compiler import CompileResult
 
-    rebuild = CompileResult.__dict__["_rebuild"].__func__
+        rebuild = CompileResult.__dict__["_rebuild"].__func__
+    except (ImportError, KeyError, AttributeError) as exc:  # pragma: no cover - numba internals changed
+        log.warning("numba's CompileResult._rebuild not found (%s); a kernel compiled over a cached callee may miss "
+                    "its by-reference callees", exc)
+        return
     if getattr(rebuild, "_flexsat", False):
         return
 
