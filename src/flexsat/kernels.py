@@ -58,9 +58,9 @@ REPRODUCE_SCENARIOS = ("S0", "S1", "S2", "S3a", "S3b", "S4")
 
 #: Seconds of a cold compilation, as the first-run notice announces it before this machine has measured one (the
 #: CLI then says the figure it measured at its last cold compile): the first ``flexsat simulate S2`` of a fresh
-#: install (the hybrid with DC-motor wheels) took 16 s wall on the project's 2-core AMD EPYC, its kernels compiled in
-#: two processes (28 s of CPU in both; 28 s wall in one process); ``flexsat warmup``, every kernel of
-#: ``flexsat reproduce`` and the loop on estimates, 32 s wall (``python -m benchmarks.run --only closed_loop``, the
+#: install (the hybrid with DC-motor wheels) took 15 s wall on the project's 2-core AMD EPYC, its kernels compiled in
+#: two processes (27 s of CPU in both; 26 s wall in one process); ``flexsat warmup``, every kernel of
+#: ``flexsat reproduce`` and the loop on estimates, 30 s wall (``python -m benchmarks.run --only closed_loop``, the
 #: "CLI on an empty kernel cache" lines). More when other work shares the cores.
 COLD_COMPILE_S = 20
 
